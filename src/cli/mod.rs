@@ -1,0 +1,31 @@
+//! The `siroh` command line: one module per subcommand, each with a clap `Args` struct and a `run`.
+//! Every error reaches `main` as one line and a non-zero exit.
+
+use clap::{Parser, Subcommand};
+
+/// Result of a subcommand: errors print as one line.
+pub type CliResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
+
+/// Vulkan compute ray tracer comparing SAH and SIROH BVHs with GPU-timed evidence.
+#[derive(Parser, Debug)]
+#[command(name = "siroh", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// List Vulkan devices, the one that would be used, its limits, and validation availability.
+    Info(info::InfoArgs),
+}
+
+pub mod info;
+
+/// Parse the process arguments and run the subcommand.
+pub fn run(cli: Cli) -> CliResult {
+    match cli.command {
+        Command::Info(a) => info::run(&a),
+    }
+}

@@ -1,0 +1,21 @@
+//! Constants shared by Rust and GLSL. This file is the one source of truth: `build.rs` includes it
+//! with `#[path]` and writes every `pub const` of type `u32` below as a `#define` into the generated
+//! header `siroh_constants.glsl` that the kernels `#include`. Keep it free of `use` and of types other
+//! than `u32` so that the build script can include it unchanged.
+
+/// Invocations per workgroup of every 1-D compute kernel (`local_size_x`).
+pub const WORKGROUP_SIZE: u32 = 64;
+
+/// Depth of the fixed per-ray traversal stack (entries). A tree deeper than this overflows; the
+/// kernel flags it instead of dropping nodes. Builders cap depth to stay below it.
+pub const STACK_DEPTH: u32 = 64;
+
+/// Bit set in a child link of [`GpuNode`](crate::layout::GpuNode) when the child is a leaf; the low
+/// 31 bits are then the first triangle of the leaf.
+pub const LEAF_BIT: u32 = 0x8000_0000;
+
+/// Primitive id written for a ray that hit nothing.
+pub const NO_HIT: u32 = 0xFFFF_FFFF;
+
+/// Bit in a hit record's flags: the ray's traversal overflowed the stack (result not trusted).
+pub const FLAG_STACK_OVERFLOW: u32 = 1;

@@ -1,0 +1,167 @@
+//! Geometry shared by the scene loader, the BVH builder, the ray generators and the CPU reference:
+//! axis-aligned boxes, triangles and rays, in `f32` as the GPU sees them.
+
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+/// An axis-aligned bounding box. The empty box has `min = +inf`, `max = -inf`, so that growing it by
+/// any point gives that point and a slab test against it always misses.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Aabb {
+    /// Lower corner (inclusive).
+    pub min: Vec3,
+    /// Upper corner (inclusive).
+    pub max: Vec3,
+}
+
+impl Default for Aabb {
+    fn default() -> Self {
+        Self::EMPTY
+    }
+}
+
+impl Aabb {
+    /// The box that contains nothing.
+    pub const EMPTY: Aabb = Aabb {
+        min: Vec3::splat(f32::INFINITY),
+        max: Vec3::splat(f32::NEG_INFINITY),
+    };
+
+    /// A box from two corners (not reordered).
+    pub fn new(min: Vec3, max: Vec3) -> Self {
+        Self { min, max }
+    }
+
+    /// The smallest box holding every point.
+    pub fn from_points(points: &[Vec3]) -> Self {
+        points.iter().fold(Self::EMPTY, |b, &p| b.grow(p))
+    }
+
+    /// True when the box holds no point (any `min > max`, or a NaN corner).
+    pub fn is_empty(&self) -> bool {
+        !(self.min.x <= self.max.x && self.min.y <= self.max.y && self.min.z <= self.max.z)
+    }
+
+    /// The box grown to hold `p`.
+    #[must_use]
+    pub fn grow(self, p: Vec3) -> Self {
+        Self {
+            min: self.min.min(p),
+            max: self.max.max(p),
+        }
+    }
+
+    /// The smallest box holding both.
+    #[must_use]
+    pub fn union(self, o: Aabb) -> Self {
+        Self {
+            min: self.min.min(o.min),
+            max: self.max.max(o.max),
+        }
+    }
+
+    /// True when `o` lies inside `self` (boundaries included).
+    pub fn contains_box(&self, o: &Aabb) -> bool {
+        o.is_empty() || (self.min.cmple(o.min).all() && o.max.cmple(self.max).all())
+    }
+
+    /// Edge lengths, zero for the empty box.
+    pub fn extent(&self) -> Vec3 {
+        if self.is_empty() {
+            Vec3::ZERO
+        } else {
+            self.max - self.min
+        }
+    }
+
+    /// Centre point.
+    pub fn center(&self) -> Vec3 {
+        (self.min + self.max) * 0.5
+    }
+
+    /// Surface area in f64 (0 for the empty box).
+    pub fn surface_area(&self) -> f64 {
+        let e = self.extent().as_dvec3();
+        2.0 * (e.x * e.y + e.y * e.z + e.z * e.x)
+    }
+
+    /// Volume in f64 (0 for the empty box).
+    pub fn volume(&self) -> f64 {
+        let e = self.extent().as_dvec3();
+        e.x * e.y * e.z
+    }
+
+    /// Index of the longest axis (0 = x, 1 = y, 2 = z).
+    pub fn longest_axis(&self) -> usize {
+        let e = self.extent();
+        if e.x >= e.y && e.x >= e.z {
+            0
+        } else if e.y >= e.z {
+            1
+        } else {
+            2
+        }
+    }
+}
+
+/// A triangle by its three vertices.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Triangle {
+    /// Vertices in the file's winding order.
+    pub v: [Vec3; 3],
+}
+
+impl Triangle {
+    /// A triangle from three vertices.
+    pub fn new(a: Vec3, b: Vec3, c: Vec3) -> Self {
+        Self { v: [a, b, c] }
+    }
+
+    /// Bounding box.
+    pub fn bounds(&self) -> Aabb {
+        Aabb::from_points(&self.v)
+    }
+
+    /// Centroid (mean of the vertices).
+    pub fn centroid(&self) -> Vec3 {
+        (self.v[0] + self.v[1] + self.v[2]) / 3.0
+    }
+
+    /// Area, computed in f64 so that needles and tiny triangles are not rounded to zero.
+    pub fn area(&self) -> f64 {
+        let a = self.v[0].as_dvec3();
+        let e1 = self.v[1].as_dvec3() - a;
+        let e2 = self.v[2].as_dvec3() - a;
+        0.5 * e1.cross(e2).length()
+    }
+
+    /// Unnormalised geometric normal `(v1 - v0) × (v2 - v0)`.
+    pub fn normal(&self) -> Vec3 {
+        (self.v[1] - self.v[0]).cross(self.v[2] - self.v[0])
+    }
+}
+
+/// A ray segment `origin + t·dir`, `t` in `[tmin, tmax]`. `dir` need not be normalised.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Ray {
+    /// Origin.
+    pub origin: Vec3,
+    /// Direction (any length; zero components allowed).
+    pub dir: Vec3,
+    /// Smallest accepted hit distance, in units of `|dir|`.
+    pub tmin: f32,
+    /// Largest accepted hit distance, in units of `|dir|`.
+    pub tmax: f32,
+}
+
+impl Ray {
+    /// A ray over `[tmin, tmax]`.
+    pub fn new(origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Self {
+        Self {
+            origin,
+            dir,
+            tmin,
+            tmax,
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Vulkan runtime on `ash`.

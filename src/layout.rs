@@ -1,0 +1,172 @@
+//! Every struct the host uploads to or reads back from the GPU. Each is `#[repr(C)]`, `Pod`, sized by
+//! a compile-time check, and documented field by field; the GLSL side (`glsl/layout.glsl`) reads the
+//! same bytes as `vec4`/`uvec4` words and decodes them explicitly, and a GPU test checks the round trip.
+
+use bytemuck::{Pod, Zeroable};
+use glam::Vec3;
+
+use crate::constants::LEAF_BIT;
+use crate::geom::Aabb;
+
+/// An inner BVH node holding both children's boxes (Aila & Laine 2009), 64 bytes = 4 × vec4.
+///
+/// A child link with [`LEAF_BIT`] set is a leaf whose triangles are `triangles[first..first+count]`
+/// (`first = link & !LEAF_BIT`, `count` in the matching count field). A link without it is the index
+/// of an inner node (its count field is 0). An absent child (a one-leaf tree's right side) is a leaf of
+/// count 0 with the empty box (min = +inf, max = -inf), which every slab test misses.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct GpuNode {
+    /// Left child's box, lower corner (world units).
+    pub left_min: [f32; 3],
+    /// Left child link (see type docs).
+    pub left_link: u32,
+    /// Left child's box, upper corner.
+    pub left_max: [f32; 3],
+    /// Right child link.
+    pub right_link: u32,
+    /// Right child's box, lower corner.
+    pub right_min: [f32; 3],
+    /// Triangles in the left leaf; 0 when the left child is an inner node.
+    pub left_count: u32,
+    /// Right child's box, upper corner.
+    pub right_max: [f32; 3],
+    /// Triangles in the right leaf; 0 when the right child is an inner node.
+    pub right_count: u32,
+}
+const _: () = assert!(std::mem::size_of::<GpuNode>() == 64);
+
+/// One child of a [`GpuNode`] as Rust sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Child {
+    /// An inner node, by index into the node array.
+    Inner(u32),
+    /// A leaf: `count` triangles starting at `first` in the triangle array.
+    Leaf { first: u32, count: u32 },
+}
+
+impl Child {
+    /// The (link, count) words that encode this child.
+    pub fn encode(self) -> (u32, u32) {
+        match self {
+            Child::Inner(i) => {
+                debug_assert!(i & LEAF_BIT == 0);
+                (i, 0)
+            }
+            Child::Leaf { first, count } => {
+                debug_assert!(first & LEAF_BIT == 0);
+                (first | LEAF_BIT, count)
+            }
+        }
+    }
+
+    /// Decode a (link, count) pair.
+    pub fn decode(link: u32, count: u32) -> Child {
+        if link & LEAF_BIT != 0 {
+            Child::Leaf {
+                first: link & !LEAF_BIT,
+                count,
+            }
+        } else {
+            Child::Inner(link)
+        }
+    }
+}
+
+impl GpuNode {
+    /// A node from its two children and their boxes.
+    pub fn new(left_box: Aabb, left: Child, right_box: Aabb, right: Child) -> Self {
+        let (left_link, left_count) = left.encode();
+        let (right_link, right_count) = right.encode();
+        Self {
+            left_min: left_box.min.to_array(),
+            left_link,
+            left_max: left_box.max.to_array(),
+            right_link,
+            right_min: right_box.min.to_array(),
+            left_count,
+            right_max: right_box.max.to_array(),
+            right_count,
+        }
+    }
+
+    /// Left child's box.
+    pub fn left_box(&self) -> Aabb {
+        Aabb::new(Vec3::from(self.left_min), Vec3::from(self.left_max))
+    }
+
+    /// Right child's box.
+    pub fn right_box(&self) -> Aabb {
+        Aabb::new(Vec3::from(self.right_min), Vec3::from(self.right_max))
+    }
+
+    /// Left child.
+    pub fn left(&self) -> Child {
+        Child::decode(self.left_link, self.left_count)
+    }
+
+    /// Right child.
+    pub fn right(&self) -> Child {
+        Child::decode(self.right_link, self.right_count)
+    }
+}
+
+/// A triangle in leaf order, 48 bytes = 3 × vec4: the vertices, and in the first word's `w` the index
+/// of the triangle in the scene (the primitive id reported by hits).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct GpuTriangle {
+    /// Vertex 0 (world units).
+    pub v0: [f32; 3],
+    /// Index of this triangle in the scene's triangle list.
+    pub prim_id: u32,
+    /// Vertex 1.
+    pub v1: [f32; 3],
+    /// Unused; keeps vec4 alignment (0).
+    pub pad1: u32,
+    /// Vertex 2.
+    pub v2: [f32; 3],
+    /// Unused; keeps vec4 alignment (0).
+    pub pad2: u32,
+}
+const _: () = assert!(std::mem::size_of::<GpuTriangle>() == 48);
+
+/// A ray, 32 bytes = 2 × vec4: `origin + t·dir` for `t` in `[tmin, tmax]`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct GpuRay {
+    /// Origin (world units).
+    pub origin: [f32; 3],
+    /// Smallest accepted t (units of |dir|).
+    pub tmin: f32,
+    /// Direction (not necessarily normalised).
+    pub dir: [f32; 3],
+    /// Largest accepted t.
+    pub tmax: f32,
+}
+const _: () = assert!(std::mem::size_of::<GpuRay>() == 32);
+
+/// A closest-hit result, 16 bytes = 1 × vec4/uvec4.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct GpuHit {
+    /// Hit distance (units of |dir|); +inf for a miss.
+    pub t: f32,
+    /// Primitive id of the hit triangle, or [`NO_HIT`](crate::constants::NO_HIT).
+    pub prim_id: u32,
+    /// Barycentric u (weight of v1).
+    pub u: f32,
+    /// Barycentric v (weight of v2).
+    pub v: f32,
+}
+const _: () = assert!(std::mem::size_of::<GpuHit>() == 16);
+
+/// The flattened tree as uploaded: node 0 is the root. A scene whose tree is a single leaf is stored
+/// as one node with that leaf on the left and an empty right child.
+#[derive(Clone, Debug, Default)]
+pub struct FlatBvh {
+    /// Inner nodes, root first.
+    pub nodes: Vec<GpuNode>,
+    /// Triangles in leaf order.
+    pub triangles: Vec<GpuTriangle>,
+}

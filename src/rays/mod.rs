@@ -1,0 +1,1 @@
+//! Ray distributions of SPEC §3, deterministic from a seed.
