@@ -54,8 +54,11 @@ fn fail(msg: &str) -> ! {
     std::process::exit(1);
 }
 
-/// `(variant name, [(macro, value)])` from `// @variant` lines.
-fn variants(src: &str) -> Vec<(String, Vec<(String, Option<String>)>)> {
+/// Macro definitions of one variant: `(name, value)`.
+type Defines = Vec<(String, Option<String>)>;
+
+/// `(variant name, macros)` from `// @variant` lines.
+fn variants(src: &str) -> Vec<(String, Defines)> {
     let mut out = vec![("base".to_string(), Vec::new())];
     for line in src.lines() {
         let Some(rest) = line.trim().strip_prefix("// @variant ") else {
