@@ -12,6 +12,7 @@ pub mod memory;
 pub mod pipeline;
 pub mod scan;
 pub mod timing;
+pub mod trace;
 pub mod validation;
 
 use std::sync::Arc;
@@ -352,6 +353,15 @@ impl Recorder<'_> {
         unsafe {
             self.device
                 .cmd_fill_buffer(self.cmd, dst.buffer, 0, vk::WHOLE_SIZE, value)
+        };
+    }
+
+    /// Fill `bytes` bytes of `dst` from byte `offset` (both multiples of 4) with the word `value`.
+    pub fn fill_range(&mut self, dst: &Buffer, offset: u64, bytes: u64, value: u32) {
+        // SAFETY: `dst` is live with TRANSFER_DST usage; the range is checked by the validation layer.
+        unsafe {
+            self.device
+                .cmd_fill_buffer(self.cmd, dst.buffer, offset, bytes, value)
         };
     }
 

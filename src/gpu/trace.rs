@@ -1,0 +1,349 @@
+//! Host side of the traversal kernels (`glsl/trace.comp`): the tree uploaded once, a prepared ray
+//! batch whose buffers and descriptor sets are made once, and timed or counting dispatches.
+
+use ash::vk;
+use gpu_allocator::MemoryLocation;
+
+use super::{Bindings, Buffer, Error, Gpu, Kernel, Result, Timestamps};
+use crate::constants::WORKGROUP_SIZE;
+use crate::layout::{FlatBvh, GpuHit, GpuRay};
+
+/// Which query a kernel answers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Query {
+    /// Nearest hit with t, primitive id and barycentrics.
+    Closest,
+    /// Any hit in [tmin, tmax] (occlusion); stops at the first.
+    Any,
+}
+
+/// Ray/triangle test of a kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum TriangleTest {
+    /// Woop, Benthin & Wald 2013 (the default).
+    Watertight,
+    /// Moller & Trumbore 1997 (for the speed-against-leaks comparison only).
+    MollerTrumbore,
+}
+
+/// One compiled variant of the traversal kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Variant {
+    /// Closest or any hit.
+    pub query: Query,
+    /// Record nodes visited / triangles tested per ray (never used for timing).
+    pub counters: bool,
+    /// Triangle test.
+    pub test: TriangleTest,
+}
+
+impl Variant {
+    /// The closest-hit watertight variant, with or without counters.
+    pub fn closest(counters: bool) -> Self {
+        Self {
+            query: Query::Closest,
+            counters,
+            test: TriangleTest::Watertight,
+        }
+    }
+
+    /// The any-hit watertight variant, with or without counters.
+    pub fn any(counters: bool) -> Self {
+        Self {
+            query: Query::Any,
+            counters,
+            test: TriangleTest::Watertight,
+        }
+    }
+
+    /// The `// @variant` name in `glsl/trace.comp`.
+    pub fn name(&self) -> &'static str {
+        use Query::*;
+        use TriangleTest::*;
+        match (self.query, self.test, self.counters) {
+            (Closest, Watertight, false) => "base",
+            (Closest, Watertight, true) => "counters",
+            (Closest, MollerTrumbore, false) => "mt",
+            (Closest, MollerTrumbore, true) => "mt_counters",
+            (Any, Watertight, false) => "any",
+            (Any, Watertight, true) => "any_counters",
+            (Any, MollerTrumbore, false) => "any_mt",
+            (Any, MollerTrumbore, true) => "any_mt_counters",
+        }
+    }
+}
+
+/// Storage buffers of the trace kernel: nodes, triangles, rays, hits, counters, status.
+const TRACE_BUFFERS: u32 = 6;
+/// Words of the status buffer: overflowed rays, first overflowed ray, invalid rays, (unused).
+const STATUS_WORDS: usize = 4;
+
+/// A flattened tree on the device.
+pub struct DeviceTree {
+    /// `GpuNode`s.
+    pub nodes: Buffer,
+    /// `GpuTriangle`s in leaf order.
+    pub triangles: Buffer,
+    /// Node count.
+    pub node_count: u32,
+    /// Triangle count.
+    pub triangle_count: u32,
+}
+
+impl DeviceTree {
+    /// Upload `tree` (once per tree). Only positions and primitive ids travel: what the kernels read.
+    pub fn upload(gpu: &Gpu, name: &str, tree: &FlatBvh) -> Result<Self> {
+        if tree.nodes.is_empty() || tree.triangles.is_empty() {
+            return Err(Error::Invalid(format!(
+                "tree {name:?} is empty: nothing to upload"
+            )));
+        }
+        let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        Ok(Self {
+            nodes: gpu.upload(&format!("{name} nodes"), &tree.nodes, usage)?,
+            triangles: gpu.upload(&format!("{name} triangles"), &tree.triangles, usage)?,
+            node_count: tree.nodes.len() as u32,
+            triangle_count: tree.triangles.len() as u32,
+        })
+    }
+}
+
+/// What one dispatch reported beyond the hits.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TraceStatus {
+    /// Rays whose traversal stack overflowed (their results are not trusted).
+    pub overflowed: u32,
+    /// Lowest index of an overflowed ray (`u32::MAX` if none).
+    pub first_overflow: u32,
+    /// Rays rejected as invalid (NaN/Inf, zero direction, tmin > tmax): clean misses.
+    pub invalid: u32,
+}
+
+/// A batch of up to `capacity` rays with its device buffers, made once and reused for every frame
+/// and every tree: nothing is allocated, uploaded or created inside a timed loop.
+pub struct RayBatch {
+    /// Rays (device-local).
+    pub rays: Buffer,
+    rays_staging: Buffer,
+    /// Hits (device-local).
+    pub hits: Buffer,
+    /// Per-ray (nodes, tris) counters (device-local).
+    pub counters: Buffer,
+    status: Buffer,
+    status_host: Buffer,
+    /// Capacity in rays.
+    pub capacity: u32,
+    /// Rays currently uploaded.
+    pub count: u32,
+}
+
+impl RayBatch {
+    /// Buffers for up to `capacity` (> 0) rays.
+    pub fn new(gpu: &Gpu, capacity: u32) -> Result<Self> {
+        if capacity == 0 {
+            return Err(Error::Invalid("ray batch of 0 rays".into()));
+        }
+        let n = capacity as u64;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER
+            | vk::BufferUsageFlags::TRANSFER_SRC
+            | vk::BufferUsageFlags::TRANSFER_DST;
+        let ray_bytes = n * std::mem::size_of::<GpuRay>() as u64;
+        Ok(Self {
+            rays: gpu.buffer("rays", ray_bytes, storage, MemoryLocation::GpuOnly)?,
+            rays_staging: gpu.buffer(
+                "rays (staging)",
+                ray_bytes,
+                vk::BufferUsageFlags::TRANSFER_SRC,
+                MemoryLocation::CpuToGpu,
+            )?,
+            hits: gpu.buffer(
+                "hits",
+                n * std::mem::size_of::<GpuHit>() as u64,
+                storage,
+                MemoryLocation::GpuOnly,
+            )?,
+            counters: gpu.buffer("counters", n * 8, storage, MemoryLocation::GpuOnly)?,
+            status: gpu.buffer(
+                "trace status",
+                (STATUS_WORDS * 4) as u64,
+                storage,
+                MemoryLocation::GpuOnly,
+            )?,
+            status_host: gpu.buffer(
+                "trace status (readback)",
+                (STATUS_WORDS * 4) as u64,
+                vk::BufferUsageFlags::TRANSFER_DST,
+                MemoryLocation::GpuToCpu,
+            )?,
+            capacity,
+            count: 0,
+        })
+    }
+
+    /// Upload `rays` (at most `capacity`).
+    pub fn upload(&mut self, gpu: &Gpu, rays: &[GpuRay]) -> Result<()> {
+        if rays.len() > self.capacity as usize {
+            return Err(Error::Invalid(format!(
+                "{} rays exceed the batch capacity {}",
+                rays.len(),
+                self.capacity
+            )));
+        }
+        self.rays_staging.write(rays)?;
+        let bytes = std::mem::size_of_val(rays) as u64;
+        gpu.run("upload rays", |r| {
+            r.copy(&self.rays_staging, &self.rays, bytes);
+            Ok(())
+        })?;
+        self.count = rays.len() as u32;
+        Ok(())
+    }
+
+    /// Read back the hits of the last dispatch.
+    pub fn hits(&self, gpu: &Gpu) -> Result<Vec<GpuHit>> {
+        gpu.download(&self.hits, self.count as usize)
+    }
+
+    /// Read back the per-ray `[nodes visited, triangles tested]` of the last counting dispatch.
+    pub fn counters(&self, gpu: &Gpu) -> Result<Vec<[u32; 2]>> {
+        gpu.download(&self.counters, self.count as usize)
+    }
+
+    /// Read the status words of the last dispatch.
+    pub fn status(&self) -> Result<TraceStatus> {
+        let w: Vec<u32> = self.status_host.read(STATUS_WORDS)?;
+        Ok(TraceStatus {
+            overflowed: w[0],
+            first_overflow: w[1],
+            invalid: w[2],
+        })
+    }
+}
+
+/// The traversal kernels, created once; bindings per (tree, batch) pair.
+pub struct Tracer {
+    kernels: Vec<(Variant, Kernel)>,
+    timestamps: Timestamps,
+}
+
+/// Descriptor sets binding one tree and one batch to every kernel variant.
+pub struct TraceBindings {
+    sets: Vec<(Variant, Bindings)>,
+}
+
+/// Workgroup counts for `n` invocations, in two dimensions past the per-dimension limit.
+pub fn workgroups(gpu: &Gpu, n: u32) -> [u32; 3] {
+    let groups = n.div_ceil(WORKGROUP_SIZE).max(1);
+    let max_x = gpu.info().max_compute_work_group_count[0].max(1);
+    if groups <= max_x {
+        [groups, 1, 1]
+    } else {
+        [max_x, groups.div_ceil(max_x), 1]
+    }
+}
+
+impl Tracer {
+    /// Build the pipelines of `variants` (and a timestamp pool of `timestamps` queries).
+    pub fn new(gpu: &Gpu, variants: &[Variant], timestamps: u32) -> Result<Self> {
+        let kernels = variants
+            .iter()
+            .map(|v| Ok((*v, gpu.kernel("trace", v.name(), TRACE_BUFFERS, 4)?)))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self {
+            kernels,
+            timestamps: gpu.timestamps(timestamps.max(2))?,
+        })
+    }
+
+    fn kernel(&self, v: Variant) -> Result<&Kernel> {
+        self.kernels
+            .iter()
+            .find(|(k, _)| *k == v)
+            .map(|(_, k)| k)
+            .ok_or_else(|| Error::Invalid(format!("trace variant {} was not prepared", v.name())))
+    }
+
+    /// Bind `tree` and `batch` to every prepared variant.
+    pub fn bind(&self, tree: &DeviceTree, batch: &RayBatch) -> Result<TraceBindings> {
+        let sets = self
+            .kernels
+            .iter()
+            .map(|(v, k)| {
+                let b = [
+                    &tree.nodes,
+                    &tree.triangles,
+                    &batch.rays,
+                    &batch.hits,
+                    &batch.counters,
+                    &batch.status,
+                ];
+                Ok((*v, k.bind(&b)?))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(TraceBindings { sets })
+    }
+
+    /// Trace the batch's rays once with `variant`; returns the GPU time of the dispatch (ns) and the
+    /// status words. Results stay on the device (read them with [`RayBatch::hits`]).
+    pub fn trace(
+        &self,
+        gpu: &Gpu,
+        bindings: &TraceBindings,
+        batch: &RayBatch,
+        variant: Variant,
+    ) -> Result<(f64, TraceStatus)> {
+        let times = self.trace_repeated(gpu, bindings, batch, variant, 1)?;
+        Ok((times.0[0], times.1))
+    }
+
+    /// Trace the batch `repeats` times in one submission, a timestamp pair around each dispatch.
+    /// Returns each dispatch's GPU time in ns, and the status of the last one.
+    pub fn trace_repeated(
+        &self,
+        gpu: &Gpu,
+        bindings: &TraceBindings,
+        batch: &RayBatch,
+        variant: Variant,
+        repeats: u32,
+    ) -> Result<(Vec<f64>, TraceStatus)> {
+        if batch.count == 0 {
+            return Err(Error::Invalid("tracing an empty ray batch".into()));
+        }
+        if repeats == 0 || 2 * repeats > self.timestamps.count {
+            return Err(Error::Invalid(format!(
+                "{repeats} repeats need {} timestamps, pool has {}",
+                2 * repeats,
+                self.timestamps.count
+            )));
+        }
+        let kernel = self.kernel(variant)?;
+        let set = bindings
+            .sets
+            .iter()
+            .find(|(v, _)| *v == variant)
+            .map(|(_, b)| b)
+            .ok_or_else(|| {
+                Error::Invalid(format!("trace variant {} is not bound", variant.name()))
+            })?;
+        let push = batch.count.to_ne_bytes();
+        let groups = workgroups(gpu, batch.count);
+        gpu.run(&format!("trace {}", variant.name()), |r| {
+            r.reset_timestamps(&self.timestamps);
+            for k in 0..repeats {
+                // Disjoint ranges (no write-after-write hazard): status[1] starts high for atomicMin.
+                r.fill_range(&batch.status, 0, 4, 0);
+                r.fill_range(&batch.status, 4, 4, u32::MAX);
+                r.fill_range(&batch.status, 8, 8, 0);
+                r.barrier();
+                r.timestamp(&self.timestamps, 2 * k);
+                r.dispatch(kernel, set, &push, groups);
+                r.timestamp(&self.timestamps, 2 * k + 1);
+                r.barrier();
+            }
+            r.copy(&batch.status, &batch.status_host, (STATUS_WORDS * 4) as u64);
+            Ok(())
+        })?;
+        let times = self.timestamps.intervals_ns((0..repeats).map(|k| 2 * k))?;
+        Ok((times, batch.status()?))
+    }
+}
