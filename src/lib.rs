@@ -12,6 +12,7 @@ pub mod constants;
 pub mod geom;
 pub mod gpu;
 pub mod layout;
+pub mod report;
 pub mod rays;
 pub mod scene;
 pub mod shaders;
