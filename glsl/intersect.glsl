@@ -11,6 +11,7 @@ struct RayPre {
     vec3 org;
     vec3 dir;
     vec3 inv;
+    bvec3 neg; // sign bit of each direction component (true for -0 too)
     int kx; int ky; int kz;
     float sx; float sy; float sz;
 };
@@ -20,6 +21,8 @@ RayPre ray_pre(Ray r) {
     p.org = r.org;
     p.dir = r.dir;
     p.inv = vec3(1.0) / r.dir; // +-inf for +-0 components, as IEEE (and lavapipe) give
+    p.neg = bvec3((floatBitsToUint(r.dir.x) >> 31) != 0u, (floatBitsToUint(r.dir.y) >> 31) != 0u,
+                  (floatBitsToUint(r.dir.z) >> 31) != 0u);
     vec3 ad = abs(r.dir);
     p.kz = (ad.x >= ad.y) ? ((ad.x >= ad.z) ? 0 : 2) : ((ad.y >= ad.z) ? 1 : 2);
     p.kx = (p.kz + 1) % 3;
@@ -31,45 +34,46 @@ RayPre ray_pre(Ray r) {
     return p;
 }
 
-// A ray is traced only when every component is finite, |dir| > 0 and 0 <= tmin <= tmax (tmax may be
-// +inf). Anything else is a clean miss without traversal: NaN/Inf rays cannot hang or hit.
+// A ray is traced only when its origin and direction are finite, the direction is not zero, and
+// tmin <= tmax with neither NaN (either may be infinite). Anything else is a clean miss without
+// traversal: NaN/Inf rays cannot hang or hit. (Same rule as trace::ray_is_valid.)
 bool ray_valid(Ray r) {
     bool finite = !any(isinf(r.org)) && !any(isnan(r.org)) && !any(isinf(r.dir)) && !any(isnan(r.dir));
     bool nonzero = any(notEqual(r.dir, vec3(0.0)));
-    bool range = (r.tmin >= 0.0) && (r.tmin <= r.tmax) && !isinf(r.tmin);
+    bool range = !isnan(r.tmin) && !isnan(r.tmax) && r.tmin <= r.tmax;
     return finite && nonzero && range;
 }
 
 // 1 + 2*gamma(3), gamma(n) = n*eps/(1 - n*eps), eps = 2^-24: Ize, "Robust BVH Ray Traversal"
-// (JCGT 2013) pads the exit distance by this factor so the float slab test never misses a box the
-// exact ray enters.
-const float SLAB_PAD = 1.0 + 2.0 * (3.0 * 5.9604645e-8) / (1.0 - 3.0 * 5.9604645e-8);
+// (JCGT 2013) pads the exit distances by this factor so the float slab test never misses a box the
+// exact ray enters. Bits from src/constants.rs, so CPU and GPU use the same float.
+#define SLAB_PAD uintBitsToFloat(SLAB_PAD_BITS)
 
-// Conservative slab test of the box [bmin, bmax] over [tmin, tmax]. Min/max are compare-and-select in
-// an order that IGNORES an axis whose t is NaN (0 * inf: the origin on a slab plane with a zero
-// direction component on that axis, which lies inside the closed slab). Returns the entry distance
-// in tnear.
+// Conservative slab test of the box [bmin, bmax] over [tmin, tmax] (Ize 2013, as in pbrt-v3): per
+// axis the near/far planes are chosen by the direction's sign bit, each axis's far distance is
+// multiplied by SLAB_PAD, and the running [tnear, tfar] is narrowed by compare-and-select, so a NaN
+// from 0 * inf (the origin on a slab plane with a zero direction component, i.e. inside the closed
+// slab) never replaces a bound. Returns the entry distance in tnear. Same as trace::RayPrep::slab.
 bool slab_hit(RayPre p, vec3 bmin, vec3 bmax, float tmin, float tmax, out float tnear) {
-    precise vec3 t0 = (bmin - p.org) * p.inv;
-    precise vec3 t1 = (bmax - p.org) * p.inv;
     float tn = tmin;
     float tf = tmax;
     for (int a = 0; a < 3; ++a) {
-        // near = the smaller, far = the larger; when t0 is NaN both comparisons are false and the
-        // NaN lands in `near` (ignored below) while `far` takes t1, and vice versa.
-        float near = (t0[a] > t1[a]) ? t1[a] : t0[a];
-        float far = (t0[a] > t1[a]) ? t0[a] : t1[a];
-        tn = (near > tn) ? near : tn; // NaN near: comparison false, axis ignored
-        tf = (far < tf) ? far : tf;   // NaN far: comparison false, axis ignored
+        float near_plane = p.neg[a] ? bmax[a] : bmin[a];
+        float far_plane = p.neg[a] ? bmin[a] : bmax[a];
+        precise float t0 = (near_plane - p.org[a]) * p.inv[a];
+        precise float t1 = ((far_plane - p.org[a]) * p.inv[a]) * SLAB_PAD;
+        if (t0 > tn) tn = t0;
+        if (t1 < tf) tf = t1;
     }
     tnear = tn;
-    return tn <= tf * SLAB_PAD;
+    return tn <= tf;
 }
 
-// Watertight ray/triangle test (Woop, Benthin & Wald 2013) without the double-precision fallback:
-// edge functions that round to exactly 0 accept the hit on both sides of the edge, so a ray through
-// a shared edge or vertex hits at least one triangle. `precise` stops the compiler from fusing the
-// products into FMAs, keeping the arithmetic identical to the CPU reference.
+// Watertight ray/triangle test (Woop, Benthin & Wald 2013), no backface culling. When an edge function
+// rounds to exactly 0 the paper recomputes the three in double precision: with WATERTIGHT_FP64 (devices
+// with shaderFloat64) so do we, exactly as the CPU reference does; without it an exact 0 accepts the
+// hit on both sides of the edge, which is still watertight. `precise` stops the compiler fusing
+// products into FMAs, keeping the arithmetic identical to the CPU reference (trace::RayPrep::intersect).
 bool hit_watertight(RayPre p, Tri tri, float tmin, float tmax, out float t, out float u, out float v) {
     precise vec3 A = tri.v0 - p.org;
     precise vec3 B = tri.v1 - p.org;
@@ -83,6 +87,15 @@ bool hit_watertight(RayPre p, Tri tri, float tmin, float tmax, out float t, out 
     precise float U = cx * by - cy * bx;
     precise float V = ax * cy - ay * cx;
     precise float W = bx * ay - by * ax;
+#ifdef WATERTIGHT_FP64
+    if (U == 0.0 || V == 0.0 || W == 0.0) {
+        precise double dax = double(ax), day = double(ay), dbx = double(bx);
+        precise double dby = double(by), dcx = double(cx), dcy = double(cy);
+        U = float(dcx * dby - dcy * dbx);
+        V = float(dax * dcy - day * dcx);
+        W = float(dbx * day - dby * dax);
+    }
+#endif
     t = 0.0; u = 0.0; v = 0.0;
     if ((U < 0.0 || V < 0.0 || W < 0.0) && (U > 0.0 || V > 0.0 || W > 0.0)) return false;
     precise float det = U + V + W;
@@ -91,11 +104,12 @@ bool hit_watertight(RayPre p, Tri tri, float tmin, float tmax, out float t, out 
     precise float bz = p.sz * B[p.kz];
     precise float cz = p.sz * C[p.kz];
     precise float T = U * az + V * bz + W * cz;
-    precise float tt = T / det;
+    precise float rcp = 1.0 / det;
+    precise float tt = T * rcp;
     if (!(tt >= tmin && tt <= tmax)) return false;
     t = tt;
-    u = V / det; // weight of v1
-    v = W / det; // weight of v2
+    u = V * rcp; // weight of v1
+    v = W * rcp; // weight of v2
     return true;
 }
 

@@ -1,4 +1,7 @@
 #version 460
+#ifdef WATERTIGHT_FP64
+#extension GL_ARB_gpu_shader_fp64 : enable
+#endif
 // BVH traversal in the style of Aila & Laine, "Understanding the Efficiency of Ray Traversal on
 // GPUs" (HPG 2009): while-while over 64-byte nodes that hold both children's boxes, near child first,
 // a fixed per-ray stack of STACK_DEPTH entries. One invocation per ray.
@@ -7,13 +10,19 @@
 // primitive id, so the result does not depend on traversal order. ANY_HIT returns at the first hit
 // found in [tmin, tmax] (occlusion). COUNTERS records per ray: inner nodes visited (each node whose
 // two child boxes were tested) and triangles tested. MOLLER_TRUMBORE swaps the watertight test for
-// Moller-Trumbore (only to measure speed against leaks).
+// Moller-Trumbore (only to measure speed against leaks). WATERTIGHT_FP64 adds the watertight test's
+// double-precision fallback (needs shaderFloat64); the host picks it where the device has it. The
+// algorithm, step for step, is the CPU reference's (src/trace/mod.rs).
 //
 // @variant counters COUNTERS
+// @variant fp64 WATERTIGHT_FP64
+// @variant fp64_counters WATERTIGHT_FP64 COUNTERS
 // @variant mt MOLLER_TRUMBORE
 // @variant mt_counters MOLLER_TRUMBORE COUNTERS
 // @variant any ANY_HIT
 // @variant any_counters ANY_HIT COUNTERS
+// @variant any_fp64 ANY_HIT WATERTIGHT_FP64
+// @variant any_fp64_counters ANY_HIT WATERTIGHT_FP64 COUNTERS
 // @variant any_mt ANY_HIT MOLLER_TRUMBORE
 // @variant any_mt_counters ANY_HIT MOLLER_TRUMBORE COUNTERS
 #include "intersect.glsl"
@@ -53,15 +62,19 @@ void main() {
         atomicAdd(status[2], 1u);
     } else {
         RayPre p = ray_pre(r);
+        // Stack entries: child link, leaf count, entry distance (closest hit skips entries that
+        // start beyond the best hit found since they were pushed).
         uint stack_link[STACK_DEPTH];
         uint stack_count[STACK_DEPTH];
+        float stack_t[STACK_DEPTH];
         uint sp = 0u;
         uint link = 0u;  // the root, always an inner node
         uint count = 0u;
         bool done = false;
         while (!done) {
-            // Inner loop: descend inner nodes until a leaf is reached or the stack runs dry.
-            while ((link & LEAF_BIT) == 0u) {
+            if ((link & LEAF_BIT) == 0u) {
+                // Inner node: test both children, go to the nearer (the left at equal entry t), push
+                // the other. A push onto a full stack drops that child and flags the ray.
                 nodes_visited++;
                 uint b = 4u * link;
                 Node n = decode_node(nodes[b], nodes[b + 1u], nodes[b + 2u], nodes[b + 3u]);
@@ -69,45 +82,61 @@ void main() {
                 bool hl = slab_hit(p, n.lmin, n.lmax, r.tmin, best_t, tl);
                 bool hr = slab_hit(p, n.rmin, n.rmax, r.tmin, best_t, tr);
                 if (hl && hr) {
-                    bool left_first = tl <= tr;
-                    if (sp == STACK_DEPTH) { overflow = true; done = true; break; }
-                    stack_link[sp] = left_first ? n.rlink : n.llink;
-                    stack_count[sp] = left_first ? n.rcount : n.lcount;
-                    sp++;
-                    link = left_first ? n.llink : n.rlink;
-                    count = left_first ? n.lcount : n.rcount;
+                    bool right_first = tr < tl;
+                    if (sp < STACK_DEPTH) {
+                        stack_link[sp] = right_first ? n.llink : n.rlink;
+                        stack_count[sp] = right_first ? n.lcount : n.rcount;
+                        stack_t[sp] = right_first ? tl : tr;
+                        sp++;
+                    } else {
+                        overflow = true;
+                    }
+                    link = right_first ? n.rlink : n.llink;
+                    count = right_first ? n.rcount : n.lcount;
+                    continue;
                 } else if (hl) {
                     link = n.llink; count = n.lcount;
+                    continue;
                 } else if (hr) {
                     link = n.rlink; count = n.rcount;
-                } else {
-                    if (sp == 0u) { done = true; break; }
-                    sp--;
-                    link = stack_link[sp]; count = stack_count[sp];
+                    continue;
                 }
-            }
-            if (done) break;
-            // Leaf: test its triangles.
-            uint first = link & ~LEAF_BIT;
-            for (uint k = 0u; k < count; ++k) {
-                tris_tested++;
-                uint tb = 3u * (first + k);
-                Tri tri = decode_tri(tris[tb], tris[tb + 1u], tris[tb + 2u]);
-                float t, u, v;
-                if (HIT_TRIANGLE(p, tri, r.tmin, best_t, t, u, v)) {
-                    if (t < best_t || tri.prim < best_prim) {
-                        best_t = t; best_prim = tri.prim; best_u = u; best_v = v;
+            } else {
+                // Leaf: test its triangles in order.
+                uint first = link & ~LEAF_BIT;
+                for (uint k = 0u; k < count; ++k) {
+                    tris_tested++;
+                    uint tb = 3u * (first + k);
+                    Tri tri = decode_tri(tris[tb], tris[tb + 1u], tris[tb + 2u]);
+                    float t, u, v;
+                    if (HIT_TRIANGLE(p, tri, r.tmin, best_t, t, u, v)) {
+                        if (t < best_t || (t == best_t && tri.prim < best_prim)) {
+                            best_t = t; best_prim = tri.prim; best_u = u; best_v = v;
 #ifdef ANY_HIT
-                        done = true;
-                        break;
+                            done = true;
+                            break;
 #endif
+                        }
                     }
                 }
+                if (done) break;
             }
-            if (done) break;
-            if (sp == 0u) break;
-            sp--;
-            link = stack_link[sp]; count = stack_count[sp];
+            // Pop the next entry that can still hold a hit.
+            bool popped = false;
+            while (sp > 0u) {
+                sp--;
+#ifdef ANY_HIT
+                bool keep = true;
+#else
+                bool keep = stack_t[sp] <= best_t;
+#endif
+                if (keep) {
+                    link = stack_link[sp]; count = stack_count[sp];
+                    popped = true;
+                    break;
+                }
+            }
+            if (!popped) done = true;
         }
     }
     if (overflow) {

@@ -19,3 +19,7 @@ pub const NO_HIT: u32 = 0xFFFF_FFFF;
 
 /// Bit in a hit record's flags: the ray's traversal overflowed the stack (result not trusted).
 pub const FLAG_STACK_OVERFLOW: u32 = 1;
+
+/// Bits of the f32 `1 + 2·γ(3)` (γ(n) = nε/(1 − nε), ε = 2⁻²⁴): the factor by which the slab test
+/// pads each far distance (Ize 2013). Shared as bits so Rust and GLSL use the identical float.
+pub const SLAB_PAD_BITS: u32 = 0x3F80_0003;

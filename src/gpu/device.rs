@@ -46,6 +46,9 @@ pub struct DeviceInfo {
     pub max_compute_shared_memory_size: u32,
     /// Push-constant bytes.
     pub max_push_constants_size: u32,
+    /// The device supports 64-bit floats in shaders (enabled when present: the watertight test's
+    /// double-precision fallback uses it).
+    pub shader_float64: bool,
     /// Queue family used for compute (None: the device has no compute queue).
     pub compute_queue_family: Option<u32>,
     /// Why the device cannot be used, if it cannot (Vulkan < 1.2, no compute queue).
@@ -110,6 +113,8 @@ pub fn enumerate(instance: &Instance) -> Result<Vec<(vk::PhysicalDevice, DeviceI
         } else {
             None
         };
+        // SAFETY: plain query.
+        let features = unsafe { inst.get_physical_device_features(pd) };
         let driver_name = cstr(&driver.driver_name);
         let driver_info = cstr(&driver.driver_info);
         out.push((
@@ -141,6 +146,7 @@ pub fn enumerate(instance: &Instance) -> Result<Vec<(vk::PhysicalDevice, DeviceI
                 max_compute_work_group_count: p.limits.max_compute_work_group_count,
                 max_compute_shared_memory_size: p.limits.max_compute_shared_memory_size,
                 max_push_constants_size: p.limits.max_push_constants_size,
+                shader_float64: features.shader_float64 == vk::TRUE,
                 compute_queue_family: compute.map(|i| i as u32),
                 unusable,
             },
@@ -251,6 +257,7 @@ impl Device {
         // GPU-assisted validation instruments shaders with stores; it wants these if they exist.
         let features = vk::PhysicalDeviceFeatures::default()
             .shader_int64(supported.shader_int64 == vk::TRUE)
+            .shader_float64(info.shader_float64 && supported.shader_float64 == vk::TRUE)
             .fragment_stores_and_atomics(supported.fragment_stores_and_atomics == vk::TRUE)
             .vertex_pipeline_stores_and_atomics(
                 supported.vertex_pipeline_stores_and_atomics == vk::TRUE,
@@ -373,6 +380,7 @@ mod tests {
             max_compute_work_group_count: [65535; 3],
             max_compute_shared_memory_size: 32768,
             max_push_constants_size: 128,
+            shader_float64: true,
             compute_queue_family: Some(0),
             unusable: unusable.map(String::from),
         }

@@ -56,19 +56,25 @@ impl Variant {
         }
     }
 
-    /// The `// @variant` name in `glsl/trace.comp`.
-    pub fn name(&self) -> &'static str {
-        use Query::*;
-        use TriangleTest::*;
-        match (self.query, self.test, self.counters) {
-            (Closest, Watertight, false) => "base",
-            (Closest, Watertight, true) => "counters",
-            (Closest, MollerTrumbore, false) => "mt",
-            (Closest, MollerTrumbore, true) => "mt_counters",
-            (Any, Watertight, false) => "any",
-            (Any, Watertight, true) => "any_counters",
-            (Any, MollerTrumbore, false) => "any_mt",
-            (Any, MollerTrumbore, true) => "any_mt_counters",
+    /// The `// @variant` name in `glsl/trace.comp`; `fp64` selects the watertight test with its
+    /// double-precision fallback (devices with `shaderFloat64`).
+    pub fn kernel_name(&self, fp64: bool) -> String {
+        let mut parts = Vec::new();
+        if self.query == Query::Any {
+            parts.push("any");
+        }
+        match self.test {
+            TriangleTest::Watertight if fp64 => parts.push("fp64"),
+            TriangleTest::Watertight => {}
+            TriangleTest::MollerTrumbore => parts.push("mt"),
+        }
+        if self.counters {
+            parts.push("counters");
+        }
+        if parts.is_empty() {
+            "base".into()
+        } else {
+            parts.join("_")
         }
     }
 }
@@ -247,7 +253,17 @@ impl Tracer {
     pub fn new(gpu: &Gpu, variants: &[Variant], timestamps: u32) -> Result<Self> {
         let kernels = variants
             .iter()
-            .map(|v| Ok((*v, gpu.kernel("trace", v.name(), TRACE_BUFFERS, 4)?)))
+            .map(|v| {
+                Ok((
+                    *v,
+                    gpu.kernel(
+                        "trace",
+                        &v.kernel_name(gpu.info().shader_float64),
+                        TRACE_BUFFERS,
+                        4,
+                    )?,
+                ))
+            })
             .collect::<Result<Vec<_>>>()?;
         Ok(Self {
             kernels,
@@ -260,7 +276,7 @@ impl Tracer {
             .iter()
             .find(|(k, _)| *k == v)
             .map(|(_, k)| k)
-            .ok_or_else(|| Error::Invalid(format!("trace variant {} was not prepared", v.name())))
+            .ok_or_else(|| Error::Invalid(format!("trace variant {:?} was not prepared", v)))
     }
 
     /// Bind `tree` and `batch` to every prepared variant.
@@ -322,12 +338,10 @@ impl Tracer {
             .iter()
             .find(|(v, _)| *v == variant)
             .map(|(_, b)| b)
-            .ok_or_else(|| {
-                Error::Invalid(format!("trace variant {} is not bound", variant.name()))
-            })?;
+            .ok_or_else(|| Error::Invalid(format!("trace variant {variant:?} is not bound")))?;
         let push = batch.count.to_ne_bytes();
         let groups = workgroups(gpu, batch.count);
-        gpu.run(&format!("trace {}", variant.name()), |r| {
+        gpu.run(&format!("trace {variant:?}"), |r| {
             r.reset_timestamps(&self.timestamps);
             for k in 0..repeats {
                 // Disjoint ranges (no write-after-write hazard): status[1] starts high for atomicMin.
@@ -345,5 +359,34 @@ impl Tracer {
         })?;
         let times = self.timestamps.intervals_ns((0..repeats).map(|k| 2 * k))?;
         Ok((times, batch.status()?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_variant_is_embedded() {
+        for query in [Query::Closest, Query::Any] {
+            for test in [TriangleTest::Watertight, TriangleTest::MollerTrumbore] {
+                for counters in [false, true] {
+                    for fp64 in [false, true] {
+                        let name = Variant {
+                            query,
+                            counters,
+                            test,
+                        }
+                        .kernel_name(fp64);
+                        assert!(
+                            crate::shaders::spirv("trace", &name).is_some(),
+                            "trace/{name} missing"
+                        );
+                    }
+                }
+            }
+        }
+        assert_eq!(Variant::closest(false).kernel_name(false), "base");
+        assert_eq!(Variant::any(true).kernel_name(true), "any_fp64_counters");
     }
 }

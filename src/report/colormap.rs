@@ -16,7 +16,11 @@ const VIRIDIS: [[f32; 3]; 9] = [
 ];
 
 fn lerp3(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
-    [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+    ]
 }
 
 /// Sequential colour (sRGB 0..1) of `x` in [0, 1] (clamped; NaN maps to 0).
@@ -42,9 +46,17 @@ pub fn diverging(x: f32) -> [f32; 3] {
 
 /// Linear radiance to an 8-bit sRGB value (Reinhard tone mapping x/(1+x), then the sRGB curve).
 pub fn tonemap_srgb8(linear: f32) -> u8 {
-    let x = if linear.is_finite() { linear.max(0.0) } else { 0.0 };
+    let x = if linear.is_finite() {
+        linear.max(0.0)
+    } else {
+        0.0
+    };
     let x = x / (1.0 + x);
-    let s = if x <= 0.003_130_8 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 };
+    let s = if x <= 0.003_130_8 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    };
     (s * 255.0 + 0.5).clamp(0.0, 255.0) as u8
 }
 
@@ -64,7 +76,10 @@ mod tests {
         assert_eq!(sequential(-3.0), VIRIDIS[0]);
         assert_eq!(sequential(f32::NAN), VIRIDIS[0]);
         for i in 0..100 {
-            let (a, b) = (sequential(i as f32 / 100.0), sequential((i + 1) as f32 / 100.0));
+            let (a, b) = (
+                sequential(i as f32 / 100.0),
+                sequential((i + 1) as f32 / 100.0),
+            );
             assert!((0..3).all(|k| (a[k] - b[k]).abs() < 0.1), "jump at {i}");
         }
         assert_eq!(diverging(0.0), [0.969, 0.969, 0.969]);

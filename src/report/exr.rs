@@ -2,7 +2,10 @@
 
 use std::path::Path;
 
-use exr::prelude::{AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes, SmallVec, WritableImage};
+use exr::prelude::{
+    AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes, SmallVec,
+    WritableImage,
+};
 
 use super::ReportError;
 
@@ -37,22 +40,39 @@ pub struct Channel {
 impl Channel {
     /// A float channel.
     pub fn f32(name: &str, v: Vec<f32>) -> Self {
-        Self { name: name.into(), samples: Samples::F32(v) }
+        Self {
+            name: name.into(),
+            samples: Samples::F32(v),
+        }
     }
 
     /// An unsigned-integer channel.
     pub fn u32(name: &str, v: Vec<u32>) -> Self {
-        Self { name: name.into(), samples: Samples::U32(v) }
+        Self {
+            name: name.into(),
+            samples: Samples::U32(v),
+        }
     }
 }
 
 /// Write `channels` as one EXR image of `width × height`.
-pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<Channel>) -> Result<(), ReportError> {
+pub fn write_exr(
+    path: &Path,
+    width: u32,
+    height: u32,
+    channels: Vec<Channel>,
+) -> Result<(), ReportError> {
     let want = width as usize * height as usize;
     let mut list: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
     for c in channels {
         if c.samples.len() != want {
-            return Err(ReportError::ChannelSize { name: c.name, got: c.samples.len(), want, width, height });
+            return Err(ReportError::ChannelSize {
+                name: c.name,
+                got: c.samples.len(),
+                want,
+                width,
+                height,
+            });
         }
         let samples = match c.samples {
             Samples::F32(v) => FlatSamples::F32(v),
@@ -69,7 +89,10 @@ pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<Channel>) -
     Image::from_layer(layer)
         .write()
         .to_file(path)
-        .map_err(|e| ReportError::Exr { path: path.display().to_string(), message: e.to_string() })
+        .map_err(|e| ReportError::Exr {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })
 }
 
 #[cfg(test)]
@@ -85,8 +108,25 @@ mod tests {
         let (w, h) = (3u32, 2u32);
         let z = vec![1.0, f32::INFINITY, 2.5, 0.0, 7.0, 1e-3];
         let ids = vec![0, u32::MAX, 5, 6, 7, 8];
-        write_exr(&path, w, h, vec![Channel::f32("Z", z.clone()), Channel::u32("prim_id", ids.clone()), Channel::f32("N.X", vec![0.5; 6])]).unwrap();
-        let img = read().no_deep_data().largest_resolution_level().all_channels().all_layers().all_attributes().from_file(&path).unwrap();
+        write_exr(
+            &path,
+            w,
+            h,
+            vec![
+                Channel::f32("Z", z.clone()),
+                Channel::u32("prim_id", ids.clone()),
+                Channel::f32("N.X", vec![0.5; 6]),
+            ],
+        )
+        .unwrap();
+        let img = read()
+            .no_deep_data()
+            .largest_resolution_level()
+            .all_channels()
+            .all_layers()
+            .all_attributes()
+            .from_file(&path)
+            .unwrap();
         let chans = &img.layer_data[0].channel_data.list;
         let names: Vec<String> = chans.iter().map(|c| c.name.to_string()).collect();
         assert_eq!(names, ["N.X", "Z", "prim_id"]);
@@ -98,7 +138,9 @@ mod tests {
             FlatSamples::U32(v) => assert_eq!(v, &ids),
             other => panic!("prim_id is {other:?}"),
         }
-        let e = write_exr(&path, w, h, vec![Channel::f32("R", vec![0.0; 5])]).unwrap_err().to_string();
+        let e = write_exr(&path, w, h, vec![Channel::f32("R", vec![0.0; 5])])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("\"R\" has 5 samples"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }

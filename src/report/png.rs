@@ -8,9 +8,15 @@ use super::ReportError;
 
 /// Write an 8-bit RGB image.
 pub fn write_rgb8(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<(), ReportError> {
-    let err = |message: String| ReportError::Png { path: path.display().to_string(), message };
+    let err = |message: String| ReportError::Png {
+        path: path.display().to_string(),
+        message,
+    };
     if rgb.len() != 3 * width as usize * height as usize {
-        return Err(err(format!("{} bytes for a {width}x{height} RGB image", rgb.len())));
+        return Err(err(format!(
+            "{} bytes for a {width}x{height} RGB image",
+            rgb.len()
+        )));
     }
     let file = std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width, height);
@@ -63,13 +69,17 @@ pub enum Scale {
 impl Scale {
     /// A sequential scale to the 99.5th percentile of `values` (robust to a few extreme pixels).
     pub fn sequential_for(values: &[f32]) -> Self {
-        Scale::Sequential { max: quantile(values, 0.995).max(f32::MIN_POSITIVE) }
+        Scale::Sequential {
+            max: quantile(values, 0.995).max(f32::MIN_POSITIVE),
+        }
     }
 
     /// A diverging scale to the 99th percentile of |values|.
     pub fn diverging_for(values: &[f32]) -> Self {
         let abs: Vec<f32> = values.iter().map(|v| v.abs()).collect();
-        Scale::Diverging { limit: quantile(&abs, 0.99).max(f32::MIN_POSITIVE) }
+        Scale::Diverging {
+            limit: quantile(&abs, 0.99).max(f32::MIN_POSITIVE),
+        }
     }
 }
 
@@ -78,7 +88,14 @@ const LEGEND: u32 = 34;
 
 /// Write `values` (row-major `width × height`) as a heat map with a legend bar labelled `label`
 /// (non-finite values are drawn black).
-pub fn write_heatmap(path: &Path, width: u32, height: u32, values: &[f32], scale: Scale, label: &str) -> Result<(), ReportError> {
+pub fn write_heatmap(
+    path: &Path,
+    width: u32,
+    height: u32,
+    values: &[f32],
+    scale: Scale,
+    label: &str,
+) -> Result<(), ReportError> {
     let n = width as usize * height as usize;
     if values.len() != n {
         return Err(ReportError::Png {
@@ -123,12 +140,28 @@ pub fn write_heatmap(path: &Path, width: u32, height: u32, values: &[f32], scale
     };
     draw_text(&mut img, width, 2, ty, &lo_s, 2, white);
     let hw = text_width(&hi_s, 2);
-    draw_text(&mut img, width, width.saturating_sub(hw + 2), ty, &hi_s, 2, white);
+    draw_text(
+        &mut img,
+        width,
+        width.saturating_sub(hw + 2),
+        ty,
+        &hi_s,
+        2,
+        white,
+    );
     let lw = text_width(label, 2);
     if lw + text_width(&lo_s, 2) + hw + 16 <= width {
         draw_text(&mut img, width, (width - lw) / 2, ty, label, 2, white);
     } else {
-        draw_text(&mut img, width, (width.saturating_sub(text_width(label, 1))) / 2, ty + 4, label, 1, white);
+        draw_text(
+            &mut img,
+            width,
+            (width.saturating_sub(text_width(label, 1))) / 2,
+            ty + 4,
+            label,
+            1,
+            white,
+        );
     }
     write_rgb8(path, width, total_h, &img)
 }
