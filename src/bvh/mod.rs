@@ -1,2 +1,226 @@
 //! BVH construction: top-down split search (full sweep, binned) over interchangeable cost metrics
 //! (SAH, SIROH, exact interior), tree statistics, validation and flattening to [`crate::layout`].
+//!
+//! Builders see boxes and centroids only ([`build`]); the metric is a cost function
+//! ([`Metric::visit_probability`]) that every split search calls, so every metric works with every
+//! split search.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+mod build;
+pub mod exact;
+mod flatten;
+pub mod metric;
+mod stats;
+mod validate;
+
+#[cfg(test)]
+mod tests;
+#[cfg(test)]
+pub(crate) mod testutil;
+
+pub use build::{build, build_triangles, Bvh, BvhNode, NodeKind};
+pub use metric::{p_exact, p_sah, p_siroh, Box3, Metric};
+pub use stats::TreeStats;
+
+/// Which visit probability p(N) the builder minimises (SPEC §2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Heuristic {
+    /// Surface Area Heuristic: ray origins outside the scene box.
+    Sah,
+    /// SIROH (Fabianowski et al. 2009): origins inside the scene box, area-ratio approximation.
+    Siroh,
+    /// The exact interior-origin visit probability (solid-angle integrals).
+    Exact,
+}
+
+impl Heuristic {
+    /// Every heuristic, in a fixed order.
+    pub const ALL: [Heuristic; 3] = [Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact];
+
+    /// The lowercase name used on the command line and in JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Heuristic::Sah => "sah",
+            Heuristic::Siroh => "siroh",
+            Heuristic::Exact => "exact",
+        }
+    }
+}
+
+impl fmt::Display for Heuristic {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Heuristic {
+    type Err = BvhError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "sah" => Ok(Heuristic::Sah),
+            "siroh" => Ok(Heuristic::Siroh),
+            "exact" => Ok(Heuristic::Exact),
+            _ => Err(BvhError::UnknownHeuristic(s.to_string())),
+        }
+    }
+}
+
+/// Default bin count of [`SplitSearch::Binned`].
+pub const DEFAULT_BINS: u32 = 32;
+
+/// How candidate split planes are enumerated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SplitSearch {
+    /// Every boundary between centroid-sorted primitives on all three axes.
+    Sweep,
+    /// `bins` equal-width centroid bins per axis (planes between bins).
+    Binned {
+        /// Number of bins per axis (2..=256).
+        bins: u32,
+    },
+}
+
+impl SplitSearch {
+    /// The name used on the command line and in JSON ("sweep", "binned").
+    pub fn name(self) -> &'static str {
+        match self {
+            SplitSearch::Sweep => "sweep",
+            SplitSearch::Binned { .. } => "binned",
+        }
+    }
+}
+
+impl fmt::Display for SplitSearch {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for SplitSearch {
+    type Err = BvhError;
+    /// "sweep", or "binned" (with [`DEFAULT_BINS`] bins).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "sweep" => Ok(SplitSearch::Sweep),
+            "binned" => Ok(SplitSearch::Binned { bins: DEFAULT_BINS }),
+            _ => Err(BvhError::UnknownSplit(s.to_string())),
+        }
+    }
+}
+
+/// Builder settings. Defaults: SAH, binned with [`DEFAULT_BINS`] bins, `ct = 1`, `ci = 1`,
+/// `min_leaf = 1`, `max_leaf = 8`, `max_depth =` [`MAX_DEPTH`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BuildConfig {
+    /// Cost metric.
+    pub heuristic: Heuristic,
+    /// Split search.
+    pub split: SplitSearch,
+    /// Traversal cost C_T of an inner node (relative units).
+    pub ct: f64,
+    /// Intersection cost C_I of one primitive (relative units).
+    pub ci: f64,
+    /// A node with at most this many primitives becomes a leaf without a split search.
+    pub min_leaf: u32,
+    /// A node with more primitives than this is always split (the best split, or a median split on
+    /// the longest centroid axis when no plane separates the centroids).
+    pub max_leaf: u32,
+    /// Deepest allowed node (root = depth 0). Near the cap the builder switches to median splits so
+    /// that no node exceeds it; must stay below [`crate::constants::STACK_DEPTH`].
+    pub max_depth: u32,
+}
+
+/// Default and largest depth cap: the GPU's fixed traversal stack minus a margin of 8 entries.
+pub const MAX_DEPTH: u32 = crate::constants::STACK_DEPTH - 8;
+
+impl Default for BuildConfig {
+    fn default() -> Self {
+        Self {
+            heuristic: Heuristic::Sah,
+            split: SplitSearch::Binned { bins: DEFAULT_BINS },
+            ct: 1.0,
+            ci: 1.0,
+            min_leaf: 1,
+            max_leaf: 8,
+            max_depth: MAX_DEPTH,
+        }
+    }
+}
+
+impl BuildConfig {
+    /// Checks every field, naming the first bad one.
+    pub fn check(&self) -> Result<(), BvhError> {
+        let bad =
+            |field: &'static str, value: String| Err(BvhError::InvalidConfig { field, value });
+        if !(self.ct.is_finite() && self.ct >= 0.0) {
+            return bad("ct", self.ct.to_string());
+        }
+        if !(self.ci.is_finite() && self.ci > 0.0) {
+            return bad("ci", self.ci.to_string());
+        }
+        if self.min_leaf == 0 {
+            return bad("min_leaf", self.min_leaf.to_string());
+        }
+        if self.max_leaf < self.min_leaf {
+            return bad("max_leaf", self.max_leaf.to_string());
+        }
+        if self.max_depth == 0 || self.max_depth > MAX_DEPTH {
+            return bad("max_depth", self.max_depth.to_string());
+        }
+        if let SplitSearch::Binned { bins } = self.split {
+            if !(2..=256).contains(&bins) {
+                return bad("bins", bins.to_string());
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Errors of the builder and of parsing its names.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum BvhError {
+    /// No primitives to build over.
+    #[error("cannot build a BVH over an empty scene")]
+    Empty,
+    /// `boxes` and `centroids` differ in length.
+    #[error("{boxes} boxes but {centroids} centroids")]
+    LengthMismatch {
+        /// Number of boxes.
+        boxes: usize,
+        /// Number of centroids.
+        centroids: usize,
+    },
+    /// More primitives than a leaf link can address (31 bits).
+    #[error("{0} primitives exceed the 2^31 - 1 a leaf link can address")]
+    TooMany(usize),
+    /// A primitive's box or centroid is empty or not finite.
+    #[error("primitive {index}: box {bounds} or centroid {centroid} is empty or not finite")]
+    BadPrimitive {
+        /// Primitive index.
+        index: usize,
+        /// Its box, as text.
+        bounds: String,
+        /// Its centroid, as text.
+        centroid: String,
+    },
+    /// A configuration value is out of range.
+    #[error("build config: {field} = {value} is out of range")]
+    InvalidConfig {
+        /// Field name.
+        field: &'static str,
+        /// Offending value.
+        value: String,
+    },
+    /// Unknown heuristic name.
+    #[error("unknown heuristic {0:?} (expected sah, siroh or exact)")]
+    UnknownHeuristic(String),
+    /// Unknown split-search name.
+    #[error("unknown split search {0:?} (expected sweep or binned)")]
+    UnknownSplit(String),
+}

@@ -1,0 +1,258 @@
+//! The exact interior metric's slab integrals `∫_{R'_i} Ω_i(x) dx / 4π` (SPEC §2), accurate for
+//! nodes of any size.
+//!
+//! Two evaluations of the same integral, chosen per face:
+//!
+//! 1. **Closed form**: the signed sum of the triple antiderivative `G(x, y, h)` over the 32 corner
+//!    combinations (face corners × slab lateral bounds × {0, depth}). Exact, but for a face much
+//!    smaller than the slab the 32 terms (each ~L³) cancel down to ~ℓ²·L, losing about
+//!    `(L/ℓ)²` in relative precision. Each term's parts are summed in absolute value alongside, which
+//!    bounds the rounding error of the sum; the closed form is used only when that bound is below
+//!    [`CLOSED_FORM_MAX_REL_ERR`] of the result.
+//! 2. **Face quadrature** otherwise: by reciprocity the slab integral equals
+//!    `∫∫_face f(a, b) da db / 4π` with `f(p) = ∫_slab h/|x − p|³ dx`, the "irradiance" of the slab
+//!    at the face point `p`. `f` is an 8-term signed sum of `M(x, y, h) = ∂x∂y G` at the slab's
+//!    corners relative to `p` — each term ~L and their sum ~L, so no catastrophic cancellation — and
+//!    it is smooth over the face except for a weak `δ·ln δ` behaviour where the face reaches the
+//!    slab's lateral boundary (a node touching the scene box). The face integral is a tensor
+//!    Gauss–Legendre rule; on an axis where the face comes within one face width of the slab
+//!    boundary the rule is taken through the smoothstep substitution `s = 3t² − 2t³`, whose
+//!    vanishing derivative at both ends flattens that endpoint behaviour.
+//!
+//! Elementary functions are written in forms that stay accurate at the limits: `atanh(x/r)` is
+//! evaluated as `asinh(x/ρ)` with `ρ = sqrt(r² − x²)` by a `ln_1p` formula, and every term whose
+//! factor vanishes (h = 0, ρ = 0) is exactly 0, as SPEC §2 prescribes.
+
+use std::f64::consts::PI;
+use std::sync::OnceLock;
+
+use super::metric::Box3;
+
+/// Largest tolerated rounding-error bound of the 32-term closed form, relative to its value; above
+/// it the face quadrature is used.
+pub const CLOSED_FORM_MAX_REL_ERR: f64 = 1e-9;
+
+/// Unit roundoff of f64.
+const EPS: f64 = f64::EPSILON * 0.5;
+
+/// `asinh(x / rho)` for `rho >= 0`, accurate for every ratio; 0 when `rho == 0` (the callers'
+/// factors vanish there). Written with `r = sqrt(x² + rho²)` given, to share it.
+#[inline]
+fn asinh_ratio(x: f64, rho: f64, r: f64) -> f64 {
+    if rho <= 0.0 || x == 0.0 {
+        return 0.0;
+    }
+    let ax = x.abs();
+    // asinh(q) = ln(1 + q + q²/(1 + sqrt(1 + q²))), q = |x|/rho, written without forming q².
+    let arg = (ax + ax * ax / (r + rho)) / rho;
+    arg.ln_1p().copysign(x)
+}
+
+/// `G(x, y, h)` of SPEC §2 (∂x∂y∂h G = atan(xy / (h r))) and the sum of its parts' magnitudes.
+#[inline]
+fn g_term(x: f64, y: f64, h: f64) -> (f64, f64) {
+    let (x2, y2, h2) = (x * x, y * y, h * h);
+    let r2 = x2 + y2 + h2;
+    if r2 == 0.0 {
+        return (0.0, 0.0);
+    }
+    let r = r2.sqrt();
+    let t1 = if h != 0.0 {
+        x * y * h * (x * y).atan2(h * r)
+    } else {
+        0.0
+    };
+    let rho_x = (y2 + h2).sqrt();
+    let rho_y = (x2 + h2).sqrt();
+    let t2 = x * (h2 - y2) * 0.5 * asinh_ratio(x, rho_x, r);
+    let t3 = y * (h2 - x2) * 0.5 * asinh_ratio(y, rho_y, r);
+    let t4 = (x2 + y2) * r * 0.5;
+    let t5 = r2 * r / 3.0;
+    (
+        t1 + t2 + t3 + t4 - t5,
+        t1.abs() + t2.abs() + t3.abs() + t4 + t5,
+    )
+}
+
+/// `M(x, y, h) = ∂x∂y G = ∫ atan(xy / (h r)) dh = h·atan(xy/(hr)) − x·atanh(y/r) − y·atanh(x/r)`,
+/// the triple antiderivative of `h / r³`.
+#[inline]
+fn m_term(x: f64, y: f64, h: f64) -> f64 {
+    let (x2, y2, h2) = (x * x, y * y, h * h);
+    let r2 = x2 + y2 + h2;
+    if r2 == 0.0 {
+        return 0.0;
+    }
+    let r = r2.sqrt();
+    let t1 = if h != 0.0 {
+        h * (x * y).atan2(h * r)
+    } else {
+        0.0
+    };
+    let rho_for_y = (x2 + h2).sqrt();
+    let rho_for_x = (y2 + h2).sqrt();
+    t1 - x * asinh_ratio(y, rho_for_y, r) - y * asinh_ratio(x, rho_for_x, r)
+}
+
+/// Geometry of one slab integral in the slab's own frame: face `[a1,a2]×[b1,b2]` on the plane
+/// `h = 0`, slab lateral bounds `[u1,u2]×[v1,v2]`, depth `d`.
+struct SlabFrame {
+    a: [f64; 2],
+    b: [f64; 2],
+    u: [f64; 2],
+    v: [f64; 2],
+    d: f64,
+}
+
+impl SlabFrame {
+    fn closed_form(&self) -> (f64, f64) {
+        let mut sum = 0.0;
+        let mut mag = 0.0;
+        for (a, sa) in [(self.a[1], 1.0), (self.a[0], -1.0)] {
+            for (b, sb) in [(self.b[1], 1.0), (self.b[0], -1.0)] {
+                for (x, sx) in [(a - self.u[0], 1.0), (a - self.u[1], -1.0)] {
+                    for (y, sy) in [(b - self.v[0], 1.0), (b - self.v[1], -1.0)] {
+                        let (g_d, m_d) = g_term(x, y, self.d);
+                        let (g_0, m_0) = g_term(x, y, 0.0);
+                        let s: f64 = sa * sb * sx * sy;
+                        sum += s * (g_d - g_0);
+                        mag += m_d + m_0;
+                    }
+                }
+            }
+        }
+        (sum, mag)
+    }
+
+    /// `f(a, b) = ∫_slab h/|x − p|³ dx` at face point `(a, b)`.
+    #[inline]
+    fn irradiance(&self, a: f64, b: f64) -> f64 {
+        let mut f = 0.0;
+        for (x, sx) in [(a - self.u[0], 1.0), (a - self.u[1], -1.0)] {
+            for (y, sy) in [(b - self.v[0], 1.0), (b - self.v[1], -1.0)] {
+                f += sx * sy * (m_term(x, y, self.d) - m_term(x, y, 0.0));
+            }
+        }
+        f
+    }
+
+    fn quadrature(&self) -> f64 {
+        let qa = axis_rule(self.a, self.u, self.d);
+        let qb = axis_rule(self.b, self.v, self.d);
+        let mut sum = 0.0;
+        for &(a, wa) in &qa {
+            let mut row = 0.0;
+            for &(b, wb) in &qb {
+                row += wb * self.irradiance(a, b);
+            }
+            sum += wa * row;
+        }
+        sum
+    }
+}
+
+/// Quadrature points and weights over the face interval `face` inside the slab's lateral interval
+/// `lat` (depth `d` sets the scale the integrand varies on).
+fn axis_rule(face: [f64; 2], lat: [f64; 2], d: f64) -> Vec<(f64, f64)> {
+    let w = face[1] - face[0];
+    if w <= 0.0 {
+        return Vec::new();
+    }
+    let scale = (lat[1] - lat[0]).max(d);
+    let rel = w / scale;
+    let n = if rel < 1e-4 {
+        3
+    } else if rel < 1e-2 {
+        6
+    } else {
+        16
+    };
+    let gap = (face[0] - lat[0]).min(lat[1] - face[1]);
+    let smooth = gap < w;
+    gauss_legendre(n)
+        .iter()
+        .map(|&(t, wt)| {
+            if smooth {
+                let s = t * t * (3.0 - 2.0 * t);
+                let ds = 6.0 * t * (1.0 - t);
+                (face[0] + w * s, w * wt * ds)
+            } else {
+                (face[0] + w * t, w * wt)
+            }
+        })
+        .collect()
+}
+
+/// Gauss–Legendre nodes and weights on [0, 1] for `n` in 1..=16 (computed once by Newton's method).
+fn gauss_legendre(n: usize) -> &'static [(f64, f64)] {
+    static RULES: OnceLock<Vec<Vec<(f64, f64)>>> = OnceLock::new();
+    let rules = RULES.get_or_init(|| (0..=16).map(gl_rule).collect());
+    &rules[n.clamp(1, 16)]
+}
+
+fn gl_rule(n: usize) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n {
+        // Initial guess (Tricomi), then Newton on P_n.
+        let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
+        let mut dp = 1.0;
+        for _ in 0..100 {
+            let (mut p0, mut p1) = (1.0, x);
+            for k in 2..=n {
+                let kf = k as f64;
+                let p2 = ((2.0 * kf - 1.0) * x * p1 - (kf - 1.0) * p0) / kf;
+                p0 = p1;
+                p1 = p2;
+            }
+            let pn = if n == 0 { 1.0 } else { p1 };
+            let pn1 = if n <= 1 { 1.0 } else { p0 };
+            dp = n as f64 * (x * pn - pn1) / (x * x - 1.0);
+            let dx = pn / dp;
+            x -= dx;
+            if dx.abs() < 1e-16 {
+                break;
+            }
+        }
+        let w = 2.0 / ((1.0 - x * x) * dp * dp);
+        out.push(((1.0 - x) * 0.5, w * 0.5));
+    }
+    out
+}
+
+/// `∫_{slab} Ω(x)/4π dx` for the face of `node` perpendicular to axis `ax` that faces `slab`.
+pub(crate) fn slab_integral(node: &Box3, slab: &Box3, ax: usize) -> f64 {
+    let (iu, iv) = ((ax + 1) % 3, (ax + 2) % 3);
+    let frame = SlabFrame {
+        a: [node.lo[iu], node.hi[iu]],
+        b: [node.lo[iv], node.hi[iv]],
+        u: [slab.lo[iu], slab.hi[iu]],
+        v: [slab.lo[iv], slab.hi[iv]],
+        d: slab.hi[ax] - slab.lo[ax],
+    };
+    if frame.a[1] <= frame.a[0] || frame.b[1] <= frame.b[0] || frame.d <= 0.0 {
+        return 0.0;
+    }
+    let (sum, mag) = frame.closed_form();
+    let value = if 16.0 * EPS * mag <= CLOSED_FORM_MAX_REL_ERR * sum.abs() {
+        sum
+    } else {
+        frame.quadrature()
+    };
+    (value / (4.0 * PI)).max(0.0)
+}
+
+#[cfg(test)]
+pub(crate) fn slab_integral_both(node: &Box3, slab: &Box3, ax: usize) -> (f64, f64) {
+    let (iu, iv) = ((ax + 1) % 3, (ax + 2) % 3);
+    let frame = SlabFrame {
+        a: [node.lo[iu], node.hi[iu]],
+        b: [node.lo[iv], node.hi[iv]],
+        u: [slab.lo[iu], slab.hi[iu]],
+        v: [slab.lo[iv], slab.hi[iv]],
+        d: slab.hi[ax] - slab.lo[ax],
+    };
+    (
+        frame.closed_form().0 / (4.0 * PI),
+        frame.quadrature() / (4.0 * PI),
+    )
+}

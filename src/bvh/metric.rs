@@ -1,0 +1,290 @@
+//! Node-visit probabilities under the three cost metrics of SPEC §2, in f64, and the [`Metric`]
+//! cost function the split searches call.
+//!
+//! Every probability is relative to the **scene** box S (the root's box), never the parent.
+//!
+//! Degenerate input, all finite and documented (never NaN, never a panic):
+//! - The node is clipped to S first (a node poking out of S by rounding counts only its inside).
+//! - For the volume-based metrics (SIROH, exact) S is widened, symmetrically about its centre, to a
+//!   minimum thickness on every axis: the largest of [`MIN_SCENE_THICKNESS_REL`] × its longest edge,
+//!   [`MIN_SCENE_THICKNESS_COORD`] × its largest coordinate magnitude and [`MIN_SCENE_THICKNESS_ABS`],
+//!   so a flat (V(S) = 0) or point scene still has a volume. Nodes keep their own (possibly zero)
+//!   thickness, except that on a widened axis every node is taken to span the widened scene (in a
+//!   flat scene every node spans its zero thickness), so the root still has p = 1. Should the volume
+//!   still be 0 or not finite, every node gets p = 1.
+//! - SAH on a scene of zero surface area (a point, or a segment) gives p = 1 for every node.
+//! - A slab R'_i of zero depth (the node touches the scene boundary on that side) contributes 0.
+//! - An empty node gives 0; a node or scene with a non-finite coordinate gives 1 (the pessimistic
+//!   value: "always visited").
+
+use glam::DVec3;
+
+use super::exact;
+use super::Heuristic;
+use crate::geom::Aabb;
+
+/// Minimum thickness of the scene box, relative to its longest edge, used by the volume-based
+/// metrics so that a flat scene has a non-zero volume.
+pub const MIN_SCENE_THICKNESS_REL: f64 = 1e-6;
+
+/// Minimum thickness of the scene box relative to its largest coordinate magnitude, so that the
+/// widening survives rounding for a scene far from the origin.
+pub const MIN_SCENE_THICKNESS_COORD: f64 = 1e-9;
+
+/// Minimum thickness of the scene box in world units (for a point scene at the origin).
+pub const MIN_SCENE_THICKNESS_ABS: f64 = 1e-30;
+
+/// An axis-aligned box in f64, the precision every probability is computed in.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Box3 {
+    /// Lower corner.
+    pub lo: DVec3,
+    /// Upper corner.
+    pub hi: DVec3,
+}
+
+impl Box3 {
+    /// A box from its corners (not reordered).
+    pub fn new(lo: DVec3, hi: DVec3) -> Self {
+        Self { lo, hi }
+    }
+
+    /// Edge lengths (negative edges clamp to 0).
+    pub fn extent(&self) -> DVec3 {
+        (self.hi - self.lo).max(DVec3::ZERO)
+    }
+
+    /// Surface area.
+    pub fn area(&self) -> f64 {
+        let e = self.extent();
+        2.0 * (e.x * e.y + e.y * e.z + e.z * e.x)
+    }
+
+    /// Volume.
+    pub fn volume(&self) -> f64 {
+        let e = self.extent();
+        e.x * e.y * e.z
+    }
+
+    /// True when every coordinate is finite.
+    pub fn is_finite(&self) -> bool {
+        self.lo.is_finite() && self.hi.is_finite()
+    }
+
+    /// True when the box holds no point (some `lo > hi`, or NaN).
+    pub fn is_empty(&self) -> bool {
+        !(self.lo.x <= self.hi.x && self.lo.y <= self.hi.y && self.lo.z <= self.hi.z)
+    }
+
+    /// The part of `self` inside `o`.
+    pub fn clip(&self, o: &Box3) -> Box3 {
+        Box3::new(self.lo.max(o.lo), self.hi.min(o.hi))
+    }
+
+    /// The box widened symmetrically so that every edge is at least the documented minimum
+    /// thickness (see the module docs).
+    pub fn thickened(&self) -> Box3 {
+        self.thickened_axes().0
+    }
+
+    /// [`Box3::thickened`] and which axes were widened.
+    fn thickened_axes(&self) -> (Box3, [bool; 3]) {
+        let e = self.extent();
+        let longest = e.x.max(e.y).max(e.z);
+        let coord = self.lo.abs().max(self.hi.abs()).max_element();
+        let t = (longest * MIN_SCENE_THICKNESS_REL)
+            .max(coord * MIN_SCENE_THICKNESS_COORD)
+            .max(MIN_SCENE_THICKNESS_ABS);
+        let grow = (DVec3::splat(t) - e).max(DVec3::ZERO) * 0.5;
+        (
+            Box3::new(self.lo - grow, self.hi + grow),
+            [grow.x > 0.0, grow.y > 0.0, grow.z > 0.0],
+        )
+    }
+
+    /// `self` spanning `s` fully on the axes in `axes` (a node of a flat scene spans the widened
+    /// scene's thickness, as every node of that scene spans its zero thickness).
+    fn spanning(&self, s: &Box3, axes: [bool; 3]) -> Box3 {
+        let mut b = *self;
+        for ax in 0..3 {
+            if axes[ax] {
+                b.lo[ax] = s.lo[ax];
+                b.hi[ax] = s.hi[ax];
+            }
+        }
+        b
+    }
+}
+
+impl From<Aabb> for Box3 {
+    fn from(b: Aabb) -> Self {
+        Box3::new(b.min.as_dvec3(), b.max.as_dvec3())
+    }
+}
+
+impl From<&Aabb> for Box3 {
+    fn from(b: &Aabb) -> Self {
+        Box3::from(*b)
+    }
+}
+
+/// Common guards: `Some(p)` when the answer is fixed by a degenerate case, else the node clipped
+/// to the scene.
+fn guard(node: &Box3, scene: &Box3) -> Result<Box3, f64> {
+    if !node.is_finite() || !scene.is_finite() {
+        return Err(1.0);
+    }
+    if node.is_empty() {
+        return Err(0.0);
+    }
+    let n = node.clip(scene);
+    if n.is_empty() {
+        return Err(0.0);
+    }
+    Ok(n)
+}
+
+/// SAH visit probability A(N) / A(S) (see the module docs for degenerate cases).
+pub fn p_sah(node: &Box3, scene: &Box3) -> f64 {
+    let n = match guard(node, scene) {
+        Ok(n) => n,
+        Err(p) => return p,
+    };
+    let a_s = scene.area();
+    if a_s <= 0.0 {
+        return 1.0;
+    }
+    (n.area() / a_s).min(1.0)
+}
+
+/// The six slabs R'_i of SPEC §2 for node `n` (already clipped) in scene `s`: for each axis and side,
+/// `(axis, slab box)`. The slab is the part of S beyond that face plane of N.
+pub(crate) fn slabs(n: &Box3, s: &Box3) -> [(usize, Box3); 6] {
+    let mut out = [(0, *s); 6];
+    for ax in 0..3 {
+        let mut lo_slab = *s;
+        lo_slab.hi[ax] = n.lo[ax];
+        let mut hi_slab = *s;
+        hi_slab.lo[ax] = n.hi[ax];
+        out[2 * ax] = (ax, lo_slab);
+        out[2 * ax + 1] = (ax, hi_slab);
+    }
+    out
+}
+
+/// Area of the face of `n` perpendicular to `ax`.
+fn face_area(n: &Box3, ax: usize) -> f64 {
+    let e = n.extent();
+    let (u, v) = ((ax + 1) % 3, (ax + 2) % 3);
+    e[u] * e[v]
+}
+
+/// SIROH visit probability (Fabianowski et al. 2009 as reconstructed in SPEC §2):
+/// `(V(N) + Σ_i V(R'_i)·A(N_i)/A(R'_i)) / V(S)`, with S thickened (module docs).
+pub fn p_siroh(node: &Box3, scene: &Box3) -> f64 {
+    let (s, widened) = scene.thickened_axes();
+    if node.is_empty() && node.is_finite() {
+        return 0.0;
+    }
+    let n = match guard(&node.spanning(&s, widened), &s) {
+        Ok(n) => n,
+        Err(p) => return p,
+    };
+    let v_s = s.volume();
+    if !(v_s > 0.0 && v_s.is_finite()) {
+        return 1.0;
+    }
+    let mut total = n.volume();
+    for (ax, r) in slabs(&n, &s) {
+        let v = r.volume();
+        if v > 0.0 {
+            total += v * face_area(&n, ax) / r.area();
+        }
+    }
+    let p = total / v_s;
+    if p.is_finite() {
+        p.clamp(0.0, 1.0)
+    } else {
+        1.0
+    }
+}
+
+/// Exact interior visit probability: `(V(N) + Σ_i ∫_{R'_i} Ω_i(x)/4π dx) / V(S)`, evaluated to
+/// better than 1e-4 relative error for nodes down to 1e-8 of the scene extent (see
+/// [`exact`](super::exact) for how), with S thickened (module docs).
+pub fn p_exact(node: &Box3, scene: &Box3) -> f64 {
+    let (s, widened) = scene.thickened_axes();
+    if node.is_empty() && node.is_finite() {
+        return 0.0;
+    }
+    let n = match guard(&node.spanning(&s, widened), &s) {
+        Ok(n) => n,
+        Err(p) => return p,
+    };
+    let v_s = s.volume();
+    if !(v_s > 0.0 && v_s.is_finite()) {
+        return 1.0;
+    }
+    let mut total = n.volume();
+    for (ax, r) in slabs(&n, &s) {
+        if r.volume() > 0.0 {
+            total += exact::slab_integral(&n, &r, ax);
+        }
+    }
+    let p = total / v_s;
+    if p.is_finite() {
+        p.clamp(0.0, 1.0)
+    } else {
+        1.0
+    }
+}
+
+/// A cost metric prepared for one scene: the visit probability the split searches call.
+#[derive(Clone, Copy, Debug)]
+pub struct Metric {
+    heuristic: Heuristic,
+    scene: Box3,
+    /// 1 / A(S), or 0 when A(S) = 0 (then SAH returns 1).
+    inv_area: f64,
+}
+
+impl Metric {
+    /// The metric `heuristic` over scene box `scene`.
+    pub fn new(heuristic: Heuristic, scene: &Aabb) -> Self {
+        let scene = Box3::from(scene);
+        let a = scene.area();
+        Self {
+            heuristic,
+            scene,
+            inv_area: if a > 0.0 && a.is_finite() {
+                1.0 / a
+            } else {
+                0.0
+            },
+        }
+    }
+
+    /// Which metric this is.
+    pub fn heuristic(&self) -> Heuristic {
+        self.heuristic
+    }
+
+    /// Probability that a ray visits a node with box `b`, relative to the scene box.
+    #[inline]
+    pub fn visit_probability(&self, b: &Aabb) -> f64 {
+        match self.heuristic {
+            Heuristic::Sah => {
+                // Fast path of `p_sah`: the builder's boxes lie inside the scene box.
+                if self.inv_area == 0.0 {
+                    return 1.0;
+                }
+                if b.is_empty() {
+                    return 0.0;
+                }
+                b.surface_area() * self.inv_area
+            }
+            Heuristic::Siroh => p_siroh(&Box3::from(b), &self.scene),
+            Heuristic::Exact => p_exact(&Box3::from(b), &self.scene),
+        }
+    }
+}
