@@ -203,8 +203,9 @@ impl TopDown<'_> {
             let p_parent = self.metric.visit_probability(&bounds);
             let leaf_cost = p_parent * n as f64 * self.cfg.ci;
             match s.find(self, range.clone(), p_parent) {
-                Some(sp) if sp.cost < leaf_cost || n > max_leaf => sp,
-                None if n > max_leaf => s.median(self, range.clone()),
+                Some(sp) if sp.cost < leaf_cost => sp,
+                // Too big for a leaf and no split pays off: fall back to a median split.
+                _ if n > max_leaf => s.median(self, range.clone()),
                 _ => return index,
             }
         };

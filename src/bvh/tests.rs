@@ -220,3 +220,310 @@ fn names_parse_and_print() {
     assert_eq!(SplitSearch::Binned { bins: 8 }.to_string(), "binned");
     assert!("bins".parse::<SplitSearch>().is_err());
 }
+
+/// Every metric × split search (binned with the default and with 8 bins).
+pub(crate) fn all_configs() -> Vec<BuildConfig> {
+    let mut v = Vec::new();
+    for heuristic in Heuristic::ALL {
+        for split in [
+            SplitSearch::Sweep,
+            SplitSearch::Binned { bins: DEFAULT_BINS },
+            SplitSearch::Binned { bins: 8 },
+        ] {
+            v.push(BuildConfig {
+                heuristic,
+                split,
+                ..BuildConfig::default()
+            });
+        }
+    }
+    v
+}
+
+fn boxes_of(tris: &[Triangle]) -> (Vec<Aabb>, Vec<Vec3>) {
+    (
+        tris.iter().map(Triangle::bounds).collect(),
+        tris.iter().map(Triangle::centroid).collect(),
+    )
+}
+
+/// Named test scenes: random, one triangle, identical copies, flat, far from the origin.
+pub(crate) fn test_scenes() -> Vec<(&'static str, Vec<Triangle>)> {
+    let mut rng = Rng::new(7);
+    let unit = Aabb::new(Vec3::ZERO, Vec3::new(4.0, 2.0, 3.0));
+    let random = random_triangles(&mut rng, 600, &unit, 0.3);
+    let one = vec![Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y)];
+    let same = vec![Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y); 40];
+    let flat: Vec<Triangle> = random_triangles(&mut rng, 300, &unit, 0.3)
+        .into_iter()
+        .map(|t| {
+            Triangle::new(
+                t.v[0] * Vec3::new(1.0, 1.0, 0.0),
+                t.v[1] * Vec3::new(1.0, 1.0, 0.0),
+                t.v[2] * Vec3::new(1.0, 1.0, 0.0),
+            )
+        })
+        .collect();
+    let far_box = Aabb::new(
+        Vec3::splat(1.0e7),
+        Vec3::splat(1.0e7) + Vec3::new(4000.0, 2000.0, 3000.0),
+    );
+    let huge = random_triangles(&mut rng, 300, &far_box, 300.0);
+    vec![
+        ("random", random),
+        ("one triangle", one),
+        ("identical", same),
+        ("flat", flat),
+        ("huge coordinates", huge),
+    ]
+}
+
+#[test]
+fn every_builder_gives_valid_trees_on_every_scene() {
+    for (name, tris) in test_scenes() {
+        let (boxes, centroids) = boxes_of(&tris);
+        for cfg in all_configs() {
+            let bvh = build(&boxes, &centroids, &cfg).unwrap_or_else(|e| panic!("{name}: {e}"));
+            bvh.validate(&boxes)
+                .unwrap_or_else(|e| panic!("{name} {} {}: {e}", cfg.heuristic, cfg.split));
+            let st = bvh.stats(&cfg);
+            assert_eq!(st.nodes, 2 * st.leaves - 1, "{name}: binary tree");
+            assert!(st.max_depth <= cfg.max_depth);
+            assert_eq!(
+                st.leaf_size_histogram
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| k * c)
+                    .sum::<usize>(),
+                tris.len()
+            );
+            assert!(
+                st.leaf_size_histogram.len() <= cfg.max_leaf as usize + 1,
+                "{name}: leaf too big"
+            );
+            for c in [st.sah_cost, st.siroh_cost, st.exact_cost] {
+                assert!(
+                    c.is_finite() && c > 0.0,
+                    "{name} {}: cost {c}",
+                    cfg.heuristic
+                );
+            }
+            let flat = bvh.flatten(&tris);
+            check_flat(&flat, tris.len());
+        }
+    }
+}
+
+/// Every triangle reachable exactly once from node 0; each inner node reached once; child boxes
+/// consistent with the leaves below.
+pub(crate) fn check_flat(flat: &crate::layout::FlatBvh, n_tris: usize) {
+    use crate::layout::Child;
+    assert_eq!(flat.triangles.len(), n_tris);
+    let mut tri_seen = vec![0u32; n_tris];
+    let mut node_seen = vec![0u32; flat.nodes.len()];
+    let mut stack = vec![0u32];
+    while let Some(i) = stack.pop() {
+        node_seen[i as usize] += 1;
+        let n = &flat.nodes[i as usize];
+        for (child, b) in [(n.left(), n.left_box()), (n.right(), n.right_box())] {
+            match child {
+                Child::Inner(c) => {
+                    let cn = &flat.nodes[c as usize];
+                    assert_eq!(b, cn.left_box().union(cn.right_box()), "node {c} box");
+                    stack.push(c);
+                }
+                Child::Leaf { first, count } => {
+                    let mut u = Aabb::EMPTY;
+                    for k in first..first + count {
+                        let t = &flat.triangles[k as usize];
+                        tri_seen[t.prim_id as usize] += 1;
+                        u = u.union(Aabb::from_points(&[t.v0.into(), t.v1.into(), t.v2.into()]));
+                    }
+                    assert_eq!(b, u, "leaf box at {first}");
+                }
+            }
+        }
+    }
+    assert!(
+        tri_seen.iter().all(|&c| c == 1),
+        "every triangle exactly once"
+    );
+    assert!(node_seen.iter().all(|&c| c == 1), "every node exactly once");
+}
+
+#[test]
+fn one_leaf_tree_flattens_to_one_node_with_empty_right() {
+    let tris = vec![Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y)];
+    let bvh = build_triangles(&tris, &BuildConfig::default()).expect("build");
+    let flat = bvh.flatten(&tris);
+    assert_eq!(flat.nodes.len(), 1);
+    let n = flat.nodes[0];
+    assert_eq!(n.left(), crate::layout::Child::Leaf { first: 0, count: 1 });
+    assert_eq!(n.right(), crate::layout::Child::Leaf { first: 0, count: 0 });
+    assert!(n.right_box().is_empty());
+}
+
+#[test]
+fn depth_cap_holds_on_pathological_input() {
+    // Nested triangles growing by 1.5×: SAH keeps cutting a few of the largest off the top, so
+    // with single-primitive leaves the natural tree is ~30 deep for 120 triangles. A cap of 12 must
+    // hold (median splits take over near it) and still give single-primitive leaves.
+    let tris: Vec<Triangle> = (0..120)
+        .map(|i| {
+            let x = 1.5f32.powi(i);
+            Triangle::new(Vec3::ZERO, Vec3::new(x, 0.0, 0.0), Vec3::new(0.0, x, 0.0))
+        })
+        .collect();
+    let (boxes, centroids) = boxes_of(&tris);
+    for mut cfg in all_configs() {
+        cfg.max_leaf = 1;
+        let natural = build(&boxes, &centroids, &cfg).expect("build").stats(&cfg);
+        cfg.max_depth = 12;
+        let bvh = build(&boxes, &centroids, &cfg).expect("build");
+        bvh.validate(&boxes).expect("valid");
+        let st = bvh.stats(&cfg);
+        let name = format!("{} {}", cfg.heuristic, cfg.split);
+        assert!(st.max_depth <= 12, "{name}: depth {}", st.max_depth);
+        assert_eq!(
+            st.leaf_size_histogram.len(),
+            2,
+            "{name}: single-primitive leaves"
+        );
+        if cfg.split == SplitSearch::Sweep {
+            assert!(
+                natural.max_depth > 20,
+                "{name}: input not deep enough ({})",
+                natural.max_depth
+            );
+        }
+        assert!(natural.max_depth <= MAX_DEPTH);
+    }
+    // The default cap leaves the GPU stack a margin.
+    assert!(MAX_DEPTH + 8 <= crate::constants::STACK_DEPTH);
+    assert_eq!(BuildConfig::default().max_depth, MAX_DEPTH);
+}
+
+#[test]
+fn depth_cap_with_many_primitives_uses_median_splits() {
+    let mut rng = Rng::new(5);
+    let tris = random_triangles(&mut rng, 5000, &Aabb::new(Vec3::ZERO, Vec3::ONE), 0.02);
+    let (boxes, centroids) = boxes_of(&tris);
+    let cfg = BuildConfig {
+        max_depth: 10,
+        ..BuildConfig::default()
+    };
+    let bvh = build(&boxes, &centroids, &cfg).expect("build");
+    bvh.validate(&boxes).expect("valid");
+    let st = bvh.stats(&cfg);
+    assert!(st.max_depth <= 10);
+    assert!(st.leaf_size_histogram.len() <= cfg.max_leaf as usize + 1);
+}
+
+#[test]
+fn identical_centroids_terminate_with_small_leaves() {
+    let tris = vec![Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y); 1000];
+    let (boxes, centroids) = boxes_of(&tris);
+    for cfg in all_configs() {
+        let bvh = build(&boxes, &centroids, &cfg).expect("build");
+        bvh.validate(&boxes).expect("valid");
+        let st = bvh.stats(&cfg);
+        assert!(st.leaf_size_histogram.len() <= cfg.max_leaf as usize + 1);
+        assert!(
+            st.max_depth <= 10,
+            "median splits stay balanced: {}",
+            st.max_depth
+        );
+    }
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let cfg = BuildConfig::default();
+    assert_eq!(build(&[], &[], &cfg).unwrap_err(), BvhError::Empty);
+    let b = Aabb::new(Vec3::ZERO, Vec3::ONE);
+    assert!(matches!(
+        build(&[b, b], &[Vec3::ZERO], &cfg),
+        Err(BvhError::LengthMismatch {
+            boxes: 2,
+            centroids: 1
+        })
+    ));
+    let nan = Aabb::new(Vec3::new(f32::NAN, 0.0, 0.0), Vec3::ONE);
+    let err = build(&[b, nan], &[Vec3::ZERO, Vec3::ZERO], &cfg).unwrap_err();
+    assert!(
+        matches!(err, BvhError::BadPrimitive { index: 1, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("primitive 1"));
+    let bad = BuildConfig { max_leaf: 0, ..cfg };
+    assert!(matches!(
+        build(&[b], &[Vec3::ZERO], &bad),
+        Err(BvhError::InvalidConfig {
+            field: "max_leaf",
+            ..
+        })
+    ));
+    let bad = BuildConfig {
+        split: SplitSearch::Binned { bins: 1 },
+        ..cfg
+    };
+    assert!(matches!(
+        bad.check(),
+        Err(BvhError::InvalidConfig { field: "bins", .. })
+    ));
+    let bad = BuildConfig {
+        max_depth: 200,
+        ..cfg
+    };
+    assert!(bad.check().is_err());
+}
+
+#[test]
+fn each_tree_is_cheapest_under_its_own_metric_on_random_scene() {
+    // Not guaranteed for greedy builders in general, but robust on this scene: a sanity check that
+    // the metric actually steers the split search.
+    let mut rng = Rng::new(3);
+    let scene = Aabb::new(Vec3::ZERO, Vec3::new(10.0, 1.0, 6.0));
+    let tris = random_triangles(&mut rng, 3000, &scene, 0.2);
+    let (boxes, centroids) = boxes_of(&tris);
+    let mk = |h| BuildConfig {
+        heuristic: h,
+        split: SplitSearch::Sweep,
+        ..BuildConfig::default()
+    };
+    let sah = build(&boxes, &centroids, &mk(Heuristic::Sah)).expect("sah");
+    let siroh = build(&boxes, &centroids, &mk(Heuristic::Siroh)).expect("siroh");
+    let cfg = BuildConfig::default();
+    let (a, b) = (sah.stats(&cfg), siroh.stats(&cfg));
+    assert!(
+        a.sah_cost < b.sah_cost,
+        "SAH tree sah_cost {} vs {}",
+        a.sah_cost,
+        b.sah_cost
+    );
+    assert!(
+        b.siroh_cost < a.siroh_cost,
+        "SIROH tree siroh_cost {} vs {}",
+        b.siroh_cost,
+        a.siroh_cost
+    );
+}
+
+#[test]
+fn stats_serialise_with_spec_field_names() {
+    let tris = test_scenes().swap_remove(0).1;
+    let bvh = build_triangles(&tris, &BuildConfig::default()).expect("build");
+    let v = serde_json::to_value(bvh.stats(&BuildConfig::default())).expect("json");
+    for k in [
+        "nodes",
+        "leaves",
+        "max_depth",
+        "leaf_size_histogram",
+        "sah_cost",
+        "siroh_cost",
+        "exact_cost",
+        "build_ms",
+    ] {
+        assert!(v.get(k).is_some(), "missing {k}");
+    }
+}
