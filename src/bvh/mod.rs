@@ -18,7 +18,7 @@ mod stats;
 mod validate;
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
 #[cfg(test)]
 pub(crate) mod testutil;
 

@@ -1,1 +1,554 @@
-//! Traversal tests.
+//! Traversal tests: CPU BVH = brute force per ray, and the hard cases of SPEC §5.
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use super::*;
+use crate::bvh::testutil::{exterior_rays, interior_rays, random_triangles, Rng};
+use crate::bvh::{build_triangles, BuildConfig, Heuristic, SplitSearch};
+use crate::geom::Aabb;
+use crate::layout::GpuNode;
+
+fn flat_of(tris: &[Triangle], cfg: &BuildConfig) -> FlatBvh {
+    build_triangles(tris, cfg).expect("build").flatten(tris)
+}
+
+/// f32 brute force with the very same triangle test: the BVH must return the identical hit.
+fn brute_f32(tris: &[Triangle], ray: &Ray) -> (f32, u32) {
+    if !ray_is_valid(ray) {
+        return (f32::INFINITY, NO_HIT);
+    }
+    let prep = RayPrep::new(ray);
+    let mut best = (ray.tmax, NO_HIT);
+    for (i, t) in tris.iter().enumerate() {
+        let g = GpuTriangle {
+            v0: t.v[0].to_array(),
+            prim_id: i as u32,
+            v1: t.v[1].to_array(),
+            pad1: 0,
+            v2: t.v[2].to_array(),
+            pad2: 0,
+        };
+        if let Some((t, _, _)) = prep.intersect(&g, ray.tmin, best.0) {
+            if t < best.0 || (i as u32) < best.1 {
+                best = (t, i as u32);
+            }
+        }
+    }
+    if best.1 == NO_HIT {
+        (f32::INFINITY, NO_HIT)
+    } else {
+        best
+    }
+}
+
+/// Compares the BVH with both brute forces on every ray; returns (hits, f64 ties accepted).
+fn compare(tris: &[Triangle], flat: &FlatBvh, rays: &[Ray], what: &str) -> (usize, usize) {
+    let indexed: Vec<(u32, Triangle)> = tris
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (i as u32, *t))
+        .collect();
+    let results = trace_closest_all(flat, rays);
+    let any = trace_any_all(flat, rays);
+    let outcomes: Vec<(bool, bool)> = rays
+        .par_iter()
+        .zip(&results)
+        .zip(&any)
+        .enumerate()
+        .map(|(k, ((ray, r), a))| {
+            assert_eq!(r.flags, 0, "{what} ray {k}: overflow");
+            let (t32, id32) = brute_f32(tris, ray);
+            assert_eq!(
+                (r.hit.prim_id, r.hit.t.to_bits()),
+                (id32, t32.to_bits()),
+                "{what} ray {k}: BVH {:?} vs f32 brute force ({t32}, {id32})",
+                r.hit
+            );
+            let b = brute_closest_f64(&indexed, ray);
+            let tie = if b.prim_id == r.hit.prim_id {
+                false
+            } else {
+                // Different triangle: only an equal-t tie (shared edge/vertex, overlap) is allowed.
+                assert!(
+                    b.prim_id != NO_HIT && r.is_hit(),
+                    "{what} ray {k}: hit/miss disagreement: BVH {:?} vs f64 {:?}",
+                    r.hit,
+                    b
+                );
+                let rel = (b.t - r.hit.t as f64).abs() / b.t.abs().max(1e-30);
+                assert!(
+                    rel <= 1e-5,
+                    "{what} ray {k}: BVH {:?} vs f64 {:?}",
+                    r.hit,
+                    b
+                );
+                true
+            };
+            assert_eq!(a.is_hit(), r.is_hit(), "{what} ray {k}: any-hit disagrees");
+            assert_eq!(
+                a.is_hit(),
+                brute_any_f64(&indexed, ray) || tie,
+                "{what} ray {k}: any vs f64"
+            );
+            (r.is_hit(), tie)
+        })
+        .collect();
+    (
+        outcomes.iter().filter(|o| o.0).count(),
+        outcomes.iter().filter(|o| o.1).count(),
+    )
+}
+
+#[test]
+fn bvh_equals_brute_force_for_every_builder() {
+    let mut rng = Rng::new(42);
+    let scene = Aabb::new(Vec3::ZERO, Vec3::new(4.0, 2.0, 3.0));
+    let tris = random_triangles(&mut rng, 400, &scene, 0.4);
+    let mut rays = interior_rays(&mut rng, 1500, &scene);
+    rays.extend(exterior_rays(&mut rng, 1500, &scene));
+    for cfg in crate::bvh::tests::all_configs() {
+        let flat = flat_of(&tris, &cfg);
+        let what = format!("{} {}", cfg.heuristic, cfg.split);
+        let (hits, _) = compare(&tris, &flat, &rays, &what);
+        assert!(hits > 500, "{what}: too few hits ({hits}) to be a test");
+    }
+}
+
+/// The 100k rays per distribution, on one builder (the others get the smaller test above).
+#[test]
+fn bvh_equals_brute_force_100k_rays_per_distribution() {
+    let mut rng = Rng::new(4242);
+    let scene = Aabb::new(Vec3::new(-3.0, -1.0, -2.0), Vec3::new(3.0, 1.0, 2.0));
+    let tris = random_triangles(&mut rng, 400, &scene, 0.8);
+    let cfg = BuildConfig {
+        heuristic: Heuristic::Siroh,
+        split: SplitSearch::Binned { bins: 16 },
+        ..BuildConfig::default()
+    };
+    let flat = flat_of(&tris, &cfg);
+    for (name, rays) in [
+        ("interior", interior_rays(&mut rng, 100_000, &scene)),
+        ("exterior", exterior_rays(&mut rng, 100_000, &scene)),
+    ] {
+        let (hits, ties) = compare(&tris, &flat, &rays, name);
+        eprintln!("{name}: {hits} hits, {ties} equal-t ties");
+        assert!(hits > 10_000, "{name}: only {hits} hits");
+    }
+}
+
+#[test]
+fn degenerate_scenes_trace_like_brute_force() {
+    let mut rng = Rng::new(9);
+    for (name, tris) in crate::bvh::tests::test_scenes() {
+        let b = tris.iter().fold(Aabb::EMPTY, |a, t| a.union(t.bounds()));
+        let grown = Aabb::new(
+            b.min - (b.extent() * 0.1 + 1e-3),
+            b.max + (b.extent() * 0.1 + 1e-3),
+        );
+        let mut rays = interior_rays(&mut rng, 500, &grown);
+        rays.extend(exterior_rays(&mut rng, 500, &grown));
+        for cfg in crate::bvh::tests::all_configs() {
+            let flat = flat_of(&tris, &cfg);
+            compare(&tris, &flat, &rays, name);
+        }
+    }
+}
+
+/// A closed, jittered mesh (a subdivided octahedron pushed to a sphere): rays from inside
+/// never escape (watertightness), including rays aimed exactly at its vertices.
+#[test]
+fn closed_mesh_has_no_leaks() {
+    let mut rng = Rng::new(77);
+    let mut tris = Vec::new();
+    let verts = [
+        Vec3::X,
+        Vec3::NEG_X,
+        Vec3::Y,
+        Vec3::NEG_Y,
+        Vec3::Z,
+        Vec3::NEG_Z,
+    ];
+    let faces = [
+        (0, 2, 4),
+        (2, 1, 4),
+        (1, 3, 4),
+        (3, 0, 4),
+        (2, 0, 5),
+        (1, 2, 5),
+        (3, 1, 5),
+        (0, 3, 5),
+    ];
+    let n = 24;
+    // Shared jittered vertices: a grid on each face, keyed by exact grid position.
+    let mut cache = std::collections::HashMap::new();
+    let mut vertex = |a: Vec3, b: Vec3, c: Vec3, i: u32, j: u32, rng: &mut Rng| -> Vec3 {
+        let p = a + (b - a) * (i as f32 / n as f32) + (c - a) * (j as f32 / n as f32);
+        let key = (p * 1e4).round().as_ivec3();
+        *cache.entry((key.x, key.y, key.z)).or_insert_with(|| {
+            p.normalize() * (1.0 + 0.05 * (rng.f32() - 0.5)) * 3.0 + Vec3::new(0.3, -0.2, 0.1)
+        })
+    };
+    for (fa, fb, fc) in faces {
+        let (a, b, c) = (verts[fa], verts[fb], verts[fc]);
+        for i in 0..n {
+            for j in 0..n - i {
+                let p00 = vertex(a, b, c, i, j, &mut rng);
+                let p10 = vertex(a, b, c, i + 1, j, &mut rng);
+                let p01 = vertex(a, b, c, i, j + 1, &mut rng);
+                tris.push(Triangle::new(p00, p10, p01));
+                if i + j + 1 < n {
+                    let p11 = vertex(a, b, c, i + 1, j + 1, &mut rng);
+                    tris.push(Triangle::new(p10, p11, p01));
+                }
+            }
+        }
+    }
+    let flat = flat_of(&tris, &BuildConfig::default());
+    let centre = Vec3::new(0.3, -0.2, 0.1);
+    let mut rays: Vec<Ray> = (0..20_000)
+        .map(|_| {
+            Ray::new(
+                centre + (Vec3::new(rng.f32(), rng.f32(), rng.f32()) - 0.5),
+                rng.dir(),
+                0.0,
+                f32::INFINITY,
+            )
+        })
+        .collect();
+    // Aimed exactly at shared vertices and edge midpoints.
+    for t in tris.iter().take(2000) {
+        rays.push(Ray::new(centre, t.v[0] - centre, 0.0, f32::INFINITY));
+        rays.push(Ray::new(
+            centre,
+            (t.v[0] + t.v[1]) * 0.5 - centre,
+            0.0,
+            f32::INFINITY,
+        ));
+    }
+    let res = trace_closest_all(&flat, &rays);
+    let escapes = res.iter().filter(|r| !r.is_hit()).count();
+    assert_eq!(
+        escapes,
+        0,
+        "{escapes} of {} rays escaped the closed mesh",
+        rays.len()
+    );
+    let any = trace_any_all(&flat, &rays);
+    assert!(any.iter().all(TraceResult::is_hit));
+}
+
+fn one_tri_scene() -> (Vec<Triangle>, FlatBvh) {
+    let tris = vec![Triangle::new(
+        Vec3::new(-1.0, -1.0, 5.0),
+        Vec3::new(1.0, -1.0, 5.0),
+        Vec3::new(0.0, 1.0, 5.0),
+    )];
+    let flat = flat_of(&tris, &BuildConfig::default());
+    (tris, flat)
+}
+
+#[test]
+fn invalid_rays_are_clean_misses() {
+    let (_, flat) = one_tri_scene();
+    let good = Ray::new(Vec3::ZERO, Vec3::Z, 0.0, f32::INFINITY);
+    assert!(trace_closest(&flat, &good).is_hit());
+    let bad = [
+        Ray::new(Vec3::new(f32::NAN, 0.0, 0.0), Vec3::Z, 0.0, f32::INFINITY),
+        Ray::new(
+            Vec3::ZERO,
+            Vec3::new(0.0, f32::NAN, 1.0),
+            0.0,
+            f32::INFINITY,
+        ),
+        Ray::new(
+            Vec3::ZERO,
+            Vec3::new(0.0, 0.0, f32::INFINITY),
+            0.0,
+            f32::INFINITY,
+        ),
+        Ray::new(
+            Vec3::new(f32::INFINITY, 0.0, 0.0),
+            Vec3::Z,
+            0.0,
+            f32::INFINITY,
+        ),
+        Ray::new(Vec3::ZERO, Vec3::ZERO, 0.0, f32::INFINITY),
+        Ray::new(Vec3::ZERO, Vec3::Z, f32::NAN, f32::INFINITY),
+        Ray::new(Vec3::ZERO, Vec3::Z, 0.0, f32::NAN),
+        Ray::new(Vec3::ZERO, Vec3::Z, 10.0, 1.0),
+    ];
+    for r in bad {
+        for res in [trace_closest(&flat, &r), trace_any(&flat, &r)] {
+            assert_eq!(res, TraceResult::MISS, "{r:?}");
+        }
+    }
+    // An empty tree is a miss too.
+    assert_eq!(trace_closest(&FlatBvh::default(), &good), TraceResult::MISS);
+}
+
+#[test]
+fn t_range_is_honoured() {
+    let (_, flat) = one_tri_scene();
+    let r = |tmin, tmax| Ray::new(Vec3::ZERO, Vec3::Z, tmin, tmax);
+    assert_eq!(
+        trace_closest(&flat, &r(0.0, 5.0)).hit.t,
+        5.0,
+        "hit at t == tmax counts"
+    );
+    assert!(!trace_closest(&flat, &r(0.0, 4.999)).is_hit());
+    assert!(!trace_any(&flat, &r(0.0, 4.999)).is_hit());
+    assert!(trace_any(&flat, &r(0.0, 5.0)).is_hit());
+    assert!(!trace_closest(&flat, &r(5.001, 9.0)).is_hit());
+    // Behind the origin.
+    let back = Ray::new(Vec3::new(0.0, 0.0, 10.0), Vec3::Z, 0.0, f32::INFINITY);
+    assert!(!trace_closest(&flat, &back).is_hit());
+    // Direction not normalised: t in units of |dir|.
+    let long = Ray::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 2.0), 0.0, f32::INFINITY);
+    assert_eq!(trace_closest(&flat, &long).hit.t, 2.5);
+}
+
+#[test]
+fn barycentrics_locate_the_hit() {
+    let (tris, flat) = one_tri_scene();
+    let mut rng = Rng::new(1);
+    for _ in 0..200 {
+        let target = Vec3::new(rng.f32() * 0.8 - 0.4, rng.f32() * 0.8 - 0.6, 5.0);
+        let o = Vec3::new(rng.f32(), rng.f32(), -1.0);
+        let r = trace_closest(&flat, &Ray::new(o, target - o, 0.0, f32::INFINITY));
+        assert!(r.is_hit());
+        let t = &tris[0];
+        let p = t.v[0] * (1.0 - r.hit.u - r.hit.v) + t.v[1] * r.hit.u + t.v[2] * r.hit.v;
+        assert!((p - target).length() < 1e-4, "{p} vs {target}");
+    }
+}
+
+#[test]
+fn axis_aligned_and_signed_zero_directions() {
+    // A unit cube of 12 triangles; rays along ±axes with ±0 in the other components, from inside
+    // and from outside, some with origins exactly on slab planes.
+    let c = |x: f32, y: f32, z: f32| Vec3::new(x, y, z);
+    let q =
+        |a: Vec3, b: Vec3, cc: Vec3, d: Vec3| [Triangle::new(a, b, cc), Triangle::new(a, cc, d)];
+    let mut tris = Vec::new();
+    for s in [0.0f32, 1.0] {
+        tris.extend(q(
+            c(s, 0.0, 0.0),
+            c(s, 1.0, 0.0),
+            c(s, 1.0, 1.0),
+            c(s, 0.0, 1.0),
+        ));
+        tris.extend(q(
+            c(0.0, s, 0.0),
+            c(1.0, s, 0.0),
+            c(1.0, s, 1.0),
+            c(0.0, s, 1.0),
+        ));
+        tris.extend(q(
+            c(0.0, 0.0, s),
+            c(1.0, 0.0, s),
+            c(1.0, 1.0, s),
+            c(0.0, 1.0, s),
+        ));
+    }
+    let indexed: Vec<(u32, Triangle)> = tris
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (i as u32, *t))
+        .collect();
+    for cfg in crate::bvh::tests::all_configs() {
+        let flat = flat_of(&tris, &cfg);
+        for ax in 0..3 {
+            for sign in [1.0f32, -1.0] {
+                for zero in [0.0f32, -0.0] {
+                    let mut d = Vec3::splat(zero);
+                    d[ax] = sign;
+                    for o in [
+                        c(0.5, 0.5, 0.5),
+                        c(0.0, 0.5, 0.25),
+                        c(0.25, 1.0, 0.5),
+                        c(0.5, 0.5, 0.0),
+                        c(1.0, 1.0, 0.5),
+                        c(-2.0, 0.5, 0.5),
+                        c(0.5, 3.0, 0.5),
+                    ] {
+                        let ray = Ray::new(o, d, 0.0, f32::INFINITY);
+                        let r = trace_closest(&flat, &ray);
+                        let b = brute_closest_f64(&indexed, &ray);
+                        assert_eq!(r.is_hit(), b.prim_id != NO_HIT, "{ray:?}: {r:?} vs {b:?}");
+                        if r.is_hit() {
+                            assert_eq!(r.hit.t as f64, b.t, "{ray:?}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+    // A ray inside the cube always hits (denormal direction components included).
+    let flat = flat_of(&tris, &BuildConfig::default());
+    let d = Vec3::new(1e-40, -1e-42, 1.0);
+    assert!(trace_closest(&flat, &Ray::new(c(0.5, 0.5, 0.5), d, 0.0, f32::INFINITY)).is_hit());
+}
+
+#[test]
+fn coplanar_overlaps_break_ties_by_lowest_prim_id() {
+    // Five copies of the same triangle plus shuffled overlapping ones in the same plane.
+    let base = Triangle::new(
+        Vec3::new(-1.0, -1.0, 2.0),
+        Vec3::new(1.0, -1.0, 2.0),
+        Vec3::new(0.0, 1.0, 2.0),
+    );
+    let mut tris = vec![
+        Triangle::new(
+            Vec3::new(5.0, 5.0, 5.0),
+            Vec3::new(6.0, 5.0, 5.0),
+            Vec3::new(5.0, 6.0, 5.0)
+        );
+        3
+    ];
+    tris.extend(std::iter::repeat(base).take(5));
+    tris.push(Triangle::new(
+        Vec3::new(-2.0, -2.0, 2.0),
+        Vec3::new(2.0, -2.0, 2.0),
+        Vec3::new(0.0, 2.0, 2.0),
+    ));
+    let mut rng = Rng::new(3);
+    for cfg in crate::bvh::tests::all_configs() {
+        let flat = flat_of(
+            &tris,
+            &BuildConfig {
+                max_leaf: 2,
+                min_leaf: 1,
+                ..cfg
+            },
+        );
+        for _ in 0..50 {
+            let o = Vec3::new(rng.f32() * 0.2 - 0.1, rng.f32() * 0.2 - 0.3, -1.0);
+            let r = trace_closest(
+                &flat,
+                &Ray::new(o, Vec3::new(0.0, 0.0, 1.0), 0.0, f32::INFINITY),
+            );
+            // Exact copies (3..=7) tie exactly: the lowest wins. The larger coplanar triangle 8
+            // computes its own rounding of the same t and may be a hair nearer; either way the
+            // BVH agrees with the brute force.
+            let ray = Ray::new(o, Vec3::new(0.0, 0.0, 1.0), 0.0, f32::INFINITY);
+            assert!(
+                !(4..=7).contains(&r.hit.prim_id),
+                "{} {}",
+                cfg.heuristic,
+                cfg.split
+            );
+            assert_eq!(r.hit.prim_id, brute_f32(&tris, &ray).1);
+        }
+    }
+}
+
+#[test]
+fn far_from_origin_shared_edges_do_not_leak() {
+    // A fan of triangles around a shared vertex, far from the origin; rays aimed at the shared
+    // vertex and at the shared edges must hit.
+    for offset in [1.5e5f32, 1.0e7] {
+        let centre = Vec3::new(offset, offset * 0.5, -offset);
+        let k = 16;
+        let rim = |i: u32| {
+            let a = i as f32 / k as f32 * std::f32::consts::TAU;
+            centre + Vec3::new(a.cos(), a.sin(), 0.0) * (offset * 1e-3)
+        };
+        let tris: Vec<Triangle> = (0..k)
+            .map(|i| Triangle::new(centre, rim(i), rim(i + 1)))
+            .collect();
+        let flat = flat_of(&tris, &BuildConfig::default());
+        let eye = centre + Vec3::new(offset * 1e-4, offset * -2e-4, offset * 1e-2);
+        let mut targets = vec![centre];
+        // The centre vertex and points along the shared spokes (the rim is the fan's outer
+        // boundary, where a miss is legitimate).
+        for i in 0..k {
+            for f in [0.5f32, 0.1, 0.9] {
+                targets.push(centre + (rim(i) - centre) * f);
+            }
+        }
+        for t in targets {
+            let r = trace_closest(&flat, &Ray::new(eye, t - eye, 0.0, f32::INFINITY));
+            assert!(r.is_hit(), "offset {offset}: ray at {t} leaked");
+        }
+    }
+}
+
+#[test]
+fn stack_overflow_is_flagged() {
+    // A hand-made chain deeper than the stack: every node's right child is a leaf the ray also
+    // meets, so each level pushes one entry.
+    let tri = GpuTriangle {
+        v0: [-1.0, -1.0, 5.0],
+        prim_id: 0,
+        v1: [1.0, -1.0, 5.0],
+        pad1: 0,
+        v2: [0.0, 1.0, 5.0],
+        pad2: 0,
+    };
+    let b = Aabb::new(Vec3::new(-1.0, -1.0, 5.0), Vec3::new(1.0, 1.0, 5.0));
+    let depth = STACK_DEPTH + 4;
+    let mut nodes: Vec<GpuNode> = (0..depth)
+        .map(|i| {
+            GpuNode::new(
+                b,
+                Child::Inner(i + 1),
+                b,
+                Child::Leaf { first: 0, count: 1 },
+            )
+        })
+        .collect();
+    nodes.push(GpuNode::new(
+        b,
+        Child::Leaf { first: 0, count: 1 },
+        Aabb::EMPTY,
+        Child::Leaf { first: 0, count: 0 },
+    ));
+    let flat = FlatBvh {
+        nodes,
+        triangles: vec![tri],
+    };
+    let r = trace_closest(&flat, &Ray::new(Vec3::ZERO, Vec3::Z, 0.0, f32::INFINITY));
+    assert_eq!(r.flags & FLAG_STACK_OVERFLOW, FLAG_STACK_OVERFLOW);
+    assert!(r.is_hit());
+    // A chain that fits does not flag.
+    let (_, ok) = one_tri_scene();
+    assert_eq!(
+        trace_closest(&ok, &Ray::new(Vec3::ZERO, Vec3::Z, 0.0, f32::INFINITY)).flags,
+        0
+    );
+}
+
+#[test]
+fn counters_follow_their_definitions() {
+    let (_, flat) = one_tri_scene();
+    let r = trace_closest(&flat, &Ray::new(Vec3::ZERO, Vec3::Z, 0.0, f32::INFINITY));
+    assert_eq!((r.nodes_visited, r.tris_tested), (1, 1));
+    let miss = trace_closest(
+        &flat,
+        &Ray::new(Vec3::ZERO, Vec3::NEG_Z, 0.0, f32::INFINITY),
+    );
+    assert_eq!((miss.nodes_visited, miss.tris_tested), (1, 0));
+}
+
+#[test]
+fn slab_padding_is_conservative() {
+    // Boxes grazed at their far corner are not culled by rounding.
+    let mut rng = Rng::new(17);
+    for _ in 0..20_000 {
+        let lo = Vec3::new(rng.f32(), rng.f32(), rng.f32()) * 100.0;
+        let hi = lo + Vec3::new(rng.f32(), rng.f32(), rng.f32()) * 10.0;
+        let o = Vec3::new(rng.f32(), rng.f32(), rng.f32()) * 300.0 - 100.0;
+        let target = Vec3::new(
+            if rng.f32() < 0.5 { lo.x } else { hi.x },
+            lo.y + (hi.y - lo.y) * rng.f32(),
+            lo.z + (hi.z - lo.z) * rng.f32(),
+        );
+        let ray = Ray::new(o, target - o, 0.0, f32::INFINITY);
+        let p = RayPrep::new(&ray);
+        assert!(
+            p.slab(&lo.to_array(), &hi.to_array(), 0.0, f32::INFINITY).0,
+            "{ray:?} {lo} {hi}"
+        );
+    }
+}
