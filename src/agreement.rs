@@ -1,0 +1,149 @@
+//! Per-ray comparison of two sets of hits for the same rays (GPU against the CPU reference, or
+//! either against the f64 brute force): the same primitive, or both hit at an equal t (a tie
+//! between overlapping or adjacent triangles), else a mismatch. Never a tolerance on a sum.
+
+use serde::Serialize;
+
+use crate::constants::NO_HIT;
+use crate::layout::GpuHit;
+
+/// Default relative tolerance for "equal t": a few f32 ULPs of the distance (GPU division may be
+/// 2.5 ULP off per the Vulkan spec), scaled by max(t, 1).
+pub const DEFAULT_REL_TOL: f64 = 1e-5;
+
+/// How one ray's two answers relate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Both missed, or both hit the same primitive at t within the tolerance.
+    Agree,
+    /// Both hit different primitives at t within the tolerance.
+    Tie,
+    /// Anything else.
+    Mismatch,
+}
+
+/// Compare two hits of the same ray with relative tolerance `rel_tol` on t.
+pub fn verdict(a: &GpuHit, b: &GpuHit, rel_tol: f64) -> Verdict {
+    let (ha, hb) = (a.prim_id != NO_HIT, b.prim_id != NO_HIT);
+    if !ha && !hb {
+        return Verdict::Agree;
+    }
+    if ha != hb {
+        return Verdict::Mismatch;
+    }
+    let (ta, tb) = (a.t as f64, b.t as f64);
+    let close = (ta - tb).abs() <= rel_tol * ta.abs().max(tb.abs()).max(1.0);
+    match (a.prim_id == b.prim_id, close) {
+        (true, true) => Verdict::Agree,
+        (false, true) => Verdict::Tie,
+        _ => Verdict::Mismatch,
+    }
+}
+
+/// One disagreeing ray, for reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct Disagreement {
+    /// Ray index.
+    pub ray: usize,
+    /// First answer (e.g. GPU): t, prim.
+    pub a: (f32, u32),
+    /// Second answer (e.g. CPU): t, prim.
+    pub b: (f32, u32),
+    /// |ta − tb| / max(|t|, 1) (infinite when one side missed).
+    pub rel_dt: f64,
+}
+
+/// Counts over a set of rays, with the worst disagreements.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Agreement {
+    /// Rays compared.
+    pub rays: usize,
+    /// Same answer.
+    pub agree: usize,
+    /// Equal-t ties between different primitives.
+    pub ties: usize,
+    /// Mismatches.
+    pub mismatches: usize,
+    /// Rays whose hit/miss status agrees but whose counters differ (when counters were compared).
+    pub counter_differences: usize,
+    /// Up to 10 mismatches (largest rel_dt first), then up to 5 ties.
+    pub worst: Vec<Disagreement>,
+}
+
+/// Compare `a[i]` with `b[i]` for every ray.
+pub fn compare(a: &[GpuHit], b: &[GpuHit], rel_tol: f64) -> Agreement {
+    let mut out = Agreement {
+        rays: a.len().min(b.len()),
+        ..Default::default()
+    };
+    let mut mism = Vec::new();
+    let mut ties = Vec::new();
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        let v = verdict(x, y, rel_tol);
+        let d = || {
+            let rel_dt = if (x.prim_id == NO_HIT) != (y.prim_id == NO_HIT) {
+                f64::INFINITY
+            } else {
+                (x.t as f64 - y.t as f64).abs() / (x.t as f64).abs().max(1.0)
+            };
+            Disagreement {
+                ray: i,
+                a: (x.t, x.prim_id),
+                b: (y.t, y.prim_id),
+                rel_dt,
+            }
+        };
+        match v {
+            Verdict::Agree => out.agree += 1,
+            Verdict::Tie => {
+                out.ties += 1;
+                if ties.len() < 5 {
+                    ties.push(d());
+                }
+            }
+            Verdict::Mismatch => {
+                out.mismatches += 1;
+                mism.push(d());
+            }
+        }
+    }
+    mism.sort_by(|p, q| q.rel_dt.total_cmp(&p.rel_dt));
+    mism.truncate(10);
+    out.worst = mism;
+    out.worst.extend(ties);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn h(t: f32, p: u32) -> GpuHit {
+        GpuHit {
+            t,
+            prim_id: p,
+            u: 0.0,
+            v: 0.0,
+        }
+    }
+
+    #[test]
+    fn verdicts() {
+        let miss = h(f32::INFINITY, NO_HIT);
+        assert_eq!(verdict(&miss, &miss, 1e-5), Verdict::Agree);
+        assert_eq!(verdict(&h(2.0, 3), &h(2.0, 3), 1e-5), Verdict::Agree);
+        assert_eq!(verdict(&h(2.0, 3), &h(2.000001, 4), 1e-5), Verdict::Tie);
+        assert_eq!(verdict(&h(2.0, 3), &h(2.5, 4), 1e-5), Verdict::Mismatch);
+        assert_eq!(verdict(&h(2.0, 3), &h(2.5, 3), 1e-5), Verdict::Mismatch);
+        assert_eq!(verdict(&h(2.0, 3), &miss, 1e-5), Verdict::Mismatch);
+        let a = compare(
+            &[h(1.0, 1), h(1.0, 1), miss],
+            &[h(1.0, 1), h(1.0, 2), h(3.0, 0)],
+            1e-5,
+        );
+        assert_eq!((a.rays, a.agree, a.ties, a.mismatches), (3, 1, 1, 1));
+        assert_eq!(a.worst[0].ray, 2);
+        assert!(a.worst[0].rel_dt.is_infinite());
+    }
+}
