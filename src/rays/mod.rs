@@ -1,1 +1,367 @@
-//! Ray distributions of SPEC §3, deterministic from a seed.
+//! Ray distributions of SPEC §3, deterministic from a seed and identical for every tree compared.
+//!
+//! Every generator is a pure function of its inputs: ray `i` of a distribution depends only on the
+//! seed, `i` and the inputs for `i`, through the counter-based [`rng`]. The sample dimensions used:
+//!
+//! | distribution | dims (per ray index)                                   |
+//! |---|---|
+//! | `interior`   | 0..3 origin (x, y, z in the box), 3..5 direction        |
+//! | `exterior`   | 0..2 origin on the sphere, 2..5 target point in the box |
+//! | `ao`         | 0..2 hemisphere sample (index = hit · k + j)            |
+//! | `diffuse`    | 0..2 hemisphere sample (index = hit)                    |
+//!
+//! `primary` and `shadow` use no random numbers. All directions are unit length; `tmin` is 0
+//! (secondary rays are offset instead, [`offset_ray_origin`]); `tmax` is `+inf` except for shadow
+//! (just short of the light) and AO (`max_dist`) rays.
+
+pub mod rng;
+
+use std::fmt;
+use std::str::FromStr;
+
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::constants::NO_HIT;
+use crate::geom::{Aabb, Ray, Triangle};
+use crate::layout::{GpuHit, GpuRay};
+use crate::scene::{Camera, PointLight};
+use rng::random_f32;
+
+/// The ray distributions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RayKind {
+    /// One ray per pixel centre of the pinhole camera.
+    Primary,
+    /// From primary hits to the point light (any-hit).
+    Shadow,
+    /// `k` cosine-weighted rays per primary hit, any-hit, bounded by a maximum distance.
+    Ao,
+    /// One cosine-weighted bounce per primary hit (closest-hit).
+    Diffuse,
+    /// Origins uniform in the scene box, directions uniform on the sphere (SIROH's assumption).
+    Interior,
+    /// Origins on the box's bounding sphere, aimed into the box (SAH's assumption).
+    Exterior,
+}
+
+impl RayKind {
+    /// Every kind, in the canonical order.
+    pub const ALL: [RayKind; 6] = [
+        RayKind::Primary,
+        RayKind::Shadow,
+        RayKind::Ao,
+        RayKind::Diffuse,
+        RayKind::Interior,
+        RayKind::Exterior,
+    ];
+
+    /// Lower-case name as accepted by [`FromStr`].
+    pub fn name(self) -> &'static str {
+        match self {
+            RayKind::Primary => "primary",
+            RayKind::Shadow => "shadow",
+            RayKind::Ao => "ao",
+            RayKind::Diffuse => "diffuse",
+            RayKind::Interior => "interior",
+            RayKind::Exterior => "exterior",
+        }
+    }
+
+    /// True for distributions traced any-hit (occlusion) rather than closest-hit.
+    pub fn any_hit(self) -> bool {
+        matches!(self, RayKind::Shadow | RayKind::Ao)
+    }
+
+    /// True for distributions generated from primary hits.
+    pub fn secondary(self) -> bool {
+        matches!(self, RayKind::Shadow | RayKind::Ao | RayKind::Diffuse)
+    }
+
+    /// Parse a comma-separated list such as `primary,shadow`.
+    pub fn parse_list(list: &str) -> Result<Vec<RayKind>, UnknownRayKind> {
+        list.split(',')
+            .map(str::trim)
+            .filter(|s| !s.is_empty())
+            .map(RayKind::from_str)
+            .collect()
+    }
+}
+
+impl fmt::Display for RayKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A ray distribution name that is not one of [`RayKind::ALL`].
+#[derive(Debug, Error, PartialEq)]
+#[error("unknown ray distribution `{0}`; valid: primary, shadow, ao, diffuse, interior, exterior")]
+pub struct UnknownRayKind(pub String);
+
+impl FromStr for RayKind {
+    type Err = UnknownRayKind;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        RayKind::ALL
+            .into_iter()
+            .find(|k| k.name().eq_ignore_ascii_case(s.trim()))
+            .ok_or_else(|| UnknownRayKind(s.to_string()))
+    }
+}
+
+impl From<Ray> for GpuRay {
+    fn from(r: Ray) -> Self {
+        GpuRay {
+            origin: r.origin.to_array(),
+            tmin: r.tmin,
+            dir: r.dir.to_array(),
+            tmax: r.tmax,
+        }
+    }
+}
+
+impl From<GpuRay> for Ray {
+    fn from(r: GpuRay) -> Self {
+        Ray::new(Vec3::from(r.origin), Vec3::from(r.dir), r.tmin, r.tmax)
+    }
+}
+
+/// Convert rays for upload.
+pub fn to_gpu(rays: &[Ray]) -> Vec<GpuRay> {
+    rays.iter().map(|&r| r.into()).collect()
+}
+
+/// Primary rays of `camera` for a `width × height` image: one per pixel centre, row-major, row 0 at
+/// the top (y down). Pixel `(x, y)` is ray `y · width + x`.
+pub fn primary(camera: &Camera, width: u32, height: u32) -> Vec<Ray> {
+    let (forward, right, up) = camera.basis();
+    let tan_half = (camera.vfov_deg.to_radians() * 0.5).tan();
+    let aspect = width as f32 / height.max(1) as f32;
+    let mut rays = Vec::with_capacity(width as usize * height as usize);
+    for y in 0..height {
+        for x in 0..width {
+            let sx = ((x as f32 + 0.5) / width as f32 * 2.0 - 1.0) * tan_half * aspect;
+            let sy = (1.0 - (y as f32 + 0.5) / height as f32 * 2.0) * tan_half;
+            let dir = (forward + right * sx + up * sy).normalize();
+            rays.push(Ray::new(camera.position, dir, 0.0, f32::INFINITY));
+        }
+    }
+    rays
+}
+
+/// Unit direction uniform on the sphere from two uniform numbers (Archimedes: z uniform in [-1, 1]).
+pub fn uniform_sphere(u1: f32, u2: f32) -> Vec3 {
+    let z = 1.0 - 2.0 * u1;
+    let r = (1.0 - z * z).max(0.0).sqrt();
+    let phi = std::f32::consts::TAU * u2;
+    Vec3::new(r * phi.cos(), r * phi.sin(), z)
+}
+
+/// Orthonormal basis `(t, b)` completing unit `n` (Duff et al., "Building an Orthonormal Basis,
+/// Revisited", JCGT 2017; branch-free apart from the sign).
+pub fn orthonormal_basis(n: Vec3) -> (Vec3, Vec3) {
+    let sign = 1.0f32.copysign(n.z);
+    let a = -1.0 / (sign + n.z);
+    let b = n.x * n.y * a;
+    (
+        Vec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x),
+        Vec3::new(b, sign + n.y * n.y * a, -n.y),
+    )
+}
+
+/// Cosine-weighted direction about unit `n` (Malley's method: uniform disk, projected up).
+pub fn cosine_hemisphere(n: Vec3, u1: f32, u2: f32) -> Vec3 {
+    let r = u1.sqrt();
+    let phi = std::f32::consts::TAU * u2;
+    let (t, b) = orthonormal_basis(n);
+    let z = (1.0 - u1).max(0.0).sqrt();
+    (t * (r * phi.cos()) + b * (r * phi.sin()) + n * z).normalize()
+}
+
+/// Point uniform in `b` from three uniform numbers.
+fn point_in_box(b: &Aabb, u: Vec3) -> Vec3 {
+    b.min + (b.max - b.min) * u
+}
+
+/// `n` rays with origins uniform in `scene_box` and directions uniform on the sphere.
+pub fn interior(scene_box: &Aabb, n: usize, seed: u32) -> Vec<Ray> {
+    (0..n as u32)
+        .map(|i| {
+            let u = Vec3::new(random_f32(seed, i, 0), random_f32(seed, i, 1), random_f32(seed, i, 2));
+            let origin = point_in_box(scene_box, u);
+            let dir = uniform_sphere(random_f32(seed, i, 3), random_f32(seed, i, 4));
+            Ray::new(origin, dir, 0.0, f32::INFINITY)
+        })
+        .collect()
+}
+
+/// Centre and radius of the sphere through the corners of `b` (its bounding sphere).
+pub fn bounding_sphere(b: &Aabb) -> (Vec3, f32) {
+    (b.center(), 0.5 * b.extent().length())
+}
+
+/// `n` rays with origins uniform on the bounding sphere of `scene_box`, each aimed at an independent
+/// point uniform in the box. This is the chosen reading of "uniformly distributed outside the box":
+/// every ray enters the box (a hit is possible), and from any origin the directions cover the box.
+/// It is not the isotropic line measure the SAH derivation assumes exactly (which would weight
+/// directions by the box's projected area); that difference is documented, not hidden.
+pub fn exterior(scene_box: &Aabb, n: usize, seed: u32) -> Vec<Ray> {
+    let (centre, radius) = bounding_sphere(scene_box);
+    (0..n as u32)
+        .map(|i| {
+            let origin = centre + uniform_sphere(random_f32(seed, i, 0), random_f32(seed, i, 1)) * radius;
+            let u = Vec3::new(random_f32(seed, i, 2), random_f32(seed, i, 3), random_f32(seed, i, 4));
+            let target = point_in_box(scene_box, u);
+            let dir = (target - origin).try_normalize().unwrap_or(-origin.normalize_or(Vec3::Z));
+            Ray::new(origin, dir, 0.0, f32::INFINITY)
+        })
+        .collect()
+}
+
+// Constants of Wächter & Binder 2019 (Ray Tracing Gems ch. 6, listing 6-1).
+/// Below this magnitude a coordinate is offset by a fixed float amount instead of in ULPs.
+pub const OFFSET_ORIGIN: f32 = 1.0 / 32.0;
+/// Float offset scale for small coordinates (world units per unit normal).
+pub const OFFSET_FLOAT_SCALE: f32 = 1.0 / 65536.0;
+/// Integer (ULP) offset scale per unit normal.
+pub const OFFSET_INT_SCALE: f32 = 256.0;
+
+/// Move `p` off the surface along `n` (unit normal pointing to the side the new ray leaves from):
+/// by `256·n` ULPs per coordinate, or by `n / 65536` for coordinates smaller than 1/32 where ULPs
+/// are too fine (Wächter & Binder 2019, "A Fast and Robust Method for Avoiding Self-Intersection").
+pub fn offset_ray_origin(p: Vec3, n: Vec3) -> Vec3 {
+    let offset = |p: f32, n: f32| -> f32 {
+        let of_i = (OFFSET_INT_SCALE * n) as i32;
+        let bits = p.to_bits() as i32;
+        let moved = f32::from_bits(bits.wrapping_add(if p < 0.0 { -of_i } else { of_i }) as u32);
+        if p.abs() < OFFSET_ORIGIN {
+            p + OFFSET_FLOAT_SCALE * n
+        } else {
+            moved
+        }
+    };
+    Vec3::new(offset(p.x, n.x), offset(p.y, n.y), offset(p.z, n.z))
+}
+
+/// Surface points to spawn secondary rays from, as plain per-hit slices, so that the CPU reference
+/// and a GPU readback feed the generators alike. All slices have one entry per hit.
+#[derive(Clone, Copy, Debug)]
+pub struct SurfaceHits<'a> {
+    /// Hit points (world units).
+    pub points: &'a [Vec3],
+    /// Geometric normals (any length, either orientation).
+    pub normals: &'a [Vec3],
+    /// Directions of the rays that made the hits (the normal is turned to face against them).
+    pub incoming: &'a [Vec3],
+}
+
+/// Owned storage for [`SurfaceHits`], built from primary rays and their closest hits.
+#[derive(Clone, Debug, Default)]
+pub struct HitBuffer {
+    /// Hit points, from the barycentrics on the hit triangle (more exact than `o + t·d`).
+    pub points: Vec<Vec3>,
+    /// Geometric normals of the hit triangles.
+    pub normals: Vec<Vec3>,
+    /// Directions of the rays that hit.
+    pub incoming: Vec<Vec3>,
+    /// For each entry, the index of the ray (pixel) it came from.
+    pub source: Vec<u32>,
+}
+
+impl HitBuffer {
+    /// Collect the hits of `rays` (`hits[i]` answers `rays[i]`; misses are skipped) on `triangles`
+    /// (indexed by primitive id).
+    pub fn from_hits(rays: &[Ray], hits: &[GpuHit], triangles: &[Triangle]) -> HitBuffer {
+        let mut out = HitBuffer::default();
+        for (i, (ray, hit)) in rays.iter().zip(hits).enumerate() {
+            if hit.prim_id == NO_HIT || !hit.t.is_finite() {
+                continue;
+            }
+            let Some(tri) = triangles.get(hit.prim_id as usize) else {
+                continue;
+            };
+            let [a, b, c] = tri.v;
+            out.points.push(a + (b - a) * hit.u + (c - a) * hit.v);
+            out.normals.push(tri.normal());
+            out.incoming.push(ray.dir);
+            out.source.push(i as u32);
+        }
+        out
+    }
+
+    /// Borrow as slices.
+    pub fn as_hits(&self) -> SurfaceHits<'_> {
+        SurfaceHits {
+            points: &self.points,
+            normals: &self.normals,
+            incoming: &self.incoming,
+        }
+    }
+}
+
+/// Unit normal of hit `i` turned to face against the incoming ray (towards the side it came from).
+fn facing_normal(hits: &SurfaceHits<'_>, i: usize) -> Vec3 {
+    let n = hits.normals[i].try_normalize().unwrap_or(-hits.incoming[i].normalize_or(Vec3::Z));
+    if n.dot(hits.incoming[i]) > 0.0 {
+        -n
+    } else {
+        n
+    }
+}
+
+/// Fraction of the distance to the light a shadow ray covers (its `tmax`, on a unit direction).
+pub const SHADOW_TMAX_FRACTION: f32 = 1.0 - 1e-4;
+
+/// One shadow ray per hit towards `light`: origin offset on the side the primary ray came from,
+/// unit direction, `tmax` = [`SHADOW_TMAX_FRACTION`] × distance (just short of the light).
+pub fn shadow(hits: &SurfaceHits<'_>, light: &PointLight) -> Vec<Ray> {
+    (0..hits.points.len())
+        .map(|i| {
+            let origin = offset_ray_origin(hits.points[i], facing_normal(hits, i));
+            let to_light = light.position - origin;
+            let dist = to_light.length();
+            let dir = to_light.try_normalize().unwrap_or(Vec3::Y);
+            Ray::new(origin, dir, 0.0, dist * SHADOW_TMAX_FRACTION)
+        })
+        .collect()
+}
+
+/// Fraction of the scene box diagonal used as the default AO distance.
+pub const AO_DISTANCE_FRACTION: f32 = 0.05;
+
+/// Default AO ray length for a scene: [`AO_DISTANCE_FRACTION`] of the scene box diagonal.
+pub fn default_ao_distance(scene_box: &Aabb) -> f32 {
+    AO_DISTANCE_FRACTION * scene_box.extent().length()
+}
+
+/// `k` cosine-weighted rays per hit about the facing normal, `tmax = max_dist`. Ray `h·k + j` is the
+/// `j`-th ray of hit `h`.
+pub fn ao(hits: &SurfaceHits<'_>, k: u32, max_dist: f32, seed: u32) -> Vec<Ray> {
+    let mut rays = Vec::with_capacity(hits.points.len() * k as usize);
+    for h in 0..hits.points.len() {
+        let n = facing_normal(hits, h);
+        let origin = offset_ray_origin(hits.points[h], n);
+        for j in 0..k {
+            let i = (h as u32).wrapping_mul(k).wrapping_add(j);
+            let dir = cosine_hemisphere(n, random_f32(seed, i, 0), random_f32(seed, i, 1));
+            rays.push(Ray::new(origin, dir, 0.0, max_dist));
+        }
+    }
+    rays
+}
+
+/// One cosine-weighted bounce per hit about the facing normal, unbounded (closest-hit).
+pub fn diffuse(hits: &SurfaceHits<'_>, seed: u32) -> Vec<Ray> {
+    (0..hits.points.len())
+        .map(|h| {
+            let n = facing_normal(hits, h);
+            let origin = offset_ray_origin(hits.points[h], n);
+            let i = h as u32;
+            let dir = cosine_hemisphere(n, random_f32(seed, i, 0), random_f32(seed, i, 1));
+            Ray::new(origin, dir, 0.0, f32::INFINITY)
+        })
+        .collect()
+}

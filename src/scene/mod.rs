@@ -1,2 +1,382 @@
-//! Scenes: OBJ files, manifests in `scenes/`, and built-in procedural scenes, each with a light and a
-//! camera flight.
+//! Scenes: OBJ files, manifests in `scenes/`, and built-in procedural scenes, each with one point
+//! light and a closed camera flight. Only what the kernels and the CLI need is modelled: geometry,
+//! optional vertex normals, the light and the flight (no materials, no textures).
+//!
+//! A SCENE argument ([`load`]) is, in this order: a built-in name ([`procedural::BUILTINS`]), a
+//! bundled manifest name ([`manifest::BUNDLED`]), or a path to an `.obj` (or `.toml` manifest) file.
+
+pub mod flight;
+pub mod manifest;
+pub mod obj;
+pub mod procedural;
+
+use std::path::{Path, PathBuf};
+
+use glam::Vec3;
+use serde::Serialize;
+use thiserror::Error;
+
+pub use flight::{Camera, Flight, Keyframe};
+pub use manifest::Manifest;
+
+use crate::geom::{Aabb, Triangle};
+
+/// Environment variable naming the directory that holds the real scenes' meshes.
+pub const SCENE_DIR_ENV: &str = "SIROH_SCENE_DIR";
+
+/// Everything that can go wrong loading a scene. Messages name the file, line, key or value.
+#[derive(Debug, Error)]
+pub enum SceneError {
+    /// A file could not be opened or read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A line of an OBJ file is not valid OBJ.
+    #[error("{}:{line}: malformed line: {message}", path.display())]
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A face refers to a vertex (or normal, texture coordinate) that does not exist.
+    #[error("{}:{line}: face {what} index {index} out of range ({defined} defined so far)", path.display())]
+    IndexOutOfRange {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// The index as written (1-based, negative = relative).
+        index: i64,
+        /// "vertex", "normal" or "texture coordinate".
+        what: &'static str,
+        /// How many of them the file had defined before that line.
+        defined: usize,
+    },
+    /// A vertex coordinate is NaN or infinite.
+    #[error("{}{}: non-finite vertex coordinate {value}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+    NonFinite {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number, where found.
+        line: Option<usize>,
+        /// The value as parsed.
+        value: String,
+    },
+    /// `tobj` rejected the file and no single line could be blamed.
+    #[error("{}: cannot parse OBJ: {message}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// `tobj`'s message.
+        message: String,
+    },
+    /// No triangle is left (after zero-area ones were dropped).
+    #[error("scene `{name}` has no triangles ({read} read, {dropped} zero-area dropped)")]
+    Empty {
+        /// Scene name or path.
+        name: String,
+        /// Triangles read.
+        read: usize,
+        /// Zero-area triangles dropped.
+        dropped: usize,
+    },
+    /// A manifest is not valid TOML.
+    #[error("{}{}: invalid TOML: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+    ManifestSyntax {
+        /// The manifest.
+        path: PathBuf,
+        /// 1-based line of the error, where known.
+        line: Option<usize>,
+        /// The parser's message.
+        message: String,
+    },
+    /// A manifest key is missing or has a bad value.
+    #[error("{}: key `{key}`: {message}", path.display())]
+    Manifest {
+        /// The manifest.
+        path: PathBuf,
+        /// The dotted key.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A manifest's mesh needs a scene directory and none was given.
+    #[error("scene `{name}` needs its mesh {}: pass --scene-dir DIR or set ${SCENE_DIR_ENV}", mesh.display())]
+    NoSceneDir {
+        /// Scene name.
+        name: String,
+        /// The mesh path relative to the scene directory.
+        mesh: PathBuf,
+    },
+    /// A SCENE argument that is neither a built-in, a manifest, nor an existing file.
+    #[error("unknown scene `{spec}`: not a file; valid names: {valid}")]
+    Unknown {
+        /// The argument.
+        spec: String,
+        /// Comma-separated valid names.
+        valid: String,
+    },
+}
+
+/// A point light.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct PointLight {
+    /// Position (world units).
+    pub position: Vec3,
+    /// Radiant intensity (arbitrary units; shading scales by it).
+    pub intensity: f32,
+}
+
+/// What loading read and dropped (printed by the CLI).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct LoadStats {
+    /// Triangles read after fan triangulation, zero-area ones included.
+    pub triangles_read: usize,
+    /// Zero-area triangles (area computed in f64) that were dropped.
+    pub zero_area_dropped: usize,
+    /// `o`/`g` groups (objects) read.
+    pub objects: usize,
+    /// Wall time to read and triangulate, milliseconds.
+    pub load_ms: f64,
+}
+
+/// Where a scene came from.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub enum SceneSource {
+    /// A built-in procedural scene.
+    Builtin,
+    /// A manifest (its origin) and the mesh file it names.
+    Manifest {
+        /// The manifest.
+        manifest: PathBuf,
+        /// The mesh file read.
+        mesh: PathBuf,
+    },
+    /// A bare OBJ file (default light and flight).
+    Obj(PathBuf),
+}
+
+/// A loaded scene.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// Name (built-in or manifest name, or the OBJ's file stem).
+    pub name: String,
+    /// Where it came from.
+    pub source: SceneSource,
+    /// Triangles (zero-area ones dropped); the index is the primitive id.
+    pub triangles: Vec<Triangle>,
+    /// Per triangle: object (OBJ group, or procedural part) id.
+    pub object_ids: Vec<u32>,
+    /// Per triangle, per vertex normals, only when [`LoadOptions::normals`] asked for them.
+    pub normals: Option<Vec<[Vec3; 3]>>,
+    /// The point light.
+    pub light: PointLight,
+    /// The camera flight.
+    pub flight: Flight,
+    /// World up (unit axis).
+    pub up: Vec3,
+    /// Load statistics.
+    pub stats: LoadStats,
+}
+
+impl Scene {
+    /// Bounding box of all triangles (the scene box S of the metrics).
+    pub fn bounds(&self) -> Aabb {
+        self.triangles.iter().fold(Aabb::EMPTY, |b, t| b.union(t.bounds()))
+    }
+
+    /// Per-triangle boxes and centroids, what the BVH builders take.
+    pub fn boxes_and_centroids(&self) -> (Vec<Aabb>, Vec<Vec3>) {
+        self.triangles.iter().map(|t| (t.bounds(), t.centroid())).unzip()
+    }
+
+    /// Camera of frame `k` of `n` over the flight.
+    pub fn camera(&self, k: usize, n: usize) -> Camera {
+        self.flight.frame(k, n)
+    }
+}
+
+/// Loading options.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LoadOptions {
+    /// Keep vertex normals (OBJ `vn`, or geometric normals where absent).
+    pub normals: bool,
+}
+
+/// The scene directory: `explicit` if given, else `$SIROH_SCENE_DIR` if set and non-empty.
+pub fn scene_dir(explicit: Option<&Path>) -> Option<PathBuf> {
+    explicit.map(Path::to_path_buf).or_else(|| {
+        std::env::var_os(SCENE_DIR_ENV)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    })
+}
+
+/// One entry of [`catalog`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CatalogEntry {
+    /// Name to pass as SCENE.
+    pub name: String,
+    /// True for built-in procedural scenes (always available).
+    pub builtin: bool,
+    /// For a manifest: its mesh, relative to the scene directory.
+    pub mesh: Option<PathBuf>,
+}
+
+impl CatalogEntry {
+    /// True when the scene can be loaded: built-in, or its mesh exists under `scene_dir`.
+    pub fn available(&self, scene_dir: Option<&Path>) -> bool {
+        match (&self.mesh, scene_dir) {
+            (None, _) => self.builtin,
+            (Some(mesh), Some(dir)) => dir.join(mesh).is_file(),
+            (Some(_), None) => false,
+        }
+    }
+}
+
+/// Every built-in scene and every bundled manifest (whether or not its mesh is present).
+pub fn catalog() -> Vec<CatalogEntry> {
+    let builtins = procedural::BUILTINS.iter().map(|name| CatalogEntry {
+        name: name.to_string(),
+        builtin: true,
+        mesh: None,
+    });
+    let manifests = manifest::BUNDLED.iter().map(|(name, _)| CatalogEntry {
+        name: name.to_string(),
+        builtin: false,
+        mesh: Manifest::bundled(name).and_then(|m| m.ok()).map(|m| m.mesh),
+    });
+    builtins.chain(manifests).collect()
+}
+
+/// Load a scene from a SCENE argument (see the module docs). `scene_dir` overrides
+/// `$SIROH_SCENE_DIR` for manifests. An empty scene is an error.
+pub fn load(spec: &str, scene_dir_arg: Option<&Path>, opts: LoadOptions) -> Result<Scene, SceneError> {
+    let scene = if let Some(scene) = procedural::build(spec, opts) {
+        scene
+    } else if let Some(manifest) = Manifest::bundled(spec) {
+        load_manifest(&manifest?, scene_dir_arg, opts)?
+    } else {
+        let path = Path::new(spec);
+        if !path.is_file() {
+            let valid: Vec<String> = catalog().into_iter().map(|e| e.name).collect();
+            return Err(SceneError::Unknown {
+                spec: spec.to_string(),
+                valid: format!("{} (or a path to an .obj or .toml file)", valid.join(", ")),
+            });
+        }
+        if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("toml")) {
+            let manifest = Manifest::from_file(path)?;
+            // A manifest file on disk may name its mesh relative to its own folder.
+            let dir = scene_dir(scene_dir_arg).or_else(|| path.parent().map(Path::to_path_buf));
+            load_manifest(&manifest, dir.as_deref(), opts)?
+        } else {
+            load_obj_scene(path, opts)?
+        }
+    };
+    if scene.triangles.is_empty() {
+        return Err(SceneError::Empty {
+            name: scene.name,
+            read: scene.stats.triangles_read,
+            dropped: scene.stats.zero_area_dropped,
+        });
+    }
+    Ok(scene)
+}
+
+/// Load a manifest's mesh from `scene_dir` (or `$SIROH_SCENE_DIR`) and apply its scale.
+pub fn load_manifest(m: &Manifest, scene_dir_arg: Option<&Path>, opts: LoadOptions) -> Result<Scene, SceneError> {
+    let dir = scene_dir(scene_dir_arg).ok_or_else(|| SceneError::NoSceneDir {
+        name: m.name.clone(),
+        mesh: m.mesh.clone(),
+    })?;
+    let mesh_path = dir.join(&m.mesh);
+    let mut mesh = obj::load_obj(&mesh_path, opts.normals)?;
+    if m.scale != 1.0 {
+        for t in &mut mesh.triangles {
+            for v in &mut t.v {
+                *v *= m.scale;
+            }
+        }
+    }
+    Ok(Scene {
+        name: m.name.clone(),
+        source: SceneSource::Manifest {
+            manifest: m.origin.clone(),
+            mesh: mesh_path,
+        },
+        triangles: mesh.triangles,
+        object_ids: mesh.object_ids,
+        normals: mesh.normals,
+        light: m.light,
+        flight: m.flight.clone(),
+        up: m.up,
+        stats: mesh.stats,
+    })
+}
+
+/// Load a bare OBJ file with a default light and flight ([`default_light`], [`default_flight`]), Y up.
+pub fn load_obj_scene(path: &Path, opts: LoadOptions) -> Result<Scene, SceneError> {
+    let mesh = obj::load_obj(path, opts.normals)?;
+    let bounds = mesh.triangles.iter().fold(Aabb::EMPTY, |b, t| b.union(t.bounds()));
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string());
+    Ok(Scene {
+        name,
+        source: SceneSource::Obj(path.to_path_buf()),
+        triangles: mesh.triangles,
+        object_ids: mesh.object_ids,
+        normals: mesh.normals,
+        light: default_light(&bounds, Vec3::Y),
+        flight: default_flight(&bounds, Vec3::Y),
+        up: Vec3::Y,
+        stats: mesh.stats,
+    })
+}
+
+/// Light for a scene without a manifest: at the box centre, raised to 90% of its height along `up`.
+pub fn default_light(bounds: &Aabb, up: Vec3) -> PointLight {
+    if bounds.is_empty() {
+        return PointLight {
+            position: Vec3::ZERO,
+            intensity: 1.0,
+        };
+    }
+    let c = bounds.center();
+    let h = bounds.extent().dot(up.abs());
+    PointLight {
+        position: c + up * (0.4 * h),
+        intensity: 1.0,
+    }
+}
+
+/// Flight for a scene without a manifest: an ellipse of half the box's horizontal half-extents around
+/// its centre, looking at the centre, at a 60° vertical field of view (Y up assumed by the caller).
+pub fn default_flight(bounds: &Aabb, up: Vec3) -> Flight {
+    let (c, e) = if bounds.is_empty() {
+        (Vec3::ZERO, Vec3::ONE)
+    } else {
+        (bounds.center(), bounds.extent().max(Vec3::splat(1e-3)))
+    };
+    let (a, b) = (up.any_orthonormal_pair().0, up.any_orthonormal_pair().1);
+    let keys = (0..6)
+        .map(|i| {
+            let phi = i as f32 / 6.0 * std::f32::consts::TAU;
+            let offset = a * (0.25 * e.dot(a.abs()) * phi.cos()) + b * (0.25 * e.dot(b.abs()) * phi.sin());
+            Keyframe {
+                position: c + offset,
+                look_at: c - offset * 0.5,
+            }
+        })
+        .collect();
+    Flight::new(keys, up, 60.0)
+}

@@ -1,0 +1,195 @@
+//! Scene manifests `scenes/NAME.toml`: which mesh (relative to the scene directory), its up axis and
+//! scale, one point light and a camera flight. The bundled manifests are embedded in the binary, so
+//! they are found wherever the executable runs. Keys are read one by one so that every error names
+//! the manifest and the key at fault.
+//!
+//! ```toml
+//! mesh = "sponza/sponza.obj"   # relative to --scene-dir / $SIROH_SCENE_DIR
+//! up = "y"                     # "x", "y" or "z": the mesh's up axis (the camera's up)
+//! scale = 1.0                  # applied to every vertex; everything below is in scaled units
+//! [light]
+//! position = [0.0, 12.0, 0.0]
+//! intensity = 1.0              # radiant intensity, arbitrary units
+//! [camera]
+//! vfov_deg = 60.0
+//! [[flight]]                   # two or more keyframes; the loop closes by itself
+//! position = [-10.0, 2.0, 0.0]
+//! look_at = [0.0, 3.0, 0.0]
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use glam::Vec3;
+use toml::{Table, Value};
+
+use super::{Flight, Keyframe, PointLight, SceneError};
+
+/// The manifests shipped in `scenes/`, by name, embedded at compile time.
+pub const BUNDLED: &[(&str, &str)] = &[
+    ("sponza", include_str!("../../scenes/sponza.toml")),
+    ("sibenik", include_str!("../../scenes/sibenik.toml")),
+    ("conference", include_str!("../../scenes/conference.toml")),
+    ("cornell-box", include_str!("../../scenes/cornell-box.toml")),
+];
+
+/// A parsed manifest.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Manifest {
+    /// Scene name (the manifest's file stem).
+    pub name: String,
+    /// Where the manifest came from (for messages): `scenes/NAME.toml` or a real path.
+    pub origin: PathBuf,
+    /// Mesh path relative to the scene directory.
+    pub mesh: PathBuf,
+    /// World up (unit axis).
+    pub up: Vec3,
+    /// Uniform scale applied to the mesh's vertices.
+    pub scale: f32,
+    /// The point light (scaled units).
+    pub light: PointLight,
+    /// The camera flight (scaled units).
+    pub flight: Flight,
+}
+
+impl Manifest {
+    /// The bundled manifest called `name`, if any.
+    pub fn bundled(name: &str) -> Option<Result<Manifest, SceneError>> {
+        BUNDLED
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(n, text)| Manifest::parse(n, Path::new(&format!("scenes/{n}.toml")), text))
+    }
+
+    /// Read a manifest file from disk; its name is the file stem.
+    pub fn from_file(path: &Path) -> Result<Manifest, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "manifest".into());
+        Manifest::parse(&name, path, &text)
+    }
+
+    /// Parse manifest text; `origin` is used in error messages.
+    pub fn parse(name: &str, origin: &Path, text: &str) -> Result<Manifest, SceneError> {
+        let table: Table = text.parse().map_err(|e: toml::de::Error| SceneError::ManifestSyntax {
+            path: origin.to_path_buf(),
+            message: e.message().to_string(),
+            line: e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1)),
+        })?;
+        let r = Reader { origin };
+        let mesh = PathBuf::from(r.string(&table, "mesh")?);
+        let up = match r.string(&table, "up")?.as_str() {
+            "x" => Vec3::X,
+            "y" => Vec3::Y,
+            "z" => Vec3::Z,
+            other => return Err(r.bad("up", format!("`{other}` is not one of x, y, z"))),
+        };
+        let scale = match table.get("scale") {
+            None => 1.0,
+            Some(v) => r.number(v, "scale")?,
+        };
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(r.bad("scale", format!("{scale} is not a positive finite number")));
+        }
+        let light_table = r.table(&table, "light")?;
+        let light = PointLight {
+            position: r.vec3(light_table, "light.position")?,
+            intensity: match light_table.get("intensity") {
+                None => 1.0,
+                Some(v) => r.number(v, "light.intensity")?,
+            },
+        };
+        let camera = r.table(&table, "camera")?;
+        let vfov_deg = r.number(r.get(camera, "camera.vfov_deg")?, "camera.vfov_deg")?;
+        if !(vfov_deg > 0.0 && vfov_deg < 180.0) {
+            return Err(r.bad("camera.vfov_deg", format!("{vfov_deg} is not in (0, 180)")));
+        }
+        let Some(Value::Array(keys)) = table.get("flight") else {
+            return Err(r.bad("flight", "missing: needs two or more [[flight]] keyframes".into()));
+        };
+        if keys.len() < 2 {
+            return Err(r.bad("flight", format!("{} keyframe(s); needs two or more", keys.len())));
+        }
+        let mut frames = Vec::with_capacity(keys.len());
+        for (i, key) in keys.iter().enumerate() {
+            let Value::Table(key) = key else {
+                return Err(r.bad(&format!("flight[{i}]"), "is not a table".into()));
+            };
+            frames.push(Keyframe {
+                position: r.vec3(key, &format!("flight[{i}].position"))?,
+                look_at: r.vec3(key, &format!("flight[{i}].look_at"))?,
+            });
+        }
+        Ok(Manifest {
+            name: name.to_string(),
+            origin: origin.to_path_buf(),
+            mesh,
+            up,
+            scale,
+            light,
+            flight: Flight::new(frames, up, vfov_deg),
+        })
+    }
+}
+
+/// Typed key access with errors that name the manifest and the (dotted) key.
+struct Reader<'a> {
+    origin: &'a Path,
+}
+
+impl Reader<'_> {
+    fn bad(&self, key: &str, message: String) -> SceneError {
+        SceneError::Manifest {
+            path: self.origin.to_path_buf(),
+            key: key.to_string(),
+            message,
+        }
+    }
+
+    fn get<'t>(&self, table: &'t Table, dotted: &str) -> Result<&'t Value, SceneError> {
+        let leaf = dotted.rsplit('.').next().unwrap_or(dotted);
+        table.get(leaf).ok_or_else(|| self.bad(dotted, "missing".into()))
+    }
+
+    fn string(&self, table: &Table, key: &str) -> Result<String, SceneError> {
+        match self.get(table, key)? {
+            Value::String(s) => Ok(s.clone()),
+            other => Err(self.bad(key, format!("expected a string, found {}", other.type_str()))),
+        }
+    }
+
+    fn table<'t>(&self, table: &'t Table, key: &str) -> Result<&'t Table, SceneError> {
+        match self.get(table, key)? {
+            Value::Table(t) => Ok(t),
+            other => Err(self.bad(key, format!("expected a table, found {}", other.type_str()))),
+        }
+    }
+
+    fn number(&self, value: &Value, key: &str) -> Result<f32, SceneError> {
+        let x = match value {
+            Value::Float(x) => *x as f32,
+            Value::Integer(i) => *i as f32,
+            other => return Err(self.bad(key, format!("expected a number, found {}", other.type_str()))),
+        };
+        if x.is_finite() {
+            Ok(x)
+        } else {
+            Err(self.bad(key, format!("{x} is not finite")))
+        }
+    }
+
+    fn vec3(&self, table: &Table, key: &str) -> Result<Vec3, SceneError> {
+        match self.get(table, key)? {
+            Value::Array(a) if a.len() == 3 => Ok(Vec3::new(
+                self.number(&a[0], key)?,
+                self.number(&a[1], key)?,
+                self.number(&a[2], key)?,
+            )),
+            other => Err(self.bad(key, format!("expected [x, y, z], found {other}"))),
+        }
+    }
+}
