@@ -198,10 +198,15 @@ fn plan(scene: &Scene, grid: &Grid, cut: f32, size: u32) -> (u32, u32, Vec<u8>) 
             let (x, y) = (i % w, i / w);
             let o = Vec3::new(b.min.x + (x as f32 + 0.5) / w as f32 * e.x, cut, b.min.z + (y as f32 + 0.5) / h as f32 * e.z);
             let ray = Ray::new(o, Vec3::NEG_Y, 0.0, f32::INFINITY);
-            let v = match grid.trace(&scene.triangles, &ray) {
+            // Geometry crossing the cut plane near this pixel (walls, pillars) is drawn white.
+            let reach = 1.5 * e.x / w as f32;
+            let wall = [Vec3::X, Vec3::NEG_X, Vec3::Z, Vec3::NEG_Z]
+                .iter()
+                .any(|&d| grid.trace(&scene.triangles, &Ray::new(o, d, 0.0, reach)).is_some());
+            let v = if wall { 255 } else { match grid.trace(&scene.triangles, &ray) {
                 None => 0u8,
-                Some((t, _)) => (255.0 * (1.0 - (t / e.y).min(1.0)) * 0.8 + 30.0) as u8,
-            };
+                Some((t, _)) => (200.0 * (1.0 - (t / (cut - b.min.y).max(1e-6)).clamp(0.0, 1.0)) * 0.8 + 30.0) as u8,
+            } };
             [v, v, v].into_iter()
         })
         .collect();
@@ -317,4 +322,37 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     write_png(&out.join(format!("{}.png", scene.name)), size * picked.len() as u32, size, &sheet)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_matches_brute_force() {
+        let name = std::env::var("PREVIEW_TEST_SCENE").unwrap_or_else(|_| "cornell".into());
+        let scene = scene::load(&name, None, LoadOptions::default()).unwrap();
+        let grid = Grid::new(&scene.triangles);
+        let cam = scene.camera(0, 12);
+        let mut bad = 0;
+        for ray in rays::primary(&cam, 32, 32) {
+            let brute = scene
+                .triangles
+                .iter()
+                .enumerate()
+                .filter_map(|(i, t)| intersect(t, &ray).map(|t| (t, i as u32)))
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            let g = grid.trace(&scene.triangles, &ray);
+            if brute.map(|b| b.1) != g.map(|g| g.1) {
+                bad += 1;
+                if bad < 5 {
+                    println!("{ray:?}: brute {brute:?} grid {g:?}");
+                }
+            }
+        }
+        println!("camera {cam:?}");
+        let hits = rays::primary(&cam, 32, 32).iter().filter(|r| grid.trace(&scene.triangles, r).is_some()).count();
+        println!("hits {hits} of 1024");
+        assert_eq!(bad, 0);
+    }
 }

@@ -380,3 +380,6 @@ pub fn default_flight(bounds: &Aabb, up: Vec3) -> Flight {
         .collect();
     Flight::new(keys, up, 60.0)
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,6 +1,6 @@
 //! Built-in procedural scenes, deterministic and needing no files:
-//! - `room`: a furnished room of about a thousand triangles (stand-in for the paper's "Scene 6"),
-//! - `forest`: a field of trees, grass and rocks of about 175k triangles with the camera flying
+//! - `room`: a furnished room of 1,200 triangles (stand-in for the paper's "Scene 6"),
+//! - `forest`: a field of trees, grass and rocks of 174,511 triangles with the camera flying
 //!   between the trees inside the scene box (stand-in for the Utah "Fairy Forest"),
 //! - `cornell`: the Cornell box with its two blocks, from the Cornell Program of Computer Graphics'
 //!   measured data, in metres.
@@ -19,9 +19,9 @@ use crate::rays::rng::Stream;
 pub const BUILTINS: &[&str] = &["room", "forest", "cornell"];
 
 /// Triangle count of `room`.
-pub const ROOM_TRIANGLES: usize = 1_016;
+pub const ROOM_TRIANGLES: usize = 1_200;
 /// Triangle count of `forest`.
-pub const FOREST_TRIANGLES: usize = 174_512;
+pub const FOREST_TRIANGLES: usize = 174_511;
 /// Triangle count of `cornell`.
 pub const CORNELL_TRIANGLES: usize = 30;
 
@@ -428,12 +428,13 @@ fn cornell() -> (Mesh, PointLight, Flight) {
         position: p(278.0, 540.0, 279.5),
         intensity: 1.0,
     };
-    // Inside the open front of the box, drifting side to side, looking at the blocks.
+    // Inside the box, above the blocks (the tall one is 0.33 m high), circling and looking down.
     let keys = [
-        ([0.278, 0.273, 0.01], [0.278, 0.273, 0.559]),
-        ([0.40, 0.30, 0.04], [0.25, 0.20, 0.35]),
-        ([0.278, 0.40, 0.06], [0.278, 0.15, 0.35]),
-        ([0.15, 0.30, 0.04], [0.32, 0.20, 0.35]),
+        ([0.278, 0.42, 0.02], [0.278, 0.20, 0.45]),
+        ([0.50, 0.44, 0.10], [0.25, 0.15, 0.35]),
+        ([0.45, 0.46, 0.50], [0.20, 0.10, 0.15]),
+        ([0.08, 0.44, 0.45], [0.35, 0.15, 0.25]),
+        ([0.06, 0.42, 0.10], [0.30, 0.15, 0.35]),
     ];
-    (m, light, flight(&keys, 39.3))
+    (m, light, flight(&keys, 60.0))
 }

@@ -1,0 +1,320 @@
+//! Scene tests: OBJ error handling, the real scenes against PROVENANCE.md, manifests, procedural
+//! scenes and flights.
+
+use std::path::{Path, PathBuf};
+
+use super::*;
+
+/// A fresh temporary directory for one test.
+fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("siroh-scene-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn write_obj(tag: &str, text: &str) -> PathBuf {
+    let path = temp_dir(tag).join(format!("{tag}.obj"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+const QUAD: &str = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n";
+
+#[test]
+fn obj_quad_is_fan_triangulated() {
+    let path = write_obj("quad", QUAD);
+    let mesh = obj::load_obj(&path, true).unwrap();
+    assert_eq!(mesh.triangles.len(), 2);
+    assert_eq!(mesh.stats.triangles_read, 2);
+    assert_eq!(mesh.stats.zero_area_dropped, 0);
+    let total: f64 = mesh.triangles.iter().map(|t| t.area()).sum();
+    assert!((total - 1.0).abs() < 1e-12);
+    // No `vn` in the file: normals fall back to the geometric normal (+z).
+    let normals = mesh.normals.unwrap();
+    assert!(normals.iter().flatten().all(|n| (*n - Vec3::Z).length() < 1e-6));
+}
+
+#[test]
+fn obj_missing_file_names_the_file() {
+    let path = temp_dir("missing").join("nope.obj");
+    let err = obj::load_obj(&path, false).unwrap_err();
+    assert!(matches!(err, SceneError::Io { .. }), "{err:?}");
+    assert!(err.to_string().contains("nope.obj"), "{err}");
+}
+
+#[test]
+fn obj_malformed_lines_give_file_and_line() {
+    let cases = [
+        ("badvertex", "v 0 0 0\nv 1 0 0\nv 1 x 0\nf 1 2 3\n", 3),
+        ("shortvertex", "v 0 0 0\nv 1 0\nv 1 1 0\nf 1 2 3\n", 2),
+        ("badface", "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 three\n", 4),
+    ];
+    for (tag, text, line) in cases {
+        let path = write_obj(tag, text);
+        let err = obj::load_obj(&path, false).unwrap_err();
+        let msg = err.to_string();
+        assert!(matches!(err, SceneError::Malformed { line: l, .. } if l == line), "{tag}: {err:?}");
+        assert!(msg.contains(&format!("{tag}.obj:{line}:")), "{tag}: {msg}");
+    }
+}
+
+#[test]
+fn obj_index_out_of_range_gives_line_and_index() {
+    for (tag, face, index) in [("oob", "f 1 2 9", 9), ("oobneg", "f -1 -2 -7", -7), ("oobzero", "f 0 1 2", 0)] {
+        let path = write_obj(tag, &format!("# header\nv 0 0 0\nv 1 0 0\nv 1 1 0\n{face}\n"));
+        let err = obj::load_obj(&path, false).unwrap_err();
+        match &err {
+            SceneError::IndexOutOfRange { line, index: i, defined, .. } => {
+                assert_eq!((*line, *i, *defined), (5, index, 3), "{tag}");
+            }
+            other => panic!("{tag}: expected IndexOutOfRange, got {other:?}"),
+        }
+        assert!(err.to_string().contains(&format!("{tag}.obj:5:")), "{err}");
+    }
+}
+
+#[test]
+fn obj_non_finite_coordinates_are_errors() {
+    for (tag, value) in [("nan", "nan"), ("inf", "inf"), ("neginf", "-inf")] {
+        let path = write_obj(tag, &format!("v 0 0 0\nv 1 {value} 0\nv 1 1 0\nf 1 2 3\n"));
+        let err = obj::load_obj(&path, false).unwrap_err();
+        assert!(matches!(err, SceneError::NonFinite { line: Some(2), .. }), "{tag}: {err:?}");
+        assert!(err.to_string().contains(&format!("{tag}.obj:2:")), "{err}");
+    }
+}
+
+#[test]
+fn obj_missing_mtl_is_fine() {
+    let path = write_obj("nomtl", &format!("mtllib does-not-exist.mtl\nusemtl red\n{QUAD}"));
+    let mesh = obj::load_obj(&path, false).unwrap();
+    assert_eq!(mesh.triangles.len(), 2);
+}
+
+#[test]
+fn obj_groups_become_object_ids() {
+    let text = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\ng a\nf 1 2 3\ng b\nf 1 3 4\n";
+    let mesh = obj::load_obj(&write_obj("groups", text), false).unwrap();
+    assert_eq!(mesh.object_ids, vec![0, 1]);
+    assert_eq!(mesh.stats.objects, 2);
+}
+
+#[test]
+fn obj_zero_area_triangles_are_dropped_and_counted() {
+    // Triangle 2 is collinear, triangle 3 repeats a vertex; both have zero area in f64.
+    let text = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 2 0 0\nf 1 2 3\nf 1 2 4\nf 3 3 1\n";
+    let mesh = obj::load_obj(&write_obj("zeroarea", text), false).unwrap();
+    assert_eq!(mesh.triangles.len(), 1);
+    assert_eq!(mesh.stats.triangles_read, 3);
+    assert_eq!(mesh.stats.zero_area_dropped, 2);
+}
+
+#[test]
+fn empty_scene_is_an_error() {
+    let degenerate = write_obj("allzero", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n");
+    let err = load(degenerate.to_str().unwrap(), None, LoadOptions::default()).unwrap_err();
+    assert!(matches!(err, SceneError::Empty { read: 1, dropped: 1, .. }), "{err:?}");
+    let nothing = write_obj("nothing", "# no faces\nv 0 0 0\n");
+    let err = load(nothing.to_str().unwrap(), None, LoadOptions::default()).unwrap_err();
+    assert!(matches!(err, SceneError::Empty { read: 0, .. }), "{err:?}");
+}
+
+#[test]
+fn unknown_scene_lists_valid_names() {
+    let err = load("no-such-scene", None, LoadOptions::default()).unwrap_err();
+    let msg = err.to_string();
+    for name in ["room", "forest", "cornell", "sponza", "sibenik", "conference", "cornell-box"] {
+        assert!(msg.contains(name), "{msg}");
+    }
+    assert!(!msg.contains('\n'));
+}
+
+#[test]
+fn catalog_lists_builtins_and_manifests() {
+    let names: Vec<String> = catalog().into_iter().map(|e| e.name).collect();
+    assert_eq!(names, ["room", "forest", "cornell", "sponza", "sibenik", "conference", "cornell-box"]);
+    let entries = catalog();
+    assert!(entries.iter().filter(|e| e.builtin).all(|e| e.available(None)));
+    assert!(entries.iter().filter(|e| !e.builtin).all(|e| e.mesh.is_some() && !e.available(None)));
+}
+
+#[test]
+fn bundled_manifests_parse() {
+    for (name, _) in manifest::BUNDLED {
+        let m = Manifest::bundled(name).unwrap().unwrap();
+        assert!(m.flight.keys.len() >= 4, "{name}");
+        assert!(m.mesh.is_relative(), "{name}");
+        assert_eq!(m.up, Vec3::Y, "{name}");
+    }
+}
+
+#[test]
+fn manifest_errors_name_file_and_key() {
+    let good = manifest::BUNDLED[0].1;
+    let origin = Path::new("scenes/test.toml");
+    let cases = [
+        (good.replace("mesh =", "meshh ="), "mesh"),
+        (good.replace("up = \"y\"", "up = \"w\""), "up"),
+        (good.replace("vfov_deg = 60.0", "vfov_deg = \"wide\""), "camera.vfov_deg"),
+        (good.replacen("look_at = [", "look_at = [1.0, ", 1), "flight[0].look_at"),
+        (good.replace("[light]\nposition", "[light]\nplace"), "light.position"),
+    ];
+    for (text, key) in cases {
+        let err = Manifest::parse("test", origin, &text).unwrap_err();
+        let msg = err.to_string();
+        assert!(matches!(&err, SceneError::Manifest { key: k, .. } if k == key), "{key}: {err:?}");
+        assert!(msg.contains("scenes/test.toml") && msg.contains(key), "{msg}");
+    }
+    let err = Manifest::parse("test", origin, "mesh = \n").unwrap_err();
+    assert!(matches!(err, SceneError::ManifestSyntax { line: Some(1), .. }), "{err:?}");
+}
+
+#[test]
+fn manifest_without_scene_dir_is_a_clear_error() {
+    let m = Manifest::bundled("sponza").unwrap().unwrap();
+    let err = load_manifest(&m, None, LoadOptions::default());
+    // With $SIROH_SCENE_DIR set this loads; without it, the error says how to fix it.
+    if std::env::var_os(SCENE_DIR_ENV).is_none() {
+        let msg = err.unwrap_err().to_string();
+        assert!(msg.contains("--scene-dir") && msg.contains("sponza/sponza.obj"), "{msg}");
+    }
+}
+
+/// The real scenes' directory: `$SIROH_SCENE_DIR`, else `<CARGO_MANIFEST_DIR>/../shared/scenes`;
+/// panics (fails the test) when neither exists, never skips.
+fn real_scene_dir() -> PathBuf {
+    if let Some(dir) = scene_dir(None) {
+        return dir;
+    }
+    let fallback = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes");
+    assert!(
+        fallback.is_dir(),
+        "real scenes not found: set ${SCENE_DIR_ENV} (tried {})",
+        fallback.display()
+    );
+    fallback
+}
+
+/// Triangle counts after fan triangulation, zero-area ones included, from
+/// `shared/scenes/PROVENANCE.md`.
+const PROVENANCE: &[(&str, usize)] = &[("sponza", 66_450), ("sibenik", 75_284), ("conference", 331_179), ("cornell-box", 36)];
+
+#[test]
+fn real_scenes_match_provenance_and_flights_stay_inside() {
+    let dir = real_scene_dir();
+    for &(name, count) in PROVENANCE {
+        let scene = load(name, Some(&dir), LoadOptions::default()).unwrap();
+        assert_eq!(scene.stats.triangles_read, count, "{name}: triangles read");
+        assert_eq!(scene.triangles.len() + scene.stats.zero_area_dropped, count, "{name}");
+        assert_eq!(scene.triangles.len(), scene.object_ids.len());
+        let bounds = scene.bounds();
+        for (i, key) in scene.flight.keys.iter().enumerate() {
+            let p = Aabb::new(key.position, key.position);
+            assert!(bounds.contains_box(&p), "{name}: keyframe {i} {:?} outside {bounds:?}", key.position);
+        }
+        // Between keyframes too (the spline may bulge).
+        for k in 0..64 {
+            let p = scene.camera(k, 64).position;
+            assert!(bounds.contains_box(&Aabb::new(p, p)), "{name}: frame {k} {p:?} outside");
+        }
+    }
+}
+
+#[test]
+fn sponza_zero_area_count_matches_provenance() {
+    let scene = load("sponza", Some(&real_scene_dir()), LoadOptions::default()).unwrap();
+    assert_eq!(scene.stats.zero_area_dropped, 6);
+}
+
+/// FNV-1a over every vertex's bits and object id.
+fn geometry_hash(scene: &Scene) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut feed = |x: u32| {
+        for b in x.to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3);
+        }
+    };
+    for (t, id) in scene.triangles.iter().zip(&scene.object_ids) {
+        for v in t.v {
+            feed(v.x.to_bits());
+            feed(v.y.to_bits());
+            feed(v.z.to_bits());
+        }
+        feed(*id);
+    }
+    h
+}
+
+#[test]
+fn procedural_scenes_are_deterministic_with_intended_counts() {
+    let expected = [
+        ("room", procedural::ROOM_TRIANGLES),
+        ("forest", procedural::FOREST_TRIANGLES),
+        ("cornell", procedural::CORNELL_TRIANGLES),
+    ];
+    for (name, count) in expected {
+        let a = load(name, None, LoadOptions::default()).unwrap();
+        let b = load(name, None, LoadOptions { normals: true }).unwrap();
+        assert_eq!(a.triangles.len(), count, "{name}");
+        assert_eq!(geometry_hash(&a), geometry_hash(&b), "{name}");
+        assert_eq!(b.normals.as_ref().map(Vec::len), Some(count));
+        assert_eq!(a.stats.zero_area_dropped, 0, "{name}");
+        let bounds = a.bounds();
+        for k in 0..64 {
+            let p = a.camera(k, 64).position;
+            assert!(bounds.contains_box(&Aabb::new(p, p)), "{name}: frame {k} {p:?} outside {bounds:?}");
+        }
+    }
+    assert!((900..=1300).contains(&procedural::ROOM_TRIANGLES));
+    assert!((150_000..=200_000).contains(&procedural::FOREST_TRIANGLES));
+}
+
+#[test]
+fn flights_are_closed_and_smooth() {
+    for name in ["room", "forest", "cornell"] {
+        let scene = load(name, None, LoadOptions::default()).unwrap();
+        let f = &scene.flight;
+        for n in [1, 7, 100] {
+            assert_eq!(f.frame(0, n), f.frame(n, n), "{name}");
+        }
+        // Frame 0 is the first keyframe.
+        assert!((f.frame(0, 10).position - f.keys[0].position).length() < 1e-5);
+        // Smooth: with many frames, consecutive positions are close everywhere, including across
+        // the loop's seam.
+        let n = 2000;
+        let diag = scene.bounds().extent().length();
+        let max_step = (0..n)
+            .map(|k| f.frame(k, n).position.distance(f.frame(k + 1, n).position))
+            .fold(0.0f32, f32::max);
+        assert!(max_step < diag * 0.01, "{name}: step {max_step}");
+    }
+}
+
+#[test]
+fn flight_interpolates_keyframes() {
+    let keys: Vec<Keyframe> = [Vec3::ZERO, Vec3::X, Vec3::new(1.0, 0.0, 1.0), Vec3::Z]
+        .into_iter()
+        .map(|p| Keyframe { position: p, look_at: p + Vec3::Y })
+        .collect();
+    let f = Flight::new(keys.clone(), Vec3::Y, 60.0);
+    // Equal chords: key i is at u = i/4.
+    for (i, key) in keys.iter().enumerate() {
+        let c = f.at(i as f64 / 4.0);
+        assert!((c.position - key.position).length() < 1e-5, "key {i}: {c:?}");
+    }
+}
+
+#[test]
+fn camera_basis_is_orthonormal_even_when_degenerate() {
+    let cams = [
+        Camera { position: Vec3::ZERO, look_at: Vec3::NEG_Z, up: Vec3::Y, vfov_deg: 60.0 },
+        Camera { position: Vec3::ZERO, look_at: Vec3::Y, up: Vec3::Y, vfov_deg: 60.0 },
+        Camera { position: Vec3::ONE, look_at: Vec3::ONE, up: Vec3::Y, vfov_deg: 60.0 },
+    ];
+    for c in cams {
+        let (f, r, u) = c.basis();
+        for v in [f, r, u] {
+            assert!((v.length() - 1.0).abs() < 1e-5, "{c:?}");
+        }
+        assert!(f.dot(r).abs() < 1e-5 && f.dot(u).abs() < 1e-5 && r.dot(u).abs() < 1e-5);
+    }
+}
