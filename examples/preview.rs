@@ -33,11 +33,19 @@ impl Grid {
         let bounds = Aabb::new(b.min - Vec3::splat(pad), b.max + Vec3::splat(pad));
         let e = bounds.extent();
         let k = (2.0 * tris.len() as f32 / (e.x * e.y * e.z)).cbrt();
-        let res = (e * k).ceil().as_ivec3().clamp(IVec3::ONE, IVec3::splat(512));
+        let res = (e * k)
+            .ceil()
+            .as_ivec3()
+            .clamp(IVec3::ONE, IVec3::splat(512));
         let cell = e / res.as_vec3();
         let ncells = (res.x * res.y * res.z) as usize;
         let index = |c: IVec3| (c.x + res.x * (c.y + res.y * c.z)) as usize;
-        let cell_of = |p: Vec3| ((p - bounds.min) / cell).floor().as_ivec3().clamp(IVec3::ZERO, res - 1);
+        let cell_of = |p: Vec3| {
+            ((p - bounds.min) / cell)
+                .floor()
+                .as_ivec3()
+                .clamp(IVec3::ZERO, res - 1)
+        };
         let mut counts = vec![0u32; ncells + 1];
         let each = |f: &mut dyn FnMut(usize, u32)| {
             for (i, t) in tris.iter().enumerate() {
@@ -62,7 +70,13 @@ impl Grid {
             items[fill[c] as usize] = i;
             fill[c] += 1;
         });
-        Grid { bounds, res, cell, start: counts, items }
+        Grid {
+            bounds,
+            res,
+            cell,
+            start: counts,
+            items,
+        }
     }
 
     /// Closest hit (t, triangle) along `ray` within [tmin, tmax].
@@ -72,11 +86,14 @@ impl Grid {
         let t1 = (self.bounds.max - ray.origin) * inv;
         let tenter = t0.min(t1).max_element().max(ray.tmin);
         let texit = t0.max(t1).min_element().min(ray.tmax);
-        if !(tenter <= texit) {
+        if tenter > texit || tenter.is_nan() || texit.is_nan() {
             return None;
         }
         let p = ray.origin + ray.dir * tenter;
-        let mut c = ((p - self.bounds.min) / self.cell).floor().as_ivec3().clamp(IVec3::ZERO, self.res - 1);
+        let mut c = ((p - self.bounds.min) / self.cell)
+            .floor()
+            .as_ivec3()
+            .clamp(IVec3::ZERO, self.res - 1);
         let step = IVec3::new(
             if ray.dir.x >= 0.0 { 1 } else { -1 },
             if ray.dir.y >= 0.0 { 1 } else { -1 },
@@ -94,7 +111,7 @@ impl Grid {
             let cell_exit = tnext.min_element().min(texit);
             for &i in &self.items[self.start[idx] as usize..self.start[idx + 1] as usize] {
                 if let Some(t) = intersect(&tris[i as usize], ray) {
-                    if best.is_none_or(|(bt, _)| t < bt) {
+                    if best.map_or(true, |(bt, _)| t < bt) {
                         best = Some((t, i));
                     }
                 }
@@ -169,10 +186,20 @@ fn render(scene: &Scene, grid: &Grid, k: usize, n: usize, size: u32) -> Vec<u8> 
                     let l = to_l / dist;
                     let lit = nrm.dot(l).max(0.0);
                     let shadow = Ray::new(o, l, 0.0, dist * rays::SHADOW_TMAX_FRACTION);
-                    let vis = if lit > 0.0 && grid.trace(tris, &shadow).is_none() { 1.0 } else { 0.0 };
+                    let vis = if lit > 0.0 && grid.trace(tris, &shadow).is_none() {
+                        1.0
+                    } else {
+                        0.0
+                    };
                     // Tint by object id so that parts are told apart.
                     let h = rays::rng::pcg_hash(scene.object_ids[i as usize]);
-                    let tint = Vec3::new((h & 255) as f32, ((h >> 8) & 255) as f32, ((h >> 16) & 255) as f32) / 255.0 * 0.4 + 0.6;
+                    let tint = Vec3::new(
+                        (h & 255) as f32,
+                        ((h >> 8) & 255) as f32,
+                        ((h >> 16) & 255) as f32,
+                    ) / 255.0
+                        * 0.4
+                        + 0.6;
                     let c = tint * (0.15 + 0.85 * lit * vis);
                     let g = |x: f32| (x.clamp(0.0, 1.0).powf(1.0 / 2.2) * 255.0) as u8;
                     [g(c.x), g(c.y), g(c.z)]
@@ -190,23 +217,40 @@ fn plan(scene: &Scene, grid: &Grid, cut: f32, size: u32) -> (u32, u32, Vec<u8>) 
     let e = b.extent();
     let (w, h) = (size, ((size as f32) * e.z / e.x).ceil().max(1.0) as u32);
     let px = |p: Vec3| -> (i64, i64) {
-        (((p.x - b.min.x) / e.x * w as f32) as i64, ((p.z - b.min.z) / e.z * h as f32) as i64)
+        (
+            ((p.x - b.min.x) / e.x * w as f32) as i64,
+            ((p.z - b.min.z) / e.z * h as f32) as i64,
+        )
     };
     let mut img: Vec<u8> = (0..w * h)
         .into_par_iter()
         .flat_map_iter(|i| {
             let (x, y) = (i % w, i / w);
-            let o = Vec3::new(b.min.x + (x as f32 + 0.5) / w as f32 * e.x, cut, b.min.z + (y as f32 + 0.5) / h as f32 * e.z);
+            let o = Vec3::new(
+                b.min.x + (x as f32 + 0.5) / w as f32 * e.x,
+                cut,
+                b.min.z + (y as f32 + 0.5) / h as f32 * e.z,
+            );
             let ray = Ray::new(o, Vec3::NEG_Y, 0.0, f32::INFINITY);
             // Geometry crossing the cut plane near this pixel (walls, pillars) is drawn white.
             let reach = 1.5 * e.x / w as f32;
             let wall = [Vec3::X, Vec3::NEG_X, Vec3::Z, Vec3::NEG_Z]
                 .iter()
-                .any(|&d| grid.trace(&scene.triangles, &Ray::new(o, d, 0.0, reach)).is_some());
-            let v = if wall { 255 } else { match grid.trace(&scene.triangles, &ray) {
-                None => 0u8,
-                Some((t, _)) => (200.0 * (1.0 - (t / (cut - b.min.y).max(1e-6)).clamp(0.0, 1.0)) * 0.8 + 30.0) as u8,
-            } };
+                .any(|&d| {
+                    grid.trace(&scene.triangles, &Ray::new(o, d, 0.0, reach))
+                        .is_some()
+                });
+            let v = if wall {
+                255
+            } else {
+                match grid.trace(&scene.triangles, &ray) {
+                    None => 0u8,
+                    Some((t, _)) => {
+                        (200.0 * (1.0 - (t / (cut - b.min.y).max(1e-6)).clamp(0.0, 1.0)) * 0.8
+                            + 30.0) as u8
+                    }
+                }
+            };
             [v, v, v].into_iter()
         })
         .collect();
@@ -255,7 +299,8 @@ fn flight_collisions(scene: &Scene, grid: &Grid) -> Vec<(f64, u32)> {
                 return None;
             }
             let ray = Ray::new(a, d / len, 0.0, len);
-            grid.trace(&scene.triangles, &ray).map(|(_, t)| (i as f64 / samples as f64, t))
+            grid.trace(&scene.triangles, &ray)
+                .map(|(_, t)| (i as f64 / samples as f64, t))
         })
         .collect()
 }
@@ -275,11 +320,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "--out" => out = PathBuf::from(value()?),
             "--scene-dir" => scene_dir = Some(PathBuf::from(value()?)),
             "--plan" => cut = Some(value()?.parse()?),
-            "--pick" => pick = Some(value()?.split(',').map(str::parse).collect::<Result<_, _>>()?),
+            "--pick" => {
+                pick = Some(
+                    value()?
+                        .split(',')
+                        .map(str::parse)
+                        .collect::<Result<_, _>>()?,
+                )
+            }
             _ => spec = Some(a.clone()),
         }
     }
-    let spec = spec.ok_or("usage: preview SCENE [--frames N] [--pick K,..] [--size S] [--out DIR]")?;
+    let spec =
+        spec.ok_or("usage: preview SCENE [--frames N] [--pick K,..] [--size S] [--out DIR]")?;
     let scene = scene::load(&spec, scene_dir.as_deref(), LoadOptions::default())?;
     let b = scene.bounds();
     println!(
@@ -293,11 +346,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let grid = Grid::new(&scene.triangles);
     for (i, k) in scene.flight.keys.iter().enumerate() {
         let inside = b.contains_box(&Aabb::new(k.position, k.position));
-        println!("key {i}: {:?} -> {:?}{}", k.position, k.look_at, if inside { "" } else { "  OUTSIDE BOX" });
+        println!(
+            "key {i}: {:?} -> {:?}{}",
+            k.position,
+            k.look_at,
+            if inside { "" } else { "  OUTSIDE BOX" }
+        );
     }
     let hits = flight_collisions(&scene, &grid);
     for (u, t) in &hits {
-        println!("flight passes through triangle {t} (object {}) at u = {u:.4}", scene.object_ids[*t as usize]);
+        println!(
+            "flight passes through triangle {t} (object {}) at u = {u:.4}",
+            scene.object_ids[*t as usize]
+        );
     }
     if hits.is_empty() {
         println!("flight path clear of geometry");
@@ -314,13 +375,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let row = (size * 3) as usize;
     for (j, &k) in picked.iter().enumerate() {
         let img = render(&scene, &grid, k, frames, size);
-        write_png(&out.join(format!("{}-{k}.png", scene.name)), size, size, &img)?;
+        write_png(
+            &out.join(format!("{}-{k}.png", scene.name)),
+            size,
+            size,
+            &img,
+        )?;
         for y in 0..size as usize {
             let dst = y * row * picked.len() + j * row;
             sheet[dst..dst + row].copy_from_slice(&img[y * row..(y + 1) * row]);
         }
     }
-    write_png(&out.join(format!("{}.png", scene.name)), size * picked.len() as u32, size, &sheet)?;
+    write_png(
+        &out.join(format!("{}.png", scene.name)),
+        size * picked.len() as u32,
+        size,
+        &sheet,
+    )?;
     Ok(())
 }
 
@@ -351,7 +422,10 @@ mod tests {
             }
         }
         println!("camera {cam:?}");
-        let hits = rays::primary(&cam, 32, 32).iter().filter(|r| grid.trace(&scene.triangles, r).is_some()).count();
+        let hits = rays::primary(&cam, 32, 32)
+            .iter()
+            .filter(|r| grid.trace(&scene.triangles, r).is_some())
+            .count();
         println!("hits {hits} of 1024");
         assert_eq!(bad, 0);
     }

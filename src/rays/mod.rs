@@ -190,7 +190,11 @@ fn point_in_box(b: &Aabb, u: Vec3) -> Vec3 {
 pub fn interior(scene_box: &Aabb, n: usize, seed: u32) -> Vec<Ray> {
     (0..n as u32)
         .map(|i| {
-            let u = Vec3::new(random_f32(seed, i, 0), random_f32(seed, i, 1), random_f32(seed, i, 2));
+            let u = Vec3::new(
+                random_f32(seed, i, 0),
+                random_f32(seed, i, 1),
+                random_f32(seed, i, 2),
+            );
             let origin = point_in_box(scene_box, u);
             let dir = uniform_sphere(random_f32(seed, i, 3), random_f32(seed, i, 4));
             Ray::new(origin, dir, 0.0, f32::INFINITY)
@@ -212,10 +216,17 @@ pub fn exterior(scene_box: &Aabb, n: usize, seed: u32) -> Vec<Ray> {
     let (centre, radius) = bounding_sphere(scene_box);
     (0..n as u32)
         .map(|i| {
-            let origin = centre + uniform_sphere(random_f32(seed, i, 0), random_f32(seed, i, 1)) * radius;
-            let u = Vec3::new(random_f32(seed, i, 2), random_f32(seed, i, 3), random_f32(seed, i, 4));
+            let origin =
+                centre + uniform_sphere(random_f32(seed, i, 0), random_f32(seed, i, 1)) * radius;
+            let u = Vec3::new(
+                random_f32(seed, i, 2),
+                random_f32(seed, i, 3),
+                random_f32(seed, i, 4),
+            );
             let target = point_in_box(scene_box, u);
-            let dir = (target - origin).try_normalize().unwrap_or(-origin.normalize_or(Vec3::Z));
+            let dir = (target - origin)
+                .try_normalize()
+                .unwrap_or(-origin.normalize_or(Vec3::Z));
             Ray::new(origin, dir, 0.0, f32::INFINITY)
         })
         .collect()
@@ -304,7 +315,9 @@ impl HitBuffer {
 
 /// Unit normal of hit `i` turned to face against the incoming ray (towards the side it came from).
 fn facing_normal(hits: &SurfaceHits<'_>, i: usize) -> Vec3 {
-    let n = hits.normals[i].try_normalize().unwrap_or(-hits.incoming[i].normalize_or(Vec3::Z));
+    let n = hits.normals[i]
+        .try_normalize()
+        .unwrap_or(-hits.incoming[i].normalize_or(Vec3::Z));
     if n.dot(hits.incoming[i]) > 0.0 {
         -n
     } else {
@@ -365,3 +378,6 @@ pub fn diffuse(hits: &SurfaceHits<'_>, seed: u32) -> Vec<Ray> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests;

@@ -24,10 +24,14 @@ impl Camera {
     /// the view direction allows. A degenerate view (look-at on the eye, or looking along `up`) falls
     /// back to a valid basis rather than NaN.
     pub fn basis(&self) -> (Vec3, Vec3, Vec3) {
-        let forward = (self.look_at - self.position).try_normalize().unwrap_or(Vec3::NEG_Z);
+        let forward = (self.look_at - self.position)
+            .try_normalize()
+            .unwrap_or(Vec3::NEG_Z);
         let mut right = forward.cross(self.up).try_normalize();
         if right.is_none() {
-            right = forward.cross(forward.any_orthonormal_vector()).try_normalize();
+            right = forward
+                .cross(forward.any_orthonormal_vector())
+                .try_normalize();
         }
         let right = right.unwrap_or(Vec3::X);
         let up = right.cross(forward);
@@ -68,7 +72,9 @@ fn catmull_rom(p0: Vec3, p1: Vec3, p2: Vec3, p3: Vec3, s: f32) -> Vec3 {
     let t2 = t1 + knot(p1, p2);
     let t3 = t2 + knot(p2, p3);
     let t = t1 + (t2 - t1) * s;
-    let lerp = |a: Vec3, b: Vec3, ta: f32, tb: f32| a * ((tb - t) / (tb - ta)) + b * ((t - ta) / (tb - ta));
+    let lerp = |a: Vec3, b: Vec3, ta: f32, tb: f32| {
+        a * ((tb - t) / (tb - ta)) + b * ((t - ta) / (tb - ta))
+    };
     let a1 = lerp(p0, p1, t0, t1);
     let a2 = lerp(p1, p2, t1, t2);
     let a3 = lerp(p2, p3, t2, t3);

@@ -75,11 +75,15 @@ impl Manifest {
 
     /// Parse manifest text; `origin` is used in error messages.
     pub fn parse(name: &str, origin: &Path, text: &str) -> Result<Manifest, SceneError> {
-        let table: Table = text.parse().map_err(|e: toml::de::Error| SceneError::ManifestSyntax {
-            path: origin.to_path_buf(),
-            message: e.message().to_string(),
-            line: e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1)),
-        })?;
+        let table: Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| SceneError::ManifestSyntax {
+                    path: origin.to_path_buf(),
+                    message: e.message().to_string(),
+                    line: e
+                        .span()
+                        .map(|s| text[..s.start.min(text.len())].lines().count().max(1)),
+                })?;
         let r = Reader { origin };
         let mesh = PathBuf::from(r.string(&table, "mesh")?);
         let up = match r.string(&table, "up")?.as_str() {
@@ -109,10 +113,16 @@ impl Manifest {
             return Err(r.bad("camera.vfov_deg", format!("{vfov_deg} is not in (0, 180)")));
         }
         let Some(Value::Array(keys)) = table.get("flight") else {
-            return Err(r.bad("flight", "missing: needs two or more [[flight]] keyframes".into()));
+            return Err(r.bad(
+                "flight",
+                "missing: needs two or more [[flight]] keyframes".into(),
+            ));
         };
         if keys.len() < 2 {
-            return Err(r.bad("flight", format!("{} keyframe(s); needs two or more", keys.len())));
+            return Err(r.bad(
+                "flight",
+                format!("{} keyframe(s); needs two or more", keys.len()),
+            ));
         }
         let mut frames = Vec::with_capacity(keys.len());
         for (i, key) in keys.iter().enumerate() {
@@ -152,13 +162,18 @@ impl Reader<'_> {
 
     fn get<'t>(&self, table: &'t Table, dotted: &str) -> Result<&'t Value, SceneError> {
         let leaf = dotted.rsplit('.').next().unwrap_or(dotted);
-        table.get(leaf).ok_or_else(|| self.bad(dotted, "missing".into()))
+        table
+            .get(leaf)
+            .ok_or_else(|| self.bad(dotted, "missing".into()))
     }
 
     fn string(&self, table: &Table, key: &str) -> Result<String, SceneError> {
         match self.get(table, key)? {
             Value::String(s) => Ok(s.clone()),
-            other => Err(self.bad(key, format!("expected a string, found {}", other.type_str()))),
+            other => Err(self.bad(
+                key,
+                format!("expected a string, found {}", other.type_str()),
+            )),
         }
     }
 
@@ -173,7 +188,12 @@ impl Reader<'_> {
         let x = match value {
             Value::Float(x) => *x as f32,
             Value::Integer(i) => *i as f32,
-            other => return Err(self.bad(key, format!("expected a number, found {}", other.type_str()))),
+            other => {
+                return Err(self.bad(
+                    key,
+                    format!("expected a number, found {}", other.type_str()),
+                ))
+            }
         };
         if x.is_finite() {
             Ok(x)

@@ -189,12 +189,17 @@ pub struct Scene {
 impl Scene {
     /// Bounding box of all triangles (the scene box S of the metrics).
     pub fn bounds(&self) -> Aabb {
-        self.triangles.iter().fold(Aabb::EMPTY, |b, t| b.union(t.bounds()))
+        self.triangles
+            .iter()
+            .fold(Aabb::EMPTY, |b, t| b.union(t.bounds()))
     }
 
     /// Per-triangle boxes and centroids, what the BVH builders take.
     pub fn boxes_and_centroids(&self) -> (Vec<Aabb>, Vec<Vec3>) {
-        self.triangles.iter().map(|t| (t.bounds(), t.centroid())).unzip()
+        self.triangles
+            .iter()
+            .map(|t| (t.bounds(), t.centroid()))
+            .unzip()
     }
 
     /// Camera of frame `k` of `n` over the flight.
@@ -258,7 +263,11 @@ pub fn catalog() -> Vec<CatalogEntry> {
 
 /// Load a scene from a SCENE argument (see the module docs). `scene_dir` overrides
 /// `$SIROH_SCENE_DIR` for manifests. An empty scene is an error.
-pub fn load(spec: &str, scene_dir_arg: Option<&Path>, opts: LoadOptions) -> Result<Scene, SceneError> {
+pub fn load(
+    spec: &str,
+    scene_dir_arg: Option<&Path>,
+    opts: LoadOptions,
+) -> Result<Scene, SceneError> {
     let scene = if let Some(scene) = procedural::build(spec, opts) {
         scene
     } else if let Some(manifest) = Manifest::bundled(spec) {
@@ -272,7 +281,10 @@ pub fn load(spec: &str, scene_dir_arg: Option<&Path>, opts: LoadOptions) -> Resu
                 valid: format!("{} (or a path to an .obj or .toml file)", valid.join(", ")),
             });
         }
-        if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("toml")) {
+        if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("toml"))
+        {
             let manifest = Manifest::from_file(path)?;
             // A manifest file on disk may name its mesh relative to its own folder.
             let dir = scene_dir(scene_dir_arg).or_else(|| path.parent().map(Path::to_path_buf));
@@ -292,7 +304,11 @@ pub fn load(spec: &str, scene_dir_arg: Option<&Path>, opts: LoadOptions) -> Resu
 }
 
 /// Load a manifest's mesh from `scene_dir` (or `$SIROH_SCENE_DIR`) and apply its scale.
-pub fn load_manifest(m: &Manifest, scene_dir_arg: Option<&Path>, opts: LoadOptions) -> Result<Scene, SceneError> {
+pub fn load_manifest(
+    m: &Manifest,
+    scene_dir_arg: Option<&Path>,
+    opts: LoadOptions,
+) -> Result<Scene, SceneError> {
     let dir = scene_dir(scene_dir_arg).ok_or_else(|| SceneError::NoSceneDir {
         name: m.name.clone(),
         mesh: m.mesh.clone(),
@@ -325,7 +341,10 @@ pub fn load_manifest(m: &Manifest, scene_dir_arg: Option<&Path>, opts: LoadOptio
 /// Load a bare OBJ file with a default light and flight ([`default_light`], [`default_flight`]), Y up.
 pub fn load_obj_scene(path: &Path, opts: LoadOptions) -> Result<Scene, SceneError> {
     let mesh = obj::load_obj(path, opts.normals)?;
-    let bounds = mesh.triangles.iter().fold(Aabb::EMPTY, |b, t| b.union(t.bounds()));
+    let bounds = mesh
+        .triangles
+        .iter()
+        .fold(Aabb::EMPTY, |b, t| b.union(t.bounds()));
     let name = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -371,7 +390,8 @@ pub fn default_flight(bounds: &Aabb, up: Vec3) -> Flight {
     let keys = (0..6)
         .map(|i| {
             let phi = i as f32 / 6.0 * std::f32::consts::TAU;
-            let offset = a * (0.25 * e.dot(a.abs()) * phi.cos()) + b * (0.25 * e.dot(b.abs()) * phi.sin());
+            let offset =
+                a * (0.25 * e.dot(a.abs()) * phi.cos()) + b * (0.25 * e.dot(b.abs()) * phi.sin());
             Keyframe {
                 position: c + offset,
                 look_at: c - offset * 0.5,

@@ -66,11 +66,13 @@ pub fn load_obj(path: &Path, want_normals: bool) -> Result<ObjMesh, SceneError> 
         };
         if let Some(bad) = m.positions.iter().find(|x| !x.is_finite()) {
             let bad = *bad;
-            return Err(locate_problem(path)?.unwrap_or_else(|| SceneError::NonFinite {
-                path: path.to_path_buf(),
-                line: None,
-                value: bad.to_string(),
-            }));
+            return Err(
+                locate_problem(path)?.unwrap_or_else(|| SceneError::NonFinite {
+                    path: path.to_path_buf(),
+                    line: None,
+                    value: bad.to_string(),
+                }),
+            );
         }
         let has_normals = !m.normals.is_empty();
         for tri in m.indices.chunks_exact(3) {
@@ -137,11 +139,15 @@ pub fn locate_problem(path: &Path) -> Result<Option<SceneError>, SceneError> {
                 for corner in corners {
                     for (k, field) in corner.split('/').enumerate() {
                         if k > 2 {
-                            return malformed(format!("face vertex `{corner}` has too many fields"));
+                            return malformed(format!(
+                                "face vertex `{corner}` has too many fields"
+                            ));
                         }
                         if field.is_empty() {
                             if k == 0 {
-                                return malformed(format!("face vertex `{corner}` has no position"));
+                                return malformed(format!(
+                                    "face vertex `{corner}` has no position"
+                                ));
                             }
                             continue;
                         }
@@ -149,7 +155,8 @@ pub fn locate_problem(path: &Path) -> Result<Option<SceneError>, SceneError> {
                             return malformed(format!("face index `{field}` is not an integer"));
                         };
                         let defined = counts[k] as i64;
-                        let ok = (index > 0 && index <= defined) || (index < 0 && -index <= defined);
+                        let ok =
+                            (index > 0 && index <= defined) || (index < 0 && -index <= defined);
                         if !ok {
                             let what = ["vertex", "texture coordinate", "normal"][k];
                             return Ok(Some(SceneError::IndexOutOfRange {

@@ -171,9 +171,18 @@ impl Mesh {
             let b = axes[(k + 1) % 4];
             for pole in [Vec3::Y, Vec3::NEG_Y * 0.3] {
                 let (m_ab, m_ap, m_bp) = ((a + b) * 0.5, (a + pole) * 0.5, (b + pole) * 0.5);
-                let faces = [[a, m_ab, m_ap], [m_ab, b, m_bp], [m_ap, m_bp, pole], [m_ab, m_bp, m_ap]];
+                let faces = [
+                    [a, m_ab, m_ap],
+                    [m_ab, b, m_bp],
+                    [m_ap, m_bp, pole],
+                    [m_ab, m_bp, m_ap],
+                ];
                 for f in faces {
-                    let v = [displaced(f[0], rng), displaced(f[1], rng), displaced(f[2], rng)];
+                    let v = [
+                        displaced(f[0], rng),
+                        displaced(f[1], rng),
+                        displaced(f[2], rng),
+                    ];
                     self.tri(v[0], v[1], v[2]);
                 }
             }
@@ -193,14 +202,26 @@ fn room() -> (Mesh, PointLight, Flight) {
     m.object().grid(Vec3::Z * d, Vec3::Y * h, Vec3::X * w, 3, 6); // front wall z = d
     m.object().grid(Vec3::ZERO, Vec3::Y * h, Vec3::Z * d, 3, 5); // left wall x = 0
     m.object().grid(Vec3::X * w, Vec3::Z * d, Vec3::Y * h, 5, 3); // right wall x = w
-    // Table at the centre.
+                                                                  // Table at the centre.
     let (tx, tz) = (3.0, 2.5);
     m.object().block(tx, tz, 0.72, Vec3::new(1.8, 0.05, 0.9));
     for (sx, sz) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
-        m.block(tx + sx * 0.8, tz + sz * 0.35, 0.0, Vec3::new(0.06, 0.72, 0.06));
+        m.block(
+            tx + sx * 0.8,
+            tz + sz * 0.35,
+            0.0,
+            Vec3::new(0.06, 0.72, 0.06),
+        );
     }
     // Six chairs around it, backs away from the table.
-    let chairs = [(-0.5, -1.0), (0.5, -1.0), (-0.5, 1.0), (0.5, 1.0), (-1.0, 0.0), (1.0, 0.0)];
+    let chairs = [
+        (-0.5, -1.0),
+        (0.5, -1.0),
+        (-0.5, 1.0),
+        (0.5, 1.0),
+        (-1.0, 0.0),
+        (1.0, 0.0),
+    ];
     for (cx, cz) in chairs {
         let (x, z) = (tx + cx * (if cz == 0.0 { 1.3 } else { 1.0 }), tz + cz * 0.8);
         m.object().block(x, z, 0.45, Vec3::new(0.45, 0.04, 0.45));
@@ -217,13 +238,20 @@ fn room() -> (Mesh, PointLight, Flight) {
     }
     // Bookshelf against the back wall: sides, back, five boards, books.
     let (sx0, sx1, sd) = (0.6f32, 2.6f32, 0.35f32);
-    m.object().cuboid(Vec3::new(sx0, 0.001, 0.01), Vec3::new(sx0 + 0.03, 2.2, sd));
+    m.object()
+        .cuboid(Vec3::new(sx0, 0.001, 0.01), Vec3::new(sx0 + 0.03, 2.2, sd));
     m.cuboid(Vec3::new(sx1 - 0.03, 0.001, 0.01), Vec3::new(sx1, 2.2, sd));
-    m.cuboid(Vec3::new(sx0 + 0.03, 0.001, 0.01), Vec3::new(sx1 - 0.03, 2.2, 0.03));
+    m.cuboid(
+        Vec3::new(sx0 + 0.03, 0.001, 0.01),
+        Vec3::new(sx1 - 0.03, 2.2, 0.03),
+    );
     let mut rng = Stream::new(0x5CE6E);
     for k in 0..5 {
         let y = 0.05 + k as f32 * 0.5;
-        m.cuboid(Vec3::new(sx0 + 0.03, y, 0.03), Vec3::new(sx1 - 0.03, y + 0.03, sd));
+        m.cuboid(
+            Vec3::new(sx0 + 0.03, y, 0.03),
+            Vec3::new(sx1 - 0.03, y + 0.03, sd),
+        );
         if k == 4 {
             break;
         }
@@ -233,7 +261,10 @@ fn room() -> (Mesh, PointLight, Flight) {
             let thick = rng.range(0.03, 0.07);
             if rng.next_f32() < 0.8 {
                 let tall = rng.range(0.22, 0.40);
-                m.cuboid(Vec3::new(x, y + 0.031, 0.05), Vec3::new(x + thick, y + 0.031 + tall, sd - rng.range(0.0, 0.06)));
+                m.cuboid(
+                    Vec3::new(x, y + 0.031, 0.05),
+                    Vec3::new(x + thick, y + 0.031 + tall, sd - rng.range(0.0, 0.06)),
+                );
             }
             x += thick + 0.005;
             if m.triangles.len() > 860 {
@@ -242,20 +273,25 @@ fn room() -> (Mesh, PointLight, Flight) {
         }
     }
     // Sofa against the right wall.
-    m.object().cuboid(Vec3::new(5.0, 0.001, 1.3), Vec3::new(5.8, 0.42, 3.7));
+    m.object()
+        .cuboid(Vec3::new(5.0, 0.001, 1.3), Vec3::new(5.8, 0.42, 3.7));
     m.cuboid(Vec3::new(5.6, 0.42, 1.3), Vec3::new(5.8, 0.9, 3.7));
     m.cuboid(Vec3::new(5.0, 0.42, 1.3), Vec3::new(5.6, 0.62, 1.5));
     m.cuboid(Vec3::new(5.0, 0.42, 3.5), Vec3::new(5.6, 0.62, 3.7));
     // Cabinet in the front-left corner.
-    m.object().cuboid(Vec3::new(0.01, 0.001, 4.2), Vec3::new(0.6, 1.1, 4.99));
+    m.object()
+        .cuboid(Vec3::new(0.01, 0.001, 4.2), Vec3::new(0.6, 1.1, 4.99));
     // Rug under the table (a thin slab, 2 mm above the floor).
-    m.object().cuboid(Vec3::new(1.4, 0.001, 1.3), Vec3::new(4.6, 0.003, 3.7));
+    m.object()
+        .cuboid(Vec3::new(1.4, 0.001, 1.3), Vec3::new(4.6, 0.003, 3.7));
     // Floor lamp: stand, pole and a tapered shade.
-    m.object().cylinder(Vec3::new(5.4, 0.0, 0.6), 0.03, 0.2, 0.2, 12, 1);
+    m.object()
+        .cylinder(Vec3::new(5.4, 0.0, 0.6), 0.03, 0.2, 0.2, 12, 1);
     m.cylinder(Vec3::new(5.4, 0.03, 0.6), 1.5, 0.02, 0.02, 8, 1);
     m.cylinder(Vec3::new(5.4, 1.4, 0.6), 0.3, 0.25, 0.12, 12, 2);
     // Window frame on the left wall.
-    m.object().cuboid(Vec3::new(0.01, 1.0, 1.5), Vec3::new(0.06, 1.06, 3.5));
+    m.object()
+        .cuboid(Vec3::new(0.01, 1.0, 1.5), Vec3::new(0.06, 1.06, 3.5));
     m.cuboid(Vec3::new(0.01, 2.2, 1.5), Vec3::new(0.06, 2.26, 3.5));
     m.cuboid(Vec3::new(0.01, 1.06, 1.5), Vec3::new(0.06, 2.2, 1.56));
     m.cuboid(Vec3::new(0.01, 1.06, 3.44), Vec3::new(0.06, 2.2, 3.5));
@@ -298,7 +334,10 @@ fn ground_height(x: f32, z: f32) -> f32 {
 /// The forest's camera path (closed), as a function of the loop parameter in [0, 1).
 fn forest_path(u: f32) -> Vec2 {
     let a = u * TAU;
-    Vec2::new(12.0 * a.cos() + 2.0 * (2.0 * a).sin(), 9.0 * a.sin() + 1.5 * (3.0 * a).cos())
+    Vec2::new(
+        12.0 * a.cos() + 2.0 * (2.0 * a).sin(),
+        9.0 * a.sin() + 1.5 * (3.0 * a).cos(),
+    )
 }
 
 /// The forest: 40 × 40 m of hilly ground, trees (tapered trunk and three stacked cones) kept clear of
@@ -320,7 +359,11 @@ fn forest() -> (Mesh, PointLight, Flight) {
         }
     }
     let path: Vec<Vec2> = (0..256).map(|k| forest_path(k as f32 / 256.0)).collect();
-    let clearance = |p: Vec2| path.iter().map(|q| q.distance(p)).fold(f32::INFINITY, f32::min);
+    let clearance = |p: Vec2| {
+        path.iter()
+            .map(|q| q.distance(p))
+            .fold(f32::INFINITY, f32::min)
+    };
 
     // Trees: rejection-sampled positions, 3.2 m clear of the path, 1.8 m apart.
     let mut rng = Stream::new(0xF0_2E57);
@@ -328,7 +371,10 @@ fn forest() -> (Mesh, PointLight, Flight) {
     let mut attempts = 0;
     while trees.len() < 260 && attempts < 100_000 {
         attempts += 1;
-        let p = Vec2::new(rng.range(-half + 0.5, half - 0.5), rng.range(-half + 0.5, half - 0.5));
+        let p = Vec2::new(
+            rng.range(-half + 0.5, half - 0.5),
+            rng.range(-half + 0.5, half - 0.5),
+        );
         if clearance(p) < 3.2 || trees.iter().any(|q| q.distance(p) < 1.8) {
             continue;
         }
@@ -344,14 +390,24 @@ fn forest() -> (Mesh, PointLight, Flight) {
         for k in 0..3 {
             let y = base.y + trunk_h * (0.55 + 0.22 * k as f32);
             let radius = crown * (1.0 - 0.25 * k as f32);
-            m.cone(Vec3::new(base.x, y, base.z), radius * 1.6, radius, 12, twist + k as f32 * 0.5);
+            m.cone(
+                Vec3::new(base.x, y, base.z),
+                radius * 1.6,
+                radius,
+                12,
+                twist + k as f32 * 0.5,
+            );
         }
     }
     // Rocks.
     for _ in 0..60 {
-        let (x, z) = (rng.range(-half + 1.0, half - 1.0), rng.range(-half + 1.0, half - 1.0));
+        let (x, z) = (
+            rng.range(-half + 1.0, half - 1.0),
+            rng.range(-half + 1.0, half - 1.0),
+        );
         let radius = rng.range(0.2, 0.7);
-        m.object().rock(Vec3::new(x, ground_height(x, z), z), radius, &mut rng);
+        m.object()
+            .rock(Vec3::new(x, ground_height(x, z), z), radius, &mut rng);
     }
     // Grass: blades of a quad and a tip (3 triangles), leaning randomly, 25–60 cm tall.
     m.object();
@@ -360,7 +416,10 @@ fn forest() -> (Mesh, PointLight, Flight) {
         let (x, z) = (rng.range(-half, half), rng.range(-half, half));
         let y = ground_height(x, z) - 0.02;
         let a = rng.next_f32() * TAU;
-        let (side, lean) = (Vec3::new(a.cos(), 0.0, a.sin()) * 0.015, Vec3::new(-a.sin(), 0.0, a.cos()));
+        let (side, lean) = (
+            Vec3::new(a.cos(), 0.0, a.sin()) * 0.015,
+            Vec3::new(-a.sin(), 0.0, a.cos()),
+        );
         let tall = rng.range(0.25, 0.6);
         let bend = lean * rng.range(0.0, 0.25) * tall;
         let root = Vec3::new(x, y, z);
@@ -395,28 +454,103 @@ fn cornell() -> (Mesh, PointLight, Flight) {
     let mut m = Mesh::default();
     let p = |x: f32, y: f32, z: f32| Vec3::new(x, y, z) * 0.001;
     let quads: [[Vec3; 4]; 5] = [
-        [p(552.8, 0.0, 0.0), p(0.0, 0.0, 0.0), p(0.0, 0.0, 559.2), p(549.6, 0.0, 559.2)], // floor
-        [p(556.0, 548.8, 0.0), p(556.0, 548.8, 559.2), p(0.0, 548.8, 559.2), p(0.0, 548.8, 0.0)], // ceiling
-        [p(549.6, 0.0, 559.2), p(0.0, 0.0, 559.2), p(0.0, 548.8, 559.2), p(556.0, 548.8, 559.2)], // back
-        [p(0.0, 0.0, 559.2), p(0.0, 0.0, 0.0), p(0.0, 548.8, 0.0), p(0.0, 548.8, 559.2)], // right (green)
-        [p(552.8, 0.0, 0.0), p(549.6, 0.0, 559.2), p(556.0, 548.8, 559.2), p(556.0, 548.8, 0.0)], // left (red)
+        [
+            p(552.8, 0.0, 0.0),
+            p(0.0, 0.0, 0.0),
+            p(0.0, 0.0, 559.2),
+            p(549.6, 0.0, 559.2),
+        ], // floor
+        [
+            p(556.0, 548.8, 0.0),
+            p(556.0, 548.8, 559.2),
+            p(0.0, 548.8, 559.2),
+            p(0.0, 548.8, 0.0),
+        ], // ceiling
+        [
+            p(549.6, 0.0, 559.2),
+            p(0.0, 0.0, 559.2),
+            p(0.0, 548.8, 559.2),
+            p(556.0, 548.8, 559.2),
+        ], // back
+        [
+            p(0.0, 0.0, 559.2),
+            p(0.0, 0.0, 0.0),
+            p(0.0, 548.8, 0.0),
+            p(0.0, 548.8, 559.2),
+        ], // right (green)
+        [
+            p(552.8, 0.0, 0.0),
+            p(549.6, 0.0, 559.2),
+            p(556.0, 548.8, 559.2),
+            p(556.0, 548.8, 0.0),
+        ], // left (red)
     ];
     for q in quads {
         m.object().quad(q[0], q[1], q[2], q[3]);
     }
     let short_block = [
-        [p(130.0, 165.0, 65.0), p(82.0, 165.0, 225.0), p(240.0, 165.0, 272.0), p(290.0, 165.0, 114.0)],
-        [p(290.0, 0.0, 114.0), p(290.0, 165.0, 114.0), p(240.0, 165.0, 272.0), p(240.0, 0.0, 272.0)],
-        [p(130.0, 0.0, 65.0), p(130.0, 165.0, 65.0), p(290.0, 165.0, 114.0), p(290.0, 0.0, 114.0)],
-        [p(82.0, 0.0, 225.0), p(82.0, 165.0, 225.0), p(130.0, 165.0, 65.0), p(130.0, 0.0, 65.0)],
-        [p(240.0, 0.0, 272.0), p(240.0, 165.0, 272.0), p(82.0, 165.0, 225.0), p(82.0, 0.0, 225.0)],
+        [
+            p(130.0, 165.0, 65.0),
+            p(82.0, 165.0, 225.0),
+            p(240.0, 165.0, 272.0),
+            p(290.0, 165.0, 114.0),
+        ],
+        [
+            p(290.0, 0.0, 114.0),
+            p(290.0, 165.0, 114.0),
+            p(240.0, 165.0, 272.0),
+            p(240.0, 0.0, 272.0),
+        ],
+        [
+            p(130.0, 0.0, 65.0),
+            p(130.0, 165.0, 65.0),
+            p(290.0, 165.0, 114.0),
+            p(290.0, 0.0, 114.0),
+        ],
+        [
+            p(82.0, 0.0, 225.0),
+            p(82.0, 165.0, 225.0),
+            p(130.0, 165.0, 65.0),
+            p(130.0, 0.0, 65.0),
+        ],
+        [
+            p(240.0, 0.0, 272.0),
+            p(240.0, 165.0, 272.0),
+            p(82.0, 165.0, 225.0),
+            p(82.0, 0.0, 225.0),
+        ],
     ];
     let tall_block = [
-        [p(423.0, 330.0, 247.0), p(265.0, 330.0, 296.0), p(314.0, 330.0, 456.0), p(472.0, 330.0, 406.0)],
-        [p(423.0, 0.0, 247.0), p(423.0, 330.0, 247.0), p(472.0, 330.0, 406.0), p(472.0, 0.0, 406.0)],
-        [p(472.0, 0.0, 406.0), p(472.0, 330.0, 406.0), p(314.0, 330.0, 456.0), p(314.0, 0.0, 456.0)],
-        [p(314.0, 0.0, 456.0), p(314.0, 330.0, 456.0), p(265.0, 330.0, 296.0), p(265.0, 0.0, 296.0)],
-        [p(265.0, 0.0, 296.0), p(265.0, 330.0, 296.0), p(423.0, 330.0, 247.0), p(423.0, 0.0, 247.0)],
+        [
+            p(423.0, 330.0, 247.0),
+            p(265.0, 330.0, 296.0),
+            p(314.0, 330.0, 456.0),
+            p(472.0, 330.0, 406.0),
+        ],
+        [
+            p(423.0, 0.0, 247.0),
+            p(423.0, 330.0, 247.0),
+            p(472.0, 330.0, 406.0),
+            p(472.0, 0.0, 406.0),
+        ],
+        [
+            p(472.0, 0.0, 406.0),
+            p(472.0, 330.0, 406.0),
+            p(314.0, 330.0, 456.0),
+            p(314.0, 0.0, 456.0),
+        ],
+        [
+            p(314.0, 0.0, 456.0),
+            p(314.0, 330.0, 456.0),
+            p(265.0, 330.0, 296.0),
+            p(265.0, 0.0, 296.0),
+        ],
+        [
+            p(265.0, 0.0, 296.0),
+            p(265.0, 330.0, 296.0),
+            p(423.0, 330.0, 247.0),
+            p(423.0, 0.0, 247.0),
+        ],
     ];
     for block in [short_block, tall_block] {
         m.object();

@@ -31,7 +31,10 @@ fn obj_quad_is_fan_triangulated() {
     assert!((total - 1.0).abs() < 1e-12);
     // No `vn` in the file: normals fall back to the geometric normal (+z).
     let normals = mesh.normals.unwrap();
-    assert!(normals.iter().flatten().all(|n| (*n - Vec3::Z).length() < 1e-6));
+    assert!(normals
+        .iter()
+        .flatten()
+        .all(|n| (*n - Vec3::Z).length() < 1e-6));
 }
 
 #[test]
@@ -53,18 +56,33 @@ fn obj_malformed_lines_give_file_and_line() {
         let path = write_obj(tag, text);
         let err = obj::load_obj(&path, false).unwrap_err();
         let msg = err.to_string();
-        assert!(matches!(err, SceneError::Malformed { line: l, .. } if l == line), "{tag}: {err:?}");
+        assert!(
+            matches!(err, SceneError::Malformed { line: l, .. } if l == line),
+            "{tag}: {err:?}"
+        );
         assert!(msg.contains(&format!("{tag}.obj:{line}:")), "{tag}: {msg}");
     }
 }
 
 #[test]
 fn obj_index_out_of_range_gives_line_and_index() {
-    for (tag, face, index) in [("oob", "f 1 2 9", 9), ("oobneg", "f -1 -2 -7", -7), ("oobzero", "f 0 1 2", 0)] {
-        let path = write_obj(tag, &format!("# header\nv 0 0 0\nv 1 0 0\nv 1 1 0\n{face}\n"));
+    for (tag, face, index) in [
+        ("oob", "f 1 2 9", 9),
+        ("oobneg", "f -1 -2 -7", -7),
+        ("oobzero", "f 0 1 2", 0),
+    ] {
+        let path = write_obj(
+            tag,
+            &format!("# header\nv 0 0 0\nv 1 0 0\nv 1 1 0\n{face}\n"),
+        );
         let err = obj::load_obj(&path, false).unwrap_err();
         match &err {
-            SceneError::IndexOutOfRange { line, index: i, defined, .. } => {
+            SceneError::IndexOutOfRange {
+                line,
+                index: i,
+                defined,
+                ..
+            } => {
                 assert_eq!((*line, *i, *defined), (5, index, 3), "{tag}");
             }
             other => panic!("{tag}: expected IndexOutOfRange, got {other:?}"),
@@ -78,14 +96,20 @@ fn obj_non_finite_coordinates_are_errors() {
     for (tag, value) in [("nan", "nan"), ("inf", "inf"), ("neginf", "-inf")] {
         let path = write_obj(tag, &format!("v 0 0 0\nv 1 {value} 0\nv 1 1 0\nf 1 2 3\n"));
         let err = obj::load_obj(&path, false).unwrap_err();
-        assert!(matches!(err, SceneError::NonFinite { line: Some(2), .. }), "{tag}: {err:?}");
+        assert!(
+            matches!(err, SceneError::NonFinite { line: Some(2), .. }),
+            "{tag}: {err:?}"
+        );
         assert!(err.to_string().contains(&format!("{tag}.obj:2:")), "{err}");
     }
 }
 
 #[test]
 fn obj_missing_mtl_is_fine() {
-    let path = write_obj("nomtl", &format!("mtllib does-not-exist.mtl\nusemtl red\n{QUAD}"));
+    let path = write_obj(
+        "nomtl",
+        &format!("mtllib does-not-exist.mtl\nusemtl red\n{QUAD}"),
+    );
     let mesh = obj::load_obj(&path, false).unwrap();
     assert_eq!(mesh.triangles.len(), 2);
 }
@@ -112,7 +136,17 @@ fn obj_zero_area_triangles_are_dropped_and_counted() {
 fn empty_scene_is_an_error() {
     let degenerate = write_obj("allzero", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n");
     let err = load(degenerate.to_str().unwrap(), None, LoadOptions::default()).unwrap_err();
-    assert!(matches!(err, SceneError::Empty { read: 1, dropped: 1, .. }), "{err:?}");
+    assert!(
+        matches!(
+            err,
+            SceneError::Empty {
+                read: 1,
+                dropped: 1,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
     let nothing = write_obj("nothing", "# no faces\nv 0 0 0\n");
     let err = load(nothing.to_str().unwrap(), None, LoadOptions::default()).unwrap_err();
     assert!(matches!(err, SceneError::Empty { read: 0, .. }), "{err:?}");
@@ -122,7 +156,15 @@ fn empty_scene_is_an_error() {
 fn unknown_scene_lists_valid_names() {
     let err = load("no-such-scene", None, LoadOptions::default()).unwrap_err();
     let msg = err.to_string();
-    for name in ["room", "forest", "cornell", "sponza", "sibenik", "conference", "cornell-box"] {
+    for name in [
+        "room",
+        "forest",
+        "cornell",
+        "sponza",
+        "sibenik",
+        "conference",
+        "cornell-box",
+    ] {
         assert!(msg.contains(name), "{msg}");
     }
     assert!(!msg.contains('\n'));
@@ -131,10 +173,27 @@ fn unknown_scene_lists_valid_names() {
 #[test]
 fn catalog_lists_builtins_and_manifests() {
     let names: Vec<String> = catalog().into_iter().map(|e| e.name).collect();
-    assert_eq!(names, ["room", "forest", "cornell", "sponza", "sibenik", "conference", "cornell-box"]);
+    assert_eq!(
+        names,
+        [
+            "room",
+            "forest",
+            "cornell",
+            "sponza",
+            "sibenik",
+            "conference",
+            "cornell-box"
+        ]
+    );
     let entries = catalog();
-    assert!(entries.iter().filter(|e| e.builtin).all(|e| e.available(None)));
-    assert!(entries.iter().filter(|e| !e.builtin).all(|e| e.mesh.is_some() && !e.available(None)));
+    assert!(entries
+        .iter()
+        .filter(|e| e.builtin)
+        .all(|e| e.available(None)));
+    assert!(entries
+        .iter()
+        .filter(|e| !e.builtin)
+        .all(|e| e.mesh.is_some() && !e.available(None)));
 }
 
 #[test]
@@ -154,18 +213,36 @@ fn manifest_errors_name_file_and_key() {
     let cases = [
         (good.replace("mesh =", "meshh ="), "mesh"),
         (good.replace("up = \"y\"", "up = \"w\""), "up"),
-        (good.replace("vfov_deg = 60.0", "vfov_deg = \"wide\""), "camera.vfov_deg"),
-        (good.replacen("look_at = [", "look_at = [1.0, ", 1), "flight[0].look_at"),
-        (good.replace("[light]\nposition", "[light]\nplace"), "light.position"),
+        (
+            good.replace("vfov_deg = 60.0", "vfov_deg = \"wide\""),
+            "camera.vfov_deg",
+        ),
+        (
+            good.replacen("look_at = [", "look_at = [1.0, ", 1),
+            "flight[0].look_at",
+        ),
+        (
+            good.replace("[light]\nposition", "[light]\nplace"),
+            "light.position",
+        ),
     ];
     for (text, key) in cases {
         let err = Manifest::parse("test", origin, &text).unwrap_err();
         let msg = err.to_string();
-        assert!(matches!(&err, SceneError::Manifest { key: k, .. } if k == key), "{key}: {err:?}");
-        assert!(msg.contains("scenes/test.toml") && msg.contains(key), "{msg}");
+        assert!(
+            matches!(&err, SceneError::Manifest { key: k, .. } if k == key),
+            "{key}: {err:?}"
+        );
+        assert!(
+            msg.contains("scenes/test.toml") && msg.contains(key),
+            "{msg}"
+        );
     }
     let err = Manifest::parse("test", origin, "mesh = \n").unwrap_err();
-    assert!(matches!(err, SceneError::ManifestSyntax { line: Some(1), .. }), "{err:?}");
+    assert!(
+        matches!(err, SceneError::ManifestSyntax { line: Some(1), .. }),
+        "{err:?}"
+    );
 }
 
 #[test]
@@ -175,7 +252,10 @@ fn manifest_without_scene_dir_is_a_clear_error() {
     // With $SIROH_SCENE_DIR set this loads; without it, the error says how to fix it.
     if std::env::var_os(SCENE_DIR_ENV).is_none() {
         let msg = err.unwrap_err().to_string();
-        assert!(msg.contains("--scene-dir") && msg.contains("sponza/sponza.obj"), "{msg}");
+        assert!(
+            msg.contains("--scene-dir") && msg.contains("sponza/sponza.obj"),
+            "{msg}"
+        );
     }
 }
 
@@ -196,7 +276,12 @@ fn real_scene_dir() -> PathBuf {
 
 /// Triangle counts after fan triangulation, zero-area ones included, from
 /// `shared/scenes/PROVENANCE.md`.
-const PROVENANCE: &[(&str, usize)] = &[("sponza", 66_450), ("sibenik", 75_284), ("conference", 331_179), ("cornell-box", 36)];
+const PROVENANCE: &[(&str, usize)] = &[
+    ("sponza", 66_450),
+    ("sibenik", 75_284),
+    ("conference", 331_179),
+    ("cornell-box", 36),
+];
 
 #[test]
 fn real_scenes_match_provenance_and_flights_stay_inside() {
@@ -204,17 +289,28 @@ fn real_scenes_match_provenance_and_flights_stay_inside() {
     for &(name, count) in PROVENANCE {
         let scene = load(name, Some(&dir), LoadOptions::default()).unwrap();
         assert_eq!(scene.stats.triangles_read, count, "{name}: triangles read");
-        assert_eq!(scene.triangles.len() + scene.stats.zero_area_dropped, count, "{name}");
+        assert_eq!(
+            scene.triangles.len() + scene.stats.zero_area_dropped,
+            count,
+            "{name}"
+        );
         assert_eq!(scene.triangles.len(), scene.object_ids.len());
         let bounds = scene.bounds();
         for (i, key) in scene.flight.keys.iter().enumerate() {
             let p = Aabb::new(key.position, key.position);
-            assert!(bounds.contains_box(&p), "{name}: keyframe {i} {:?} outside {bounds:?}", key.position);
+            assert!(
+                bounds.contains_box(&p),
+                "{name}: keyframe {i} {:?} outside {bounds:?}",
+                key.position
+            );
         }
         // Between keyframes too (the spline may bulge).
         for k in 0..64 {
             let p = scene.camera(k, 64).position;
-            assert!(bounds.contains_box(&Aabb::new(p, p)), "{name}: frame {k} {p:?} outside");
+            assert!(
+                bounds.contains_box(&Aabb::new(p, p)),
+                "{name}: frame {k} {p:?} outside"
+            );
         }
     }
 }
@@ -261,7 +357,10 @@ fn procedural_scenes_are_deterministic_with_intended_counts() {
         let bounds = a.bounds();
         for k in 0..64 {
             let p = a.camera(k, 64).position;
-            assert!(bounds.contains_box(&Aabb::new(p, p)), "{name}: frame {k} {p:?} outside {bounds:?}");
+            assert!(
+                bounds.contains_box(&Aabb::new(p, p)),
+                "{name}: frame {k} {p:?} outside {bounds:?}"
+            );
         }
     }
     assert!((900..=1300).contains(&procedural::ROOM_TRIANGLES));
@@ -293,22 +392,43 @@ fn flights_are_closed_and_smooth() {
 fn flight_interpolates_keyframes() {
     let keys: Vec<Keyframe> = [Vec3::ZERO, Vec3::X, Vec3::new(1.0, 0.0, 1.0), Vec3::Z]
         .into_iter()
-        .map(|p| Keyframe { position: p, look_at: p + Vec3::Y })
+        .map(|p| Keyframe {
+            position: p,
+            look_at: p + Vec3::Y,
+        })
         .collect();
     let f = Flight::new(keys.clone(), Vec3::Y, 60.0);
     // Equal chords: key i is at u = i/4.
     for (i, key) in keys.iter().enumerate() {
         let c = f.at(i as f64 / 4.0);
-        assert!((c.position - key.position).length() < 1e-5, "key {i}: {c:?}");
+        assert!(
+            (c.position - key.position).length() < 1e-5,
+            "key {i}: {c:?}"
+        );
     }
 }
 
 #[test]
 fn camera_basis_is_orthonormal_even_when_degenerate() {
     let cams = [
-        Camera { position: Vec3::ZERO, look_at: Vec3::NEG_Z, up: Vec3::Y, vfov_deg: 60.0 },
-        Camera { position: Vec3::ZERO, look_at: Vec3::Y, up: Vec3::Y, vfov_deg: 60.0 },
-        Camera { position: Vec3::ONE, look_at: Vec3::ONE, up: Vec3::Y, vfov_deg: 60.0 },
+        Camera {
+            position: Vec3::ZERO,
+            look_at: Vec3::NEG_Z,
+            up: Vec3::Y,
+            vfov_deg: 60.0,
+        },
+        Camera {
+            position: Vec3::ZERO,
+            look_at: Vec3::Y,
+            up: Vec3::Y,
+            vfov_deg: 60.0,
+        },
+        Camera {
+            position: Vec3::ONE,
+            look_at: Vec3::ONE,
+            up: Vec3::Y,
+            vfov_deg: 60.0,
+        },
     ];
     for c in cams {
         let (f, r, u) = c.basis();
