@@ -19,13 +19,17 @@ pub struct Cli {
 pub enum Command {
     /// List Vulkan devices, the one that would be used, its limits, and validation availability.
     Info(info::InfoArgs),
+    /// Load a scene, build a BVH with a metric and split search, print tree statistics.
+    Build(build::BuildArgs),
 }
 
+pub mod build;
 pub mod info;
 
 /// Parse the process arguments and run the subcommand.
 pub fn run(cli: Cli) -> CliResult {
     match cli.command {
         Command::Info(a) => info::run(&a),
+        Command::Build(a) => build::run(&a),
     }
 }

@@ -1,0 +1,319 @@
+//! `siroh build SCENE`: load a scene, build a BVH with the chosen metric and split search, check
+//! it, and print load statistics and tree statistics (every tree priced under every metric). With
+//! `--json FILE` the same as one JSON object with the SPEC §6 `tree` fields.
+
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use super::CliResult;
+use crate::bvh::{self, BuildConfig, Heuristic, SplitSearch, TreeStats};
+use crate::scene::{self, LoadOptions, LoadStats};
+
+/// Arguments of `siroh build`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct BuildArgs {
+    /// An OBJ path, a manifest name from `scenes/`, or a built-in scene (room, forest, cornell).
+    pub scene: String,
+    /// Cost metric the builder minimises: sah, siroh or exact.
+    #[arg(long, default_value = "sah")]
+    pub heuristic: Heuristic,
+    /// Split search: sweep (every centroid boundary) or binned.
+    #[arg(long, default_value = "binned")]
+    pub split: SplitSearch,
+    /// Bins per axis for the binned split search (2..=256).
+    #[arg(long)]
+    pub bins: Option<u32>,
+    /// Traversal cost C_T of an inner node.
+    #[arg(long)]
+    pub ct: Option<f64>,
+    /// Intersection cost C_I of one triangle.
+    #[arg(long)]
+    pub ci: Option<f64>,
+    /// Largest leaf: nodes with more triangles are always split.
+    #[arg(long)]
+    pub max_leaf: Option<u32>,
+    /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).
+    #[arg(long)]
+    pub scene_dir: Option<PathBuf>,
+    /// Write the statistics as one JSON object to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// The JSON written by `siroh build --json` (SPEC §6 `tree` fields, and more).
+#[derive(Clone, Debug, Serialize)]
+pub struct BuildReport {
+    /// Scene name.
+    pub scene: String,
+    /// Triangles built over (zero-area ones dropped).
+    pub triangles: usize,
+    /// Metric the builder minimised.
+    pub heuristic: Heuristic,
+    /// Split search name ("sweep" or "binned").
+    pub split: String,
+    /// Bins per axis (binned only).
+    pub bins: Option<u32>,
+    /// C_T used for building and pricing.
+    pub ct: f64,
+    /// C_I used for building and pricing.
+    pub ci: f64,
+    /// Inner nodes plus leaves.
+    pub nodes: usize,
+    /// Leaves.
+    pub leaves: usize,
+    /// Deepest node (root = 0).
+    pub max_depth: u32,
+    /// Build time, milliseconds (the builder alone; not loading, not pricing).
+    pub build_ms: f64,
+    /// Tree cost under SAH.
+    pub sah_cost: f64,
+    /// Tree cost under SIROH.
+    pub siroh_cost: f64,
+    /// Tree cost under the exact interior metric.
+    pub exact_cost: f64,
+    /// `leaf_size_histogram[k]` = leaves holding `k` triangles.
+    pub leaf_size_histogram: Vec<usize>,
+    /// Time to price the tree under all three metrics, milliseconds.
+    pub stats_ms: f64,
+    /// What loading read and dropped.
+    pub load: LoadStats,
+}
+
+impl BuildReport {
+    fn new(
+        name: &str,
+        triangles: usize,
+        cfg: &BuildConfig,
+        stats: TreeStats,
+        stats_ms: f64,
+        load: LoadStats,
+    ) -> Self {
+        Self {
+            scene: name.to_string(),
+            triangles,
+            heuristic: cfg.heuristic,
+            split: cfg.split.name().to_string(),
+            bins: match cfg.split {
+                SplitSearch::Binned { bins } => Some(bins),
+                SplitSearch::Sweep => None,
+            },
+            ct: cfg.ct,
+            ci: cfg.ci,
+            nodes: stats.nodes,
+            leaves: stats.leaves,
+            max_depth: stats.max_depth,
+            build_ms: stats.build_ms,
+            sah_cost: stats.sah_cost,
+            siroh_cost: stats.siroh_cost,
+            exact_cost: stats.exact_cost,
+            leaf_size_histogram: stats.leaf_size_histogram,
+            stats_ms,
+            load,
+        }
+    }
+}
+
+/// The builder configuration the arguments ask for (defaults from [`BuildConfig::default`]).
+pub fn config(args: &BuildArgs) -> Result<BuildConfig, bvh::BvhError> {
+    let defaults = BuildConfig::default();
+    let split = match (args.split, args.bins) {
+        (SplitSearch::Binned { .. }, Some(bins)) => SplitSearch::Binned { bins },
+        (split, _) => split,
+    };
+    let cfg = BuildConfig {
+        heuristic: args.heuristic,
+        split,
+        ct: args.ct.unwrap_or(defaults.ct),
+        ci: args.ci.unwrap_or(defaults.ci),
+        max_leaf: args.max_leaf.unwrap_or(defaults.max_leaf),
+        ..defaults
+    };
+    cfg.check()?;
+    Ok(cfg)
+}
+
+/// Load, build, validate and report; the report is also returned for callers (tests, the bench).
+pub fn build_report(
+    args: &BuildArgs,
+) -> Result<BuildReport, Box<dyn std::error::Error + Send + Sync>> {
+    if args.bins.is_some() && args.split == SplitSearch::Sweep {
+        return Err("--bins applies to --split binned only".into());
+    }
+    let cfg = config(args)?;
+    let scene = scene::load(
+        &args.scene,
+        args.scene_dir.as_deref(),
+        LoadOptions::default(),
+    )?;
+    let (boxes, centroids) = scene.boxes_and_centroids();
+    let tree = bvh::build(&boxes, &centroids, &cfg)?;
+    tree.validate(&boxes)
+        .map_err(|e| format!("scene `{}`: the built tree is invalid: {e}", scene.name))?;
+    let start = std::time::Instant::now();
+    let stats = tree.stats(&cfg);
+    let stats_ms = start.elapsed().as_secs_f64() * 1e3;
+    Ok(BuildReport::new(
+        &scene.name,
+        scene.triangles.len(),
+        &cfg,
+        stats,
+        stats_ms,
+        scene.stats,
+    ))
+}
+
+/// Human-readable summary of a report.
+pub fn summary(r: &BuildReport) -> String {
+    let bins = r.bins.map(|b| format!(" ({b} bins)")).unwrap_or_default();
+    let hist: Vec<String> = r
+        .leaf_size_histogram
+        .iter()
+        .enumerate()
+        .filter(|(_, &n)| n > 0)
+        .map(|(k, n)| format!("{k}:{n}"))
+        .collect();
+    format!(
+        "scene {}: {} triangles ({} read, {} zero-area dropped, {} objects), loaded in {:.1} ms\n\
+         tree: {} {}{bins}, ct {} ci {}: {} nodes, {} leaves, max depth {}, built in {:.1} ms\n\
+         cost: sah {:.4}  siroh {:.4}  exact {:.4}  (priced in {:.1} ms)\n\
+         leaf sizes (size:count): {}",
+        r.scene,
+        r.triangles,
+        r.load.triangles_read,
+        r.load.zero_area_dropped,
+        r.load.objects,
+        r.load.load_ms,
+        r.heuristic,
+        r.split,
+        r.ct,
+        r.ci,
+        r.nodes,
+        r.leaves,
+        r.max_depth,
+        r.build_ms,
+        r.sah_cost,
+        r.siroh_cost,
+        r.exact_cost,
+        r.stats_ms,
+        hist.join(" ")
+    )
+}
+
+/// Run `siroh build`.
+pub fn run(args: &BuildArgs) -> CliResult {
+    let report = build_report(args)?;
+    println!("{}", summary(&report));
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Wrap {
+        #[command(flatten)]
+        args: BuildArgs,
+    }
+
+    fn parse(argv: &[&str]) -> Result<BuildArgs, clap::Error> {
+        Wrap::try_parse_from(std::iter::once("build").chain(argv.iter().copied())).map(|w| w.args)
+    }
+
+    #[test]
+    fn builds_every_builtin_with_every_metric_and_split() {
+        for scene in ["room", "cornell"] {
+            for h in ["sah", "siroh", "exact"] {
+                for split in ["sweep", "binned"] {
+                    let args = parse(&[scene, "--heuristic", h, "--split", split]).unwrap();
+                    let r = build_report(&args).unwrap();
+                    assert_eq!(r.heuristic.name(), h);
+                    assert_eq!(r.split, split);
+                    assert_eq!(
+                        r.triangles,
+                        r.leaf_size_histogram
+                            .iter()
+                            .enumerate()
+                            .map(|(k, n)| k * n)
+                            .sum::<usize>()
+                    );
+                    assert!(r.sah_cost > 0.0 && r.siroh_cost > 0.0 && r.exact_cost > 0.0);
+                    assert!(r.nodes == 2 * r.leaves - 1);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn json_has_the_spec_fields() {
+        let dir = std::env::temp_dir().join(format!("siroh-cli-build-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let json = dir.join("tree.json");
+        let args = parse(&[
+            "room",
+            "--heuristic",
+            "siroh",
+            "--bins",
+            "16",
+            "--ct",
+            "2",
+            "--ci",
+            "1.5",
+            "--json",
+            json.to_str().unwrap(),
+        ])
+        .unwrap();
+        run(&args).unwrap();
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        for key in [
+            "scene",
+            "triangles",
+            "heuristic",
+            "split",
+            "nodes",
+            "leaves",
+            "max_depth",
+            "build_ms",
+            "sah_cost",
+            "siroh_cost",
+            "exact_cost",
+        ] {
+            assert!(v.get(key).is_some(), "missing {key}");
+        }
+        assert_eq!(v["scene"], "room");
+        assert_eq!(v["heuristic"], "siroh");
+        assert_eq!(v["split"], "binned");
+        assert_eq!(v["bins"], 16);
+        assert_eq!(v["ct"], 2.0);
+        assert_eq!(v["triangles"], crate::scene::procedural::ROOM_TRIANGLES);
+    }
+
+    #[test]
+    fn bad_arguments_are_one_line_errors() {
+        assert!(parse(&["room", "--heuristic", "median"]).is_err());
+        assert!(parse(&["room", "--split", "radix"]).is_err());
+        let bins = parse(&["room", "--split", "sweep", "--bins", "8"]).unwrap();
+        assert!(build_report(&bins)
+            .unwrap_err()
+            .to_string()
+            .contains("--bins"));
+        let bad_bins = parse(&["room", "--bins", "1"]).unwrap();
+        assert!(build_report(&bad_bins)
+            .unwrap_err()
+            .to_string()
+            .contains("bins"));
+        let unknown = parse(&["nowhere"]).unwrap();
+        let msg = build_report(&unknown).unwrap_err().to_string();
+        assert!(
+            msg.contains("unknown scene `nowhere`") && !msg.contains('\n'),
+            "{msg}"
+        );
+    }
+}
