@@ -10,6 +10,7 @@ pub mod agreement;
 pub mod bvh;
 pub mod cli;
 pub mod constants;
+pub mod frame;
 pub mod geom;
 pub mod gpu;
 pub mod layout;

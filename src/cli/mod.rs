@@ -21,15 +21,21 @@ pub enum Command {
     Info(info::InfoArgs),
     /// Load a scene, build a BVH with a metric and split search, print tree statistics.
     Build(build::BuildArgs),
+    /// Trace the same rays on the GPU and the CPU reference (and a subset by f64 brute force) and
+    /// compare per ray; fails on any mismatch.
+    Validate(validate::ValidateArgs),
 }
 
 pub mod build;
+pub mod common;
 pub mod info;
+pub mod validate;
 
 /// Parse the process arguments and run the subcommand.
 pub fn run(cli: Cli) -> CliResult {
     match cli.command {
         Command::Info(a) => info::run(&a),
         Command::Build(a) => build::run(&a),
+        Command::Validate(a) => validate::run(&a),
     }
 }

@@ -1,0 +1,157 @@
+//! Arguments and steps shared by the GPU subcommands (render, validate, bench): scene and tree
+//! options, device options, building a tree, opening the GPU, checking validation messages.
+
+use std::path::PathBuf;
+
+use crate::bvh::{self, BuildConfig, Heuristic, SplitSearch, TreeStats};
+use crate::gpu::{Gpu, GpuOptions};
+use crate::layout::FlatBvh;
+use crate::scene::{self, LoadOptions, Scene};
+
+/// Error type of the subcommands.
+pub type BoxError = Box<dyn std::error::Error + Send + Sync>;
+
+/// How trees are built.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TreeOpts {
+    /// Split search: sweep (every centroid boundary) or binned.
+    #[arg(long, default_value = "sweep")]
+    pub split: SplitSearch,
+    /// Bins per axis for --split binned.
+    #[arg(long)]
+    pub bins: Option<u32>,
+    /// Traversal cost C_T of an inner node.
+    #[arg(long)]
+    pub ct: Option<f64>,
+    /// Intersection cost C_I of one triangle.
+    #[arg(long)]
+    pub ci: Option<f64>,
+    /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).
+    #[arg(long)]
+    pub scene_dir: Option<PathBuf>,
+}
+
+impl TreeOpts {
+    /// The builder configuration for `heuristic`.
+    pub fn config(&self, heuristic: Heuristic) -> Result<BuildConfig, BoxError> {
+        let d = BuildConfig::default();
+        let split = match (self.split, self.bins) {
+            (SplitSearch::Binned { .. }, Some(bins)) => SplitSearch::Binned { bins },
+            (SplitSearch::Sweep, Some(_)) => {
+                return Err("--bins applies to --split binned only".into())
+            }
+            (s, None) => s,
+        };
+        let cfg = BuildConfig {
+            heuristic,
+            split,
+            ct: self.ct.unwrap_or(d.ct),
+            ci: self.ci.unwrap_or(d.ci),
+            ..d
+        };
+        cfg.check()?;
+        Ok(cfg)
+    }
+
+    /// Load `spec`.
+    pub fn load(&self, spec: &str) -> Result<Scene, BoxError> {
+        Ok(scene::load(
+            spec,
+            self.scene_dir.as_deref(),
+            LoadOptions::default(),
+        )?)
+    }
+}
+
+/// Device options.
+#[derive(clap::Args, Debug, Clone)]
+pub struct GpuOpts {
+    /// Vulkan device: an index or a name substring (see `siroh info`).
+    #[arg(long)]
+    pub device: Option<String>,
+    /// Run under the Khronos validation layer (with synchronization validation); any error or
+    /// warning message makes the command fail.
+    #[arg(long)]
+    pub validation: bool,
+    /// Also enable GPU-assisted validation (slow).
+    #[arg(long)]
+    pub gpu_assisted: bool,
+}
+
+impl GpuOpts {
+    /// Open the device.
+    pub fn open(&self) -> Result<Gpu, BoxError> {
+        Ok(Gpu::new(&GpuOptions {
+            validation: self.validation,
+            gpu_assisted: self.gpu_assisted,
+            device: self.device.clone(),
+        })?)
+    }
+}
+
+/// Fail if the validation layer reported anything (call after the work, before returning success).
+pub fn check_validation(gpu: &Gpu) -> Result<(), BoxError> {
+    let f = gpu.log().failures();
+    if f.is_empty() {
+        Ok(())
+    } else {
+        Err(format!("{} validation message(s); first: {}", f.len(), f[0]).into())
+    }
+}
+
+/// A tree built for a scene, checked, priced, and flattened.
+pub struct BuiltTree {
+    /// The configuration.
+    pub cfg: BuildConfig,
+    /// Statistics under every metric.
+    pub stats: TreeStats,
+    /// What the GPU and the CPU reference traverse.
+    pub flat: FlatBvh,
+}
+
+/// Build `scene`'s tree with `cfg` (validated before use).
+pub fn build_tree(scene: &Scene, cfg: &BuildConfig) -> Result<BuiltTree, BoxError> {
+    let (boxes, centroids) = scene.boxes_and_centroids();
+    let tree = bvh::build(&boxes, &centroids, cfg)?;
+    tree.validate(&boxes).map_err(|e| {
+        format!(
+            "scene `{}`: the {} tree is invalid: {e}",
+            scene.name, cfg.heuristic
+        )
+    })?;
+    let stats = tree.stats(cfg);
+    let flat = tree.flatten(&scene.triangles);
+    Ok(BuiltTree {
+        cfg: *cfg,
+        stats,
+        flat,
+    })
+}
+
+/// Parse `WxH`.
+pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let bad = || format!("--size {s:?}: expected WIDTHxHEIGHT, e.g. 512x512, each 1..=8192");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (u32, u32) = (
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    );
+    if w == 0 || h == 0 || w > 8192 || h > 8192 {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes() {
+        assert_eq!(parse_size("512x256"), Ok((512, 256)));
+        assert_eq!(parse_size("64X64"), Ok((64, 64)));
+        for bad in ["", "512", "0x5", "5x0", "axb", "9000x10", "-1x3"] {
+            assert!(parse_size(bad).is_err(), "{bad}");
+        }
+    }
+}

@@ -1,0 +1,303 @@
+//! `siroh validate SCENE`: the same rays through the GPU kernels and the CPU reference over the same
+//! tree, compared per ray (same primitive, or an equal-t tie), counters compared too, and a subset
+//! against the f64 brute force. Non-zero exit on any GPU/CPU mismatch of the watertight kernel.
+
+use std::path::PathBuf;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::common::{build_tree, check_validation, parse_size, BoxError, GpuOpts, TreeOpts};
+use super::CliResult;
+use crate::agreement::{compare, Agreement, DEFAULT_REL_TOL};
+use crate::bvh::Heuristic;
+use crate::constants::NO_HIT;
+use crate::frame::{self, FrameSpec};
+use crate::gpu::trace::{DeviceTree, RayBatch, Tracer, Variant};
+use crate::layout::GpuHit;
+use crate::rays::{self, RayKind};
+use crate::trace::{
+    brute_any_f64, brute_closest_f64, trace_any_all, trace_closest_all, triangles_of,
+};
+
+/// Relative t tolerance against the f64 brute force (f32 rounding of t over the whole path).
+pub const BRUTE_REL_TOL: f64 = 1e-4;
+/// Brute-force disagreements tolerated, as a fraction of the rays compared: f32 and f64 may
+/// legitimately disagree on rays that graze a silhouette edge within rounding. More than this is a bug.
+pub const BRUTE_MAX_MISMATCH_FRACTION: f64 = 1e-3;
+
+/// Arguments of `siroh validate`.
+#[derive(clap::Args, Debug)]
+pub struct ValidateArgs {
+    /// An OBJ path, a manifest name, or a built-in scene.
+    pub scene: String,
+    /// Ray distributions (comma-separated): primary, shadow, ao, diffuse, interior, exterior.
+    #[arg(long, default_value = "primary,shadow,ao,diffuse,interior,exterior")]
+    pub rays: String,
+    /// Trees to check (comma-separated heuristics).
+    #[arg(long, default_value = "sah,siroh")]
+    pub heuristic: String,
+    /// Image size of the frame whose primary rays are checked (secondaries follow from its hits;
+    /// interior/exterior sets have one ray per pixel).
+    #[arg(long, default_value = "128x128")]
+    pub size: String,
+    /// Frame of the flight.
+    #[arg(long, default_value_t = 0)]
+    pub frame: usize,
+    /// Frames the flight is divided into.
+    #[arg(long, default_value_t = 16)]
+    pub frames: usize,
+    /// Rays per distribution also checked against the f64 brute force (evenly spread).
+    #[arg(long, default_value_t = 512)]
+    pub brute: usize,
+    #[command(flatten)]
+    pub tree: TreeOpts,
+    #[command(flatten)]
+    pub gpu: GpuOpts,
+    /// Write the report as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// One distribution on one tree.
+#[derive(Debug, Serialize)]
+pub struct ValidateRow {
+    /// Tree heuristic.
+    pub heuristic: Heuristic,
+    /// Distribution.
+    pub rays: RayKind,
+    /// GPU against the CPU reference.
+    pub gpu_cpu: Agreement,
+    /// GPU against the f64 brute force on the subset.
+    pub gpu_brute: Agreement,
+    /// Rays the GPU flagged invalid / overflowed.
+    pub invalid: u32,
+    /// Rays whose stack overflowed.
+    pub overflowed: u32,
+}
+
+/// Occlusion only (any-hit): hit/miss as prim 0 / NO_HIT, t and prim ids being undefined.
+fn occlusion(v: &[GpuHit]) -> Vec<GpuHit> {
+    v.iter()
+        .map(|h| GpuHit {
+            t: 0.0,
+            prim_id: if h.prim_id == NO_HIT { NO_HIT } else { 0 },
+            u: 0.0,
+            v: 0.0,
+        })
+        .collect()
+}
+
+fn brute_subset(
+    kind: RayKind,
+    tris: &[(u32, crate::geom::Triangle)],
+    rays: &[crate::geom::Ray],
+    gpu: &[GpuHit],
+    n: usize,
+) -> Agreement {
+    let n = n.min(rays.len());
+    if n == 0 {
+        return Agreement::default();
+    }
+    let idx: Vec<usize> = (0..n).map(|k| k * rays.len() / n).collect();
+    let brute: Vec<GpuHit> = idx
+        .par_iter()
+        .map(|&i| {
+            if kind.any_hit() {
+                let hit = brute_any_f64(tris, &rays[i]);
+                GpuHit {
+                    t: 0.0,
+                    prim_id: if hit { 0 } else { NO_HIT },
+                    u: 0.0,
+                    v: 0.0,
+                }
+            } else {
+                let b = brute_closest_f64(tris, &rays[i]);
+                GpuHit {
+                    t: b.t as f32,
+                    prim_id: b.prim_id,
+                    u: b.u as f32,
+                    v: b.v as f32,
+                }
+            }
+        })
+        .collect();
+    let mut sub: Vec<GpuHit> = idx.iter().map(|&i| gpu[i]).collect();
+    if kind.any_hit() {
+        sub = occlusion(&sub);
+    }
+    let mut a = compare(&sub, &brute, BRUTE_REL_TOL);
+    for d in &mut a.worst {
+        d.ray = idx[d.ray];
+    }
+    a
+}
+
+/// Run `siroh validate`.
+pub fn run(args: &ValidateArgs) -> CliResult {
+    let kinds = RayKind::parse_list(&args.rays)?;
+    if kinds.is_empty() {
+        return Err("--rays: no distribution given".into());
+    }
+    let heuristics: Vec<Heuristic> = args
+        .heuristic
+        .split(',')
+        .map(|h| h.trim().parse())
+        .collect::<Result<_, _>>()?;
+    let (width, height) = parse_size(&args.size)?;
+    if args.frames == 0 || args.frame >= args.frames {
+        return Err(format!(
+            "--frame {} must be below --frames {} (> 0)",
+            args.frame, args.frames
+        )
+        .into());
+    }
+    let scene = args.tree.load(&args.scene)?;
+    let bounds = scene.bounds();
+    let gpu = args.gpu.open()?;
+    println!(
+        "validate {} ({} triangles) on {}; frame {}/{} at {width}x{height}",
+        scene.name,
+        scene.triangles.len(),
+        gpu.info().name,
+        args.frame,
+        args.frames
+    );
+    let spec = FrameSpec {
+        frame: args.frame,
+        frames: args.frames,
+        width,
+        height,
+    };
+    let primary = frame::primary(&scene, &spec);
+    let variants = [Variant::closest(true), Variant::any(true)];
+    let tracer = Tracer::new(&gpu, &variants, 2)?;
+    let mut rows = Vec::new();
+    let mut failed = Vec::new();
+    for &h in &heuristics {
+        let built = build_tree(&scene, &args.tree.config(h)?)?;
+        let tree = DeviceTree::upload(&gpu, h.name(), &built.flat)?;
+        let tris = triangles_of(&built.flat);
+        // The primary hits of this tree (CPU reference) seed the secondary distributions.
+        let primary_hits: Vec<GpuHit> = trace_closest_all(&built.flat, &primary)
+            .iter()
+            .map(|r| r.hit)
+            .collect();
+        for &kind in &kinds {
+            let fr = frame::generate(
+                kind,
+                &scene,
+                &bounds,
+                &spec,
+                &primary,
+                &primary_hits,
+                frame::DEFAULT_AO_RAYS,
+            );
+            if fr.rays.is_empty() {
+                println!("  {h:>5} {kind:<8} no rays (no primary hits)");
+                continue;
+            }
+            let mut batch = RayBatch::new(&gpu, fr.rays.len() as u32)?;
+            batch.upload(&gpu, &rays::to_gpu(&fr.rays))?;
+            let set = tracer.bind(&tree, &batch)?;
+            let variant = if kind.any_hit() {
+                Variant::any(true)
+            } else {
+                Variant::closest(true)
+            };
+            let (_, status) = tracer.trace(&gpu, &set, &batch, variant)?;
+            let gpu_hits = batch.hits(&gpu)?;
+            let counters = batch.counters(&gpu)?;
+            let cpu = if kind.any_hit() {
+                trace_any_all(&built.flat, &fr.rays)
+            } else {
+                trace_closest_all(&built.flat, &fr.rays)
+            };
+            let cpu_hits: Vec<GpuHit> = cpu.iter().map(|r| r.hit).collect();
+            let mut gpu_cpu = if kind.any_hit() {
+                compare(
+                    &occlusion(&gpu_hits),
+                    &occlusion(&cpu_hits),
+                    DEFAULT_REL_TOL,
+                )
+            } else {
+                compare(&gpu_hits, &cpu_hits, DEFAULT_REL_TOL)
+            };
+            gpu_cpu.counter_differences = (0..cpu.len())
+                .filter(|&i| counters[i] != [cpu[i].nodes_visited, cpu[i].tris_tested])
+                .count();
+            let gpu_brute = brute_subset(kind, &tris, &fr.rays, &gpu_hits, args.brute);
+            println!(
+                "  {:>5} {:<8} {:>7} rays: GPU=CPU {} agree, {} ties, {} mismatches, {} counter diffs | vs f64 brute ({} rays): {} agree, {} ties, {} mismatches{}",
+                h.name(),
+                kind.name(),
+                fr.rays.len(),
+                gpu_cpu.agree,
+                gpu_cpu.ties,
+                gpu_cpu.mismatches,
+                gpu_cpu.counter_differences,
+                gpu_brute.rays,
+                gpu_brute.agree,
+                gpu_brute.ties,
+                gpu_brute.mismatches,
+                if status.overflowed > 0 { format!(" | {} STACK OVERFLOWS", status.overflowed) } else { String::new() }
+            );
+            for d in gpu_cpu.worst.iter().chain(&gpu_brute.worst).take(4) {
+                println!(
+                    "        ray {}: ({}, {}) vs ({}, {}), rel dt {:.2e}",
+                    d.ray, d.a.0, d.a.1, d.b.0, d.b.1, d.rel_dt
+                );
+            }
+            if gpu_cpu.mismatches > 0 || status.overflowed > 0 {
+                failed.push(format!(
+                    "{} {}: {} GPU/CPU mismatches, {} overflows",
+                    h.name(),
+                    kind.name(),
+                    gpu_cpu.mismatches,
+                    status.overflowed
+                ));
+            }
+            if gpu_brute.mismatches as f64
+                > BRUTE_MAX_MISMATCH_FRACTION * gpu_brute.rays.max(1) as f64
+                && gpu_brute.mismatches > 0
+            {
+                failed.push(format!(
+                    "{} {}: {} of {} rays differ from the f64 brute force",
+                    h.name(),
+                    kind.name(),
+                    gpu_brute.mismatches,
+                    gpu_brute.rays
+                ));
+            }
+            rows.push(ValidateRow {
+                heuristic: h,
+                rays: kind,
+                gpu_cpu,
+                gpu_brute,
+                invalid: status.invalid,
+                overflowed: status.overflowed,
+            });
+        }
+    }
+    if let Some(path) = &args.json {
+        #[derive(Serialize)]
+        struct Report<'a> {
+            scene: &'a str,
+            device: &'a crate::gpu::DeviceInfo,
+            rows: &'a [ValidateRow],
+        }
+        let text = serde_json::to_string_pretty(&Report {
+            scene: &scene.name,
+            device: gpu.info(),
+            rows: &rows,
+        })?;
+        std::fs::write(path, text + "\n")
+            .map_err(|e| -> BoxError { format!("{}: {e}", path.display()).into() })?;
+    }
+    check_validation(&gpu)?;
+    if !failed.is_empty() {
+        return Err(format!("validation failed: {}", failed.join("; ")).into());
+    }
+    println!("all distributions agree");
+    Ok(())
+}
