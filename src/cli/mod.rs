@@ -24,11 +24,14 @@ pub enum Command {
     /// Trace the same rays on the GPU and the CPU reference (and a subset by f64 brute force) and
     /// compare per ray; fails on any mismatch.
     Validate(validate::ValidateArgs),
+    /// Render one frame of a scene's flight on the GPU to EXR (and PNG previews).
+    Render(render::RenderArgs),
 }
 
 pub mod build;
 pub mod common;
 pub mod info;
+pub mod render;
 pub mod validate;
 
 /// Parse the process arguments and run the subcommand.
@@ -37,5 +40,6 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Info(a) => info::run(&a),
         Command::Build(a) => build::run(&a),
         Command::Validate(a) => validate::run(&a),
+        Command::Render(a) => render::run(&a),
     }
 }

@@ -171,7 +171,7 @@ mod tests {
         }
         let mut img = vec![0u8; 3 * 20 * 10];
         draw_text(&mut img, 20, 15, 5, "88", 2, [255, 255, 255]); // mostly outside: must not panic
-        assert!(img.iter().any(|&v| v == 255));
+        assert!(img.contains(&255));
         assert_eq!(text_width("abc", 2), 36);
     }
 }

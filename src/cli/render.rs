@@ -1,0 +1,361 @@
+//! `siroh render SCENE`: one frame of the scene's flight traced on the GPU — primary rays with
+//! counters, shadow rays to the point light, optional ambient occlusion — shaded with Lambert from
+//! the light, written as one EXR with named channels and optionally PNG previews (tone-mapped colour
+//! and the per-pixel cost as a heat map); or, with `--diff-heuristics A,B`, the signed per-pixel cost
+//! difference between two trees.
+
+use std::path::{Path, PathBuf};
+
+use glam::Vec3;
+
+use super::common::{
+    build_tree, check_validation, parse_size, BoxError, BuiltTree, GpuOpts, TreeOpts,
+};
+use super::CliResult;
+use crate::bvh::Heuristic;
+use crate::constants::NO_HIT;
+use crate::frame::{self, FrameSpec};
+use crate::geom::Ray;
+use crate::gpu::trace::{DeviceTree, RayBatch, Tracer, Variant};
+use crate::gpu::Gpu;
+use crate::layout::GpuHit;
+use crate::rays::{self, RayKind};
+use crate::report::colormap::tonemap_srgb8;
+use crate::report::exr::{write_exr, Channel};
+use crate::report::png::{write_heatmap, write_rgb8, Scale};
+
+/// Diffuse albedo of every surface (the scene has no materials; nothing it does not need).
+pub const ALBEDO: f32 = 0.75;
+/// Ambient term, as a fraction of the exposure-normalised direct light.
+pub const AMBIENT: f32 = 0.06;
+
+/// Arguments of `siroh render`.
+#[derive(clap::Args, Debug)]
+pub struct RenderArgs {
+    /// An OBJ path, a manifest name, or a built-in scene.
+    pub scene: String,
+    /// Metric of the tree to trace.
+    #[arg(long, default_value = "sah")]
+    pub heuristic: Heuristic,
+    /// Frame of the flight.
+    #[arg(long, default_value_t = 0)]
+    pub frame: usize,
+    /// Frames the flight is divided into.
+    #[arg(long, default_value_t = 16)]
+    pub frames: usize,
+    /// Image size WIDTHxHEIGHT.
+    #[arg(long, default_value = "512x512")]
+    pub size: String,
+    /// Secondary rays shaded with: "shadow" (always) and optionally "ao" (comma-separated).
+    #[arg(long, default_value = "shadow")]
+    pub rays: String,
+    /// AO rays per pixel when "ao" is in --rays.
+    #[arg(long, default_value_t = frame::DEFAULT_AO_RAYS)]
+    pub ao_rays: u32,
+    /// The EXR to write (channels R G B Z N.X N.Y N.Z prim_id nodes_visited tris_tested cost).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// PNG preview (tone-mapped); the cost heat map goes beside it as NAME.cost.png. With
+    /// --diff-heuristics: the signed cost-difference heat map.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+    /// Two heuristics A,B: write the per-pixel cost difference B − A of their trees.
+    #[arg(long, value_name = "A,B")]
+    pub diff_heuristics: Option<String>,
+    #[command(flatten)]
+    pub tree: TreeOpts,
+    #[command(flatten)]
+    pub gpu: GpuOpts,
+}
+
+/// The primary pass of one tree: hits and per-pixel counters and cost.
+struct Primary {
+    hits: Vec<GpuHit>,
+    nodes: Vec<u32>,
+    tris: Vec<u32>,
+    cost: Vec<f32>,
+}
+
+fn trace(
+    gpu: &Gpu,
+    tracer: &Tracer,
+    tree: &DeviceTree,
+    rays: &[Ray],
+    variant: Variant,
+) -> Result<(Vec<GpuHit>, Vec<[u32; 2]>), BoxError> {
+    let mut batch = RayBatch::new(gpu, rays.len() as u32)?;
+    batch.upload(gpu, &rays::to_gpu(rays))?;
+    let set = tracer.bind(tree, &batch)?;
+    let (_, status) = tracer.trace(gpu, &set, &batch, variant)?;
+    if status.overflowed > 0 {
+        return Err(format!(
+            "{} rays overflowed the traversal stack (first: ray {})",
+            status.overflowed, status.first_overflow
+        )
+        .into());
+    }
+    let counters = if variant.counters {
+        batch.counters(gpu)?
+    } else {
+        Vec::new()
+    };
+    Ok((batch.hits(gpu)?, counters))
+}
+
+fn primary_pass(
+    gpu: &Gpu,
+    tracer: &Tracer,
+    built: &BuiltTree,
+    name: &str,
+    rays: &[Ray],
+) -> Result<(DeviceTree, Primary), BoxError> {
+    let tree = DeviceTree::upload(gpu, name, &built.flat)?;
+    let (hits, counters) = trace(gpu, tracer, &tree, rays, Variant::closest(true))?;
+    let (ct, ci) = (built.cfg.ct as f32, built.cfg.ci as f32);
+    let nodes: Vec<u32> = counters.iter().map(|c| c[0]).collect();
+    let tris: Vec<u32> = counters.iter().map(|c| c[1]).collect();
+    let cost = counters
+        .iter()
+        .map(|c| ct * c[0] as f32 + ci * c[1] as f32)
+        .collect();
+    Ok((
+        tree,
+        Primary {
+            hits,
+            nodes,
+            tris,
+            cost,
+        },
+    ))
+}
+
+fn mean(v: &[f32]) -> f64 {
+    v.iter().map(|&x| x as f64).sum::<f64>() / v.len().max(1) as f64
+}
+
+/// Sibling path `stem.SUFFIX.png` of a PNG path.
+fn sibling(path: &Path, suffix: &str) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "render".into());
+    path.with_file_name(format!("{stem}.{suffix}.png"))
+}
+
+/// Run `siroh render`.
+pub fn run(args: &RenderArgs) -> CliResult {
+    let (width, height) = parse_size(&args.size)?;
+    if args.frames == 0 || args.frame >= args.frames {
+        return Err(format!(
+            "--frame {} must be below --frames {} (> 0)",
+            args.frame, args.frames
+        )
+        .into());
+    }
+    let kinds = RayKind::parse_list(&args.rays)?;
+    if let Some(k) = kinds
+        .iter()
+        .find(|k| !matches!(k, RayKind::Shadow | RayKind::Ao))
+    {
+        return Err(format!("--rays {k}: render shades with shadow and ao rays only").into());
+    }
+    let want_ao = kinds.contains(&RayKind::Ao);
+    let diff: Option<(Heuristic, Heuristic)> = match &args.diff_heuristics {
+        None => None,
+        Some(s) => {
+            let parts: Vec<&str> = s.split(',').collect();
+            if parts.len() != 2 {
+                return Err(format!(
+                    "--diff-heuristics {s:?}: give two heuristics, e.g. sah,siroh"
+                )
+                .into());
+            }
+            Some((parts[0].trim().parse()?, parts[1].trim().parse()?))
+        }
+    };
+    if args.out.is_none() && args.png.is_none() {
+        return Err("nothing to write: give --out FILE.exr and/or --png FILE.png".into());
+    }
+    let scene = args.tree.load(&args.scene)?;
+    let bounds = scene.bounds();
+    let gpu = args.gpu.open()?;
+    let spec = FrameSpec {
+        frame: args.frame,
+        frames: args.frames,
+        width,
+        height,
+    };
+    let primary = frame::primary(&scene, &spec);
+    let tracer = Tracer::new(&gpu, &[Variant::closest(true), Variant::any(false)], 2)?;
+    let first = diff.map(|d| d.0).unwrap_or(args.heuristic);
+    let built = build_tree(&scene, &args.tree.config(first)?)?;
+    let (tree, pass) = primary_pass(&gpu, &tracer, &built, first.name(), &primary)?;
+    let hit_pixels = pass.hits.iter().filter(|h| h.prim_id != NO_HIT).count();
+    println!(
+        "render {} frame {}/{} {width}x{height} on {}: {} tree, {hit_pixels} of {} pixels hit, mean cost {:.2} (nodes {:.2}, tris {:.2} per ray)",
+        scene.name,
+        args.frame,
+        args.frames,
+        gpu.info().name,
+        first,
+        primary.len(),
+        mean(&pass.cost),
+        mean(&pass.nodes.iter().map(|&x| x as f32).collect::<Vec<_>>()),
+        mean(&pass.tris.iter().map(|&x| x as f32).collect::<Vec<_>>()),
+    );
+
+    // The other tree for --diff-heuristics.
+    let cost_diff = match diff {
+        Some((a, b)) => {
+            let other = build_tree(&scene, &args.tree.config(b)?)?;
+            let (_, pb) = primary_pass(&gpu, &tracer, &other, b.name(), &primary)?;
+            let d: Vec<f32> = pb.cost.iter().zip(&pass.cost).map(|(y, x)| y - x).collect();
+            let (ma, mb) = (mean(&pass.cost), mean(&pb.cost));
+            let cheaper = d.iter().filter(|&&x| x < 0.0).count();
+            let dearer = d.iter().filter(|&&x| x > 0.0).count();
+            println!(
+                "cost per primary ray: {a} {ma:.3}, {b} {mb:.3} ({:+.2}%); {b} cheaper on {cheaper} pixels, dearer on {dearer}, equal on {}",
+                100.0 * (mb - ma) / ma.max(1e-12),
+                d.len() - cheaper - dearer
+            );
+            if let Some(png) = &args.png {
+                write_heatmap(
+                    png,
+                    width,
+                    height,
+                    &d,
+                    Scale::diverging_for(&d),
+                    &format!("COST {}-{}", b.name(), a.name()),
+                )?;
+                println!(
+                    "wrote {} (blue: {b} cheaper, red: {b} dearer)",
+                    png.display()
+                );
+            }
+            Some(d)
+        }
+        None => None,
+    };
+
+    // Shading: Lambert from the point light with a shadow ray; optional AO for the ambient term.
+    let hitbuf = rays::HitBuffer::from_hits(&primary, &pass.hits, &scene.triangles);
+    let n = spec.pixels();
+    let mut visible = vec![0.0f32; n];
+    let shadow_rays = frame::generate(
+        RayKind::Shadow,
+        &scene,
+        &bounds,
+        &spec,
+        &primary,
+        &pass.hits,
+        1,
+    );
+    if !shadow_rays.rays.is_empty() {
+        let (occ, _) = trace(&gpu, &tracer, &tree, &shadow_rays.rays, Variant::any(false))?;
+        for (h, &src) in occ.iter().zip(&shadow_rays.source) {
+            visible[src as usize] = if h.prim_id == NO_HIT { 1.0 } else { 0.0 };
+        }
+    }
+    let mut ambient = vec![1.0f32; n];
+    if want_ao {
+        let ao = frame::generate(
+            RayKind::Ao,
+            &scene,
+            &bounds,
+            &spec,
+            &primary,
+            &pass.hits,
+            args.ao_rays,
+        );
+        if !ao.rays.is_empty() {
+            let (occ, _) = trace(&gpu, &tracer, &tree, &ao.rays, Variant::any(false))?;
+            let mut open = vec![0u32; n];
+            for (h, &src) in occ.iter().zip(&ao.source) {
+                open[src as usize] += (h.prim_id == NO_HIT) as u32;
+            }
+            for (a, o) in ambient.iter_mut().zip(&open) {
+                *a = *o as f32 / args.ao_rays.max(1) as f32;
+            }
+        }
+    }
+    let light = &scene.light;
+    let mut direct = vec![0.0f32; n];
+    let mut normal = vec![Vec3::ZERO; n];
+    for (k, &src) in hitbuf.source.iter().enumerate() {
+        let i = src as usize;
+        let nrm = hitbuf.normals[k].normalize_or_zero();
+        let nrm = if nrm.dot(hitbuf.incoming[k]) > 0.0 {
+            -nrm
+        } else {
+            nrm
+        };
+        normal[i] = nrm;
+        let to_light = light.position - hitbuf.points[k];
+        let d2 = to_light.length_squared().max(1e-12);
+        direct[i] = visible[i] * light.intensity * nrm.dot(to_light / d2.sqrt()).max(0.0) / d2;
+    }
+    // Exposure: the 90th percentile of lit pixels maps to 1 before tone mapping.
+    let lit: Vec<f32> = direct.iter().copied().filter(|&x| x > 0.0).collect();
+    let exposure = 1.0 / crate::report::png::quantile(&lit, 0.9).max(1e-30);
+    let mut rgb = vec![[0.0f32; 3]; n];
+    for i in 0..n {
+        if pass.hits[i].prim_id == NO_HIT {
+            rgb[i] = [0.02, 0.025, 0.035];
+        } else {
+            let v = ALBEDO * (direct[i] * exposure + AMBIENT * ambient[i]);
+            rgb[i] = [v, v * 0.97, v * 0.92];
+        }
+    }
+
+    if let Some(out) = &args.out {
+        let z: Vec<f32> = pass
+            .hits
+            .iter()
+            .map(|h| {
+                if h.prim_id == NO_HIT {
+                    f32::INFINITY
+                } else {
+                    h.t
+                }
+            })
+            .collect();
+        let mut channels = vec![
+            Channel::f32("R", rgb.iter().map(|c| c[0]).collect()),
+            Channel::f32("G", rgb.iter().map(|c| c[1]).collect()),
+            Channel::f32("B", rgb.iter().map(|c| c[2]).collect()),
+            Channel::f32("Z", z),
+            Channel::f32("N.X", normal.iter().map(|v| v.x).collect()),
+            Channel::f32("N.Y", normal.iter().map(|v| v.y).collect()),
+            Channel::f32("N.Z", normal.iter().map(|v| v.z).collect()),
+            Channel::u32("prim_id", pass.hits.iter().map(|h| h.prim_id).collect()),
+            Channel::u32("nodes_visited", pass.nodes.clone()),
+            Channel::u32("tris_tested", pass.tris.clone()),
+            Channel::f32("cost", pass.cost.clone()),
+        ];
+        if want_ao {
+            channels.push(Channel::f32("ao", ambient.clone()));
+        }
+        if let Some(d) = &cost_diff {
+            channels.push(Channel::f32("cost_diff", d.clone()));
+        }
+        write_exr(out, width, height, channels)?;
+        println!("wrote {}", out.display());
+    }
+    if let (Some(png), None) = (&args.png, &cost_diff) {
+        let bytes: Vec<u8> = rgb.iter().flat_map(|c| c.map(tonemap_srgb8)).collect();
+        write_rgb8(png, width, height, &bytes)?;
+        let cost_png = sibling(png, "cost");
+        write_heatmap(
+            &cost_png,
+            width,
+            height,
+            &pass.cost,
+            Scale::sequential_for(&pass.cost),
+            "COST",
+        )?;
+        println!("wrote {} and {}", png.display(), cost_png.display());
+    }
+    drop(tree);
+    check_validation(&gpu)?;
+    Ok(())
+}
