@@ -18,7 +18,7 @@ build: deps
 	$(CARGO) build --release
 
 test: deps
-	$(CARGO) test --all-targets
+	$(CARGO) test --profile ci --all-targets
 
 lint: deps
 	$(CARGO) fmt --check

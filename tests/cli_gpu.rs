@@ -1,0 +1,257 @@
+//! The GPU subcommands as a user runs them, every one under `--validation` (a validation message
+//! makes the command fail): per-ray GPU = CPU agreement on every built-in scene and on Sibenik,
+//! a rendered golden scene whose image statistics are checked, the cost-difference map, GPU-assisted
+//! validation on a small scene, and one-line errors for bad arguments.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use exr::prelude::{read, FlatSamples, ReadChannels, ReadLayers};
+
+fn siroh(args: &[&str]) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_siroh"));
+    c.args(args);
+    if std::env::var_os("SIROH_SCENE_DIR").is_none() {
+        let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes");
+        c.env("SIROH_SCENE_DIR", d);
+    }
+    c.output().expect("run siroh")
+}
+
+fn ok(out: &Output) -> String {
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("siroh-cli-gpu-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn validate(scene: &str, extra: &[&str]) {
+    let mut args = vec!["validate", scene, "--validation"];
+    args.extend_from_slice(extra);
+    let out = ok(&siroh(&args));
+    assert!(out.contains("all distributions agree"), "{out}");
+    // Every distribution of both trees was checked and reported.
+    for kind in ["primary", "shadow", "ao", "diffuse", "interior", "exterior"] {
+        assert_eq!(
+            out.lines()
+                .filter(|l| l.contains(&format!(" {kind} ")))
+                .count(),
+            2,
+            "{kind} in\n{out}"
+        );
+    }
+}
+
+#[test]
+fn gpu_equals_cpu_on_room_and_cornell() {
+    validate("room", &[]);
+    validate("cornell", &[]);
+}
+
+#[test]
+fn gpu_equals_cpu_on_forest() {
+    validate("forest", &["--size", "96x96", "--brute", "256"]);
+}
+
+#[test]
+fn gpu_equals_cpu_on_sibenik() {
+    validate("sibenik", &["--size", "96x96", "--brute", "256"]);
+}
+
+#[test]
+fn gpu_assisted_validation_on_a_small_scene() {
+    validate("cornell", &["--gpu-assisted", "--size", "32x32"]);
+}
+
+fn channels(path: &Path) -> Vec<(String, FlatSamples)> {
+    let img = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .all_layers()
+        .all_attributes()
+        .from_file(path)
+        .unwrap();
+    img.layer_data[0]
+        .channel_data
+        .list
+        .iter()
+        .map(|c| (c.name.to_string(), c.sample_data.clone()))
+        .collect()
+}
+
+fn f32s<'a>(ch: &'a [(String, FlatSamples)], name: &str) -> &'a [f32] {
+    match &ch
+        .iter()
+        .find(|(n, _)| n == name)
+        .unwrap_or_else(|| panic!("no channel {name}"))
+        .1
+    {
+        FlatSamples::F32(v) => v,
+        other => panic!("{name} is {other:?}"),
+    }
+}
+
+fn u32s<'a>(ch: &'a [(String, FlatSamples)], name: &str) -> &'a [u32] {
+    match &ch
+        .iter()
+        .find(|(n, _)| n == name)
+        .unwrap_or_else(|| panic!("no channel {name}"))
+        .1
+    {
+        FlatSamples::U32(v) => v,
+        other => panic!("{name} is {other:?}"),
+    }
+}
+
+#[test]
+fn cornell_render_has_every_channel_and_sane_statistics() {
+    let exr = tmp("cornell.exr");
+    let png = tmp("cornell.png");
+    let out = ok(&siroh(&[
+        "render",
+        "cornell",
+        "--size",
+        "96x64",
+        "--rays",
+        "shadow,ao",
+        "--out",
+        exr.to_str().unwrap(),
+        "--png",
+        png.to_str().unwrap(),
+        "--validation",
+    ]));
+    assert!(out.contains("wrote"), "{out}");
+    let ch = channels(&exr);
+    let names: Vec<&str> = ch.iter().map(|(n, _)| n.as_str()).collect();
+    for want in [
+        "R",
+        "G",
+        "B",
+        "Z",
+        "N.X",
+        "N.Y",
+        "N.Z",
+        "prim_id",
+        "nodes_visited",
+        "tris_tested",
+        "cost",
+        "ao",
+    ] {
+        assert!(names.contains(&want), "{want} missing from {names:?}");
+    }
+    let n = 96 * 64;
+    let (z, prim) = (f32s(&ch, "Z"), u32s(&ch, "prim_id"));
+    let hits = prim.iter().filter(|&&p| p != u32::MAX).count();
+    // The camera looks into the box from its open side: most pixels see a wall.
+    assert!(hits > n * 6 / 10, "{hits} of {n} pixels hit");
+    let (nodes, tris, cost) = (
+        u32s(&ch, "nodes_visited"),
+        u32s(&ch, "tris_tested"),
+        f32s(&ch, "cost"),
+    );
+    let (nx, ny, nz) = (f32s(&ch, "N.X"), f32s(&ch, "N.Y"), f32s(&ch, "N.Z"));
+    let r = f32s(&ch, "R");
+    for i in 0..n {
+        assert!(nodes[i] >= 1, "pixel {i}: the root is always visited");
+        assert_eq!(
+            cost[i],
+            nodes[i] as f32 + tris[i] as f32,
+            "pixel {i}: cost = C_T nodes + C_I tris with defaults 1, 1"
+        );
+        if prim[i] != u32::MAX {
+            assert!(z[i].is_finite() && z[i] > 0.0, "pixel {i}: Z {}", z[i]);
+            let len = (nx[i] * nx[i] + ny[i] * ny[i] + nz[i] * nz[i]).sqrt();
+            assert!((len - 1.0).abs() < 1e-4, "pixel {i}: |N| = {len}");
+            assert!(r[i].is_finite() && r[i] >= 0.0);
+        } else {
+            assert!(z[i].is_infinite(), "pixel {i}: a miss has Z = inf");
+        }
+    }
+    // Lit and shadowed pixels both exist (the blocks cast shadows from the ceiling light).
+    let lit = (0..n)
+        .filter(|&i| prim[i] != u32::MAX && r[i] > 0.2)
+        .count();
+    let dark = (0..n)
+        .filter(|&i| prim[i] != u32::MAX && r[i] < 0.1)
+        .count();
+    assert!(lit > n / 10 && dark > 0, "lit {lit}, dark {dark}");
+    let ao = f32s(&ch, "ao");
+    assert!(ao.iter().all(|&a| (0.0..=1.0).contains(&a)));
+    assert!(std::fs::metadata(&png).unwrap().len() > 100);
+    assert!(std::fs::metadata(tmp("cornell.cost.png")).unwrap().len() > 100);
+}
+
+#[test]
+fn cost_difference_map_between_two_trees() {
+    let png = tmp("diff.png");
+    let out = ok(&siroh(&[
+        "render",
+        "room",
+        "--size",
+        "64x64",
+        "--diff-heuristics",
+        "sah,siroh",
+        "--png",
+        png.to_str().unwrap(),
+        "--validation",
+    ]));
+    assert!(
+        out.contains("cost per primary ray: sah") && out.contains("siroh cheaper on"),
+        "{out}"
+    );
+    assert!(std::fs::metadata(&png).unwrap().len() > 100);
+}
+
+fn one_line_error(out: &Output, expect: &str) {
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<_> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "expected one error line, got:\n{stderr}");
+    assert!(lines[0].contains(expect), "{stderr}");
+}
+
+#[test]
+fn bad_arguments_are_one_clear_line() {
+    one_line_error(
+        &siroh(&["render", "room", "--size", "0x5", "--png", "/tmp/x.png"]),
+        "--size",
+    );
+    one_line_error(
+        &siroh(&["render", "room", "--frame", "16", "--png", "/tmp/x.png"]),
+        "--frame 16",
+    );
+    one_line_error(&siroh(&["render", "room"]), "nothing to write");
+    one_line_error(
+        &siroh(&["render", "nosuchscene", "--png", "/tmp/x.png"]),
+        "nosuchscene",
+    );
+    one_line_error(
+        &siroh(&[
+            "render",
+            "room",
+            "--diff-heuristics",
+            "sah",
+            "--png",
+            "/tmp/x.png",
+        ]),
+        "two heuristics",
+    );
+    one_line_error(
+        &siroh(&["validate", "room", "--rays", "primary,sideways"]),
+        "sideways",
+    );
+    one_line_error(
+        &siroh(&["validate", "room", "--heuristic", "bogus"]),
+        "bogus",
+    );
+}
