@@ -26,6 +26,7 @@ lint: deps
 
 bench: build
 	target/release/siroh info --scan 16
+	target/release/siroh bench --json out/bench.json --csv out/bench.csv --md out/bench.md --svg-dir out
 
 fmt:
 	$(CARGO) fmt

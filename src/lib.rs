@@ -7,6 +7,7 @@
 //! [`gpu`] is the Vulkan runtime the kernels in `glsl/` run on, and [`cli`] is the command line.
 
 pub mod agreement;
+pub mod bench;
 pub mod bvh;
 pub mod cli;
 pub mod constants;

@@ -26,8 +26,11 @@ pub enum Command {
     Validate(validate::ValidateArgs),
     /// Render one frame of a scene's flight on the GPU to EXR (and PNG previews).
     Render(render::RenderArgs),
+    /// The paper's experiment: GPU-timed flights through each scene with SAH and SIROH trees.
+    Bench(bench::BenchArgs),
 }
 
+pub mod bench;
 pub mod build;
 pub mod common;
 pub mod info;
@@ -41,5 +44,6 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Build(a) => build::run(&a),
         Command::Validate(a) => validate::run(&a),
         Command::Render(a) => render::run(&a),
+        Command::Bench(a) => bench::run(&a),
     }
 }

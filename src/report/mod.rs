@@ -5,6 +5,7 @@ pub mod colormap;
 pub mod exr;
 pub mod font;
 pub mod png;
+pub mod svg;
 
 /// Errors of the report writers; each names the file.
 #[derive(Debug, thiserror::Error)]

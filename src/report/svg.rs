@@ -1,0 +1,200 @@
+//! Minimal SVG charts (grouped bars with optional error bars), written directly so the default
+//! build needs no plotting library.
+
+use std::fmt::Write as _;
+
+/// One bar series.
+#[derive(Clone, Debug)]
+pub struct Series {
+    /// Legend name.
+    pub name: String,
+    /// One value per group (`None`: no bar).
+    pub values: Vec<Option<f64>>,
+    /// Optional (min, max) per group, drawn as an error bar.
+    pub range: Vec<Option<(f64, f64)>>,
+}
+
+const COLOURS: [&str; 6] = [
+    "#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860",
+];
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// A grouped bar chart: `groups` along x, one bar per series in each, y from 0.
+pub fn grouped_bars(title: &str, y_label: &str, groups: &[String], series: &[Series]) -> String {
+    let (w, h) = (
+        120.0 + 90.0 * groups.len().max(1) as f64 * (series.len().max(1) as f64 * 0.5 + 0.5),
+        420.0,
+    );
+    let (left, right, top, bottom) = (70.0, 20.0, 40.0, 110.0);
+    let plot_w = w - left - right;
+    let plot_h = h - top - bottom;
+    let ymax = series
+        .iter()
+        .flat_map(|s| {
+            s.values
+                .iter()
+                .flatten()
+                .copied()
+                .chain(s.range.iter().flatten().map(|r| r.1))
+        })
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max)
+        .max(1e-12)
+        * 1.1;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0}" height="{h:.0}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(out, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    let _ = writeln!(
+        out,
+        r#"<text x="{:.0}" y="22" text-anchor="middle" font-size="15">{}</text>"#,
+        w / 2.0,
+        esc(title)
+    );
+    // Axes and ticks.
+    let _ = writeln!(
+        out,
+        r#"<line x1="{left}" y1="{top}" x2="{left}" y2="{:.1}" stroke="black"/>"#,
+        top + plot_h
+    );
+    let _ = writeln!(
+        out,
+        r#"<line x1="{left}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="black"/>"#,
+        top + plot_h,
+        left + plot_w,
+        top + plot_h
+    );
+    for k in 0..=5 {
+        let v = ymax * k as f64 / 5.0;
+        let y = top + plot_h * (1.0 - k as f64 / 5.0);
+        let _ = writeln!(
+            out,
+            r##"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#ddd"/>"##,
+            left,
+            left + plot_w
+        );
+        let _ = writeln!(
+            out,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"#,
+            left - 5.0,
+            y + 4.0,
+            fmt(v)
+        );
+    }
+    let _ = writeln!(
+        out,
+        r#"<text x="16" y="{:.1}" transform="rotate(-90 16 {:.1})" text-anchor="middle">{}</text>"#,
+        top + plot_h / 2.0,
+        top + plot_h / 2.0,
+        esc(y_label)
+    );
+    let gw = plot_w / groups.len().max(1) as f64;
+    let bw = gw * 0.8 / series.len().max(1) as f64;
+    for (g, label) in groups.iter().enumerate() {
+        let gx = left + gw * g as f64 + gw * 0.1;
+        for (s, ser) in series.iter().enumerate() {
+            let Some(v) = ser.values.get(g).copied().flatten() else {
+                continue;
+            };
+            let bh = plot_h * (v / ymax).clamp(0.0, 1.0);
+            let x = gx + bw * s as f64;
+            let _ = writeln!(
+                out,
+                r#"<rect x="{x:.1}" y="{:.1}" width="{:.1}" height="{bh:.1}" fill="{}"><title>{}: {}</title></rect>"#,
+                top + plot_h - bh,
+                bw * 0.92,
+                COLOURS[s % COLOURS.len()],
+                esc(&ser.name),
+                fmt(v)
+            );
+            if let Some((lo, hi)) = ser.range.get(g).copied().flatten() {
+                let cx = x + bw * 0.46;
+                let (ylo, yhi) = (
+                    top + plot_h * (1.0 - lo / ymax),
+                    top + plot_h * (1.0 - hi / ymax),
+                );
+                let _ = writeln!(
+                    out,
+                    r#"<line x1="{cx:.1}" y1="{ylo:.1}" x2="{cx:.1}" y2="{yhi:.1}" stroke="black"/>"#
+                );
+            }
+        }
+        let lx = gx + gw * 0.4;
+        let ly = top + plot_h + 14.0;
+        let _ = writeln!(
+            out,
+            r#"<text x="{lx:.1}" y="{ly:.1}" text-anchor="end" transform="rotate(-35 {lx:.1} {ly:.1})">{}</text>"#,
+            esc(label)
+        );
+    }
+    for (s, ser) in series.iter().enumerate() {
+        let x = left + 10.0 + 110.0 * s as f64;
+        let y = h - 14.0;
+        let _ = writeln!(
+            out,
+            r#"<rect x="{x:.1}" y="{:.1}" width="12" height="12" fill="{}"/>"#,
+            y - 10.0,
+            COLOURS[s % COLOURS.len()]
+        );
+        let _ = writeln!(
+            out,
+            r#"<text x="{:.1}" y="{y:.1}">{}</text>"#,
+            x + 16.0,
+            esc(&ser.name)
+        );
+    }
+    out.push_str("</svg>\n");
+    out
+}
+
+fn fmt(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else if v.abs() >= 100.0 {
+        format!("{v:.0}")
+    } else if v.abs() >= 1.0 {
+        format!("{v:.2}")
+    } else {
+        format!("{v:.3}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chart_has_a_bar_per_value_and_escapes_text() {
+        let s = grouped_bars(
+            "FPS <by scene>",
+            "fps",
+            &["a".into(), "b".into()],
+            &[
+                Series {
+                    name: "SAH".into(),
+                    values: vec![Some(1.0), Some(2.0)],
+                    range: vec![Some((0.9, 1.1)), None],
+                },
+                Series {
+                    name: "SIROH".into(),
+                    values: vec![Some(1.5), None],
+                    range: vec![],
+                },
+            ],
+        );
+        assert_eq!(
+            s.matches("<rect x=").count(),
+            3 + 2,
+            "3 bars + 2 legend swatches"
+        );
+        assert!(s.contains("FPS &lt;by scene&gt;"));
+        assert!(s.starts_with("<svg") && s.trim_end().ends_with("</svg>"));
+    }
+}
