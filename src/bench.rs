@@ -4,10 +4,11 @@
 //! order each round, after a warm-up; then an untimed counting pass gives nodes visited and
 //! triangles tested per ray, the device-independent figures that make the result reproducible.
 //!
-//! Rays are identical for every tree: primary, interior and exterior rays depend only on the frame;
-//! secondary rays are spawned from the first tree's primary hits (GPU) and then traced by all trees.
-//! Nothing is allocated, uploaded or created between the timestamps of a dispatch: every batch and
-//! descriptor set exists before the timed loop, and rays are uploaded before the frame's rounds.
+//! Rays are identical for every tree: primary rays (generated on the GPU), interior and exterior rays
+//! depend only on the frame; secondary rays are spawned on the CPU from the rays and the first
+//! tree's primary hits, read back, and then traced by all trees. Nothing is allocated, uploaded or
+//! created inside the timed rounds: every batch and descriptor set exists before the loop, and a
+//! frame's rays are made and uploaded before its rounds.
 
 use std::time::Instant;
 
@@ -16,7 +17,7 @@ use serde::Serialize;
 use crate::bvh::{BuildConfig, Heuristic};
 use crate::cli::common::{build_tree, BoxError, BuiltTree};
 use crate::frame::{self, FrameSpec};
-use crate::gpu::trace::{DeviceTree, RayBatch, TraceBindings, Tracer, Variant};
+use crate::gpu::trace::{DeviceTree, PrimaryRaygen, RayBatch, TraceBindings, Tracer, Variant};
 use crate::gpu::Gpu;
 use crate::layout::GpuHit;
 use crate::rays::{self, RayKind};
@@ -279,7 +280,9 @@ pub fn run_scene(
         .collect();
     let tracer = Tracer::new(gpu, &variants, 2)?;
     // One batch for the primary pass and one per distribution, bound to every tree, made once.
+    let raygen = PrimaryRaygen::new(gpu)?;
     let mut primary_batch = RayBatch::new(gpu, pixels)?;
+    let raygen_set = raygen.bind(&primary_batch)?;
     let primary_sets: Vec<TraceBindings> = device_trees
         .iter()
         .map(|t| tracer.bind(t, &primary_batch))
@@ -312,15 +315,28 @@ pub fn run_scene(
     let mut warmed = false;
     for f in 0..cfg.frames {
         let spec = FrameSpec { frame: f, ..spec0 };
-        let primary = frame::primary(scene, &spec);
-        // The reference primary hits (first tree) that spawn this frame's secondary rays.
-        primary_batch.upload(gpu, &rays::to_gpu(&primary))?;
+        // Primary rays are generated on the GPU where they are traced; the rays and the reference
+        // primary hits (first tree) come back to spawn this frame's secondary rays.
+        let camera = scene.camera(f, cfg.frames);
+        raygen.generate(
+            gpu,
+            &raygen_set,
+            &mut primary_batch,
+            &camera,
+            cfg.width,
+            cfg.height,
+        )?;
         tracer.trace(
             gpu,
             &primary_sets[0],
             &primary_batch,
             Variant::closest(false),
         )?;
+        let primary: Vec<crate::geom::Ray> = primary_batch
+            .rays(gpu)?
+            .into_iter()
+            .map(Into::into)
+            .collect();
         let primary_hits: Vec<GpuHit> = primary_batch.hits(gpu)?;
         for (d, &kind) in cfg.rays.iter().enumerate() {
             progress.step(&format!(
@@ -329,20 +345,25 @@ pub fn run_scene(
                 f + 1,
                 cfg.frames
             ));
-            let fr = frame::generate(
-                kind,
-                scene,
-                &bounds,
-                &spec,
-                &primary,
-                &primary_hits,
-                cfg.ao_rays,
-            );
-            if fr.rays.is_empty() {
-                progress.tick();
-                continue;
-            }
-            batches[d].upload(gpu, &rays::to_gpu(&fr.rays))?;
+            let (batch, set_row) = if kind == RayKind::Primary {
+                (&primary_batch, &primary_sets)
+            } else {
+                let fr = frame::generate(
+                    kind,
+                    scene,
+                    &bounds,
+                    &spec,
+                    &primary,
+                    &primary_hits,
+                    cfg.ao_rays,
+                );
+                if fr.rays.is_empty() {
+                    progress.tick();
+                    continue;
+                }
+                batches[d].upload(gpu, &rays::to_gpu(&fr.rays))?;
+                (&batches[d], &sets[d])
+            };
             let timed = if kind.any_hit() {
                 Variant::any(false)
             } else {
@@ -353,8 +374,8 @@ pub fn run_scene(
                 ..timed
             };
             if !warmed {
-                for set in &sets[d] {
-                    tracer.trace(gpu, set, &batches[d], timed)?; // warm-up, not recorded
+                for set in set_row {
+                    tracer.trace(gpu, set, batch, timed)?; // warm-up, not recorded
                 }
             }
             // Interleaved rounds, alternating the tree order (A B, B A, ...) so drift and order
@@ -362,15 +383,15 @@ pub fn run_scene(
             for r in 0..cfg.repeats {
                 for j in 0..nt {
                     let t = if r % 2 == 0 { j } else { nt - 1 - j };
-                    let (ns, status) = tracer.trace(gpu, &sets[d][t], &batches[d], timed)?;
+                    let (ns, status) = tracer.trace(gpu, &set_row[t], batch, timed)?;
                     acc[t][d].round_ns[r] += ns;
                     acc[t][d].overflowed += status.overflowed as u64;
                 }
             }
             // Counting pass (never timed).
             for t in 0..nt {
-                let (_, status) = tracer.trace(gpu, &sets[d][t], &batches[d], counting)?;
-                let c = batches[d].counters(gpu)?;
+                let (_, status) = tracer.trace(gpu, &set_row[t], batch, counting)?;
+                let c = batch.counters(gpu)?;
                 let a = &mut acc[t][d];
                 a.rays += c.len() as u64;
                 a.nodes += c.iter().map(|x| x[0] as u64).sum::<u64>();

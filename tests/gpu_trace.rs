@@ -336,3 +336,28 @@ fn stack_overflow_is_detected_not_silent() {
         assert_eq!(status.first_overflow, 0);
     });
 }
+
+#[test]
+fn gpu_primary_rays_match_the_cpu_generator() {
+    common::validated(|gpu| {
+        use siroh::gpu::trace::PrimaryRaygen;
+        let scene = siroh::scene::load("room", None, Default::default()).unwrap();
+        let (w, h) = (37u32, 23u32);
+        let raygen = PrimaryRaygen::new(gpu).unwrap();
+        let mut batch = RayBatch::new(gpu, w * h).unwrap();
+        let set = raygen.bind(&batch).unwrap();
+        for frame in [0, 5] {
+            let cam = scene.camera(frame, 16);
+            raygen.generate(gpu, &set, &mut batch, &cam, w, h).unwrap();
+            let got = batch.rays(gpu).unwrap();
+            let want = siroh::rays::primary(&cam, w, h);
+            assert_eq!(got.len(), want.len());
+            for (i, (g, c)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(Vec3::from(g.origin), c.origin, "ray {i}");
+                assert_eq!((g.tmin, g.tmax), (c.tmin, c.tmax), "ray {i}");
+                let err = (Vec3::from(g.dir) - c.dir).length();
+                assert!(err < 1e-6, "ray {i}: dir {:?} vs {:?}", g.dir, c.dir);
+            }
+        }
+    });
+}

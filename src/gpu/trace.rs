@@ -205,6 +205,11 @@ impl RayBatch {
         Ok(())
     }
 
+    /// Read back the rays (e.g. those generated on the GPU).
+    pub fn rays(&self, gpu: &Gpu) -> Result<Vec<GpuRay>> {
+        gpu.download(&self.rays, self.count as usize)
+    }
+
     /// Read back the hits of the last dispatch.
     pub fn hits(&self, gpu: &Gpu) -> Result<Vec<GpuHit>> {
         gpu.download(&self.hits, self.count as usize)
@@ -223,6 +228,87 @@ impl RayBatch {
             first_overflow: w[1],
             invalid: w[2],
         })
+    }
+}
+
+/// Push constants of `glsl/raygen.comp`.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct RaygenPush {
+    origin: [f32; 4],
+    forward: [f32; 4],
+    /// xyz right, w tan(vfov/2)·aspect.
+    right: [f32; 4],
+    /// xyz up, w tan(vfov/2).
+    up: [f32; 4],
+    width: u32,
+    height: u32,
+}
+
+/// Primary-ray generation on the GPU (`glsl/raygen.comp`, the port of [`crate::rays::primary`]),
+/// writing straight into a [`RayBatch`].
+pub struct PrimaryRaygen {
+    kernel: Kernel,
+}
+
+/// A [`PrimaryRaygen`] bound to one batch.
+pub struct RaygenBindings(Bindings);
+
+impl PrimaryRaygen {
+    /// Build the pipeline.
+    pub fn new(gpu: &Gpu) -> Result<Self> {
+        Ok(Self {
+            kernel: gpu.kernel(
+                "raygen",
+                "base",
+                1,
+                std::mem::size_of::<RaygenPush>() as u32,
+            )?,
+        })
+    }
+
+    /// Bind the rays buffer of `batch`.
+    pub fn bind(&self, batch: &RayBatch) -> Result<RaygenBindings> {
+        Ok(RaygenBindings(self.kernel.bind(&[&batch.rays])?))
+    }
+
+    /// Write the `width × height` primary rays of `camera` into `batch` (its count becomes the pixel
+    /// count). No upload: the rays are made where they are traced.
+    pub fn generate(
+        &self,
+        gpu: &Gpu,
+        set: &RaygenBindings,
+        batch: &mut RayBatch,
+        camera: &crate::scene::Camera,
+        width: u32,
+        height: u32,
+    ) -> Result<()> {
+        let n = width as u64 * height as u64;
+        if n == 0 || n > batch.capacity as u64 {
+            return Err(Error::Invalid(format!(
+                "{width}x{height} primary rays for a batch of {}",
+                batch.capacity
+            )));
+        }
+        let (forward, right, up) = camera.basis();
+        let tan_half = (camera.vfov_deg.to_radians() * 0.5).tan();
+        let aspect = width as f32 / height as f32;
+        let push = RaygenPush {
+            origin: camera.position.extend(0.0).to_array(),
+            forward: forward.extend(0.0).to_array(),
+            right: right.extend(tan_half * aspect).to_array(),
+            up: up.extend(tan_half).to_array(),
+            width,
+            height,
+        };
+        let groups = workgroups(gpu, n as u32);
+        gpu.run("primary raygen", |r| {
+            r.dispatch(&self.kernel, &set.0, bytemuck::bytes_of(&push), groups);
+            r.barrier();
+            Ok(())
+        })?;
+        batch.count = n as u32;
+        Ok(())
     }
 }
 
