@@ -47,7 +47,12 @@ bool ray_valid(Ray r) {
 // 1 + 2*gamma(3), gamma(n) = n*eps/(1 - n*eps), eps = 2^-24: Ize, "Robust BVH Ray Traversal"
 // (JCGT 2013) pads the exit distances by this factor so the float slab test never misses a box the
 // exact ray enters. Bits from src/constants.rs, so CPU and GPU use the same float.
+#ifdef SLAB_PAD_ULPS
+// Accuracy study only: pad by SLAB_PAD_ULPS units in the last place of 1.0 instead (0 = no padding).
+#define SLAB_PAD uintBitsToFloat(0x3F800000u + SLAB_PAD_ULPS)
+#else
 #define SLAB_PAD uintBitsToFloat(SLAB_PAD_BITS)
+#endif
 
 // Conservative slab test of the box [bmin, bmax] over [tmin, tmax] (Ize 2013, as in pbrt-v3): per
 // axis the near/far planes are chosen by the direction's sign bit, each axis's far distance is

@@ -25,6 +25,9 @@
 // @variant any_fp64_counters ANY_HIT WATERTIGHT_FP64 COUNTERS
 // @variant any_mt ANY_HIT MOLLER_TRUMBORE
 // @variant any_mt_counters ANY_HIT MOLLER_TRUMBORE COUNTERS
+// @variant pad0 SLAB_PAD_ULPS=0u
+// @variant pad1 SLAB_PAD_ULPS=1u
+// @variant pad2 SLAB_PAD_ULPS=2u
 #include "intersect.glsl"
 
 layout(local_size_x = WORKGROUP_SIZE) in;

@@ -35,6 +35,10 @@ pub struct Variant {
     pub counters: bool,
     /// Triangle test.
     pub test: TriangleTest,
+    /// Slab padding in ULPs of 1.0 instead of the default `1 + 2γ(3)` (= 3 ULPs); only for the
+    /// speed-against-false-misses study (closest hit, watertight without fp64, no counters: the
+    /// `pad0`, `pad1`, `pad2` variants).
+    pub pad_ulps: Option<u32>,
 }
 
 impl Variant {
@@ -44,6 +48,7 @@ impl Variant {
             query: Query::Closest,
             counters,
             test: TriangleTest::Watertight,
+            pad_ulps: None,
         }
     }
 
@@ -53,12 +58,16 @@ impl Variant {
             query: Query::Any,
             counters,
             test: TriangleTest::Watertight,
+            pad_ulps: None,
         }
     }
 
     /// The `// @variant` name in `glsl/trace.comp`; `fp64` selects the watertight test with its
     /// double-precision fallback (devices with `shaderFloat64`).
     pub fn kernel_name(&self, fp64: bool) -> String {
+        if let Some(u) = self.pad_ulps {
+            return format!("pad{u}");
+        }
         let mut parts = Vec::new();
         if self.query == Query::Any {
             parts.push("any");
@@ -462,6 +471,7 @@ mod tests {
                             query,
                             counters,
                             test,
+                            pad_ulps: None,
                         }
                         .kernel_name(fp64);
                         assert!(
@@ -474,5 +484,25 @@ mod tests {
         }
         assert_eq!(Variant::closest(false).kernel_name(false), "base");
         assert_eq!(Variant::any(true).kernel_name(true), "any_fp64_counters");
+        for u in 0..3 {
+            let v = Variant {
+                pad_ulps: Some(u),
+                ..Variant::closest(false)
+            };
+            assert!(
+                crate::shaders::spirv("trace", &v.kernel_name(true)).is_some(),
+                "pad{u}"
+            );
+        }
+        for u in 0..3 {
+            let v = Variant {
+                pad_ulps: Some(u),
+                ..Variant::closest(false)
+            };
+            assert!(
+                crate::shaders::spirv("trace", &v.kernel_name(true)).is_some(),
+                "pad{u}"
+            );
+        }
     }
 }
