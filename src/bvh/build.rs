@@ -8,7 +8,7 @@
 use std::ops::Range;
 use std::time::Instant;
 
-use glam::Vec3;
+use glam::{Vec3, Vec3A};
 
 use super::metric::Metric;
 use super::{BuildConfig, BvhError, SplitSearch};
@@ -88,9 +88,11 @@ pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bv
     let start = Instant::now();
     let scene = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
     let metric = Metric::new(cfg.heuristic, &scene);
+    let bx: Vec<Bx> = boxes.iter().map(Bx::from).collect();
+    let cents: Vec<Vec3A> = centroids.iter().map(|&c| Vec3A::from(c)).collect();
     let mut base = TopDown {
-        boxes,
-        centroids,
+        boxes: &bx,
+        centroids: &cents,
         cfg,
         metric,
         nodes: Vec::with_capacity(2 * boxes.len() / cfg.max_leaf.max(1) as usize + 1),
@@ -98,13 +100,14 @@ pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bv
     let n = boxes.len();
     let prim_order = match cfg.split {
         SplitSearch::Sweep => {
-            let mut s = Sweep::new(boxes, centroids);
-            base.node(&mut s, 0..n, scene, 0);
+            let mut s = Sweep::new(&cents);
+            base.node(&mut s, 0..n, Bx::from(&scene), Bx::EMPTY, 0);
             std::mem::take(&mut s.order[0])
         }
         SplitSearch::Binned { bins } => {
             let mut s = Binned::new(n, bins as usize);
-            base.node(&mut s, 0..n, scene, 0);
+            let cb = cents.iter().fold(Bx::EMPTY, |b, &c| b.grow(c));
+            base.node(&mut s, 0..n, Bx::from(&scene), cb, 0);
             s.idx
         }
     };
@@ -130,6 +133,54 @@ pub fn build_triangles(tris: &[Triangle], cfg: &BuildConfig) -> Result<Bvh, BvhE
     build(&boxes, &centroids, cfg)
 }
 
+/// The builder's internal box: SIMD-friendly corners (glam's 16-byte `Vec3A`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Bx {
+    min: Vec3A,
+    max: Vec3A,
+}
+
+impl Bx {
+    const EMPTY: Bx = Bx {
+        min: Vec3A::splat(f32::INFINITY),
+        max: Vec3A::splat(f32::NEG_INFINITY),
+    };
+
+    #[inline(always)]
+    fn union(self, o: Bx) -> Bx {
+        Bx {
+            min: self.min.min(o.min),
+            max: self.max.max(o.max),
+        }
+    }
+
+    #[inline(always)]
+    fn grow(self, p: Vec3A) -> Bx {
+        Bx {
+            min: self.min.min(p),
+            max: self.max.max(p),
+        }
+    }
+
+    #[inline(always)]
+    fn aabb(&self) -> Aabb {
+        Aabb::new(Vec3::from(self.min), Vec3::from(self.max))
+    }
+
+    fn longest_axis(&self) -> usize {
+        self.aabb().longest_axis()
+    }
+}
+
+impl From<&Aabb> for Bx {
+    fn from(b: &Aabb) -> Self {
+        Bx {
+            min: b.min.into(),
+            max: b.max.into(),
+        }
+    }
+}
+
 /// A chosen split: the node's primitives in `range` are partitioned so that
 /// `range.start..mid` go left.
 struct Split {
@@ -138,16 +189,21 @@ struct Split {
     axis: usize,
     /// Search-specific position (sweep: index in the axis order; binned: first right bin).
     pos: usize,
-    left: Aabb,
-    right: Aabb,
+    left: Bx,
+    right: Bx,
+    /// Centroid bounds of each side (binned search only; the sweep reads them off its orders).
+    left_cb: Bx,
+    right_cb: Bx,
     /// A median split, whose search already partitioned the range.
     is_median: bool,
 }
 
 /// What the shared base needs from a split search.
 trait SplitSearcher {
-    /// Best split of `range` (both sides non-empty), or `None` when no plane separates it.
-    fn find(&mut self, base: &TopDown, range: Range<usize>, p_parent: f64) -> Option<Split>;
+    /// Best split of `range` (both sides non-empty; centroid bounds `cb` where the search keeps
+    /// them), or `None` when no plane separates it.
+    fn find(&mut self, base: &TopDown, range: Range<usize>, cb: Bx, p_parent: f64)
+        -> Option<Split>;
     /// Reorders `range` so the split's left side comes first; returns the boundary.
     fn apply(&mut self, base: &TopDown, range: Range<usize>, split: &Split) -> usize;
     /// Median split by count on the longest centroid axis (always succeeds for ≥ 2 primitives).
@@ -157,8 +213,8 @@ trait SplitSearcher {
 }
 
 struct TopDown<'a> {
-    boxes: &'a [Aabb],
-    centroids: &'a [Vec3],
+    boxes: &'a [Bx],
+    centroids: &'a [Vec3A],
     cfg: &'a BuildConfig,
     metric: Metric,
     nodes: Vec<BvhNode>,
@@ -173,24 +229,25 @@ fn ceil_log2(n: usize) -> u32 {
 }
 
 impl TopDown<'_> {
-    /// Builds the subtree over `range` with box `bounds` at `depth`; returns its node index.
+    /// Builds the subtree over `range` with box `bounds` (centroid bounds `cb`) at `depth`;
+    /// returns its node index.
     fn node<S: SplitSearcher>(
         &mut self,
         s: &mut S,
         range: Range<usize>,
-        bounds: Aabb,
+        bounds: Bx,
+        cb: Bx,
         depth: u32,
     ) -> u32 {
         let index = self.nodes.len() as u32;
         let n = range.len();
-        let leaf = BvhNode {
-            bounds,
+        self.nodes.push(BvhNode {
+            bounds: bounds.aabb(),
             kind: NodeKind::Leaf {
                 first: range.start as u32,
                 count: n as u32,
             },
-        };
-        self.nodes.push(leaf);
+        });
         let max_leaf = self.cfg.max_leaf as usize;
         if n <= self.cfg.min_leaf as usize || n < 2 || depth >= self.cfg.max_depth {
             return index;
@@ -200,9 +257,9 @@ impl TopDown<'_> {
         let split = if need >= self.cfg.max_depth - depth {
             s.median(self, range.clone())
         } else {
-            let p_parent = self.metric.visit_probability(&bounds);
+            let p_parent = self.p(&bounds);
             let leaf_cost = p_parent * n as f64 * self.cfg.ci;
-            match s.find(self, range.clone(), p_parent) {
+            match s.find(self, range.clone(), cb, p_parent) {
                 Some(sp) if sp.cost < leaf_cost => sp,
                 // Too big for a leaf and no split pays off: fall back to a median split.
                 _ if n > max_leaf => s.median(self, range.clone()),
@@ -211,23 +268,26 @@ impl TopDown<'_> {
         };
         let mid = s.apply(self, range.clone(), &split);
         debug_assert!(mid > range.start && mid < range.end);
-        let left = self.node(s, range.start..mid, split.left, depth + 1);
-        let right = self.node(s, mid..range.end, split.right, depth + 1);
+        let left = self.node(s, range.start..mid, split.left, split.left_cb, depth + 1);
+        let right = self.node(s, mid..range.end, split.right, split.right_cb, depth + 1);
         self.nodes[index as usize].kind = NodeKind::Inner { left, right };
         index
     }
 
-    fn union_of(&self, s: &impl SplitSearcher, range: Range<usize>) -> Aabb {
-        range.fold(Aabb::EMPTY, |a, i| a.union(self.boxes[s.prim(i) as usize]))
+    #[inline(always)]
+    fn p(&self, b: &Bx) -> f64 {
+        self.metric.visit_probability(&b.aabb())
     }
 
-    fn centroid_bounds(&self, s: &impl SplitSearcher, range: Range<usize>) -> Aabb {
-        range.fold(Aabb::EMPTY, |a, i| {
-            a.grow(self.centroids[s.prim(i) as usize])
-        })
+    fn union_of(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
+        range.fold(Bx::EMPTY, |a, i| a.union(self.boxes[s.prim(i) as usize]))
     }
 
-    #[inline]
+    fn centroid_bounds(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
+        range.fold(Bx::EMPTY, |a, i| a.grow(self.centroids[s.prim(i) as usize]))
+    }
+
+    #[inline(always)]
     fn split_cost(&self, p_parent: f64, p_l: f64, n_l: usize, p_r: f64, n_r: usize) -> f64 {
         p_parent * self.cfg.ct + self.cfg.ci * (p_l * n_l as f64 + p_r * n_r as f64)
     }
@@ -239,13 +299,13 @@ struct Sweep {
     order: [Vec<u32>; 3],
     /// `right_p[i]`: visit probability of the box of `order[axis][i..end]`.
     right_p: Vec<f64>,
-    right_box: Vec<Aabb>,
+    right_box: Vec<Bx>,
     goes_left: Vec<bool>,
     tmp: Vec<u32>,
 }
 
 impl Sweep {
-    fn new(_boxes: &[Aabb], centroids: &[Vec3]) -> Self {
+    fn new(centroids: &[Vec3A]) -> Self {
         let n = centroids.len();
         let order = [0, 1, 2].map(|ax| {
             let mut o: Vec<u32> = (0..n as u32).collect();
@@ -259,7 +319,7 @@ impl Sweep {
         Self {
             order,
             right_p: vec![0.0; n],
-            right_box: vec![Aabb::EMPTY; n],
+            right_box: vec![Bx::EMPTY; n],
             goes_left: vec![false; n],
             tmp: Vec::with_capacity(n),
         }
@@ -267,23 +327,29 @@ impl Sweep {
 }
 
 impl SplitSearcher for Sweep {
-    fn find(&mut self, base: &TopDown, range: Range<usize>, p_parent: f64) -> Option<Split> {
+    fn find(
+        &mut self,
+        base: &TopDown,
+        range: Range<usize>,
+        _cb: Bx,
+        p_parent: f64,
+    ) -> Option<Split> {
         let n = range.len();
         let mut best: Option<Split> = None;
         let mut best_cost = f64::INFINITY;
         for ax in 0..3 {
             let ord = &self.order[ax][range.clone()];
-            let mut acc = Aabb::EMPTY;
+            let mut acc = Bx::EMPTY;
             for i in (1..n).rev() {
                 acc = acc.union(base.boxes[ord[i] as usize]);
                 self.right_box[i] = acc;
-                self.right_p[i] = base.metric.visit_probability(&acc);
+                self.right_p[i] = base.p(&acc);
             }
-            let mut left = Aabb::EMPTY;
+            let mut left = Bx::EMPTY;
             let mut best_i = 0;
             for i in 1..n {
                 left = left.union(base.boxes[ord[i - 1] as usize]);
-                let p_l = base.metric.visit_probability(&left);
+                let p_l = base.p(&left);
                 let c = base.split_cost(p_parent, p_l, i, self.right_p[i], n - i);
                 if c < best_cost {
                     best_cost = c;
@@ -293,13 +359,15 @@ impl SplitSearcher for Sweep {
             if best_i > 0 {
                 let left = ord[..best_i]
                     .iter()
-                    .fold(Aabb::EMPTY, |a, &p| a.union(base.boxes[p as usize]));
+                    .fold(Bx::EMPTY, |a, &p| a.union(base.boxes[p as usize]));
                 best = Some(Split {
                     cost: best_cost,
                     axis: ax,
                     pos: best_i,
                     left,
                     right: self.right_box[best_i],
+                    left_cb: Bx::EMPTY,
+                    right_cb: Bx::EMPTY,
                     is_median: false,
                 });
             }
@@ -337,19 +405,28 @@ impl SplitSearcher for Sweep {
     }
 
     fn median(&mut self, base: &TopDown, range: Range<usize>) -> Split {
-        let axis = base.centroid_bounds(self, range.clone()).longest_axis();
+        // The orders are sorted, so the centroid bounds are their end points.
+        let c = |ax: usize, i: usize| base.centroids[self.order[ax][i] as usize][ax];
+        let last = range.end - 1;
+        let ext = Vec3::new(
+            c(0, last) - c(0, range.start),
+            c(1, last) - c(1, range.start),
+            c(2, last) - c(2, range.start),
+        );
+        let axis = Aabb::new(Vec3::ZERO, ext).longest_axis();
         let pos = range.len() / 2;
         let mid = range.start + pos;
         let ord = &self.order[axis];
-        let left =
-            (range.start..mid).fold(Aabb::EMPTY, |a, i| a.union(base.boxes[ord[i] as usize]));
-        let right = (mid..range.end).fold(Aabb::EMPTY, |a, i| a.union(base.boxes[ord[i] as usize]));
+        let left = (range.start..mid).fold(Bx::EMPTY, |a, i| a.union(base.boxes[ord[i] as usize]));
+        let right = (mid..range.end).fold(Bx::EMPTY, |a, i| a.union(base.boxes[ord[i] as usize]));
         Split {
             cost: f64::INFINITY,
             axis,
             pos,
             left,
             right,
+            left_cb: Bx::EMPTY,
+            right_cb: Bx::EMPTY,
             is_median: true,
         }
     }
@@ -362,27 +439,38 @@ impl SplitSearcher for Sweep {
 /// One bin: primitive boxes, centroid bounds and count.
 #[derive(Clone, Copy)]
 struct Bin {
-    bounds: Aabb,
+    bounds: Bx,
+    cb: Bx,
     count: u32,
 }
 
 impl Bin {
     const EMPTY: Bin = Bin {
-        bounds: Aabb::EMPTY,
+        bounds: Bx::EMPTY,
+        cb: Bx::EMPTY,
         count: 0,
     };
 }
 
-/// Binned search: equal-width centroid bins per axis, in-place partition of one index array.
+/// Fewest bins a node uses (see [`Binned`]).
+const MIN_BINS: usize = 4;
+
+/// Binned search: equal-width centroid bins per axis, in-place partition of one index array. A node
+/// of `n` primitives uses `min(bins, max(MIN_BINS, n))` bins: more planes than primitives buy
+/// little, and the saved metric evaluations dominate small nodes. Bins also collect centroid
+/// bounds, so the children's centroid bounds come for free.
 struct Binned {
     idx: Vec<u32>,
+    /// Configured bin count (the most any node uses).
     bins: usize,
+    /// Bins used for the node `find` last looked at (for `apply`).
+    cur_bins: usize,
     bin: [Vec<Bin>; 3],
     right_p: Vec<f64>,
-    right_box: Vec<Aabb>,
-    /// Centroid bounds of the range `find` last looked at (for `apply`).
-    cb_min: Vec3,
-    cb_scale: Vec3,
+    right_box: Vec<Bin>,
+    /// Binning transform of the node `find` last looked at (for `apply`).
+    cb_min: Vec3A,
+    cb_scale: Vec3A,
 }
 
 impl Binned {
@@ -390,43 +478,48 @@ impl Binned {
         Self {
             idx: (0..n as u32).collect(),
             bins,
+            cur_bins: bins,
             bin: [0, 1, 2].map(|_| vec![Bin::EMPTY; bins]),
             right_p: vec![0.0; bins],
-            right_box: vec![Aabb::EMPTY; bins],
-            cb_min: Vec3::ZERO,
-            cb_scale: Vec3::ZERO,
+            right_box: vec![Bin::EMPTY; bins],
+            cb_min: Vec3A::ZERO,
+            cb_scale: Vec3A::ZERO,
         }
-    }
-
-    #[inline]
-    fn bin_of(&self, c: f32, ax: usize) -> usize {
-        let b = ((c - self.cb_min[ax]) * self.cb_scale[ax]) as usize;
-        b.min(self.bins - 1)
     }
 }
 
 impl SplitSearcher for Binned {
-    fn find(&mut self, base: &TopDown, range: Range<usize>, p_parent: f64) -> Option<Split> {
-        let cb = base.centroid_bounds(self, range.clone());
-        let ext = cb.extent();
-        let k = self.bins as f32;
+    fn find(
+        &mut self,
+        base: &TopDown,
+        range: Range<usize>,
+        cb: Bx,
+        p_parent: f64,
+    ) -> Option<Split> {
+        let ext = cb.max - cb.min;
+        let n = range.len();
+        self.cur_bins = self.bins.min(n.max(MIN_BINS));
+        let nb = self.cur_bins;
+        let k = nb as f32;
         self.cb_min = cb.min;
-        self.cb_scale = Vec3::select(ext.cmpgt(Vec3::ZERO), Vec3::splat(k) / ext, Vec3::ZERO);
-        // Guard against rounding putting the maximum centroid at bin `bins`: bin_of clamps.
+        self.cb_scale = Vec3A::select(ext.cmpgt(Vec3A::ZERO), Vec3A::splat(k) / ext, Vec3A::ZERO);
         for ax in 0..3 {
-            self.bin[ax].fill(Bin::EMPTY);
+            self.bin[ax][..nb].fill(Bin::EMPTY);
         }
+        let last = (nb - 1) as f32;
         for &p in &self.idx[range.clone()] {
             let c = base.centroids[p as usize];
             let b = base.boxes[p as usize];
-            for ax in 0..3 {
-                let i = self.bin_of(c[ax], ax);
-                let bin = &mut self.bin[ax][i];
+            // Bin index per axis; rounding that would put the maximum centroid at `nb` is clamped.
+            let f = ((c - self.cb_min) * self.cb_scale).min(Vec3A::splat(last));
+            let i = f.as_uvec3();
+            for (ax, &bi) in i.to_array().iter().enumerate() {
+                let bin = &mut self.bin[ax][bi as usize];
                 bin.bounds = bin.bounds.union(b);
+                bin.cb = bin.cb.grow(c);
                 bin.count += 1;
             }
         }
-        let n = range.len();
         let mut best: Option<Split> = None;
         let mut best_cost = f64::INFINITY;
         for ax in 0..3 {
@@ -434,21 +527,23 @@ impl SplitSearcher for Binned {
                 continue;
             }
             let bins = &self.bin[ax];
-            let mut acc = Aabb::EMPTY;
-            for i in (1..self.bins).rev() {
-                acc = acc.union(bins[i].bounds);
+            let mut acc = Bin::EMPTY;
+            for i in (1..nb).rev() {
+                acc.bounds = acc.bounds.union(bins[i].bounds);
+                acc.cb = acc.cb.union(bins[i].cb);
                 self.right_box[i] = acc;
-                self.right_p[i] = base.metric.visit_probability(&acc);
+                self.right_p[i] = base.p(&acc.bounds);
             }
-            let mut left = Aabb::EMPTY;
+            let mut left = Bin::EMPTY;
             let mut n_l = 0usize;
-            for i in 1..self.bins {
-                left = left.union(bins[i - 1].bounds);
+            for i in 1..nb {
+                left.bounds = left.bounds.union(bins[i - 1].bounds);
+                left.cb = left.cb.union(bins[i - 1].cb);
                 n_l += bins[i - 1].count as usize;
                 if n_l == 0 || n_l == n {
                     continue;
                 }
-                let p_l = base.metric.visit_probability(&left);
+                let p_l = base.p(&left.bounds);
                 let c = base.split_cost(p_parent, p_l, n_l, self.right_p[i], n - n_l);
                 if c < best_cost {
                     best_cost = c;
@@ -456,8 +551,10 @@ impl SplitSearcher for Binned {
                         cost: c,
                         axis: ax,
                         pos: i,
-                        left,
-                        right: self.right_box[i],
+                        left: left.bounds,
+                        right: self.right_box[i].bounds,
+                        left_cb: left.cb,
+                        right_cb: self.right_box[i].cb,
                         is_median: false,
                     });
                 }
@@ -470,10 +567,18 @@ impl SplitSearcher for Binned {
         if split.is_median {
             return range.start + split.pos;
         }
+        let ax = split.axis;
+        let (lo, scale, last) = (
+            self.cb_min[ax],
+            self.cb_scale[ax],
+            (self.cur_bins - 1) as f32,
+        );
+        let pos = split.pos as u32;
         let (mut i, mut j) = (range.start, range.end);
         while i < j {
             let p = self.idx[i];
-            if self.bin_of(base.centroids[p as usize][split.axis], split.axis) < split.pos {
+            let f = ((base.centroids[p as usize][ax] - lo) * scale).min(last);
+            if (f as u32) < pos {
                 i += 1;
             } else {
                 j -= 1;
@@ -499,6 +604,8 @@ impl SplitSearcher for Binned {
             pos,
             left: base.union_of(self, range.start..mid),
             right: base.union_of(self, mid..range.end),
+            left_cb: base.centroid_bounds(self, range.start..mid),
+            right_cb: base.centroid_bounds(self, mid..range.end),
             is_median: true,
         }
     }

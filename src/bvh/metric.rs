@@ -240,12 +240,100 @@ pub fn p_exact(node: &Box3, scene: &Box3) -> f64 {
 }
 
 /// A cost metric prepared for one scene: the visit probability the split searches call.
+///
+/// SAH and SIROH have fast paths for the builder's inner loop (boxes inside the scene box): SIROH
+/// works in coordinates normalised by the thickened scene's longest edge, folds each pair of
+/// opposite slabs into one fraction and the three axes into one division. A test checks both
+/// against [`p_sah`] and [`p_siroh`].
 #[derive(Clone, Copy, Debug)]
 pub struct Metric {
     heuristic: Heuristic,
     scene: Box3,
     /// 1 / A(S), or 0 when A(S) = 0 (then SAH returns 1).
     inv_area: f64,
+    siroh: SirohConsts,
+}
+
+/// Scene constants of the SIROH fast path (normalised units).
+#[derive(Clone, Copy, Debug)]
+struct SirohConsts {
+    /// Lower corner of the thickened scene (world units).
+    lo: DVec3,
+    /// 1 / longest edge of the thickened scene.
+    inv_len: f64,
+    /// Thickened scene extent, normalised.
+    ext: DVec3,
+    /// Axes on which the scene was widened (nodes span them).
+    widened: glam::BVec3,
+    any_widened: bool,
+    /// Per axis: product and sum of the other two normalised scene extents.
+    q: DVec3,
+    c: DVec3,
+    /// 1 / V(S), normalised.
+    inv_vol: f64,
+}
+
+impl SirohConsts {
+    fn new(scene: &Box3) -> Self {
+        let (s, widened) = scene.thickened_axes();
+        let e = s.extent();
+        let len = e.max_element();
+        let inv_len = if len > 0.0 && len.is_finite() {
+            1.0 / len
+        } else {
+            0.0
+        };
+        let ext = e * inv_len;
+        let q = DVec3::new(ext.y * ext.z, ext.z * ext.x, ext.x * ext.y);
+        let c = DVec3::new(ext.y + ext.z, ext.z + ext.x, ext.x + ext.y);
+        let v = ext.x * ext.y * ext.z;
+        Self {
+            lo: s.lo,
+            inv_len,
+            ext,
+            widened: glam::BVec3::from(widened),
+            any_widened: widened.iter().any(|&w| w),
+            q,
+            c,
+            inv_vol: if v > 0.0 && v.is_finite() {
+                1.0 / v
+            } else {
+                0.0
+            },
+        }
+    }
+
+    #[inline(always)]
+    fn p(&self, b: &Aabb) -> f64 {
+        if self.inv_vol == 0.0 {
+            return 1.0;
+        }
+        let lo = ((b.min.as_dvec3() - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
+        let hi = ((b.max.as_dvec3() - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
+        let (lo, hi) = if self.any_widened {
+            (
+                DVec3::select(self.widened, DVec3::ZERO, lo),
+                DVec3::select(self.widened, self.ext, hi),
+            )
+        } else {
+            (lo, hi)
+        };
+        let e = (hi - lo).max(DVec3::ZERO);
+        let d_lo = lo;
+        let d_hi = self.ext - hi;
+        let face = DVec3::new(e.y * e.z, e.z * e.x, e.x * e.y);
+        // Per axis: face·q·(d_lo/(2(d_lo c + q)) + d_hi/(2(d_hi c + q))) = num / den.
+        let num = face * self.q * (2.0 * d_lo * d_hi * self.c + self.q * (d_lo + d_hi));
+        let den = 2.0 * (d_lo * self.c + self.q) * (d_hi * self.c + self.q);
+        let slabs = (num.x * den.y * den.z + num.y * den.x * den.z + num.z * den.x * den.y)
+            / (den.x * den.y * den.z);
+        let p = (e.x * e.y * e.z + slabs) * self.inv_vol;
+        if p.is_finite() {
+            p.clamp(0.0, 1.0)
+        } else {
+            1.0
+        }
+    }
 }
 
 impl Metric {
@@ -261,6 +349,7 @@ impl Metric {
             } else {
                 0.0
             },
+            siroh: SirohConsts::new(&scene),
         }
     }
 
@@ -270,20 +359,21 @@ impl Metric {
     }
 
     /// Probability that a ray visits a node with box `b`, relative to the scene box.
-    #[inline]
+    #[inline(always)]
     pub fn visit_probability(&self, b: &Aabb) -> f64 {
+        if b.is_empty() {
+            return 0.0;
+        }
         match self.heuristic {
             Heuristic::Sah => {
                 // Fast path of `p_sah`: the builder's boxes lie inside the scene box.
                 if self.inv_area == 0.0 {
                     return 1.0;
                 }
-                if b.is_empty() {
-                    return 0.0;
-                }
-                b.surface_area() * self.inv_area
+                let e = b.max.as_dvec3() - b.min.as_dvec3();
+                (2.0 * (e.x * e.y + e.y * e.z + e.z * e.x) * self.inv_area).min(1.0)
             }
-            Heuristic::Siroh => p_siroh(&Box3::from(b), &self.scene),
+            Heuristic::Siroh => self.siroh.p(b),
             Heuristic::Exact => p_exact(&Box3::from(b), &self.scene),
         }
     }

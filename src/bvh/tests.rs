@@ -527,3 +527,107 @@ fn stats_serialise_with_spec_field_names() {
         assert!(v.get(k).is_some(), "missing {k}");
     }
 }
+
+#[test]
+fn metric_fast_paths_match_the_reference_functions() {
+    let mut rng = Rng::new(21);
+    let scenes = [
+        Aabb::new(Vec3::new(-20.1, -15.3, -8.5), Vec3::new(20.1, 15.3, 8.5)),
+        Aabb::new(Vec3::ZERO, Vec3::new(4.0, 0.0, 3.0)),
+        Aabb::new(
+            Vec3::splat(1.0e7),
+            Vec3::splat(1.0e7) + Vec3::new(30.0, 1.0, 7.0),
+        ),
+    ];
+    for s in scenes {
+        let (ms, mr) = (
+            Metric::new(Heuristic::Sah, &s),
+            Metric::new(Heuristic::Siroh, &s),
+        );
+        let sb = Box3::from(s);
+        for _ in 0..2000 {
+            let a = rng.in_box(&s);
+            let b = rng.in_box(&s);
+            let n = Aabb::new(a.min(b), a.max(b));
+            let nb = Box3::from(n);
+            let (f, r) = (ms.visit_probability(&n), p_sah(&nb, &sb));
+            assert!((f - r).abs() <= 1e-12 * r.max(1e-300), "sah {f} vs {r}");
+            let (f, r) = (mr.visit_probability(&n), p_siroh(&nb, &sb));
+            assert!(
+                (f - r).abs() <= 1e-12 * r.max(1e-300),
+                "siroh {f} vs {r} for {n:?} in {s:?}"
+            );
+        }
+    }
+}
+
+/// The sweep's chosen split is the brute-force best (re-sorted, boxes recomputed from scratch) at
+/// every inner node of the top levels, for every metric: the search is exact, so any difference
+/// between metrics' trees comes from the greedy top-down strategy, not the search.
+#[test]
+fn sweep_split_is_the_brute_force_best() {
+    let mut rng = Rng::new(99);
+    let scene = Aabb::new(Vec3::ZERO, Vec3::new(6.0, 2.0, 3.0));
+    let tris = random_triangles(&mut rng, 400, &scene, 0.6);
+    for h in Heuristic::ALL {
+        let cfg = BuildConfig {
+            heuristic: h,
+            split: SplitSearch::Sweep,
+            ..BuildConfig::default()
+        };
+        let b = build_triangles(&tris, &cfg).expect("build");
+        let m = Metric::new(h, &b.scene);
+        let prims_under = |k: u32| {
+            let mut out = Vec::new();
+            let mut s = vec![k];
+            while let Some(j) = s.pop() {
+                match b.nodes[j as usize].kind {
+                    NodeKind::Leaf { first, count } => out
+                        .extend_from_slice(&b.prim_order[first as usize..(first + count) as usize]),
+                    NodeKind::Inner { left, right } => s.extend([left, right]),
+                }
+            }
+            out
+        };
+        let mut stack = vec![(0u32, 0)];
+        while let Some((i, d)) = stack.pop() {
+            let NodeKind::Inner { left, right } = b.nodes[i as usize].kind else {
+                continue;
+            };
+            if d > 3 {
+                continue;
+            }
+            let (l, r) = (&b.nodes[left as usize], &b.nodes[right as usize]);
+            let chosen = m.visit_probability(&l.bounds) * prims_under(left).len() as f64
+                + m.visit_probability(&r.bounds) * prims_under(right).len() as f64;
+            let prims = prims_under(i);
+            let mut best = f64::INFINITY;
+            for ax in 0..3 {
+                let mut p = prims.clone();
+                p.sort_by(|&a, &c| {
+                    tris[a as usize].centroid()[ax]
+                        .total_cmp(&tris[c as usize].centroid()[ax])
+                        .then(a.cmp(&c))
+                });
+                let n = p.len();
+                for k in 1..n {
+                    let lb = p[..k]
+                        .iter()
+                        .fold(Aabb::EMPTY, |a, &q| a.union(tris[q as usize].bounds()));
+                    let rb = p[k..]
+                        .iter()
+                        .fold(Aabb::EMPTY, |a, &q| a.union(tris[q as usize].bounds()));
+                    best = best.min(
+                        m.visit_probability(&lb) * k as f64
+                            + m.visit_probability(&rb) * (n - k) as f64,
+                    );
+                }
+            }
+            assert!(
+                chosen <= best * (1.0 + 1e-12),
+                "{h} node {i}: chosen {chosen} brute best {best}"
+            );
+            stack.extend([(left, d + 1), (right, d + 1)]);
+        }
+    }
+}

@@ -1,0 +1,256 @@
+//! Build-time and CPU-traversal benchmark of the BVH builders (one thread for builds).
+//!
+//!     SIROH_SCENE_DIR=../shared/scenes cargo run --release --example build_bench -- \
+//!         [--repeat N] [--rays N] [--no-exact] [--exact-sweep] [SCENE ...]
+//!
+//! SCENE is a folder name under `$SIROH_SCENE_DIR` (default: sibenik sponza conference). Variants
+//! are run interleaved, `--repeat` times each after one warm-up; medians with min and max are
+//! printed next to every tree's cost under all three metrics. Exact-metric builds run once (they
+//! are slow); sweep + exact only with `--exact-sweep`. Traversal: random interior rays (origins
+//! uniform in the scene box, directions uniform), closest hit, on all cores and on one thread.
+
+#[path = "../tests/bvh_support/obj.rs"]
+mod obj;
+
+use std::time::Instant;
+
+use siroh::bvh::{build, BuildConfig, Bvh, Heuristic, SplitSearch};
+use siroh::geom::{Aabb, Ray};
+use siroh::trace::{trace_closest, trace_closest_all};
+
+struct Args {
+    repeat: usize,
+    rays: usize,
+    exact: bool,
+    exact_sweep: bool,
+    scenes: Vec<String>,
+}
+
+fn parse_args() -> Result<Args, String> {
+    let mut a = Args {
+        repeat: 5,
+        rays: 1_000_000,
+        exact: true,
+        exact_sweep: false,
+        scenes: Vec::new(),
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(s) = it.next() {
+        match s.as_str() {
+            "--repeat" | "--rays" => {
+                let v = it.next().ok_or(format!("{s} needs a value"))?;
+                let n: usize = v.parse().map_err(|_| format!("{s}: bad number {v:?}"))?;
+                if s == "--repeat" {
+                    a.repeat = n.max(1);
+                } else {
+                    a.rays = n;
+                }
+            }
+            "--no-exact" => a.exact = false,
+            "--exact-sweep" => a.exact_sweep = true,
+            _ if s.starts_with("--") => return Err(format!("unknown option {s}")),
+            _ => a.scenes.push(s),
+        }
+    }
+    if a.scenes.is_empty() {
+        a.scenes = ["sibenik", "sponza", "conference"]
+            .map(String::from)
+            .to_vec();
+    }
+    Ok(a)
+}
+
+fn stats_ms(v: &mut [f64]) -> (f64, f64, f64) {
+    v.sort_by(f64::total_cmp);
+    (v[v.len() / 2], v[0], v[v.len() - 1])
+}
+
+fn main() {
+    let args = match parse_args() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(2);
+        }
+    };
+    // One thread for builds (the builder is single-threaded; this pins the cost pass too).
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build();
+    let Ok(one) = one else {
+        eprintln!("error: cannot create a one-thread pool");
+        std::process::exit(1);
+    };
+    println!("threads available: {}", rayon::current_num_threads());
+    for scene in &args.scenes {
+        if let Err(e) = run_scene(scene, &args, &one) {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+    }
+}
+
+fn cfg(h: Heuristic, split: SplitSearch) -> BuildConfig {
+    BuildConfig {
+        heuristic: h,
+        split,
+        ..BuildConfig::default()
+    }
+}
+
+fn run_scene(scene: &str, args: &Args, one: &rayon::ThreadPool) -> Result<(), String> {
+    let path = obj::scene_path(scene)?;
+    let tris = obj::load_obj(&path)?;
+    // Zero-area triangles are kept (the builder handles them); the scene module will drop them.
+    let boxes: Vec<Aabb> = tris.iter().map(|t| t.bounds()).collect();
+    let centroids: Vec<glam::Vec3> = tris.iter().map(|t| t.centroid()).collect();
+    println!(
+        "\n== {scene}: {} triangles ({})",
+        tris.len(),
+        path.display()
+    );
+    let binned = SplitSearch::Binned { bins: 32 };
+    let fast = [
+        cfg(Heuristic::Sah, binned),
+        cfg(Heuristic::Siroh, binned),
+        cfg(Heuristic::Sah, SplitSearch::Sweep),
+        cfg(Heuristic::Siroh, SplitSearch::Sweep),
+    ];
+    let mut times = vec![Vec::new(); fast.len()];
+    let mut trees: Vec<Option<Bvh>> = vec![None; fast.len()];
+    let err = |e: siroh::bvh::BvhError| format!("{scene}: {e}");
+    one.install(|| -> Result<(), String> {
+        // Warm-up.
+        build(&boxes, &centroids, &fast[0]).map_err(err)?;
+        for _ in 0..args.repeat {
+            for (k, c) in fast.iter().enumerate() {
+                let t = Instant::now();
+                let b = build(&boxes, &centroids, c).map_err(err)?;
+                times[k].push(t.elapsed().as_secs_f64() * 1e3);
+                trees[k] = Some(b);
+            }
+        }
+        Ok(())
+    })?;
+    let mut rows: Vec<(BuildConfig, (f64, f64, f64), Bvh)> = Vec::new();
+    for ((c, mut t), b) in fast.iter().zip(times).zip(trees) {
+        let b = b.ok_or("no tree")?;
+        rows.push((*c, stats_ms(&mut t), b));
+    }
+    let mut slow = Vec::new();
+    if args.exact {
+        slow.push(cfg(Heuristic::Exact, binned));
+    }
+    if args.exact_sweep {
+        slow.push(cfg(Heuristic::Exact, SplitSearch::Sweep));
+    }
+    for c in slow {
+        let b = one.install(|| {
+            let t = Instant::now();
+            build(&boxes, &centroids, &c).map(|b| (b, t.elapsed().as_secs_f64() * 1e3))
+        });
+        let (b, ms) = b.map_err(err)?;
+        rows.push((c, (ms, ms, ms), b));
+    }
+    println!(
+        "{:<7} {:<7} {:>10} {:>10} {:>10} {:>8} {:>8} {:>7} {:>5} {:>10} {:>10} {:>10}",
+        "metric",
+        "split",
+        "build_ms",
+        "min",
+        "max",
+        "Mtris/s",
+        "nodes",
+        "leaves",
+        "depth",
+        "sah_cost",
+        "siroh_cost",
+        "exact_cost"
+    );
+    let def = BuildConfig::default();
+    for (c, (med, lo, hi), b) in &rows {
+        let st = b.stats(&def);
+        println!(
+            "{:<7} {:<7} {:>10.1} {:>10.1} {:>10.1} {:>8.2} {:>8} {:>7} {:>5} {:>10.4} {:>10.4} {:>10.4}",
+            c.heuristic.name(),
+            c.split.name(),
+            med,
+            lo,
+            hi,
+            tris.len() as f64 / med / 1e3,
+            st.nodes,
+            st.leaves,
+            st.max_depth,
+            st.sah_cost,
+            st.siroh_cost,
+            st.exact_cost
+        );
+    }
+    let m = |k: usize| rows[k].1 .0;
+    println!(
+        "ratios: SIROH/SAH binned {:.3}, SIROH/SAH sweep {:.3}, sweep/binned SAH {:.2}, sweep/binned SIROH {:.2}",
+        m(1) / m(0),
+        m(3) / m(2),
+        m(2) / m(0),
+        m(3) / m(1)
+    );
+    if args.rays > 0 {
+        let b = rows[0].2.scene;
+        let mut s = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let rays: Vec<Ray> = (0..args.rays)
+            .map(|_| {
+                let o = b.min + (b.max - b.min) * glam::Vec3::new(next(), next(), next());
+                let z = 2.0 * next() - 1.0;
+                let phi = std::f32::consts::TAU * next();
+                let r = (1.0 - z * z).max(0.0).sqrt();
+                Ray::new(
+                    o,
+                    glam::Vec3::new(r * phi.cos(), r * phi.sin(), z),
+                    0.0,
+                    f32::INFINITY,
+                )
+            })
+            .collect();
+        println!(
+            "CPU traversal, {} random interior rays, closest hit:",
+            rays.len()
+        );
+        for (c, _, bvh) in rows.iter().take(2) {
+            let flat = bvh.flatten(&tris);
+            trace_closest_all(&flat, &rays[..rays.len().min(10_000)]);
+            let mut all = Vec::new();
+            let mut res = Vec::new();
+            for _ in 0..3 {
+                let t = Instant::now();
+                res = trace_closest_all(&flat, &rays);
+                all.push(t.elapsed().as_secs_f64());
+            }
+            let (med, _, _) = stats_ms(&mut all);
+            let n1 = rays.len().min(200_000);
+            let t = Instant::now();
+            let mut hits1 = 0usize;
+            for r in &rays[..n1] {
+                hits1 += trace_closest(&flat, r).is_hit() as usize;
+            }
+            let one_s = t.elapsed().as_secs_f64();
+            let nodes: u64 = res.iter().map(|r| r.nodes_visited as u64).sum();
+            let tested: u64 = res.iter().map(|r| r.tris_tested as u64).sum();
+            let hits = res.iter().filter(|r| r.is_hit()).count();
+            println!(
+                "  {:<6} {:<7} {:>7.2} Mrays/s all threads, {:>6.2} Mrays/s one thread, {:>6.1} nodes/ray, {:>6.1} tris/ray, hit rate {:.3} ({hits1} of {n1} on one thread)",
+                c.heuristic.name(),
+                c.split.name(),
+                rays.len() as f64 / med / 1e6,
+                n1 as f64 / one_s / 1e6,
+                nodes as f64 / rays.len() as f64,
+                tested as f64 / rays.len() as f64,
+                hits as f64 / rays.len() as f64
+            );
+        }
+    }
+    Ok(())
+}
