@@ -184,6 +184,29 @@ fn run_scene(scene: &str, args: &Args, one: &rayon::ThreadPool) -> Result<(), St
             st.exact_cost
         );
     }
+    // Cost of one visit-probability evaluation, over the SAH tree's node boxes (one thread).
+    let node_boxes: Vec<Aabb> = rows[0].2.nodes.iter().map(|n| n.bounds).collect();
+    let mut line = String::from("metric evaluation, ns per call over the SAH tree's nodes:");
+    for h in Heuristic::ALL {
+        let metric = siroh::bvh::Metric::new(h, &rows[0].2.scene);
+        let take = if h == Heuristic::Exact {
+            node_boxes.len().min(20_000)
+        } else {
+            node_boxes.len()
+        };
+        let t = Instant::now();
+        let mut acc = 0.0;
+        for b in &node_boxes[..take] {
+            acc += metric.visit_probability(std::hint::black_box(b));
+        }
+        std::hint::black_box(acc);
+        line += &format!(
+            " {} {:.1}",
+            h.name(),
+            t.elapsed().as_secs_f64() * 1e9 / take as f64
+        );
+    }
+    println!("{line}");
     let m = |k: usize| rows[k].1 .0;
     println!(
         "ratios: SIROH/SAH binned {:.3}, SIROH/SAH sweep {:.3}, sweep/binned SAH {:.2}, sweep/binned SIROH {:.2}",

@@ -32,6 +32,9 @@ use super::metric::Box3;
 /// it the face quadrature is used.
 pub const CLOSED_FORM_MAX_REL_ERR: f64 = 1e-9;
 
+/// Faces smaller than this fraction of their slab's scale skip the closed form.
+const QUADRATURE_ONLY_REL: f64 = 1e-4;
+
 /// Unit roundoff of f64.
 const EPS: f64 = f64::EPSILON * 0.5;
 
@@ -232,11 +235,21 @@ pub(crate) fn slab_integral(node: &Box3, slab: &Box3, ax: usize) -> f64 {
     if frame.a[1] <= frame.a[0] || frame.b[1] <= frame.b[0] || frame.d <= 0.0 {
         return 0.0;
     }
-    let (sum, mag) = frame.closed_form();
-    let value = if 16.0 * EPS * mag <= CLOSED_FORM_MAX_REL_ERR * sum.abs() {
-        sum
-    } else {
+    // A face below QUADRATURE_ONLY_REL of the slab's scale would fail the closed form's error
+    // bound anyway (it loses ~(L/ℓ)² in precision): go straight to the quadrature.
+    let w = (frame.a[1] - frame.a[0]).max(frame.b[1] - frame.b[0]);
+    let scale = (frame.u[1] - frame.u[0])
+        .max(frame.v[1] - frame.v[0])
+        .max(frame.d);
+    let value = if w < QUADRATURE_ONLY_REL * scale {
         frame.quadrature()
+    } else {
+        let (sum, mag) = frame.closed_form();
+        if 16.0 * EPS * mag <= CLOSED_FORM_MAX_REL_ERR * sum.abs() {
+            sum
+        } else {
+            frame.quadrature()
+        }
     };
     (value / (4.0 * PI)).max(0.0)
 }

@@ -105,14 +105,11 @@ impl Box3 {
     /// `self` spanning `s` fully on the axes in `axes` (a node of a flat scene spans the widened
     /// scene's thickness, as every node of that scene spans its zero thickness).
     fn spanning(&self, s: &Box3, axes: [bool; 3]) -> Box3 {
-        let mut b = *self;
-        for ax in 0..3 {
-            if axes[ax] {
-                b.lo[ax] = s.lo[ax];
-                b.hi[ax] = s.hi[ax];
-            }
-        }
-        b
+        let mask = glam::BVec3::from(axes);
+        Box3::new(
+            DVec3::select(mask, s.lo, self.lo),
+            DVec3::select(mask, s.hi, self.hi),
+        )
     }
 }
 

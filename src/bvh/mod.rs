@@ -138,6 +138,7 @@ pub struct BuildConfig {
 
 /// Default and largest depth cap: the GPU's fixed traversal stack minus a margin of 8 entries.
 pub const MAX_DEPTH: u32 = crate::constants::STACK_DEPTH - 8;
+const _: () = assert!(MAX_DEPTH >= 16 && MAX_DEPTH + 8 <= crate::constants::STACK_DEPTH);
 
 impl Default for BuildConfig {
     fn default() -> Self {

@@ -398,8 +398,6 @@ fn depth_cap_holds_on_pathological_input() {
         }
         assert!(natural.max_depth <= MAX_DEPTH);
     }
-    // The default cap leaves the GPU stack a margin.
-    assert!(MAX_DEPTH + 8 <= crate::constants::STACK_DEPTH);
     assert_eq!(BuildConfig::default().max_depth, MAX_DEPTH);
 }
 

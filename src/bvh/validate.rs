@@ -41,11 +41,11 @@ impl Bvh {
                         return Err(format!("leaf {i} range {f}..{} out of bounds", f + c));
                     }
                     let mut u = Aabb::EMPTY;
-                    for slot in f..f + c {
-                        if std::mem::replace(&mut seen_slot[slot], true) {
-                            return Err(format!("leaf {i}: slot {slot} in two leaves"));
+                    for (k, seen) in seen_slot[f..f + c].iter_mut().enumerate() {
+                        if std::mem::replace(seen, true) {
+                            return Err(format!("leaf {i}: slot {} in two leaves", f + k));
                         }
-                        let p = self.prim_order[slot] as usize;
+                        let p = self.prim_order[f + k] as usize;
                         if p >= boxes.len() {
                             return Err(format!("leaf {i}: primitive {p} out of range"));
                         }
