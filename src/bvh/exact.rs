@@ -30,7 +30,7 @@ use super::metric::Box3;
 
 /// Largest tolerated rounding-error bound of the 32-term closed form, relative to its value; above
 /// it the face quadrature is used.
-pub const CLOSED_FORM_MAX_REL_ERR: f64 = 1e-9;
+pub const CLOSED_FORM_MAX_REL_ERR: f64 = 1e-6;
 
 /// Faces smaller than this fraction of their slab's scale skip the closed form.
 const QUADRATURE_ONLY_REL: f64 = 1e-4;

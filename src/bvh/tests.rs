@@ -72,12 +72,15 @@ fn metrics_match_reference_vectors() {
 fn exact_metric_hard_cases() {
     let unit = Box3::new(DVec3::ZERO, DVec3::ONE);
     let b = |lo: [f64; 3], hi: [f64; 3]| Box3::new(DVec3::from(lo), DVec3::from(hi));
+    let mut worst = 0.0f64;
     for (node, want, note) in EXTRA_CASES {
         let n = b(node.0, node.1);
         let got = p_exact(&n, &unit);
         let e = rel(got, *want);
+        worst = worst.max(e);
         assert!(e <= 1e-4, "{note}: got {got} want {want} (rel {e:.2e})");
     }
+    eprintln!("hard cases: worst relative error of p_exact {worst:.1e}");
 }
 
 include!("../../tests/data/exact_extra.rs");
