@@ -1,13 +1,14 @@
 //! Build-time and CPU-traversal benchmark of the BVH builders (one thread for builds).
 //!
 //!     SIROH_SCENE_DIR=../shared/scenes cargo run --release --example build_bench -- \
-//!         [--repeat N] [--rays N] [--no-exact] [--exact-sweep] [SCENE ...]
+//!         [--repeat N] [--rays N] [--no-exact] [--exact-sweep] [--bins-table] [SCENE ...]
 //!
 //! SCENE is a folder name under `$SIROH_SCENE_DIR` (default: sibenik sponza conference). Variants
 //! are run interleaved, `--repeat` times each after one warm-up; medians with min and max are
 //! printed next to every tree's cost under all three metrics. Exact-metric builds run once (they
 //! are slow); sweep + exact only with `--exact-sweep`. Traversal: random interior rays (origins
 //! uniform in the scene box, directions uniform), closest hit, on all cores and on one thread.
+//! `--bins-table` prints, instead, bin count against build time and tree cost (SAH and SIROH).
 
 #[path = "../tests/bvh_support/obj.rs"]
 mod obj;
@@ -23,6 +24,7 @@ struct Args {
     rays: usize,
     exact: bool,
     exact_sweep: bool,
+    bins_table: bool,
     scenes: Vec<String>,
 }
 
@@ -32,6 +34,7 @@ fn parse_args() -> Result<Args, String> {
         rays: 1_000_000,
         exact: true,
         exact_sweep: false,
+        bins_table: false,
         scenes: Vec::new(),
     };
     let mut it = std::env::args().skip(1);
@@ -48,6 +51,7 @@ fn parse_args() -> Result<Args, String> {
             }
             "--no-exact" => a.exact = false,
             "--exact-sweep" => a.exact_sweep = true,
+            "--bins-table" => a.bins_table = true,
             _ if s.starts_with("--") => return Err(format!("unknown option {s}")),
             _ => a.scenes.push(s),
         }
@@ -107,6 +111,9 @@ fn run_scene(scene: &str, args: &Args, one: &rayon::ThreadPool) -> Result<(), St
         tris.len(),
         path.display()
     );
+    if args.bins_table {
+        return bins_table(&boxes, &centroids, args, one);
+    }
     let binned = SplitSearch::Binned { bins: 32 };
     let fast = [
         cfg(Heuristic::Sah, binned),
@@ -272,6 +279,52 @@ fn run_scene(scene: &str, args: &Args, one: &rayon::ThreadPool) -> Result<(), St
                 nodes as f64 / rays.len() as f64,
                 tested as f64 / rays.len() as f64,
                 hits as f64 / rays.len() as f64
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Bin count against build time (median of `--repeat`, one thread) and tree cost.
+fn bins_table(
+    boxes: &[Aabb],
+    centroids: &[glam::Vec3],
+    args: &Args,
+    one: &rayon::ThreadPool,
+) -> Result<(), String> {
+    let def = BuildConfig::default();
+    println!(
+        "{:<7} {:<12} {:>10} {:>10} {:>10}",
+        "metric", "split", "build_ms", "sah_cost", "siroh_cost"
+    );
+    let splits = [4, 8, 16, 32, 64, 128, 256]
+        .map(|bins| SplitSearch::Binned { bins })
+        .into_iter()
+        .chain([SplitSearch::Sweep]);
+    for split in splits {
+        for h in [Heuristic::Sah, Heuristic::Siroh] {
+            let c = cfg(h, split);
+            let mut ms = Vec::new();
+            let mut tree = None;
+            for _ in 0..args.repeat {
+                let b = one
+                    .install(|| build(boxes, centroids, &c))
+                    .map_err(|e| e.to_string())?;
+                ms.push(b.build_ms);
+                tree = Some(b);
+            }
+            let b = tree.ok_or("no tree")?;
+            let name = match split {
+                SplitSearch::Binned { bins } => format!("binned {bins}"),
+                SplitSearch::Sweep => "sweep".to_string(),
+            };
+            println!(
+                "{:<7} {:<12} {:>10.1} {:>10.4} {:>10.4}",
+                h.name(),
+                name,
+                stats_ms(&mut ms).0,
+                b.cost(Heuristic::Sah, &def),
+                b.cost(Heuristic::Siroh, &def)
             );
         }
     }
