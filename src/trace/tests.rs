@@ -552,3 +552,118 @@ fn slab_padding_is_conservative() {
         );
     }
 }
+
+#[test]
+fn mixed_scales_degenerate_needle_and_tiny_triangles() {
+    // Mixed scales 1e-4 and 1e5, zero-area (collinear and point) triangles, needles and tiny ones.
+    let mut rng = Rng::new(31);
+    let mut tris = random_triangles(
+        &mut rng,
+        150,
+        &Aabb::new(Vec3::splat(-1e5), Vec3::splat(1e5)),
+        4e4,
+    );
+    tris.extend(random_triangles(
+        &mut rng,
+        150,
+        &Aabb::new(Vec3::splat(-1.0), Vec3::splat(1.0)),
+        1e-4,
+    ));
+    for k in 0..50 {
+        let p = rng.in_box(&Aabb::new(Vec3::splat(-2.0), Vec3::splat(2.0)));
+        let d = rng.dir();
+        tris.push(Triangle::new(p, p + d, p + d * 2.0)); // collinear: zero area
+        tris.push(Triangle::new(p, p, p)); // a point
+        tris.push(Triangle::new(
+            p,
+            p + d * 3.0,
+            p + d * 3.0 + rng.dir() * 1e-5,
+        )); // needle
+        if k % 10 == 0 {
+            tris.push(Triangle::new(p, p + Vec3::X * 1e-6, p + Vec3::Y * 1e-6));
+            // tiny
+        }
+    }
+    let all = Aabb::new(Vec3::splat(-2.0), Vec3::splat(2.0));
+    let mut rays = interior_rays(&mut rng, 3000, &all);
+    rays.extend(exterior_rays(&mut rng, 2000, &all));
+    rays.extend(exterior_rays(
+        &mut rng,
+        1000,
+        &Aabb::new(Vec3::splat(-1e5), Vec3::splat(1e5)),
+    ));
+    for cfg in [
+        BuildConfig::default(),
+        BuildConfig {
+            heuristic: Heuristic::Exact,
+            ..BuildConfig::default()
+        },
+    ] {
+        let flat = flat_of(&tris, &cfg);
+        compare(&tris, &flat, &rays, "mixed scales");
+    }
+}
+
+#[test]
+fn nan_and_inf_vertices_never_hit() {
+    // The builder rejects non-finite boxes, so the flattened tree is made by hand: one leaf holding
+    // a good triangle between NaN and Inf ones, under a box that covers everything.
+    let tri = |v0: [f32; 3], v1: [f32; 3], v2: [f32; 3], id| GpuTriangle {
+        v0,
+        prim_id: id,
+        v1,
+        pad1: 0,
+        v2,
+        pad2: 0,
+    };
+    let nan = f32::NAN;
+    let inf = f32::INFINITY;
+    let tris = vec![
+        tri([nan, 0.0, 5.0], [1.0, -1.0, 5.0], [0.0, 1.0, 5.0], 0),
+        tri([-1.0, -1.0, 4.0], [inf, -1.0, 4.0], [0.0, 1.0, 4.0], 1),
+        tri([-1.0, -1.0, 6.0], [1.0, -1.0, 6.0], [0.0, 1.0, 6.0], 2),
+        tri([-inf, -inf, 3.0], [inf, -inf, 3.0], [0.0, inf, 3.0], 3),
+    ];
+    let b = Aabb::new(Vec3::splat(-10.0), Vec3::splat(10.0));
+    let flat = FlatBvh {
+        nodes: vec![GpuNode::new(
+            b,
+            Child::Leaf { first: 0, count: 4 },
+            Aabb::EMPTY,
+            Child::Leaf { first: 0, count: 0 },
+        )],
+        triangles: tris,
+    };
+    let r = trace_closest(&flat, &Ray::new(Vec3::ZERO, Vec3::Z, 0.0, f32::INFINITY));
+    assert_eq!(r.hit.prim_id, 2, "{r:?}");
+    assert_eq!(r.hit.t, 6.0);
+    assert!(r.hit.u.is_finite() && r.hit.v.is_finite());
+}
+
+#[test]
+fn grazing_and_in_plane_rays() {
+    // Rays in the plane of a triangle (grazing) must not report a hit inside the t range with a
+    // NaN t, and rays skimming its edge agree with the brute force.
+    let tris = vec![Triangle::new(
+        Vec3::new(-1.0, -1.0, 0.0),
+        Vec3::new(1.0, -1.0, 0.0),
+        Vec3::new(0.0, 1.0, 0.0),
+    )];
+    let flat = flat_of(&tris, &BuildConfig::default());
+    let mut rng = Rng::new(8);
+    for _ in 0..2000 {
+        let o = Vec3::new(rng.f32() * 6.0 - 3.0, rng.f32() * 6.0 - 3.0, 0.0);
+        let d = Vec3::new(rng.f32() - 0.5, rng.f32() - 0.5, 0.0);
+        let r = trace_closest(&flat, &Ray::new(o, d, 0.0, f32::INFINITY));
+        assert!(!r.is_hit() || r.hit.t.is_finite(), "{r:?}");
+        let skim = Ray::new(
+            Vec3::new(o.x, -1.0, -1.0),
+            Vec3::new(0.0, 1e-7 * (rng.f32() - 0.5), 1.0),
+            0.0,
+            f32::INFINITY,
+        );
+        let (t, id) = brute_f32(&tris, &skim);
+        let r = trace_closest(&flat, &skim);
+        assert_eq!((r.hit.prim_id, r.hit.t.to_bits()), (id, t.to_bits()));
+    }
+}
