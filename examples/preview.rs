@@ -371,8 +371,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let picked = pick.unwrap_or_else(|| (0..frames).collect());
     std::fs::create_dir_all(&out)?;
-    let mut sheet = vec![0u8; (size * size * 3) as usize * picked.len()];
+    // Contact sheet: frames in a near-square grid, left to right, top to bottom.
+    let cols = (picked.len() as f64).sqrt().ceil() as usize;
+    let rows = picked.len().div_ceil(cols.max(1));
     let row = (size * 3) as usize;
+    let sheet_w = size as usize * cols;
+    let mut sheet = vec![0u8; sheet_w * 3 * size as usize * rows];
     for (j, &k) in picked.iter().enumerate() {
         let img = render(&scene, &grid, k, frames, size);
         write_png(
@@ -381,15 +385,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             size,
             &img,
         )?;
+        let (cx, cy) = (j % cols, j / cols);
         for y in 0..size as usize {
-            let dst = y * row * picked.len() + j * row;
+            let dst = ((cy * size as usize + y) * sheet_w + cx * size as usize) * 3;
             sheet[dst..dst + row].copy_from_slice(&img[y * row..(y + 1) * row]);
         }
     }
     write_png(
         &out.join(format!("{}.png", scene.name)),
-        size * picked.len() as u32,
-        size,
+        sheet_w as u32,
+        size * rows as u32,
         &sheet,
     )?;
     Ok(())

@@ -186,8 +186,12 @@ fn point_in_box(b: &Aabb, u: Vec3) -> Vec3 {
     b.min + (b.max - b.min) * u
 }
 
-/// `n` rays with origins uniform in `scene_box` and directions uniform on the sphere.
+/// `n` rays with origins uniform in `scene_box` and directions uniform on the sphere. An empty box
+/// gives no rays.
 pub fn interior(scene_box: &Aabb, n: usize, seed: u32) -> Vec<Ray> {
+    if scene_box.is_empty() {
+        return Vec::new();
+    }
     (0..n as u32)
         .map(|i| {
             let u = Vec3::new(
@@ -211,8 +215,12 @@ pub fn bounding_sphere(b: &Aabb) -> (Vec3, f32) {
 /// point uniform in the box. This is the chosen reading of "uniformly distributed outside the box":
 /// every ray enters the box (a hit is possible), and from any origin the directions cover the box.
 /// It is not the isotropic line measure the SAH derivation assumes exactly (which would weight
-/// directions by the box's projected area); that difference is documented, not hidden.
+/// directions by the box's projected area); that difference is documented, not hidden. An empty box
+/// gives no rays.
 pub fn exterior(scene_box: &Aabb, n: usize, seed: u32) -> Vec<Ray> {
+    if scene_box.is_empty() {
+        return Vec::new();
+    }
     let (centre, radius) = bounding_sphere(scene_box);
     (0..n as u32)
         .map(|i| {

@@ -273,6 +273,20 @@ fn secondary_rays_from_hits() {
 }
 
 #[test]
+fn empty_box_gives_no_rays() {
+    assert!(interior(&Aabb::EMPTY, 10, 1).is_empty());
+    assert!(exterior(&Aabb::EMPTY, 10, 1).is_empty());
+    // A flat box still works: origins on the plane, directions unit.
+    let flat = Aabb::new(Vec3::ZERO, Vec3::new(1.0, 0.0, 1.0));
+    assert!(interior(&flat, 100, 1)
+        .iter()
+        .all(|r| r.origin.y == 0.0 && r.dir.is_finite()));
+    assert!(exterior(&flat, 100, 1)
+        .iter()
+        .all(|r| r.origin.is_finite() && r.dir.is_normalized()));
+}
+
+#[test]
 fn gpu_ray_round_trip() {
     let r = Ray::new(
         Vec3::new(1.0, -2.0, 3.0),

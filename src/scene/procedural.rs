@@ -27,6 +27,7 @@ pub const CORNELL_TRIANGLES: usize = 30;
 
 /// Build the built-in scene `name`, or `None` if there is no such built-in.
 pub fn build(name: &str, opts: LoadOptions) -> Option<Scene> {
+    let start = std::time::Instant::now();
     let (mesh, light, flight) = match name {
         "room" => room(),
         "forest" => forest(),
@@ -53,7 +54,7 @@ pub fn build(name: &str, opts: LoadOptions) -> Option<Scene> {
             triangles_read: read,
             zero_area_dropped: mesh.dropped,
             objects: mesh.next_object as usize,
-            load_ms: 0.0,
+            load_ms: start.elapsed().as_secs_f64() * 1e3,
         },
     })
 }
