@@ -246,17 +246,27 @@ fn manifest_errors_name_file_and_key() {
 }
 
 #[test]
-fn manifest_without_scene_dir_is_a_clear_error() {
+fn manifest_mesh_errors_say_where_and_how_to_fix() {
     let m = Manifest::bundled("sponza").unwrap().unwrap();
-    let err = load_manifest(&m, None, LoadOptions::default());
-    // With $SIROH_SCENE_DIR set this loads; without it, the error says how to fix it.
-    if std::env::var_os(SCENE_DIR_ENV).is_none() {
-        let msg = err.unwrap_err().to_string();
-        assert!(
-            msg.contains("--scene-dir") && msg.contains("sponza/sponza.obj"),
-            "{msg}"
-        );
+    let dir = temp_dir("no-meshes");
+    let msg = load_manifest(&m, Some(&dir), LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains(&dir.join("sponza/sponza.obj").display().to_string()),
+        "{msg}"
+    );
+    let msg = SceneError::NoSceneDir {
+        name: m.name.clone(),
+        mesh: m.mesh.clone(),
     }
+    .to_string();
+    assert!(
+        msg.contains("--scene-dir")
+            && msg.contains("$SIROH_SCENE_DIR")
+            && msg.contains("sponza/sponza.obj"),
+        "{msg}"
+    );
 }
 
 /// The real scenes' directory: `$SIROH_SCENE_DIR`, else `<CARGO_MANIFEST_DIR>/../shared/scenes`;
