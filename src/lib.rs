@@ -6,6 +6,7 @@
 //! metrics, [`rays`] generates the ray distributions, [`trace`] is the CPU reference traversal,
 //! [`gpu`] is the Vulkan runtime the kernels in `glsl/` run on, and [`cli`] is the command line.
 
+pub mod accuracy;
 pub mod agreement;
 pub mod bench;
 pub mod bvh;

@@ -28,8 +28,11 @@ pub enum Command {
     Render(render::RenderArgs),
     /// The paper's experiment: GPU-timed flights through each scene with SAH and SIROH trees.
     Bench(bench::BenchArgs),
+    /// Speed against error of every variant, and the cost model against measured costs.
+    Accuracy(accuracy::AccuracyArgs),
 }
 
+pub mod accuracy;
 pub mod bench;
 pub mod build;
 pub mod common;
@@ -45,5 +48,6 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Validate(a) => validate::run(&a),
         Command::Render(a) => render::run(&a),
         Command::Bench(a) => bench::run(&a),
+        Command::Accuracy(a) => accuracy::run(&a),
     }
 }

@@ -1,0 +1,5 @@
+//! Accuracy reports (SPEC §5): speed against error for every variant that trades one for the other,
+//! the cost model's predictions against measured costs, and the closed meshes they use.
+
+pub mod meshes;
+pub mod speed_error;

@@ -1,0 +1,226 @@
+//! Speed against error (SPEC §5): each point is a variant with its GPU speed and its error, measured
+//! on the same scenes and rays in one process.
+//!
+//! - Ray/triangle test: watertight (Woop et al. 2013) against Moller–Trumbore — Mrays/s against
+//!   leaks (misses per million rays from inside closed jittered meshes, at the origin and far from
+//!   it) and mismatches against the f64 brute force.
+//! - Slab padding 0, 1, 2 ULPs and the default 1 + 2γ(3) (3 ULPs): Mrays/s against false misses
+//!   (misses per million rays from inside the same closed meshes, where every ray must hit).
+//! - Metric (SAH, SIROH, exact): build time and interior-ray Mrays/s against the error of the tree's
+//!   predicted cost relative to the measured interior-ray cost.
+//! - Split search (binned 4, 8, 16, 32 bins, sweep): build time against tree cost and Mrays/s.
+
+use glam::Vec3;
+use serde::Serialize;
+
+use super::meshes::jittered_sphere;
+use crate::agreement::compare;
+use crate::bench::Spread;
+use crate::bvh::{build_triangles, BuildConfig, Heuristic, SplitSearch};
+use crate::constants::NO_HIT;
+use crate::geom::{Aabb, Ray, Triangle};
+use crate::gpu::trace::{DeviceTree, RayBatch, TraceBindings, Tracer, TriangleTest, Variant};
+use crate::gpu::Gpu;
+use crate::layout::{FlatBvh, GpuHit};
+use crate::rays::{self, rng::random_f32};
+use crate::trace::{brute_closest_f64, triangles_of};
+
+/// Result type of the studies.
+pub type Result<T> = std::result::Result<T, Box<dyn std::error::Error + Send + Sync>>;
+
+/// One variant's speed and error.
+#[derive(Clone, Debug, Serialize)]
+pub struct SpeedError {
+    /// Study ("triangle test", "slab padding", "metric", "split search").
+    pub study: String,
+    /// Variant name.
+    pub variant: String,
+    /// Where it was measured (mesh or scene).
+    pub on: String,
+    /// GPU Mrays/s, median of the timed runs.
+    pub mrays_per_s: f64,
+    /// GPU Mrays/s min and max over the timed runs.
+    pub mrays_range: (f64, f64),
+    /// Name of the error measure.
+    pub error_name: String,
+    /// The error.
+    pub error: f64,
+    /// Further figures (brute-force mismatches, build ms, tree cost, ...), by name.
+    pub extra: Vec<(String, f64)>,
+}
+
+/// Timed runs per variant (after one warm-up).
+pub const TIMED_RUNS: u32 = 5;
+
+/// Trace `batch` on `set` with `v`: one warm-up, then [`TIMED_RUNS`] timed dispatches in one
+/// submission; returns Mrays/s (median, min, max) and the hits.
+pub fn timed(gpu: &Gpu, tracer: &Tracer, set: &TraceBindings, batch: &RayBatch, v: Variant) -> Result<(Spread, Vec<GpuHit>)> {
+    tracer.trace(gpu, set, batch, v)?;
+    let (ns, status) = tracer.trace_repeated(gpu, set, batch, v, TIMED_RUNS)?;
+    if status.overflowed > 0 {
+        return Err(format!("{} rays overflowed the stack", status.overflowed).into());
+    }
+    let mrays: Vec<f64> = ns.iter().map(|&t| batch.count as f64 / (t * 1e-9) / 1e6).collect();
+    Ok((Spread::of(&mrays), batch.hits(gpu)?))
+}
+
+/// A closed jittered sphere of radius `radius` at `center`, and `n` rays from inside it (origins
+/// uniform in the inner third of the radius, directions uniform): every one must hit.
+pub fn sphere_case(center: Vec3, radius: f32, n: usize, seed: u32) -> (Vec<Triangle>, Vec<Ray>) {
+    let tris = jittered_sphere(4, 0.25, seed, center, radius);
+    let rays = (0..n as u32)
+        .map(|i| {
+            let d = rays::uniform_sphere(random_f32(seed, i, 0), random_f32(seed, i, 1));
+            let r = radius / 3.0 * random_f32(seed, i, 2).cbrt();
+            let o = center + rays::uniform_sphere(random_f32(seed, i, 3), random_f32(seed, i, 4)) * r;
+            Ray::new(o, d, 0.0, f32::INFINITY)
+        })
+        .collect();
+    (tris, rays)
+}
+
+/// The meshes of the leak studies: the same sphere at the origin, at ~(1.5e5, 1e3, −2e5) and at ~1e7.
+pub fn leak_cases() -> Vec<(String, Vec3, f32)> {
+    vec![
+        ("sphere at origin".into(), Vec3::ZERO, 10.0),
+        ("sphere at (1.5e5, 1e3, -2e5)".into(), Vec3::new(1.5e5, 1e3, -2e5), 10.0),
+        ("sphere at (1e7, 1e7, 1e7), r 1e3".into(), Vec3::splat(1e7), 1e3),
+    ]
+}
+
+fn flat(tris: &[Triangle]) -> Result<FlatBvh> {
+    Ok(build_triangles(tris, &BuildConfig::default())?.flatten(tris))
+}
+
+fn misses_per_million(hits: &[GpuHit]) -> f64 {
+    hits.iter().filter(|h| h.prim_id == NO_HIT).count() as f64 * 1e6 / hits.len().max(1) as f64
+}
+
+/// Triangle-test and slab-padding studies on the closed spheres, `n` rays each (≥ 10^6 for the
+/// leak rate to mean "per million"), `brute` of them also against the f64 brute force.
+pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<SpeedError>> {
+    let wt = Variant::closest(false);
+    let mt = Variant { test: TriangleTest::MollerTrumbore, ..wt };
+    let pads: Vec<(String, Variant)> = (0..3)
+        .map(|u| (format!("pad {u} ULP"), Variant { pad_ulps: Some(u), ..wt }))
+        .chain(std::iter::once(("pad 1+2γ(3) = 3 ULP (default)".to_string(), wt)))
+        .collect();
+    let mut variants = vec![wt, mt];
+    variants.extend(pads.iter().map(|p| p.1));
+    let tracer = Tracer::new(gpu, &variants, 2 * TIMED_RUNS)?;
+    let mut out = Vec::new();
+    for (k, (name, center, radius)) in leak_cases().into_iter().enumerate() {
+        let (tris, rays) = sphere_case(center, radius, n, 1000 + k as u32);
+        let flat = flat(&tris)?;
+        let tree = DeviceTree::upload(gpu, &name, &flat)?;
+        let mut batch = RayBatch::new(gpu, rays.len() as u32)?;
+        batch.upload(gpu, &rays::to_gpu(&rays))?;
+        let set = tracer.bind(&tree, &batch)?;
+        let tri_list = triangles_of(&flat);
+        let step = (rays.len() / brute.max(1)).max(1);
+        let subset: Vec<usize> = (0..rays.len()).step_by(step).take(brute).collect();
+        let reference: Vec<GpuHit> = subset
+            .iter()
+            .map(|&i| {
+                let b = brute_closest_f64(&tri_list, &rays[i]);
+                GpuHit { t: b.t as f32, prim_id: b.prim_id, u: 0.0, v: 0.0 }
+            })
+            .collect();
+        for (label, v) in [("watertight", wt), ("Moller-Trumbore", mt)] {
+            let (speed, hits) = timed(gpu, &tracer, &set, &batch, v)?;
+            let sub: Vec<GpuHit> = subset.iter().map(|&i| hits[i]).collect();
+            let a = compare(&sub, &reference, 1e-4);
+            out.push(SpeedError {
+                study: "triangle test".into(),
+                variant: label.into(),
+                on: name.clone(),
+                mrays_per_s: speed.median,
+                mrays_range: (speed.min, speed.max),
+                error_name: "leaks per million rays from inside".into(),
+                error: misses_per_million(&hits),
+                extra: vec![("rays".into(), rays.len() as f64), ("brute_rays".into(), a.rays as f64), ("brute_mismatches".into(), a.mismatches as f64)],
+            });
+        }
+        for (label, v) in &pads {
+            let (speed, hits) = timed(gpu, &tracer, &set, &batch, *v)?;
+            out.push(SpeedError {
+                study: "slab padding".into(),
+                variant: label.clone(),
+                on: name.clone(),
+                mrays_per_s: speed.median,
+                mrays_range: (speed.min, speed.max),
+                error_name: "false misses per million rays from inside".into(),
+                error: misses_per_million(&hits),
+                extra: vec![("rays".into(), rays.len() as f64)],
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Metric and split-search studies on one scene's triangles with `n` interior rays.
+pub fn tree_studies(gpu: &Gpu, scene: &str, tris: &[Triangle], n: usize, builds: usize) -> Result<Vec<SpeedError>> {
+    let bounds = tris.iter().fold(Aabb::EMPTY, |b, t| b.union(t.bounds()));
+    let rays = rays::interior(&bounds, n, 0x1A7E_0001);
+    let v = Variant::closest(false);
+    let counting = Variant::closest(true);
+    let tracer = Tracer::new(gpu, &[v, counting], 2 * TIMED_RUNS)?;
+    let mut batch = RayBatch::new(gpu, rays.len() as u32)?;
+    batch.upload(gpu, &rays::to_gpu(&rays))?;
+    let mut out = Vec::new();
+    let mut configs: Vec<(String, String, BuildConfig)> = [Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact]
+        .iter()
+        .map(|&h| ("metric".to_string(), h.name().to_string(), BuildConfig { heuristic: h, split: SplitSearch::Sweep, ..Default::default() }))
+        .collect();
+    for bins in [4, 8, 16, 32] {
+        configs.push(("split search".into(), format!("binned {bins}"), BuildConfig { split: SplitSearch::Binned { bins }, ..Default::default() }));
+    }
+    configs.push(("split search".into(), "sweep".into(), BuildConfig { split: SplitSearch::Sweep, ..Default::default() }));
+    for (study, label, cfg) in configs {
+        let mut times = Vec::new();
+        let mut bvh = None;
+        for _ in 0..builds.max(1) {
+            let b = build_triangles(tris, &cfg)?;
+            times.push(b.stats(&cfg).build_ms);
+            bvh = Some(b);
+        }
+        let bvh = bvh.ok_or("no build")?;
+        let stats = bvh.stats(&cfg);
+        let flat = bvh.flatten(tris);
+        let tree = DeviceTree::upload(gpu, &label, &flat)?;
+        let set = tracer.bind(&tree, &batch)?;
+        let (speed, _) = timed(gpu, &tracer, &set, &batch, v)?;
+        tracer.trace(gpu, &set, &batch, counting)?;
+        let c = batch.counters(gpu)?;
+        let measured = c.iter().map(|x| cfg.ct * x[0] as f64 + cfg.ci * x[1] as f64).sum::<f64>() / c.len().max(1) as f64;
+        let predicted = match cfg.heuristic {
+            Heuristic::Sah => stats.sah_cost,
+            Heuristic::Siroh => stats.siroh_cost,
+            Heuristic::Exact => stats.exact_cost,
+        };
+        let build = Spread::of(&times);
+        let (error_name, error) = if study == "metric" {
+            ("relative error of the predicted interior-ray cost".to_string(), (predicted - measured).abs() / measured)
+        } else {
+            ("SAH cost of the tree".to_string(), stats.sah_cost)
+        };
+        out.push(SpeedError {
+            study,
+            variant: label,
+            on: scene.to_string(),
+            mrays_per_s: speed.median,
+            mrays_range: (speed.min, speed.max),
+            error_name,
+            error,
+            extra: vec![
+                ("build_ms".into(), build.median),
+                ("predicted_cost".into(), predicted),
+                ("measured_interior_cost".into(), measured),
+                ("sah_cost".into(), stats.sah_cost),
+                ("siroh_cost".into(), stats.siroh_cost),
+                ("exact_cost".into(), stats.exact_cost),
+            ],
+        });
+    }
+    Ok(out)
+}

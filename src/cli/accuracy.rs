@@ -1,0 +1,231 @@
+//! `siroh accuracy [SCENE ...]`: speed against error for every variant that trades one for the
+//! other (triangle test, slab padding, metric, split search), and the cost model's predictions
+//! against the measured cost per ray for every distribution. Writes Markdown, JSON and SVG scatter
+//! plots (speed on x, error on y, the Pareto front marked) into `--out`.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use super::common::{check_validation, BoxError, GpuOpts, TreeOpts};
+use super::CliResult;
+use crate::accuracy::speed_error::{intersection_studies, tree_studies, SpeedError};
+use crate::bench::{self, BenchConfig, BenchRow, Quiet};
+use crate::bvh::Heuristic;
+use crate::rays::RayKind;
+use crate::report::svg::{scatter, Point};
+
+/// Arguments of `siroh accuracy`.
+#[derive(clap::Args, Debug)]
+pub struct AccuracyArgs {
+    /// Scenes for the tree and cost-model studies (default: room, and sibenik when its mesh is found).
+    pub scenes: Vec<String>,
+    /// Output directory (accuracy.md, accuracy.json, *.svg).
+    #[arg(long, default_value = "out/accuracy")]
+    pub out: PathBuf,
+    /// Also write the JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Rays from inside each closed mesh for the leak and padding studies.
+    #[arg(long, default_value_t = 1 << 20)]
+    pub leak_rays: usize,
+    /// Of those, rays also checked against the f64 brute force.
+    #[arg(long, default_value_t = 4096)]
+    pub brute: usize,
+    /// Interior rays for the metric and split-search studies.
+    #[arg(long, default_value_t = 1 << 18)]
+    pub interior_rays: usize,
+    /// Builds per tree (build time median).
+    #[arg(long, default_value_t = 3)]
+    pub builds: usize,
+    /// Frames of each flight for the cost-model study (256×256 each).
+    #[arg(long, default_value_t = 4)]
+    pub frames: usize,
+    #[command(flatten)]
+    pub tree: TreeOpts,
+    #[command(flatten)]
+    pub gpu: GpuOpts,
+}
+
+#[derive(Serialize)]
+struct CostModelRow {
+    scene: String,
+    heuristic: Heuristic,
+    rays: RayKind,
+    measured_cost: f64,
+    sah_cost: f64,
+    siroh_cost: f64,
+    exact_cost: f64,
+    mrays_per_s: f64,
+}
+
+#[derive(Serialize)]
+struct Report<'a> {
+    device: &'a str,
+    speed_error: &'a [SpeedError],
+    cost_model: &'a [CostModelRow],
+}
+
+fn extra(p: &SpeedError, k: &str) -> f64 {
+    p.extra.iter().find(|(n, _)| n == k).map(|(_, v)| *v).unwrap_or(f64::NAN)
+}
+
+fn points(v: &[&SpeedError], x: impl Fn(&SpeedError) -> f64, y: impl Fn(&SpeedError) -> f64) -> Vec<Point> {
+    v.iter().map(|p| Point { label: format!("{} ({})", p.variant, p.on), x: x(p), y: y(p) }).collect()
+}
+
+/// For each scene and distribution: does the metric that predicts the lower cost give the tree
+/// with the lower measured cost, and the faster one?
+fn cost_model_markdown(rows: &[CostModelRow]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "| scene | rays | tree | measured cost/ray | pred. SAH | pred. SIROH | pred. exact | Mrays/s |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            r.scene, r.rays, r.heuristic, r.measured_cost, r.sah_cost, r.siroh_cost, r.exact_cost, r.mrays_per_s
+        );
+    }
+    let _ = writeln!(s, "\nAgreement of each metric's ranking of the two trees with the measured ranking (per scene and distribution):\n");
+    let _ = writeln!(s, "| scene | rays | lower measured cost | faster | SAH predicts | SIROH predicts | exact predicts |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    let mut keys: Vec<(String, RayKind)> = rows.iter().map(|r| (r.scene.clone(), r.rays)).collect();
+    keys.dedup();
+    for (scene, kind) in keys {
+        let pair: Vec<&CostModelRow> = rows.iter().filter(|r| r.scene == scene && r.rays == kind).collect();
+        if pair.len() != 2 {
+            continue;
+        }
+        let lower = |f: &dyn Fn(&CostModelRow) -> f64| if f(pair[0]) <= f(pair[1]) { pair[0].heuristic } else { pair[1].heuristic };
+        let measured = lower(&|r| r.measured_cost);
+        let faster = if pair[0].mrays_per_s >= pair[1].mrays_per_s { pair[0].heuristic } else { pair[1].heuristic };
+        let mark = |h: Heuristic| if h == measured { format!("{h} ✓") } else { format!("{h} ✗") };
+        let _ = writeln!(
+            s,
+            "| {scene} | {kind} | {measured} | {faster} | {} | {} | {} |",
+            mark(lower(&|r| r.sah_cost)),
+            mark(lower(&|r| r.siroh_cost)),
+            mark(lower(&|r| r.exact_cost))
+        );
+    }
+    s
+}
+
+fn speed_error_markdown(v: &[SpeedError]) -> String {
+    let mut s = String::new();
+    let mut study = String::new();
+    for p in v {
+        if p.study != study {
+            study = p.study.clone();
+            let _ = writeln!(s, "\n### {study}\n\n| variant | on | Mrays/s median (min–max) | {} | more |\n|---|---|---|---|---|", p.error_name);
+        }
+        let more: Vec<String> = p.extra.iter().map(|(k, x)| format!("{k} {}", if x.fract() == 0.0 { format!("{x:.0}") } else { format!("{x:.4}") })).collect();
+        let _ = writeln!(s, "| {} | {} | {:.3} ({:.3}–{:.3}) | {:.4} | {} |", p.variant, p.on, p.mrays_per_s, p.mrays_range.0, p.mrays_range.1, p.error, more.join(", "));
+    }
+    s
+}
+
+fn write(path: &PathBuf, text: &str) -> Result<(), BoxError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()).into())
+}
+
+/// Run `siroh accuracy`.
+pub fn run(args: &AccuracyArgs) -> CliResult {
+    if args.leak_rays == 0 || args.interior_rays == 0 || args.builds == 0 || args.frames == 0 {
+        return Err("--leak-rays, --interior-rays, --builds and --frames must be at least 1".into());
+    }
+    let names: Vec<String> = if args.scenes.is_empty() {
+        let dir = crate::scene::scene_dir(args.tree.scene_dir.as_deref());
+        crate::scene::catalog()
+            .into_iter()
+            .filter(|e| (e.name == "room" || e.name == "sibenik") && e.available(dir.as_deref()))
+            .map(|e| e.name)
+            .collect()
+    } else {
+        args.scenes.clone()
+    };
+    let scenes = names.iter().map(|n| args.tree.load(n)).collect::<Result<Vec<_>, _>>()?;
+    let gpu = args.gpu.open()?;
+    let device = format!("{} ({}), driver {}", gpu.info().name, gpu.info().device_type, gpu.info().driver);
+    println!("accuracy on {device}");
+
+    let mut se = intersection_studies(&gpu, args.leak_rays, args.brute)?;
+    for s in &scenes {
+        se.extend(tree_studies(&gpu, &s.name, &s.triangles, args.interior_rays, args.builds)?);
+    }
+
+    let cfg = BenchConfig {
+        heuristics: vec![Heuristic::Sah, Heuristic::Siroh],
+        rays: RayKind::ALL.to_vec(),
+        frames: args.frames,
+        repeats: 1,
+        build_repeats: 1,
+        width: 256,
+        height: 256,
+        ao_rays: crate::frame::DEFAULT_AO_RAYS,
+    };
+    let base = args.tree.config(Heuristic::Sah)?;
+    let mut cost = Vec::new();
+    for s in &scenes {
+        let r = bench::run_scene(&gpu, s, &base, &cfg, &Quiet)?;
+        cost.extend(r.rows.iter().map(|x: &BenchRow| CostModelRow {
+            scene: r.scene.clone(),
+            heuristic: x.tree.heuristic,
+            rays: x.rays,
+            measured_cost: x.measured_cost,
+            sah_cost: x.tree.sah_cost,
+            siroh_cost: x.tree.siroh_cost,
+            exact_cost: x.tree.exact_cost,
+            mrays_per_s: x.mrays_per_s,
+        }));
+    }
+
+    let study = |name: &str| se.iter().filter(|p| p.study == name).collect::<Vec<_>>();
+    let tri = study("triangle test");
+    let pad = study("slab padding");
+    let metric = study("metric");
+    let split = study("split search");
+    let charts = [
+        ("triangle_test.svg", scatter("Triangle test: speed against leaks", "Mrays/s", "leaks per million rays", &points(&tri, |p| p.mrays_per_s, |p| p.error), true, true)),
+        ("slab_padding.svg", scatter("Slab padding: speed against false misses", "Mrays/s", "false misses per million rays", &points(&pad, |p| p.mrays_per_s, |p| p.error), true, true)),
+        ("metric_speed.svg", scatter("Metric: interior-ray speed against prediction error", "Mrays/s (interior)", "relative error of predicted cost", &points(&metric, |p| p.mrays_per_s, |p| p.error), false, true)),
+        ("metric_build.svg", scatter("Metric: build speed against prediction error", "builds per second", "relative error of predicted cost", &points(&metric, |p| 1e3 / extra(p, "build_ms"), |p| p.error), false, true)),
+        ("split_build.svg", scatter("Split search: build speed against tree cost", "builds per second", "SAH cost", &points(&split, |p| 1e3 / extra(p, "build_ms"), |p| p.error), false, true)),
+        ("split_speed.svg", scatter("Split search: interior-ray speed against tree cost", "Mrays/s (interior)", "SAH cost", &points(&split, |p| p.mrays_per_s, |p| p.error), false, true)),
+        (
+            "cost_model.svg",
+            scatter(
+                "Predicted (SIROH) against measured cost per ray",
+                "predicted SIROH cost",
+                "measured cost per ray",
+                &cost.iter().map(|r| Point { label: format!("{} {} {}", r.scene, r.heuristic, r.rays), x: r.siroh_cost, y: r.measured_cost }).collect::<Vec<_>>(),
+                false,
+                false,
+            ),
+        ),
+    ];
+    let mut md = format!("# Accuracy report\n\nDevice: {device}. Command: `siroh accuracy {}`.\n\n## Speed against error\n", names.join(" "));
+    md.push_str(&speed_error_markdown(&se));
+    md.push_str("\n## Cost model: predicted against measured cost per ray\n\n");
+    md.push_str(&cost_model_markdown(&cost));
+    md.push_str("\nPlots: ");
+    md.push_str(&charts.iter().map(|(n, _)| format!("[{n}]({n})")).collect::<Vec<_>>().join(", "));
+    md.push('\n');
+    println!("{md}");
+    for (name, svg) in &charts {
+        write(&args.out.join(name), svg)?;
+    }
+    write(&args.out.join("accuracy.md"), &md)?;
+    let json = serde_json::to_string_pretty(&Report { device: &device, speed_error: &se, cost_model: &cost })? + "\n";
+    write(&args.out.join("accuracy.json"), &json)?;
+    if let Some(p) = &args.json {
+        write(p, &json)?;
+    }
+    check_validation(&gpu)?;
+    Ok(())
+}
