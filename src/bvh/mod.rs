@@ -128,8 +128,9 @@ pub struct BuildConfig {
     pub ci: f64,
     /// A node with at most this many primitives becomes a leaf without a split search.
     pub min_leaf: u32,
-    /// A node with more primitives than this is always split (the best split, or a median split on
-    /// the longest centroid axis when no plane separates the centroids).
+    /// A node with more primitives than this is always split (the best split when it is cheaper
+    /// than the leaf, else a median split on the longest centroid axis). Only the depth cap can
+    /// leave a bigger leaf, when `max_depth` is too small for the input.
     pub max_leaf: u32,
     /// Deepest allowed node (root = depth 0). Near the cap the builder switches to median splits so
     /// that no node exceeds it; must stay below [`crate::constants::STACK_DEPTH`].
