@@ -111,7 +111,7 @@ impl Grid {
             let cell_exit = tnext.min_element().min(texit);
             for &i in &self.items[self.start[idx] as usize..self.start[idx + 1] as usize] {
                 if let Some(t) = intersect(&tris[i as usize], ray) {
-                    if best.map_or(true, |(bt, _)| t < bt) {
+                    if best.is_none_or(|(bt, _)| t < bt) {
                         best = Some((t, i));
                     }
                 }

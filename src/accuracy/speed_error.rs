@@ -54,13 +54,22 @@ pub const TIMED_RUNS: u32 = 5;
 
 /// Trace `batch` on `set` with `v`: one warm-up, then [`TIMED_RUNS`] timed dispatches in one
 /// submission; returns Mrays/s (median, min, max) and the hits.
-pub fn timed(gpu: &Gpu, tracer: &Tracer, set: &TraceBindings, batch: &RayBatch, v: Variant) -> Result<(Spread, Vec<GpuHit>)> {
+pub fn timed(
+    gpu: &Gpu,
+    tracer: &Tracer,
+    set: &TraceBindings,
+    batch: &RayBatch,
+    v: Variant,
+) -> Result<(Spread, Vec<GpuHit>)> {
     tracer.trace(gpu, set, batch, v)?;
     let (ns, status) = tracer.trace_repeated(gpu, set, batch, v, TIMED_RUNS)?;
     if status.overflowed > 0 {
         return Err(format!("{} rays overflowed the stack", status.overflowed).into());
     }
-    let mrays: Vec<f64> = ns.iter().map(|&t| batch.count as f64 / (t * 1e-9) / 1e6).collect();
+    let mrays: Vec<f64> = ns
+        .iter()
+        .map(|&t| batch.count as f64 / (t * 1e-9) / 1e6)
+        .collect();
     Ok((Spread::of(&mrays), batch.hits(gpu)?))
 }
 
@@ -72,7 +81,8 @@ pub fn sphere_case(center: Vec3, radius: f32, n: usize, seed: u32) -> (Vec<Trian
         .map(|i| {
             let d = rays::uniform_sphere(random_f32(seed, i, 0), random_f32(seed, i, 1));
             let r = radius / 3.0 * random_f32(seed, i, 2).cbrt();
-            let o = center + rays::uniform_sphere(random_f32(seed, i, 3), random_f32(seed, i, 4)) * r;
+            let o =
+                center + rays::uniform_sphere(random_f32(seed, i, 3), random_f32(seed, i, 4)) * r;
             Ray::new(o, d, 0.0, f32::INFINITY)
         })
         .collect();
@@ -83,8 +93,16 @@ pub fn sphere_case(center: Vec3, radius: f32, n: usize, seed: u32) -> (Vec<Trian
 pub fn leak_cases() -> Vec<(String, Vec3, f32)> {
     vec![
         ("sphere at origin".into(), Vec3::ZERO, 10.0),
-        ("sphere at (1.5e5, 1e3, -2e5)".into(), Vec3::new(1.5e5, 1e3, -2e5), 10.0),
-        ("sphere at (1e7, 1e7, 1e7), r 1e3".into(), Vec3::splat(1e7), 1e3),
+        (
+            "sphere at (1.5e5, 1e3, -2e5)".into(),
+            Vec3::new(1.5e5, 1e3, -2e5),
+            10.0,
+        ),
+        (
+            "sphere at (1e7, 1e7, 1e7), r 1e3".into(),
+            Vec3::splat(1e7),
+            1e3,
+        ),
     ]
 }
 
@@ -100,10 +118,24 @@ fn misses_per_million(hits: &[GpuHit]) -> f64 {
 /// leak rate to mean "per million"), `brute` of them also against the f64 brute force.
 pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<SpeedError>> {
     let wt = Variant::closest(false);
-    let mt = Variant { test: TriangleTest::MollerTrumbore, ..wt };
+    let mt = Variant {
+        test: TriangleTest::MollerTrumbore,
+        ..wt
+    };
     let pads: Vec<(String, Variant)> = (0..3)
-        .map(|u| (format!("pad {u} ULP"), Variant { pad_ulps: Some(u), ..wt }))
-        .chain(std::iter::once(("pad 1+2γ(3) = 3 ULP (default)".to_string(), wt)))
+        .map(|u| {
+            (
+                format!("pad {u} ULP"),
+                Variant {
+                    pad_ulps: Some(u),
+                    ..wt
+                },
+            )
+        })
+        .chain(std::iter::once((
+            "pad 1+2γ(3) = 3 ULP (default)".to_string(),
+            wt,
+        )))
         .collect();
     let mut variants = vec![wt, mt];
     variants.extend(pads.iter().map(|p| p.1));
@@ -123,7 +155,12 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
             .iter()
             .map(|&i| {
                 let b = brute_closest_f64(&tri_list, &rays[i]);
-                GpuHit { t: b.t as f32, prim_id: b.prim_id, u: 0.0, v: 0.0 }
+                GpuHit {
+                    t: b.t as f32,
+                    prim_id: b.prim_id,
+                    u: 0.0,
+                    v: 0.0,
+                }
             })
             .collect();
         for (label, v) in [("watertight", wt), ("Moller-Trumbore", mt)] {
@@ -138,7 +175,11 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
                 mrays_range: (speed.min, speed.max),
                 error_name: "leaks per million rays from inside".into(),
                 error: misses_per_million(&hits),
-                extra: vec![("rays".into(), rays.len() as f64), ("brute_rays".into(), a.rays as f64), ("brute_mismatches".into(), a.mismatches as f64)],
+                extra: vec![
+                    ("rays".into(), rays.len() as f64),
+                    ("brute_rays".into(), a.rays as f64),
+                    ("brute_mismatches".into(), a.mismatches as f64),
+                ],
             });
         }
         for (label, v) in &pads {
@@ -159,7 +200,13 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
 }
 
 /// Metric and split-search studies on one scene's triangles with `n` interior rays.
-pub fn tree_studies(gpu: &Gpu, scene: &str, tris: &[Triangle], n: usize, builds: usize) -> Result<Vec<SpeedError>> {
+pub fn tree_studies(
+    gpu: &Gpu,
+    scene: &str,
+    tris: &[Triangle],
+    n: usize,
+    builds: usize,
+) -> Result<Vec<SpeedError>> {
     let bounds = tris.iter().fold(Aabb::EMPTY, |b, t| b.union(t.bounds()));
     let rays = rays::interior(&bounds, n, 0x1A7E_0001);
     let v = Variant::closest(false);
@@ -168,14 +215,39 @@ pub fn tree_studies(gpu: &Gpu, scene: &str, tris: &[Triangle], n: usize, builds:
     let mut batch = RayBatch::new(gpu, rays.len() as u32)?;
     batch.upload(gpu, &rays::to_gpu(&rays))?;
     let mut out = Vec::new();
-    let mut configs: Vec<(String, String, BuildConfig)> = [Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact]
-        .iter()
-        .map(|&h| ("metric".to_string(), h.name().to_string(), BuildConfig { heuristic: h, split: SplitSearch::Sweep, ..Default::default() }))
-        .collect();
+    let mut configs: Vec<(String, String, BuildConfig)> =
+        [Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact]
+            .iter()
+            .map(|&h| {
+                (
+                    "metric".to_string(),
+                    h.name().to_string(),
+                    BuildConfig {
+                        heuristic: h,
+                        split: SplitSearch::Sweep,
+                        ..Default::default()
+                    },
+                )
+            })
+            .collect();
     for bins in [4, 8, 16, 32] {
-        configs.push(("split search".into(), format!("binned {bins}"), BuildConfig { split: SplitSearch::Binned { bins }, ..Default::default() }));
+        configs.push((
+            "split search".into(),
+            format!("binned {bins}"),
+            BuildConfig {
+                split: SplitSearch::Binned { bins },
+                ..Default::default()
+            },
+        ));
     }
-    configs.push(("split search".into(), "sweep".into(), BuildConfig { split: SplitSearch::Sweep, ..Default::default() }));
+    configs.push((
+        "split search".into(),
+        "sweep".into(),
+        BuildConfig {
+            split: SplitSearch::Sweep,
+            ..Default::default()
+        },
+    ));
     for (study, label, cfg) in configs {
         let mut times = Vec::new();
         let mut bvh = None;
@@ -192,7 +264,11 @@ pub fn tree_studies(gpu: &Gpu, scene: &str, tris: &[Triangle], n: usize, builds:
         let (speed, _) = timed(gpu, &tracer, &set, &batch, v)?;
         tracer.trace(gpu, &set, &batch, counting)?;
         let c = batch.counters(gpu)?;
-        let measured = c.iter().map(|x| cfg.ct * x[0] as f64 + cfg.ci * x[1] as f64).sum::<f64>() / c.len().max(1) as f64;
+        let measured = c
+            .iter()
+            .map(|x| cfg.ct * x[0] as f64 + cfg.ci * x[1] as f64)
+            .sum::<f64>()
+            / c.len().max(1) as f64;
         let predicted = match cfg.heuristic {
             Heuristic::Sah => stats.sah_cost,
             Heuristic::Siroh => stats.siroh_cost,
@@ -200,7 +276,10 @@ pub fn tree_studies(gpu: &Gpu, scene: &str, tris: &[Triangle], n: usize, builds:
         };
         let build = Spread::of(&times);
         let (error_name, error) = if study == "metric" {
-            ("relative error of the predicted interior-ray cost".to_string(), (predicted - measured).abs() / measured)
+            (
+                "relative error of the predicted interior-ray cost".to_string(),
+                (predicted - measured).abs() / measured,
+            )
         } else {
             ("SAH cost of the tree".to_string(), stats.sah_cost)
         };

@@ -68,11 +68,25 @@ struct Report<'a> {
 }
 
 fn extra(p: &SpeedError, k: &str) -> f64 {
-    p.extra.iter().find(|(n, _)| n == k).map(|(_, v)| *v).unwrap_or(f64::NAN)
+    p.extra
+        .iter()
+        .find(|(n, _)| n == k)
+        .map(|(_, v)| *v)
+        .unwrap_or(f64::NAN)
 }
 
-fn points(v: &[&SpeedError], x: impl Fn(&SpeedError) -> f64, y: impl Fn(&SpeedError) -> f64) -> Vec<Point> {
-    v.iter().map(|p| Point { label: format!("{} ({})", p.variant, p.on), x: x(p), y: y(p) }).collect()
+fn points(
+    v: &[&SpeedError],
+    x: impl Fn(&SpeedError) -> f64,
+    y: impl Fn(&SpeedError) -> f64,
+) -> Vec<Point> {
+    v.iter()
+        .map(|p| Point {
+            label: format!("{} ({})", p.variant, p.on),
+            x: x(p),
+            y: y(p),
+        })
+        .collect()
 }
 
 /// For each scene and distribution: does the metric that predicts the lower cost give the tree
@@ -85,7 +99,14 @@ fn cost_model_markdown(rows: &[CostModelRow]) -> String {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-            r.scene, r.rays, r.heuristic, r.measured_cost, r.sah_cost, r.siroh_cost, r.exact_cost, r.mrays_per_s
+            r.scene,
+            r.rays,
+            r.heuristic,
+            r.measured_cost,
+            r.sah_cost,
+            r.siroh_cost,
+            r.exact_cost,
+            r.mrays_per_s
         );
     }
     let _ = writeln!(s, "\nAgreement of each metric's ranking of the two trees with the measured ranking (per scene and distribution):\n");
@@ -94,14 +115,33 @@ fn cost_model_markdown(rows: &[CostModelRow]) -> String {
     let mut keys: Vec<(String, RayKind)> = rows.iter().map(|r| (r.scene.clone(), r.rays)).collect();
     keys.dedup();
     for (scene, kind) in keys {
-        let pair: Vec<&CostModelRow> = rows.iter().filter(|r| r.scene == scene && r.rays == kind).collect();
+        let pair: Vec<&CostModelRow> = rows
+            .iter()
+            .filter(|r| r.scene == scene && r.rays == kind)
+            .collect();
         if pair.len() != 2 {
             continue;
         }
-        let lower = |f: &dyn Fn(&CostModelRow) -> f64| if f(pair[0]) <= f(pair[1]) { pair[0].heuristic } else { pair[1].heuristic };
+        let lower = |f: &dyn Fn(&CostModelRow) -> f64| {
+            if f(pair[0]) <= f(pair[1]) {
+                pair[0].heuristic
+            } else {
+                pair[1].heuristic
+            }
+        };
         let measured = lower(&|r| r.measured_cost);
-        let faster = if pair[0].mrays_per_s >= pair[1].mrays_per_s { pair[0].heuristic } else { pair[1].heuristic };
-        let mark = |h: Heuristic| if h == measured { format!("{h} ✓") } else { format!("{h} ✗") };
+        let faster = if pair[0].mrays_per_s >= pair[1].mrays_per_s {
+            pair[0].heuristic
+        } else {
+            pair[1].heuristic
+        };
+        let mark = |h: Heuristic| {
+            if h == measured {
+                format!("{h} ✓")
+            } else {
+                format!("{h} ✗")
+            }
+        };
         let _ = writeln!(
             s,
             "| {scene} | {kind} | {measured} | {faster} | {} | {} | {} |",
@@ -121,8 +161,31 @@ fn speed_error_markdown(v: &[SpeedError]) -> String {
             study = p.study.clone();
             let _ = writeln!(s, "\n### {study}\n\n| variant | on | Mrays/s median (min–max) | {} | more |\n|---|---|---|---|---|", p.error_name);
         }
-        let more: Vec<String> = p.extra.iter().map(|(k, x)| format!("{k} {}", if x.fract() == 0.0 { format!("{x:.0}") } else { format!("{x:.4}") })).collect();
-        let _ = writeln!(s, "| {} | {} | {:.3} ({:.3}–{:.3}) | {:.4} | {} |", p.variant, p.on, p.mrays_per_s, p.mrays_range.0, p.mrays_range.1, p.error, more.join(", "));
+        let more: Vec<String> = p
+            .extra
+            .iter()
+            .map(|(k, x)| {
+                format!(
+                    "{k} {}",
+                    if x.fract() == 0.0 {
+                        format!("{x:.0}")
+                    } else {
+                        format!("{x:.4}")
+                    }
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.3} ({:.3}–{:.3}) | {:.4} | {} |",
+            p.variant,
+            p.on,
+            p.mrays_per_s,
+            p.mrays_range.0,
+            p.mrays_range.1,
+            p.error,
+            more.join(", ")
+        );
     }
     s
 }
@@ -137,7 +200,9 @@ fn write(path: &PathBuf, text: &str) -> Result<(), BoxError> {
 /// Run `siroh accuracy`.
 pub fn run(args: &AccuracyArgs) -> CliResult {
     if args.leak_rays == 0 || args.interior_rays == 0 || args.builds == 0 || args.frames == 0 {
-        return Err("--leak-rays, --interior-rays, --builds and --frames must be at least 1".into());
+        return Err(
+            "--leak-rays, --interior-rays, --builds and --frames must be at least 1".into(),
+        );
     }
     let names: Vec<String> = if args.scenes.is_empty() {
         let dir = crate::scene::scene_dir(args.tree.scene_dir.as_deref());
@@ -149,14 +214,28 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
     } else {
         args.scenes.clone()
     };
-    let scenes = names.iter().map(|n| args.tree.load(n)).collect::<Result<Vec<_>, _>>()?;
+    let scenes = names
+        .iter()
+        .map(|n| args.tree.load(n))
+        .collect::<Result<Vec<_>, _>>()?;
     let gpu = args.gpu.open()?;
-    let device = format!("{} ({}), driver {}", gpu.info().name, gpu.info().device_type, gpu.info().driver);
+    let device = format!(
+        "{} ({}), driver {}",
+        gpu.info().name,
+        gpu.info().device_type,
+        gpu.info().driver
+    );
     println!("accuracy on {device}");
 
     let mut se = intersection_studies(&gpu, args.leak_rays, args.brute)?;
     for s in &scenes {
-        se.extend(tree_studies(&gpu, &s.name, &s.triangles, args.interior_rays, args.builds)?);
+        se.extend(tree_studies(
+            &gpu,
+            &s.name,
+            &s.triangles,
+            args.interior_rays,
+            args.builds,
+        )?);
     }
 
     let cfg = BenchConfig {
@@ -191,19 +270,86 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
     let metric = study("metric");
     let split = study("split search");
     let charts = [
-        ("triangle_test.svg", scatter("Triangle test: speed against leaks", "Mrays/s", "leaks per million rays", &points(&tri, |p| p.mrays_per_s, |p| p.error), true, true)),
-        ("slab_padding.svg", scatter("Slab padding: speed against false misses", "Mrays/s", "false misses per million rays", &points(&pad, |p| p.mrays_per_s, |p| p.error), true, true)),
-        ("metric_speed.svg", scatter("Metric: interior-ray speed against prediction error", "Mrays/s (interior)", "relative error of predicted cost", &points(&metric, |p| p.mrays_per_s, |p| p.error), false, true)),
-        ("metric_build.svg", scatter("Metric: build speed against prediction error", "builds per second", "relative error of predicted cost", &points(&metric, |p| 1e3 / extra(p, "build_ms"), |p| p.error), false, true)),
-        ("split_build.svg", scatter("Split search: build speed against tree cost", "builds per second", "SAH cost", &points(&split, |p| 1e3 / extra(p, "build_ms"), |p| p.error), false, true)),
-        ("split_speed.svg", scatter("Split search: interior-ray speed against tree cost", "Mrays/s (interior)", "SAH cost", &points(&split, |p| p.mrays_per_s, |p| p.error), false, true)),
+        (
+            "triangle_test.svg",
+            scatter(
+                "Triangle test: speed against leaks",
+                "Mrays/s",
+                "leaks per million rays",
+                &points(&tri, |p| p.mrays_per_s, |p| p.error),
+                true,
+                true,
+            ),
+        ),
+        (
+            "slab_padding.svg",
+            scatter(
+                "Slab padding: speed against false misses",
+                "Mrays/s",
+                "false misses per million rays",
+                &points(&pad, |p| p.mrays_per_s, |p| p.error),
+                true,
+                true,
+            ),
+        ),
+        (
+            "metric_speed.svg",
+            scatter(
+                "Metric: interior-ray speed against prediction error",
+                "Mrays/s (interior)",
+                "relative error of predicted cost",
+                &points(&metric, |p| p.mrays_per_s, |p| p.error),
+                false,
+                true,
+            ),
+        ),
+        (
+            "metric_build.svg",
+            scatter(
+                "Metric: build speed against prediction error",
+                "builds per second",
+                "relative error of predicted cost",
+                &points(&metric, |p| 1e3 / extra(p, "build_ms"), |p| p.error),
+                false,
+                true,
+            ),
+        ),
+        (
+            "split_build.svg",
+            scatter(
+                "Split search: build speed against tree cost",
+                "builds per second",
+                "SAH cost",
+                &points(&split, |p| 1e3 / extra(p, "build_ms"), |p| p.error),
+                false,
+                true,
+            ),
+        ),
+        (
+            "split_speed.svg",
+            scatter(
+                "Split search: interior-ray speed against tree cost",
+                "Mrays/s (interior)",
+                "SAH cost",
+                &points(&split, |p| p.mrays_per_s, |p| p.error),
+                false,
+                true,
+            ),
+        ),
         (
             "cost_model.svg",
             scatter(
                 "Predicted (SIROH) against measured cost per ray",
                 "predicted SIROH cost",
                 "measured cost per ray",
-                &cost.iter().map(|r| Point { label: format!("{} {} {}", r.scene, r.heuristic, r.rays), x: r.siroh_cost, y: r.measured_cost }).collect::<Vec<_>>(),
+                &cost
+                    .iter()
+                    .map(|r| Point {
+                        label: format!("{} {} {}", r.scene, r.heuristic, r.rays),
+                        x: r.siroh_cost,
+                        y: r.measured_cost,
+                    })
+                    .collect::<Vec<_>>(),
                 false,
                 false,
             ),
@@ -214,14 +360,24 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
     md.push_str("\n## Cost model: predicted against measured cost per ray\n\n");
     md.push_str(&cost_model_markdown(&cost));
     md.push_str("\nPlots: ");
-    md.push_str(&charts.iter().map(|(n, _)| format!("[{n}]({n})")).collect::<Vec<_>>().join(", "));
+    md.push_str(
+        &charts
+            .iter()
+            .map(|(n, _)| format!("[{n}]({n})"))
+            .collect::<Vec<_>>()
+            .join(", "),
+    );
     md.push('\n');
     println!("{md}");
     for (name, svg) in &charts {
         write(&args.out.join(name), svg)?;
     }
     write(&args.out.join("accuracy.md"), &md)?;
-    let json = serde_json::to_string_pretty(&Report { device: &device, speed_error: &se, cost_model: &cost })? + "\n";
+    let json = serde_json::to_string_pretty(&Report {
+        device: &device,
+        speed_error: &se,
+        cost_model: &cost,
+    })? + "\n";
     write(&args.out.join("accuracy.json"), &json)?;
     if let Some(p) = &args.json {
         write(p, &json)?;

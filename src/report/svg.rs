@@ -216,7 +216,9 @@ pub fn pareto_front(points: &[Point]) -> Vec<usize> {
     (0..points.len())
         .filter(|&i| {
             let p = &points[i];
-            !points.iter().any(|q| q.x >= p.x && q.y <= p.y && (q.x > p.x || q.y < p.y))
+            !points
+                .iter()
+                .any(|q| q.x >= p.x && q.y <= p.y && (q.x > p.x || q.y < p.y))
         })
         .collect()
 }
@@ -224,19 +226,32 @@ pub fn pareto_front(points: &[Point]) -> Vec<usize> {
 /// A scatter plot of `points` (x: larger is better, y: smaller is better) with the Pareto front
 /// drawn as a line through its points and those points ringed. `log_y` plots y on a log scale
 /// (zeros are drawn on the axis floor).
-pub fn scatter(title: &str, x_label: &str, y_label: &str, points: &[Point], log_y: bool, pareto: bool) -> String {
+pub fn scatter(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    points: &[Point],
+    log_y: bool,
+    pareto: bool,
+) -> String {
     let (w, h) = (640.0, 440.0);
     let (left, right, top, bottom) = (80.0, 30.0, 40.0, 60.0);
     let (pw, ph) = (w - left - right, h - top - bottom);
-    let finite: Vec<&Point> = points.iter().filter(|p| p.x.is_finite() && p.y.is_finite()).collect();
+    let finite: Vec<&Point> = points
+        .iter()
+        .filter(|p| p.x.is_finite() && p.y.is_finite())
+        .collect();
     let xmax = finite.iter().map(|p| p.x).fold(0.0f64, f64::max).max(1e-12) * 1.1;
     let ty = |y: f64| if log_y { y.max(1e-9).log10() } else { y };
     let ys: Vec<f64> = finite.iter().map(|p| ty(p.y)).collect();
-    let (mut ymin, mut ymax) = (ys.iter().copied().fold(f64::INFINITY, f64::min), ys.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+    let (mut ymin, mut ymax) = (
+        ys.iter().copied().fold(f64::INFINITY, f64::min),
+        ys.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+    );
     if !log_y {
         ymin = ymin.min(0.0);
     }
-    if !(ymax > ymin) {
+    if ymax.is_nan() || ymax <= ymin {
         ymax = ymin + 1.0;
     }
     let pad = 0.08 * (ymax - ymin);
@@ -244,19 +259,54 @@ pub fn scatter(title: &str, x_label: &str, y_label: &str, points: &[Point], log_
     let sx = |x: f64| left + pw * (x / xmax).clamp(0.0, 1.0);
     let sy = |y: f64| top + ph * (1.0 - ((ty(y) - ymin) / (ymax - ymin)).clamp(0.0, 1.0));
     let mut out = String::new();
-    let _ = writeln!(out, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11">"#);
+    let _ = writeln!(
+        out,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11">"#
+    );
     let _ = writeln!(out, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(out, r#"<text x="{}" y="22" text-anchor="middle" font-size="14">{}</text>"#, w / 2.0, esc(title));
-    let _ = writeln!(out, r#"<line x1="{left}" y1="{top}" x2="{left}" y2="{}" stroke="black"/>"#, top + ph);
-    let _ = writeln!(out, r#"<line x1="{left}" y1="{}" x2="{}" y2="{}" stroke="black"/>"#, top + ph, left + pw, top + ph);
+    let _ = writeln!(
+        out,
+        r#"<text x="{}" y="22" text-anchor="middle" font-size="14">{}</text>"#,
+        w / 2.0,
+        esc(title)
+    );
+    let _ = writeln!(
+        out,
+        r#"<line x1="{left}" y1="{top}" x2="{left}" y2="{}" stroke="black"/>"#,
+        top + ph
+    );
+    let _ = writeln!(
+        out,
+        r#"<line x1="{left}" y1="{}" x2="{}" y2="{}" stroke="black"/>"#,
+        top + ph,
+        left + pw,
+        top + ph
+    );
     for k in 0..=4 {
         let xv = xmax * k as f64 / 4.0;
-        let _ = writeln!(out, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, sx(xv), top + ph + 16.0, fmt(xv));
+        let _ = writeln!(
+            out,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
+            sx(xv),
+            top + ph + 16.0,
+            fmt(xv)
+        );
         let yv = ymin + (ymax - ymin) * k as f64 / 4.0;
         let label = if log_y { format!("1e{yv:.1}") } else { fmt(yv) };
-        let _ = writeln!(out, r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{label}</text>"#, left - 6.0, top + ph * (1.0 - k as f64 / 4.0) + 4.0);
+        let _ = writeln!(
+            out,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{label}</text>"#,
+            left - 6.0,
+            top + ph * (1.0 - k as f64 / 4.0) + 4.0
+        );
     }
-    let _ = writeln!(out, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, left + pw / 2.0, h - 20.0, esc(x_label));
+    let _ = writeln!(
+        out,
+        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
+        left + pw / 2.0,
+        h - 20.0,
+        esc(x_label)
+    );
     let _ = writeln!(
         out,
         r#"<text x="18" y="{:.1}" transform="rotate(-90 18 {:.1})" text-anchor="middle">{}{}</text>"#,
@@ -265,26 +315,61 @@ pub fn scatter(title: &str, x_label: &str, y_label: &str, points: &[Point], log_
         esc(y_label),
         if log_y { " (log)" } else { "" }
     );
-    let front = if pareto { pareto_front(points) } else { Vec::new() };
-    let mut fp: Vec<&Point> = front.iter().map(|&i| &points[i]).filter(|p| p.x.is_finite() && p.y.is_finite()).collect();
+    let front = if pareto {
+        pareto_front(points)
+    } else {
+        Vec::new()
+    };
+    let mut fp: Vec<&Point> = front
+        .iter()
+        .map(|&i| &points[i])
+        .filter(|p| p.x.is_finite() && p.y.is_finite())
+        .collect();
     fp.sort_by(|a, b| a.x.total_cmp(&b.x));
     if fp.len() > 1 {
-        let path: Vec<String> = fp.iter().map(|p| format!("{:.1},{:.1}", sx(p.x), sy(p.y))).collect();
-        let _ = writeln!(out, r##"<polyline points="{}" fill="none" stroke="#c44e52" stroke-dasharray="4 3"/>"##, path.join(" "));
+        let path: Vec<String> = fp
+            .iter()
+            .map(|p| format!("{:.1},{:.1}", sx(p.x), sy(p.y)))
+            .collect();
+        let _ = writeln!(
+            out,
+            r##"<polyline points="{}" fill="none" stroke="#c44e52" stroke-dasharray="4 3"/>"##,
+            path.join(" ")
+        );
     }
     for (i, p) in points.iter().enumerate() {
         if !(p.x.is_finite() && p.y.is_finite()) {
             continue;
         }
         let (x, y) = (sx(p.x), sy(p.y));
-        let _ = writeln!(out, r##"<circle cx="{x:.1}" cy="{y:.1}" r="4" fill="#4c72b0"><title>{}: x {}, y {}</title></circle>"##, esc(&p.label), fmt(p.x), fmt(p.y));
+        let _ = writeln!(
+            out,
+            r##"<circle cx="{x:.1}" cy="{y:.1}" r="4" fill="#4c72b0"><title>{}: x {}, y {}</title></circle>"##,
+            esc(&p.label),
+            fmt(p.x),
+            fmt(p.y)
+        );
         if front.contains(&i) {
-            let _ = writeln!(out, r##"<circle cx="{x:.1}" cy="{y:.1}" r="7" fill="none" stroke="#c44e52"/>"##);
+            let _ = writeln!(
+                out,
+                r##"<circle cx="{x:.1}" cy="{y:.1}" r="7" fill="none" stroke="#c44e52"/>"##
+            );
         }
-        let _ = writeln!(out, r#"<text x="{:.1}" y="{:.1}">{}</text>"#, x + 8.0, y - 6.0, esc(&p.label));
+        let _ = writeln!(
+            out,
+            r#"<text x="{:.1}" y="{:.1}">{}</text>"#,
+            x + 8.0,
+            y - 6.0,
+            esc(&p.label)
+        );
     }
     if pareto {
-        let _ = writeln!(out, r##"<text x="{}" y="{}" text-anchor="end" fill="#c44e52">ringed, dashed: Pareto front (faster: right; more accurate: down)</text>"##, w - right, top - 6.0);
+        let _ = writeln!(
+            out,
+            r##"<text x="{}" y="{}" text-anchor="end" fill="#c44e52">ringed, dashed: Pareto front (faster: right; more accurate: down)</text>"##,
+            w - right,
+            top - 6.0
+        );
     }
     out.push_str("</svg>\n");
     out
@@ -296,13 +381,30 @@ mod scatter_tests {
 
     #[test]
     fn pareto_front_keeps_the_undominated() {
-        let p = |x: f64, y: f64| Point { label: format!("{x},{y}"), x, y };
-        let pts = vec![p(1.0, 1.0), p(2.0, 2.0), p(0.5, 0.5), p(1.0, 3.0), p(2.0, 1.0)];
+        let p = |x: f64, y: f64| Point {
+            label: format!("{x},{y}"),
+            x,
+            y,
+        };
+        let pts = vec![
+            p(1.0, 1.0),
+            p(2.0, 2.0),
+            p(0.5, 0.5),
+            p(1.0, 3.0),
+            p(2.0, 1.0),
+        ];
         // (2,1) dominates (1,1), (2,2), (1,3); (0.5,0.5) has the lowest error.
         assert_eq!(pareto_front(&pts), vec![2, 4]);
         let s = scatter("t", "speed", "error", &pts, false, true);
         assert_eq!(s.matches("<circle").count(), pts.len() + 2);
-        let s = scatter("t", "speed", "error", &[p(1.0, 0.0), p(2.0, 1e-3)], true, false);
+        let s = scatter(
+            "t",
+            "speed",
+            "error",
+            &[p(1.0, 0.0), p(2.0, 1e-3)],
+            true,
+            false,
+        );
         assert!(s.contains("(log)"));
     }
 }

@@ -406,7 +406,7 @@ fn coplanar_overlaps_break_ties_by_lowest_prim_id() {
         );
         3
     ];
-    tris.extend(std::iter::repeat(base).take(5));
+    tris.extend(std::iter::repeat_n(base, 5));
     tris.push(Triangle::new(
         Vec3::new(-2.0, -2.0, 2.0),
         Vec3::new(2.0, -2.0, 2.0),
