@@ -1,6 +1,8 @@
 //! `siroh bench` as `make bench` runs it, shortened: under validation, JSON with every SPEC §6 field,
 //! finite positive timings, identical ray counts for every tree; bad arguments are one clear line.
 
+mod common;
+
 use std::process::{Command, Output};
 
 fn siroh(args: &[&str]) -> Output {
@@ -136,22 +138,14 @@ fn short_bench_writes_every_field() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-fn one_line_error(out: &Output, expect: &str) {
-    assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    let lines: Vec<_> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
-    assert_eq!(lines.len(), 1, "expected one error line, got:\n{stderr}");
-    assert!(lines[0].contains(expect), "{stderr}");
-}
-
 #[test]
 fn bad_arguments_are_one_clear_line() {
-    one_line_error(&siroh(&["bench", "atlantis"]), "atlantis");
-    one_line_error(
+    common::one_line_error(&siroh(&["bench", "atlantis"]), "atlantis");
+    common::one_line_error(
         &siroh(&["bench", "room", "--heuristic", "sah,magic"]),
         "magic",
     );
-    one_line_error(&siroh(&["bench", "room", "--rays", "primary,xray"]), "xray");
-    one_line_error(&siroh(&["bench", "room", "--frames", "0"]), "--frames 0");
-    one_line_error(&siroh(&["bench", "room", "--repeat", "0"]), "--repeat");
+    common::one_line_error(&siroh(&["bench", "room", "--rays", "primary,xray"]), "xray");
+    common::one_line_error(&siroh(&["bench", "room", "--frames", "0"]), "--frames 0");
+    common::one_line_error(&siroh(&["bench", "room", "--repeat", "0"]), "--repeat");
 }

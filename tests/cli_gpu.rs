@@ -3,6 +3,8 @@
 //! a rendered golden scene whose image statistics are checked, the cost-difference map, GPU-assisted
 //! validation on a small scene, and one-line errors for bad arguments.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -212,30 +214,22 @@ fn cost_difference_map_between_two_trees() {
     assert!(std::fs::metadata(&png).unwrap().len() > 100);
 }
 
-fn one_line_error(out: &Output, expect: &str) {
-    assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    let lines: Vec<_> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
-    assert_eq!(lines.len(), 1, "expected one error line, got:\n{stderr}");
-    assert!(lines[0].contains(expect), "{stderr}");
-}
-
 #[test]
 fn bad_arguments_are_one_clear_line() {
-    one_line_error(
+    common::one_line_error(
         &siroh(&["render", "room", "--size", "0x5", "--png", "/tmp/x.png"]),
         "--size",
     );
-    one_line_error(
+    common::one_line_error(
         &siroh(&["render", "room", "--frame", "16", "--png", "/tmp/x.png"]),
         "--frame 16",
     );
-    one_line_error(&siroh(&["render", "room"]), "nothing to write");
-    one_line_error(
+    common::one_line_error(&siroh(&["render", "room"]), "nothing to write");
+    common::one_line_error(
         &siroh(&["render", "nosuchscene", "--png", "/tmp/x.png"]),
         "nosuchscene",
     );
-    one_line_error(
+    common::one_line_error(
         &siroh(&[
             "render",
             "room",
@@ -246,11 +240,11 @@ fn bad_arguments_are_one_clear_line() {
         ]),
         "two heuristics",
     );
-    one_line_error(
+    common::one_line_error(
         &siroh(&["validate", "room", "--rays", "primary,sideways"]),
         "sideways",
     );
-    one_line_error(
+    common::one_line_error(
         &siroh(&["validate", "room", "--heuristic", "bogus"]),
         "bogus",
     );

@@ -1,5 +1,7 @@
 //! `siroh info` as a user runs it.
 
+mod common;
+
 use std::process::Command;
 
 fn siroh() -> Command {
@@ -55,17 +57,6 @@ fn info_json_lists_devices_with_every_field() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-fn one_line_error(out: &std::process::Output, expect: &str) {
-    assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    let lines: Vec<_> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
-    assert_eq!(lines.len(), 1, "expected one error line, got:\n{stderr}");
-    assert!(
-        lines[0].starts_with("error: ") && lines[0].contains(expect),
-        "{stderr}"
-    );
-}
-
 #[test]
 fn no_loader_is_one_clear_line() {
     let out = siroh()
@@ -73,7 +64,7 @@ fn no_loader_is_one_clear_line() {
         .env("SIROH_VULKAN_LIBRARY", "/nonexistent/libvulkan.so.1")
         .output()
         .unwrap();
-    one_line_error(&out, "no Vulkan loader");
+    common::one_line_error(&out, "no Vulkan loader");
 }
 
 #[test]
@@ -84,7 +75,7 @@ fn no_driver_is_one_clear_line() {
         .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
         .output()
         .unwrap();
-    one_line_error(&out, "no usable Vulkan device");
+    common::one_line_error(&out, "no usable Vulkan device");
 }
 
 #[test]
@@ -93,5 +84,32 @@ fn unknown_device_is_one_clear_line() {
         .args(["info", "--device", "no-such-gpu"])
         .output()
         .unwrap();
-    one_line_error(&out, "no-such-gpu");
+    common::one_line_error(&out, "no-such-gpu");
+}
+
+#[test]
+fn argument_errors_are_one_line() {
+    common::one_line_error(
+        &siroh()
+            .args([
+                "render",
+                "room",
+                "--heuristic",
+                "bogus",
+                "--png",
+                "/tmp/x.png",
+            ])
+            .output()
+            .unwrap(),
+        "bogus",
+    );
+    common::one_line_error(
+        &siroh().args(["info", "--no-such-flag"]).output().unwrap(),
+        "--no-such-flag",
+    );
+    common::one_line_error(
+        &siroh().args(["frobnicate"]).output().unwrap(),
+        "frobnicate",
+    );
+    assert!(siroh().arg("--help").output().unwrap().status.success());
 }

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 
-use super::common::{check_validation, BoxError, GpuOpts, TreeOpts};
+use super::common::{check_validation, write_file as write, GpuOpts, TreeOpts};
 use super::CliResult;
 use crate::accuracy::speed_error::{intersection_studies, tree_studies, SpeedError};
 use crate::bench::{self, BenchConfig, BenchRow, Quiet};
@@ -188,13 +188,6 @@ fn speed_error_markdown(v: &[SpeedError]) -> String {
         );
     }
     s
-}
-
-fn write(path: &PathBuf, text: &str) -> Result<(), BoxError> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    }
-    std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()).into())
 }
 
 /// Run `siroh accuracy`.

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use super::common::{check_validation, parse_size, BoxError, GpuOpts, TreeOpts};
+use super::common::{check_validation, parse_size, write_file as write, GpuOpts, TreeOpts};
 use super::CliResult;
 use crate::bench::{self, BenchConfig, BenchRow, Progress, SceneResult};
 use crate::bvh::Heuristic;
@@ -282,13 +282,6 @@ fn charts(results: &[SceneResult], cfg: &BenchConfig) -> (String, String) {
             &cost,
         ),
     )
-}
-
-fn write(path: &PathBuf, text: &str) -> Result<(), BoxError> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    }
-    std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()).into())
 }
 
 /// Run `siroh bench`.

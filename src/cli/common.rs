@@ -128,6 +128,22 @@ pub fn build_tree(scene: &Scene, cfg: &BuildConfig) -> Result<BuiltTree, BoxErro
     })
 }
 
+/// Write `text` to `path`, creating its directory; errors name the path.
+pub fn write_file(path: &std::path::Path, text: &str) -> Result<(), BoxError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()).into())
+}
+
+/// Check `--frame K --frames N`: N > 0 and K < N.
+pub fn check_frame(frame: usize, frames: usize) -> Result<(), BoxError> {
+    if frames == 0 || frame >= frames {
+        return Err(format!("--frame {frame} must be below --frames {frames} (> 0)").into());
+    }
+    Ok(())
+}
+
 /// Parse `WxH`.
 pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let bad = || format!("--size {s:?}: expected WIDTHxHEIGHT, e.g. 512x512, each 1..=8192");

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use glam::Vec3;
 
 use super::common::{
-    build_tree, check_validation, parse_size, BoxError, BuiltTree, GpuOpts, TreeOpts,
+    build_tree, check_frame, check_validation, parse_size, BoxError, BuiltTree, GpuOpts, TreeOpts,
 };
 use super::CliResult;
 use crate::bvh::Heuristic;
@@ -145,13 +145,7 @@ fn sibling(path: &Path, suffix: &str) -> PathBuf {
 /// Run `siroh render`.
 pub fn run(args: &RenderArgs) -> CliResult {
     let (width, height) = parse_size(&args.size)?;
-    if args.frames == 0 || args.frame >= args.frames {
-        return Err(format!(
-            "--frame {} must be below --frames {} (> 0)",
-            args.frame, args.frames
-        )
-        .into());
-    }
+    check_frame(args.frame, args.frames)?;
     let kinds = RayKind::parse_list(&args.rays)?;
     if let Some(k) = kinds
         .iter()

@@ -7,7 +7,9 @@ use std::path::PathBuf;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::common::{build_tree, check_validation, parse_size, BoxError, GpuOpts, TreeOpts};
+use super::common::{
+    build_tree, check_frame, check_validation, parse_size, BoxError, GpuOpts, TreeOpts,
+};
 use super::CliResult;
 use crate::agreement::{compare, Agreement, DEFAULT_REL_TOL};
 use crate::bvh::Heuristic;
@@ -145,13 +147,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         .map(|h| h.trim().parse())
         .collect::<Result<_, _>>()?;
     let (width, height) = parse_size(&args.size)?;
-    if args.frames == 0 || args.frame >= args.frames {
-        return Err(format!(
-            "--frame {} must be below --frames {} (> 0)",
-            args.frame, args.frames
-        )
-        .into());
-    }
+    check_frame(args.frame, args.frames)?;
     let scene = args.tree.load(&args.scene)?;
     let bounds = scene.bounds();
     let gpu = args.gpu.open()?;

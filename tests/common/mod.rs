@@ -39,3 +39,15 @@ pub fn validated_with<R>(opts: GpuOptions, f: impl FnOnce(&Gpu) -> R) -> R {
     );
     r
 }
+
+/// Assert that a command failed with exactly one non-empty stderr line containing `expect`.
+pub fn one_line_error(out: &std::process::Output, expect: &str) {
+    assert!(!out.status.success(), "the command succeeded");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<_> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "expected one error line, got:\n{stderr}");
+    assert!(
+        lines[0].starts_with("error: ") && lines[0].contains(expect),
+        "{stderr}"
+    );
+}
