@@ -10,11 +10,13 @@
 //! - `interior` rays (origins uniform in S, directions uniform): frequency = count / rays. Every
 //!   ray starts in the root, so the root's frequency is 1. This is exactly the event p_exact
 //!   predicts, and the one SIROH approximates.
-//! - `exterior` rays (origins on S's bounding sphere, aimed at a point uniform in S): frequency =
-//!   P(ray meets N | ray meets root) = count(N) / count(root). SAH's A(N)/A(S) is that conditional
-//!   probability for isotropic lines (Cauchy–Crofton); the exterior generator is not the isotropic
-//!   line measure (see [`crate::rays::exterior`]), so SAH is not exact for it either.
-//!
+//! - rays from outside S: frequency = P(ray meets N | ray meets root) = count(N) / count(root).
+//!   For `isotropic` lines ([`isotropic_lines`]) that conditional probability is A(N)/A(S)
+//!   exactly (Cauchy–Crofton): SAH's own assumption, so SAH should sit at the noise floor there.
+//!   The project's `exterior` rays ([`crate::rays::exterior`]: origins on S's bounding sphere,
+//!   aimed at a point uniform in S) all meet the root but are not isotropic lines, so no metric
+//!   is exact for them; they are measured because they are what `siroh bench` traces.
+
 //! A node is judged only when it was met by at least [`VisitConfig::min_hits`] rays (default 400,
 //! a relative standard error ≤ 5% on its frequency); the rest are counted as skipped. The relative
 //! error of a prediction p against a frequency f is `p / f − 1` (signed; > 0 over-predicts).
@@ -31,7 +33,7 @@ use serde::Serialize;
 
 use crate::bvh::{p_exact, p_sah, p_siroh, Box3, Bvh, Heuristic, NodeKind};
 use crate::geom::{Aabb, Ray};
-use crate::rays::{self, RayKind};
+use crate::rays::{self, rng::random_f32};
 
 /// Settings of a visit measurement.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -58,8 +60,69 @@ impl Default for VisitConfig {
     }
 }
 
+/// The ray distributions measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VisitRays {
+    /// [`rays::interior`]: origins uniform in S, directions uniform (SIROH's assumption).
+    Interior,
+    /// [`rays::exterior`]: origins on S's bounding sphere, aimed at a point uniform in S (the
+    /// project's exterior distribution, weighted by chord length through S).
+    Exterior,
+    /// Isotropic lines ([`isotropic_lines`]): uniform direction, uniform offset over the bounding
+    /// sphere's cross-section. For these P(meet N | meet S) = A(N)/A(S) exactly (Cauchy–Crofton),
+    /// SAH's own assumption.
+    Isotropic,
+}
+
+impl VisitRays {
+    /// Name in the report.
+    pub fn name(self) -> &'static str {
+        match self {
+            VisitRays::Interior => "interior",
+            VisitRays::Exterior => "exterior",
+            VisitRays::Isotropic => "isotropic",
+        }
+    }
+
+    /// True when frequencies are conditioned on meeting the root (rays that start outside S).
+    pub fn conditioned_on_root(self) -> bool {
+        self != VisitRays::Interior
+    }
+}
+
+impl std::fmt::Display for VisitRays {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// The distributions measured, in report order.
-pub const DISTRIBUTIONS: [RayKind; 2] = [RayKind::Interior, RayKind::Exterior];
+pub const DISTRIBUTIONS: [VisitRays; 3] = [
+    VisitRays::Interior,
+    VisitRays::Exterior,
+    VisitRays::Isotropic,
+];
+
+/// `n` isotropic lines through the bounding sphere of `scene` (centre C, radius R), as rays: a
+/// direction d uniform on the sphere, a point p uniform on the disk of radius R through C
+/// perpendicular to d, origin p − 2R·d (outside the sphere), direction d. Many miss the box.
+pub fn isotropic_lines(scene: &Aabb, n: usize, seed: u32) -> Vec<Ray> {
+    if scene.is_empty() {
+        return Vec::new();
+    }
+    let (centre, radius) = rays::bounding_sphere(scene);
+    (0..n as u32)
+        .map(|i| {
+            let d = rays::uniform_sphere(random_f32(seed, i, 0), random_f32(seed, i, 1));
+            let (t, b) = rays::orthonormal_basis(d);
+            let r = radius * random_f32(seed, i, 2).sqrt();
+            let phi = std::f32::consts::TAU * random_f32(seed, i, 3);
+            let p = centre + t * (r * phi.cos()) + b * (r * phi.sin());
+            Ray::new(p - d * (2.0 * radius), d, 0.0, f32::INFINITY)
+        })
+        .collect()
+}
 
 /// A ray prepared for f64 slab tests.
 #[derive(Clone, Copy, Debug)]
@@ -261,11 +324,11 @@ pub struct MetricAccuracy {
 /// The measurement of one tree under one distribution.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct DistributionVisits {
-    /// `interior` or `exterior`.
-    pub distribution: RayKind,
+    /// The distribution.
+    pub distribution: VisitRays,
     /// Rays traced.
     pub rays: usize,
-    /// Rays that crossed the root box (the exterior frequencies' denominator).
+    /// Rays that crossed the root box (the denominator of frequencies conditioned on the root).
     pub root_hits: u64,
     /// Boxes crossed per ray, mean.
     pub boxes_per_ray: f64,
@@ -300,29 +363,36 @@ pub struct TreeVisits {
 }
 
 /// The measured frequency of every node (see the module docs for the conditioning): count / rays
-/// for interior rays, count / root count for exterior rays.
-pub fn frequencies(kind: RayKind, counts: &[u64], rays: usize) -> Vec<f64> {
-    let denom = match kind {
-        RayKind::Exterior => counts.first().copied().unwrap_or(0) as f64,
-        _ => rays as f64,
-    };
+/// for interior rays, count / root count for rays from outside ([`VisitRays::conditioned_on_root`]).
+pub fn frequencies(kind: VisitRays, counts: &[u64], rays: usize) -> Vec<f64> {
+    let denom = denominator(kind, counts, rays) as f64;
     counts
         .iter()
         .map(|&c| if denom > 0.0 { c as f64 / denom } else { 0.0 })
         .collect()
 }
 
-/// The rays of `kind` (interior or exterior) for scene box `scene`.
-pub fn distribution_rays(kind: RayKind, scene: &Aabb, n: usize, seed: u32) -> Vec<Ray> {
+/// The rays a frequency is relative to: all of them, or those that met the root.
+fn denominator(kind: VisitRays, counts: &[u64], rays: usize) -> u64 {
+    if kind.conditioned_on_root() {
+        counts.first().copied().unwrap_or(0)
+    } else {
+        rays as u64
+    }
+}
+
+/// The rays of `kind` for scene box `scene`.
+pub fn distribution_rays(kind: VisitRays, scene: &Aabb, n: usize, seed: u32) -> Vec<Ray> {
     match kind {
-        RayKind::Exterior => rays::exterior(scene, n, seed),
-        _ => rays::interior(scene, n, seed),
+        VisitRays::Interior => rays::interior(scene, n, seed),
+        VisitRays::Exterior => rays::exterior(scene, n, seed),
+        VisitRays::Isotropic => isotropic_lines(scene, n, seed),
     }
 }
 
 /// Compare counts with predictions for one distribution.
 fn judge(
-    kind: RayKind,
+    kind: VisitRays,
     counts: &[u64],
     n_rays: usize,
     preds: &[Vec<f64>; 3],
@@ -330,10 +400,7 @@ fn judge(
     cfg: &VisitConfig,
 ) -> (usize, usize, f64, Vec<MetricAccuracy>) {
     let freq = frequencies(kind, counts, n_rays);
-    let denom = match kind {
-        RayKind::Exterior => counts.first().copied().unwrap_or(0),
-        _ => n_rays as u64,
-    };
+    let denom = denominator(kind, counts, n_rays);
     let judged: Vec<usize> = (0..counts.len())
         .filter(|&i| counts[i] >= cfg.min_hits.max(1) && freq[i] > 0.0)
         .collect();
@@ -451,8 +518,8 @@ impl VisitReport {
         let mut s = format!(
             "Visit frequencies measured with {} rays per distribution (seed {}), unbounded rays \
              that ignore hits, every crossed box counted (f64 slab tests). Error = p/f − 1 \
-             (prediction over measured frequency); interior f = count/rays, exterior f = \
-             count/root count. Nodes met by fewer than {} rays are skipped. r = Pearson on ln p \
+             (prediction over measured frequency); interior f = count/rays; exterior and isotropic \
+             (rays from outside S) f = count/root count, i.e. P(meet N | meet S). Nodes met by fewer than {} rays are skipped. r = Pearson on ln p \
              vs ln f. noise = median relative standard error of f over the judged nodes.\n\n",
             c.rays, c.seed, c.min_hits
         );
@@ -596,10 +663,10 @@ mod tests {
     fn interior_frequencies_match_exact_metric() {
         let bvh = room_tree(Heuristic::Siroh);
         let n = 40_000;
-        let rays = distribution_rays(RayKind::Interior, &bvh.scene, n, 3);
+        let rays = distribution_rays(VisitRays::Interior, &bvh.scene, n, 3);
         let counts = count_visits(&bvh, &rays);
         assert_eq!(counts[0], n as u64);
-        let freq = frequencies(RayKind::Interior, &counts, n);
+        let freq = frequencies(VisitRays::Interior, &counts, n);
         assert_eq!(freq[0], 1.0);
         for (i, nd) in bvh.nodes.iter().enumerate() {
             if let NodeKind::Inner { left, right } = nd.kind {
@@ -643,7 +710,7 @@ mod tests {
         };
         let t = measure_tree("room", &bvh, &cfg);
         let ext = &t.distributions[1];
-        assert_eq!(ext.distribution, RayKind::Exterior);
+        assert_eq!(ext.distribution, VisitRays::Exterior);
         assert!(ext.root_hits as f64 >= 0.999 * cfg.rays as f64);
         let int = &t.distributions[0];
         assert_eq!(int.root_hits, cfg.rays as u64);
@@ -664,6 +731,43 @@ mod tests {
         }
         let md = VisitReport::new(cfg, vec![t]).markdown();
         assert!(md.contains("| room | sah | exterior |"));
+    }
+
+    /// Isotropic lines: about A(S)/4 / (π R²) of them meet the root (Cauchy's mean projected
+    /// area), and every well-populated node's conditional frequency agrees with SAH within 5σ.
+    #[test]
+    fn isotropic_lines_match_sah() {
+        let bvh = room_tree(Heuristic::Sah);
+        let n = 60_000;
+        let rays = distribution_rays(VisitRays::Isotropic, &bvh.scene, n, 8);
+        let counts = count_visits(&bvh, &rays);
+        let (_, radius) = rays::bounding_sphere(&bvh.scene);
+        let expect =
+            bvh.scene.surface_area() / 4.0 / (std::f64::consts::PI * (radius as f64).powi(2));
+        let root = counts[0] as f64 / n as f64;
+        let sigma = (expect * (1.0 - expect) / n as f64).sqrt();
+        assert!(
+            (root - expect).abs() < 5.0 * sigma,
+            "root {root} vs {expect}"
+        );
+        let freq = frequencies(VisitRays::Isotropic, &counts, n);
+        assert_eq!(freq[0], 1.0);
+        let [sah, _, _] = predictions(&bvh);
+        let mut checked = 0;
+        for i in 1..bvh.nodes.len() {
+            let p = sah[i];
+            if p * counts[0] as f64 >= 200.0 {
+                let sigma = (p * (1.0 - p) / counts[0] as f64).sqrt();
+                let z = (freq[i] - p).abs() / sigma;
+                assert!(
+                    z < 5.0,
+                    "node {i}: f {} vs p_sah {p} ({z:.1} sigma)",
+                    freq[i]
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked >= 50, "only {checked} well-populated nodes");
     }
 
     #[test]
