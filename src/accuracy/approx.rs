@@ -303,6 +303,9 @@ pub fn approximation_errors(cfg: &ApproxConfig) -> Vec<ApproxError> {
     out
 }
 
+/// A visit probability as a plain function of node and scene box.
+type MetricFn = fn(&Box3, &Box3) -> f64;
+
 /// Nanoseconds per evaluation of each metric, one thread: the f64 functions and the builder's
 /// [`Metric`], over the `pair` and `small` boxes of the first random scene (or the 2×1×1 one).
 pub fn evaluation_cost(cfg: &ApproxConfig) -> Vec<EvalCost> {
@@ -326,7 +329,7 @@ pub fn evaluation_cost(cfg: &ApproxConfig) -> Vec<EvalCost> {
         Spread::of(&ns)
     };
     let mut out = Vec::new();
-    let free: [(Heuristic, fn(&Box3, &Box3) -> f64); 3] = [
+    let free: [(Heuristic, MetricFn); 3] = [
         (Heuristic::Sah, p_sah),
         (Heuristic::Siroh, p_siroh),
         (Heuristic::Exact, p_exact),

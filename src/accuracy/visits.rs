@@ -16,7 +16,7 @@
 //!   The project's `exterior` rays ([`crate::rays::exterior`]: origins on S's bounding sphere,
 //!   aimed at a point uniform in S) all meet the root but are not isotropic lines, so no metric
 //!   is exact for them; they are measured because they are what `siroh bench` traces.
-
+//!
 //! A node is judged only when it was met by at least [`VisitConfig::min_hits`] rays (default 400,
 //! a relative standard error ≤ 5% on its frequency); the rest are counted as skipped. The relative
 //! error of a prediction p against a frequency f is `p / f − 1` (signed; > 0 over-predicts).
