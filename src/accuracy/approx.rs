@@ -179,9 +179,13 @@ pub struct MonteCarloCheck {
     pub max_abs_z: f64,
     /// Fraction of boxes with |z| ≤ 2 (≈ 95% expected).
     pub within_2_sigma: f64,
-    /// p_exact / f − 1 over the boxes.
+    /// p_exact / f − 1 over the boxes expecting at least [`MC_MIN_EXPECTED_HITS`] hits (for the
+    /// others the relative error is mostly Monte Carlo noise; their z still counts).
     pub error: ErrorStats,
 }
+
+/// Fewest expected Monte Carlo hits for a box's relative error to be reported (≤ 5% noise).
+pub const MC_MIN_EXPECTED_HITS: f64 = 400.0;
 
 /// One metric against the exact metric, for one scene group and box family.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -247,7 +251,7 @@ pub fn monte_carlo_checks(cfg: &ApproxConfig) -> Vec<MonteCarloCheck> {
                     let p = p_exact(nd, &s);
                     let sigma = (p * (1.0 - p) / cfg.mc_rays.max(1) as f64).sqrt();
                     z.push(if sigma > 0.0 { (f - p) / sigma } else { 0.0 });
-                    if f > 0.0 {
+                    if p * cfg.mc_rays as f64 >= MC_MIN_EXPECTED_HITS && f > 0.0 {
                         err.push(p / f - 1.0);
                     }
                 }
@@ -389,17 +393,18 @@ impl ApproxReport {
             "Random boxes (seed {}): the 2×1×1 scene and {} random scenes; `pair` = box spanned \
              by two uniform points, `small` = log-uniform edges 1e-3…1 of the scene's.\n\n\
              Exact metric against Monte Carlo ({} interior rays per scene, f64):\n\n\
-             | family | boxes | max abs z | within 2σ | median abs err | max abs err |\n\
-             |---|---|---|---|---|---|\n",
+             | family | boxes | max abs z | within 2σ | boxes ≥ 400 expected hits | median abs err | max abs err |\n\
+             |---|---|---|---|---|---|---|\n",
             c.seed, c.random_scenes, c.mc_rays
         );
         for m in &self.monte_carlo {
             s.push_str(&format!(
-                "| {} | {} | {:.2} | {:.1}% | {} | {} |\n",
+                "| {} | {} | {:.2} | {:.1}% | {} | {} | {} |\n",
                 m.family.name(),
                 m.boxes,
                 m.max_abs_z,
                 100.0 * m.within_2_sigma,
+                m.error.nodes,
                 pct_abs(m.error.median_abs),
                 pct_abs(m.error.min.abs().max(m.error.max.abs())),
             ));
