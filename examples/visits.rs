@@ -1,5 +1,6 @@
 //! Metric accuracy (issue 6): measured visit frequencies against each metric's prediction on the
-//! SAH and SIROH trees of real scenes, and the metrics on random boxes.
+//! SAH and SIROH trees of real scenes (interior, exterior and isotropic-line rays), and the metrics
+//! on random boxes (exact against Monte Carlo, SIROH and SAH against exact, ns per evaluation).
 //!
 //!     SIROH_SCENE_DIR=../shared/scenes cargo run --release --example visits -- \
 //!         [--rays N] [--min-hits N] [--no-approx] [--no-visits] [--json FILE] [SCENE ...]
