@@ -249,3 +249,71 @@ fn bad_arguments_are_one_clear_line() {
         "bogus",
     );
 }
+
+#[test]
+fn accuracy_report_on_a_small_run() {
+    let dir = tmp("accuracy");
+    let out = ok(&siroh(&[
+        "accuracy",
+        "room",
+        "--leak-rays",
+        "20000",
+        "--brute",
+        "64",
+        "--interior-rays",
+        "4096",
+        "--visit-rays",
+        "4000",
+        "--frames",
+        "1",
+        "--builds",
+        "1",
+        "--out",
+        dir.to_str().unwrap(),
+        "--validation",
+    ]));
+    for section in [
+        "## Speed against error",
+        "### triangle test",
+        "### slab padding",
+        "### metric",
+        "### split search",
+        "## Metric accuracy",
+        "## Cost model",
+    ] {
+        assert!(out.contains(section), "{section} missing");
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("accuracy.json")).unwrap()).unwrap();
+    let se = v["speed_error"].as_array().unwrap();
+    // Three meshes × (2 triangle tests + 4 paddings) + 3 metrics + 5 split searches on room.
+    assert_eq!(se.len(), 3 * 6 + 3 + 5);
+    for p in se {
+        assert!(p["mrays_per_s"].as_f64().unwrap() > 0.0, "{p}");
+        assert!(p["error"].as_f64().unwrap().is_finite(), "{p}");
+        if p["study"] == "triangle test" && p["variant"] == "watertight" {
+            assert_eq!(
+                p["error"].as_f64().unwrap(),
+                0.0,
+                "the watertight kernel leaked: {p}"
+            );
+        }
+    }
+    assert_eq!(v["cost_model"].as_array().unwrap().len(), 2 * 6);
+    for svg in [
+        "triangle_test.svg",
+        "slab_padding.svg",
+        "metric_speed.svg",
+        "metric_build.svg",
+        "split_build.svg",
+        "split_speed.svg",
+        "cost_model.svg",
+    ] {
+        assert!(
+            std::fs::read_to_string(dir.join(svg))
+                .unwrap()
+                .starts_with("<svg"),
+            "{svg}"
+        );
+    }
+}

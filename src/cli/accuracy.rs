@@ -10,9 +10,12 @@ use serde::Serialize;
 
 use super::common::{check_validation, write_file as write, GpuOpts, TreeOpts};
 use super::CliResult;
+use crate::accuracy::approx::{approx_report, ApproxConfig, ApproxReport};
 use crate::accuracy::speed_error::{intersection_studies, tree_studies, SpeedError};
+use crate::accuracy::visits::{measure_tree, VisitConfig, VisitReport};
 use crate::bench::{self, BenchConfig, BenchRow, Quiet};
 use crate::bvh::Heuristic;
+use crate::bvh::{build_triangles, BuildConfig};
 use crate::rays::RayKind;
 use crate::report::svg::{scatter, Point};
 
@@ -39,6 +42,9 @@ pub struct AccuracyArgs {
     /// Builds per tree (build time median).
     #[arg(long, default_value_t = 3)]
     pub builds: usize,
+    /// Rays per distribution for the measured visit frequencies (rays that ignore hits).
+    #[arg(long, default_value_t = 200_000)]
+    pub visit_rays: usize,
     /// Frames of each flight for the cost-model study (256×256 each).
     #[arg(long, default_value_t = 4)]
     pub frames: usize,
@@ -65,6 +71,8 @@ struct Report<'a> {
     device: &'a str,
     speed_error: &'a [SpeedError],
     cost_model: &'a [CostModelRow],
+    visits: &'a VisitReport,
+    approximation: &'a ApproxReport,
 }
 
 fn extra(p: &SpeedError, k: &str) -> f64 {
@@ -257,6 +265,28 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
         }));
     }
 
+    // Metric accuracy: measured visit frequencies (rays that ignore hits) against each metric, on
+    // the SAH and SIROH trees; and the metrics on random boxes.
+    let vcfg = VisitConfig {
+        rays: args.visit_rays,
+        ..VisitConfig::default()
+    };
+    let mut trees = Vec::new();
+    for s in &scenes {
+        for h in [Heuristic::Sah, Heuristic::Siroh] {
+            let bvh = build_triangles(
+                &s.triangles,
+                &BuildConfig {
+                    heuristic: h,
+                    ..base
+                },
+            )?;
+            trees.push(measure_tree(&s.name, &bvh, &vcfg));
+        }
+    }
+    let visits = VisitReport::new(vcfg, trees);
+    let approximation = approx_report(&ApproxConfig::default());
+
     let study = |name: &str| se.iter().filter(|p| p.study == name).collect::<Vec<_>>();
     let tri = study("triangle test");
     let pad = study("slab padding");
@@ -350,7 +380,14 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
     ];
     let mut md = format!("# Accuracy report\n\nDevice: {device}. Command: `siroh accuracy {}`.\n\n## Speed against error\n", names.join(" "));
     md.push_str(&speed_error_markdown(&se));
+    md.push_str("\n## Metric accuracy: measured visit frequencies against predictions\n\n");
+    md.push_str(&visits.markdown());
+    md.push_str("\n## Metrics on random boxes\n\n");
+    md.push_str(&approximation.markdown());
     md.push_str("\n## Cost model: predicted against measured cost per ray\n\n");
+    md.push_str("Measured costs count the work of real (closest- or any-hit) traversal, which stops at hits; \
+        the metrics price rays that miss everything, so the prediction is an upper bound whose error \
+        the table shows.\n\n");
     md.push_str(&cost_model_markdown(&cost));
     md.push_str("\nPlots: ");
     md.push_str(
@@ -370,6 +407,8 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
         device: &device,
         speed_error: &se,
         cost_model: &cost,
+        visits: &visits,
+        approximation: &approximation,
     })? + "\n";
     write(&args.out.join("accuracy.json"), &json)?;
     if let Some(p) = &args.json {
