@@ -1,7 +1,7 @@
 //! Wavefront OBJ loading through `tobj`: fan-triangulated positions (and vertex normals when asked
 //! for), one object id per `o`/`g` group, materials ignored. `tobj` reports errors without a line
-//! number, so on any error (and on a non-finite coordinate, which `tobj` accepts) the file is scanned
-//! again by [`locate_problem`] to name the offending line.
+//! number and panics on some out-of-range indices, so every file is first scanned by
+//! [`locate_problem`], which names the offending line; only a clean file reaches `tobj`.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader};
@@ -40,6 +40,12 @@ pub fn load_obj(path: &Path, want_normals: bool) -> Result<ObjMesh, SceneError> 
         ignore_points: true,
         ignore_lines: true,
     };
+    // Check every line first: tobj 4.0.5 multiplies an out-of-range texture-coordinate or normal
+    // index unchecked (an overflow panic in builds with overflow checks, a wrapped index without),
+    // so such a file must never reach it.
+    if let Some(problem) = locate_problem(path)? {
+        return Err(problem);
+    }
     // Materials are never loaded: a missing or broken `.mtl` cannot matter.
     let loaded = tobj::load_obj_buf(&mut BufReader::new(file), &options, |_| {
         Err(tobj::LoadError::OpenFileFailed)
@@ -112,12 +118,22 @@ pub fn locate_problem(path: &Path) -> Result<Option<SceneError>, SceneError> {
         source,
     })?;
     let mut counts = [0usize; 3]; // v, vt, vn defined so far
-    for (number, line) in BufReader::new(file).lines().enumerate() {
-        let line_no = number + 1;
-        let line = line.map_err(|source| SceneError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+    let mut reader = BufReader::new(file);
+    // One line buffer for the whole file: every load runs this scan first.
+    let mut line = String::new();
+    let mut line_no = 0;
+    loop {
+        line.clear();
+        let read = reader
+            .read_line(&mut line)
+            .map_err(|source| SceneError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        if read == 0 {
+            break;
+        }
+        line_no += 1;
         let malformed = |message: String| {
             Ok(Some(SceneError::Malformed {
                 path: path.to_path_buf(),
@@ -132,8 +148,8 @@ pub fn locate_problem(path: &Path) -> Result<Option<SceneError>, SceneError> {
             Some("vt") => (1, 2),
             Some("vn") => (2, 3),
             Some("f") => {
-                let corners: Vec<&str> = words.collect();
-                if corners.is_empty() {
+                let mut corners = words.peekable();
+                if corners.peek().is_none() {
                     return malformed("face without vertices".into());
                 }
                 for corner in corners {
@@ -155,8 +171,9 @@ pub fn locate_problem(path: &Path) -> Result<Option<SceneError>, SceneError> {
                             return malformed(format!("face index `{field}` is not an integer"));
                         };
                         let defined = counts[k] as i64;
-                        let ok =
-                            (index > 0 && index <= defined) || (index < 0 && -index <= defined);
+                        // `unsigned_abs`: `-i64::MIN` overflows.
+                        let ok = (index > 0 && index <= defined)
+                            || (index < 0 && index.unsigned_abs() <= defined as u64);
                         if !ok {
                             let what = ["vertex", "texture coordinate", "normal"][k];
                             return Ok(Some(SceneError::IndexOutOfRange {
