@@ -586,8 +586,7 @@ fn out_of_range_build_configs_are_errors() {
 }
 
 /// Inputs of the two kinds the fuzzing found panicking the loader (before the fix in
-/// `src/scene/obj.rs`), as
-/// fixed regression cases. Expected: a clear out-of-range error naming the file and line.
+/// `src/scene/obj.rs`), as fixed regression cases. Expected: a clear out-of-range error naming the file and line.
 #[test]
 fn indices_that_used_to_panic_are_clear_errors() {
     let cases = [

@@ -713,7 +713,8 @@ fn flat_scene_and_point_and_line_boxes_have_finite_costs() {
             assert_same("flat", &hits, &cpu);
         }
         // Primitive boxes that are points, segments along x, and squares in z = 0.
-        let shapes: [(&str, fn(f32) -> Aabb); 3] = [
+        type Shape = fn(f32) -> Aabb;
+        let shapes: [(&str, Shape); 3] = [
             ("points", |x| {
                 Aabb::new(Vec3::new(x, 1.0, 2.0), Vec3::new(x, 1.0, 2.0))
             }),
