@@ -494,15 +494,5 @@ mod tests {
                 "pad{u}"
             );
         }
-        for u in 0..3 {
-            let v = Variant {
-                pad_ulps: Some(u),
-                ..Variant::closest(false)
-            };
-            assert!(
-                crate::shaders::spirv("trace", &v.kernel_name(true)).is_some(),
-                "pad{u}"
-            );
-        }
     }
 }

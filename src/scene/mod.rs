@@ -116,6 +116,16 @@ pub enum SceneError {
         mesh: PathBuf,
     },
     /// A SCENE argument that is neither a built-in, a manifest, nor an existing file.
+    /// The scene's extent overflows f32 (its camera, light and ray distances could not be formed).
+    #[error("scene `{name}`: its bounding box {min:?}..{max:?} has an extent that overflows f32; rescale the mesh")]
+    TooLarge {
+        /// Scene name.
+        name: String,
+        /// Box lower corner.
+        min: [f32; 3],
+        /// Box upper corner.
+        max: [f32; 3],
+    },
     #[error("unknown scene `{spec}`: not a file; valid names: {valid}")]
     Unknown {
         /// The argument.
@@ -293,6 +303,14 @@ pub fn load(
             load_obj_scene(path, opts)?
         }
     };
+    let b = scene.bounds();
+    if !scene.triangles.is_empty() && !(b.max - b.min).is_finite() {
+        return Err(SceneError::TooLarge {
+            name: scene.name,
+            min: b.min.to_array(),
+            max: b.max.to_array(),
+        });
+    }
     if scene.triangles.is_empty() {
         return Err(SceneError::Empty {
             name: scene.name,

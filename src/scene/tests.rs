@@ -448,3 +448,16 @@ fn camera_basis_is_orthonormal_even_when_degenerate() {
         assert!(f.dot(r).abs() < 1e-5 && f.dot(u).abs() < 1e-5 && r.dot(u).abs() < 1e-5);
     }
 }
+
+#[test]
+fn scene_whose_extent_overflows_f32_is_rejected() {
+    let dir = std::env::temp_dir().join(format!("siroh-huge-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("huge.obj");
+    std::fs::write(&p, "v -3e38 0 0\nv 3e38 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    let e = crate::scene::load(p.to_str().unwrap(), None, Default::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("overflows f32"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
