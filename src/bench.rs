@@ -4,11 +4,11 @@
 //! order each round, after a warm-up; then an untimed counting pass gives nodes visited and
 //! triangles tested per ray, the device-independent figures that make the result reproducible.
 //!
-//! Rays are identical for every tree: primary rays (generated on the GPU), interior and exterior rays
-//! depend only on the frame; secondary rays are spawned on the CPU from the rays and the first
-//! tree's primary hits, read back, and then traced by all trees. Nothing is allocated, uploaded or
-//! created inside the timed rounds: every batch and descriptor set exists before the loop, and a
-//! frame's rays are made and uploaded before its rounds.
+//! Rays are identical for every tree and made on the GPU where they are traced (no upload): primary
+//! rays of the frame's camera; shadow, AO and diffuse rays spawned from the first tree's primary hits;
+//! interior and exterior sets seeded by the frame. Nothing is allocated, uploaded or created inside
+//! the timed rounds: every batch and descriptor set exists before the loop, and a frame's rays are
+//! made before its rounds.
 
 use std::time::Instant;
 
@@ -17,9 +17,9 @@ use serde::Serialize;
 use crate::bvh::{BuildConfig, Heuristic};
 use crate::cli::common::{build_tree, BoxError, BuiltTree};
 use crate::frame::{self, FrameSpec};
+use crate::gpu::spawn::{SecondaryRaygen, SpawnBindings, SpawnSpec};
 use crate::gpu::trace::{DeviceTree, PrimaryRaygen, RayBatch, TraceBindings, Tracer, Variant};
 use crate::gpu::Gpu;
-use crate::layout::GpuHit;
 use crate::rays::{self, RayKind};
 use crate::scene::Scene;
 
@@ -301,6 +301,11 @@ pub fn run_scene(
                 .collect::<Result<Vec<_>, _>>()
         })
         .collect::<Result<_, _>>()?;
+    let spawner = SecondaryRaygen::new(gpu, &scene.triangles, pixels)?;
+    let spawn_sets: Vec<SpawnBindings> = batches
+        .iter()
+        .map(|b| spawner.bind(&primary_batch, b))
+        .collect::<Result<_, _>>()?;
     let nt = built.len();
     let mut acc = vec![vec![Acc::default(); cfg.rays.len()]; nt];
     for a in acc.iter_mut().flatten() {
@@ -314,9 +319,9 @@ pub fn run_scene(
     );
     let mut warmed = false;
     for f in 0..cfg.frames {
-        let spec = FrameSpec { frame: f, ..spec0 };
-        // Primary rays are generated on the GPU where they are traced; the rays and the reference
-        // primary hits (first tree) come back to spawn this frame's secondary rays.
+        // Every ray is made on the GPU where it is traced: the primary rays, then — from their
+        // closest hits in the first tree — the secondaries, and the frame's uniform sets, all
+        // before any timing, so every tree traces the same rays.
         let camera = scene.camera(f, cfg.frames);
         raygen.generate(
             gpu,
@@ -332,12 +337,20 @@ pub fn run_scene(
             &primary_batch,
             Variant::closest(false),
         )?;
-        let primary: Vec<crate::geom::Ray> = primary_batch
-            .rays(gpu)?
-            .into_iter()
-            .map(Into::into)
-            .collect();
-        let primary_hits: Vec<GpuHit> = primary_batch.hits(gpu)?;
+        for (d, &kind) in cfg.rays.iter().enumerate() {
+            if kind != RayKind::Primary {
+                let spec = SpawnSpec {
+                    kind,
+                    light: scene.light.position,
+                    seed: frame::seed(kind, f),
+                    ao_rays: cfg.ao_rays,
+                    ao_distance: rays::default_ao_distance(&bounds),
+                    bounds,
+                    count: pixels,
+                };
+                spawner.generate(gpu, &spawn_sets[d], &primary_batch, &mut batches[d], &spec)?;
+            }
+        }
         for (d, &kind) in cfg.rays.iter().enumerate() {
             progress.step(&format!(
                 "{} frame {}/{}: {kind}",
@@ -348,22 +361,12 @@ pub fn run_scene(
             let (batch, set_row) = if kind == RayKind::Primary {
                 (&primary_batch, &primary_sets)
             } else {
-                let fr = frame::generate(
-                    kind,
-                    scene,
-                    &bounds,
-                    &spec,
-                    &primary,
-                    &primary_hits,
-                    cfg.ao_rays,
-                );
-                if fr.rays.is_empty() {
-                    progress.tick();
-                    continue;
-                }
-                batches[d].upload(gpu, &rays::to_gpu(&fr.rays))?;
                 (&batches[d], &sets[d])
             };
+            if batch.count == 0 {
+                progress.tick();
+                continue;
+            }
             let timed = if kind.any_hit() {
                 Variant::any(false)
             } else {

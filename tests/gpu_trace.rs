@@ -361,3 +361,98 @@ fn gpu_primary_rays_match_the_cpu_generator() {
         }
     });
 }
+
+#[test]
+fn gpu_spawned_secondary_rays_match_the_cpu_generators() {
+    common::validated(|gpu| {
+        use siroh::gpu::spawn::{SecondaryRaygen, SpawnSpec};
+        use siroh::gpu::trace::PrimaryRaygen;
+        use siroh::rays::{HitBuffer, RayKind};
+        let scene = siroh::scene::load("room", None, Default::default()).unwrap();
+        let bounds = scene.bounds();
+        let flat = siroh::bvh::build_triangles(&scene.triangles, &Default::default())
+            .unwrap()
+            .flatten(&scene.triangles);
+        let (w, h) = (48u32, 32u32);
+        let tracer = Tracer::new(gpu, &[Variant::closest(false)], 2).unwrap();
+        let tree = DeviceTree::upload(gpu, "room", &flat).unwrap();
+        let raygen = PrimaryRaygen::new(gpu).unwrap();
+        let mut primary = RayBatch::new(gpu, w * h).unwrap();
+        let rg = raygen.bind(&primary).unwrap();
+        raygen
+            .generate(gpu, &rg, &mut primary, &scene.camera(2, 16), w, h)
+            .unwrap();
+        let set = tracer.bind(&tree, &primary).unwrap();
+        tracer
+            .trace(gpu, &set, &primary, Variant::closest(false))
+            .unwrap();
+        let prays: Vec<siroh::geom::Ray> = primary
+            .rays(gpu)
+            .unwrap()
+            .into_iter()
+            .map(Into::into)
+            .collect();
+        let phits = primary.hits(gpu).unwrap();
+        let hb = HitBuffer::from_hits(&prays, &phits, &scene.triangles);
+        assert!(
+            hb.points.len() > (w * h) as usize / 2,
+            "too few primary hits"
+        );
+        let k = 3;
+        let spawner = SecondaryRaygen::new(gpu, &scene.triangles, w * h).unwrap();
+        let mut out = RayBatch::new(gpu, w * h * k).unwrap();
+        let sset = spawner.bind(&primary, &out).unwrap();
+        let dist = siroh::rays::default_ao_distance(&bounds);
+        for kind in [
+            RayKind::Shadow,
+            RayKind::Diffuse,
+            RayKind::Ao,
+            RayKind::Interior,
+            RayKind::Exterior,
+        ] {
+            let spec = SpawnSpec {
+                kind,
+                light: scene.light.position,
+                seed: 77,
+                ao_rays: k,
+                ao_distance: dist,
+                bounds,
+                count: w * h,
+            };
+            let n = spawner
+                .generate(gpu, &sset, &primary, &mut out, &spec)
+                .unwrap();
+            let got = out.rays(gpu).unwrap();
+            let want = match kind {
+                RayKind::Shadow => siroh::rays::shadow(&hb.as_hits(), &scene.light),
+                RayKind::Diffuse => siroh::rays::diffuse(&hb.as_hits(), 77),
+                RayKind::Interior => siroh::rays::interior(&bounds, (w * h) as usize, 77),
+                RayKind::Exterior => siroh::rays::exterior(&bounds, (w * h) as usize, 77),
+                _ => siroh::rays::ao(&hb.as_hits(), k, dist, 77),
+            };
+            assert_eq!(n as usize, want.len(), "{kind}");
+            for (i, (g, c)) in got.iter().zip(&want).enumerate() {
+                let scale = c.origin.abs().max_element().max(1.0);
+                assert!(
+                    (Vec3::from(g.origin) - c.origin).length() <= 1e-5 * scale,
+                    "{kind} ray {i}: origin {:?} vs {:?}",
+                    g.origin,
+                    c.origin
+                );
+                assert!(
+                    (Vec3::from(g.dir) - c.dir).length() <= 1e-4,
+                    "{kind} ray {i}: dir {:?} vs {:?}",
+                    g.dir,
+                    c.dir
+                );
+                assert_eq!(g.tmin, c.tmin);
+                assert!(
+                    g.tmax == c.tmax || (g.tmax - c.tmax).abs() <= 1e-5 * c.tmax.abs(),
+                    "{kind} ray {i}: tmax {} vs {}",
+                    g.tmax,
+                    c.tmax
+                );
+            }
+        }
+    });
+}

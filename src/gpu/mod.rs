@@ -11,6 +11,7 @@ pub mod instance;
 pub mod memory;
 pub mod pipeline;
 pub mod scan;
+pub mod spawn;
 pub mod timing;
 pub mod trace;
 pub mod validation;
@@ -209,6 +210,9 @@ impl Gpu {
             cmd: self.cmd,
         };
         let recorded = record(&mut rec);
+        // Make every device write of this submission visible to host reads after the fence wait
+        // (readbacks, host-visible status words): fences alone do not (Vulkan spec, "Host access").
+        rec.host_barrier();
         // SAFETY: recording started above; ending it is required even when the closure failed.
         let ended = unsafe { raw.end_command_buffer(self.cmd) }.vk("vkEndCommandBuffer", what);
         recorded?;
@@ -322,6 +326,25 @@ impl Recorder<'_> {
                 self.cmd,
                 stages,
                 stages,
+                vk::DependencyFlags::empty(),
+                &mb,
+                &[],
+                &[],
+            )
+        };
+    }
+
+    /// Make compute-shader and transfer writes available to host reads.
+    pub fn host_barrier(&mut self) {
+        let mb = [vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)
+            .dst_access_mask(vk::AccessFlags::HOST_READ)];
+        // SAFETY: a plain global barrier inside a recording command buffer.
+        unsafe {
+            self.device.cmd_pipeline_barrier(
+                self.cmd,
+                vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+                vk::PipelineStageFlags::HOST,
                 vk::DependencyFlags::empty(),
                 &mb,
                 &[],

@@ -102,39 +102,45 @@ impl Scan {
         }
         let staging = gpu.upload("scan input", data, vk::BufferUsageFlags::TRANSFER_SRC)?;
         let bytes = self.levels[0].size;
-        let push = |n: u32, mode: u32| bytemuck::bytes_of(&ScanPush { n, mode }).to_vec();
         gpu.run("prefix sum", |r| {
             r.copy(&staging, &self.levels[0], bytes);
             r.reset_timestamps(&self.timestamps);
             r.barrier();
             r.timestamp(&self.timestamps, 0);
-            let depth = self.levels.len() - 1;
-            for i in 0..depth {
-                let n = self.sizes[i];
-                r.dispatch(
-                    &self.kernel,
-                    &self.bindings[i],
-                    &push(n, 0),
-                    [n.div_ceil(BLOCK), 1, 1],
-                );
-                r.barrier();
-            }
-            for i in (0..depth.saturating_sub(1)).rev() {
-                let n = self.sizes[i];
-                r.dispatch(
-                    &self.kernel,
-                    &self.bindings[i],
-                    &push(n, 1),
-                    [n.div_ceil(BLOCK), 1, 1],
-                );
-                r.barrier();
-            }
+            self.record(r);
             r.timestamp(&self.timestamps, 1);
             Ok(())
         })?;
         let output = gpu.download(&self.levels[0], data.len())?;
         let gpu_ns = self.timestamps.intervals_ns([0])?[0];
         Ok(ScanRun { output, gpu_ns })
+    }
+
+    /// Record the scan of the data already in level 0 (every level's dispatch, with barriers) into
+    /// `r`: for callers whose data is written on the device.
+    pub fn record(&self, r: &mut super::Recorder) {
+        let push = |n: u32, mode: u32| bytemuck::bytes_of(&ScanPush { n, mode }).to_vec();
+        let depth = self.levels.len() - 1;
+        for i in 0..depth {
+            let n = self.sizes[i];
+            r.dispatch(
+                &self.kernel,
+                &self.bindings[i],
+                &push(n, 0),
+                [n.div_ceil(BLOCK), 1, 1],
+            );
+            r.barrier();
+        }
+        for i in (0..depth.saturating_sub(1)).rev() {
+            let n = self.sizes[i];
+            r.dispatch(
+                &self.kernel,
+                &self.bindings[i],
+                &push(n, 1),
+                [n.div_ceil(BLOCK), 1, 1],
+            );
+            r.barrier();
+        }
     }
 
     /// Every level buffer (level 0 is the data), e.g. to poison them before a run in tests.
