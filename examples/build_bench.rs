@@ -9,6 +9,9 @@
 //! are slow); sweep + exact only with `--exact-sweep`. Traversal: random interior rays (origins
 //! uniform in the scene box, directions uniform), closest hit, on all cores and on one thread.
 //! `--bins-table` prints, instead, bin count against build time and tree cost (SAH and SIROH).
+//! `--one METRIC:SPLIT` (for example `sah:binned`, `siroh:sweep`) builds that variant once and
+//! prints its time and costs, nothing else: the mode to run under
+//! `valgrind --tool=callgrind --toggle-collect='siroh::bvh::build::build*'` for instruction counts.
 
 #[path = "../tests/bvh_support/obj.rs"]
 mod obj;
@@ -25,6 +28,7 @@ struct Args {
     exact: bool,
     exact_sweep: bool,
     bins_table: bool,
+    one: Option<String>,
     scenes: Vec<String>,
 }
 
@@ -35,6 +39,7 @@ fn parse_args() -> Result<Args, String> {
         exact: true,
         exact_sweep: false,
         bins_table: false,
+        one: None,
         scenes: Vec::new(),
     };
     let mut it = std::env::args().skip(1);
@@ -52,6 +57,7 @@ fn parse_args() -> Result<Args, String> {
             "--no-exact" => a.exact = false,
             "--exact-sweep" => a.exact_sweep = true,
             "--bins-table" => a.bins_table = true,
+            "--one" => a.one = Some(it.next().ok_or("--one needs METRIC:SPLIT")?),
             _ if s.starts_with("--") => return Err(format!("unknown option {s}")),
             _ => a.scenes.push(s),
         }
@@ -113,6 +119,9 @@ fn run_scene(scene: &str, args: &Args, one: &rayon::ThreadPool) -> Result<(), St
     );
     if args.bins_table {
         return bins_table(&boxes, &centroids, args, one);
+    }
+    if let Some(v) = &args.one {
+        return build_one(&boxes, &centroids, v, one);
     }
     let binned = SplitSearch::Binned { bins: 32 };
     let fast = [
@@ -328,5 +337,40 @@ fn bins_table(
             );
         }
     }
+    Ok(())
+}
+
+/// `--one METRIC:SPLIT`: one build of one variant, its time and costs.
+fn build_one(
+    boxes: &[Aabb],
+    centroids: &[glam::Vec3],
+    variant: &str,
+    one: &rayon::ThreadPool,
+) -> Result<(), String> {
+    let (m, s) = variant
+        .split_once(':')
+        .ok_or(format!("--one {variant:?}: expected METRIC:SPLIT"))?;
+    let h = Heuristic::ALL
+        .into_iter()
+        .find(|h| h.name() == m)
+        .ok_or(format!("--one: unknown metric {m:?}"))?;
+    let split = match s {
+        "binned" => SplitSearch::Binned { bins: 32 },
+        "sweep" => SplitSearch::Sweep,
+        _ => return Err(format!("--one: unknown split {s:?} (binned or sweep)")),
+    };
+    let b = one
+        .install(|| build(boxes, centroids, &cfg(h, split)))
+        .map_err(|e| e.to_string())?;
+    let def = BuildConfig::default();
+    println!(
+        "{} {}: {:.1} ms, {} nodes, sah_cost {:.4}, siroh_cost {:.4}",
+        h.name(),
+        s,
+        b.build_ms,
+        b.nodes.len(),
+        b.cost(Heuristic::Sah, &def),
+        b.cost(Heuristic::Siroh, &def)
+    );
     Ok(())
 }

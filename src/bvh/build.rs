@@ -10,8 +10,8 @@ use std::time::Instant;
 
 use glam::{Vec3, Vec3A};
 
-use super::metric::Metric;
-use super::{BuildConfig, BvhError, SplitSearch};
+use super::metric::{Metric, SirohBox};
+use super::{BuildConfig, BvhError, Heuristic, SplitSearch};
 use crate::geom::{Aabb, Triangle};
 
 /// What a builder node is.
@@ -97,19 +97,10 @@ pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bv
         metric,
         nodes: Vec::with_capacity(2 * boxes.len() / cfg.max_leaf.max(1) as usize + 1),
     };
-    let n = boxes.len();
-    let prim_order = match cfg.split {
-        SplitSearch::Sweep => {
-            let mut s = Sweep::new(&cents);
-            base.node(&mut s, 0..n, Bx::from(&scene), Bx::EMPTY, 0);
-            std::mem::take(&mut s.order[0])
-        }
-        SplitSearch::Binned { bins } => {
-            let mut s = Binned::new(n, bins as usize);
-            let cb = cents.iter().fold(Bx::EMPTY, |b, &c| b.grow(c));
-            base.node(&mut s, 0..n, Bx::from(&scene), cb, 0);
-            s.idx
-        }
+    let prim_order = match cfg.heuristic {
+        Heuristic::Sah => search(&mut base, SahPricer(metric), &scene),
+        Heuristic::Siroh => search(&mut base, SirohPricer(metric), &scene),
+        Heuristic::Exact => search(&mut base, AnyPricer(metric), &scene),
     };
     let build_ms = start.elapsed().as_secs_f64() * 1e3;
     let bvh = Bvh {
@@ -124,6 +115,98 @@ pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bv
         panic!("BVH builder produced an invalid tree: {e}");
     }
     Ok(bvh)
+}
+
+/// The split search of `base.cfg` with pricer `pr`, from the root; returns the primitive order.
+fn search<P: Pricer>(base: &mut TopDown, pr: P, scene: &Aabb) -> Vec<u32> {
+    let n = base.boxes.len();
+    match base.cfg.split {
+        SplitSearch::Sweep => {
+            let mut s = Sweep::new(pr, base.centroids, base.boxes);
+            base.node(&mut s, 0..n, Bx::from(scene), Bx::EMPTY, 0);
+            std::mem::take(&mut s.order[0])
+        }
+        SplitSearch::Binned { bins } => {
+            let mut s = Binned::new(pr, n, bins as usize);
+            let cb = base.centroids.iter().fold(Bx::EMPTY, |b, &c| b.grow(c));
+            base.node(&mut s, 0..n, Bx::from(scene), cb, 0);
+            s.idx
+        }
+    }
+}
+
+/// How a split search prices boxes: primitives or bins are prepared once ([`Pricer::prep`]),
+/// prefixes and suffixes of them combined ([`Pricer::join`]) and priced ([`Pricer::p`]) — for SIROH
+/// the slab divisions then happen once per primitive or bin, not twice per candidate plane. Every
+/// pricer gives the same value as [`Metric::visit_probability`] on the combined box.
+trait Pricer {
+    /// A prepared box.
+    type Acc: Copy;
+    /// The identity of `join` (never priced).
+    const EMPTY: Self::Acc;
+    fn prep(&self, b: &Bx) -> Self::Acc;
+    fn join(a: Self::Acc, b: Self::Acc) -> Self::Acc;
+    fn p(&self, a: &Self::Acc) -> f64;
+}
+
+/// SAH: boxes as they are.
+struct SahPricer(Metric);
+
+impl Pricer for SahPricer {
+    type Acc = Bx;
+    const EMPTY: Bx = Bx::EMPTY;
+    #[inline(always)]
+    fn prep(&self, b: &Bx) -> Bx {
+        *b
+    }
+    #[inline(always)]
+    fn join(a: Bx, b: Bx) -> Bx {
+        a.union(b)
+    }
+    #[inline(always)]
+    fn p(&self, a: &Bx) -> f64 {
+        self.0.sah_p(a.min, a.max)
+    }
+}
+
+/// SIROH: [`SirohBox`]es, whose union needs no division.
+struct SirohPricer(Metric);
+
+impl Pricer for SirohPricer {
+    type Acc = SirohBox;
+    const EMPTY: SirohBox = SirohBox::EMPTY;
+    #[inline(always)]
+    fn prep(&self, b: &Bx) -> SirohBox {
+        self.0.siroh_prepare(b.min, b.max)
+    }
+    #[inline(always)]
+    fn join(a: SirohBox, b: SirohBox) -> SirohBox {
+        a.union(b)
+    }
+    #[inline(always)]
+    fn p(&self, a: &SirohBox) -> f64 {
+        self.0.siroh_p(a)
+    }
+}
+
+/// Any metric (the exact one): boxes, priced by [`Metric::visit_probability`].
+struct AnyPricer(Metric);
+
+impl Pricer for AnyPricer {
+    type Acc = Bx;
+    const EMPTY: Bx = Bx::EMPTY;
+    #[inline(always)]
+    fn prep(&self, b: &Bx) -> Bx {
+        *b
+    }
+    #[inline(always)]
+    fn join(a: Bx, b: Bx) -> Bx {
+        a.union(b)
+    }
+    #[inline(always)]
+    fn p(&self, a: &Bx) -> f64 {
+        self.0.visit_probability(&a.aabb())
+    }
 }
 
 /// [`build`] over triangles: their boxes and centroids.
@@ -191,7 +274,8 @@ struct Split {
     pos: usize,
     left: Bx,
     right: Bx,
-    /// Centroid bounds of each side (binned search only; the sweep reads them off its orders).
+    /// Centroid bounds of each side (binned search only, filled in by its `apply` or `median`; the
+    /// sweep reads them off its orders).
     left_cb: Bx,
     right_cb: Bx,
     /// A median split, whose search already partitioned the range.
@@ -204,8 +288,9 @@ trait SplitSearcher {
     /// them), or `None` when no plane separates it.
     fn find(&mut self, base: &TopDown, range: Range<usize>, cb: Bx, p_parent: f64)
         -> Option<Split>;
-    /// Reorders `range` so the split's left side comes first; returns the boundary.
-    fn apply(&mut self, base: &TopDown, range: Range<usize>, split: &Split) -> usize;
+    /// Reorders `range` so the split's left side comes first (completing `split` where the search
+    /// does that while partitioning); returns the boundary.
+    fn apply(&mut self, base: &TopDown, range: Range<usize>, split: &mut Split) -> usize;
     /// Median split by count on the longest centroid axis (always succeeds for ≥ 2 primitives).
     fn median(&mut self, base: &TopDown, range: Range<usize>) -> Split;
     /// The primitive at position `i`.
@@ -266,7 +351,8 @@ impl TopDown<'_> {
                 _ => return index,
             }
         };
-        let mid = s.apply(self, range.clone(), &split);
+        let mut split = split;
+        let mid = s.apply(self, range.clone(), &mut split);
         debug_assert!(mid > range.start && mid < range.end);
         let left = self.node(s, range.start..mid, split.left, split.left_cb, depth + 1);
         let right = self.node(s, mid..range.end, split.right, split.right_cb, depth + 1);
@@ -294,18 +380,21 @@ impl TopDown<'_> {
 }
 
 /// Full sweep: the primitives sorted by centroid once per axis (ties by index), kept sorted in every
-/// node's range by a stable partition of the two axes not split on.
-struct Sweep {
+/// node's range by a stable partition of the two axes not split on. Every primitive is prepared for
+/// the pricer once per build.
+struct Sweep<P: Pricer> {
+    pricer: P,
     order: [Vec<u32>; 3],
+    /// Prepared primitive boxes.
+    prep: Vec<P::Acc>,
     /// `right_p[i]`: visit probability of the box of `order[axis][i..end]`.
     right_p: Vec<f64>,
-    right_box: Vec<Bx>,
     goes_left: Vec<bool>,
     tmp: Vec<u32>,
 }
 
-impl Sweep {
-    fn new(centroids: &[Vec3A]) -> Self {
+impl<P: Pricer> Sweep<P> {
+    fn new(pricer: P, centroids: &[Vec3A], boxes: &[Bx]) -> Self {
         let n = centroids.len();
         let order = [0, 1, 2].map(|ax| {
             let mut o: Vec<u32> = (0..n as u32).collect();
@@ -316,17 +405,19 @@ impl Sweep {
             });
             o
         });
+        let prep = boxes.iter().map(|b| pricer.prep(b)).collect();
         Self {
+            pricer,
             order,
+            prep,
             right_p: vec![0.0; n],
-            right_box: vec![Bx::EMPTY; n],
             goes_left: vec![false; n],
             tmp: Vec::with_capacity(n),
         }
     }
 }
 
-impl SplitSearcher for Sweep {
+impl<P: Pricer> SplitSearcher for Sweep<P> {
     fn find(
         &mut self,
         base: &TopDown,
@@ -335,47 +426,45 @@ impl SplitSearcher for Sweep {
         p_parent: f64,
     ) -> Option<Split> {
         let n = range.len();
-        let mut best: Option<Split> = None;
+        let mut best: Option<(usize, usize)> = None;
         let mut best_cost = f64::INFINITY;
         for ax in 0..3 {
             let ord = &self.order[ax][range.clone()];
-            let mut acc = Bx::EMPTY;
+            let mut acc = P::EMPTY;
             for i in (1..n).rev() {
-                acc = acc.union(base.boxes[ord[i] as usize]);
-                self.right_box[i] = acc;
-                self.right_p[i] = base.p(&acc);
+                acc = P::join(acc, self.prep[ord[i] as usize]);
+                self.right_p[i] = self.pricer.p(&acc);
             }
-            let mut left = Bx::EMPTY;
-            let mut best_i = 0;
+            let mut left = P::EMPTY;
             for i in 1..n {
-                left = left.union(base.boxes[ord[i - 1] as usize]);
-                let p_l = base.p(&left);
+                left = P::join(left, self.prep[ord[i - 1] as usize]);
+                let p_l = self.pricer.p(&left);
                 let c = base.split_cost(p_parent, p_l, i, self.right_p[i], n - i);
                 if c < best_cost {
                     best_cost = c;
-                    best_i = i;
+                    best = Some((ax, i));
                 }
             }
-            if best_i > 0 {
-                let left = ord[..best_i]
-                    .iter()
-                    .fold(Bx::EMPTY, |a, &p| a.union(base.boxes[p as usize]));
-                best = Some(Split {
-                    cost: best_cost,
-                    axis: ax,
-                    pos: best_i,
-                    left,
-                    right: self.right_box[best_i],
-                    left_cb: Bx::EMPTY,
-                    right_cb: Bx::EMPTY,
-                    is_median: false,
-                });
-            }
         }
-        best
+        let (axis, pos) = best?;
+        let ord = &self.order[axis][range];
+        let union = |s: &[u32]| {
+            s.iter()
+                .fold(Bx::EMPTY, |a, &p| a.union(base.boxes[p as usize]))
+        };
+        Some(Split {
+            cost: best_cost,
+            axis,
+            pos,
+            left: union(&ord[..pos]),
+            right: union(&ord[pos..]),
+            left_cb: Bx::EMPTY,
+            right_cb: Bx::EMPTY,
+            is_median: false,
+        })
     }
 
-    fn apply(&mut self, _base: &TopDown, range: Range<usize>, split: &Split) -> usize {
+    fn apply(&mut self, _base: &TopDown, range: Range<usize>, split: &mut Split) -> usize {
         let mid = range.start + split.pos;
         for &p in &self.order[split.axis][range.start..mid] {
             self.goes_left[p as usize] = true;
@@ -436,18 +525,16 @@ impl SplitSearcher for Sweep {
     }
 }
 
-/// One bin: primitive boxes, centroid bounds and count.
+/// One bin: primitive boxes and count.
 #[derive(Clone, Copy)]
 struct Bin {
     bounds: Bx,
-    cb: Bx,
     count: u32,
 }
 
 impl Bin {
     const EMPTY: Bin = Bin {
         bounds: Bx::EMPTY,
-        cb: Bx::EMPTY,
         count: 0,
     };
 }
@@ -457,9 +544,11 @@ const MIN_BINS: usize = 4;
 
 /// Binned search: equal-width centroid bins per axis, in-place partition of one index array. A node
 /// of `n` primitives uses `min(bins, max(MIN_BINS, n))` bins: more planes than primitives buy
-/// little, and the saved metric evaluations dominate small nodes. Bins also collect centroid
-/// bounds, so the children's centroid bounds come for free.
-struct Binned {
+/// little, and the saved metric evaluations dominate small nodes. Each non-empty bin is prepared for
+/// the pricer once; a plane right of an empty bin repeats the plane before it and is skipped. The
+/// partition collects the children's centroid bounds.
+struct Binned<P: Pricer> {
+    pricer: P,
     idx: Vec<u32>,
     /// Configured bin count (the most any node uses).
     bins: usize,
@@ -467,28 +556,29 @@ struct Binned {
     cur_bins: usize,
     bin: [Vec<Bin>; 3],
     right_p: Vec<f64>,
-    right_box: Vec<Bin>,
+    right_box: Vec<Bx>,
     /// Binning transform of the node `find` last looked at (for `apply`).
     cb_min: Vec3A,
     cb_scale: Vec3A,
 }
 
-impl Binned {
-    fn new(n: usize, bins: usize) -> Self {
+impl<P: Pricer> Binned<P> {
+    fn new(pricer: P, n: usize, bins: usize) -> Self {
         Self {
+            pricer,
             idx: (0..n as u32).collect(),
             bins,
             cur_bins: bins,
             bin: [0, 1, 2].map(|_| vec![Bin::EMPTY; bins]),
             right_p: vec![0.0; bins],
-            right_box: vec![Bin::EMPTY; bins],
+            right_box: vec![Bx::EMPTY; bins],
             cb_min: Vec3A::ZERO,
             cb_scale: Vec3A::ZERO,
         }
     }
 }
 
-impl SplitSearcher for Binned {
+impl<P: Pricer> SplitSearcher for Binned<P> {
     fn find(
         &mut self,
         base: &TopDown,
@@ -506,64 +596,77 @@ impl SplitSearcher for Binned {
         for ax in 0..3 {
             self.bin[ax][..nb].fill(Bin::EMPTY);
         }
-        let last = (nb - 1) as f32;
+        let last = Vec3A::splat((nb - 1) as f32);
+        let [b0, b1, b2] = &mut self.bin;
+        let (b0, b1, b2) = (&mut b0[..nb], &mut b1[..nb], &mut b2[..nb]);
         for &p in &self.idx[range.clone()] {
             let c = base.centroids[p as usize];
             let b = base.boxes[p as usize];
             // Bin index per axis; rounding that would put the maximum centroid at `nb` is clamped.
-            let f = ((c - self.cb_min) * self.cb_scale).min(Vec3A::splat(last));
-            let i = f.as_uvec3();
-            for (ax, &bi) in i.to_array().iter().enumerate() {
-                let bin = &mut self.bin[ax][bi as usize];
+            let i = ((c - self.cb_min) * self.cb_scale).min(last).as_uvec3();
+            for (bin, bi) in [(&mut *b0, i.x), (&mut *b1, i.y), (&mut *b2, i.z)] {
+                let bin = &mut bin[bi as usize];
                 bin.bounds = bin.bounds.union(b);
-                bin.cb = bin.cb.grow(c);
                 bin.count += 1;
             }
         }
-        let mut best: Option<Split> = None;
+        // Best plane: axis, first right bin, left and right box.
+        let mut best: Option<(usize, usize, Bx, Bx)> = None;
         let mut best_cost = f64::INFINITY;
         for ax in 0..3 {
             if ext[ax] <= 0.0 {
                 continue;
             }
-            let bins = &self.bin[ax];
-            let mut acc = Bin::EMPTY;
+            let bins = &self.bin[ax][..nb];
+            let mut acc = P::EMPTY;
+            let mut acc_box = Bx::EMPTY;
+            let mut acc_p = 0.0;
             for i in (1..nb).rev() {
-                acc.bounds = acc.bounds.union(bins[i].bounds);
-                acc.cb = acc.cb.union(bins[i].cb);
-                self.right_box[i] = acc;
-                self.right_p[i] = base.p(&acc.bounds);
+                if bins[i].count > 0 {
+                    acc = P::join(acc, self.pricer.prep(&bins[i].bounds));
+                    acc_box = acc_box.union(bins[i].bounds);
+                    acc_p = self.pricer.p(&acc);
+                }
+                self.right_box[i] = acc_box;
+                self.right_p[i] = acc_p;
             }
-            let mut left = Bin::EMPTY;
+            let mut left = P::EMPTY;
+            let mut left_box = Bx::EMPTY;
             let mut n_l = 0usize;
             for i in 1..nb {
-                left.bounds = left.bounds.union(bins[i - 1].bounds);
-                left.cb = left.cb.union(bins[i - 1].cb);
-                n_l += bins[i - 1].count as usize;
-                if n_l == 0 || n_l == n {
+                let prev = &bins[i - 1];
+                if prev.count == 0 {
+                    // The same sides as the plane before: never strictly cheaper.
                     continue;
                 }
-                let p_l = base.p(&left.bounds);
+                left = P::join(left, self.pricer.prep(&prev.bounds));
+                left_box = left_box.union(prev.bounds);
+                n_l += prev.count as usize;
+                if n_l == n {
+                    break;
+                }
+                let p_l = self.pricer.p(&left);
                 let c = base.split_cost(p_parent, p_l, n_l, self.right_p[i], n - n_l);
                 if c < best_cost {
                     best_cost = c;
-                    best = Some(Split {
-                        cost: c,
-                        axis: ax,
-                        pos: i,
-                        left: left.bounds,
-                        right: self.right_box[i].bounds,
-                        left_cb: left.cb,
-                        right_cb: self.right_box[i].cb,
-                        is_median: false,
-                    });
+                    best = Some((ax, i, left_box, self.right_box[i]));
                 }
             }
         }
-        best
+        let (axis, pos, left, right) = best?;
+        Some(Split {
+            cost: best_cost,
+            axis,
+            pos,
+            left,
+            right,
+            left_cb: Bx::EMPTY,
+            right_cb: Bx::EMPTY,
+            is_median: false,
+        })
     }
 
-    fn apply(&mut self, base: &TopDown, range: Range<usize>, split: &Split) -> usize {
+    fn apply(&mut self, base: &TopDown, range: Range<usize>, split: &mut Split) -> usize {
         if split.is_median {
             return range.start + split.pos;
         }
@@ -574,17 +677,23 @@ impl SplitSearcher for Binned {
             (self.cur_bins - 1) as f32,
         );
         let pos = split.pos as u32;
+        let (mut left_cb, mut right_cb) = (Bx::EMPTY, Bx::EMPTY);
         let (mut i, mut j) = (range.start, range.end);
         while i < j {
             let p = self.idx[i];
-            let f = ((base.centroids[p as usize][ax] - lo) * scale).min(last);
+            let c = base.centroids[p as usize];
+            let f = ((c[ax] - lo) * scale).min(last);
             if (f as u32) < pos {
+                left_cb = left_cb.grow(c);
                 i += 1;
             } else {
+                right_cb = right_cb.grow(c);
                 j -= 1;
                 self.idx.swap(i, j);
             }
         }
+        split.left_cb = left_cb;
+        split.right_cb = right_cb;
         i
     }
 

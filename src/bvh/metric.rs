@@ -239,9 +239,9 @@ pub fn p_exact(node: &Box3, scene: &Box3) -> f64 {
 /// A cost metric prepared for one scene: the visit probability the split searches call.
 ///
 /// SAH and SIROH have fast paths for the builder's inner loop (boxes inside the scene box): SIROH
-/// works in coordinates normalised by the thickened scene's longest edge, folds each pair of
-/// opposite slabs into one fraction and the three axes into one division. A test checks both
-/// against [`p_sah`] and [`p_siroh`].
+/// works in coordinates normalised by the thickened scene's longest edge, through [`SirohBox`] (the
+/// split searches use that directly, see [`Metric::siroh_prepare`]). A test checks both against
+/// [`p_sah`] and [`p_siroh`].
 #[derive(Clone, Copy, Debug)]
 pub struct Metric {
     heuristic: Heuristic,
@@ -300,13 +300,11 @@ impl SirohConsts {
         }
     }
 
+    /// `b` (corners in world units) prepared for [`SirohConsts::p_prepared`].
     #[inline(always)]
-    fn p(&self, b: &Aabb) -> f64 {
-        if self.inv_vol == 0.0 {
-            return 1.0;
-        }
-        let lo = ((b.min.as_dvec3() - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
-        let hi = ((b.max.as_dvec3() - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
+    fn prepare(&self, min: DVec3, max: DVec3) -> SirohBox {
+        let lo = ((min - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
+        let hi = ((max - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
         let (lo, hi) = if self.any_widened {
             (
                 DVec3::select(self.widened, DVec3::ZERO, lo),
@@ -315,20 +313,67 @@ impl SirohConsts {
         } else {
             (lo, hi)
         };
-        let e = (hi - lo).max(DVec3::ZERO);
+        // Slab of depth d beyond a face perpendicular to axis a: V = d·q_a, A = 2(q_a + d·c_a).
         let d_lo = lo;
         let d_hi = self.ext - hi;
+        SirohBox {
+            lo,
+            hi,
+            g_lo: d_lo * self.q / (2.0 * (self.q + d_lo * self.c)),
+            g_hi: d_hi * self.q / (2.0 * (self.q + d_hi * self.c)),
+        }
+    }
+
+    /// `(V(N) + Σ_i A(N_i)·V(R'_i)/A(R'_i)) / V(S)` from a prepared box.
+    #[inline(always)]
+    fn p_prepared(&self, b: &SirohBox) -> f64 {
+        if self.inv_vol == 0.0 {
+            return 1.0;
+        }
+        let e = (b.hi - b.lo).max(DVec3::ZERO);
         let face = DVec3::new(e.y * e.z, e.z * e.x, e.x * e.y);
-        // Per axis: face·q·(d_lo/(2(d_lo c + q)) + d_hi/(2(d_hi c + q))) = num / den.
-        let num = face * self.q * (2.0 * d_lo * d_hi * self.c + self.q * (d_lo + d_hi));
-        let den = 2.0 * (d_lo * self.c + self.q) * (d_hi * self.c + self.q);
-        let slabs = (num.x * den.y * den.z + num.y * den.x * den.z + num.z * den.x * den.y)
-            / (den.x * den.y * den.z);
-        let p = (e.x * e.y * e.z + slabs) * self.inv_vol;
+        let p = (e.x * e.y * e.z + face.dot(b.g_lo + b.g_hi)) * self.inv_vol;
         if p.is_finite() {
             p.clamp(0.0, 1.0)
         } else {
             1.0
+        }
+    }
+}
+
+/// A box prepared for the SIROH fast path: its corners normalised and clamped to the thickened
+/// scene, and per face the slab term `G(d) = V(R')/A(R') = d·q/(2(q + d·c))`, which depends on that
+/// one face coordinate only. So the union of two prepared boxes keeps, per face, the term of the box
+/// reaching further out — exactly the term of the union's box (the normalisation is monotone), with
+/// no division: a split search prepares each primitive or bin once and prices every prefix and
+/// suffix of them with a few multiplications.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct SirohBox {
+    lo: DVec3,
+    hi: DVec3,
+    g_lo: DVec3,
+    g_hi: DVec3,
+}
+
+impl SirohBox {
+    /// The identity of [`SirohBox::union`] (never priced).
+    pub(crate) const EMPTY: SirohBox = SirohBox {
+        lo: DVec3::splat(f64::INFINITY),
+        hi: DVec3::splat(f64::NEG_INFINITY),
+        g_lo: DVec3::ZERO,
+        g_hi: DVec3::ZERO,
+    };
+
+    /// The prepared union of two prepared boxes.
+    #[inline(always)]
+    pub(crate) fn union(self, o: SirohBox) -> SirohBox {
+        let lower = o.lo.cmplt(self.lo);
+        let higher = o.hi.cmpgt(self.hi);
+        SirohBox {
+            lo: DVec3::select(lower, o.lo, self.lo),
+            g_lo: DVec3::select(lower, o.g_lo, self.g_lo),
+            hi: DVec3::select(higher, o.hi, self.hi),
+            g_hi: DVec3::select(higher, o.g_hi, self.g_hi),
         }
     }
 }
@@ -350,6 +395,34 @@ impl Metric {
         }
     }
 
+    /// SAH fast path for a non-empty box inside the scene box (what [`Metric::visit_probability`]
+    /// gives it under SAH).
+    #[inline(always)]
+    pub(crate) fn sah_p(&self, min: glam::Vec3A, max: glam::Vec3A) -> f64 {
+        if self.inv_area == 0.0 {
+            return 1.0;
+        }
+        let e = DVec3::from(glam::Vec3::from(max)) - DVec3::from(glam::Vec3::from(min));
+        (2.0 * (e.x * e.y + e.y * e.z + e.z * e.x) * self.inv_area).min(1.0)
+    }
+
+    /// A non-empty box (world corners) prepared for [`Metric::siroh_p`]; prepared boxes combine
+    /// with [`SirohBox::union`].
+    #[inline(always)]
+    pub(crate) fn siroh_prepare(&self, min: glam::Vec3A, max: glam::Vec3A) -> SirohBox {
+        self.siroh.prepare(
+            DVec3::from(glam::Vec3::from(min)),
+            DVec3::from(glam::Vec3::from(max)),
+        )
+    }
+
+    /// SIROH visit probability of a prepared box: what [`Metric::visit_probability`] gives the
+    /// box under SIROH, bit for bit.
+    #[inline(always)]
+    pub(crate) fn siroh_p(&self, b: &SirohBox) -> f64 {
+        self.siroh.p_prepared(b)
+    }
+
     /// Which metric this is.
     pub fn heuristic(&self) -> Heuristic {
         self.heuristic
@@ -362,15 +435,11 @@ impl Metric {
             return 0.0;
         }
         match self.heuristic {
-            Heuristic::Sah => {
-                // Fast path of `p_sah`: the builder's boxes lie inside the scene box.
-                if self.inv_area == 0.0 {
-                    return 1.0;
-                }
-                let e = b.max.as_dvec3() - b.min.as_dvec3();
-                (2.0 * (e.x * e.y + e.y * e.z + e.z * e.x) * self.inv_area).min(1.0)
-            }
-            Heuristic::Siroh => self.siroh.p(b),
+            // Fast paths: the builder's boxes lie inside the scene box.
+            Heuristic::Sah => self.sah_p(b.min.into(), b.max.into()),
+            Heuristic::Siroh => self
+                .siroh
+                .p_prepared(&self.siroh.prepare(b.min.as_dvec3(), b.max.as_dvec3())),
             Heuristic::Exact => p_exact(&Box3::from(b), &self.scene),
         }
     }
