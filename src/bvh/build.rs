@@ -555,6 +555,8 @@ struct Binned<P: Pricer> {
     /// Bins used for the node `find` last looked at (for `apply`).
     cur_bins: usize,
     bin: [Vec<Bin>; 3],
+    /// The prepared boxes of one axis' non-empty bins.
+    prep: Vec<P::Acc>,
     right_p: Vec<f64>,
     right_box: Vec<Bx>,
     /// Binning transform of the node `find` last looked at (for `apply`).
@@ -570,6 +572,7 @@ impl<P: Pricer> Binned<P> {
             bins,
             cur_bins: bins,
             bin: [0, 1, 2].map(|_| vec![Bin::EMPTY; bins]),
+            prep: vec![P::EMPTY; bins],
             right_p: vec![0.0; bins],
             right_box: vec![Bx::EMPTY; bins],
             cb_min: Vec3A::ZERO,
@@ -603,9 +606,11 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
             let c = base.centroids[p as usize];
             let b = base.boxes[p as usize];
             // Bin index per axis; rounding that would put the maximum centroid at `nb` is clamped.
-            let i = ((c - self.cb_min) * self.cb_scale).min(last).as_uvec3();
-            for (bin, bi) in [(&mut *b0, i.x), (&mut *b1, i.y), (&mut *b2, i.z)] {
-                let bin = &mut bin[bi as usize];
+            // Four lanes at once (the conversion vectorises; lane 3 is unused).
+            let f = ((c - self.cb_min) * self.cb_scale).min(last).extend(0.0);
+            let i = <[f32; 4]>::from(f).map(|x| x as i32 as usize);
+            for (bin, bi) in [(&mut *b0, i[0]), (&mut *b1, i[1]), (&mut *b2, i[2])] {
+                let bin = &mut bin[bi];
                 bin.bounds = bin.bounds.union(b);
                 bin.count += 1;
             }
@@ -618,12 +623,18 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
                 continue;
             }
             let bins = &self.bin[ax][..nb];
+            let prep = &mut self.prep[..nb];
+            for (pr, b) in prep.iter_mut().zip(bins) {
+                if b.count > 0 {
+                    *pr = self.pricer.prep(&b.bounds);
+                }
+            }
             let mut acc = P::EMPTY;
             let mut acc_box = Bx::EMPTY;
             let mut acc_p = 0.0;
             for i in (1..nb).rev() {
                 if bins[i].count > 0 {
-                    acc = P::join(acc, self.pricer.prep(&bins[i].bounds));
+                    acc = P::join(acc, prep[i]);
                     acc_box = acc_box.union(bins[i].bounds);
                     acc_p = self.pricer.p(&acc);
                 }
@@ -639,7 +650,7 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
                     // The same sides as the plane before: never strictly cheaper.
                     continue;
                 }
-                left = P::join(left, self.pricer.prep(&prev.bounds));
+                left = P::join(left, prep[i - 1]);
                 left_box = left_box.union(prev.bounds);
                 n_l += prev.count as usize;
                 if n_l == n {

@@ -263,9 +263,11 @@ struct SirohConsts {
     /// Axes on which the scene was widened (nodes span them).
     widened: glam::BVec3,
     any_widened: bool,
-    /// Per axis: product and sum of the other two normalised scene extents.
-    q: DVec3,
-    c: DVec3,
+    /// Per face (three lower faces, then three upper): product and sum of the other two
+    /// normalised scene extents, and half the product.
+    q: [f64; 6],
+    c: [f64; 6],
+    half_q: [f64; 6],
     /// 1 / V(S), normalised.
     inv_vol: f64,
 }
@@ -290,8 +292,16 @@ impl SirohConsts {
             ext,
             widened: glam::BVec3::from(widened),
             any_widened: widened.iter().any(|&w| w),
-            q,
-            c,
+            q: [q.x, q.y, q.z, q.x, q.y, q.z],
+            c: [c.x, c.y, c.z, c.x, c.y, c.z],
+            half_q: [
+                0.5 * q.x,
+                0.5 * q.y,
+                0.5 * q.z,
+                0.5 * q.x,
+                0.5 * q.y,
+                0.5 * q.z,
+            ],
             inv_vol: if v > 0.0 && v.is_finite() {
                 1.0 / v
             } else {
@@ -313,14 +323,24 @@ impl SirohConsts {
         } else {
             (lo, hi)
         };
-        // Slab of depth d beyond a face perpendicular to axis a: V = d·q_a, A = 2(q_a + d·c_a).
-        let d_lo = lo;
-        let d_hi = self.ext - hi;
+        // Slab of depth d beyond a face perpendicular to axis a: V = d·q_a, A = 2(q_a + d·c_a), so
+        // V/A = (q_a/2) / (q_a/d + c_a): every step a correctly rounded operation monotone in d,
+        // so the term is exactly non-decreasing in d (d = 0 gives 0).
+        let d = [
+            lo.x,
+            lo.y,
+            lo.z,
+            self.ext.x - hi.x,
+            self.ext.y - hi.y,
+            self.ext.z - hi.z,
+        ];
+        let mut g = [0.0; 6];
+        for k in 0..6 {
+            g[k] = self.half_q[k] / (self.q[k] / d[k] + self.c[k]);
+        }
         SirohBox {
-            lo,
-            hi,
-            g_lo: d_lo * self.q / (2.0 * (self.q + d_lo * self.c)),
-            g_hi: d_hi * self.q / (2.0 * (self.q + d_hi * self.c)),
+            key: [lo.x, lo.y, lo.z, -hi.x, -hi.y, -hi.z],
+            g,
         }
     }
 
@@ -330,9 +350,12 @@ impl SirohConsts {
         if self.inv_vol == 0.0 {
             return 1.0;
         }
-        let e = (b.hi - b.lo).max(DVec3::ZERO);
+        let k = &b.key;
+        let e = (-DVec3::new(k[3], k[4], k[5]) - DVec3::new(k[0], k[1], k[2])).max(DVec3::ZERO);
+        let g = &b.g;
+        let slabs = DVec3::new(g[0] + g[3], g[1] + g[4], g[2] + g[5]);
         let face = DVec3::new(e.y * e.z, e.z * e.x, e.x * e.y);
-        let p = (e.x * e.y * e.z + face.dot(b.g_lo + b.g_hi)) * self.inv_vol;
+        let p = (e.x * e.y * e.z + face.dot(slabs)) * self.inv_vol;
         if p.is_finite() {
             p.clamp(0.0, 1.0)
         } else {
@@ -342,39 +365,39 @@ impl SirohConsts {
 }
 
 /// A box prepared for the SIROH fast path: its corners normalised and clamped to the thickened
-/// scene, and per face the slab term `G(d) = V(R')/A(R') = d·q/(2(q + d·c))`, which depends on that
-/// one face coordinate only. So the union of two prepared boxes keeps, per face, the term of the box
-/// reaching further out — exactly the term of the union's box (the normalisation is monotone), with
-/// no division: a split search prepares each primitive or bin once and prices every prefix and
-/// suffix of them with a few multiplications.
+/// scene, and per face the slab term `G(d) = V(R')/A(R')` of the slab of depth `d` beyond it.
+/// Normalisation and `G` are exactly monotone (module code), so the prepared union of two boxes is
+/// the element-wise minimum of their keys (`lo` and `-hi` per axis) and terms — bit for bit what
+/// preparing the union box gives, with no division: a split search prepares each primitive or bin
+/// once and prices every prefix and suffix of them with a few multiplications.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(align(16))]
 pub(crate) struct SirohBox {
-    lo: DVec3,
-    hi: DVec3,
-    g_lo: DVec3,
-    g_hi: DVec3,
+    key: [f64; 6],
+    g: [f64; 6],
 }
 
 impl SirohBox {
     /// The identity of [`SirohBox::union`] (never priced).
     pub(crate) const EMPTY: SirohBox = SirohBox {
-        lo: DVec3::splat(f64::INFINITY),
-        hi: DVec3::splat(f64::NEG_INFINITY),
-        g_lo: DVec3::ZERO,
-        g_hi: DVec3::ZERO,
+        key: [f64::INFINITY; 6],
+        g: [f64::INFINITY; 6],
     };
 
     /// The prepared union of two prepared boxes.
     #[inline(always)]
     pub(crate) fn union(self, o: SirohBox) -> SirohBox {
-        let lower = o.lo.cmplt(self.lo);
-        let higher = o.hi.cmpgt(self.hi);
-        SirohBox {
-            lo: DVec3::select(lower, o.lo, self.lo),
-            g_lo: DVec3::select(lower, o.g_lo, self.g_lo),
-            hi: DVec3::select(higher, o.hi, self.hi),
-            g_hi: DVec3::select(higher, o.g_hi, self.g_hi),
+        let mut u = self;
+        for k in 0..6 {
+            // `a < b ? a : b`, not `f64::min`: one instruction, and no NaN can occur here.
+            u.key[k] = if o.key[k] < u.key[k] {
+                o.key[k]
+            } else {
+                u.key[k]
+            };
+            u.g[k] = if o.g[k] < u.g[k] { o.g[k] } else { u.g[k] };
         }
+        u
     }
 }
 

@@ -562,6 +562,55 @@ fn metric_fast_paths_match_the_reference_functions() {
     }
 }
 
+/// The split searches price a prefix or suffix of primitives or bins from prepared boxes joined
+/// without divisions ([`metric::SirohBox`]); the result must be what `visit_probability` gives the
+/// union box, bit for bit — in a plain, a flat (widened) and a far-off scene, with boxes touching
+/// the scene boundary and tiny ones.
+#[test]
+fn prepared_siroh_unions_equal_visit_probability_exactly() {
+    let mut rng = Rng::new(77);
+    let scenes = [
+        Aabb::new(Vec3::new(-20.1, -15.3, -8.5), Vec3::new(20.1, 15.3, 8.5)),
+        Aabb::new(Vec3::ZERO, Vec3::new(4.0, 0.0, 3.0)),
+        Aabb::new(
+            Vec3::splat(1.0e7),
+            Vec3::splat(1.0e7) + Vec3::new(30.0, 1.0, 7.0),
+        ),
+    ];
+    let mut checked = 0;
+    for s in scenes {
+        let m = Metric::new(Heuristic::Siroh, &s);
+        for _ in 0..300 {
+            let mut acc = metric::SirohBox::EMPTY;
+            let mut acc_box = Aabb::EMPTY;
+            for _ in 0..8 {
+                let a = rng.in_box(&s);
+                let b = match rng.next_u64() % 4 {
+                    // Tiny box.
+                    0 => a + Vec3::splat(1e-4 * rng.f32()),
+                    // Touching the scene's upper corner.
+                    1 => s.max,
+                    _ => rng.in_box(&s),
+                };
+                let n = Aabb::new(a.min(b), a.max(b));
+                let p = m.siroh_prepare(n.min.into(), n.max.into());
+                assert_eq!(
+                    m.siroh_p(&p).to_bits(),
+                    m.visit_probability(&n).to_bits(),
+                    "{n:?} in {s:?}"
+                );
+                acc = acc.union(p);
+                acc_box = acc_box.union(n);
+                let (f, r) = (m.siroh_p(&acc), m.visit_probability(&acc_box));
+                assert_eq!(f.to_bits(), r.to_bits(), "union {acc_box:?}: {f} vs {r}");
+                assert!((0.0..=1.0).contains(&f), "{f}");
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 3 * 300 * 8);
+}
+
 /// The sweep's chosen split is the brute-force best (re-sorted, boxes recomputed from scratch) at
 /// every inner node of the top levels, for every metric: the search is exact, so any difference
 /// between metrics' trees comes from the greedy top-down strategy, not the search.
