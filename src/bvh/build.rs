@@ -374,8 +374,10 @@ impl TopDown<'_> {
     }
 
     #[inline(always)]
-    fn split_cost(&self, p_parent: f64, p_l: f64, n_l: usize, p_r: f64, n_r: usize) -> f64 {
-        p_parent * self.cfg.ct + self.cfg.ci * (p_l * n_l as f64 + p_r * n_r as f64)
+    /// Counts are `u32` (the builder takes fewer than `LEAF_BIT` primitives): converting those to
+    /// f64 is one instruction, a `usize` several.
+    fn split_cost(&self, p_parent: f64, p_l: f64, n_l: u32, p_r: f64, n_r: u32) -> f64 {
+        p_parent * self.cfg.ct + self.cfg.ci * (p_l * f64::from(n_l) + p_r * f64::from(n_r))
     }
 }
 
@@ -439,7 +441,7 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
             for i in 1..n {
                 left = P::join(left, self.prep[ord[i - 1] as usize]);
                 let p_l = self.pricer.p(&left);
-                let c = base.split_cost(p_parent, p_l, i, self.right_p[i], n - i);
+                let c = base.split_cost(p_parent, p_l, i as u32, self.right_p[i], (n - i) as u32);
                 if c < best_cost {
                     best_cost = c;
                     best = Some((ax, i));
@@ -615,6 +617,7 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
                 bin.count += 1;
             }
         }
+        let n = n as u32;
         // Best plane: axis, first right bin, left and right box.
         let mut best: Option<(usize, usize, Bx, Bx)> = None;
         let mut best_cost = f64::INFINITY;
@@ -643,7 +646,7 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
             }
             let mut left = P::EMPTY;
             let mut left_box = Bx::EMPTY;
-            let mut n_l = 0usize;
+            let mut n_l = 0u32;
             for i in 1..nb {
                 let prev = &bins[i - 1];
                 if prev.count == 0 {
@@ -652,7 +655,7 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
                 }
                 left = P::join(left, prep[i - 1]);
                 left_box = left_box.union(prev.bounds);
-                n_l += prev.count as usize;
+                n_l += prev.count;
                 if n_l == n {
                     break;
                 }
@@ -687,14 +690,16 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
             self.cb_scale[ax],
             (self.cur_bins - 1) as f32,
         );
-        let pos = split.pos as u32;
+        // First right bin as a float: the bin index is the truncation of f ≥ 0, and
+        // trunc(f) < pos exactly when f < pos.
+        let pos = split.pos as f32;
         let (mut left_cb, mut right_cb) = (Bx::EMPTY, Bx::EMPTY);
         let (mut i, mut j) = (range.start, range.end);
         while i < j {
             let p = self.idx[i];
             let c = base.centroids[p as usize];
             let f = ((c[ax] - lo) * scale).min(last);
-            if (f as u32) < pos {
+            if f < pos {
                 left_cb = left_cb.grow(c);
                 i += 1;
             } else {
