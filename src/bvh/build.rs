@@ -608,7 +608,7 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
             let c = base.centroids[p as usize];
             let b = base.boxes[p as usize];
             // Bin index per axis; rounding that would put the maximum centroid at `nb` is clamped.
-            // Four lanes at once (the conversion vectorises; lane 3 is unused).
+            // Through a 4-lane array (lane 3 unused): fewer instructions than `as_uvec3`.
             let f = ((c - self.cb_min) * self.cb_scale).min(last).extend(0.0);
             let i = <[f32; 4]>::from(f).map(|x| x as i32 as usize);
             for (bin, bi) in [(&mut *b0, i[0]), (&mut *b1, i[1]), (&mut *b2, i[2])] {
