@@ -239,9 +239,9 @@ pub fn p_exact(node: &Box3, scene: &Box3) -> f64 {
 /// A cost metric prepared for one scene: the visit probability the split searches call.
 ///
 /// SAH and SIROH have fast paths for the builder's inner loop (boxes inside the scene box): SIROH
-/// works in coordinates normalised by the thickened scene's longest edge, folds each pair of
-/// opposite slabs into one fraction and the three axes into one division. A test checks both
-/// against [`p_sah`] and [`p_siroh`].
+/// works in coordinates normalised by the thickened scene's longest edge, through [`SirohBox`] (the
+/// split searches use that directly, see [`Metric::siroh_prepare`]). A test checks both against
+/// [`p_sah`] and [`p_siroh`].
 #[derive(Clone, Copy, Debug)]
 pub struct Metric {
     heuristic: Heuristic,
@@ -263,9 +263,11 @@ struct SirohConsts {
     /// Axes on which the scene was widened (nodes span them).
     widened: glam::BVec3,
     any_widened: bool,
-    /// Per axis: product and sum of the other two normalised scene extents.
-    q: DVec3,
-    c: DVec3,
+    /// Per face (three lower faces, then three upper): product and sum of the other two
+    /// normalised scene extents, and half the product.
+    q: [f64; 6],
+    c: [f64; 6],
+    half_q: [f64; 6],
     /// 1 / V(S), normalised.
     inv_vol: f64,
 }
@@ -290,8 +292,16 @@ impl SirohConsts {
             ext,
             widened: glam::BVec3::from(widened),
             any_widened: widened.iter().any(|&w| w),
-            q,
-            c,
+            q: [q.x, q.y, q.z, q.x, q.y, q.z],
+            c: [c.x, c.y, c.z, c.x, c.y, c.z],
+            half_q: [
+                0.5 * q.x,
+                0.5 * q.y,
+                0.5 * q.z,
+                0.5 * q.x,
+                0.5 * q.y,
+                0.5 * q.z,
+            ],
             inv_vol: if v > 0.0 && v.is_finite() {
                 1.0 / v
             } else {
@@ -300,13 +310,11 @@ impl SirohConsts {
         }
     }
 
+    /// `b` (corners in world units) prepared for [`SirohConsts::p_prepared`].
     #[inline(always)]
-    fn p(&self, b: &Aabb) -> f64 {
-        if self.inv_vol == 0.0 {
-            return 1.0;
-        }
-        let lo = ((b.min.as_dvec3() - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
-        let hi = ((b.max.as_dvec3() - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
+    fn prepare(&self, min: DVec3, max: DVec3) -> SirohBox {
+        let lo = ((min - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
+        let hi = ((max - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
         let (lo, hi) = if self.any_widened {
             (
                 DVec3::select(self.widened, DVec3::ZERO, lo),
@@ -315,21 +323,81 @@ impl SirohConsts {
         } else {
             (lo, hi)
         };
-        let e = (hi - lo).max(DVec3::ZERO);
-        let d_lo = lo;
-        let d_hi = self.ext - hi;
+        // Slab of depth d beyond a face perpendicular to axis a: V = d·q_a, A = 2(q_a + d·c_a), so
+        // V/A = (q_a/2) / (q_a/d + c_a): every step a correctly rounded operation monotone in d,
+        // so the term is exactly non-decreasing in d (d = 0 gives 0).
+        let d = [
+            lo.x,
+            lo.y,
+            lo.z,
+            self.ext.x - hi.x,
+            self.ext.y - hi.y,
+            self.ext.z - hi.z,
+        ];
+        let mut g = [0.0; 6];
+        for k in 0..6 {
+            g[k] = self.half_q[k] / (self.q[k] / d[k] + self.c[k]);
+        }
+        SirohBox {
+            key: [lo.x, lo.y, lo.z, -hi.x, -hi.y, -hi.z],
+            g,
+        }
+    }
+
+    /// `(V(N) + Σ_i A(N_i)·V(R'_i)/A(R'_i)) / V(S)` from a prepared box.
+    #[inline(always)]
+    fn p_prepared(&self, b: &SirohBox) -> f64 {
+        if self.inv_vol == 0.0 {
+            return 1.0;
+        }
+        let k = &b.key;
+        let e = (-DVec3::new(k[3], k[4], k[5]) - DVec3::new(k[0], k[1], k[2])).max(DVec3::ZERO);
+        let g = &b.g;
+        let slabs = DVec3::new(g[0] + g[3], g[1] + g[4], g[2] + g[5]);
         let face = DVec3::new(e.y * e.z, e.z * e.x, e.x * e.y);
-        // Per axis: face·q·(d_lo/(2(d_lo c + q)) + d_hi/(2(d_hi c + q))) = num / den.
-        let num = face * self.q * (2.0 * d_lo * d_hi * self.c + self.q * (d_lo + d_hi));
-        let den = 2.0 * (d_lo * self.c + self.q) * (d_hi * self.c + self.q);
-        let slabs = (num.x * den.y * den.z + num.y * den.x * den.z + num.z * den.x * den.y)
-            / (den.x * den.y * den.z);
-        let p = (e.x * e.y * e.z + slabs) * self.inv_vol;
+        let p = (e.x * e.y * e.z + face.dot(slabs)) * self.inv_vol;
         if p.is_finite() {
             p.clamp(0.0, 1.0)
         } else {
             1.0
         }
+    }
+}
+
+/// A box prepared for the SIROH fast path: its corners normalised and clamped to the thickened
+/// scene, and per face the slab term `G(d) = V(R')/A(R')` of the slab of depth `d` beyond it.
+/// Normalisation and `G` are exactly monotone (module code), so the prepared union of two boxes is
+/// the element-wise minimum of their keys (`lo` and `-hi` per axis) and terms — bit for bit what
+/// preparing the union box gives, with no division: a split search prepares each primitive or bin
+/// once and prices every prefix and suffix of them with a few multiplications.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(align(16))]
+pub(crate) struct SirohBox {
+    key: [f64; 6],
+    g: [f64; 6],
+}
+
+impl SirohBox {
+    /// The identity of [`SirohBox::union`] (never priced).
+    pub(crate) const EMPTY: SirohBox = SirohBox {
+        key: [f64::INFINITY; 6],
+        g: [f64::INFINITY; 6],
+    };
+
+    /// The prepared union of two prepared boxes.
+    #[inline(always)]
+    pub(crate) fn union(self, o: SirohBox) -> SirohBox {
+        let mut u = self;
+        for k in 0..6 {
+            // `a < b ? a : b`, not `f64::min`: one instruction, and no NaN can occur here.
+            u.key[k] = if o.key[k] < u.key[k] {
+                o.key[k]
+            } else {
+                u.key[k]
+            };
+            u.g[k] = if o.g[k] < u.g[k] { o.g[k] } else { u.g[k] };
+        }
+        u
     }
 }
 
@@ -350,6 +418,34 @@ impl Metric {
         }
     }
 
+    /// SAH fast path for a non-empty box inside the scene box (what [`Metric::visit_probability`]
+    /// gives it under SAH).
+    #[inline(always)]
+    pub(crate) fn sah_p(&self, min: glam::Vec3A, max: glam::Vec3A) -> f64 {
+        if self.inv_area == 0.0 {
+            return 1.0;
+        }
+        let e = DVec3::from(glam::Vec3::from(max)) - DVec3::from(glam::Vec3::from(min));
+        (2.0 * (e.x * e.y + e.y * e.z + e.z * e.x) * self.inv_area).min(1.0)
+    }
+
+    /// A non-empty box (world corners) prepared for [`Metric::siroh_p`]; prepared boxes combine
+    /// with [`SirohBox::union`].
+    #[inline(always)]
+    pub(crate) fn siroh_prepare(&self, min: glam::Vec3A, max: glam::Vec3A) -> SirohBox {
+        self.siroh.prepare(
+            DVec3::from(glam::Vec3::from(min)),
+            DVec3::from(glam::Vec3::from(max)),
+        )
+    }
+
+    /// SIROH visit probability of a prepared box: what [`Metric::visit_probability`] gives the
+    /// box under SIROH, bit for bit.
+    #[inline(always)]
+    pub(crate) fn siroh_p(&self, b: &SirohBox) -> f64 {
+        self.siroh.p_prepared(b)
+    }
+
     /// Which metric this is.
     pub fn heuristic(&self) -> Heuristic {
         self.heuristic
@@ -362,15 +458,11 @@ impl Metric {
             return 0.0;
         }
         match self.heuristic {
-            Heuristic::Sah => {
-                // Fast path of `p_sah`: the builder's boxes lie inside the scene box.
-                if self.inv_area == 0.0 {
-                    return 1.0;
-                }
-                let e = b.max.as_dvec3() - b.min.as_dvec3();
-                (2.0 * (e.x * e.y + e.y * e.z + e.z * e.x) * self.inv_area).min(1.0)
-            }
-            Heuristic::Siroh => self.siroh.p(b),
+            // Fast paths: the builder's boxes lie inside the scene box.
+            Heuristic::Sah => self.sah_p(b.min.into(), b.max.into()),
+            Heuristic::Siroh => self
+                .siroh
+                .p_prepared(&self.siroh.prepare(b.min.as_dvec3(), b.max.as_dvec3())),
             Heuristic::Exact => p_exact(&Box3::from(b), &self.scene),
         }
     }
