@@ -25,6 +25,12 @@ pub enum Verdict {
 
 /// Compare two hits of the same ray with relative tolerance `rel_tol` on t.
 pub fn verdict(a: &GpuHit, b: &GpuHit, rel_tol: f64) -> Verdict {
+    verdict_abs(a, b, rel_tol, 0.0)
+}
+
+/// As [`verdict`], with t also "equal" when within `abs_tol` (world units): for comparisons with the
+/// f64 brute force, where f32 rounding of t for grazing rays scales with the scene, not with t.
+pub fn verdict_abs(a: &GpuHit, b: &GpuHit, rel_tol: f64, abs_tol: f64) -> Verdict {
     let (ha, hb) = (a.prim_id != NO_HIT, b.prim_id != NO_HIT);
     if !ha && !hb {
         return Verdict::Agree;
@@ -33,7 +39,7 @@ pub fn verdict(a: &GpuHit, b: &GpuHit, rel_tol: f64) -> Verdict {
         return Verdict::Mismatch;
     }
     let (ta, tb) = (a.t as f64, b.t as f64);
-    let close = (ta - tb).abs() <= rel_tol * ta.abs().max(tb.abs()).max(1.0);
+    let close = (ta - tb).abs() <= (rel_tol * ta.abs().max(tb.abs()).max(1.0)).max(abs_tol);
     match (a.prim_id == b.prim_id, close) {
         (true, true) => Verdict::Agree,
         (false, true) => Verdict::Tie,
@@ -73,6 +79,11 @@ pub struct Agreement {
 
 /// Compare `a[i]` with `b[i]` for every ray.
 pub fn compare(a: &[GpuHit], b: &[GpuHit], rel_tol: f64) -> Agreement {
+    compare_abs(a, b, rel_tol, 0.0)
+}
+
+/// As [`compare`], with an absolute t tolerance as in [`verdict_abs`].
+pub fn compare_abs(a: &[GpuHit], b: &[GpuHit], rel_tol: f64, abs_tol: f64) -> Agreement {
     let mut out = Agreement {
         rays: a.len().min(b.len()),
         ..Default::default()
@@ -80,7 +91,7 @@ pub fn compare(a: &[GpuHit], b: &[GpuHit], rel_tol: f64) -> Agreement {
     let mut mism = Vec::new();
     let mut ties = Vec::new();
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
-        let v = verdict(x, y, rel_tol);
+        let v = verdict_abs(x, y, rel_tol, abs_tol);
         let d = || {
             let rel_dt = if (x.prim_id == NO_HIT) != (y.prim_id == NO_HIT) {
                 f64::INFINITY
@@ -145,5 +156,32 @@ mod tests {
         assert_eq!((a.rays, a.agree, a.ties, a.mismatches), (3, 1, 1, 1));
         assert_eq!(a.worst[0].ray, 2);
         assert!(a.worst[0].rel_dt.is_infinite());
+    }
+}
+
+#[cfg(test)]
+mod abs_tests {
+    use super::*;
+
+    #[test]
+    fn absolute_tolerance_widens_equal_t() {
+        let a = GpuHit {
+            t: 0.00867,
+            prim_id: 3,
+            u: 0.0,
+            v: 0.0,
+        };
+        let b = GpuHit {
+            t: 0.00878,
+            prim_id: 3,
+            u: 0.0,
+            v: 0.0,
+        };
+        assert_eq!(verdict(&a, &b, 1e-4), Verdict::Mismatch);
+        assert_eq!(verdict_abs(&a, &b, 1e-4, 4e-4), Verdict::Agree);
+        assert_eq!(
+            verdict_abs(&a, &GpuHit { prim_id: 4, ..b }, 1e-4, 4e-4),
+            Verdict::Tie
+        );
     }
 }

@@ -70,6 +70,16 @@ fn gpu_equals_cpu_on_sibenik() {
 }
 
 #[test]
+fn gpu_equals_cpu_on_sponza_conference_and_cornell_box() {
+    validate("cornell-box", &["--size", "64x64", "--brute", "128"]);
+    validate("sponza", &["--size", "64x64", "--brute", "128"]);
+    validate(
+        "conference",
+        &["--size", "64x64", "--brute", "128", "--split", "binned"],
+    );
+}
+
+#[test]
 fn gpu_assisted_validation_on_a_small_scene() {
     validate("cornell", &["--gpu-assisted", "--size", "32x32"]);
 }

@@ -11,7 +11,7 @@ use super::common::{
     build_tree, check_frame, check_validation, parse_size, BoxError, GpuOpts, TreeOpts,
 };
 use super::CliResult;
-use crate::agreement::{compare, Agreement, DEFAULT_REL_TOL};
+use crate::agreement::{compare, compare_abs, Agreement, DEFAULT_REL_TOL};
 use crate::bvh::Heuristic;
 use crate::constants::NO_HIT;
 use crate::frame::{self, FrameSpec};
@@ -24,6 +24,10 @@ use crate::trace::{
 
 /// Relative t tolerance against the f64 brute force (f32 rounding of t over the whole path).
 pub const BRUTE_REL_TOL: f64 = 1e-4;
+/// Absolute t tolerance against the brute force, as a fraction of the scene box diagonal: the f32
+/// watertight test's t error for rays grazing a nearby surface scales with the coordinates, not with
+/// t (seen: Sponza, a diffuse ray hitting the same triangle at t 0.00867 vs 0.00878 in f64).
+pub const BRUTE_ABS_TOL_PER_DIAGONAL: f64 = 1e-5;
 /// Brute-force disagreements tolerated, as a fraction of the rays compared: f32 and f64 may
 /// legitimately disagree on rays that graze a silhouette edge within rounding. More than this is a bug.
 pub const BRUTE_MAX_MISMATCH_FRACTION: f64 = 1e-3;
@@ -91,6 +95,7 @@ fn occlusion(v: &[GpuHit]) -> Vec<GpuHit> {
 }
 
 fn brute_subset(
+    diagonal: f64,
     kind: RayKind,
     tris: &[(u32, crate::geom::Triangle)],
     rays: &[crate::geom::Ray],
@@ -128,7 +133,12 @@ fn brute_subset(
     if kind.any_hit() {
         sub = occlusion(&sub);
     }
-    let mut a = compare(&sub, &brute, BRUTE_REL_TOL);
+    let mut a = compare_abs(
+        &sub,
+        &brute,
+        BRUTE_REL_TOL,
+        BRUTE_ABS_TOL_PER_DIAGONAL * diagonal,
+    );
     for d in &mut a.worst {
         d.ray = idx[d.ray];
     }
@@ -150,6 +160,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     check_frame(args.frame, args.frames)?;
     let scene = args.tree.load(&args.scene)?;
     let bounds = scene.bounds();
+    let diagonal = bounds.extent().as_dvec3().length();
     let gpu = args.gpu.open()?;
     println!(
         "validate {} ({} triangles) on {}; frame {}/{} at {width}x{height}",
@@ -222,7 +233,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             gpu_cpu.counter_differences = (0..cpu.len())
                 .filter(|&i| counters[i] != [cpu[i].nodes_visited, cpu[i].tris_tested])
                 .count();
-            let gpu_brute = brute_subset(kind, &tris, &fr.rays, &gpu_hits, args.brute);
+            let gpu_brute = brute_subset(diagonal, kind, &tris, &fr.rays, &gpu_hits, args.brute);
             println!(
                 "  {:>5} {:<8} {:>7} rays: GPU=CPU {} agree, {} ties, {} mismatches, {} counter diffs | vs f64 brute ({} rays): {} agree, {} ties, {} mismatches{}",
                 h.name(),
