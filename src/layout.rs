@@ -131,6 +131,20 @@ pub struct GpuTriangle {
 }
 const _: () = assert!(std::mem::size_of::<GpuTriangle>() == 48);
 
+impl GpuTriangle {
+    /// The GPU form of `t`, reported as primitive `prim_id`.
+    pub fn new(t: &crate::geom::Triangle, prim_id: u32) -> Self {
+        Self {
+            v0: t.v[0].to_array(),
+            prim_id,
+            v1: t.v[1].to_array(),
+            pad1: 0,
+            v2: t.v[2].to_array(),
+            pad2: 0,
+        }
+    }
+}
+
 /// A ray, 32 bytes = 2 × vec4: `origin + t·dir` for `t` in `[tmin, tmax]`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]

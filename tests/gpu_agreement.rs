@@ -4,7 +4,6 @@
 
 mod common;
 
-use glam::Vec3;
 use siroh::agreement::{compare, DEFAULT_REL_TOL};
 use siroh::bvh::{build_triangles, BuildConfig, Heuristic, SplitSearch};
 use siroh::geom::{Aabb, Ray, Triangle};
@@ -13,27 +12,7 @@ use siroh::gpu::Gpu;
 use siroh::layout::{FlatBvh, GpuHit, GpuRay};
 use siroh::trace::{trace_any_all, trace_closest_all};
 
-struct Lcg(u64);
-impl Lcg {
-    fn f(&mut self) -> f32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 40) as f32) / (1u64 << 24) as f32
-    }
-    fn v(&mut self) -> Vec3 {
-        Vec3::new(self.f(), self.f(), self.f())
-    }
-    fn dir(&mut self) -> Vec3 {
-        loop {
-            let d = self.v() * 2.0 - 1.0;
-            if d.length_squared() > 1e-4 && d.length_squared() <= 1.0 {
-                return d.normalize();
-            }
-        }
-    }
-}
+use common::Lcg;
 
 fn scene(rng: &mut Lcg, n: usize) -> Vec<Triangle> {
     (0..n)

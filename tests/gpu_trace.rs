@@ -31,20 +31,7 @@ fn ray(o: Vec3, d: Vec3, tmin: f32, tmax: f32) -> GpuRay {
     }
 }
 
-/// Deterministic pseudo-random floats in [0, 1).
-struct Lcg(u64);
-impl Lcg {
-    fn f(&mut self) -> f32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 40) as f32) / (1u64 << 24) as f32
-    }
-    fn v(&mut self) -> Vec3 {
-        Vec3::new(self.f(), self.f(), self.f())
-    }
-}
+use common::Lcg;
 
 fn bounds(t: &GpuTriangle) -> Aabb {
     Aabb::from_points(&[Vec3::from(t.v0), Vec3::from(t.v1), Vec3::from(t.v2)])

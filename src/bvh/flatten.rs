@@ -17,17 +17,7 @@ impl Bvh {
         let tris = self
             .prim_order
             .iter()
-            .map(|&p| {
-                let t = &triangles[p as usize];
-                GpuTriangle {
-                    v0: t.v[0].to_array(),
-                    prim_id: p,
-                    v1: t.v[1].to_array(),
-                    pad1: 0,
-                    v2: t.v[2].to_array(),
-                    pad2: 0,
-                }
-            })
+            .map(|&p| GpuTriangle::new(&triangles[p as usize], p))
             .collect();
         let mut nodes = Vec::with_capacity(self.nodes.len() / 2 + 1);
         match self.nodes[0].kind {

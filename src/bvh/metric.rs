@@ -179,37 +179,26 @@ fn face_area(n: &Box3, ax: usize) -> f64 {
 /// SIROH visit probability (Fabianowski et al. 2009 as reconstructed in SPEC §2):
 /// `(V(N) + Σ_i V(R'_i)·A(N_i)/A(R'_i)) / V(S)`, with S thickened (module docs).
 pub fn p_siroh(node: &Box3, scene: &Box3) -> f64 {
-    let (s, widened) = scene.thickened_axes();
-    if node.is_empty() && node.is_finite() {
-        return 0.0;
-    }
-    let n = match guard(&node.spanning(&s, widened), &s) {
-        Ok(n) => n,
-        Err(p) => return p,
-    };
-    let v_s = s.volume();
-    if !(v_s > 0.0 && v_s.is_finite()) {
-        return 1.0;
-    }
-    let mut total = n.volume();
-    for (ax, r) in slabs(&n, &s) {
-        let v = r.volume();
-        if v > 0.0 {
-            total += v * face_area(&n, ax) / r.area();
-        }
-    }
-    let p = total / v_s;
-    if p.is_finite() {
-        p.clamp(0.0, 1.0)
-    } else {
-        1.0
-    }
+    interior_probability(node, scene, |n, r, ax| {
+        r.volume() * face_area(n, ax) / r.area()
+    })
 }
 
 /// Exact interior visit probability: `(V(N) + Σ_i ∫_{R'_i} Ω_i(x)/4π dx) / V(S)`, evaluated to
 /// better than 1e-4 relative error for nodes down to 1e-8 of the scene extent (see
 /// [`exact`](super::exact) for how), with S thickened (module docs).
 pub fn p_exact(node: &Box3, scene: &Box3) -> f64 {
+    interior_probability(node, scene, exact::slab_integral)
+}
+
+/// The interior-origin visit probability shared by SIROH and the exact metric:
+/// `(V(N) + Σ_i slab_term(N, R'_i, axis)) / V(S)` over the slabs of positive volume, with S
+/// thickened, the node spanning the widened axes, and the degenerate cases of the module docs.
+fn interior_probability(
+    node: &Box3,
+    scene: &Box3,
+    slab_term: impl Fn(&Box3, &Box3, usize) -> f64,
+) -> f64 {
     let (s, widened) = scene.thickened_axes();
     if node.is_empty() && node.is_finite() {
         return 0.0;
@@ -225,7 +214,7 @@ pub fn p_exact(node: &Box3, scene: &Box3) -> f64 {
     let mut total = n.volume();
     for (ax, r) in slabs(&n, &s) {
         if r.volume() > 0.0 {
-            total += exact::slab_integral(&n, &r, ax);
+            total += slab_term(&n, &r, ax);
         }
     }
     let p = total / v_s;

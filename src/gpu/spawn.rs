@@ -68,14 +68,7 @@ impl SecondaryRaygen {
         let tris: Vec<GpuTriangle> = triangles
             .iter()
             .enumerate()
-            .map(|(i, t)| GpuTriangle {
-                v0: t.v[0].to_array(),
-                prim_id: i as u32,
-                v1: t.v[1].to_array(),
-                pad1: 0,
-                v2: t.v[2].to_array(),
-                pad2: 0,
-            })
+            .map(|(i, t)| GpuTriangle::new(t, i as u32))
             .collect();
         if tris.is_empty() {
             return Err(Error::Invalid(

@@ -51,3 +51,32 @@ pub fn one_line_error(out: &std::process::Output, expect: &str) {
         "{stderr}"
     );
 }
+
+/// Deterministic pseudo-random numbers for test scenes and rays (a 64-bit LCG).
+pub struct Lcg(pub u64);
+
+impl Lcg {
+    /// Uniform in [0, 1).
+    pub fn f(&mut self) -> f32 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 40) as f32) / (1u64 << 24) as f32
+    }
+
+    /// Uniform in the unit cube.
+    pub fn v(&mut self) -> glam::Vec3 {
+        glam::Vec3::new(self.f(), self.f(), self.f())
+    }
+
+    /// Uniform unit direction (rejection sampling in the ball).
+    pub fn dir(&mut self) -> glam::Vec3 {
+        loop {
+            let d = self.v() * 2.0 - 1.0;
+            if d.length_squared() > 1e-4 && d.length_squared() <= 1.0 {
+                return d.normalize();
+            }
+        }
+    }
+}
