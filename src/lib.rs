@@ -16,6 +16,8 @@ pub mod frame;
 pub mod geom;
 pub mod gpu;
 pub mod layout;
+#[cfg(feature = "peers")]
+pub mod peers;
 pub mod rays;
 pub mod report;
 pub mod scene;

@@ -30,12 +30,16 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Speed against error of every variant, and the cost model against measured costs.
     Accuracy(accuracy::AccuracyArgs),
+    /// Peers side by side: obvhs, bvh and Embree 3 against our builders, traversal and kernel
+    /// (builds with the `peers` feature only).
+    Compare(compare::CompareArgs),
 }
 
 pub mod accuracy;
 pub mod bench;
 pub mod build;
 pub mod common;
+pub mod compare;
 pub mod info;
 pub mod render;
 pub mod validate;
@@ -49,5 +53,6 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Render(a) => render::run(&a),
         Command::Bench(a) => bench::run(&a),
         Command::Accuracy(a) => accuracy::run(&a),
+        Command::Compare(a) => compare::run(&a),
     }
 }

@@ -1,0 +1,286 @@
+//! The peers of `siroh compare` (issue 7). With the `peers` feature: the obvhs and bvh trees,
+//! converted to our layout, pass our `validate()` and trace to the brute force's hits and to our own
+//! tree's; Embree's hits agree with ours; degenerate input is an error, not a panic; the command runs
+//! end to end under validation. Without it: `siroh compare` says so in one line.
+
+use std::process::{Command, Output};
+
+fn siroh(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_siroh"))
+        .args(args)
+        .output()
+        .expect("run siroh")
+}
+
+#[cfg(not(feature = "peers"))]
+#[test]
+fn compare_without_the_feature_is_one_line() {
+    let out = siroh(&["compare", "room", "--frames", "1"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("built without the peers feature"), "{err}");
+}
+
+#[cfg(feature = "peers")]
+mod with_peers {
+    use super::siroh;
+
+    use glam::Vec3;
+    use siroh::agreement::{compare, compare_abs, DEFAULT_REL_TOL};
+    use siroh::bvh::{self, Bvh};
+    use siroh::constants::NO_HIT;
+    use siroh::geom::{Ray, Triangle};
+    use siroh::layout::GpuHit;
+    use siroh::peers::compare::{our_config, EMBREE_ABS_TOL_PER_DIAGONAL, EMBREE_REL_TOL};
+    use siroh::peers::{bvh_crate, embree, obvhs_peer};
+    use siroh::rays;
+    use siroh::scene::{self, LoadOptions, Scene};
+    use siroh::trace::{brute_closest_f64, trace_closest_all, triangles_of};
+
+    fn room() -> Scene {
+        scene::load("room", None, LoadOptions::default()).expect("built-in room")
+    }
+
+    /// Primary rays of frame 0 at 48×48 and 2304 interior rays: every kind of hit the room has.
+    fn test_rays(s: &Scene) -> Vec<Ray> {
+        let mut r = rays::primary(&s.camera(0, 4), 48, 48);
+        r.extend(rays::interior(&s.bounds(), 48 * 48, 7));
+        r
+    }
+
+    fn hits(flat: &siroh::layout::FlatBvh, rays: &[Ray]) -> Vec<GpuHit> {
+        trace_closest_all(flat, rays)
+            .iter()
+            .map(|r| r.hit)
+            .collect()
+    }
+
+    /// Every peer tree over `s`, converted.
+    fn peer_trees(s: &Scene) -> Vec<(String, Bvh)> {
+        let (boxes, _) = s.boxes_and_centroids();
+        let mut out = Vec::new();
+        let input = obvhs_peer::input(&boxes);
+        for p in obvhs_peer::Preset::ALL {
+            let (t, ms) = obvhs_peer::build(&input, p);
+            out.push((
+                format!("obvhs {p}"),
+                obvhs_peer::to_bvh(&t, boxes.len(), ms).expect("convert obvhs"),
+            ));
+        }
+        let mut shapes = bvh_crate::input(&boxes);
+        for par in [false, true] {
+            let (t, ms) = bvh_crate::build(&mut shapes, par);
+            out.push((
+                format!("bvh parallel={par}"),
+                bvh_crate::to_bvh(&t, &shapes, ms).expect("convert bvh"),
+            ));
+        }
+        out
+    }
+
+    #[test]
+    fn converted_peer_trees_validate_and_trace_like_brute_force_and_ours() {
+        let s = room();
+        let (boxes, centroids) = s.boxes_and_centroids();
+        let rays = test_rays(&s);
+        let ours = bvh::build(
+            &boxes,
+            &centroids,
+            &our_config(bvh::Heuristic::Sah, bvh::SplitSearch::Sweep),
+        )
+        .unwrap()
+        .flatten(&s.triangles);
+        let ours_hits = hits(&ours, &rays);
+        let tris = triangles_of(&ours);
+        let brute: Vec<GpuHit> = rays
+            .iter()
+            .map(|r| {
+                let b = brute_closest_f64(&tris, r);
+                GpuHit {
+                    t: b.t as f32,
+                    prim_id: b.prim_id,
+                    u: b.u as f32,
+                    v: b.v as f32,
+                }
+            })
+            .collect();
+        assert!(
+            brute.iter().filter(|h| h.prim_id != NO_HIT).count() > rays.len() / 2,
+            "the test rays should mostly hit"
+        );
+        let diag = s.bounds().extent().as_dvec3().length();
+        for (name, tree) in peer_trees(&s) {
+            tree.validate(&boxes)
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            let st = tree.stats(&Default::default());
+            assert!(st.sah_cost.is_finite() && st.sah_cost > 0.0, "{name}");
+            let flat = tree.flatten(&s.triangles);
+            let res = trace_closest_all(&flat, &rays);
+            assert!(res.iter().all(|r| r.flags == 0), "{name}: stack overflow");
+            let h: Vec<GpuHit> = res.iter().map(|r| r.hit).collect();
+            // Same f32 test over a different tree: identical answers up to equal-t ties.
+            let a = compare(&h, &ours_hits, DEFAULT_REL_TOL);
+            assert_eq!(a.mismatches, 0, "{name} vs our tree: {:?}", a.worst);
+            let b = compare_abs(&h, &brute, 1e-4, 1e-5 * diag);
+            assert!(
+                b.mismatches * 1000 <= b.rays,
+                "{name} vs brute force: {} of {} differ: {:?}",
+                b.mismatches,
+                b.rays,
+                b.worst
+            );
+        }
+    }
+
+    #[test]
+    fn embree_agrees_with_our_traversal() {
+        let s = room();
+        let rays = test_rays(&s);
+        let (boxes, centroids) = s.boxes_and_centroids();
+        let ours = bvh::build(&boxes, &centroids, &Default::default())
+            .unwrap()
+            .flatten(&s.triangles);
+        let ours_hits = hits(&ours, &rays);
+        let diag = s.bounds().extent().as_dvec3().length();
+        for threads in [Some(1), None] {
+            let dev = embree::Device::new(threads).expect("Embree device");
+            assert!(!dev.properties().backface_culling);
+            let scene = embree::Scene::build(&dev, &s.triangles).expect("Embree scene");
+            assert!(scene.commit_ms >= 0.0);
+            for (call, h) in [
+                ("rtcIntersect1", embree::intersect1_all(&scene, &rays)),
+                (
+                    "rtcIntersect8",
+                    embree::intersect8_all(&scene, &rays, false),
+                ),
+                (
+                    "rtcIntersect8 coherent",
+                    embree::intersect8_all(&scene, &rays, true),
+                ),
+            ] {
+                let a = compare_abs(
+                    &h,
+                    &ours_hits,
+                    EMBREE_REL_TOL,
+                    EMBREE_ABS_TOL_PER_DIAGONAL * diag,
+                );
+                assert!(
+                    a.mismatches * 1000 <= a.rays && a.agree * 100 >= a.rays * 99,
+                    "{call}: {} agree, {} ties, {} mismatches of {}: {:?}",
+                    a.agree,
+                    a.ties,
+                    a.mismatches,
+                    a.rays,
+                    a.worst
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn one_triangle_and_empty_input() {
+        let tri = vec![Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y)];
+        let boxes: Vec<_> = tri.iter().map(|t| t.bounds()).collect();
+        let ray = Ray::new(Vec3::new(0.2, 0.2, 1.0), -Vec3::Z, 0.0, f32::INFINITY);
+        let (t, ms) = obvhs_peer::build(&obvhs_peer::input(&boxes), obvhs_peer::Preset::Medium);
+        let o = obvhs_peer::to_bvh(&t, 1, ms).unwrap();
+        let mut shapes = bvh_crate::input(&boxes);
+        let (t, ms) = bvh_crate::build(&mut shapes, false);
+        let b = bvh_crate::to_bvh(&t, &shapes, ms).unwrap();
+        for tree in [o, b] {
+            tree.validate(&boxes).unwrap();
+            let h = trace_closest_all(&tree.flatten(&tri), &[ray]);
+            assert_eq!(h[0].hit.prim_id, 0);
+            assert!((h[0].hit.t - 1.0).abs() < 1e-6);
+        }
+        let dev = embree::Device::new(Some(1)).unwrap();
+        let scene = embree::Scene::build(&dev, &tri).unwrap();
+        let h = scene.intersect1(&ray);
+        assert_eq!(h.prim_id, 0);
+        assert!((h.t - 1.0).abs() < 1e-6);
+        let miss = scene.intersect1(&Ray::new(Vec3::new(5.0, 5.0, 1.0), -Vec3::Z, 0.0, 10.0));
+        assert_eq!(miss.prim_id, NO_HIT);
+        let err = embree::Scene::build(&dev, &[])
+            .err()
+            .expect("empty scene is an error");
+        assert!(err.contains("0 triangles"), "{err}");
+        // The bvh crate builds nothing from nothing; the converter says so.
+        let (t, ms) = bvh_crate::build(&mut [], false);
+        assert!(bvh_crate::to_bvh(&t, &[], ms).is_err());
+    }
+
+    #[test]
+    fn compare_runs_end_to_end_under_validation() {
+        let dir = std::env::temp_dir().join(format!("siroh-compare-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (json, md) = (dir.join("c.json"), dir.join("c.md"));
+        let out = siroh(&[
+            "compare",
+            "room",
+            "--frames",
+            "1",
+            "--size",
+            "32x32",
+            "--repeat",
+            "1",
+            "--build-repeat",
+            "1",
+            "--validation",
+            "--quiet",
+            "--json",
+            json.to_str().unwrap(),
+            "--md",
+            md.to_str().unwrap(),
+        ]);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let sc = &v["scenes"][0];
+        assert_eq!(sc["scene"], "room");
+        // 4 ours + 3 obvhs presets × 2 + bvh × 2 + Embree × 2 builders; 8 binary trees, all valid.
+        assert_eq!(sc["builds"].as_array().unwrap().len(), 14);
+        let trees = sc["trees"].as_array().unwrap();
+        assert_eq!(trees.len(), 8);
+        assert!(trees.iter().all(|t| t["validate"] == "ok"), "{trees:?}");
+        // 8 trees × 3 distributions, none with a hit differing from the reference tree's.
+        let q = sc["quality"].as_array().unwrap();
+        assert_eq!(q.len(), 24);
+        assert!(q.iter().all(|r| r["vs_reference"]["mismatches"] == 0));
+        // 2 CPU + 2 Embree + 2 Vulkan variants × 3 distributions, every one timed and agreeing.
+        let sp = sc["speed"].as_array().unwrap();
+        assert_eq!(sp.len(), 18);
+        for r in sp {
+            assert!(r["mrays_per_s"].as_f64().unwrap() > 0.0, "{r}");
+            let a = &r["vs_reference"];
+            let (n, bad) = (
+                a["rays"].as_u64().unwrap(),
+                a["mismatches"].as_u64().unwrap(),
+            );
+            assert!(n > 0 && bad * 1000 <= n, "{r}");
+        }
+        let text = std::fs::read_to_string(&md).unwrap();
+        assert!(text.contains("### Targets of issue 7"), "{text}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn compare_bad_input_is_one_line() {
+        for args in [
+            &["compare", "no-such-scene"][..],
+            &["compare", "room", "--rays", "shadow", "--no-gpu"][..],
+            &["compare", "room", "--frames", "0"][..],
+        ] {
+            let out = siroh(args);
+            assert!(!out.status.success(), "{args:?}");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+            assert!(!err.contains("panicked"), "{err}");
+        }
+    }
+}
