@@ -143,6 +143,9 @@ fn error_name(code: c_int) -> &'static str {
     }
 }
 
+/// Environment variable whose value is appended to every device's Embree configuration string.
+pub const CONFIG_ENV: &str = "SIROH_EMBREE_CONFIG";
+
 /// Device properties (`rtcGetDeviceProperty`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct Properties {
@@ -169,12 +172,18 @@ unsafe impl Send for Device {}
 unsafe impl Sync for Device {}
 
 impl Device {
-    /// A device using `threads` build threads (`None`: Embree's default, every core).
+    /// A device using `threads` build threads (`None`: Embree's default, every core). The
+    /// environment variable [`CONFIG_ENV`] appends to Embree's configuration string (e.g.
+    /// `verbose=2` prints the ISA, the builder and the intersectors Embree picked).
     pub fn new(threads: Option<usize>) -> Result<Self, String> {
-        let config = match threads {
-            Some(n) => format!("threads={n}"),
-            None => String::new(),
-        };
+        let mut parts: Vec<String> = threads
+            .map(|n| format!("threads={n}"))
+            .into_iter()
+            .collect();
+        if let Ok(extra) = std::env::var(CONFIG_ENV) {
+            parts.push(extra);
+        }
+        let config = parts.join(",");
         let c = CString::new(config).map_err(|e| e.to_string())?;
         // SAFETY: `c` is a valid NUL-terminated string that outlives the call.
         let raw = unsafe { rtcNewDevice(c.as_ptr()) };
