@@ -7,7 +7,10 @@
 //! - Slab padding 0, 1, 2 ULPs and the default 1 + 2γ(3) (3 ULPs): Mrays/s against false misses
 //!   (misses per million rays from inside the same closed meshes, where every ray must hit).
 //! - Metric (SAH, SIROH, exact): build time and interior-ray Mrays/s against the error of the tree's
-//!   predicted cost relative to the measured interior-ray cost.
+//!   predicted cost relative to the measured interior-ray cost. All three metrics use the same split
+//!   search on a scene: the sweep up to [`TreeStudyConfig::sweep_limit`] triangles, binned with
+//!   [`DEFAULT_BINS`] bins above it (the exact metric's sweep takes minutes on Conference); each
+//!   row names its split.
 //! - Split search (binned 4, 8, 16, 32 bins, sweep): build time against tree cost and Mrays/s.
 
 use glam::Vec3;
@@ -16,7 +19,7 @@ use serde::Serialize;
 use super::meshes::jittered_sphere;
 use crate::agreement::compare;
 use crate::bench::Spread;
-use crate::bvh::{build_triangles, BuildConfig, Heuristic, SplitSearch};
+use crate::bvh::{build_triangles, BuildConfig, Heuristic, SplitSearch, DEFAULT_BINS};
 use crate::constants::NO_HIT;
 use crate::geom::{Aabb, Ray, Triangle};
 use crate::gpu::trace::{DeviceTree, RayBatch, TraceBindings, Tracer, TriangleTest, Variant};
@@ -37,6 +40,8 @@ pub struct SpeedError {
     pub variant: String,
     /// Where it was measured (mesh or scene).
     pub on: String,
+    /// Split search of the tree ("sweep", "binned 32"); `None` for the intersection studies.
+    pub split: Option<String>,
     /// GPU Mrays/s, median of the timed runs.
     pub mrays_per_s: f64,
     /// GPU Mrays/s min and max over the timed runs.
@@ -171,6 +176,7 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
                 study: "triangle test".into(),
                 variant: label.into(),
                 on: name.clone(),
+                split: None,
                 mrays_per_s: speed.median,
                 mrays_range: (speed.min, speed.max),
                 error_name: "leaks per million rays from inside".into(),
@@ -188,6 +194,7 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
                 study: "slab padding".into(),
                 variant: label.clone(),
                 on: name.clone(),
+                split: None,
                 mrays_per_s: speed.median,
                 mrays_range: (speed.min, speed.max),
                 error_name: "false misses per million rays from inside".into(),
@@ -199,32 +206,76 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
     Ok(out)
 }
 
-/// Metric and split-search studies on one scene's triangles with `n` interior rays.
+/// Settings of [`tree_studies`].
+#[derive(Clone, Copy, Debug)]
+pub struct TreeStudyConfig {
+    /// Interior rays traced through every tree.
+    pub interior_rays: usize,
+    /// Builds per tree (build time median), except exact-metric trees.
+    pub builds: usize,
+    /// Builds per exact-metric tree (a binned exact build of Conference takes ~1.5 min here).
+    pub exact_builds: usize,
+    /// Largest scene (triangles) whose metric study uses the sweep; larger ones use binned
+    /// [`DEFAULT_BINS`] for all three metrics.
+    pub sweep_limit: usize,
+}
+
+impl Default for TreeStudyConfig {
+    fn default() -> Self {
+        Self {
+            interior_rays: 1 << 18,
+            builds: 3,
+            exact_builds: 1,
+            sweep_limit: 20_000,
+        }
+    }
+}
+
+impl TreeStudyConfig {
+    /// The split search of the metric study on a scene of `triangles` triangles.
+    pub fn metric_split(&self, triangles: usize) -> SplitSearch {
+        if triangles <= self.sweep_limit {
+            SplitSearch::Sweep
+        } else {
+            SplitSearch::Binned { bins: DEFAULT_BINS }
+        }
+    }
+}
+
+/// "sweep" or "binned N".
+pub fn split_label(s: SplitSearch) -> String {
+    match s {
+        SplitSearch::Sweep => "sweep".into(),
+        SplitSearch::Binned { bins } => format!("binned {bins}"),
+    }
+}
+
+/// Metric and split-search studies on one scene's triangles.
 pub fn tree_studies(
     gpu: &Gpu,
     scene: &str,
     tris: &[Triangle],
-    n: usize,
-    builds: usize,
+    cfg: &TreeStudyConfig,
 ) -> Result<Vec<SpeedError>> {
     let bounds = tris.iter().fold(Aabb::EMPTY, |b, t| b.union(t.bounds()));
-    let rays = rays::interior(&bounds, n, 0x1A7E_0001);
+    let rays = rays::interior(&bounds, cfg.interior_rays, 0x1A7E_0001);
     let v = Variant::closest(false);
     let counting = Variant::closest(true);
     let tracer = Tracer::new(gpu, &[v, counting], 2 * TIMED_RUNS)?;
     let mut batch = RayBatch::new(gpu, rays.len() as u32)?;
     batch.upload(gpu, &rays::to_gpu(&rays))?;
     let mut out = Vec::new();
+    let metric_split = cfg.metric_split(tris.len());
     let mut configs: Vec<(String, String, BuildConfig)> =
         [Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact]
             .iter()
             .map(|&h| {
                 (
                     "metric".to_string(),
-                    h.name().to_string(),
+                    format!("{} ({})", h.name(), split_label(metric_split)),
                     BuildConfig {
                         heuristic: h,
-                        split: SplitSearch::Sweep,
+                        split: metric_split,
                         ..Default::default()
                     },
                 )
@@ -248,16 +299,22 @@ pub fn tree_studies(
             ..Default::default()
         },
     ));
-    for (study, label, cfg) in configs {
+    for (study, label, bcfg) in configs {
+        let builds = if bcfg.heuristic == Heuristic::Exact {
+            cfg.exact_builds
+        } else {
+            cfg.builds
+        }
+        .max(1);
         let mut times = Vec::new();
         let mut bvh = None;
-        for _ in 0..builds.max(1) {
-            let b = build_triangles(tris, &cfg)?;
-            times.push(b.stats(&cfg).build_ms);
+        for _ in 0..builds {
+            let b = build_triangles(tris, &bcfg)?;
+            times.push(b.stats(&bcfg).build_ms);
             bvh = Some(b);
         }
         let bvh = bvh.ok_or("no build")?;
-        let stats = bvh.stats(&cfg);
+        let stats = bvh.stats(&bcfg);
         let flat = bvh.flatten(tris);
         let tree = DeviceTree::upload(gpu, &label, &flat)?;
         let set = tracer.bind(&tree, &batch)?;
@@ -266,10 +323,10 @@ pub fn tree_studies(
         let c = batch.counters(gpu)?;
         let measured = c
             .iter()
-            .map(|x| cfg.ct * x[0] as f64 + cfg.ci * x[1] as f64)
+            .map(|x| bcfg.ct * x[0] as f64 + bcfg.ci * x[1] as f64)
             .sum::<f64>()
             / c.len().max(1) as f64;
-        let predicted = match cfg.heuristic {
+        let predicted = match bcfg.heuristic {
             Heuristic::Sah => stats.sah_cost,
             Heuristic::Siroh => stats.siroh_cost,
             Heuristic::Exact => stats.exact_cost,
@@ -287,12 +344,15 @@ pub fn tree_studies(
             study,
             variant: label,
             on: scene.to_string(),
+            split: Some(split_label(bcfg.split)),
             mrays_per_s: speed.median,
             mrays_range: (speed.min, speed.max),
             error_name,
             error,
             extra: vec![
+                ("builds".into(), builds as f64),
                 ("build_ms".into(), build.median),
+                ("interior_rays".into(), rays.len() as f64),
                 ("predicted_cost".into(), predicted),
                 ("measured_interior_cost".into(), measured),
                 ("sah_cost".into(), stats.sah_cost),

@@ -11,7 +11,9 @@ use serde::Serialize;
 use super::common::{check_validation, write_file as write, GpuOpts, TreeOpts};
 use super::CliResult;
 use crate::accuracy::approx::{approx_report, ApproxConfig, ApproxReport};
-use crate::accuracy::speed_error::{intersection_studies, tree_studies, SpeedError};
+use crate::accuracy::speed_error::{
+    intersection_studies, split_label, tree_studies, SpeedError, TreeStudyConfig,
+};
 use crate::accuracy::visits::{measure_tree, VisitConfig, VisitReport};
 use crate::bench::{self, BenchConfig, BenchRow, Quiet};
 use crate::bvh::Heuristic;
@@ -39,9 +41,16 @@ pub struct AccuracyArgs {
     /// Interior rays for the metric and split-search studies.
     #[arg(long, default_value_t = 1 << 18)]
     pub interior_rays: usize,
-    /// Builds per tree (build time median).
+    /// Builds per tree (build time median), except exact-metric trees.
     #[arg(long, default_value_t = 3)]
     pub builds: usize,
+    /// Builds per exact-metric tree (one binned exact build of Conference takes ~1.5 min).
+    #[arg(long, default_value_t = 1)]
+    pub exact_builds: usize,
+    /// The metric study (SAH, SIROH, exact trees) uses the sweep on scenes of at most this many
+    /// triangles and binned with 32 bins on larger ones, for all three metrics alike.
+    #[arg(long, default_value_t = 20_000)]
+    pub sweep_limit: usize,
     /// Rays per distribution for the measured visit frequencies (rays that ignore hits).
     #[arg(long, default_value_t = 200_000)]
     pub visit_rays: usize,
@@ -167,7 +176,7 @@ fn speed_error_markdown(v: &[SpeedError]) -> String {
     for p in v {
         if p.study != study {
             study = p.study.clone();
-            let _ = writeln!(s, "\n### {study}\n\n| variant | on | Mrays/s median (min–max) | {} | more |\n|---|---|---|---|---|", p.error_name);
+            let _ = writeln!(s, "\n### {study}\n\n| variant | on | split | Mrays/s median (min–max) | {} | more |\n|---|---|---|---|---|---|", p.error_name);
         }
         let more: Vec<String> = p
             .extra
@@ -185,9 +194,10 @@ fn speed_error_markdown(v: &[SpeedError]) -> String {
             .collect();
         let _ = writeln!(
             s,
-            "| {} | {} | {:.3} ({:.3}–{:.3}) | {:.4} | {} |",
+            "| {} | {} | {} | {:.3} ({:.3}–{:.3}) | {:.4} | {} |",
             p.variant,
             p.on,
+            p.split.as_deref().unwrap_or("—"),
             p.mrays_per_s,
             p.mrays_range.0,
             p.mrays_range.1,
@@ -200,9 +210,15 @@ fn speed_error_markdown(v: &[SpeedError]) -> String {
 
 /// Run `siroh accuracy`.
 pub fn run(args: &AccuracyArgs) -> CliResult {
-    if args.leak_rays == 0 || args.interior_rays == 0 || args.builds == 0 || args.frames == 0 {
+    if args.leak_rays == 0
+        || args.interior_rays == 0
+        || args.builds == 0
+        || args.exact_builds == 0
+        || args.frames == 0
+    {
         return Err(
-            "--leak-rays, --interior-rays, --builds and --frames must be at least 1".into(),
+            "--leak-rays, --interior-rays, --builds, --exact-builds and --frames must be at least 1"
+                .into(),
         );
     }
     let names: Vec<String> = if args.scenes.is_empty() {
@@ -228,15 +244,15 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
     );
     println!("accuracy on {device}");
 
+    let tcfg = TreeStudyConfig {
+        interior_rays: args.interior_rays,
+        builds: args.builds,
+        exact_builds: args.exact_builds,
+        sweep_limit: args.sweep_limit,
+    };
     let mut se = intersection_studies(&gpu, args.leak_rays, args.brute)?;
     for s in &scenes {
-        se.extend(tree_studies(
-            &gpu,
-            &s.name,
-            &s.triangles,
-            args.interior_rays,
-            args.builds,
-        )?);
+        se.extend(tree_studies(&gpu, &s.name, &s.triangles, &tcfg)?);
     }
 
     let cfg = BenchConfig {
@@ -378,7 +394,25 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
             ),
         ),
     ];
-    let mut md = format!("# Accuracy report\n\nDevice: {device}. Command: `siroh accuracy {}`.\n\n## Speed against error\n", names.join(" "));
+    let mut md = format!(
+        "# Accuracy report\n\nDevice: {device}. Command: `siroh accuracy {}`.\n\n\
+         Settings: {} rays from inside each closed mesh ({} of them against the f64 brute force); \
+         {} interior rays per tree; {} builds per tree ({} per exact-metric tree); metric study split: \
+         sweep up to {} triangles, binned {} above (all three metrics alike, named in each row); \
+         split-search study: SAH; cost-model and visit-frequency trees: {}; {} rays per visit \
+         distribution; {} frames of 256×256 per cost-model flight.\n\n## Speed against error\n",
+        names.join(" "),
+        args.leak_rays,
+        args.brute,
+        args.interior_rays,
+        args.builds,
+        args.exact_builds,
+        args.sweep_limit,
+        crate::bvh::DEFAULT_BINS,
+        split_label(base.split),
+        args.visit_rays,
+        args.frames,
+    );
     md.push_str(&speed_error_markdown(&se));
     md.push_str("\n## Metric accuracy: measured visit frequencies against predictions\n\n");
     md.push_str(&visits.markdown());
