@@ -28,6 +28,9 @@
 // @variant pad0 SLAB_PAD_ULPS=0u
 // @variant pad1 SLAB_PAD_ULPS=1u
 // @variant pad2 SLAB_PAD_ULPS=2u
+// @variant pad0_fp64 SLAB_PAD_ULPS=0u WATERTIGHT_FP64
+// @variant pad1_fp64 SLAB_PAD_ULPS=1u WATERTIGHT_FP64
+// @variant pad2_fp64 SLAB_PAD_ULPS=2u WATERTIGHT_FP64
 #include "intersect.glsl"
 
 layout(local_size_x = WORKGROUP_SIZE) in;

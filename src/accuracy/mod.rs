@@ -2,6 +2,7 @@
 //! the cost model's predictions against measured costs, and the closed meshes they use.
 
 pub mod approx;
+pub mod graze;
 pub mod meshes;
 pub mod speed_error;
 pub mod visits;

@@ -6,6 +6,9 @@
 //!   it) and mismatches against the f64 brute force.
 //! - Slab padding 0, 1, 2 ULPs and the default 1 + 2γ(3) (3 ULPs): Mrays/s against false misses
 //!   (misses per million rays from inside the same closed meshes, where every ray must hit).
+//! - Slab padding on grazed flat boxes ([`super::graze`]): the same paddings against false misses
+//!   (rays the f64 brute force hits and the traversal misses) on rays aimed at the edges of flat
+//!   boxes and thin slabs, GPU kernel and CPU reference.
 //! - Metric (SAH, SIROH, exact): build time and interior-ray Mrays/s against the error of the tree's
 //!   predicted cost relative to the measured interior-ray cost. All three metrics use the same split
 //!   search on a scene: the sweep up to [`TreeStudyConfig::sweep_limit`] triangles, binned with
@@ -16,6 +19,7 @@
 use glam::Vec3;
 use serde::Serialize;
 
+use super::graze::{self, FalseMisses, References};
 use super::meshes::jittered_sphere;
 use crate::agreement::compare;
 use crate::bench::Spread;
@@ -206,6 +210,67 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
     Ok(out)
 }
 
+/// The slab-padding study on the grazed flat boxes ([`graze`]), `n` rays per placement: per padding
+/// the GPU kernel's speed and its false misses by box culling (rays the f64 brute force and the
+/// box-free f32 watertight test both hit, and the traversal misses), with all its misses against
+/// the f64 brute force (which include the f32 triangle test's own rim decisions, the same for every
+/// padding), the CPU reference's counts and the per-ray hit/miss disagreements between the two.
+pub fn graze_studies(gpu: &Gpu, n: usize) -> Result<Vec<SpeedError>> {
+    let pads = graze::paddings();
+    let variants: Vec<Variant> = pads
+        .iter()
+        .map(|p| Variant {
+            pad_ulps: p.1,
+            ..Variant::closest(false)
+        })
+        .collect();
+    let tracer = Tracer::new(gpu, &variants, 2 * TIMED_RUNS)?;
+    let mut out = Vec::new();
+    for (k, (name, center, size)) in graze::placements().into_iter().enumerate() {
+        let case = graze::graze_case(&name, center, size, n, 2000 + k as u32);
+        let flat = flat(&case.triangles)?;
+        let refs = References::new(&flat, &case.rays);
+        let tree = DeviceTree::upload(gpu, &name, &flat)?;
+        let mut batch = RayBatch::new(gpu, case.rays.len() as u32)?;
+        batch.upload(gpu, &rays::to_gpu(&case.rays))?;
+        let set = tracer.bind(&tree, &batch)?;
+        for ((label, _, factor), v) in pads.iter().zip(&variants) {
+            let (speed, hits) = timed(gpu, &tracer, &set, &batch, *v)?;
+            let gpu_hit: Vec<bool> = hits.iter().map(|h| h.prim_id != NO_HIT).collect();
+            let cpu_hit: Vec<bool> = case
+                .rays
+                .iter()
+                .map(|r| graze::reach(&flat, r, *factor).prim_id != NO_HIT)
+                .collect();
+            let g = FalseMisses::count(&gpu_hit, &refs);
+            let c = FalseMisses::count(&cpu_hit, &refs);
+            let disagree = gpu_hit.iter().zip(&cpu_hit).filter(|(a, b)| a != b).count();
+            out.push(SpeedError {
+                study: "slab padding, grazed flat boxes".into(),
+                variant: label.clone(),
+                on: name.clone(),
+                split: None,
+                mrays_per_s: speed.median,
+                mrays_range: (speed.min, speed.max),
+                error_name: "false misses by box culling (f64 hits, box-free f32 test hits, GPU misses)"
+                    .into(),
+                error: g.vs_f64_culled as f64,
+                extra: vec![
+                    ("rays".into(), g.rays as f64),
+                    ("f64_hits".into(), g.f64_hits as f64),
+                    ("gpu_misses_vs_f64".into(), g.vs_f64 as f64),
+                    ("gpu_vs_no_boxes".into(), g.vs_no_boxes as f64),
+                    ("cpu_misses_vs_f64".into(), c.vs_f64 as f64),
+                    ("cpu_box_culled".into(), c.vs_f64_culled as f64),
+                    ("cpu_vs_no_boxes".into(), c.vs_no_boxes as f64),
+                    ("gpu_cpu_disagreements".into(), disagree as f64),
+                ],
+            });
+        }
+    }
+    Ok(out)
+}
+
 /// Settings of [`tree_studies`].
 #[derive(Clone, Copy, Debug)]
 pub struct TreeStudyConfig {
@@ -310,7 +375,7 @@ pub fn tree_studies(
         let mut bvh = None;
         for _ in 0..builds {
             let b = build_triangles(tris, &bcfg)?;
-            times.push(b.stats(&bcfg).build_ms);
+            times.push(b.build_ms);
             bvh = Some(b);
         }
         let bvh = bvh.ok_or("no build")?;

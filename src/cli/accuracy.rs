@@ -12,7 +12,7 @@ use super::common::{check_validation, write_file as write, GpuOpts, TreeOpts};
 use super::CliResult;
 use crate::accuracy::approx::{approx_report, ApproxConfig, ApproxReport};
 use crate::accuracy::speed_error::{
-    intersection_studies, split_label, tree_studies, SpeedError, TreeStudyConfig,
+    graze_studies, intersection_studies, split_label, tree_studies, SpeedError, TreeStudyConfig,
 };
 use crate::accuracy::visits::{measure_tree, VisitConfig, VisitReport};
 use crate::bench::{self, BenchConfig, BenchRow, Quiet};
@@ -35,7 +35,10 @@ pub struct AccuracyArgs {
     /// Rays from inside each closed mesh for the leak and padding studies.
     #[arg(long, default_value_t = 1 << 20)]
     pub leak_rays: usize,
-    /// Of those, rays also checked against the f64 brute force.
+    /// Rays per placement of the grazed flat boxes (slab-padding stress case).
+    #[arg(long, default_value_t = 1 << 16)]
+    pub graze_rays: usize,
+    /// Of the rays from inside each closed mesh, rays also checked against the f64 brute force.
     #[arg(long, default_value_t = 4096)]
     pub brute: usize,
     /// Interior rays for the metric and split-search studies.
@@ -214,10 +217,11 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
         || args.interior_rays == 0
         || args.builds == 0
         || args.exact_builds == 0
+        || args.graze_rays == 0
         || args.frames == 0
     {
         return Err(
-            "--leak-rays, --interior-rays, --builds, --exact-builds and --frames must be at least 1"
+            "--leak-rays, --graze-rays, --interior-rays, --builds, --exact-builds and --frames must be at least 1"
                 .into(),
         );
     }
@@ -251,6 +255,7 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
         sweep_limit: args.sweep_limit,
     };
     let mut se = intersection_studies(&gpu, args.leak_rays, args.brute)?;
+    se.extend(graze_studies(&gpu, args.graze_rays)?);
     for s in &scenes {
         se.extend(tree_studies(&gpu, &s.name, &s.triangles, &tcfg)?);
     }
@@ -306,6 +311,7 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
     let study = |name: &str| se.iter().filter(|p| p.study == name).collect::<Vec<_>>();
     let tri = study("triangle test");
     let pad = study("slab padding");
+    let graze = study("slab padding, grazed flat boxes");
     let metric = study("metric");
     let split = study("split search");
     let charts = [
@@ -327,6 +333,17 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
                 "Mrays/s",
                 "false misses per million rays",
                 &points(&pad, |p| p.mrays_per_s, |p| p.error),
+                true,
+                true,
+            ),
+        ),
+        (
+            "slab_padding_graze.svg",
+            scatter(
+                "Slab padding on grazed flat boxes: speed against false misses",
+                "Mrays/s",
+                "false misses by box culling",
+                &points(&graze, |p| p.mrays_per_s, |p| p.error),
                 true,
                 true,
             ),
@@ -397,6 +414,7 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
     let mut md = format!(
         "# Accuracy report\n\nDevice: {device}. Command: `siroh accuracy {}`.\n\n\
          Settings: {} rays from inside each closed mesh ({} of them against the f64 brute force); \
+         {} rays per placement of the grazed flat boxes; \
          {} interior rays per tree; {} builds per tree ({} per exact-metric tree); metric study split: \
          sweep up to {} triangles, binned {} above (all three metrics alike, named in each row); \
          split-search study: SAH; cost-model and visit-frequency trees: {}; {} rays per visit \
@@ -404,6 +422,7 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
         names.join(" "),
         args.leak_rays,
         args.brute,
+        args.graze_rays,
         args.interior_rays,
         args.builds,
         args.exact_builds,

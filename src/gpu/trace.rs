@@ -36,8 +36,9 @@ pub struct Variant {
     /// Triangle test.
     pub test: TriangleTest,
     /// Slab padding in ULPs of 1.0 instead of the default `1 + 2γ(3)` (= 3 ULPs); only for the
-    /// speed-against-false-misses study (closest hit, watertight without fp64, no counters: the
-    /// `pad0`, `pad1`, `pad2` variants).
+    /// speed-against-false-misses study (closest hit, watertight, no counters: the `pad0`, `pad1`,
+    /// `pad2` variants, `pad0_fp64` ... with the double-precision fallback where the device has it,
+    /// so that only the padding differs from the default kernel).
     pub pad_ulps: Option<u32>,
 }
 
@@ -66,7 +67,11 @@ impl Variant {
     /// double-precision fallback (devices with `shaderFloat64`).
     pub fn kernel_name(&self, fp64: bool) -> String {
         if let Some(u) = self.pad_ulps {
-            return format!("pad{u}");
+            return if fp64 {
+                format!("pad{u}_fp64")
+            } else {
+                format!("pad{u}")
+            };
         }
         let mut parts = Vec::new();
         if self.query == Query::Any {
@@ -489,10 +494,12 @@ mod tests {
                 pad_ulps: Some(u),
                 ..Variant::closest(false)
             };
-            assert!(
-                crate::shaders::spirv("trace", &v.kernel_name(true)).is_some(),
-                "pad{u}"
-            );
+            for fp64 in [false, true] {
+                assert!(
+                    crate::shaders::spirv("trace", &v.kernel_name(fp64)).is_some(),
+                    "pad{u} fp64 {fp64}"
+                );
+            }
         }
     }
 }
