@@ -8,6 +8,7 @@
 mod common;
 
 use glam::Vec3;
+use siroh::accuracy::graze;
 use siroh::accuracy::meshes::jittered_sphere;
 use siroh::accuracy::speed_error::{leak_cases, sphere_case};
 use siroh::agreement::{compare, Agreement, DEFAULT_REL_TOL};
@@ -173,6 +174,63 @@ fn closed_mesh_rays_from_inside_never_escape() {
             assert_eq!(misses(&hits), 0, "{name}: watertight GPU kernel leaked");
             assert_eq!(misses(&cpu), 0, "{name}: CPU reference leaked");
             assert_same(name.as_str(), &hits, &cpu);
+        }
+    });
+}
+
+/// Rays grazing axis-aligned flat boxes (quads) and a thin slab, aimed at the edges and corners of
+/// the rectangles whose triangles lie in the box faces, at the origin, at ~(1.5e5, 1e3, −2e5) and at
+/// ~1e7 (`siroh::accuracy::graze`). A false miss by box culling is a ray that the f64 brute force
+/// and the box-free f32 watertight test both hit and the traversal misses. Expected: the default
+/// (Ize, 1 + 2γ(3)) padding has none at every placement, on the GPU kernel and the CPU reference
+/// alike; the unpadded kernel (`pad0`) has some (measured: hundreds per placement at 2^14 rays); the
+/// GPU and the CPU reference with the same padding agree on every ray's hit or miss.
+#[test]
+fn padded_slab_test_never_culls_a_grazed_flat_box() {
+    const RAYS: usize = 1 << 14;
+    common::validated(|gpu| {
+        let ize = Variant::closest(false);
+        let pad0 = Variant {
+            pad_ulps: Some(0),
+            ..ize
+        };
+        let tracer = Tracer::new(gpu, &[ize, pad0], 2).unwrap();
+        for (k, (name, center, size)) in graze::placements().into_iter().enumerate() {
+            let case = graze::graze_case(&name, center, size, RAYS, 40 + k as u32);
+            let tree = flat(&case.triangles, &BuildConfig::default());
+            let refs = graze::References::new(&tree, &case.rays);
+            let mut counts = Vec::new();
+            for (v, factor) in [(ize, siroh::trace::SLAB_PAD), (pad0, 1.0)] {
+                let (hits, status) = gpu_trace(gpu, &tracer, &tree, &case.rays, v);
+                assert_eq!(status.invalid, 0, "{name}");
+                let gpu_hit: Vec<bool> = hits.iter().map(|h| h.prim_id != NO_HIT).collect();
+                let cpu_hit: Vec<bool> = case
+                    .rays
+                    .iter()
+                    .map(|r| graze::reach(&tree, r, factor).prim_id != NO_HIT)
+                    .collect();
+                for i in 0..case.rays.len() {
+                    assert_eq!(
+                        gpu_hit[i], cpu_hit[i],
+                        "{name} {v:?} ray {i}: GPU against CPU reference {:?}",
+                        case.rays[i]
+                    );
+                }
+                counts.push(graze::FalseMisses::count(&gpu_hit, &refs));
+            }
+            let (padded, unpadded) = (counts[0], counts[1]);
+            eprintln!("{name}: default padding {padded:?}; unpadded {unpadded:?}");
+            assert!(padded.f64_hits > RAYS / 4, "{name}: too few hits {padded:?}");
+            assert_eq!(
+                padded.vs_f64_culled, 0,
+                "{name}: the padded slab test culled a box the ray hits"
+            );
+            assert!(
+                unpadded.vs_f64_culled > 0,
+                "{name}: the unpadded slab test culled nothing here {unpadded:?}"
+            );
+            // Padding only ever adds hits: every miss of the padded kernel is one of the unpadded.
+            assert!(padded.vs_f64 <= unpadded.vs_f64, "{name}");
         }
     });
 }
