@@ -220,7 +220,10 @@ fn padded_slab_test_never_culls_a_grazed_flat_box() {
             }
             let (padded, unpadded) = (counts[0], counts[1]);
             eprintln!("{name}: default padding {padded:?}; unpadded {unpadded:?}");
-            assert!(padded.f64_hits > RAYS / 4, "{name}: too few hits {padded:?}");
+            assert!(
+                padded.f64_hits > RAYS / 4,
+                "{name}: too few hits {padded:?}"
+            );
             assert_eq!(
                 padded.vs_f64_culled, 0,
                 "{name}: the padded slab test culled a box the ray hits"

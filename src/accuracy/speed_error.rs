@@ -252,8 +252,9 @@ pub fn graze_studies(gpu: &Gpu, n: usize) -> Result<Vec<SpeedError>> {
                 split: None,
                 mrays_per_s: speed.median,
                 mrays_range: (speed.min, speed.max),
-                error_name: "false misses by box culling (f64 hits, box-free f32 test hits, GPU misses)"
-                    .into(),
+                error_name:
+                    "false misses by box culling (f64 hits, box-free f32 test hits, GPU misses)"
+                        .into(),
                 error: g.vs_f64_culled as f64,
                 extra: vec![
                     ("rays".into(), g.rays as f64),
