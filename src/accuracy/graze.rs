@@ -54,6 +54,21 @@ pub struct GrazeCase {
     pub triangles: Vec<Triangle>,
     /// Rays aimed at the rectangles' edges and corners.
     pub rays: Vec<Ray>,
+    /// What each ray was aimed at.
+    pub aims: Vec<Aim>,
+}
+
+/// What a ray of a [`GrazeCase`] was aimed at.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Aim {
+    /// The target lies on a flat quad (a zero-thickness box) rather than on a face of the slab.
+    pub flat_box: bool,
+    /// The target is a corner of the rectangle (else a point on an edge).
+    pub corner: bool,
+    /// Ulps the target was nudged into the rectangle (0–3).
+    pub nudge: u32,
+    /// Grazing angle to the rectangle's plane, radians.
+    pub theta: f64,
 }
 
 /// The placements: at the origin (size 1), at ~(1.5e5, 1e3, −2e5) (size 10) and at ~1e7 (size
@@ -102,8 +117,11 @@ impl Rect {
     }
 }
 
-/// The rectangles of the scene around `c` with size `s`: three flat quads and the thin slab's six
-/// faces.
+/// The first [`rects`] are the flat quads.
+const FLAT_QUADS: usize = 3;
+
+/// The rectangles of the scene around `c` with size `s`: three flat quads ([`FLAT_QUADS`]) and the
+/// thin slab's six faces.
 fn rects(c: Vec3, s: f32) -> Vec<Rect> {
     let at = |axis: usize, k: f32| c[axis] + k * s;
     let span = |axis: usize, k0: f32, k1: f32, l0: f32, l1: f32| {
@@ -174,10 +192,11 @@ fn next_down(x: f32) -> f32 {
 pub fn graze_case(name: &str, center: Vec3, s: f32, n: usize, seed: u32) -> GrazeCase {
     let rs = rects(center, s);
     let triangles: Vec<Triangle> = rs.iter().flat_map(|r| r.triangles()).collect();
-    let rays = (0..n as u32)
+    let (rays, aims) = (0..n as u32)
         .map(|i| {
             let r = |d: u32| random_f32(seed, i, d);
-            let rect = rs[((r(0) * rs.len() as f32) as usize).min(rs.len() - 1)];
+            let which = ((r(0) * rs.len() as f32) as usize).min(rs.len() - 1);
+            let rect = rs[which];
             let mid = [
                 0.5 * (rect.lo[0] + rect.hi[0]),
                 0.5 * (rect.lo[1] + rect.hi[1]),
@@ -207,13 +226,20 @@ pub fn graze_case(name: &str, center: Vec3, s: f32, n: usize, seed: u32) -> Graz
             let pd = p.as_dvec3();
             let o = (pd - DVec3::from_array(w) * dist).as_vec3();
             let dir = (pd - o.as_dvec3()).as_vec3();
-            Ray::new(o, dir, 0.0, f32::INFINITY)
+            let aim = Aim {
+                flat_box: which < FLAT_QUADS,
+                corner: edge_or_corner < 0.125,
+                nudge: k,
+                theta,
+            };
+            (Ray::new(o, dir, 0.0, f32::INFINITY), aim)
         })
-        .collect();
+        .unzip();
     GrazeCase {
         name: name.into(),
         triangles,
         rays,
+        aims,
     }
 }
 
@@ -422,5 +448,11 @@ mod tests {
             );
         }
         assert_eq!(bvh.triangles.len(), 18);
+        assert_eq!(case.aims.len(), case.rays.len());
+        assert!(case.aims.iter().any(|a| a.flat_box) && case.aims.iter().any(|a| !a.flat_box));
+        assert!(case
+            .aims
+            .iter()
+            .all(|a| a.theta >= 1e-5 * 0.999 && a.theta <= 0.3 * 1.001));
     }
 }
