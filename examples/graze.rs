@@ -10,6 +10,9 @@ use siroh::accuracy::graze::{self, Aim, FalseMisses, References};
 use siroh::bvh::{build_triangles, BuildConfig};
 use siroh::constants::NO_HIT;
 
+/// A named subset of the rays, by what they were aimed at.
+type Group = (&'static str, fn(&Aim) -> bool);
+
 fn main() {
     let n: usize = match std::env::args().nth(1).map(|a| a.parse()) {
         None => 1 << 16,
@@ -19,7 +22,7 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let groups: [(&str, fn(&Aim) -> bool); 8] = [
+    let groups: [Group; 8] = [
         ("all", |_| true),
         ("flat quads", |a| a.flat_box),
         ("thin-slab faces", |a| !a.flat_box),

@@ -268,6 +268,8 @@ fn accuracy_report_on_a_small_run() {
         "room",
         "--leak-rays",
         "20000",
+        "--graze-rays",
+        "4096",
         "--brute",
         "64",
         "--interior-rays",
@@ -286,6 +288,7 @@ fn accuracy_report_on_a_small_run() {
         "## Speed against error",
         "### triangle test",
         "### slab padding",
+        "### slab padding, grazed flat boxes",
         "### metric",
         "### split search",
         "## Metric accuracy",
@@ -296,11 +299,27 @@ fn accuracy_report_on_a_small_run() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("accuracy.json")).unwrap()).unwrap();
     let se = v["speed_error"].as_array().unwrap();
-    // Three meshes × (2 triangle tests + 4 paddings) + 3 metrics + 5 split searches on room.
-    assert_eq!(se.len(), 3 * 6 + 3 + 5);
+    // Three meshes × (2 triangle tests + 4 paddings) + three flat-box placements × 4 paddings
+    // + 3 metrics + 5 split searches on room.
+    assert_eq!(se.len(), 3 * 6 + 3 * 4 + 3 + 5);
     for p in se {
         assert!(p["mrays_per_s"].as_f64().unwrap() > 0.0, "{p}");
         assert!(p["error"].as_f64().unwrap().is_finite(), "{p}");
+        let tree_study = p["study"] == "metric" || p["study"] == "split search";
+        assert_eq!(p["split"].is_string(), tree_study, "{p}");
+        if p["study"] == "metric" {
+            // Room is below --sweep-limit: all three metrics use the sweep.
+            assert_eq!(p["split"], "sweep", "{p}");
+        }
+        if p["study"] == "slab padding, grazed flat boxes"
+            && p["variant"].as_str().unwrap().ends_with("(default)")
+        {
+            assert_eq!(
+                p["error"].as_f64().unwrap(),
+                0.0,
+                "the padded kernel culled a grazed flat box: {p}"
+            );
+        }
         if p["study"] == "triangle test" && p["variant"] == "watertight" {
             assert_eq!(
                 p["error"].as_f64().unwrap(),
@@ -313,6 +332,7 @@ fn accuracy_report_on_a_small_run() {
     for svg in [
         "triangle_test.svg",
         "slab_padding.svg",
+        "slab_padding_graze.svg",
         "metric_speed.svg",
         "metric_build.svg",
         "split_build.svg",
