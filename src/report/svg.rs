@@ -154,6 +154,53 @@ pub fn grouped_bars(title: &str, y_label: &str, groups: &[String], series: &[Ser
     out
 }
 
+/// Tick positions (in axis units: the value, or its log10 on a log axis) and labels for a y axis
+/// spanning `ymin..=ymax`. A log axis is labelled at whole decades (every second or more when there
+/// are many), at its ends when it spans less than a decade, and at `floor` ("0") when zeros sit there.
+fn y_ticks(ymin: f64, ymax: f64, log_y: bool, floor: Option<f64>) -> Vec<(f64, String)> {
+    if !log_y {
+        return (0..=4)
+            .map(|k| {
+                let v = ymin + (ymax - ymin) * k as f64 / 4.0;
+                (v, fmt(v))
+            })
+            .collect();
+    }
+    let decade = |d: f64| {
+        if (-2.0..=3.0).contains(&d) {
+            fmt(10f64.powf(d))
+        } else {
+            format!("1e{d:.0}")
+        }
+    };
+    let lo = match floor {
+        Some(f) => f + 1.0,
+        None => ymin.ceil(),
+    };
+    let hi = ymax.floor();
+    let mut ticks: Vec<(f64, String)> = Vec::new();
+    if hi >= lo {
+        let step = ((hi - lo) / 5.0).ceil().max(1.0);
+        let mut d = lo;
+        while d <= hi {
+            ticks.push((d, decade(d)));
+            d += step;
+        }
+    }
+    if ticks.len() < 2 {
+        // Less than a decade: label the ends with their values.
+        let first = floor.map_or(ymin, |f| f + 0.5 * (ymax - f));
+        ticks = vec![
+            (first, fmt(10f64.powf(first))),
+            (ymax, fmt(10f64.powf(ymax))),
+        ];
+    }
+    if let Some(f) = floor {
+        ticks.insert(0, (f, "0".into()));
+    }
+    ticks
+}
+
 fn fmt(v: f64) -> String {
     if v == 0.0 {
         "0".into()
@@ -161,8 +208,10 @@ fn fmt(v: f64) -> String {
         format!("{v:.0}")
     } else if v.abs() >= 1.0 {
         format!("{v:.2}")
-    } else {
+    } else if v.abs() >= 1e-3 {
         format!("{v:.3}")
+    } else {
+        format!("{v:.1e}")
     }
 }
 
@@ -242,7 +291,28 @@ pub fn scatter(
         .filter(|p| p.x.is_finite() && p.y.is_finite())
         .collect();
     let xmax = finite.iter().map(|p| p.x).fold(0.0f64, f64::max).max(1e-12) * 1.1;
-    let ty = |y: f64| if log_y { y.max(1e-9).log10() } else { y };
+    // On a log axis, zeros (and negatives) sit on a floor one decade below the smallest positive
+    // value, labelled "0".
+    let min_pos = finite
+        .iter()
+        .map(|p| p.y)
+        .filter(|&y| y > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let floor = if min_pos.is_finite() {
+        min_pos.log10().floor() - 1.0
+    } else {
+        0.0
+    };
+    let has_floor = log_y && finite.iter().any(|p| p.y <= 0.0);
+    let ty = |y: f64| {
+        if !log_y {
+            y
+        } else if y > 0.0 {
+            y.log10()
+        } else {
+            floor
+        }
+    };
     let ys: Vec<f64> = finite.iter().map(|p| ty(p.y)).collect();
     let (mut ymin, mut ymax) = (
         ys.iter().copied().fold(f64::INFINITY, f64::min),
@@ -291,13 +361,13 @@ pub fn scatter(
             top + ph + 16.0,
             fmt(xv)
         );
-        let yv = ymin + (ymax - ymin) * k as f64 / 4.0;
-        let label = if log_y { format!("1e{yv:.1}") } else { fmt(yv) };
+    }
+    for (yv, label) in y_ticks(ymin, ymax, log_y, has_floor.then_some(floor)) {
         let _ = writeln!(
             out,
             r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{label}</text>"#,
             left - 6.0,
-            top + ph * (1.0 - k as f64 / 4.0) + 4.0
+            top + ph * (1.0 - (yv - ymin) / (ymax - ymin)) + 4.0
         );
     }
     let _ = writeln!(
@@ -406,5 +476,36 @@ mod scatter_tests {
             false,
         );
         assert!(s.contains("(log)"));
+    }
+
+    #[test]
+    fn log_axis_labels_whole_decades_and_a_zero_floor() {
+        let p = |x: f64, y: f64| Point {
+            label: format!("{x},{y}"),
+            x,
+            y,
+        };
+        // Decades 1e-6 ..= 1e-1 and one zero: ticks at whole decades, the zero on a "0" floor.
+        let t = y_ticks(-7.5, -0.6, true, Some(-7.0));
+        let labels: Vec<&str> = t.iter().map(|(_, l)| l.as_str()).collect();
+        assert_eq!(
+            labels,
+            ["0", "1e-6", "1e-5", "1e-4", "1e-3", "0.010", "0.100"]
+        );
+        assert!(t.iter().all(|(v, _)| v.fract() == 0.0));
+        // Less than a decade and no zeros: both ends labelled by value.
+        let t = y_ticks(0.1, 0.5, true, None);
+        assert_eq!(t.len(), 2);
+        assert_eq!(t[1].1, fmt(10f64.powf(0.5)));
+        let s = scatter(
+            "t",
+            "speed",
+            "misses",
+            &[p(1.0, 0.0), p(2.0, 1e-6), p(3.0, 0.1)],
+            true,
+            false,
+        );
+        assert!(!s.contains("1e-6."), "fractional exponent in {s}");
+        assert!(s.contains(">0</text>"));
     }
 }
