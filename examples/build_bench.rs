@@ -12,6 +12,8 @@
 //! `--one METRIC:SPLIT` (for example `sah:binned`, `siroh:sweep`) builds that variant once and
 //! prints its time and costs, nothing else: the mode to run under
 //! `valgrind --tool=callgrind --toggle-collect='siroh::bvh::build::build*'` for instruction counts.
+//! With `--repeat N` as well it then builds N more times and prints their median, min and max (the
+//! first build is the warm-up).
 
 #[path = "../tests/bvh_support/obj.rs"]
 mod obj;
@@ -29,6 +31,8 @@ struct Args {
     exact_sweep: bool,
     bins_table: bool,
     one: Option<String>,
+    /// Timed builds after the first with `--one` (`--repeat` given there; 0 = the one build).
+    one_repeat: usize,
     scenes: Vec<String>,
 }
 
@@ -40,6 +44,7 @@ fn parse_args() -> Result<Args, String> {
         exact_sweep: false,
         bins_table: false,
         one: None,
+        one_repeat: 0,
         scenes: Vec::new(),
     };
     let mut it = std::env::args().skip(1);
@@ -50,6 +55,7 @@ fn parse_args() -> Result<Args, String> {
                 let n: usize = v.parse().map_err(|_| format!("{s}: bad number {v:?}"))?;
                 if s == "--repeat" {
                     a.repeat = n.max(1);
+                    a.one_repeat = n;
                 } else {
                     a.rays = n;
                 }
@@ -121,7 +127,7 @@ fn run_scene(scene: &str, args: &Args, one: &rayon::ThreadPool) -> Result<(), St
         return bins_table(&boxes, &centroids, args, one);
     }
     if let Some(v) = &args.one {
-        return build_one(&boxes, &centroids, v, one);
+        return build_one(&boxes, &centroids, v, args.one_repeat, one);
     }
     let binned = SplitSearch::Binned { bins: 32 };
     let fast = [
@@ -345,6 +351,7 @@ fn build_one(
     boxes: &[Aabb],
     centroids: &[glam::Vec3],
     variant: &str,
+    repeat: usize,
     one: &rayon::ThreadPool,
 ) -> Result<(), String> {
     let (m, s) = variant
@@ -359,9 +366,26 @@ fn build_one(
         "sweep" => SplitSearch::Sweep,
         _ => return Err(format!("--one: unknown split {s:?} (binned or sweep)")),
     };
+    let c = cfg(h, split);
     let b = one
-        .install(|| build(boxes, centroids, &cfg(h, split)))
+        .install(|| build(boxes, centroids, &c))
         .map_err(|e| e.to_string())?;
+    if repeat > 0 {
+        // The first build above is the warm-up.
+        let mut t = Vec::with_capacity(repeat);
+        for _ in 0..repeat {
+            let b = one
+                .install(|| build(boxes, centroids, &c))
+                .map_err(|e| e.to_string())?;
+            t.push(b.build_ms);
+        }
+        let (med, min, max) = stats_ms(&mut t);
+        println!(
+            "{} {}: build ms median {med:.1} min {min:.1} max {max:.1} of {repeat}",
+            h.name(),
+            s
+        );
+    }
     let def = BuildConfig::default();
     println!(
         "{} {}: {:.1} ms, {} nodes, sah_cost {:.4}, siroh_cost {:.4}",

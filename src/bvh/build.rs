@@ -88,11 +88,16 @@ pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bv
     let start = Instant::now();
     let scene = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
     let metric = Metric::new(cfg.heuristic, &scene);
-    let bx: Vec<Bx> = boxes.iter().map(Bx::from).collect();
-    let cents: Vec<Vec3A> = centroids.iter().map(|&c| Vec3A::from(c)).collect();
+    let prims: Vec<Prim> = boxes
+        .iter()
+        .zip(centroids)
+        .map(|(b, &c)| Prim {
+            b: Bx::from(b),
+            c: c.into(),
+        })
+        .collect();
     let mut base = TopDown {
-        boxes: &bx,
-        centroids: &cents,
+        prims: &prims,
         cfg,
         metric,
         nodes: Vec::with_capacity(2 * boxes.len() / cfg.max_leaf.max(1) as usize + 1),
@@ -119,16 +124,16 @@ pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bv
 
 /// The split search of `base.cfg` with pricer `pr`, from the root; returns the primitive order.
 fn search<P: Pricer>(base: &mut TopDown, pr: P, scene: &Aabb) -> Vec<u32> {
-    let n = base.boxes.len();
+    let n = base.prims.len();
     match base.cfg.split {
         SplitSearch::Sweep => {
-            let mut s = Sweep::new(pr, base.centroids, base.boxes);
+            let mut s = Sweep::new(pr, base.prims);
             base.node(&mut s, 0..n, Bx::from(scene), Bx::EMPTY, 0);
             std::mem::take(&mut s.order[0])
         }
         SplitSearch::Binned { bins } => {
             let mut s = Binned::new(pr, n, bins as usize);
-            let cb = base.centroids.iter().fold(Bx::EMPTY, |b, &c| b.grow(c));
+            let cb = base.prims.iter().fold(Bx::EMPTY, |b, p| b.grow(p.c));
             base.node(&mut s, 0..n, Bx::from(scene), cb, 0);
             s.idx
         }
@@ -145,8 +150,64 @@ trait Pricer {
     /// The identity of `join` (never priced).
     const EMPTY: Self::Acc;
     fn prep(&self, b: &Bx) -> Self::Acc;
+    /// A bin of `count` primitives with box `b`, prepared (`EMPTY` when `count` is 0).
+    #[inline(always)]
+    fn prep_bin(&self, b: &Bx, count: u32) -> Self::Acc {
+        if count > 0 {
+            self.prep(b)
+        } else {
+            Self::EMPTY
+        }
+    }
     fn join(a: Self::Acc, b: Self::Acc) -> Self::Acc;
     fn p(&self, a: &Self::Acc) -> f64;
+    /// Split cost `base + ci·(p(l)·n_l + p(r)·n_r)` of a plane with prepared sides `l` and `r`;
+    /// `base` is `p_parent·C_T`, so this is [`TopDown::split_cost`] bit for bit.
+    #[inline(always)]
+    fn plane_cost(&self, l: &Self::Acc, r: &Self::Acc, n_l: u32, n_r: u32, base: f64, ci: f64) -> f64 {
+        base + ci * (self.p(l) * f64::from(n_l) + self.p(r) * f64::from(n_r))
+    }
+}
+
+/// [`Pricer::plane_cost`] under SAH with SSE2 (in the x86-64 baseline): both sides priced at once
+/// in the two f64 lanes, every operation the one [`Metric::sah_p`] and [`TopDown::split_cost`] do,
+/// in their order, so the cost is the same bit for bit. `inv_area` is 1 / A(S) > 0.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+#[inline(always)]
+fn sah_plane_cost_sse2(l: &Bx, r: &Bx, n_l: u32, n_r: u32, base: f64, ci: f64, inv_area: f64) -> f64 {
+    use std::arch::x86_64::*;
+    // SAFETY: the intrinsics need SSE2, which this function is compiled for (its `cfg`); they
+    // only compute on values, none touches memory.
+    let sum = unsafe {
+        // Edge lengths in f64: [x, y] and [z, -] of a box.
+        let ext = |bx: &Bx| {
+            let (lo, hi): (__m128, __m128) = (bx.min.into(), bx.max.into());
+            (
+                _mm_sub_pd(_mm_cvtps_pd(hi), _mm_cvtps_pd(lo)),
+                _mm_sub_pd(
+                    _mm_cvtps_pd(_mm_movehl_ps(hi, hi)),
+                    _mm_cvtps_pd(_mm_movehl_ps(lo, lo)),
+                ),
+            )
+        };
+        let ((lxy, lz), (rxy, rz)) = (ext(l), ext(r));
+        // Lanes: [left, right].
+        let x = _mm_unpacklo_pd(lxy, rxy);
+        let y = _mm_unpackhi_pd(lxy, rxy);
+        let z = _mm_unpacklo_pd(lz, rz);
+        let s = _mm_add_pd(
+            _mm_add_pd(_mm_mul_pd(x, y), _mm_mul_pd(y, z)),
+            _mm_mul_pd(z, x),
+        );
+        // `min(p, 1)` gives 1 for a NaN p, as `f64::min` does.
+        let p = _mm_min_pd(
+            _mm_mul_pd(_mm_mul_pd(_mm_set1_pd(2.0), s), _mm_set1_pd(inv_area)),
+            _mm_set1_pd(1.0),
+        );
+        let t = _mm_mul_pd(p, _mm_set_pd(f64::from(n_r), f64::from(n_l)));
+        _mm_cvtsd_f64(t) + _mm_cvtsd_f64(_mm_unpackhi_pd(t, t))
+    };
+    base + ci * sum
 }
 
 /// SAH: boxes as they are.
@@ -159,6 +220,11 @@ impl Pricer for SahPricer {
     fn prep(&self, b: &Bx) -> Bx {
         *b
     }
+    /// An empty bin's box is already [`Bx::EMPTY`].
+    #[inline(always)]
+    fn prep_bin(&self, b: &Bx, _count: u32) -> Bx {
+        *b
+    }
     #[inline(always)]
     fn join(a: Bx, b: Bx) -> Bx {
         a.union(b)
@@ -166,6 +232,14 @@ impl Pricer for SahPricer {
     #[inline(always)]
     fn p(&self, a: &Bx) -> f64 {
         self.0.sah_p(a.min, a.max)
+    }
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    #[inline(always)]
+    fn plane_cost(&self, l: &Bx, r: &Bx, n_l: u32, n_r: u32, base: f64, ci: f64) -> f64 {
+        match self.0.sah_inv_area() {
+            Some(inv) => sah_plane_cost_sse2(l, r, n_l, n_r, base, ci, inv),
+            None => base + ci * (self.p(l) * f64::from(n_l) + self.p(r) * f64::from(n_r)),
+        }
     }
 }
 
@@ -214,6 +288,13 @@ pub fn build_triangles(tris: &[Triangle], cfg: &BuildConfig) -> Result<Bvh, BvhE
     let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
     let centroids: Vec<Vec3> = tris.iter().map(Triangle::centroid).collect();
     build(&boxes, &centroids, cfg)
+}
+
+/// One primitive as the builder sees it: box and centroid, side by side.
+#[derive(Clone, Copy, Debug)]
+struct Prim {
+    b: Bx,
+    c: Vec3A,
 }
 
 /// The builder's internal box: SIMD-friendly corners (glam's 16-byte `Vec3A`).
@@ -298,8 +379,7 @@ trait SplitSearcher {
 }
 
 struct TopDown<'a> {
-    boxes: &'a [Bx],
-    centroids: &'a [Vec3A],
+    prims: &'a [Prim],
     cfg: &'a BuildConfig,
     metric: Metric,
     nodes: Vec<BvhNode>,
@@ -366,11 +446,11 @@ impl TopDown<'_> {
     }
 
     fn union_of(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
-        range.fold(Bx::EMPTY, |a, i| a.union(self.boxes[s.prim(i) as usize]))
+        range.fold(Bx::EMPTY, |a, i| a.union(self.prims[s.prim(i) as usize].b))
     }
 
     fn centroid_bounds(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
-        range.fold(Bx::EMPTY, |a, i| a.grow(self.centroids[s.prim(i) as usize]))
+        range.fold(Bx::EMPTY, |a, i| a.grow(self.prims[s.prim(i) as usize].c))
     }
 
     #[inline(always)]
@@ -396,18 +476,18 @@ struct Sweep<P: Pricer> {
 }
 
 impl<P: Pricer> Sweep<P> {
-    fn new(pricer: P, centroids: &[Vec3A], boxes: &[Bx]) -> Self {
-        let n = centroids.len();
+    fn new(pricer: P, prims: &[Prim]) -> Self {
+        let n = prims.len();
         let order = [0, 1, 2].map(|ax| {
             let mut o: Vec<u32> = (0..n as u32).collect();
             o.sort_unstable_by(|&a, &b| {
-                centroids[a as usize][ax]
-                    .total_cmp(&centroids[b as usize][ax])
+                prims[a as usize].c[ax]
+                    .total_cmp(&prims[b as usize].c[ax])
                     .then(a.cmp(&b))
             });
             o
         });
-        let prep = boxes.iter().map(|b| pricer.prep(b)).collect();
+        let prep = prims.iter().map(|p| pricer.prep(&p.b)).collect();
         Self {
             pricer,
             order,
@@ -452,7 +532,7 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
         let ord = &self.order[axis][range];
         let union = |s: &[u32]| {
             s.iter()
-                .fold(Bx::EMPTY, |a, &p| a.union(base.boxes[p as usize]))
+                .fold(Bx::EMPTY, |a, &p| a.union(base.prims[p as usize].b))
         };
         Some(Split {
             cost: best_cost,
@@ -497,7 +577,7 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
 
     fn median(&mut self, base: &TopDown, range: Range<usize>) -> Split {
         // The orders are sorted, so the centroid bounds are their end points.
-        let c = |ax: usize, i: usize| base.centroids[self.order[ax][i] as usize][ax];
+        let c = |ax: usize, i: usize| base.prims[self.order[ax][i] as usize].c[ax];
         let last = range.end - 1;
         let ext = Vec3::new(
             c(0, last) - c(0, range.start),
@@ -508,8 +588,8 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
         let pos = range.len() / 2;
         let mid = range.start + pos;
         let ord = &self.order[axis];
-        let left = (range.start..mid).fold(Bx::EMPTY, |a, i| a.union(base.boxes[ord[i] as usize]));
-        let right = (mid..range.end).fold(Bx::EMPTY, |a, i| a.union(base.boxes[ord[i] as usize]));
+        let left = (range.start..mid).fold(Bx::EMPTY, |a, i| a.union(base.prims[ord[i] as usize].b));
+        let right = (mid..range.end).fold(Bx::EMPTY, |a, i| a.union(base.prims[ord[i] as usize].b));
         Split {
             cost: f64::INFINITY,
             axis,
@@ -527,28 +607,45 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
     }
 }
 
-/// One bin: primitive boxes and count.
-#[derive(Clone, Copy)]
-struct Bin {
-    bounds: Bx,
-    count: u32,
-}
-
-impl Bin {
-    const EMPTY: Bin = Bin {
-        bounds: Bx::EMPTY,
-        count: 0,
-    };
-}
-
 /// Fewest bins a node uses (see [`Binned`]).
 const MIN_BINS: usize = 4;
 
+/// Most bins a node can use: the largest count [`BuildConfig::check`] accepts. The bin arrays have
+/// this fixed size, so a bin index that is a `u8` needs no bounds check.
+const MAX_BINS: usize = 256;
+
+/// Bin indices of the three lanes of `f` (each in `0..=MAX_BINS - 1`, fractions truncated).
+#[inline(always)]
+fn bin_index(f: Vec3A) -> [usize; 3] {
+    // One packed conversion for all three axes; the scalar `as` conversions cost a saturation
+    // check each.
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    {
+        use std::arch::x86_64::{_mm_cvtsi128_si32, _mm_cvttps_epi32, _mm_srli_si128};
+        // SAFETY: the intrinsics need SSE2, which this code is compiled for (the `cfg` above; it
+        // is part of the x86-64 baseline). They only compute on registers.
+        let i = unsafe {
+            let v = _mm_cvttps_epi32(f.into());
+            [
+                _mm_cvtsi128_si32(v),
+                _mm_cvtsi128_si32(_mm_srli_si128::<4>(v)),
+                _mm_cvtsi128_si32(_mm_srli_si128::<8>(v)),
+            ]
+        };
+        i.map(|i| i as u8 as usize)
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+    {
+        [f.x as u8 as usize, f.y as u8 as usize, f.z as u8 as usize]
+    }
+}
+
 /// Binned search: equal-width centroid bins per axis, in-place partition of one index array. A node
 /// of `n` primitives uses `min(bins, max(MIN_BINS, n))` bins: more planes than primitives buy
-/// little, and the saved metric evaluations dominate small nodes. Each non-empty bin is prepared for
-/// the pricer once; a plane right of an empty bin repeats the plane before it and is skipped. The
-/// partition collects the children's centroid bounds.
+/// little, and the saved metric evaluations dominate small nodes. One pass over the node's
+/// primitives bins all three axes. Each non-empty bin is prepared for the pricer once; a plane right
+/// of an empty bin repeats the plane before it and is skipped. The partition collects the
+/// children's centroid bounds.
 struct Binned<P: Pricer> {
     pricer: P,
     idx: Vec<u32>,
@@ -556,11 +653,12 @@ struct Binned<P: Pricer> {
     bins: usize,
     /// Bins used for the node `find` last looked at (for `apply`).
     cur_bins: usize,
-    bin: [Vec<Bin>; 3],
-    /// The prepared boxes of one axis' non-empty bins.
+    /// Per axis and bin: the box of the primitives binned there, and their number.
+    bin_box: Box<[[Bx; MAX_BINS]; 3]>,
+    bin_cnt: Box<[[u32; MAX_BINS]; 3]>,
+    /// Scratch for one axis: prepared bins, and per plane the prepared right side.
     prep: Vec<P::Acc>,
-    right_p: Vec<f64>,
-    right_box: Vec<Bx>,
+    acc_r: Vec<P::Acc>,
     /// Binning transform of the node `find` last looked at (for `apply`).
     cb_min: Vec3A,
     cb_scale: Vec3A,
@@ -568,15 +666,16 @@ struct Binned<P: Pricer> {
 
 impl<P: Pricer> Binned<P> {
     fn new(pricer: P, n: usize, bins: usize) -> Self {
+        debug_assert!((2..=MAX_BINS).contains(&bins));
         Self {
             pricer,
             idx: (0..n as u32).collect(),
             bins,
             cur_bins: bins,
-            bin: [0, 1, 2].map(|_| vec![Bin::EMPTY; bins]),
+            bin_box: Box::new([[Bx::EMPTY; MAX_BINS]; 3]),
+            bin_cnt: Box::new([[0; MAX_BINS]; 3]),
             prep: vec![P::EMPTY; bins],
-            right_p: vec![0.0; bins],
-            right_box: vec![Bx::EMPTY; bins],
+            acc_r: vec![P::EMPTY; bins],
             cb_min: Vec3A::ZERO,
             cb_scale: Vec3A::ZERO,
         }
@@ -596,84 +695,82 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
         self.cur_bins = self.bins.min(n.max(MIN_BINS));
         let nb = self.cur_bins;
         let k = nb as f32;
-        self.cb_min = cb.min;
-        self.cb_scale = Vec3A::select(ext.cmpgt(Vec3A::ZERO), Vec3A::splat(k) / ext, Vec3A::ZERO);
+        let lo = cb.min;
+        let scale = Vec3A::select(ext.cmpgt(Vec3A::ZERO), Vec3A::splat(k) / ext, Vec3A::ZERO);
+        (self.cb_min, self.cb_scale) = (lo, scale);
+        let (bin_box, bin_cnt) = (&mut *self.bin_box, &mut *self.bin_cnt);
         for ax in 0..3 {
-            self.bin[ax][..nb].fill(Bin::EMPTY);
+            bin_box[ax][..nb].fill(Bx::EMPTY);
+            bin_cnt[ax][..nb].fill(0);
         }
+        // Rounding that would put the maximum centroid at `nb` is clamped.
         let last = Vec3A::splat((nb - 1) as f32);
-        let [b0, b1, b2] = &mut self.bin;
-        let (b0, b1, b2) = (&mut b0[..nb], &mut b1[..nb], &mut b2[..nb]);
-        for &p in &self.idx[range.clone()] {
-            let c = base.centroids[p as usize];
-            let b = base.boxes[p as usize];
-            // Bin index per axis; rounding that would put the maximum centroid at `nb` is clamped.
-            // Through a 4-lane array (lane 3 unused): fewer instructions than `as_uvec3`.
-            let f = ((c - self.cb_min) * self.cb_scale).min(last).extend(0.0);
-            let i = <[f32; 4]>::from(f).map(|x| x as i32 as usize);
-            for (bin, bi) in [(&mut *b0, i[0]), (&mut *b1, i[1]), (&mut *b2, i[2])] {
-                let bin = &mut bin[bi];
-                bin.bounds = bin.bounds.union(b);
-                bin.count += 1;
+        let prims = base.prims;
+        for &p in &self.idx[range] {
+            let pr = &prims[p as usize];
+            let i = bin_index(((pr.c - lo) * scale).min(last));
+            for ax in 0..3 {
+                let b = &mut bin_box[ax][i[ax]];
+                *b = b.union(pr.b);
+                bin_cnt[ax][i[ax]] += 1;
             }
         }
         let n = n as u32;
-        // Best plane: axis, first right bin, left and right box.
-        let mut best: Option<(usize, usize, Bx, Bx)> = None;
+        // Plane j lies between bins j and j + 1. Per axis: prepare the bins and join them from
+        // the right, then join from the left, pricing each plane (the first of equals wins). A
+        // plane next to an empty bin repeats its neighbour exactly (same sides), so it never wins.
+        let m = nb - 1;
+        let mut best: Option<(usize, usize)> = None;
         let mut best_cost = f64::INFINITY;
+        let pricer = &self.pricer;
+        let (ct, ci) = (base.cfg.ct, base.cfg.ci);
         for ax in 0..3 {
             if ext[ax] <= 0.0 {
                 continue;
             }
-            let bins = &self.bin[ax][..nb];
+            let bins = &self.bin_box[ax][..nb];
+            let cnt = &self.bin_cnt[ax][..nb];
             let prep = &mut self.prep[..nb];
-            for (pr, b) in prep.iter_mut().zip(bins) {
-                if b.count > 0 {
-                    *pr = self.pricer.prep(&b.bounds);
-                }
-            }
+            let acc_r = &mut self.acc_r[..m];
+            // From the right: prepare each bin, and join.
             let mut acc = P::EMPTY;
-            let mut acc_box = Bx::EMPTY;
-            let mut acc_p = 0.0;
-            for i in (1..nb).rev() {
-                if bins[i].count > 0 {
-                    acc = P::join(acc, prep[i]);
-                    acc_box = acc_box.union(bins[i].bounds);
-                    acc_p = self.pricer.p(&acc);
-                }
-                self.right_box[i] = acc_box;
-                self.right_p[i] = acc_p;
+            for j in (0..m).rev() {
+                let p = pricer.prep_bin(&bins[j + 1], cnt[j + 1]);
+                prep[j + 1] = p;
+                acc = P::join(acc, p);
+                acc_r[j] = acc;
             }
-            let mut left = P::EMPTY;
-            let mut left_box = Bx::EMPTY;
+            // From the left, pricing each plane.
+            let mut acc = P::EMPTY;
             let mut n_l = 0u32;
-            for i in 1..nb {
-                let prev = &bins[i - 1];
-                if prev.count == 0 {
-                    // The same sides as the plane before: never strictly cheaper.
+            let base_cost = p_parent * ct;
+            for j in 0..m {
+                let p = if j == 0 {
+                    pricer.prep_bin(&bins[0], cnt[0])
+                } else {
+                    prep[j]
+                };
+                acc = P::join(acc, p);
+                n_l += cnt[j];
+                if n_l == 0 || n_l == n {
                     continue;
                 }
-                left = P::join(left, prep[i - 1]);
-                left_box = left_box.union(prev.bounds);
-                n_l += prev.count;
-                if n_l == n {
-                    break;
-                }
-                let p_l = self.pricer.p(&left);
-                let c = base.split_cost(p_parent, p_l, n_l, self.right_p[i], n - n_l);
+                let c = pricer.plane_cost(&acc, &acc_r[j], n_l, n - n_l, base_cost, ci);
                 if c < best_cost {
                     best_cost = c;
-                    best = Some((ax, i, left_box, self.right_box[i]));
+                    best = Some((ax, j + 1));
                 }
             }
         }
-        let (axis, pos, left, right) = best?;
+        let (axis, pos) = best?;
+        let bins = &self.bin_box[axis][..nb];
+        let union = |b: &[Bx]| b.iter().fold(Bx::EMPTY, |a, &b| a.union(b));
         Some(Split {
             cost: best_cost,
             axis,
             pos,
-            left,
-            right,
+            left: union(&bins[..pos]),
+            right: union(&bins[pos..]),
             left_cb: Bx::EMPTY,
             right_cb: Bx::EMPTY,
             is_median: false,
@@ -697,7 +794,7 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
         let (mut i, mut j) = (range.start, range.end);
         while i < j {
             let p = self.idx[i];
-            let c = base.centroids[p as usize];
+            let c = base.prims[p as usize].c;
             let f = ((c[ax] - lo) * scale).min(last);
             if f < pos {
                 left_cb = left_cb.grow(c);
@@ -716,10 +813,10 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
     fn median(&mut self, base: &TopDown, range: Range<usize>) -> Split {
         let axis = base.centroid_bounds(self, range.clone()).longest_axis();
         let pos = range.len() / 2;
-        let c = base.centroids;
+        let c = base.prims;
         self.idx[range.clone()].select_nth_unstable_by(pos, |&a, &b| {
-            c[a as usize][axis]
-                .total_cmp(&c[b as usize][axis])
+            c[a as usize].c[axis]
+                .total_cmp(&c[b as usize].c[axis])
                 .then(a.cmp(&b))
         });
         let mid = range.start + pos;

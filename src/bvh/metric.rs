@@ -418,6 +418,12 @@ impl Metric {
         (2.0 * (e.x * e.y + e.y * e.z + e.z * e.x) * self.inv_area).min(1.0)
     }
 
+    /// 1 / A(S) when the scene has a positive area (else SAH gives every box p = 1).
+    #[inline(always)]
+    pub(crate) fn sah_inv_area(&self) -> Option<f64> {
+        (self.inv_area != 0.0).then_some(self.inv_area)
+    }
+
     /// A non-empty box (world corners) prepared for [`Metric::siroh_p`]; prepared boxes combine
     /// with [`SirohBox::union`].
     #[inline(always)]
