@@ -682,6 +682,32 @@ impl<P: Pricer> Binned<P> {
     }
 }
 
+impl<P: Pricer> Binned<P> {
+    /// [`SplitSearcher::find`] for a node of two primitives at `first`, `first + 1` with centroid
+    /// extent `ext` (the binning transform already set): the same split the binned search picks,
+    /// without binning. On every axis of positive extent the two centroids fall in the first and
+    /// the last bin, so all separating planes give the same two sides at the same cost, and the
+    /// search keeps the first: the first plane of the first such axis.
+    fn find_pair(&self, base: &TopDown, first: usize, ext: Vec3A, p_parent: f64) -> Option<Split> {
+        let axis = (0..3).find(|&ax| ext[ax] > 0.0)?;
+        let (a, b) = (&base.prims[self.idx[first] as usize], &base.prims[self.idx[first + 1] as usize]);
+        let (l, r) = if a.c[axis] < b.c[axis] { (a, b) } else { (b, a) };
+        let pr = &self.pricer;
+        let base_cost = p_parent * base.cfg.ct;
+        let cost = pr.plane_cost(&pr.prep(&l.b), &pr.prep(&r.b), 1, 1, base_cost, base.cfg.ci);
+        Some(Split {
+            cost,
+            axis,
+            pos: 1,
+            left: l.b,
+            right: r.b,
+            left_cb: Bx::EMPTY,
+            right_cb: Bx::EMPTY,
+            is_median: false,
+        })
+    }
+}
+
 impl<P: Pricer> SplitSearcher for Binned<P> {
     fn find(
         &mut self,
@@ -698,6 +724,9 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
         let lo = cb.min;
         let scale = Vec3A::select(ext.cmpgt(Vec3A::ZERO), Vec3A::splat(k) / ext, Vec3A::ZERO);
         (self.cb_min, self.cb_scale) = (lo, scale);
+        if n == 2 {
+            return self.find_pair(base, range.start, ext, p_parent);
+        }
         let (bin_box, bin_cnt) = (&mut *self.bin_box, &mut *self.bin_cnt);
         for ax in 0..3 {
             bin_box[ax][..nb].fill(Bx::EMPTY);
@@ -740,26 +769,26 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
                 acc = P::join(acc, p);
                 acc_r[j] = acc;
             }
+            prep[0] = pricer.prep_bin(&bins[0], cnt[0]);
             // From the left, pricing each plane.
             let mut acc = P::EMPTY;
             let mut n_l = 0u32;
             let base_cost = p_parent * ct;
-            for j in 0..m {
-                let p = if j == 0 {
-                    pricer.prep_bin(&bins[0], cnt[0])
-                } else {
-                    prep[j]
-                };
+            let (mut ax_cost, mut ax_j) = (best_cost, usize::MAX);
+            for (j, ((&p, &c), r)) in prep[..m].iter().zip(&cnt[..m]).zip(&*acc_r).enumerate() {
                 acc = P::join(acc, p);
-                n_l += cnt[j];
+                n_l += c;
                 if n_l == 0 || n_l == n {
                     continue;
                 }
-                let c = pricer.plane_cost(&acc, &acc_r[j], n_l, n - n_l, base_cost, ci);
-                if c < best_cost {
-                    best_cost = c;
-                    best = Some((ax, j + 1));
+                let c = pricer.plane_cost(&acc, r, n_l, n - n_l, base_cost, ci);
+                if c < ax_cost {
+                    (ax_cost, ax_j) = (c, j);
                 }
+            }
+            if ax_j != usize::MAX {
+                best_cost = ax_cost;
+                best = Some((ax, ax_j + 1));
             }
         }
         let (axis, pos) = best?;
@@ -781,30 +810,30 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
         if split.is_median {
             return range.start + split.pos;
         }
-        let ax = split.axis;
-        let (lo, scale, last) = (
-            self.cb_min[ax],
-            self.cb_scale[ax],
-            (self.cur_bins - 1) as f32,
-        );
-        // First right bin as a float: the bin index is the truncation of f ≥ 0, and
-        // trunc(f) < pos exactly when f < pos.
-        let pos = split.pos as f32;
+        // The binning transform of `find` on all three lanes (so the bin positions are the ones
+        // it binned by), then lane `axis`. First right bin as a float: the bin index is the
+        // truncation of f ≥ 0, and trunc(f) < pos exactly when f < pos.
+        let (lo, scale) = (self.cb_min, self.cb_scale);
+        let last = Vec3A::splat((self.cur_bins - 1) as f32);
+        let pos = Vec3A::splat(split.pos as f32);
+        let lane = 1 << split.axis;
         let (mut left_cb, mut right_cb) = (Bx::EMPTY, Bx::EMPTY);
-        let (mut i, mut j) = (range.start, range.end);
+        let start = range.start;
+        let idx = &mut self.idx[range];
+        let (mut i, mut j) = (0, idx.len());
         while i < j {
-            let p = self.idx[i];
-            let c = base.prims[p as usize].c;
-            let f = ((c[ax] - lo) * scale).min(last);
-            if f < pos {
+            let c = base.prims[idx[i] as usize].c;
+            let f = ((c - lo) * scale).min(last);
+            if f.cmplt(pos).bitmask() & lane != 0 {
                 left_cb = left_cb.grow(c);
                 i += 1;
             } else {
                 right_cb = right_cb.grow(c);
                 j -= 1;
-                self.idx.swap(i, j);
+                idx.swap(i, j);
             }
         }
+        let i = start + i;
         split.left_cb = left_cb;
         split.right_cb = right_cb;
         i
