@@ -261,6 +261,19 @@ impl Pricer for SirohPricer {
     fn p(&self, a: &SirohBox) -> f64 {
         self.0.siroh_p(a)
     }
+    #[inline(always)]
+    fn plane_cost(
+        &self,
+        l: &SirohBox,
+        r: &SirohBox,
+        n_l: u32,
+        n_r: u32,
+        base: f64,
+        ci: f64,
+    ) -> f64 {
+        let (pl, pr) = self.0.siroh_p2(l, r);
+        base + ci * (pl * f64::from(n_l) + pr * f64::from(n_r))
+    }
 }
 
 /// Any metric (the exact one): boxes, priced by [`Metric::visit_probability`].

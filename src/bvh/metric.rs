@@ -441,6 +441,17 @@ impl Metric {
         self.siroh.p_prepared(b)
     }
 
+    /// [`Metric::siroh_p`] of two prepared boxes at once (bit for bit the same values): with SSE2
+    /// (in the x86-64 baseline) the two boxes share the two f64 lanes of every operation.
+    #[inline(always)]
+    pub(crate) fn siroh_p2(&self, a: &SirohBox, b: &SirohBox) -> (f64, f64) {
+        #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+        if self.siroh.inv_vol != 0.0 {
+            return siroh_p2_sse2(a, b, self.siroh.inv_vol);
+        }
+        (self.siroh_p(a), self.siroh_p(b))
+    }
+
     /// Which metric this is.
     pub fn heuristic(&self) -> Heuristic {
         self.heuristic
@@ -460,5 +471,45 @@ impl Metric {
                 .p_prepared(&self.siroh.prepare(b.min.as_dvec3(), b.max.as_dvec3())),
             Heuristic::Exact => p_exact(&Box3::from(b), &self.scene),
         }
+    }
+}
+
+/// [`SirohConsts::p_prepared`] of `a` and `b` (lanes 0 and 1), the same operations in the same
+/// order (`inv_vol` > 0), so the same values bit for bit: `-k - l` for the edges, `max(e, 0)`
+/// (keys are finite), and `min(p, 1)` before `max(·, 0)`, which gives 1 for a NaN or infinite p as
+/// the `is_finite` test does.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+#[inline(always)]
+fn siroh_p2_sse2(a: &SirohBox, b: &SirohBox, inv_vol: f64) -> (f64, f64) {
+    use std::arch::x86_64::*;
+    // SAFETY: the intrinsics need SSE2, which this function is compiled for (its `cfg`); they
+    // only compute on values.
+    unsafe {
+        let lanes = |k: usize| {
+            (
+                _mm_set_pd(b.key[k], a.key[k]),
+                _mm_set_pd(b.g[k], a.g[k]),
+            )
+        };
+        let zero = _mm_setzero_pd();
+        let sign = _mm_set1_pd(-0.0);
+        let (k0, g0) = lanes(0);
+        let (k1, g1) = lanes(1);
+        let (k2, g2) = lanes(2);
+        let (k3, g3) = lanes(3);
+        let (k4, g4) = lanes(4);
+        let (k5, g5) = lanes(5);
+        let edge = |hi: __m128d, lo: __m128d| _mm_max_pd(_mm_sub_pd(_mm_xor_pd(hi, sign), lo), zero);
+        let (ex, ey, ez) = (edge(k3, k0), edge(k4, k1), edge(k5, k2));
+        let (sx, sy, sz) = (_mm_add_pd(g0, g3), _mm_add_pd(g1, g4), _mm_add_pd(g2, g5));
+        let (fx, fy, fz) = (_mm_mul_pd(ey, ez), _mm_mul_pd(ez, ex), _mm_mul_pd(ex, ey));
+        let dot = _mm_add_pd(
+            _mm_add_pd(_mm_mul_pd(fx, sx), _mm_mul_pd(fy, sy)),
+            _mm_mul_pd(fz, sz),
+        );
+        let vol = _mm_mul_pd(_mm_mul_pd(ex, ey), ez);
+        let p = _mm_mul_pd(_mm_add_pd(vol, dot), _mm_set1_pd(inv_vol));
+        let p = _mm_max_pd(_mm_min_pd(p, _mm_set1_pd(1.0)), zero);
+        (_mm_cvtsd_f64(p), _mm_cvtsd_f64(_mm_unpackhi_pd(p, p)))
     }
 }
