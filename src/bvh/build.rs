@@ -103,7 +103,11 @@ pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bv
         nodes: Vec::with_capacity(2 * boxes.len() / cfg.max_leaf.max(1) as usize + 1),
     };
     let prim_order = match cfg.heuristic {
-        Heuristic::Sah => search(&mut base, SahPricer(metric), &scene),
+        // A scene of zero area gives every box p = 1 under SAH, which the general pricer does.
+        Heuristic::Sah => match metric.sah_inv_area() {
+            Some(inv_area) => search(&mut base, SahPricer { metric, inv_area }, &scene),
+            None => search(&mut base, AnyPricer(metric), &scene),
+        },
         Heuristic::Siroh => search(&mut base, SirohPricer(metric), &scene),
         Heuristic::Exact => search(&mut base, AnyPricer(metric), &scene),
     };
@@ -210,8 +214,12 @@ fn sah_plane_cost_sse2(l: &Bx, r: &Bx, n_l: u32, n_r: u32, base: f64, ci: f64, i
     base + ci * sum
 }
 
-/// SAH: boxes as they are.
-struct SahPricer(Metric);
+/// SAH on a scene of positive area: boxes as they are.
+struct SahPricer {
+    metric: Metric,
+    /// 1 / A(S) > 0.
+    inv_area: f64,
+}
 
 impl Pricer for SahPricer {
     type Acc = Bx;
@@ -231,15 +239,12 @@ impl Pricer for SahPricer {
     }
     #[inline(always)]
     fn p(&self, a: &Bx) -> f64 {
-        self.0.sah_p(a.min, a.max)
+        self.metric.sah_p(a.min, a.max)
     }
     #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
     #[inline(always)]
     fn plane_cost(&self, l: &Bx, r: &Bx, n_l: u32, n_r: u32, base: f64, ci: f64) -> f64 {
-        match self.0.sah_inv_area() {
-            Some(inv) => sah_plane_cost_sse2(l, r, n_l, n_r, base, ci, inv),
-            None => base + ci * (self.p(l) * f64::from(n_l) + self.p(r) * f64::from(n_r)),
-        }
+        sah_plane_cost_sse2(l, r, n_l, n_r, base, ci, self.inv_area)
     }
 }
 

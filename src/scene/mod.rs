@@ -149,7 +149,12 @@ pub struct PointLight {
 pub struct LoadStats {
     /// Triangles read after fan triangulation, zero-area ones included.
     pub triangles_read: usize,
-    /// Zero-area triangles (area computed in f64) that were dropped.
+    /// Zero-area triangles that were dropped: those whose edge cross product, computed in f64
+    /// from the f32 vertex coordinates the OBJ reader gives (before the manifest's scale), is
+    /// exactly zero ([`crate::geom::Triangle::area`] = 0). This is not the count of triangles
+    /// collinear in the file's decimal coordinates: rounding them to f32 makes some exactly
+    /// collinear triples non-collinear and others collinear (Sibenik: 11 exactly collinear in
+    /// the decimals, 8 with the decimals parsed as f64, 7 here).
     pub zero_area_dropped: usize,
     /// `o`/`g` groups (objects) read.
     pub objects: usize,

@@ -84,6 +84,8 @@ pub fn load_obj(path: &Path, want_normals: bool) -> Result<ObjMesh, SceneError> 
         for tri in m.indices.chunks_exact(3) {
             mesh.stats.triangles_read += 1;
             let t = Triangle::new(position(tri[0]), position(tri[1]), position(tri[2]));
+            // Zero area: the cross product of the f32 vertices, computed in f64, is exactly 0
+            // (see `LoadStats::zero_area_dropped`); the manifest's scale comes later.
             if t.area() == 0.0 {
                 mesh.stats.zero_area_dropped += 1;
                 continue;

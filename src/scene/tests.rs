@@ -325,10 +325,31 @@ fn real_scenes_match_provenance_and_flights_stay_inside() {
     }
 }
 
+/// Zero-area triangles dropped per real scene (definition: `LoadStats::zero_area_dropped`, an
+/// exactly zero f64 cross product of the f32 vertices). Measured 2026-12-12 with an independent
+/// OBJ reader (fan triangulation, Python): Sponza 6 under every definition tried (f32 vertices,
+/// f64-parsed vertices, exact rational arithmetic on the decimals). Sibenik 7 here, against the 8
+/// of `shared/scenes/PROVENANCE.md`: 8 is the count with the coordinates parsed as f64, and 11
+/// triangles are exactly collinear in the file's decimals; rounding to f32 moves some of them
+/// off the line. Cornell box 0 under every definition (none of its 36 triangles is even nearly
+/// degenerate: the sine between two edges is above 1e-6 in all), so PROVENANCE.md's
+/// "(8 zero-area)" is not true of this file. Conference
+/// 0 (also after the manifest's scale of 0.003 in f32).
+const ZERO_AREA: &[(&str, usize)] = &[
+    ("sponza", 6),
+    ("sibenik", 7),
+    ("conference", 0),
+    ("cornell-box", 0),
+];
+
 #[test]
-fn sponza_zero_area_count_matches_provenance() {
-    let scene = load("sponza", Some(&real_scene_dir()), LoadOptions::default()).unwrap();
-    assert_eq!(scene.stats.zero_area_dropped, 6);
+fn real_scenes_zero_area_counts() {
+    let dir = real_scene_dir();
+    for &(name, zero) in ZERO_AREA {
+        let scene = load(name, Some(&dir), LoadOptions::default()).unwrap();
+        assert_eq!(scene.stats.zero_area_dropped, zero, "{name}");
+        assert!(scene.triangles.iter().all(|t| t.area() > 0.0), "{name}");
+    }
 }
 
 /// FNV-1a over every vertex's bits and object id.
