@@ -122,7 +122,10 @@ fn real_scenes_which_tree_wins_under_which_metric() {
         assert_eq!(tris.len(), e.triangles, "{}: PROVENANCE.md count", e.scene);
         let sah = build(tris, Heuristic::Sah, e.split);
         let siroh = build(tris, Heuristic::Siroh, e.split);
-        let (a_sah, a_siroh) = (sah.cost(Heuristic::Sah, &cfg), sah.cost(Heuristic::Siroh, &cfg));
+        let (a_sah, a_siroh) = (
+            sah.cost(Heuristic::Sah, &cfg),
+            sah.cost(Heuristic::Siroh, &cfg),
+        );
         let (b_sah, b_siroh) = (
             siroh.cost(Heuristic::Sah, &cfg),
             siroh.cost(Heuristic::Siroh, &cfg),

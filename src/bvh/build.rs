@@ -168,7 +168,15 @@ trait Pricer {
     /// Split cost `base + ci·(p(l)·n_l + p(r)·n_r)` of a plane with prepared sides `l` and `r`;
     /// `base` is `p_parent·C_T`, so this is [`TopDown::split_cost`] bit for bit.
     #[inline(always)]
-    fn plane_cost(&self, l: &Self::Acc, r: &Self::Acc, n_l: u32, n_r: u32, base: f64, ci: f64) -> f64 {
+    fn plane_cost(
+        &self,
+        l: &Self::Acc,
+        r: &Self::Acc,
+        n_l: u32,
+        n_r: u32,
+        base: f64,
+        ci: f64,
+    ) -> f64 {
         base + ci * (self.p(l) * f64::from(n_l) + self.p(r) * f64::from(n_r))
     }
 }
@@ -178,7 +186,15 @@ trait Pricer {
 /// in their order, so the cost is the same bit for bit. `inv_area` is 1 / A(S) > 0.
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
 #[inline(always)]
-fn sah_plane_cost_sse2(l: &Bx, r: &Bx, n_l: u32, n_r: u32, base: f64, ci: f64, inv_area: f64) -> f64 {
+fn sah_plane_cost_sse2(
+    l: &Bx,
+    r: &Bx,
+    n_l: u32,
+    n_r: u32,
+    base: f64,
+    ci: f64,
+    inv_area: f64,
+) -> f64 {
     use std::arch::x86_64::*;
     // SAFETY: the intrinsics need SSE2, which this function is compiled for (its `cfg`); they
     // only compute on values, none touches memory.
@@ -606,7 +622,8 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
         let pos = range.len() / 2;
         let mid = range.start + pos;
         let ord = &self.order[axis];
-        let left = (range.start..mid).fold(Bx::EMPTY, |a, i| a.union(base.prims[ord[i] as usize].b));
+        let left =
+            (range.start..mid).fold(Bx::EMPTY, |a, i| a.union(base.prims[ord[i] as usize].b));
         let right = (mid..range.end).fold(Bx::EMPTY, |a, i| a.union(base.prims[ord[i] as usize].b));
         Split {
             cost: f64::INFINITY,
@@ -708,8 +725,15 @@ impl<P: Pricer> Binned<P> {
     /// search keeps the first: the first plane of the first such axis.
     fn find_pair(&self, base: &TopDown, first: usize, ext: Vec3A, p_parent: f64) -> Option<Split> {
         let axis = (0..3).find(|&ax| ext[ax] > 0.0)?;
-        let (a, b) = (&base.prims[self.idx[first] as usize], &base.prims[self.idx[first + 1] as usize]);
-        let (l, r) = if a.c[axis] < b.c[axis] { (a, b) } else { (b, a) };
+        let (a, b) = (
+            &base.prims[self.idx[first] as usize],
+            &base.prims[self.idx[first + 1] as usize],
+        );
+        let (l, r) = if a.c[axis] < b.c[axis] {
+            (a, b)
+        } else {
+            (b, a)
+        };
         let pr = &self.pricer;
         let base_cost = p_parent * base.cfg.ct;
         let cost = pr.plane_cost(&pr.prep(&l.b), &pr.prep(&r.b), 1, 1, base_cost, base.cfg.ci);
@@ -881,5 +905,58 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
 
     fn prim(&self, i: usize) -> u32 {
         self.idx[i]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bvh::testutil::Rng;
+
+    /// The SAH pricer's plane cost (two lanes with SSE2) is [`TopDown::split_cost`] over
+    /// [`Metric::sah_p`] bit for bit: random, tiny, flat and scene-sized boxes in a plain and a
+    /// far-off scene.
+    #[test]
+    fn sah_plane_cost_equals_split_cost_exactly() {
+        let mut rng = Rng::new(5);
+        let scenes = [
+            Aabb::new(Vec3::new(-20.1, -15.3, -8.5), Vec3::new(20.1, 15.3, 8.5)),
+            Aabb::new(
+                Vec3::splat(1.0e7),
+                Vec3::splat(1.0e7) + Vec3::new(30.0, 1.0, 7.0),
+            ),
+        ];
+        for s in scenes {
+            let metric = Metric::new(Heuristic::Sah, &s);
+            let inv_area = metric.sah_inv_area().expect("positive area");
+            let pricer = SahPricer { metric, inv_area };
+            let mut random_box = |rng: &mut Rng| {
+                let a = rng.in_box(&s);
+                let b = match rng.next_u64() % 4 {
+                    0 => a + Vec3::splat(1e-4 * rng.f32()),
+                    1 => Vec3::new(a.x, rng.in_box(&s).y, a.z),
+                    2 => s.max,
+                    _ => rng.in_box(&s),
+                };
+                Bx::from(&Aabb::new(a.min(b), a.max(b)))
+            };
+            for _ in 0..2000 {
+                let (l, r) = (random_box(&mut rng), random_box(&mut rng));
+                let (n_l, n_r) = (
+                    1 + (rng.next_u64() % 1000) as u32,
+                    1 + (rng.next_u64() % 7) as u32,
+                );
+                let (p_parent, ct, ci) = (rng.f64(), 0.5 + rng.f64(), 0.5 + rng.f64());
+                let want = p_parent * ct
+                    + ci * (metric.sah_p(l.min, l.max) * f64::from(n_l)
+                        + metric.sah_p(r.min, r.max) * f64::from(n_r));
+                let got = pricer.plane_cost(&l, &r, n_l, n_r, p_parent * ct, ci);
+                assert_eq!(
+                    got.to_bits(),
+                    want.to_bits(),
+                    "{l:?} {r:?}: {got} vs {want}"
+                );
+            }
+        }
     }
 }

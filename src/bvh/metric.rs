@@ -485,12 +485,7 @@ fn siroh_p2_sse2(a: &SirohBox, b: &SirohBox, inv_vol: f64) -> (f64, f64) {
     // SAFETY: the intrinsics need SSE2, which this function is compiled for (its `cfg`); they
     // only compute on values.
     unsafe {
-        let lanes = |k: usize| {
-            (
-                _mm_set_pd(b.key[k], a.key[k]),
-                _mm_set_pd(b.g[k], a.g[k]),
-            )
-        };
+        let lanes = |k: usize| (_mm_set_pd(b.key[k], a.key[k]), _mm_set_pd(b.g[k], a.g[k]));
         let zero = _mm_setzero_pd();
         let sign = _mm_set1_pd(-0.0);
         let (k0, g0) = lanes(0);
@@ -499,7 +494,8 @@ fn siroh_p2_sse2(a: &SirohBox, b: &SirohBox, inv_vol: f64) -> (f64, f64) {
         let (k3, g3) = lanes(3);
         let (k4, g4) = lanes(4);
         let (k5, g5) = lanes(5);
-        let edge = |hi: __m128d, lo: __m128d| _mm_max_pd(_mm_sub_pd(_mm_xor_pd(hi, sign), lo), zero);
+        let edge =
+            |hi: __m128d, lo: __m128d| _mm_max_pd(_mm_sub_pd(_mm_xor_pd(hi, sign), lo), zero);
         let (ex, ey, ez) = (edge(k3, k0), edge(k4, k1), edge(k5, k2));
         let (sx, sy, sz) = (_mm_add_pd(g0, g3), _mm_add_pd(g1, g4), _mm_add_pd(g2, g5));
         let (fx, fy, fz) = (_mm_mul_pd(ey, ez), _mm_mul_pd(ez, ex), _mm_mul_pd(ex, ey));

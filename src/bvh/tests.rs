@@ -565,7 +565,7 @@ fn metric_fast_paths_match_the_reference_functions() {
 /// The split searches price a prefix or suffix of primitives or bins from prepared boxes joined
 /// without divisions ([`metric::SirohBox`]); the result must be what `visit_probability` gives the
 /// union box, bit for bit — in a plain, a flat (widened) and a far-off scene, with boxes touching
-/// the scene boundary and tiny ones.
+/// the scene boundary and tiny ones. So must the two-lane [`Metric::siroh_p2`].
 #[test]
 fn prepared_siroh_unions_equal_visit_probability_exactly() {
     let mut rng = Rng::new(77);
@@ -603,6 +603,10 @@ fn prepared_siroh_unions_equal_visit_probability_exactly() {
                 acc_box = acc_box.union(n);
                 let (f, r) = (m.siroh_p(&acc), m.visit_probability(&acc_box));
                 assert_eq!(f.to_bits(), r.to_bits(), "union {acc_box:?}: {f} vs {r}");
+                // The two-lane pricing of a plane's sides gives the same bits.
+                let (f2, p2) = m.siroh_p2(&acc, &p);
+                assert_eq!(f2.to_bits(), f.to_bits(), "siroh_p2 {acc_box:?}");
+                assert_eq!(p2.to_bits(), m.siroh_p(&p).to_bits(), "siroh_p2 {n:?}");
                 assert!((0.0..=1.0).contains(&f), "{f}");
                 checked += 1;
             }
