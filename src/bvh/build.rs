@@ -789,7 +789,8 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
         let n = n as u32;
         // Plane j lies between bins j and j + 1. Per axis: prepare the bins and join them from
         // the right, then join from the left, pricing each plane (the first of equals wins). A
-        // plane next to an empty bin repeats its neighbour exactly (same sides), so it never wins.
+        // plane right of an empty bin repeats its neighbour exactly (same sides), so it is
+        // skipped.
         let m = nb - 1;
         let mut best: Option<(usize, usize)> = None;
         let mut best_cost = f64::INFINITY;
@@ -820,7 +821,9 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
             for (j, ((&p, &c), r)) in prep[..m].iter().zip(&cnt[..m]).zip(&*acc_r).enumerate() {
                 acc = P::join(acc, p);
                 n_l += c;
-                if n_l == 0 || n_l == n {
+                // After an empty bin j the plane repeats plane j - 1 (or has nothing on its
+                // left); with everything on the left there is no right side.
+                if c == 0 || n_l == n {
                     continue;
                 }
                 let c = pricer.plane_cost(&acc, r, n_l, n - n_l, base_cost, ci);
