@@ -428,6 +428,16 @@ impl Metric {
     /// with [`SirohBox::union`].
     #[inline(always)]
     pub(crate) fn siroh_prepare(&self, min: glam::Vec3A, max: glam::Vec3A) -> SirohBox {
+        #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+        if !self.siroh.any_widened {
+            return siroh_prepare_sse2(&self.siroh, min, max);
+        }
+        self.siroh_prepare_scalar(min, max)
+    }
+
+    /// [`Metric::siroh_prepare`] one element at a time.
+    #[inline(always)]
+    pub(crate) fn siroh_prepare_scalar(&self, min: glam::Vec3A, max: glam::Vec3A) -> SirohBox {
         self.siroh.prepare(
             DVec3::from(glam::Vec3::from(min)),
             DVec3::from(glam::Vec3::from(max)),
@@ -508,4 +518,62 @@ fn siroh_p2_sse2(a: &SirohBox, b: &SirohBox, inv_vol: f64) -> (f64, f64) {
         let p = _mm_max_pd(_mm_min_pd(p, _mm_set1_pd(1.0)), zero);
         (_mm_cvtsd_f64(p), _mm_cvtsd_f64(_mm_unpackhi_pd(p, p)))
     }
+}
+
+/// [`SirohConsts::prepare`] for a scene that was not widened, with SSE2: the same operations in
+/// the same order on pairs of lanes (three divisions of two lanes each instead of six of one, twice).
+/// Every element equals the scalar one; only the sign of a zero may differ (`max(x, 0)` of the
+/// scalar code keeps either zero), which changes no visit probability.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+#[inline(always)]
+fn siroh_prepare_sse2(k: &SirohConsts, min: glam::Vec3A, max: glam::Vec3A) -> SirohBox {
+    use std::arch::x86_64::*;
+    let mut out = SirohBox {
+        key: [0.0; 6],
+        g: [0.0; 6],
+    };
+    // SAFETY: SSE2 is compiled for (the `cfg`). The loads and stores each cover elements k, k + 1
+    // of a 6-element array, k in {0, 2, 4}; everything else computes on values.
+    unsafe {
+        let (min, max): (__m128, __m128) = (min.into(), max.into());
+        let zero = _mm_setzero_pd();
+        let sign = _mm_set1_pd(-0.0);
+        let inv_len = _mm_set1_pd(k.inv_len);
+        let (slo_xy, slo_z) = (_mm_set_pd(k.lo.y, k.lo.x), _mm_set_sd(k.lo.z));
+        let (ext_xy, ext_z) = (_mm_set_pd(k.ext.y, k.ext.x), _mm_set_sd(k.ext.z));
+        // ((v - lo) · inv_len).clamp(0, ext) on [x, y] and [z, -].
+        let norm = |v: __m128| {
+            let xy = _mm_cvtps_pd(v);
+            let z = _mm_cvtps_pd(_mm_movehl_ps(v, v));
+            let f = |c: __m128d, lo: __m128d, ext: __m128d| {
+                _mm_min_pd(_mm_max_pd(_mm_mul_pd(_mm_sub_pd(c, lo), inv_len), zero), ext)
+            };
+            (f(xy, slo_xy, ext_xy), f(z, slo_z, ext_z))
+        };
+        let (lo_xy, lo_z) = norm(min);
+        let (hi_xy, hi_z) = norm(max);
+        // Slab depths [lo.x, lo.y], [lo.z, ext.x - hi.x], [ext.y - hi.y, ext.z - hi.z].
+        let (dh_xy, dh_z) = (_mm_sub_pd(ext_xy, hi_xy), _mm_sub_pd(ext_z, hi_z));
+        let d = [
+            lo_xy,
+            _mm_unpacklo_pd(lo_z, dh_xy),
+            _mm_shuffle_pd::<0b01>(dh_xy, dh_z),
+        ];
+        let (nh_xy, nh_z) = (_mm_xor_pd(hi_xy, sign), _mm_xor_pd(hi_z, sign));
+        let key = [
+            lo_xy,
+            _mm_unpacklo_pd(lo_z, nh_xy),
+            _mm_shuffle_pd::<0b01>(nh_xy, nh_z),
+        ];
+        for (i, (d, key)) in d.into_iter().zip(key).enumerate() {
+            let j = 2 * i;
+            let q = _mm_loadu_pd(k.q.as_ptr().add(j));
+            let c = _mm_loadu_pd(k.c.as_ptr().add(j));
+            let half_q = _mm_loadu_pd(k.half_q.as_ptr().add(j));
+            let g = _mm_div_pd(half_q, _mm_add_pd(_mm_div_pd(q, d), c));
+            _mm_storeu_pd(out.key.as_mut_ptr().add(j), key);
+            _mm_storeu_pd(out.g.as_mut_ptr().add(j), g);
+        }
+    }
+    out
 }

@@ -594,6 +594,8 @@ fn prepared_siroh_unions_equal_visit_probability_exactly() {
                 };
                 let n = Aabb::new(a.min(b), a.max(b));
                 let p = m.siroh_prepare(n.min.into(), n.max.into());
+                let p_scalar = m.siroh_prepare_scalar(n.min.into(), n.max.into());
+                assert_eq!(p, p_scalar, "prepared {n:?}");
                 assert_eq!(
                     m.siroh_p(&p).to_bits(),
                     m.visit_probability(&n).to_bits(),
