@@ -163,6 +163,20 @@ trait Pricer {
             Self::EMPTY
         }
     }
+    /// Every bin prepared (`bins[i]` holding `cnt[i]` primitives), in `scratch` or, where
+    /// preparing changes nothing, `bins` themselves.
+    #[inline(always)]
+    fn prep_bins<'a>(
+        &self,
+        bins: &'a [Bx],
+        cnt: &[u32],
+        scratch: &'a mut [Self::Acc],
+    ) -> &'a [Self::Acc] {
+        for ((s, b), &c) in scratch.iter_mut().zip(bins).zip(cnt) {
+            *s = self.prep_bin(b, c);
+        }
+        scratch
+    }
     fn join(a: Self::Acc, b: Self::Acc) -> Self::Acc;
     fn p(&self, a: &Self::Acc) -> f64;
     /// Split cost `base + ci·(p(l)·n_l + p(r)·n_r)` of a plane with prepared sides `l` and `r`;
@@ -248,6 +262,10 @@ impl Pricer for SahPricer {
     #[inline(always)]
     fn prep_bin(&self, b: &Bx, _count: u32) -> Bx {
         *b
+    }
+    #[inline(always)]
+    fn prep_bins<'a>(&self, bins: &'a [Bx], _cnt: &[u32], _scratch: &'a mut [Bx]) -> &'a [Bx] {
+        bins
     }
     #[inline(always)]
     fn join(a: Bx, b: Bx) -> Bx {
@@ -802,17 +820,14 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
             }
             let bins = &self.bin_box[ax][..nb];
             let cnt = &self.bin_cnt[ax][..nb];
-            let prep = &mut self.prep[..nb];
+            let prep = pricer.prep_bins(bins, cnt, &mut self.prep[..nb]);
             let acc_r = &mut self.acc_r[..m];
-            // From the right: prepare each bin, and join.
+            // From the right: join.
             let mut acc = P::EMPTY;
-            for j in (0..m).rev() {
-                let p = pricer.prep_bin(&bins[j + 1], cnt[j + 1]);
-                prep[j + 1] = p;
+            for (a, &p) in acc_r.iter_mut().zip(&prep[1..]).rev() {
                 acc = P::join(acc, p);
-                acc_r[j] = acc;
+                *a = acc;
             }
-            prep[0] = pricer.prep_bin(&bins[0], cnt[0]);
             // From the left, pricing each plane.
             let mut acc = P::EMPTY;
             let mut n_l = 0u32;
