@@ -169,10 +169,10 @@ trait Pricer {
     fn prep_bins<'a>(
         &self,
         bins: &'a [Bx],
-        cnt: &[u32],
+        cnt: &[BinCount],
         scratch: &'a mut [Self::Acc],
     ) -> &'a [Self::Acc] {
-        for ((s, b), &c) in scratch.iter_mut().zip(bins).zip(cnt) {
+        for ((s, b), &BinCount(c)) in scratch.iter_mut().zip(bins).zip(cnt) {
             *s = self.prep_bin(b, c);
         }
         scratch
@@ -264,7 +264,12 @@ impl Pricer for SahPricer {
         *b
     }
     #[inline(always)]
-    fn prep_bins<'a>(&self, bins: &'a [Bx], _cnt: &[u32], _scratch: &'a mut [Bx]) -> &'a [Bx] {
+    fn prep_bins<'a>(
+        &self,
+        bins: &'a [Bx],
+        _cnt: &[BinCount],
+        _scratch: &'a mut [Bx],
+    ) -> &'a [Bx] {
         bins
     }
     #[inline(always)]
@@ -667,6 +672,13 @@ const MIN_BINS: usize = 4;
 /// this fixed size, so a bin index that is a `u8` needs no bounds check.
 const MAX_BINS: usize = 256;
 
+/// A bin's primitive count, padded to the size of a bin's box, so that the bin index scaled once
+/// addresses both.
+#[derive(Clone, Copy)]
+#[repr(C, align(32))]
+struct BinCount(u32);
+const _: () = assert!(std::mem::size_of::<BinCount>() == std::mem::size_of::<Bx>());
+
 /// Bin indices of the three lanes of `f` (each in `0..=MAX_BINS - 1`, fractions truncated).
 #[inline(always)]
 fn bin_index(f: Vec3A) -> [usize; 3] {
@@ -708,7 +720,7 @@ struct Binned<P: Pricer> {
     cur_bins: usize,
     /// Per axis and bin: the box of the primitives binned there, and their number.
     bin_box: Box<[[Bx; MAX_BINS]; 3]>,
-    bin_cnt: Box<[[u32; MAX_BINS]; 3]>,
+    bin_cnt: Box<[[BinCount; MAX_BINS]; 3]>,
     /// Scratch for one axis: prepared bins, and per plane the prepared right side.
     prep: Vec<P::Acc>,
     acc_r: Vec<P::Acc>,
@@ -726,7 +738,7 @@ impl<P: Pricer> Binned<P> {
             bins,
             cur_bins: bins,
             bin_box: Box::new([[Bx::EMPTY; MAX_BINS]; 3]),
-            bin_cnt: Box::new([[0; MAX_BINS]; 3]),
+            bin_cnt: Box::new([[BinCount(0); MAX_BINS]; 3]),
             prep: vec![P::EMPTY; bins],
             acc_r: vec![P::EMPTY; bins],
             cb_min: Vec3A::ZERO,
@@ -790,18 +802,23 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
         let (bin_box, bin_cnt) = (&mut *self.bin_box, &mut *self.bin_cnt);
         for ax in 0..3 {
             bin_box[ax][..nb].fill(Bx::EMPTY);
-            bin_cnt[ax][..nb].fill(0);
+            bin_cnt[ax][..nb].fill(BinCount(0));
         }
         // Rounding that would put the maximum centroid at `nb` is clamped.
         let last = Vec3A::splat((nb - 1) as f32);
         let prims = base.prims;
+        let bin_box_flat = bin_box.as_flattened_mut();
+        let bin_cnt_flat = bin_cnt.as_flattened_mut();
         for &p in &self.idx[range] {
             let pr = &prims[p as usize];
             let i = bin_index(((pr.c - lo) * scale).min(last));
+            // One flat view of each array, so that every axis' bins are a constant offset
+            // from one base (fewer registers in this loop).
             for ax in 0..3 {
-                let b = &mut bin_box[ax][i[ax]];
+                let k = ax * MAX_BINS + i[ax];
+                let b = &mut bin_box_flat[k];
                 *b = b.union(pr.b);
-                bin_cnt[ax][i[ax]] += 1;
+                bin_cnt_flat[k].0 += 1;
             }
         }
         let n = n as u32;
@@ -833,7 +850,7 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
             let mut n_l = 0u32;
             let base_cost = p_parent * ct;
             let (mut ax_cost, mut ax_j) = (best_cost, usize::MAX);
-            for (j, ((&p, &c), r)) in prep[..m].iter().zip(&cnt[..m]).zip(&*acc_r).enumerate() {
+            for (j, ((&p, &BinCount(c)), r)) in prep[..m].iter().zip(&cnt[..m]).zip(&*acc_r).enumerate() {
                 acc = P::join(acc, p);
                 n_l += c;
                 // After an empty bin j the plane repeats plane j - 1 (or has nothing on its
