@@ -264,12 +264,7 @@ impl Pricer for SahPricer {
         *b
     }
     #[inline(always)]
-    fn prep_bins<'a>(
-        &self,
-        bins: &'a [Bx],
-        _cnt: &[BinCount],
-        _scratch: &'a mut [Bx],
-    ) -> &'a [Bx] {
+    fn prep_bins<'a>(&self, bins: &'a [Bx], _cnt: &[BinCount], _scratch: &'a mut [Bx]) -> &'a [Bx] {
         bins
     }
     #[inline(always)]
@@ -810,7 +805,11 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
         let bin_box_flat = bin_box.as_flattened_mut();
         let bin_cnt_flat = bin_cnt.as_flattened_mut();
         for &p in &self.idx[range] {
-            let pr = &prims[p as usize];
+            debug_assert!((p as usize) < prims.len());
+            // SAFETY: `idx` is a permutation of `0..prims.len()` (built so in `new`, only ever
+            // permuted since), so `p` is in bounds. Measured: the bounds check is 2 of the ~45
+            // instructions per primitive of this loop and of the partition's.
+            let pr = unsafe { prims.get_unchecked(p as usize) };
             let i = bin_index(((pr.c - lo) * scale).min(last));
             // One flat view of each array, so that every axis' bins are a constant offset
             // from one base (fewer registers in this loop).
@@ -850,7 +849,9 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
             let mut n_l = 0u32;
             let base_cost = p_parent * ct;
             let (mut ax_cost, mut ax_j) = (best_cost, usize::MAX);
-            for (j, ((&p, &BinCount(c)), r)) in prep[..m].iter().zip(&cnt[..m]).zip(&*acc_r).enumerate() {
+            for (j, ((&p, &BinCount(c)), r)) in
+                prep[..m].iter().zip(&cnt[..m]).zip(&*acc_r).enumerate()
+            {
                 acc = P::join(acc, p);
                 n_l += c;
                 // After an empty bin j the plane repeats plane j - 1 (or has nothing on its
@@ -899,7 +900,9 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
         let idx = &mut self.idx[range];
         let (mut i, mut j) = (0, idx.len());
         while i < j {
-            let c = base.prims[idx[i] as usize].c;
+            debug_assert!((idx[i] as usize) < base.prims.len());
+            // SAFETY: as in `find`'s binning loop, `idx` holds indices into `base.prims`.
+            let c = unsafe { base.prims.get_unchecked(idx[i] as usize) }.c;
             let f = ((c - lo) * scale).min(last);
             if f.cmplt(pos).bitmask() & lane != 0 {
                 left_cb = left_cb.grow(c);

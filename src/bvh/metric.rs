@@ -546,7 +546,10 @@ fn siroh_prepare_sse2(k: &SirohConsts, min: glam::Vec3A, max: glam::Vec3A) -> Si
             let xy = _mm_cvtps_pd(v);
             let z = _mm_cvtps_pd(_mm_movehl_ps(v, v));
             let f = |c: __m128d, lo: __m128d, ext: __m128d| {
-                _mm_min_pd(_mm_max_pd(_mm_mul_pd(_mm_sub_pd(c, lo), inv_len), zero), ext)
+                _mm_min_pd(
+                    _mm_max_pd(_mm_mul_pd(_mm_sub_pd(c, lo), inv_len), zero),
+                    ext,
+                )
             };
             (f(xy, slo_xy, ext_xy), f(z, slo_z, ext_z))
         };
