@@ -813,8 +813,8 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
             let i = bin_index(((pr.c - lo) * scale).min(last));
             // One flat view of each array, so that every axis' bins are a constant offset
             // from one base (fewer registers in this loop).
-            for ax in 0..3 {
-                let k = ax * MAX_BINS + i[ax];
+            for (ax, &i) in i.iter().enumerate() {
+                let k = ax * MAX_BINS + i;
                 let b = &mut bin_box_flat[k];
                 *b = b.union(pr.b);
                 bin_cnt_flat[k].0 += 1;
@@ -968,7 +968,7 @@ mod tests {
             let metric = Metric::new(Heuristic::Sah, &s);
             let inv_area = metric.sah_inv_area().expect("positive area");
             let pricer = SahPricer { metric, inv_area };
-            let mut random_box = |rng: &mut Rng| {
+            let random_box = |rng: &mut Rng| {
                 let a = rng.in_box(&s);
                 let b = match rng.next_u64() % 4 {
                     0 => a + Vec3::splat(1e-4 * rng.f32()),
