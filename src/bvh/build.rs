@@ -180,7 +180,8 @@ trait Pricer {
     fn join(a: Self::Acc, b: Self::Acc) -> Self::Acc;
     fn p(&self, a: &Self::Acc) -> f64;
     /// Split cost `base + ci·(p(l)·n_l + p(r)·n_r)` of a plane with prepared sides `l` and `r`;
-    /// `base` is `p_parent·C_T`, so this is [`TopDown::split_cost`] bit for bit.
+    /// `base` is `p_parent·C_T`: the split cost of SPEC §2. Counts are `u32` (the builder takes
+    /// fewer than `LEAF_BIT` primitives): converting those to f64 is one instruction.
     #[inline(always)]
     fn plane_cost(
         &self,
@@ -196,7 +197,7 @@ trait Pricer {
 }
 
 /// [`Pricer::plane_cost`] under SAH with SSE2 (in the x86-64 baseline): both sides priced at once
-/// in the two f64 lanes, every operation the one [`Metric::sah_p`] and [`TopDown::split_cost`] do,
+/// in the two f64 lanes, every operation the one [`Metric::sah_p`] and [`Pricer::plane_cost`] do,
 /// in their order, so the cost is the same bit for bit. `inv_area` is 1 / A(S) > 0.
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
 #[inline(always)]
@@ -504,13 +505,6 @@ impl TopDown<'_> {
     fn centroid_bounds(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
         range.fold(Bx::EMPTY, |a, i| a.grow(self.prims[s.prim(i) as usize].c))
     }
-
-    #[inline(always)]
-    /// Counts are `u32` (the builder takes fewer than `LEAF_BIT` primitives): converting those to
-    /// f64 is one instruction, a `usize` several.
-    fn split_cost(&self, p_parent: f64, p_l: f64, n_l: u32, p_r: f64, n_r: u32) -> f64 {
-        p_parent * self.cfg.ct + self.cfg.ci * (p_l * f64::from(n_l) + p_r * f64::from(n_r))
-    }
 }
 
 /// Full sweep: the primitives sorted by centroid once per axis (ties by index), kept sorted in every
@@ -521,8 +515,8 @@ struct Sweep<P: Pricer> {
     order: [Vec<u32>; 3],
     /// Prepared primitive boxes.
     prep: Vec<P::Acc>,
-    /// `right_p[i]`: visit probability of the box of `order[axis][i..end]`.
-    right_p: Vec<f64>,
+    /// `right[i]`: the prepared box of `order[axis][i..end]`.
+    right: Vec<P::Acc>,
     goes_left: Vec<bool>,
     tmp: Vec<u32>,
 }
@@ -544,7 +538,7 @@ impl<P: Pricer> Sweep<P> {
             pricer,
             order,
             prep,
-            right_p: vec![0.0; n],
+            right: vec![P::EMPTY; n],
             goes_left: vec![false; n],
             tmp: Vec::with_capacity(n),
         }
@@ -562,18 +556,21 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
         let n = range.len();
         let mut best: Option<(usize, usize)> = None;
         let mut best_cost = f64::INFINITY;
+        let (base_cost, ci) = (p_parent * base.cfg.ct, base.cfg.ci);
         for ax in 0..3 {
             let ord = &self.order[ax][range.clone()];
             let mut acc = P::EMPTY;
             for i in (1..n).rev() {
                 acc = P::join(acc, self.prep[ord[i] as usize]);
-                self.right_p[i] = self.pricer.p(&acc);
+                self.right[i] = acc;
             }
             let mut left = P::EMPTY;
             for i in 1..n {
                 left = P::join(left, self.prep[ord[i - 1] as usize]);
-                let p_l = self.pricer.p(&left);
-                let c = base.split_cost(p_parent, p_l, i as u32, self.right_p[i], (n - i) as u32);
+                let (n_l, n_r) = (i as u32, (n - i) as u32);
+                let c = self
+                    .pricer
+                    .plane_cost(&left, &self.right[i], n_l, n_r, base_cost, ci);
                 if c < best_cost {
                     best_cost = c;
                     best = Some((ax, i));
@@ -951,7 +948,7 @@ mod tests {
     use super::*;
     use crate::bvh::testutil::Rng;
 
-    /// The SAH pricer's plane cost (two lanes with SSE2) is [`TopDown::split_cost`] over
+    /// The SAH pricer's plane cost (two lanes with SSE2) is the scalar split cost over
     /// [`Metric::sah_p`] bit for bit: random, tiny, flat and scene-sized boxes in a plain and a
     /// far-off scene.
     #[test]
