@@ -524,14 +524,20 @@ struct Sweep<P: Pricer> {
 impl<P: Pricer> Sweep<P> {
     fn new(pricer: P, prims: &[Prim]) -> Self {
         let n = prims.len();
+        // Sorted by centroid (`f32::total_cmp`), ties by index: as one u64 key per primitive,
+        // the centroid's bits mapped to an unsigned integer of the same order above the index,
+        // so the sort compares plain integers.
+        let mut keys: Vec<u64> = Vec::with_capacity(n);
         let order = [0, 1, 2].map(|ax| {
-            let mut o: Vec<u32> = (0..n as u32).collect();
-            o.sort_unstable_by(|&a, &b| {
-                prims[a as usize].c[ax]
-                    .total_cmp(&prims[b as usize].c[ax])
-                    .then(a.cmp(&b))
-            });
-            o
+            keys.clear();
+            keys.extend(
+                prims
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| (u64::from(total_order_key(p.c[ax])) << 32) | i as u64),
+            );
+            keys.sort_unstable();
+            keys.iter().map(|&k| k as u32).collect::<Vec<u32>>()
         });
         let prep = prims.iter().map(|p| pricer.prep(&p.b)).collect();
         Self {
@@ -654,6 +660,18 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
 
     fn prim(&self, i: usize) -> u32 {
         self.order[0][i]
+    }
+}
+
+/// `x` as an unsigned integer whose order is [`f32::total_cmp`]'s: negative values (sign bit set)
+/// have all bits flipped, the others only the sign bit.
+#[inline(always)]
+fn total_order_key(x: f32) -> u32 {
+    let b = x.to_bits();
+    if b >> 31 == 1 {
+        !b
+    } else {
+        b | 0x8000_0000
     }
 }
 
@@ -990,6 +1008,38 @@ mod tests {
                     got.to_bits(),
                     want.to_bits(),
                     "{l:?} {r:?}: {got} vs {want}"
+                );
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod order_tests {
+    use super::total_order_key;
+
+    /// The sweep's integer sort keys order floats as `f32::total_cmp` does.
+    #[test]
+    fn total_order_key_orders_as_total_cmp() {
+        let xs = [
+            f32::NEG_INFINITY,
+            -3.5e38,
+            -1.0,
+            -1e-45,
+            -0.0,
+            0.0,
+            1e-45,
+            1.0,
+            2.0,
+            3.5e38,
+            f32::INFINITY,
+        ];
+        for a in xs {
+            for b in xs {
+                assert_eq!(
+                    total_order_key(a).cmp(&total_order_key(b)),
+                    a.total_cmp(&b),
+                    "{a} {b}"
                 );
             }
         }
