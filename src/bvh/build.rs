@@ -1023,7 +1023,7 @@ mod order_tests {
     fn total_order_key_orders_as_total_cmp() {
         let xs = [
             f32::NEG_INFINITY,
-            -3.5e38,
+            -3.0e38,
             -1.0,
             -1e-45,
             -0.0,
@@ -1031,7 +1031,7 @@ mod order_tests {
             1e-45,
             1.0,
             2.0,
-            3.5e38,
+            3.0e38,
             f32::INFINITY,
         ];
         for a in xs {
