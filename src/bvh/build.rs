@@ -689,30 +689,37 @@ const MAX_BINS: usize = 256;
 struct BinCount(u32);
 const _: () = assert!(std::mem::size_of::<BinCount>() == std::mem::size_of::<Bx>());
 
-/// Bin indices of the three lanes of `f` (each in `0..=MAX_BINS - 1`, fractions truncated).
+/// Byte offsets of the bins of the three lanes of `f` in an array of 32-byte elements: the bin
+/// index (truncated, then masked below [`MAX_BINS`]) times 32, computed for all
+/// three lanes at once.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+#[inline(always)]
+fn bin_offsets(f: Vec3A) -> [usize; 3] {
+    use std::arch::x86_64::*;
+    const _: () = assert!(MAX_BINS == 256 && std::mem::size_of::<Bx>() == 32);
+    // SAFETY: the intrinsics need SSE2, which this function is compiled for (its `cfg`); they
+    // only compute on registers.
+    let o = unsafe {
+        let v = _mm_slli_epi32::<5>(_mm_and_si128(
+            _mm_cvttps_epi32(f.into()),
+            _mm_set1_epi32(0xff),
+        ));
+        [
+            _mm_cvtsi128_si32(v),
+            _mm_cvtsi128_si32(_mm_srli_si128::<4>(v)),
+            _mm_cvtsi128_si32(_mm_srli_si128::<8>(v)),
+        ]
+    };
+    // Each is in 0..=255 · 32 (the mask), so non-negative.
+    o.map(|o| o as u32 as usize)
+}
+
+/// Bin indices of the three lanes of `f` (each in `0..=MAX_BINS - 1`, fractions truncated):
+/// [`bin_offsets`] without SSE2.
+#[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
 #[inline(always)]
 fn bin_index(f: Vec3A) -> [usize; 3] {
-    // One packed conversion for all three axes; the scalar `as` conversions cost a saturation
-    // check each.
-    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
-    {
-        use std::arch::x86_64::{_mm_cvtsi128_si32, _mm_cvttps_epi32, _mm_srli_si128};
-        // SAFETY: the intrinsics need SSE2, which this code is compiled for (the `cfg` above; it
-        // is part of the x86-64 baseline). They only compute on registers.
-        let i = unsafe {
-            let v = _mm_cvttps_epi32(f.into());
-            [
-                _mm_cvtsi128_si32(v),
-                _mm_cvtsi128_si32(_mm_srli_si128::<4>(v)),
-                _mm_cvtsi128_si32(_mm_srli_si128::<8>(v)),
-            ]
-        };
-        i.map(|i| i as u8 as usize)
-    }
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
-    {
-        [f.x as u8 as usize, f.y as u8 as usize, f.z as u8 as usize]
-    }
+    [f.x as u8 as usize, f.y as u8 as usize, f.z as u8 as usize]
 }
 
 /// Binned search: equal-width centroid bins per axis, in-place partition of one index array. A node
@@ -825,10 +832,32 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
             // permuted since), so `p` is in bounds. Measured: the bounds check is 2 of the ~45
             // instructions per primitive of this loop and of the partition's.
             let pr = unsafe { prims.get_unchecked(p as usize) };
-            let i = bin_index(((pr.c - lo) * scale).min(last));
-            // One flat view of each array, so that every axis' bins are a constant offset
-            // from one base (fewer registers in this loop).
-            for (ax, &i) in i.iter().enumerate() {
+            let f = ((pr.c - lo) * scale).min(last);
+            #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+            {
+                let off = bin_offsets(f);
+                let (boxes, counts) = (bin_box_flat.as_mut_ptr(), bin_cnt_flat.as_mut_ptr());
+                for (ax, &off) in off.iter().enumerate() {
+                    // SAFETY: `off` is a bin index below MAX_BINS (masked in `bin_offsets`) times
+                    // the 32-byte stride both arrays have, and `ax * MAX_BINS` bins precede the
+                    // axis' own in the flat arrays of 3 · MAX_BINS, so both pointers address an
+                    // element of their array (aligned: the offset is a multiple of the stride).
+                    // Measured: 909 → 867 M instructions for Conference (SAH, binned) against
+                    // indexing, which zero-extends and scales the index per axis.
+                    unsafe {
+                        let b = &mut *boxes.add(ax * MAX_BINS).cast::<u8>().add(off).cast::<Bx>();
+                        *b = b.union(pr.b);
+                        let c = &mut *counts
+                            .add(ax * MAX_BINS)
+                            .cast::<u8>()
+                            .add(off)
+                            .cast::<BinCount>();
+                        c.0 += 1;
+                    }
+                }
+            }
+            #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+            for (ax, &i) in bin_index(f).iter().enumerate() {
                 let k = ax * MAX_BINS + i;
                 let b = &mut bin_box_flat[k];
                 *b = b.union(pr.b);
