@@ -248,7 +248,11 @@ fn sah_plane_cost_sse2(
 /// SAH on a scene of positive area: boxes as they are.
 struct SahPricer {
     metric: Metric,
-    /// 1 / A(S) > 0.
+    /// 1 / A(S) > 0 (read by the SSE2 plane cost; the scalar one goes through `metric`).
+    #[cfg_attr(
+        not(all(target_arch = "x86_64", target_feature = "sse2")),
+        allow(dead_code)
+    )]
     inv_area: f64,
 }
 
