@@ -88,17 +88,26 @@ pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bv
     let start = Instant::now();
     let scene = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
     let metric = Metric::new(cfg.heuristic, &scene);
-    let bx: Vec<Bx> = boxes.iter().map(Bx::from).collect();
-    let cents: Vec<Vec3A> = centroids.iter().map(|&c| Vec3A::from(c)).collect();
+    let prims: Vec<Prim> = boxes
+        .iter()
+        .zip(centroids)
+        .map(|(b, &c)| Prim {
+            b: Bx::from(b),
+            c: c.into(),
+        })
+        .collect();
     let mut base = TopDown {
-        boxes: &bx,
-        centroids: &cents,
+        prims: &prims,
         cfg,
         metric,
         nodes: Vec::with_capacity(2 * boxes.len() / cfg.max_leaf.max(1) as usize + 1),
     };
     let prim_order = match cfg.heuristic {
-        Heuristic::Sah => search(&mut base, SahPricer(metric), &scene),
+        // A scene of zero area gives every box p = 1 under SAH, which the general pricer does.
+        Heuristic::Sah => match metric.sah_inv_area() {
+            Some(inv_area) => search(&mut base, SahPricer { metric, inv_area }, &scene),
+            None => search(&mut base, AnyPricer(metric), &scene),
+        },
         Heuristic::Siroh => search(&mut base, SirohPricer(metric), &scene),
         Heuristic::Exact => search(&mut base, AnyPricer(metric), &scene),
     };
@@ -119,16 +128,16 @@ pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bv
 
 /// The split search of `base.cfg` with pricer `pr`, from the root; returns the primitive order.
 fn search<P: Pricer>(base: &mut TopDown, pr: P, scene: &Aabb) -> Vec<u32> {
-    let n = base.boxes.len();
+    let n = base.prims.len();
     match base.cfg.split {
         SplitSearch::Sweep => {
-            let mut s = Sweep::new(pr, base.centroids, base.boxes);
+            let mut s = Sweep::new(pr, base.prims);
             base.node(&mut s, 0..n, Bx::from(scene), Bx::EMPTY, 0);
             std::mem::take(&mut s.order[0])
         }
         SplitSearch::Binned { bins } => {
             let mut s = Binned::new(pr, n, bins as usize);
-            let cb = base.centroids.iter().fold(Bx::EMPTY, |b, &c| b.grow(c));
+            let cb = base.prims.iter().fold(Bx::EMPTY, |b, p| b.grow(p.c));
             base.node(&mut s, 0..n, Bx::from(scene), cb, 0);
             s.idx
         }
@@ -145,12 +154,107 @@ trait Pricer {
     /// The identity of `join` (never priced).
     const EMPTY: Self::Acc;
     fn prep(&self, b: &Bx) -> Self::Acc;
+    /// A bin of `count` primitives with box `b`, prepared (`EMPTY` when `count` is 0).
+    #[inline(always)]
+    fn prep_bin(&self, b: &Bx, count: u32) -> Self::Acc {
+        if count > 0 {
+            self.prep(b)
+        } else {
+            Self::EMPTY
+        }
+    }
+    /// Every bin prepared (`bins[i]` holding `cnt[i]` primitives), in `scratch` or, where
+    /// preparing changes nothing, `bins` themselves.
+    #[inline(always)]
+    fn prep_bins<'a>(
+        &self,
+        bins: &'a [Bx],
+        cnt: &[BinCount],
+        scratch: &'a mut [Self::Acc],
+    ) -> &'a [Self::Acc] {
+        for ((s, b), &BinCount(c)) in scratch.iter_mut().zip(bins).zip(cnt) {
+            *s = self.prep_bin(b, c);
+        }
+        scratch
+    }
     fn join(a: Self::Acc, b: Self::Acc) -> Self::Acc;
     fn p(&self, a: &Self::Acc) -> f64;
+    /// Split cost `base + ci·(p(l)·n_l + p(r)·n_r)` of a plane with prepared sides `l` and `r`;
+    /// `base` is `p_parent·C_T`: the split cost of SPEC §2. Counts are `u32` (the builder takes
+    /// fewer than `LEAF_BIT` primitives): converting those to f64 is one instruction.
+    #[inline(always)]
+    fn plane_cost(
+        &self,
+        l: &Self::Acc,
+        r: &Self::Acc,
+        n_l: u32,
+        n_r: u32,
+        base: f64,
+        ci: f64,
+    ) -> f64 {
+        base + ci * (self.p(l) * f64::from(n_l) + self.p(r) * f64::from(n_r))
+    }
 }
 
-/// SAH: boxes as they are.
-struct SahPricer(Metric);
+/// [`Pricer::plane_cost`] under SAH with SSE2 (in the x86-64 baseline): both sides priced at once
+/// in the two f64 lanes, every operation the one [`Metric::sah_p`] and [`Pricer::plane_cost`] do,
+/// in their order, so the cost is the same bit for bit. `inv_area` is 1 / A(S) > 0.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+#[inline(always)]
+fn sah_plane_cost_sse2(
+    l: &Bx,
+    r: &Bx,
+    n_l: u32,
+    n_r: u32,
+    base: f64,
+    ci: f64,
+    inv_area: f64,
+) -> f64 {
+    use std::arch::x86_64::*;
+    // SAFETY: the intrinsics need SSE2, which this function is compiled for (its `cfg`); they
+    // only compute on values, none touches memory.
+    let sum = unsafe {
+        // Edge lengths in f64: [x, y] and [z, -] of a box.
+        let ext = |bx: &Bx| {
+            let (lo, hi): (__m128, __m128) = (bx.min.into(), bx.max.into());
+            (
+                _mm_sub_pd(_mm_cvtps_pd(hi), _mm_cvtps_pd(lo)),
+                _mm_sub_pd(
+                    _mm_cvtps_pd(_mm_movehl_ps(hi, hi)),
+                    _mm_cvtps_pd(_mm_movehl_ps(lo, lo)),
+                ),
+            )
+        };
+        let ((lxy, lz), (rxy, rz)) = (ext(l), ext(r));
+        // Lanes: [left, right].
+        let x = _mm_unpacklo_pd(lxy, rxy);
+        let y = _mm_unpackhi_pd(lxy, rxy);
+        let z = _mm_unpacklo_pd(lz, rz);
+        let s = _mm_add_pd(
+            _mm_add_pd(_mm_mul_pd(x, y), _mm_mul_pd(y, z)),
+            _mm_mul_pd(z, x),
+        );
+        // `min(p, 1)` gives 1 for a NaN p, as `f64::min` does.
+        let p = _mm_min_pd(
+            _mm_mul_pd(_mm_mul_pd(_mm_set1_pd(2.0), s), _mm_set1_pd(inv_area)),
+            _mm_set1_pd(1.0),
+        );
+        let t = _mm_mul_pd(p, _mm_set_pd(f64::from(n_r), f64::from(n_l)));
+        _mm_cvtsd_f64(t) + _mm_cvtsd_f64(_mm_unpackhi_pd(t, t))
+    };
+    base + ci * sum
+}
+
+/// SAH on a scene of positive area: boxes as they are.
+struct SahPricer {
+    metric: Metric,
+    /// 1 / A(S) > 0 (read by the SSE2 plane cost; the scalar one goes through `metric`).
+    #[cfg_attr(
+        not(all(target_arch = "x86_64", target_feature = "sse2")),
+        allow(dead_code)
+    )]
+    inv_area: f64,
+}
 
 impl Pricer for SahPricer {
     type Acc = Bx;
@@ -159,13 +263,27 @@ impl Pricer for SahPricer {
     fn prep(&self, b: &Bx) -> Bx {
         *b
     }
+    /// An empty bin's box is already [`Bx::EMPTY`].
+    #[inline(always)]
+    fn prep_bin(&self, b: &Bx, _count: u32) -> Bx {
+        *b
+    }
+    #[inline(always)]
+    fn prep_bins<'a>(&self, bins: &'a [Bx], _cnt: &[BinCount], _scratch: &'a mut [Bx]) -> &'a [Bx] {
+        bins
+    }
     #[inline(always)]
     fn join(a: Bx, b: Bx) -> Bx {
         a.union(b)
     }
     #[inline(always)]
     fn p(&self, a: &Bx) -> f64 {
-        self.0.sah_p(a.min, a.max)
+        self.metric.sah_p(a.min, a.max)
+    }
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    #[inline(always)]
+    fn plane_cost(&self, l: &Bx, r: &Bx, n_l: u32, n_r: u32, base: f64, ci: f64) -> f64 {
+        sah_plane_cost_sse2(l, r, n_l, n_r, base, ci, self.inv_area)
     }
 }
 
@@ -186,6 +304,19 @@ impl Pricer for SirohPricer {
     #[inline(always)]
     fn p(&self, a: &SirohBox) -> f64 {
         self.0.siroh_p(a)
+    }
+    #[inline(always)]
+    fn plane_cost(
+        &self,
+        l: &SirohBox,
+        r: &SirohBox,
+        n_l: u32,
+        n_r: u32,
+        base: f64,
+        ci: f64,
+    ) -> f64 {
+        let (pl, pr) = self.0.siroh_p2(l, r);
+        base + ci * (pl * f64::from(n_l) + pr * f64::from(n_r))
     }
 }
 
@@ -214,6 +345,13 @@ pub fn build_triangles(tris: &[Triangle], cfg: &BuildConfig) -> Result<Bvh, BvhE
     let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
     let centroids: Vec<Vec3> = tris.iter().map(Triangle::centroid).collect();
     build(&boxes, &centroids, cfg)
+}
+
+/// One primitive as the builder sees it: box and centroid, side by side.
+#[derive(Clone, Copy, Debug)]
+struct Prim {
+    b: Bx,
+    c: Vec3A,
 }
 
 /// The builder's internal box: SIMD-friendly corners (glam's 16-byte `Vec3A`).
@@ -298,8 +436,7 @@ trait SplitSearcher {
 }
 
 struct TopDown<'a> {
-    boxes: &'a [Bx],
-    centroids: &'a [Vec3A],
+    prims: &'a [Prim],
     cfg: &'a BuildConfig,
     metric: Metric,
     nodes: Vec<BvhNode>,
@@ -366,18 +503,11 @@ impl TopDown<'_> {
     }
 
     fn union_of(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
-        range.fold(Bx::EMPTY, |a, i| a.union(self.boxes[s.prim(i) as usize]))
+        range.fold(Bx::EMPTY, |a, i| a.union(self.prims[s.prim(i) as usize].b))
     }
 
     fn centroid_bounds(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
-        range.fold(Bx::EMPTY, |a, i| a.grow(self.centroids[s.prim(i) as usize]))
-    }
-
-    #[inline(always)]
-    /// Counts are `u32` (the builder takes fewer than `LEAF_BIT` primitives): converting those to
-    /// f64 is one instruction, a `usize` several.
-    fn split_cost(&self, p_parent: f64, p_l: f64, n_l: u32, p_r: f64, n_r: u32) -> f64 {
-        p_parent * self.cfg.ct + self.cfg.ci * (p_l * f64::from(n_l) + p_r * f64::from(n_r))
+        range.fold(Bx::EMPTY, |a, i| a.grow(self.prims[s.prim(i) as usize].c))
     }
 }
 
@@ -389,30 +519,36 @@ struct Sweep<P: Pricer> {
     order: [Vec<u32>; 3],
     /// Prepared primitive boxes.
     prep: Vec<P::Acc>,
-    /// `right_p[i]`: visit probability of the box of `order[axis][i..end]`.
-    right_p: Vec<f64>,
+    /// `right[i]`: the prepared box of `order[axis][i..end]`.
+    right: Vec<P::Acc>,
     goes_left: Vec<bool>,
     tmp: Vec<u32>,
 }
 
 impl<P: Pricer> Sweep<P> {
-    fn new(pricer: P, centroids: &[Vec3A], boxes: &[Bx]) -> Self {
-        let n = centroids.len();
+    fn new(pricer: P, prims: &[Prim]) -> Self {
+        let n = prims.len();
+        // Sorted by centroid (`f32::total_cmp`), ties by index: as one u64 key per primitive,
+        // the centroid's bits mapped to an unsigned integer of the same order above the index,
+        // so the sort compares plain integers.
+        let mut keys: Vec<u64> = Vec::with_capacity(n);
         let order = [0, 1, 2].map(|ax| {
-            let mut o: Vec<u32> = (0..n as u32).collect();
-            o.sort_unstable_by(|&a, &b| {
-                centroids[a as usize][ax]
-                    .total_cmp(&centroids[b as usize][ax])
-                    .then(a.cmp(&b))
-            });
-            o
+            keys.clear();
+            keys.extend(
+                prims
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| (u64::from(total_order_key(p.c[ax])) << 32) | i as u64),
+            );
+            keys.sort_unstable();
+            keys.iter().map(|&k| k as u32).collect::<Vec<u32>>()
         });
-        let prep = boxes.iter().map(|b| pricer.prep(b)).collect();
+        let prep = prims.iter().map(|p| pricer.prep(&p.b)).collect();
         Self {
             pricer,
             order,
             prep,
-            right_p: vec![0.0; n],
+            right: vec![P::EMPTY; n],
             goes_left: vec![false; n],
             tmp: Vec::with_capacity(n),
         }
@@ -430,18 +566,21 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
         let n = range.len();
         let mut best: Option<(usize, usize)> = None;
         let mut best_cost = f64::INFINITY;
+        let (base_cost, ci) = (p_parent * base.cfg.ct, base.cfg.ci);
         for ax in 0..3 {
             let ord = &self.order[ax][range.clone()];
             let mut acc = P::EMPTY;
             for i in (1..n).rev() {
                 acc = P::join(acc, self.prep[ord[i] as usize]);
-                self.right_p[i] = self.pricer.p(&acc);
+                self.right[i] = acc;
             }
             let mut left = P::EMPTY;
             for i in 1..n {
                 left = P::join(left, self.prep[ord[i - 1] as usize]);
-                let p_l = self.pricer.p(&left);
-                let c = base.split_cost(p_parent, p_l, i as u32, self.right_p[i], (n - i) as u32);
+                let (n_l, n_r) = (i as u32, (n - i) as u32);
+                let c = self
+                    .pricer
+                    .plane_cost(&left, &self.right[i], n_l, n_r, base_cost, ci);
                 if c < best_cost {
                     best_cost = c;
                     best = Some((ax, i));
@@ -452,7 +591,7 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
         let ord = &self.order[axis][range];
         let union = |s: &[u32]| {
             s.iter()
-                .fold(Bx::EMPTY, |a, &p| a.union(base.boxes[p as usize]))
+                .fold(Bx::EMPTY, |a, &p| a.union(base.prims[p as usize].b))
         };
         Some(Split {
             cost: best_cost,
@@ -497,7 +636,7 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
 
     fn median(&mut self, base: &TopDown, range: Range<usize>) -> Split {
         // The orders are sorted, so the centroid bounds are their end points.
-        let c = |ax: usize, i: usize| base.centroids[self.order[ax][i] as usize][ax];
+        let c = |ax: usize, i: usize| base.prims[self.order[ax][i] as usize].c[ax];
         let last = range.end - 1;
         let ext = Vec3::new(
             c(0, last) - c(0, range.start),
@@ -508,8 +647,9 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
         let pos = range.len() / 2;
         let mid = range.start + pos;
         let ord = &self.order[axis];
-        let left = (range.start..mid).fold(Bx::EMPTY, |a, i| a.union(base.boxes[ord[i] as usize]));
-        let right = (mid..range.end).fold(Bx::EMPTY, |a, i| a.union(base.boxes[ord[i] as usize]));
+        let left =
+            (range.start..mid).fold(Bx::EMPTY, |a, i| a.union(base.prims[ord[i] as usize].b));
+        let right = (mid..range.end).fold(Bx::EMPTY, |a, i| a.union(base.prims[ord[i] as usize].b));
         Split {
             cost: f64::INFINITY,
             axis,
@@ -527,28 +667,71 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
     }
 }
 
-/// One bin: primitive boxes and count.
-#[derive(Clone, Copy)]
-struct Bin {
-    bounds: Bx,
-    count: u32,
-}
-
-impl Bin {
-    const EMPTY: Bin = Bin {
-        bounds: Bx::EMPTY,
-        count: 0,
-    };
+/// `x` as an unsigned integer whose order is [`f32::total_cmp`]'s: negative values (sign bit set)
+/// have all bits flipped, the others only the sign bit.
+#[inline(always)]
+fn total_order_key(x: f32) -> u32 {
+    let b = x.to_bits();
+    if b >> 31 == 1 {
+        !b
+    } else {
+        b | 0x8000_0000
+    }
 }
 
 /// Fewest bins a node uses (see [`Binned`]).
 const MIN_BINS: usize = 4;
 
+/// Most bins a node can use: the largest count [`BuildConfig::check`] accepts. The bin arrays have
+/// this fixed size, so a bin index that is a `u8` needs no bounds check.
+const MAX_BINS: usize = 256;
+
+/// A bin's primitive count, padded to the size of a bin's box, so that the bin index scaled once
+/// addresses both.
+#[derive(Clone, Copy)]
+#[repr(C, align(32))]
+struct BinCount(u32);
+const _: () = assert!(std::mem::size_of::<BinCount>() == std::mem::size_of::<Bx>());
+
+/// Byte offsets of the bins of the three lanes of `f` in an array of 32-byte elements: the bin
+/// index (truncated, then masked below [`MAX_BINS`]) times 32, computed for all
+/// three lanes at once.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+#[inline(always)]
+fn bin_offsets(f: Vec3A) -> [usize; 3] {
+    use std::arch::x86_64::*;
+    const _: () = assert!(MAX_BINS == 256 && std::mem::size_of::<Bx>() == 32);
+    // SAFETY: the intrinsics need SSE2, which this function is compiled for (its `cfg`); they
+    // only compute on registers.
+    let o = unsafe {
+        let v = _mm_slli_epi32::<5>(_mm_and_si128(
+            _mm_cvttps_epi32(f.into()),
+            _mm_set1_epi32(0xff),
+        ));
+        [
+            _mm_cvtsi128_si32(v),
+            _mm_cvtsi128_si32(_mm_srli_si128::<4>(v)),
+            _mm_cvtsi128_si32(_mm_srli_si128::<8>(v)),
+        ]
+    };
+    // Each is in 0..=255 · 32 (the mask), so non-negative.
+    o.map(|o| o as u32 as usize)
+}
+
+/// Bin indices of the three lanes of `f` (each in `0..=MAX_BINS - 1`, fractions truncated):
+/// [`bin_offsets`] without SSE2.
+#[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+#[inline(always)]
+fn bin_index(f: Vec3A) -> [usize; 3] {
+    [f.x as u8 as usize, f.y as u8 as usize, f.z as u8 as usize]
+}
+
 /// Binned search: equal-width centroid bins per axis, in-place partition of one index array. A node
 /// of `n` primitives uses `min(bins, max(MIN_BINS, n))` bins: more planes than primitives buy
-/// little, and the saved metric evaluations dominate small nodes. Each non-empty bin is prepared for
-/// the pricer once; a plane right of an empty bin repeats the plane before it and is skipped. The
-/// partition collects the children's centroid bounds.
+/// little, and the saved metric evaluations dominate small nodes. One pass over the node's
+/// primitives bins all three axes. Each non-empty bin is prepared for the pricer once; a plane right
+/// of an empty bin repeats the plane before it and is skipped. The partition collects the
+/// children's centroid bounds.
 struct Binned<P: Pricer> {
     pricer: P,
     idx: Vec<u32>,
@@ -556,11 +739,12 @@ struct Binned<P: Pricer> {
     bins: usize,
     /// Bins used for the node `find` last looked at (for `apply`).
     cur_bins: usize,
-    bin: [Vec<Bin>; 3],
-    /// The prepared boxes of one axis' non-empty bins.
+    /// Per axis and bin: the box of the primitives binned there, and their number.
+    bin_box: Box<[[Bx; MAX_BINS]; 3]>,
+    bin_cnt: Box<[[BinCount; MAX_BINS]; 3]>,
+    /// Scratch for one axis: prepared bins, and per plane the prepared right side.
     prep: Vec<P::Acc>,
-    right_p: Vec<f64>,
-    right_box: Vec<Bx>,
+    acc_r: Vec<P::Acc>,
     /// Binning transform of the node `find` last looked at (for `apply`).
     cb_min: Vec3A,
     cb_scale: Vec3A,
@@ -568,18 +752,52 @@ struct Binned<P: Pricer> {
 
 impl<P: Pricer> Binned<P> {
     fn new(pricer: P, n: usize, bins: usize) -> Self {
+        debug_assert!((2..=MAX_BINS).contains(&bins));
         Self {
             pricer,
             idx: (0..n as u32).collect(),
             bins,
             cur_bins: bins,
-            bin: [0, 1, 2].map(|_| vec![Bin::EMPTY; bins]),
+            bin_box: Box::new([[Bx::EMPTY; MAX_BINS]; 3]),
+            bin_cnt: Box::new([[BinCount(0); MAX_BINS]; 3]),
             prep: vec![P::EMPTY; bins],
-            right_p: vec![0.0; bins],
-            right_box: vec![Bx::EMPTY; bins],
+            acc_r: vec![P::EMPTY; bins],
             cb_min: Vec3A::ZERO,
             cb_scale: Vec3A::ZERO,
         }
+    }
+}
+
+impl<P: Pricer> Binned<P> {
+    /// [`SplitSearcher::find`] for a node of two primitives at `first`, `first + 1` with centroid
+    /// extent `ext` (the binning transform already set): the same split the binned search picks,
+    /// without binning. On every axis of positive extent the two centroids fall in the first and
+    /// the last bin, so all separating planes give the same two sides at the same cost, and the
+    /// search keeps the first: the first plane of the first such axis.
+    fn find_pair(&self, base: &TopDown, first: usize, ext: Vec3A, p_parent: f64) -> Option<Split> {
+        let axis = (0..3).find(|&ax| ext[ax] > 0.0)?;
+        let (a, b) = (
+            &base.prims[self.idx[first] as usize],
+            &base.prims[self.idx[first + 1] as usize],
+        );
+        let (l, r) = if a.c[axis] < b.c[axis] {
+            (a, b)
+        } else {
+            (b, a)
+        };
+        let pr = &self.pricer;
+        let base_cost = p_parent * base.cfg.ct;
+        let cost = pr.plane_cost(&pr.prep(&l.b), &pr.prep(&r.b), 1, 1, base_cost, base.cfg.ci);
+        Some(Split {
+            cost,
+            axis,
+            pos: 1,
+            left: l.b,
+            right: r.b,
+            left_cb: Bx::EMPTY,
+            right_cb: Bx::EMPTY,
+            is_median: false,
+        })
     }
 }
 
@@ -596,84 +814,118 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
         self.cur_bins = self.bins.min(n.max(MIN_BINS));
         let nb = self.cur_bins;
         let k = nb as f32;
-        self.cb_min = cb.min;
-        self.cb_scale = Vec3A::select(ext.cmpgt(Vec3A::ZERO), Vec3A::splat(k) / ext, Vec3A::ZERO);
-        for ax in 0..3 {
-            self.bin[ax][..nb].fill(Bin::EMPTY);
+        let lo = cb.min;
+        let scale = Vec3A::select(ext.cmpgt(Vec3A::ZERO), Vec3A::splat(k) / ext, Vec3A::ZERO);
+        (self.cb_min, self.cb_scale) = (lo, scale);
+        if n == 2 {
+            return self.find_pair(base, range.start, ext, p_parent);
         }
+        let (bin_box, bin_cnt) = (&mut *self.bin_box, &mut *self.bin_cnt);
+        for ax in 0..3 {
+            bin_box[ax][..nb].fill(Bx::EMPTY);
+            bin_cnt[ax][..nb].fill(BinCount(0));
+        }
+        // Rounding that would put the maximum centroid at `nb` is clamped.
         let last = Vec3A::splat((nb - 1) as f32);
-        let [b0, b1, b2] = &mut self.bin;
-        let (b0, b1, b2) = (&mut b0[..nb], &mut b1[..nb], &mut b2[..nb]);
-        for &p in &self.idx[range.clone()] {
-            let c = base.centroids[p as usize];
-            let b = base.boxes[p as usize];
-            // Bin index per axis; rounding that would put the maximum centroid at `nb` is clamped.
-            // Through a 4-lane array (lane 3 unused): fewer instructions than `as_uvec3`.
-            let f = ((c - self.cb_min) * self.cb_scale).min(last).extend(0.0);
-            let i = <[f32; 4]>::from(f).map(|x| x as i32 as usize);
-            for (bin, bi) in [(&mut *b0, i[0]), (&mut *b1, i[1]), (&mut *b2, i[2])] {
-                let bin = &mut bin[bi];
-                bin.bounds = bin.bounds.union(b);
-                bin.count += 1;
+        let prims = base.prims;
+        let bin_box_flat = bin_box.as_flattened_mut();
+        let bin_cnt_flat = bin_cnt.as_flattened_mut();
+        for &p in &self.idx[range] {
+            debug_assert!((p as usize) < prims.len());
+            // SAFETY: `idx` is a permutation of `0..prims.len()` (built so in `new`, only ever
+            // permuted since), so `p` is in bounds. Measured: the bounds check is 2 of the ~45
+            // instructions per primitive of this loop and of the partition's.
+            let pr = unsafe { prims.get_unchecked(p as usize) };
+            let f = ((pr.c - lo) * scale).min(last);
+            #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+            {
+                let off = bin_offsets(f);
+                let (boxes, counts) = (bin_box_flat.as_mut_ptr(), bin_cnt_flat.as_mut_ptr());
+                for (ax, &off) in off.iter().enumerate() {
+                    // SAFETY: `off` is a bin index below MAX_BINS (masked in `bin_offsets`) times
+                    // the 32-byte stride both arrays have, and `ax * MAX_BINS` bins precede the
+                    // axis' own in the flat arrays of 3 · MAX_BINS, so both pointers address an
+                    // element of their array (aligned: the offset is a multiple of the stride).
+                    // Measured: 909 → 867 M instructions for Conference (SAH, binned) against
+                    // indexing, which zero-extends and scales the index per axis.
+                    unsafe {
+                        let b = &mut *boxes.add(ax * MAX_BINS).cast::<u8>().add(off).cast::<Bx>();
+                        *b = b.union(pr.b);
+                        let c = &mut *counts
+                            .add(ax * MAX_BINS)
+                            .cast::<u8>()
+                            .add(off)
+                            .cast::<BinCount>();
+                        c.0 += 1;
+                    }
+                }
+            }
+            #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+            for (ax, &i) in bin_index(f).iter().enumerate() {
+                let k = ax * MAX_BINS + i;
+                let b = &mut bin_box_flat[k];
+                *b = b.union(pr.b);
+                bin_cnt_flat[k].0 += 1;
             }
         }
         let n = n as u32;
-        // Best plane: axis, first right bin, left and right box.
-        let mut best: Option<(usize, usize, Bx, Bx)> = None;
+        // Plane j lies between bins j and j + 1. Per axis: prepare the bins and join them from
+        // the right, then join from the left, pricing each plane (the first of equals wins). A
+        // plane right of an empty bin repeats its neighbour exactly (same sides), so it is
+        // skipped.
+        let m = nb - 1;
+        let mut best: Option<(usize, usize)> = None;
         let mut best_cost = f64::INFINITY;
+        let pricer = &self.pricer;
+        let (ct, ci) = (base.cfg.ct, base.cfg.ci);
         for ax in 0..3 {
             if ext[ax] <= 0.0 {
                 continue;
             }
-            let bins = &self.bin[ax][..nb];
-            let prep = &mut self.prep[..nb];
-            for (pr, b) in prep.iter_mut().zip(bins) {
-                if b.count > 0 {
-                    *pr = self.pricer.prep(&b.bounds);
-                }
-            }
+            let bins = &self.bin_box[ax][..nb];
+            let cnt = &self.bin_cnt[ax][..nb];
+            let prep = pricer.prep_bins(bins, cnt, &mut self.prep[..nb]);
+            let acc_r = &mut self.acc_r[..m];
+            // From the right: join.
             let mut acc = P::EMPTY;
-            let mut acc_box = Bx::EMPTY;
-            let mut acc_p = 0.0;
-            for i in (1..nb).rev() {
-                if bins[i].count > 0 {
-                    acc = P::join(acc, prep[i]);
-                    acc_box = acc_box.union(bins[i].bounds);
-                    acc_p = self.pricer.p(&acc);
-                }
-                self.right_box[i] = acc_box;
-                self.right_p[i] = acc_p;
+            for (a, &p) in acc_r.iter_mut().zip(&prep[1..]).rev() {
+                acc = P::join(acc, p);
+                *a = acc;
             }
-            let mut left = P::EMPTY;
-            let mut left_box = Bx::EMPTY;
+            // From the left, pricing each plane.
+            let mut acc = P::EMPTY;
             let mut n_l = 0u32;
-            for i in 1..nb {
-                let prev = &bins[i - 1];
-                if prev.count == 0 {
-                    // The same sides as the plane before: never strictly cheaper.
+            let base_cost = p_parent * ct;
+            let (mut ax_cost, mut ax_j) = (best_cost, usize::MAX);
+            for (j, ((&p, &BinCount(c)), r)) in
+                prep[..m].iter().zip(&cnt[..m]).zip(&*acc_r).enumerate()
+            {
+                acc = P::join(acc, p);
+                n_l += c;
+                // After an empty bin j the plane repeats plane j - 1 (or has nothing on its
+                // left); with everything on the left there is no right side.
+                if c == 0 || n_l == n {
                     continue;
                 }
-                left = P::join(left, prep[i - 1]);
-                left_box = left_box.union(prev.bounds);
-                n_l += prev.count;
-                if n_l == n {
-                    break;
-                }
-                let p_l = self.pricer.p(&left);
-                let c = base.split_cost(p_parent, p_l, n_l, self.right_p[i], n - n_l);
-                if c < best_cost {
-                    best_cost = c;
-                    best = Some((ax, i, left_box, self.right_box[i]));
+                let c = pricer.plane_cost(&acc, r, n_l, n - n_l, base_cost, ci);
+                if c < ax_cost {
+                    (ax_cost, ax_j) = (c, j);
                 }
             }
+            if ax_j != usize::MAX {
+                best_cost = ax_cost;
+                best = Some((ax, ax_j + 1));
+            }
         }
-        let (axis, pos, left, right) = best?;
+        let (axis, pos) = best?;
+        let bins = &self.bin_box[axis][..nb];
+        let union = |b: &[Bx]| b.iter().fold(Bx::EMPTY, |a, &b| a.union(b));
         Some(Split {
             cost: best_cost,
             axis,
             pos,
-            left,
-            right,
+            left: union(&bins[..pos]),
+            right: union(&bins[pos..]),
             left_cb: Bx::EMPTY,
             right_cb: Bx::EMPTY,
             is_median: false,
@@ -684,30 +936,32 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
         if split.is_median {
             return range.start + split.pos;
         }
-        let ax = split.axis;
-        let (lo, scale, last) = (
-            self.cb_min[ax],
-            self.cb_scale[ax],
-            (self.cur_bins - 1) as f32,
-        );
-        // First right bin as a float: the bin index is the truncation of f ≥ 0, and
-        // trunc(f) < pos exactly when f < pos.
-        let pos = split.pos as f32;
+        // The binning transform of `find` on all three lanes (so the bin positions are the ones
+        // it binned by), then lane `axis`. First right bin as a float: the bin index is the
+        // truncation of f ≥ 0, and trunc(f) < pos exactly when f < pos.
+        let (lo, scale) = (self.cb_min, self.cb_scale);
+        let last = Vec3A::splat((self.cur_bins - 1) as f32);
+        let pos = Vec3A::splat(split.pos as f32);
+        let lane = 1 << split.axis;
         let (mut left_cb, mut right_cb) = (Bx::EMPTY, Bx::EMPTY);
-        let (mut i, mut j) = (range.start, range.end);
+        let start = range.start;
+        let idx = &mut self.idx[range];
+        let (mut i, mut j) = (0, idx.len());
         while i < j {
-            let p = self.idx[i];
-            let c = base.centroids[p as usize];
-            let f = ((c[ax] - lo) * scale).min(last);
-            if f < pos {
+            debug_assert!((idx[i] as usize) < base.prims.len());
+            // SAFETY: as in `find`'s binning loop, `idx` holds indices into `base.prims`.
+            let c = unsafe { base.prims.get_unchecked(idx[i] as usize) }.c;
+            let f = ((c - lo) * scale).min(last);
+            if f.cmplt(pos).bitmask() & lane != 0 {
                 left_cb = left_cb.grow(c);
                 i += 1;
             } else {
                 right_cb = right_cb.grow(c);
                 j -= 1;
-                self.idx.swap(i, j);
+                idx.swap(i, j);
             }
         }
+        let i = start + i;
         split.left_cb = left_cb;
         split.right_cb = right_cb;
         i
@@ -716,10 +970,10 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
     fn median(&mut self, base: &TopDown, range: Range<usize>) -> Split {
         let axis = base.centroid_bounds(self, range.clone()).longest_axis();
         let pos = range.len() / 2;
-        let c = base.centroids;
+        let c = base.prims;
         self.idx[range.clone()].select_nth_unstable_by(pos, |&a, &b| {
-            c[a as usize][axis]
-                .total_cmp(&c[b as usize][axis])
+            c[a as usize].c[axis]
+                .total_cmp(&c[b as usize].c[axis])
                 .then(a.cmp(&b))
         });
         let mid = range.start + pos;
@@ -737,5 +991,90 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
 
     fn prim(&self, i: usize) -> u32 {
         self.idx[i]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bvh::testutil::Rng;
+
+    /// The SAH pricer's plane cost (two lanes with SSE2) is the scalar split cost over
+    /// [`Metric::sah_p`] bit for bit: random, tiny, flat and scene-sized boxes in a plain and a
+    /// far-off scene.
+    #[test]
+    fn sah_plane_cost_equals_split_cost_exactly() {
+        let mut rng = Rng::new(5);
+        let scenes = [
+            Aabb::new(Vec3::new(-20.1, -15.3, -8.5), Vec3::new(20.1, 15.3, 8.5)),
+            Aabb::new(
+                Vec3::splat(1.0e7),
+                Vec3::splat(1.0e7) + Vec3::new(30.0, 1.0, 7.0),
+            ),
+        ];
+        for s in scenes {
+            let metric = Metric::new(Heuristic::Sah, &s);
+            let inv_area = metric.sah_inv_area().expect("positive area");
+            let pricer = SahPricer { metric, inv_area };
+            let random_box = |rng: &mut Rng| {
+                let a = rng.in_box(&s);
+                let b = match rng.next_u64() % 4 {
+                    0 => a + Vec3::splat(1e-4 * rng.f32()),
+                    1 => Vec3::new(a.x, rng.in_box(&s).y, a.z),
+                    2 => s.max,
+                    _ => rng.in_box(&s),
+                };
+                Bx::from(&Aabb::new(a.min(b), a.max(b)))
+            };
+            for _ in 0..2000 {
+                let (l, r) = (random_box(&mut rng), random_box(&mut rng));
+                let (n_l, n_r) = (
+                    1 + (rng.next_u64() % 1000) as u32,
+                    1 + (rng.next_u64() % 7) as u32,
+                );
+                let (p_parent, ct, ci) = (rng.f64(), 0.5 + rng.f64(), 0.5 + rng.f64());
+                let want = p_parent * ct
+                    + ci * (metric.sah_p(l.min, l.max) * f64::from(n_l)
+                        + metric.sah_p(r.min, r.max) * f64::from(n_r));
+                let got = pricer.plane_cost(&l, &r, n_l, n_r, p_parent * ct, ci);
+                assert_eq!(
+                    got.to_bits(),
+                    want.to_bits(),
+                    "{l:?} {r:?}: {got} vs {want}"
+                );
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod order_tests {
+    use super::total_order_key;
+
+    /// The sweep's integer sort keys order floats as `f32::total_cmp` does.
+    #[test]
+    fn total_order_key_orders_as_total_cmp() {
+        let xs = [
+            f32::NEG_INFINITY,
+            -3.0e38,
+            -1.0,
+            -1e-45,
+            -0.0,
+            0.0,
+            1e-45,
+            1.0,
+            2.0,
+            3.0e38,
+            f32::INFINITY,
+        ];
+        for a in xs {
+            for b in xs {
+                assert_eq!(
+                    total_order_key(a).cmp(&total_order_key(b)),
+                    a.total_cmp(&b),
+                    "{a} {b}"
+                );
+            }
+        }
     }
 }

@@ -418,10 +418,26 @@ impl Metric {
         (2.0 * (e.x * e.y + e.y * e.z + e.z * e.x) * self.inv_area).min(1.0)
     }
 
+    /// 1 / A(S) when the scene has a positive area (else SAH gives every box p = 1).
+    #[inline(always)]
+    pub(crate) fn sah_inv_area(&self) -> Option<f64> {
+        (self.inv_area != 0.0).then_some(self.inv_area)
+    }
+
     /// A non-empty box (world corners) prepared for [`Metric::siroh_p`]; prepared boxes combine
     /// with [`SirohBox::union`].
     #[inline(always)]
     pub(crate) fn siroh_prepare(&self, min: glam::Vec3A, max: glam::Vec3A) -> SirohBox {
+        #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+        if !self.siroh.any_widened {
+            return siroh_prepare_sse2(&self.siroh, min, max);
+        }
+        self.siroh_prepare_scalar(min, max)
+    }
+
+    /// [`Metric::siroh_prepare`] one element at a time.
+    #[inline(always)]
+    pub(crate) fn siroh_prepare_scalar(&self, min: glam::Vec3A, max: glam::Vec3A) -> SirohBox {
         self.siroh.prepare(
             DVec3::from(glam::Vec3::from(min)),
             DVec3::from(glam::Vec3::from(max)),
@@ -433,6 +449,17 @@ impl Metric {
     #[inline(always)]
     pub(crate) fn siroh_p(&self, b: &SirohBox) -> f64 {
         self.siroh.p_prepared(b)
+    }
+
+    /// [`Metric::siroh_p`] of two prepared boxes at once (bit for bit the same values): with SSE2
+    /// (in the x86-64 baseline) the two boxes share the two f64 lanes of every operation.
+    #[inline(always)]
+    pub(crate) fn siroh_p2(&self, a: &SirohBox, b: &SirohBox) -> (f64, f64) {
+        #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+        if self.siroh.inv_vol != 0.0 {
+            return siroh_p2_sse2(a, b, self.siroh.inv_vol);
+        }
+        (self.siroh_p(a), self.siroh_p(b))
     }
 
     /// Which metric this is.
@@ -455,4 +482,101 @@ impl Metric {
             Heuristic::Exact => p_exact(&Box3::from(b), &self.scene),
         }
     }
+}
+
+/// [`SirohConsts::p_prepared`] of `a` and `b` (lanes 0 and 1), the same operations in the same
+/// order (`inv_vol` > 0), so the same values bit for bit: `-k - l` for the edges, `max(e, 0)`
+/// (keys are finite), and `min(p, 1)` before `max(·, 0)`, which gives 1 for a NaN or infinite p as
+/// the `is_finite` test does.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+#[inline(always)]
+fn siroh_p2_sse2(a: &SirohBox, b: &SirohBox, inv_vol: f64) -> (f64, f64) {
+    use std::arch::x86_64::*;
+    // SAFETY: the intrinsics need SSE2, which this function is compiled for (its `cfg`); they
+    // only compute on values.
+    unsafe {
+        let lanes = |k: usize| (_mm_set_pd(b.key[k], a.key[k]), _mm_set_pd(b.g[k], a.g[k]));
+        let zero = _mm_setzero_pd();
+        let sign = _mm_set1_pd(-0.0);
+        let (k0, g0) = lanes(0);
+        let (k1, g1) = lanes(1);
+        let (k2, g2) = lanes(2);
+        let (k3, g3) = lanes(3);
+        let (k4, g4) = lanes(4);
+        let (k5, g5) = lanes(5);
+        let edge =
+            |hi: __m128d, lo: __m128d| _mm_max_pd(_mm_sub_pd(_mm_xor_pd(hi, sign), lo), zero);
+        let (ex, ey, ez) = (edge(k3, k0), edge(k4, k1), edge(k5, k2));
+        let (sx, sy, sz) = (_mm_add_pd(g0, g3), _mm_add_pd(g1, g4), _mm_add_pd(g2, g5));
+        let (fx, fy, fz) = (_mm_mul_pd(ey, ez), _mm_mul_pd(ez, ex), _mm_mul_pd(ex, ey));
+        let dot = _mm_add_pd(
+            _mm_add_pd(_mm_mul_pd(fx, sx), _mm_mul_pd(fy, sy)),
+            _mm_mul_pd(fz, sz),
+        );
+        let vol = _mm_mul_pd(_mm_mul_pd(ex, ey), ez);
+        let p = _mm_mul_pd(_mm_add_pd(vol, dot), _mm_set1_pd(inv_vol));
+        let p = _mm_max_pd(_mm_min_pd(p, _mm_set1_pd(1.0)), zero);
+        (_mm_cvtsd_f64(p), _mm_cvtsd_f64(_mm_unpackhi_pd(p, p)))
+    }
+}
+
+/// [`SirohConsts::prepare`] for a scene that was not widened, with SSE2: the same operations in
+/// the same order on pairs of lanes (three divisions of two lanes each instead of six of one, twice).
+/// Every element equals the scalar one; only the sign of a zero may differ (`max(x, 0)` of the
+/// scalar code keeps either zero), which changes no visit probability.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+#[inline(always)]
+fn siroh_prepare_sse2(k: &SirohConsts, min: glam::Vec3A, max: glam::Vec3A) -> SirohBox {
+    use std::arch::x86_64::*;
+    let mut out = SirohBox {
+        key: [0.0; 6],
+        g: [0.0; 6],
+    };
+    // SAFETY: SSE2 is compiled for (the `cfg`). The loads and stores each cover elements k, k + 1
+    // of a 6-element array, k in {0, 2, 4}; everything else computes on values.
+    unsafe {
+        let (min, max): (__m128, __m128) = (min.into(), max.into());
+        let zero = _mm_setzero_pd();
+        let sign = _mm_set1_pd(-0.0);
+        let inv_len = _mm_set1_pd(k.inv_len);
+        let (slo_xy, slo_z) = (_mm_set_pd(k.lo.y, k.lo.x), _mm_set_sd(k.lo.z));
+        let (ext_xy, ext_z) = (_mm_set_pd(k.ext.y, k.ext.x), _mm_set_sd(k.ext.z));
+        // ((v - lo) · inv_len).clamp(0, ext) on [x, y] and [z, -].
+        let norm = |v: __m128| {
+            let xy = _mm_cvtps_pd(v);
+            let z = _mm_cvtps_pd(_mm_movehl_ps(v, v));
+            let f = |c: __m128d, lo: __m128d, ext: __m128d| {
+                _mm_min_pd(
+                    _mm_max_pd(_mm_mul_pd(_mm_sub_pd(c, lo), inv_len), zero),
+                    ext,
+                )
+            };
+            (f(xy, slo_xy, ext_xy), f(z, slo_z, ext_z))
+        };
+        let (lo_xy, lo_z) = norm(min);
+        let (hi_xy, hi_z) = norm(max);
+        // Slab depths [lo.x, lo.y], [lo.z, ext.x - hi.x], [ext.y - hi.y, ext.z - hi.z].
+        let (dh_xy, dh_z) = (_mm_sub_pd(ext_xy, hi_xy), _mm_sub_pd(ext_z, hi_z));
+        let d = [
+            lo_xy,
+            _mm_unpacklo_pd(lo_z, dh_xy),
+            _mm_shuffle_pd::<0b01>(dh_xy, dh_z),
+        ];
+        let (nh_xy, nh_z) = (_mm_xor_pd(hi_xy, sign), _mm_xor_pd(hi_z, sign));
+        let key = [
+            lo_xy,
+            _mm_unpacklo_pd(lo_z, nh_xy),
+            _mm_shuffle_pd::<0b01>(nh_xy, nh_z),
+        ];
+        for (i, (d, key)) in d.into_iter().zip(key).enumerate() {
+            let j = 2 * i;
+            let q = _mm_loadu_pd(k.q.as_ptr().add(j));
+            let c = _mm_loadu_pd(k.c.as_ptr().add(j));
+            let half_q = _mm_loadu_pd(k.half_q.as_ptr().add(j));
+            let g = _mm_div_pd(half_q, _mm_add_pd(_mm_div_pd(q, d), c));
+            _mm_storeu_pd(out.key.as_mut_ptr().add(j), key);
+            _mm_storeu_pd(out.g.as_mut_ptr().add(j), g);
+        }
+    }
+    out
 }
