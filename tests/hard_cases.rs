@@ -66,15 +66,7 @@ fn brute_all(tree: &FlatBvh, rays: &[Ray]) -> Vec<GpuHit> {
     use rayon::prelude::*;
     let tris = triangles_of(tree);
     rays.par_iter()
-        .map(|r| {
-            let b = brute_closest_f64(&tris, r);
-            GpuHit {
-                t: b.t as f32,
-                prim_id: b.prim_id,
-                u: b.u as f32,
-                v: b.v as f32,
-            }
-        })
+        .map(|r| brute_closest_f64(&tris, r).to_gpu_hit())
         .collect()
 }
 

@@ -95,15 +95,7 @@ mod with_peers {
         let tris = triangles_of(&ours);
         let brute: Vec<GpuHit> = rays
             .iter()
-            .map(|r| {
-                let b = brute_closest_f64(&tris, r);
-                GpuHit {
-                    t: b.t as f32,
-                    prim_id: b.prim_id,
-                    u: b.u as f32,
-                    v: b.v as f32,
-                }
-            })
+            .map(|r| brute_closest_f64(&tris, r).to_gpu_hit())
             .collect();
         assert!(
             brute.iter().filter(|h| h.prim_id != NO_HIT).count() > rays.len() / 2,

@@ -119,13 +119,7 @@ fn brute_subset(
                     v: 0.0,
                 }
             } else {
-                let b = brute_closest_f64(tris, &rays[i]);
-                GpuHit {
-                    t: b.t as f32,
-                    prim_id: b.prim_id,
-                    u: b.u as f32,
-                    v: b.v as f32,
-                }
+                brute_closest_f64(tris, &rays[i]).to_gpu_hit()
             }
         })
         .collect();

@@ -20,6 +20,16 @@ pub struct BruteHit {
 }
 
 impl BruteHit {
+    /// The hit rounded to the GPU's f32 record, to compare with a traversal's hits.
+    pub fn to_gpu_hit(self) -> crate::layout::GpuHit {
+        crate::layout::GpuHit {
+            t: self.t as f32,
+            prim_id: self.prim_id,
+            u: self.u as f32,
+            v: self.v as f32,
+        }
+    }
+
     const MISS: BruteHit = BruteHit {
         t: f64::INFINITY,
         prim_id: NO_HIT,
