@@ -225,20 +225,9 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
                 .into(),
         );
     }
-    let names: Vec<String> = if args.scenes.is_empty() {
-        let dir = crate::scene::scene_dir(args.tree.scene_dir.as_deref());
-        crate::scene::catalog()
-            .into_iter()
-            .filter(|e| (e.name == "room" || e.name == "sibenik") && e.available(dir.as_deref()))
-            .map(|e| e.name)
-            .collect()
-    } else {
-        args.scenes.clone()
-    };
-    let scenes = names
-        .iter()
-        .map(|n| args.tree.load(n))
-        .collect::<Result<Vec<_>, _>>()?;
+    let scenes = args
+        .tree
+        .load_named_or(&args.scenes, |n| n == "room" || n == "sibenik")?;
     let gpu = args.gpu.open()?;
     let device = format!(
         "{} ({}), driver {}",
@@ -419,7 +408,13 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
          sweep up to {} triangles, binned {} above (all three metrics alike, named in each row); \
          split-search study: SAH; cost-model and visit-frequency trees: {}; {} rays per visit \
          distribution; {} frames of 256×256 per cost-model flight.\n\n## Speed against error\n",
-        names.join(" "),
+        if args.scenes.is_empty() {
+            // The defaults: catalogue scenes, so each name is what the command line takes.
+            scenes.iter().map(|s| s.name.clone()).collect::<Vec<_>>()
+        } else {
+            args.scenes.clone()
+        }
+        .join(" "),
         args.leak_rays,
         args.brute,
         args.graze_rays,

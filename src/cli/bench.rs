@@ -14,7 +14,6 @@ use crate::bench::{self, BenchConfig, BenchRow, Progress, SceneResult};
 use crate::bvh::Heuristic;
 use crate::rays::RayKind;
 use crate::report::svg::{grouped_bars, Series};
-use crate::scene;
 
 /// Arguments of `siroh bench`.
 #[derive(clap::Args, Debug)]
@@ -302,21 +301,8 @@ pub fn run(args: &BenchArgs) -> CliResult {
         return Err("--repeat and --build-repeat must be at least 1".into());
     }
     let (width, height) = parse_size(&args.size)?;
-    let names: Vec<String> = if args.scenes.is_empty() {
-        let dir = scene::scene_dir(args.tree.scene_dir.as_deref());
-        scene::catalog()
-            .into_iter()
-            .filter(|e| e.available(dir.as_deref()))
-            .map(|e| e.name)
-            .collect()
-    } else {
-        args.scenes.clone()
-    };
-    // Load every scene first, so a bad name fails before any work.
-    let scenes = names
-        .iter()
-        .map(|n| args.tree.load(n))
-        .collect::<Result<Vec<_>, _>>()?;
+    // Every scene is loaded first, so a bad name fails before any work.
+    let scenes = args.tree.load_named_or(&args.scenes, |_| true)?;
     let cfg = BenchConfig {
         heuristics,
         rays,

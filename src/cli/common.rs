@@ -61,6 +61,27 @@ impl TreeOpts {
             LoadOptions::default(),
         )?)
     }
+
+    /// The scenes named on the command line, loaded; none named: every catalogue scene available
+    /// here (under `--scene-dir`) that `default` accepts by name. All are loaded before any work, so
+    /// a bad name fails first.
+    pub fn load_named_or(
+        &self,
+        named: &[String],
+        default: impl Fn(&str) -> bool,
+    ) -> Result<Vec<Scene>, BoxError> {
+        let names: Vec<String> = if named.is_empty() {
+            let dir = scene::scene_dir(self.scene_dir.as_deref());
+            scene::catalog()
+                .into_iter()
+                .filter(|e| default(&e.name) && e.available(dir.as_deref()))
+                .map(|e| e.name)
+                .collect()
+        } else {
+            named.to_vec()
+        };
+        names.iter().map(|n| self.load(n)).collect()
+    }
 }
 
 /// Device options.
