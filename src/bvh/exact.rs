@@ -108,6 +108,18 @@ struct SlabFrame {
 }
 
 impl SlabFrame {
+    /// The face of `node` perpendicular to axis `ax` and the `slab` beyond it, in the face's frame.
+    fn new(node: &Box3, slab: &Box3, ax: usize) -> Self {
+        let (iu, iv) = ((ax + 1) % 3, (ax + 2) % 3);
+        SlabFrame {
+            a: [node.lo[iu], node.hi[iu]],
+            b: [node.lo[iv], node.hi[iv]],
+            u: [slab.lo[iu], slab.hi[iu]],
+            v: [slab.lo[iv], slab.hi[iv]],
+            d: slab.hi[ax] - slab.lo[ax],
+        }
+    }
+
     fn closed_form(&self) -> (f64, f64) {
         let mut sum = 0.0;
         let mut mag = 0.0;
@@ -224,14 +236,7 @@ fn gl_rule(n: usize) -> Vec<(f64, f64)> {
 
 /// `∫_{slab} Ω(x)/4π dx` for the face of `node` perpendicular to axis `ax` that faces `slab`.
 pub(crate) fn slab_integral(node: &Box3, slab: &Box3, ax: usize) -> f64 {
-    let (iu, iv) = ((ax + 1) % 3, (ax + 2) % 3);
-    let frame = SlabFrame {
-        a: [node.lo[iu], node.hi[iu]],
-        b: [node.lo[iv], node.hi[iv]],
-        u: [slab.lo[iu], slab.hi[iu]],
-        v: [slab.lo[iv], slab.hi[iv]],
-        d: slab.hi[ax] - slab.lo[ax],
-    };
+    let frame = SlabFrame::new(node, slab, ax);
     if frame.a[1] <= frame.a[0] || frame.b[1] <= frame.b[0] || frame.d <= 0.0 {
         return 0.0;
     }
@@ -256,14 +261,7 @@ pub(crate) fn slab_integral(node: &Box3, slab: &Box3, ax: usize) -> f64 {
 
 #[cfg(test)]
 pub(crate) fn slab_integral_both(node: &Box3, slab: &Box3, ax: usize) -> (f64, f64) {
-    let (iu, iv) = ((ax + 1) % 3, (ax + 2) % 3);
-    let frame = SlabFrame {
-        a: [node.lo[iu], node.hi[iu]],
-        b: [node.lo[iv], node.hi[iv]],
-        u: [slab.lo[iu], slab.hi[iu]],
-        v: [slab.lo[iv], slab.hi[iv]],
-        d: slab.hi[ax] - slab.lo[ax],
-    };
+    let frame = SlabFrame::new(node, slab, ax);
     (
         frame.closed_form().0 / (4.0 * PI),
         frame.quadrature() / (4.0 * PI),

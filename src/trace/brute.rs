@@ -51,19 +51,7 @@ fn prep(ray: &Ray) -> Option<Prep64> {
         return None;
     }
     let d = ray.dir.as_dvec3();
-    let a = d.abs();
-    let kz = if a.x >= a.y && a.x >= a.z {
-        0
-    } else if a.y >= a.z {
-        1
-    } else {
-        2
-    };
-    let mut kx = (kz + 1) % 3;
-    let mut ky = (kx + 1) % 3;
-    if d[kz] < 0.0 {
-        std::mem::swap(&mut kx, &mut ky);
-    }
+    let [kx, ky, kz] = super::intersect::watertight_axes(ray.dir);
     Some(Prep64 {
         o: ray.origin.as_dvec3(),
         k: [kx, ky, kz],

@@ -32,6 +32,26 @@ pub struct RayPrep {
     pub shear: Vec3,
 }
 
+/// The axis permutation `[kx, ky, kz]` of the watertight test (Woop et al. 2013) for direction
+/// `d`: `kz` the axis of the largest |d| (the first of equals), `kx, ky` the next two, swapped when
+/// `d[kz] < 0` to keep the winding. The f64 reference calls it with the same f32 direction.
+pub(crate) fn watertight_axes(d: Vec3) -> [usize; 3] {
+    let a = d.abs();
+    let kz = if a.x >= a.y && a.x >= a.z {
+        0
+    } else if a.y >= a.z {
+        1
+    } else {
+        2
+    };
+    let mut kx = (kz + 1) % 3;
+    let mut ky = (kx + 1) % 3;
+    if d[kz] < 0.0 {
+        std::mem::swap(&mut kx, &mut ky);
+    }
+    [kx, ky, kz]
+}
+
 impl RayPrep {
     /// Precomputes a (valid) ray.
     pub fn new(ray: &Ray) -> Self {
@@ -42,19 +62,7 @@ impl RayPrep {
             d.y.is_sign_negative(),
             d.z.is_sign_negative(),
         ];
-        let a = d.abs();
-        let kz = if a.x >= a.y && a.x >= a.z {
-            0
-        } else if a.y >= a.z {
-            1
-        } else {
-            2
-        };
-        let mut kx = (kz + 1) % 3;
-        let mut ky = (kx + 1) % 3;
-        if d[kz] < 0.0 {
-            std::mem::swap(&mut kx, &mut ky);
-        }
+        let [kx, ky, kz] = watertight_axes(d);
         let shear = Vec3::new(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]);
         Self {
             origin: ray.origin,
