@@ -154,34 +154,51 @@ trait Pricer {
     /// The identity of `join` (never priced).
     const EMPTY: Self::Acc;
     fn prep(&self, b: &Bx) -> Self::Acc;
-    /// A bin of `count` primitives with box `b`, prepared (`EMPTY` when `count` is 0).
+    /// The non-empty bins (`bins[i]` holding `cnt[i]` primitives) prepared, in order, into
+    /// `acc`, with their counts in `n` and their bin indices in `at`; returns how many there are.
+    /// Every slice is at least as long as `bins`.
     #[inline(always)]
-    fn prep_bin(&self, b: &Bx, count: u32) -> Self::Acc {
-        if count > 0 {
-            self.prep(b)
-        } else {
-            Self::EMPTY
-        }
-    }
-    /// Every bin prepared (`bins[i]` holding `cnt[i]` primitives), in `scratch` or, where
-    /// preparing changes nothing, `bins` themselves.
-    #[inline(always)]
-    fn prep_bins<'a>(
+    fn prep_nonempty(
         &self,
-        bins: &'a [Bx],
+        bins: &[Bx],
         cnt: &[BinCount],
-        scratch: &'a mut [Self::Acc],
-    ) -> &'a [Self::Acc] {
-        for ((s, b), &BinCount(c)) in scratch.iter_mut().zip(bins).zip(cnt) {
-            *s = self.prep_bin(b, c);
+        acc: &mut [Self::Acc],
+        n: &mut [u32],
+        at: &mut [u8],
+    ) -> usize {
+        // Branch-free (whether a bin is empty is unpredictable): every bin's count and index is
+        // written at the next free place, which only a non-empty one advances; then the
+        // non-empty ones are prepared.
+        let (n, at) = (&mut n[..bins.len()], &mut at[..bins.len()]);
+        let mut k = 0;
+        for (i, &BinCount(c)) in cnt.iter().enumerate() {
+            // `k ≤ i < bins.len()`, the length of both (checked once above).
+            n[k] = c;
+            at[k] = i as u8;
+            k += usize::from(c > 0);
         }
-        scratch
+        for (a, &i) in acc.iter_mut().zip(&at[..k]) {
+            *a = self.prep(&bins[usize::from(i)]);
+        }
+        k
     }
     fn join(a: Self::Acc, b: Self::Acc) -> Self::Acc;
     fn p(&self, a: &Self::Acc) -> f64;
+    /// The side terms `p(a)·n_a` and `p(b)·n_b` of split costs (see [`Pricer::plane_cost`]).
+    /// Counts are `u32` (the builder takes fewer than `LEAF_BIT` primitives): converting those to
+    /// f64 is one instruction.
+    #[inline(always)]
+    fn side_costs(&self, a: &Self::Acc, b: &Self::Acc, n_a: u32, n_b: u32) -> (f64, f64) {
+        (self.p(a) * f64::from(n_a), self.p(b) * f64::from(n_b))
+    }
+    /// [`Pricer::side_costs`] of one side.
+    #[inline(always)]
+    fn side_cost(&self, a: &Self::Acc, n_a: u32) -> f64 {
+        self.p(a) * f64::from(n_a)
+    }
     /// Split cost `base + ci·(p(l)·n_l + p(r)·n_r)` of a plane with prepared sides `l` and `r`;
-    /// `base` is `p_parent·C_T`: the split cost of SPEC §2. Counts are `u32` (the builder takes
-    /// fewer than `LEAF_BIT` primitives): converting those to f64 is one instruction.
+    /// `base` is `p_parent·C_T`: the split cost of SPEC §2. [`best_plane`] computes the same
+    /// value from the two side terms.
     #[inline(always)]
     fn plane_cost(
         &self,
@@ -192,28 +209,91 @@ trait Pricer {
         base: f64,
         ci: f64,
     ) -> f64 {
-        base + ci * (self.p(l) * f64::from(n_l) + self.p(r) * f64::from(n_r))
+        let (a, b) = self.side_costs(l, r, n_l, n_r);
+        base + ci * (a + b)
     }
 }
 
-/// [`Pricer::plane_cost`] under SAH with SSE2 (in the x86-64 baseline): both sides priced at once
-/// in the two f64 lanes, every operation the one [`Metric::sah_p`] and [`Pricer::plane_cost`] do,
-/// in their order, so the cost is the same bit for bit. `inv_area` is 1 / A(S) > 0.
-#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+/// The best plane through `k` prepared items in order (`item(i)` with `count(i)` primitives; plane
+/// `j` has items `..=j` on its left and `j + 1..` on its right): `(cost, j)` of the first plane
+/// whose cost is below `bound`, or `None`. Two passes: from the right, the right side's term
+/// `p(R)·n_R` of every plane into `right` (one f64 per plane, not a prepared box); from the left,
+/// each plane's cost `base + ci·(p(L)·n_L + right[j])` — the value [`Pricer::plane_cost`] gives,
+/// bit for bit. Consecutive planes' sides are priced in pairs ([`Pricer::side_costs`]).
 #[inline(always)]
-fn sah_plane_cost_sse2(
-    l: &Bx,
-    r: &Bx,
-    n_l: u32,
-    n_r: u32,
+#[allow(clippy::too_many_arguments)]
+fn best_plane<P: Pricer>(
+    pr: &P,
+    k: usize,
+    item: impl Fn(usize) -> P::Acc,
+    count: impl Fn(usize) -> u32,
+    right: &mut [f64],
     base: f64,
     ci: f64,
-    inv_area: f64,
-) -> f64 {
+    bound: f64,
+) -> Option<(f64, usize)> {
+    if k < 2 {
+        return None;
+    }
+    let planes = k - 1;
+    let right = &mut right[..planes];
+    // From the right: plane j's right side is items j + 1.. .
+    let (mut acc, mut n_r) = (P::EMPTY, 0u32);
+    let mut j = planes;
+    while j >= 2 {
+        let a1 = P::join(acc, item(j));
+        let n1 = n_r + count(j);
+        let a2 = P::join(a1, item(j - 1));
+        let n2 = n1 + count(j - 1);
+        (right[j - 1], right[j - 2]) = pr.side_costs(&a1, &a2, n1, n2);
+        (acc, n_r) = (a2, n2);
+        j -= 2;
+    }
+    if j == 1 {
+        right[0] = pr.side_cost(&P::join(acc, item(1)), n_r + count(1));
+    }
+    // From the left, pricing each plane (the first of equals wins).
+    let (mut acc, mut n_l) = (P::EMPTY, 0u32);
+    let (mut best, mut best_j) = (bound, usize::MAX);
+    let mut j = 0;
+    while j + 2 <= planes {
+        let a1 = P::join(acc, item(j));
+        let n1 = n_l + count(j);
+        let a2 = P::join(a1, item(j + 1));
+        let n2 = n1 + count(j + 1);
+        let (l1, l2) = pr.side_costs(&a1, &a2, n1, n2);
+        let c1 = base + ci * (l1 + right[j]);
+        let c2 = base + ci * (l2 + right[j + 1]);
+        if c1 < best {
+            (best, best_j) = (c1, j);
+        }
+        if c2 < best {
+            (best, best_j) = (c2, j + 1);
+        }
+        (acc, n_l) = (a2, n2);
+        j += 2;
+    }
+    if j < planes {
+        let a1 = P::join(acc, item(j));
+        let c1 = base + ci * (pr.side_cost(&a1, n_l + count(j)) + right[j]);
+        if c1 < best {
+            (best, best_j) = (c1, j);
+        }
+    }
+    (best_j != usize::MAX).then_some((best, best_j))
+}
+
+/// [`Pricer::side_costs`] under SAH with SSE2 (in the x86-64 baseline): both sides priced at once
+/// in the two f64 lanes, every operation the one [`Metric::sah_p`] and the default
+/// [`Pricer::side_costs`] do, in their order, so the terms are the same bit for bit. `inv_area` is
+/// 1 / A(S) > 0.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+#[inline(always)]
+fn sah_side_costs_sse2(a: &Bx, b: &Bx, n_a: u32, n_b: u32, inv_area: f64) -> (f64, f64) {
     use std::arch::x86_64::*;
     // SAFETY: the intrinsics need SSE2, which this function is compiled for (its `cfg`); they
     // only compute on values, none touches memory.
-    let sum = unsafe {
+    unsafe {
         // Edge lengths in f64: [x, y] and [z, -] of a box.
         let ext = |bx: &Bx| {
             let (lo, hi): (__m128, __m128) = (bx.min.into(), bx.max.into());
@@ -225,8 +305,8 @@ fn sah_plane_cost_sse2(
                 ),
             )
         };
-        let ((lxy, lz), (rxy, rz)) = (ext(l), ext(r));
-        // Lanes: [left, right].
+        let ((lxy, lz), (rxy, rz)) = (ext(a), ext(b));
+        // Lanes: [a, b].
         let x = _mm_unpacklo_pd(lxy, rxy);
         let y = _mm_unpackhi_pd(lxy, rxy);
         let z = _mm_unpacklo_pd(lz, rz);
@@ -239,10 +319,9 @@ fn sah_plane_cost_sse2(
             _mm_mul_pd(_mm_mul_pd(_mm_set1_pd(2.0), s), _mm_set1_pd(inv_area)),
             _mm_set1_pd(1.0),
         );
-        let t = _mm_mul_pd(p, _mm_set_pd(f64::from(n_r), f64::from(n_l)));
-        _mm_cvtsd_f64(t) + _mm_cvtsd_f64(_mm_unpackhi_pd(t, t))
-    };
-    base + ci * sum
+        let t = _mm_mul_pd(p, _mm_set_pd(f64::from(n_b), f64::from(n_a)));
+        (_mm_cvtsd_f64(t), _mm_cvtsd_f64(_mm_unpackhi_pd(t, t)))
+    }
 }
 
 /// SAH on a scene of positive area: boxes as they are.
@@ -263,14 +342,31 @@ impl Pricer for SahPricer {
     fn prep(&self, b: &Bx) -> Bx {
         *b
     }
-    /// An empty bin's box is already [`Bx::EMPTY`].
+    /// Branch-free (whether a bin is empty is unpredictable): every bin is written at the next
+    /// free place, which only a non-empty one advances.
     #[inline(always)]
-    fn prep_bin(&self, b: &Bx, _count: u32) -> Bx {
-        *b
-    }
-    #[inline(always)]
-    fn prep_bins<'a>(&self, bins: &'a [Bx], _cnt: &[BinCount], _scratch: &'a mut [Bx]) -> &'a [Bx] {
-        bins
+    fn prep_nonempty(
+        &self,
+        bins: &[Bx],
+        cnt: &[BinCount],
+        acc: &mut [Bx],
+        n: &mut [u32],
+        at: &mut [u8],
+    ) -> usize {
+        let (acc, n, at) = (
+            &mut acc[..bins.len()],
+            &mut n[..bins.len()],
+            &mut at[..bins.len()],
+        );
+        let mut k = 0;
+        for (i, (b, &BinCount(c))) in bins.iter().zip(cnt).enumerate() {
+            // `k ≤ i < bins.len()`, the length of all three (checked once above).
+            acc[k] = *b;
+            n[k] = c;
+            at[k] = i as u8;
+            k += usize::from(c > 0);
+        }
+        k
     }
     #[inline(always)]
     fn join(a: Bx, b: Bx) -> Bx {
@@ -282,8 +378,8 @@ impl Pricer for SahPricer {
     }
     #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
     #[inline(always)]
-    fn plane_cost(&self, l: &Bx, r: &Bx, n_l: u32, n_r: u32, base: f64, ci: f64) -> f64 {
-        sah_plane_cost_sse2(l, r, n_l, n_r, base, ci, self.inv_area)
+    fn side_costs(&self, a: &Bx, b: &Bx, n_a: u32, n_b: u32) -> (f64, f64) {
+        sah_side_costs_sse2(a, b, n_a, n_b, self.inv_area)
     }
 }
 
@@ -306,17 +402,9 @@ impl Pricer for SirohPricer {
         self.0.siroh_p(a)
     }
     #[inline(always)]
-    fn plane_cost(
-        &self,
-        l: &SirohBox,
-        r: &SirohBox,
-        n_l: u32,
-        n_r: u32,
-        base: f64,
-        ci: f64,
-    ) -> f64 {
-        let (pl, pr) = self.0.siroh_p2(l, r);
-        base + ci * (pl * f64::from(n_l) + pr * f64::from(n_r))
+    fn side_costs(&self, a: &SirohBox, b: &SirohBox, n_a: u32, n_b: u32) -> (f64, f64) {
+        let (pa, pb) = self.0.siroh_p2(a, b);
+        (pa * f64::from(n_a), pb * f64::from(n_b))
     }
 }
 
@@ -519,8 +607,8 @@ struct Sweep<P: Pricer> {
     order: [Vec<u32>; 3],
     /// Prepared primitive boxes.
     prep: Vec<P::Acc>,
-    /// `right[i]`: the prepared box of `order[axis][i..end]`.
-    right: Vec<P::Acc>,
+    /// Per plane, the right side's term of its cost (see [`best_plane`]).
+    right: Vec<f64>,
     goes_left: Vec<bool>,
     tmp: Vec<u32>,
 }
@@ -548,7 +636,7 @@ impl<P: Pricer> Sweep<P> {
             pricer,
             order,
             prep,
-            right: vec![P::EMPTY; n],
+            right: vec![0.0; n],
             goes_left: vec![false; n],
             tmp: Vec::with_capacity(n),
         }
@@ -569,22 +657,20 @@ impl<P: Pricer> SplitSearcher for Sweep<P> {
         let (base_cost, ci) = (p_parent * base.cfg.ct, base.cfg.ci);
         for ax in 0..3 {
             let ord = &self.order[ax][range.clone()];
-            let mut acc = P::EMPTY;
-            for i in (1..n).rev() {
-                acc = P::join(acc, self.prep[ord[i] as usize]);
-                self.right[i] = acc;
-            }
-            let mut left = P::EMPTY;
-            for i in 1..n {
-                left = P::join(left, self.prep[ord[i - 1] as usize]);
-                let (n_l, n_r) = (i as u32, (n - i) as u32);
-                let c = self
-                    .pricer
-                    .plane_cost(&left, &self.right[i], n_l, n_r, base_cost, ci);
-                if c < best_cost {
-                    best_cost = c;
-                    best = Some((ax, i));
-                }
+            let prep = &self.prep;
+            // Plane j of `best_plane` has primitives `..=j` on its left: position j + 1 here.
+            if let Some((c, j)) = best_plane(
+                &self.pricer,
+                n,
+                |i| prep[ord[i] as usize],
+                |_| 1,
+                &mut self.right,
+                base_cost,
+                ci,
+                best_cost,
+            ) {
+                best_cost = c;
+                best = Some((ax, j + 1));
             }
         }
         let (axis, pos) = best?;
@@ -742,9 +828,12 @@ struct Binned<P: Pricer> {
     /// Per axis and bin: the box of the primitives binned there, and their number.
     bin_box: Box<[[Bx; MAX_BINS]; 3]>,
     bin_cnt: Box<[[BinCount; MAX_BINS]; 3]>,
-    /// Scratch for one axis: prepared bins, and per plane the prepared right side.
+    /// Scratch for one axis: the non-empty bins prepared, their counts and bin indices, and per
+    /// plane the right side's cost term (see [`best_plane`]).
     prep: Vec<P::Acc>,
-    acc_r: Vec<P::Acc>,
+    prep_n: Vec<u32>,
+    prep_at: Vec<u8>,
+    right: Vec<f64>,
     /// Binning transform of the node `find` last looked at (for `apply`).
     cb_min: Vec3A,
     cb_scale: Vec3A,
@@ -761,7 +850,9 @@ impl<P: Pricer> Binned<P> {
             bin_box: Box::new([[Bx::EMPTY; MAX_BINS]; 3]),
             bin_cnt: Box::new([[BinCount(0); MAX_BINS]; 3]),
             prep: vec![P::EMPTY; bins],
-            acc_r: vec![P::EMPTY; bins],
+            prep_n: vec![0; bins],
+            prep_at: vec![0; bins],
+            right: vec![0.0; bins],
             cb_min: Vec3A::ZERO,
             cb_scale: Vec3A::ZERO,
         }
@@ -868,53 +959,39 @@ impl<P: Pricer> SplitSearcher for Binned<P> {
                 bin_cnt_flat[k].0 += 1;
             }
         }
-        let n = n as u32;
-        // Plane j lies between bins j and j + 1. Per axis: prepare the bins and join them from
-        // the right, then join from the left, pricing each plane (the first of equals wins). A
-        // plane right of an empty bin repeats its neighbour exactly (same sides), so it is
-        // skipped.
-        let m = nb - 1;
+        // Plane j lies between bins j and j + 1. A plane right of an empty bin repeats its
+        // neighbour exactly (same sides), and the plane right of the last non-empty bin has no
+        // right side, so per axis only the planes between consecutive non-empty bins are priced:
+        // over the non-empty bins, prepared once each.
         let mut best: Option<(usize, usize)> = None;
         let mut best_cost = f64::INFINITY;
         let pricer = &self.pricer;
-        let (ct, ci) = (base.cfg.ct, base.cfg.ci);
+        let base_cost = p_parent * base.cfg.ct;
         for ax in 0..3 {
             if ext[ax] <= 0.0 {
                 continue;
             }
-            let bins = &self.bin_box[ax][..nb];
-            let cnt = &self.bin_cnt[ax][..nb];
-            let prep = pricer.prep_bins(bins, cnt, &mut self.prep[..nb]);
-            let acc_r = &mut self.acc_r[..m];
-            // From the right: join.
-            let mut acc = P::EMPTY;
-            for (a, &p) in acc_r.iter_mut().zip(&prep[1..]).rev() {
-                acc = P::join(acc, p);
-                *a = acc;
-            }
-            // From the left, pricing each plane.
-            let mut acc = P::EMPTY;
-            let mut n_l = 0u32;
-            let base_cost = p_parent * ct;
-            let (mut ax_cost, mut ax_j) = (best_cost, usize::MAX);
-            for (j, ((&p, &BinCount(c)), r)) in
-                prep[..m].iter().zip(&cnt[..m]).zip(&*acc_r).enumerate()
-            {
-                acc = P::join(acc, p);
-                n_l += c;
-                // After an empty bin j the plane repeats plane j - 1 (or has nothing on its
-                // left); with everything on the left there is no right side.
-                if c == 0 || n_l == n {
-                    continue;
-                }
-                let c = pricer.plane_cost(&acc, r, n_l, n - n_l, base_cost, ci);
-                if c < ax_cost {
-                    (ax_cost, ax_j) = (c, j);
-                }
-            }
-            if ax_j != usize::MAX {
-                best_cost = ax_cost;
-                best = Some((ax, ax_j + 1));
+            let k = pricer.prep_nonempty(
+                &self.bin_box[ax][..nb],
+                &self.bin_cnt[ax][..nb],
+                &mut self.prep,
+                &mut self.prep_n,
+                &mut self.prep_at,
+            );
+            let (prep, prep_n) = (&self.prep, &self.prep_n);
+            if let Some((c, j)) = best_plane(
+                pricer,
+                k,
+                |i| prep[i],
+                |i| prep_n[i],
+                &mut self.right,
+                base_cost,
+                base.cfg.ci,
+                best_cost,
+            ) {
+                best_cost = c;
+                // First right bin: the one after the plane's left non-empty bin.
+                best = Some((ax, usize::from(self.prep_at[j]) + 1));
             }
         }
         let (axis, pos) = best?;
@@ -1042,6 +1119,98 @@ mod tests {
                     want.to_bits(),
                     "{l:?} {r:?}: {got} vs {want}"
                 );
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod plane_tests {
+    use super::*;
+    use crate::bvh::testutil::Rng;
+
+    /// The naive plane search `best_plane` replaces: every plane's cost from its two joined sides
+    /// by [`Pricer::plane_cost`], first minimum below `bound`.
+    fn naive<P: Pricer>(
+        pr: &P,
+        items: &[P::Acc],
+        counts: &[u32],
+        base: f64,
+        ci: f64,
+        bound: f64,
+    ) -> Option<(f64, usize)> {
+        let mut best = (bound, usize::MAX);
+        let total: u32 = counts.iter().sum();
+        for j in 0..items.len().saturating_sub(1) {
+            let l = items[..=j].iter().fold(P::EMPTY, |a, &b| P::join(a, b));
+            let r = items[j + 1..].iter().fold(P::EMPTY, |a, &b| P::join(a, b));
+            let n_l: u32 = counts[..=j].iter().sum();
+            let c = pr.plane_cost(&l, &r, n_l, total - n_l, base, ci);
+            if c < best.0 {
+                best = (c, j);
+            }
+        }
+        (best.1 != usize::MAX).then_some(best)
+    }
+
+    fn check<P: Pricer>(pr: &P, boxes: &[Bx], rng: &mut Rng) {
+        let items: Vec<P::Acc> = boxes.iter().map(|b| pr.prep(b)).collect();
+        let counts: Vec<u32> = boxes
+            .iter()
+            .map(|_| 1 + (rng.next_u64() % 5) as u32)
+            .collect();
+        let (base, ci) = (rng.f64(), 0.5 + rng.f64());
+        for bound in [f64::INFINITY, base + ci * 2.0 * rng.f64()] {
+            let mut right = vec![0.0; items.len()];
+            let got = best_plane(
+                pr,
+                items.len(),
+                |i| items[i],
+                |i| counts[i],
+                &mut right,
+                base,
+                ci,
+                bound,
+            );
+            let want = naive(pr, &items, &counts, base, ci, bound);
+            assert_eq!(
+                got.map(|(c, j)| (c.to_bits(), j)),
+                want.map(|(c, j)| (c.to_bits(), j)),
+                "{} items, bound {bound}",
+                items.len()
+            );
+        }
+    }
+
+    /// `best_plane` (right terms stored, sides priced in pairs) picks the plane, and gives the cost
+    /// bit for bit, that pricing every plane from scratch does: SAH and SIROH, item counts 0 to 40
+    /// (odd and even, so both pair loops end either way), ties included (repeated boxes).
+    #[test]
+    fn best_plane_equals_the_naive_search_exactly() {
+        let mut rng = Rng::new(31);
+        let scene = Aabb::new(Vec3::new(-3.0, -1.0, -2.0), Vec3::new(5.0, 1.5, 2.0));
+        let sah = Metric::new(Heuristic::Sah, &scene);
+        let sah = SahPricer {
+            metric: sah,
+            inv_area: sah.sah_inv_area().expect("area"),
+        };
+        let siroh = SirohPricer(Metric::new(Heuristic::Siroh, &scene));
+        for k in 0..=40 {
+            for _ in 0..20 {
+                let mut boxes: Vec<Bx> = (0..k)
+                    .map(|_| {
+                        let (a, b) = (rng.in_box(&scene), rng.in_box(&scene));
+                        Bx::from(&Aabb::new(a.min(b), a.max(b)))
+                    })
+                    .collect();
+                // Some repeats, so that equal costs occur.
+                for i in 1..boxes.len() {
+                    if rng.next_u64() % 4 == 0 {
+                        boxes[i] = boxes[i - 1];
+                    }
+                }
+                check(&sah, &boxes, &mut rng);
+                check(&siroh, &boxes, &mut rng);
             }
         }
     }

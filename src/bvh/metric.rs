@@ -252,11 +252,11 @@ struct SirohConsts {
     /// Axes on which the scene was widened (nodes span them).
     widened: glam::BVec3,
     any_widened: bool,
-    /// Per face (three lower faces, then three upper): product and sum of the other two
-    /// normalised scene extents, and half the product.
+    /// Per face (three lower faces, then three upper): product `q` and sum `c` of the other two
+    /// normalised scene extents, and `k = q / (2c)`.
     q: [f64; 6],
     c: [f64; 6],
-    half_q: [f64; 6],
+    k: [f64; 6],
     /// 1 / V(S), normalised.
     inv_vol: f64,
 }
@@ -283,14 +283,11 @@ impl SirohConsts {
             any_widened: widened.iter().any(|&w| w),
             q: [q.x, q.y, q.z, q.x, q.y, q.z],
             c: [c.x, c.y, c.z, c.x, c.y, c.z],
-            half_q: [
-                0.5 * q.x,
-                0.5 * q.y,
-                0.5 * q.z,
-                0.5 * q.x,
-                0.5 * q.y,
-                0.5 * q.z,
-            ],
+            k: {
+                // c = 0 only for a scene of no finite extent (then every p is 1 regardless).
+                let k = DVec3::select(c.cmpgt(DVec3::ZERO), 0.5 * q / c, DVec3::ZERO);
+                [k.x, k.y, k.z, k.x, k.y, k.z]
+            },
             inv_vol: if v > 0.0 && v.is_finite() {
                 1.0 / v
             } else {
@@ -313,8 +310,13 @@ impl SirohConsts {
             (lo, hi)
         };
         // Slab of depth d beyond a face perpendicular to axis a: V = d·q_a, A = 2(q_a + d·c_a), so
-        // V/A = (q_a/2) / (q_a/d + c_a): every step a correctly rounded operation monotone in d,
-        // so the term is exactly non-decreasing in d (d = 0 gives 0).
+        // V/A = (q_a/2)·d / (q_a + c_a·d) = k_a·(1 − q_a / (q_a + c_a·d)), k_a = q_a/(2c_a) > 0:
+        // one division, and every step a correctly rounded operation monotone in d (c·d and q + ·
+        // rise, q / · falls, 1 − · rises, k·· rises), so the term is exactly non-decreasing in d,
+        // and d = 0 gives exactly 0 (q / q = 1). The cancellation in 1 − · for a shallow slab costs
+        // at most an absolute k_a·2^-53 in a term that the node's own volume or its opposite slab
+        // (depth ≥ half the scene's on one side) outweighs; the reference test bounds it at 1e-12
+        // relative to p_siroh.
         let d = [
             lo.x,
             lo.y,
@@ -325,7 +327,7 @@ impl SirohConsts {
         ];
         let mut g = [0.0; 6];
         for k in 0..6 {
-            g[k] = self.half_q[k] / (self.q[k] / d[k] + self.c[k]);
+            g[k] = self.k[k] * (1.0 - self.q[k] / (self.q[k] + self.c[k] * d[k]));
         }
         SirohBox {
             key: [lo.x, lo.y, lo.z, -hi.x, -hi.y, -hi.z],
@@ -521,7 +523,7 @@ fn siroh_p2_sse2(a: &SirohBox, b: &SirohBox, inv_vol: f64) -> (f64, f64) {
 }
 
 /// [`SirohConsts::prepare`] for a scene that was not widened, with SSE2: the same operations in
-/// the same order on pairs of lanes (three divisions of two lanes each instead of six of one, twice).
+/// the same order on pairs of lanes (three divisions of two lanes each instead of six of one).
 /// Every element equals the scalar one; only the sign of a zero may differ (`max(x, 0)` of the
 /// scalar code keeps either zero), which changes no visit probability.
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
@@ -572,8 +574,14 @@ fn siroh_prepare_sse2(k: &SirohConsts, min: glam::Vec3A, max: glam::Vec3A) -> Si
             let j = 2 * i;
             let q = _mm_loadu_pd(k.q.as_ptr().add(j));
             let c = _mm_loadu_pd(k.c.as_ptr().add(j));
-            let half_q = _mm_loadu_pd(k.half_q.as_ptr().add(j));
-            let g = _mm_div_pd(half_q, _mm_add_pd(_mm_div_pd(q, d), c));
+            let kk = _mm_loadu_pd(k.k.as_ptr().add(j));
+            let g = _mm_mul_pd(
+                kk,
+                _mm_sub_pd(
+                    _mm_set1_pd(1.0),
+                    _mm_div_pd(q, _mm_add_pd(q, _mm_mul_pd(c, d))),
+                ),
+            );
             _mm_storeu_pd(out.key.as_mut_ptr().add(j), key);
             _mm_storeu_pd(out.g.as_mut_ptr().add(j), g);
         }
