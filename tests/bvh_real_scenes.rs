@@ -7,12 +7,13 @@
 //! each comparison below is asserted where it holds and, where it does not, recorded with the
 //! measured costs (deterministic: the builder is, and these tests assert the direction found).
 //! Measured 2026-12-12 (`build_bench --repeat 1 --rays 0 --no-exact sibenik sponza conference`,
-//! 32 bins; the files' zero-area triangles included, as here):
+//! 32 bins; the files' zero-area triangles included, as here; Sibenik sweep SIROH remeasured at
+//! 9e4d2c7, whose one-division slab term moved a few equal-cost ties: it was 47.8675 / 34.3071):
 //!
 //! | scene | split | SAH tree sah / siroh | SIROH tree sah / siroh |
 //! |---|---|---|---|
 //! | Sibenik | binned | 48.9750 / 35.3364 | 48.6888 / 34.8927 |
-//! | Sibenik | sweep | 48.5506 / 35.0000 | 47.8675 / 34.3071 |
+//! | Sibenik | sweep | 48.5506 / 35.0000 | 47.8684 / 34.3077 |
 //! | Sponza | binned | 74.8585 / 54.5732 | 72.2810 / 52.1227 |
 //! | Sponza | sweep | 72.9128 / 53.0312 | 72.0892 / 52.1918 |
 //! | Conference | binned | 44.0709 / 30.6738 | 44.6613 / 30.7369 |
