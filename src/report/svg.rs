@@ -44,8 +44,9 @@ pub fn grouped_bars(title: &str, y_label: &str, groups: &[String], series: &[Ser
         })
         .filter(|v| v.is_finite())
         .fold(0.0f64, f64::max)
-        .max(1e-12)
-        * 1.1;
+        .max(1e-12);
+    let y_ticks = linear_ticks(0.0, ymax);
+    let ymax = y_ticks.last().map_or(ymax, |t| t.0);
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -71,9 +72,8 @@ pub fn grouped_bars(title: &str, y_label: &str, groups: &[String], series: &[Ser
         left + plot_w,
         top + plot_h
     );
-    for k in 0..=5 {
-        let v = ymax * k as f64 / 5.0;
-        let y = top + plot_h * (1.0 - k as f64 / 5.0);
+    for (v, label) in &y_ticks {
+        let y = top + plot_h * (1.0 - v / ymax);
         let _ = writeln!(
             out,
             r##"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#ddd"/>"##,
@@ -82,10 +82,9 @@ pub fn grouped_bars(title: &str, y_label: &str, groups: &[String], series: &[Ser
         );
         let _ = writeln!(
             out,
-            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"#,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{label}</text>"#,
             left - 5.0,
             y + 4.0,
-            fmt(v)
         );
     }
     let _ = writeln!(
@@ -154,17 +153,56 @@ pub fn grouped_bars(title: &str, y_label: &str, groups: &[String], series: &[Ser
     out
 }
 
-/// Tick positions (in axis units: the value, or its log10 on a log axis) and labels for a y axis
-/// spanning `ymin..=ymax`. A log axis is labelled at whole decades (every second or more when there
-/// are many), at its ends when it spans less than a decade, and at `floor` ("0") when zeros sit there.
+/// Round ticks for a linear axis covering `lo..=hi`: 1, 2 or 5 × 10^k apart (the finest such step
+/// with at most 8 intervals),
+/// from the last multiple of the step at or below `lo` to the first at or above `hi` (so the
+/// caller's axis ends at the first and last tick), each labelled with the decimals its step needs.
+fn linear_ticks(lo: f64, hi: f64) -> Vec<(f64, String)> {
+    let (lo, hi) = if lo.is_finite() && hi.is_finite() && hi > lo {
+        (lo, hi)
+    } else if lo.is_finite() {
+        (lo, lo + 1.0)
+    } else {
+        (0.0, 1.0)
+    };
+    // The finest step of 1, 2 or 5 × 10^k that needs at most 8 intervals.
+    let intervals = |step: f64| (hi / step).ceil() - (lo / step).floor();
+    let mut step = 10f64.powf((hi - lo).log10().floor() - 2.0);
+    for m in [1.0, 2.0, 5.0].iter().cycle() {
+        let scaled = step * m;
+        if intervals(scaled) <= 8.0 {
+            step = scaled;
+            break;
+        }
+        if *m == 5.0 {
+            step *= 10.0;
+        }
+    }
+    let (first, last) = ((lo / step).floor() as i64, (hi / step).ceil() as i64);
+    let decimals = (-step.log10().floor()).max(0.0) as usize;
+    let sci = !(1e-4..1e6).contains(&step);
+    (first..=last)
+        .map(|k| {
+            let v = k as f64 * step;
+            let label = if k == 0 {
+                "0".to_string()
+            } else if sci {
+                format!("{v:.1e}")
+            } else {
+                format!("{v:.decimals$}")
+            };
+            (v, label)
+        })
+        .collect()
+}
+
+/// Tick positions (in axis units: the value, or its log10 on a log axis) and labels for an axis
+/// spanning `ymin..=ymax`: [`linear_ticks`] on a linear axis. A log axis is labelled at whole
+/// decades (every second or more when there are many), at its ends when it spans less than a
+/// decade, and at `floor` ("0") when zeros sit there.
 fn y_ticks(ymin: f64, ymax: f64, log_y: bool, floor: Option<f64>) -> Vec<(f64, String)> {
     if !log_y {
-        return (0..=4)
-            .map(|k| {
-                let v = ymin + (ymax - ymin) * k as f64 / 4.0;
-                (v, fmt(v))
-            })
-            .collect();
+        return linear_ticks(ymin, ymax);
     }
     let decade = |d: f64| {
         if (-2.0..=3.0).contains(&d) {
@@ -272,14 +310,91 @@ pub fn pareto_front(points: &[Point]) -> Vec<usize> {
         .collect()
 }
 
+/// One scatter-plot axis: its transform (the value, or its log10 on a log axis, where zeros and
+/// negatives sit on a floor one decade below the smallest positive value, labelled "0"), its
+/// range in axis units and its ticks.
+struct Axis {
+    log: bool,
+    floor: f64,
+    lo: f64,
+    hi: f64,
+    ticks: Vec<(f64, String)>,
+}
+
+impl Axis {
+    /// An axis for `vals` (finite): a linear one starts at 0 or below and ends at round ticks
+    /// ([`linear_ticks`]), with a little headroom; a log one spans the values' decades, padded.
+    fn new(vals: &[f64], log: bool) -> Axis {
+        let min_pos = vals
+            .iter()
+            .copied()
+            .filter(|&v| v > 0.0)
+            .fold(f64::INFINITY, f64::min);
+        let floor = if min_pos.is_finite() {
+            min_pos.log10().floor() - 1.0
+        } else {
+            0.0
+        };
+        let mut ax = Axis {
+            log,
+            floor,
+            lo: 0.0,
+            hi: 1.0,
+            ticks: Vec::new(),
+        };
+        let ts: Vec<f64> = vals.iter().map(|&v| ax.t(v)).collect();
+        let (mut lo, mut hi) = (
+            ts.iter().copied().fold(f64::INFINITY, f64::min),
+            ts.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        );
+        if !lo.is_finite() {
+            (lo, hi) = (0.0, 1.0);
+        }
+        if !log {
+            lo = lo.min(0.0);
+        }
+        if hi.is_nan() || hi <= lo {
+            hi = lo + 1.0;
+        }
+        if log {
+            let pad = 0.08 * (hi - lo);
+            let has_floor = vals.iter().any(|&v| v <= 0.0);
+            (ax.lo, ax.hi) = (lo - pad, hi + pad);
+            ax.ticks = y_ticks(ax.lo, ax.hi, true, has_floor.then_some(floor));
+        } else {
+            ax.ticks = linear_ticks(lo, hi + 0.03 * (hi - lo));
+            ax.lo = ax.ticks.first().map_or(lo, |t| t.0);
+            ax.hi = ax.ticks.last().map_or(hi, |t| t.0);
+        }
+        ax
+    }
+
+    /// `v` in axis units.
+    fn t(&self, v: f64) -> f64 {
+        if !self.log {
+            v
+        } else if v > 0.0 {
+            v.log10()
+        } else {
+            self.floor
+        }
+    }
+
+    /// Where axis-unit value `u` lies along the axis, 0 to 1.
+    fn at(&self, u: f64) -> f64 {
+        ((u - self.lo) / (self.hi - self.lo)).clamp(0.0, 1.0)
+    }
+}
+
 /// A scatter plot of `points` (x: larger is better, y: smaller is better) with the Pareto front
-/// drawn as a line through its points and those points ringed. `log_y` plots y on a log scale
-/// (zeros are drawn on the axis floor).
+/// drawn as a line through its points and those points ringed. `log_x` and `log_y` plot that axis
+/// on a log scale (zeros are drawn on the axis floor); linear axes have round ticks.
 pub fn scatter(
     title: &str,
     x_label: &str,
     y_label: &str,
     points: &[Point],
+    log_x: bool,
     log_y: bool,
     pareto: bool,
 ) -> String {
@@ -290,44 +405,11 @@ pub fn scatter(
         .iter()
         .filter(|p| p.x.is_finite() && p.y.is_finite())
         .collect();
-    let xmax = finite.iter().map(|p| p.x).fold(0.0f64, f64::max).max(1e-12) * 1.1;
-    // On a log axis, zeros (and negatives) sit on a floor one decade below the smallest positive
-    // value, labelled "0".
-    let min_pos = finite
-        .iter()
-        .map(|p| p.y)
-        .filter(|&y| y > 0.0)
-        .fold(f64::INFINITY, f64::min);
-    let floor = if min_pos.is_finite() {
-        min_pos.log10().floor() - 1.0
-    } else {
-        0.0
-    };
-    let has_floor = log_y && finite.iter().any(|p| p.y <= 0.0);
-    let ty = |y: f64| {
-        if !log_y {
-            y
-        } else if y > 0.0 {
-            y.log10()
-        } else {
-            floor
-        }
-    };
-    let ys: Vec<f64> = finite.iter().map(|p| ty(p.y)).collect();
-    let (mut ymin, mut ymax) = (
-        ys.iter().copied().fold(f64::INFINITY, f64::min),
-        ys.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-    );
-    if !log_y {
-        ymin = ymin.min(0.0);
-    }
-    if ymax.is_nan() || ymax <= ymin {
-        ymax = ymin + 1.0;
-    }
-    let pad = 0.08 * (ymax - ymin);
-    let (ymin, ymax) = (ymin - if log_y { pad } else { 0.0 }, ymax + pad);
-    let sx = |x: f64| left + pw * (x / xmax).clamp(0.0, 1.0);
-    let sy = |y: f64| top + ph * (1.0 - ((ty(y) - ymin) / (ymax - ymin)).clamp(0.0, 1.0));
+    let xs: Vec<f64> = finite.iter().map(|p| p.x).collect();
+    let ys: Vec<f64> = finite.iter().map(|p| p.y).collect();
+    let (ax, ay) = (Axis::new(&xs, log_x), Axis::new(&ys, log_y));
+    let sx = |x: f64| left + pw * ax.at(ax.t(x));
+    let sy = |y: f64| top + ph * (1.0 - ay.at(ay.t(y)));
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -352,30 +434,29 @@ pub fn scatter(
         left + pw,
         top + ph
     );
-    for k in 0..=4 {
-        let xv = xmax * k as f64 / 4.0;
+    for (xv, label) in &ax.ticks {
         let _ = writeln!(
             out,
-            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
-            sx(xv),
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{label}</text>"#,
+            left + pw * ax.at(*xv),
             top + ph + 16.0,
-            fmt(xv)
         );
     }
-    for (yv, label) in y_ticks(ymin, ymax, log_y, has_floor.then_some(floor)) {
+    for (yv, label) in &ay.ticks {
         let _ = writeln!(
             out,
             r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{label}</text>"#,
             left - 6.0,
-            top + ph * (1.0 - (yv - ymin) / (ymax - ymin)) + 4.0
+            top + ph * (1.0 - ay.at(*yv)) + 4.0
         );
     }
     let _ = writeln!(
         out,
-        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
+        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}{}</text>"#,
         left + pw / 2.0,
         h - 20.0,
-        esc(x_label)
+        esc(x_label),
+        if log_x { " (log)" } else { "" }
     );
     let _ = writeln!(
         out,
@@ -465,17 +546,71 @@ mod scatter_tests {
         ];
         // (2,1) dominates (1,1), (2,2), (1,3); (0.5,0.5) has the lowest error.
         assert_eq!(pareto_front(&pts), vec![2, 4]);
-        let s = scatter("t", "speed", "error", &pts, false, true);
+        let s = scatter("t", "speed", "error", &pts, false, false, true);
         assert_eq!(s.matches("<circle").count(), pts.len() + 2);
         let s = scatter(
             "t",
             "speed",
             "error",
             &[p(1.0, 0.0), p(2.0, 1e-3)],
+            false,
             true,
             false,
         );
         assert!(s.contains("(log)"));
+    }
+
+    /// Linear axes get round ticks (1, 2 or 5 × 10^k apart) that cover the data, from 0; a log
+    /// x axis (build speeds spanning decades) is labelled at whole decades.
+    #[test]
+    fn linear_ticks_are_round_and_cover_the_range() {
+        for (lo, hi, want) in [
+            (0.0, 58.04, vec!["0", "10", "20", "30", "40", "50", "60"]),
+            (0.0, 2.05, vec!["0", "0.5", "1.0", "1.5", "2.0", "2.5"]),
+            (
+                0.0,
+                0.0123,
+                vec![
+                    "0", "0.002", "0.004", "0.006", "0.008", "0.010", "0.012", "0.014",
+                ],
+            ),
+            (-3.0, 7.0, vec!["-4", "-2", "0", "2", "4", "6", "8"]),
+            (
+                0.0,
+                4.2e7,
+                vec!["0", "1.0e7", "2.0e7", "3.0e7", "4.0e7", "5.0e7"],
+            ),
+        ] {
+            let t = linear_ticks(lo, hi);
+            let labels: Vec<&str> = t.iter().map(|(_, l)| l.as_str()).collect();
+            assert_eq!(labels, want, "{lo}..{hi}");
+            assert!(t[0].0 <= lo && t[t.len() - 1].0 >= hi);
+        }
+        // Degenerate and non-finite input still gives an axis.
+        assert!(linear_ticks(5.0, 5.0).len() >= 2);
+        assert!(linear_ticks(f64::NAN, f64::INFINITY).len() >= 2);
+        let p = |x: f64, y: f64| Point {
+            label: String::new(),
+            x,
+            y,
+        };
+        let s = scatter(
+            "t",
+            "builds per second",
+            "error",
+            &[p(0.013, 0.3), p(35.0, 1.3), p(52.0, 0.7)],
+            true,
+            false,
+            true,
+        );
+        assert!(s.contains("builds per second (log)"));
+        for decade in [">0.100<", ">1.00<", ">10.00<"] {
+            assert!(s.contains(decade), "{decade} missing in {s}");
+        }
+        assert!(
+            s.contains(">0.5<") || s.contains(">1.0<"),
+            "round y ticks in {s}"
+        );
     }
 
     #[test]
@@ -502,6 +637,7 @@ mod scatter_tests {
             "speed",
             "misses",
             &[p(1.0, 0.0), p(2.0, 1e-6), p(3.0, 0.1)],
+            false,
             true,
             false,
         );
