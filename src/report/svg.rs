@@ -204,12 +204,10 @@ fn y_ticks(ymin: f64, ymax: f64, log_y: bool, floor: Option<f64>) -> Vec<(f64, S
     if !log_y {
         return linear_ticks(ymin, ymax);
     }
-    let decade = |d: f64| {
-        if (-2.0..=3.0).contains(&d) {
-            fmt(10f64.powf(d))
-        } else {
-            format!("1e{d:.0}")
-        }
+    let decade = |d: f64| match d as i32 {
+        k @ 0..=3 => format!("{}", 10i32.pow(k as u32)),
+        k @ -2..=-1 => format!("{:.*}", (-k) as usize, 10f64.powi(k)),
+        k => format!("1e{k}"),
     };
     let lo = match floor {
         Some(f) => f + 1.0,
@@ -604,7 +602,7 @@ mod scatter_tests {
             true,
         );
         assert!(s.contains("builds per second (log)"));
-        for decade in [">0.100<", ">1.00<", ">10.00<"] {
+        for decade in [">0.1<", ">1<", ">10<"] {
             assert!(s.contains(decade), "{decade} missing in {s}");
         }
         assert!(
@@ -623,10 +621,7 @@ mod scatter_tests {
         // Decades 1e-6 ..= 1e-1 and one zero: ticks at whole decades, the zero on a "0" floor.
         let t = y_ticks(-7.5, -0.6, true, Some(-7.0));
         let labels: Vec<&str> = t.iter().map(|(_, l)| l.as_str()).collect();
-        assert_eq!(
-            labels,
-            ["0", "1e-6", "1e-5", "1e-4", "1e-3", "0.010", "0.100"]
-        );
+        assert_eq!(labels, ["0", "1e-6", "1e-5", "1e-4", "1e-3", "0.01", "0.1"]);
         assert!(t.iter().all(|(v, _)| v.fract() == 0.0));
         // Less than a decade and no zeros: both ends labelled by value.
         let t = y_ticks(0.1, 0.5, true, None);
