@@ -354,6 +354,32 @@ pub(crate) fn check_flat(flat: &crate::layout::FlatBvh, n_tris: usize) {
     assert!(node_seen.iter().all(|&c| c == 1), "every node exactly once");
 }
 
+/// The extreme bin counts the configuration accepts (2 and 3, 255 and 256: the bins' compacted
+/// index is a byte) give valid trees under SAH and SIROH on every test scene, and split the
+/// larger ones.
+#[test]
+fn extreme_bin_counts_give_valid_trees() {
+    for (name, tris) in test_scenes() {
+        let (boxes, centroids) = boxes_of(&tris);
+        for heuristic in [Heuristic::Sah, Heuristic::Siroh] {
+            for bins in [2, 3, 255, 256] {
+                let cfg = BuildConfig {
+                    heuristic,
+                    split: SplitSearch::Binned { bins },
+                    ..BuildConfig::default()
+                };
+                let bvh = build(&boxes, &centroids, &cfg)
+                    .unwrap_or_else(|e| panic!("{name} {heuristic} {bins}: {e}"));
+                bvh.validate(&boxes)
+                    .unwrap_or_else(|e| panic!("{name} {heuristic} {bins} bins: {e}"));
+                if tris.len() >= 300 && name != "identical" {
+                    assert!(bvh.nodes.len() > 1, "{name} {heuristic} {bins}: no split");
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn one_leaf_tree_flattens_to_one_node_with_empty_right() {
     let tris = vec![Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y)];
