@@ -462,6 +462,19 @@ pub fn within_noise(a: &BenchRow, b: &BenchRow) -> bool {
     (a.gpu_ms_median - b.gpu_ms_median).abs() <= spread
 }
 
+/// The note a difference between two timings carries in the tables: " (within noise)" when it is
+/// smaller than their run-to-run spread, nothing when larger, and " (1 round: noise not
+/// measured)" when either was timed in a single round, which has no spread to compare with.
+pub fn noise_note(a: &BenchRow, b: &BenchRow) -> &'static str {
+    if a.repeats < 2 || b.repeats < 2 {
+        " (1 round: noise not measured)"
+    } else if within_noise(a, b) {
+        " (within noise)"
+    } else {
+        ""
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -478,5 +491,57 @@ mod tests {
         );
         assert_eq!(Spread::of(&[4.0, 1.0, 2.0, 3.0]).median, 2.5);
         assert_eq!(Spread::of(&[]), Spread::default());
+    }
+
+    /// A difference is "within noise" when below the larger run-to-run spread, unflagged when
+    /// above it, and marked unmeasured when a timing had a single round (no spread at all).
+    #[test]
+    fn noise_notes() {
+        let row = |median: f64, min: f64, max: f64, repeats: usize| BenchRow {
+            tree: TreeRow {
+                scene: "s".into(),
+                triangles: 1,
+                heuristic: Heuristic::Sah,
+                split: "sweep".into(),
+                nodes: 1,
+                leaves: 1,
+                max_depth: 0,
+                build_ms: 0.0,
+                build_ms_min: 0.0,
+                build_ms_max: 0.0,
+                sah_cost: 0.0,
+                siroh_cost: 0.0,
+                exact_cost: 0.0,
+                ct: 1.0,
+                ci: 1.0,
+            },
+            rays: RayKind::Primary,
+            ray_count: 1,
+            frames: 1,
+            repeats,
+            gpu_ms_median: median,
+            gpu_ms_min: min,
+            gpu_ms_max: max,
+            mrays_per_s: 1.0,
+            fps: 1.0,
+            nodes_per_ray: 0.0,
+            tris_per_ray: 0.0,
+            measured_cost: 0.0,
+            overflowed: 0,
+        };
+        let base = row(10.0, 9.8, 10.3, 3);
+        assert_eq!(
+            noise_note(&row(10.4, 10.3, 10.5, 3), &base),
+            " (within noise)"
+        );
+        assert_eq!(noise_note(&row(11.0, 10.9, 11.1, 3), &base), "");
+        assert_eq!(
+            noise_note(&row(11.0, 11.0, 11.0, 1), &base),
+            " (1 round: noise not measured)"
+        );
+        assert_eq!(
+            noise_note(&base, &row(10.0, 10.0, 10.0, 1)),
+            " (1 round: noise not measured)"
+        );
     }
 }

@@ -29,7 +29,8 @@ pub struct BenchArgs {
     /// Frames of the flight (evenly spaced over the whole closed flight).
     #[arg(long, default_value_t = 16)]
     pub frames: usize,
-    /// Timed rounds per frame, trees interleaved.
+    /// Timed rounds per frame, trees interleaved (2 or more measure the run-to-run spread that a
+    /// difference is flagged "within noise" against)
     #[arg(long, default_value_t = 3)]
     pub repeat: usize,
     /// Builds per tree for the build-time median.
@@ -139,11 +140,7 @@ pub fn markdown(results: &[SceneResult], cfg: &BenchConfig, device: &str) -> Str
         for &h in &others {
             match row(h, RayKind::Primary) {
                 Some(p) => {
-                    let noise = if bench::within_noise(p, p0) {
-                        " (within noise)"
-                    } else {
-                        ""
-                    };
+                    let noise = bench::noise_note(p, p0);
                     let _ = write!(s, " {:.2} | {:+.1}%{noise} |", p.fps, pct(p.fps, p0.fps));
                 }
                 None => s.push_str(" – | – |"),
@@ -169,11 +166,7 @@ pub fn markdown(results: &[SceneResult], cfg: &BenchConfig, device: &str) -> Str
             for x in r.rows.iter().filter(|x| x.rays == k) {
                 let delta = match b {
                     Some(b) if x.tree.heuristic != base => {
-                        let noise = if bench::within_noise(x, b) {
-                            " (within noise)"
-                        } else {
-                            ""
-                        };
+                        let noise = bench::noise_note(x, b);
                         format!("{:+.1}%{noise}", pct(x.mrays_per_s, b.mrays_per_s))
                     }
                     _ => "–".into(),
