@@ -243,8 +243,8 @@ pub fn graze_case(name: &str, center: Vec3, s: f32, n: usize, seed: u32) -> Graz
     }
 }
 
-/// CPU reference traversal with slab padding factor `pad`: every box whose slab test (the
-/// arithmetic of `trace::RayPrep::slab`, far distances multiplied by `pad`) passes over
+/// CPU reference traversal with slab padding factor `pad`: every box whose slab test
+/// ([`RayPrep::slab_padded`], far distances multiplied by `pad`) passes over
 /// `[tmin, tmax]` is entered, and each reached leaf's triangles get the watertight test. Returns
 /// the closest hit found (lowest primitive id on ties). Whether it is a hit is exactly whether the
 /// closest-hit traversal with that padding hits: that traversal narrows `tmax` only after a hit.
@@ -259,25 +259,7 @@ pub fn reach(bvh: &FlatBvh, ray: &Ray, pad: f32) -> GpuHit {
         return best;
     }
     let p = RayPrep::new(ray);
-    let slab = |lo: &[f32; 3], hi: &[f32; 3]| {
-        let (mut tn, mut tf) = (ray.tmin, ray.tmax);
-        for ax in 0..3 {
-            let (near_plane, far_plane) = if p.neg[ax] {
-                (hi[ax], lo[ax])
-            } else {
-                (lo[ax], hi[ax])
-            };
-            let t0 = (near_plane - p.origin[ax]) * p.inv_dir[ax];
-            let t1 = (far_plane - p.origin[ax]) * p.inv_dir[ax] * pad;
-            if t0 > tn {
-                tn = t0;
-            }
-            if t1 < tf {
-                tf = t1;
-            }
-        }
-        tn <= tf
-    };
+    let slab = |lo: &[f32; 3], hi: &[f32; 3]| p.slab_padded(lo, hi, ray.tmin, ray.tmax, pad).0;
     let mut stack = vec![Child::Inner(0)];
     while let Some(c) = stack.pop() {
         match c {

@@ -76,6 +76,20 @@ impl RayPrep {
     /// Conservative slab test of box `[lo, hi]` against `[tmin, tmax]`: `(hit, entry t)`.
     #[inline]
     pub fn slab(&self, lo: &[f32; 3], hi: &[f32; 3], tmin: f32, tmax: f32) -> (bool, f32) {
+        self.slab_padded(lo, hi, tmin, tmax, SLAB_PAD)
+    }
+
+    /// [`RayPrep::slab`] with the far-plane factor `pad` instead of [`SLAB_PAD`] (the accuracy
+    /// study's slab-padding variants).
+    #[inline]
+    pub fn slab_padded(
+        &self,
+        lo: &[f32; 3],
+        hi: &[f32; 3],
+        tmin: f32,
+        tmax: f32,
+        pad: f32,
+    ) -> (bool, f32) {
         let mut t_near = tmin;
         let mut t_far = tmax;
         for ax in 0..3 {
@@ -85,7 +99,7 @@ impl RayPrep {
                 (lo[ax], hi[ax])
             };
             let t0 = (near_plane - self.origin[ax]) * self.inv_dir[ax];
-            let t1 = (far_plane - self.origin[ax]) * self.inv_dir[ax] * SLAB_PAD;
+            let t1 = (far_plane - self.origin[ax]) * self.inv_dir[ax] * pad;
             // Compare-and-select: a NaN t never replaces the running bound.
             if t0 > t_near {
                 t_near = t0;
