@@ -110,7 +110,7 @@ impl Grid {
             let idx = (c.x + self.res.x * (c.y + self.res.y * c.z)) as usize;
             let cell_exit = tnext.min_element().min(texit);
             for &i in &self.items[self.start[idx] as usize..self.start[idx + 1] as usize] {
-                if let Some(t) = intersect(&tris[i as usize], ray) {
+                if let Some((t, _, _)) = intersect(&tris[i as usize], ray) {
                     if best.is_none_or(|(bt, _)| t < bt) {
                         best = Some((t, i));
                     }
@@ -140,8 +140,8 @@ impl Grid {
     }
 }
 
-/// Möller–Trumbore, both sides.
-fn intersect(tri: &Triangle, ray: &Ray) -> Option<f32> {
+/// Möller–Trumbore, both sides, over `(tmin, tmax]`: `(t, u, v)`, `u`/`v` the weights of v1/v2.
+fn intersect(tri: &Triangle, ray: &Ray) -> Option<(f32, f32, f32)> {
     let e1 = tri.v[1] - tri.v[0];
     let e2 = tri.v[2] - tri.v[0];
     let p = ray.dir.cross(e2);
@@ -161,7 +161,7 @@ fn intersect(tri: &Triangle, ray: &Ray) -> Option<f32> {
         return None;
     }
     let t = e2.dot(q) * inv;
-    (t >= ray.tmin && t <= ray.tmax).then_some(t)
+    (t > ray.tmin && t <= ray.tmax).then_some((t, u, v))
 }
 
 fn render(scene: &Scene, grid: &Grid, k: usize, n: usize, size: u32) -> Vec<u8> {
@@ -173,14 +173,17 @@ fn render(scene: &Scene, grid: &Grid, k: usize, n: usize, size: u32) -> Vec<u8> 
         .flat_map_iter(|ray| {
             let rgb = match grid.trace(tris, ray) {
                 None => [40u8, 40, 60],
-                Some((t, i)) => {
+                Some((_, i)) => {
                     let tri = &tris[i as usize];
                     let mut nrm = tri.normal().normalize_or_zero();
                     if nrm.dot(ray.dir) > 0.0 {
                         nrm = -nrm;
                     }
-                    let p = ray.origin + ray.dir * t;
-                    let o = rays::offset_ray_origin(p, nrm);
+                    // The point from the barycentrics (on the plane up to its error bound).
+                    let (u, v) = intersect(tri, ray).map_or((0.0, 0.0), |h| (h.1, h.2));
+                    let [a, b, c] = tri.v;
+                    let p = a + (b - a) * u + (c - a) * v;
+                    let o = rays::offset_ray_origin(p, rays::hit_point_error(&tri.v, u, v), nrm);
                     let to_l = scene.light.position - o;
                     let dist = to_l.length();
                     let l = to_l / dist;

@@ -74,6 +74,32 @@ bool slab_hit(RayPre p, vec3 bmin, vec3 bmax, float tmin, float tmax, out float 
     return tn <= tf;
 }
 
+// True when the exact t of an accepted hit (computed t, already > tmin) is certainly > tmin despite
+// the f32 rounding: (a) the exact ray crosses the triangle's interior (min|e| > de) and every vertex
+// lies beyond tmin along the ray (min z > tmin + dz), or (b) t > tmin + dt. Same arithmetic, same
+// order as trace::intersect::t_beyond_tmin_certified, whose comment derives the bounds. z is already
+// scaled by Sz (a point on the ray has z = t); max_kz = max |(v_i - o)[kz]|; e = (U, V, W).
+bool t_certified(vec3 x, vec3 y, vec3 z, float max_kz, float sx, float sy, vec3 e, float rcp, float t, float tmin) {
+    const float g2 = uintBitsToFloat(GAMMA2_BITS);
+    const float g3 = uintBitsToFloat(GAMMA3_BITS);
+    const float g5 = uintBitsToFloat(GAMMA5_BITS);
+    vec3 ax = abs(x), ay = abs(y), az = abs(z), ae = abs(e);
+    float max_x = max(max(ax.x, ax.y), ax.z);
+    float max_y = max(max(ay.x, ay.y), ay.z);
+    float max_z = max(max(az.x, az.y), az.z);
+    precise float dz = g3 * max_z;
+    precise float dx = g5 * (max_x + abs(sx) * max_kz);
+    precise float dy = g5 * (max_y + abs(sy) * max_kz);
+    precise float de = 2.0 * (g2 * max_x * max_y + dy * max_x + dx * max_y);
+    float min_e = min(min(ae.x, ae.y), ae.z);
+    precise float tz = tmin + dz;
+    if (min_e > de && min(min(z.x, z.y), z.z) > tz) return true;
+    float max_e = max(max(ae.x, ae.y), ae.z);
+    precise float dt = 3.0 * (g3 * max_e * max_z + 2.0 * de * max_z + dz * max_e) * abs(rcp);
+    precise float tt = tmin + dt;
+    return t > tt;
+}
+
 // Watertight ray/triangle test (Woop, Benthin & Wald 2013), no backface culling. When an edge function
 // rounds to exactly 0 the paper recomputes the three in double precision: with WATERTIGHT_FP64 (devices
 // with shaderFloat64) so do we, exactly as the CPU reference does; without it an exact 0 accepts the
@@ -111,7 +137,11 @@ bool hit_watertight(RayPre p, Tri tri, float tmin, float tmax, out float t, out 
     precise float T = U * az + V * bz + W * cz;
     precise float rcp = 1.0 / det;
     precise float tt = T * rcp;
-    if (!(tt >= tmin && tt <= tmax)) return false;
+    // The ray interval is (tmin, tmax]: t = tmin (and t = -0 with tmin = 0) is a miss, and so is a
+    // hit whose exact t is not certified beyond tmin (a surface touching the origin).
+    if (!(tt > tmin && tt <= tmax)) return false;
+    float max_kz = max(max(abs(A[p.kz]), abs(B[p.kz])), abs(C[p.kz]));
+    if (!t_certified(vec3(ax, bx, cx), vec3(ay, by, cy), vec3(az, bz, cz), max_kz, p.sx, p.sy, vec3(U, V, W), rcp, tt, tmin)) return false;
     t = tt;
     u = V * rcp; // weight of v1
     v = W * rcp; // weight of v2
@@ -135,7 +165,8 @@ bool hit_moller_trumbore(RayPre p, Tri tri, float tmin, float tmax, out float t,
     float vv = dot(p.dir, q) * inv;
     if (vv < 0.0 || uu + vv > 1.0) return false;
     float tt = dot(e2, q) * inv;
-    if (!(tt >= tmin && tt <= tmax)) return false;
+    if (!(tt > tmin && tt <= tmax)) return false; // the interval (tmin, tmax], uncertified
+    
     t = tt; u = uu; v = vv;
     return true;
 }

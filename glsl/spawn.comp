@@ -1,7 +1,7 @@
 #version 460
 // Secondary rays from the primary hit buffer, on the GPU: the port of rays::{shadow, diffuse, ao}
-// (src/rays/mod.rs) with HitBuffer::from_hits' hit points and geometric normals, the Wachter &
-// Binder (2019) origin offset, and the PCG-hash RNG of rays::rng (Jarzynski & Olano 2020).
+// (src/rays/mod.rs) with HitBuffer::from_hits' hit points, error bounds and geometric normals, the
+// error-bound origin offset, and the PCG-hash RNG of rays::rng (Jarzynski & Olano 2020).
 //
 // Two passes over the primary rays (one invocation per pixel):
 //   mode 0 (count): counts[i] = k if pixel i hit something, else 0 (k = rays per hit);
@@ -43,18 +43,23 @@ float random_f32(uint seed, uint index, uint dim) {
     return float(pcg_hash(pcg_hash(pcg_hash(seed) + index) + dim) >> 8u) * (1.0 / 16777216.0);
 }
 
-// Wachter & Binder 2019, "A Fast and Robust Method for Avoiding Self-Intersection" (RTG ch. 6).
-vec3 offset_ray_origin(vec3 p, vec3 n) {
-    ivec3 of_i = ivec3(256.0 * n);
-    vec3 moved = vec3(
-        intBitsToFloat(floatBitsToInt(p.x) + ((p.x < 0.0) ? -of_i.x : of_i.x)),
-        intBitsToFloat(floatBitsToInt(p.y) + ((p.y < 0.0) ? -of_i.y : of_i.y)),
-        intBitsToFloat(floatBitsToInt(p.z) + ((p.z < 0.0) ? -of_i.z : of_i.z)));
-    const float origin = 1.0 / 32.0;
-    const float float_scale = 1.0 / 65536.0;
-    return vec3(abs(p.x) < origin ? p.x + float_scale * n.x : moved.x,
-                abs(p.y) < origin ? p.y + float_scale * n.y : moved.y,
-                abs(p.z) < origin ? p.z + float_scale * n.z : moved.z);
+// rays::{hit_point_error, offset_ray_origin}: the hit point's f32 error bound
+// gamma(6) * (|a| + |b - a| |u| + |c - a| |v|), the offset d = dot(|n|, err) along n, then one more
+// float along n per component with n_i != 0 (pbrt-v4). The traversal's certified t rejects every
+// hit on the source plane; this puts the exact origin on the right side of it.
+float next_up(float x) {
+    if (x == 0.0) return uintBitsToFloat(1u);
+    return intBitsToFloat(floatBitsToInt(x) + (x > 0.0 ? 1 : -1));
+}
+
+vec3 offset_ray_origin(vec3 p, vec3 err, vec3 n) {
+    float d = dot(abs(n), err);
+    vec3 o = p + n * d;
+    for (int i = 0; i < 3; ++i) {
+        if (n[i] > 0.0) o[i] = next_up(o[i]);
+        else if (n[i] < 0.0) o[i] = -next_up(-o[i]);
+    }
+    return o;
 }
 
 // Duff et al. 2017, "Building an Orthonormal Basis, Revisited".
@@ -129,11 +134,12 @@ void main() {
     vec3 c = scene_tris[3u * prim + 2u].xyz;
     vec3 incoming = primary[2u * i + 1u].xyz;
     vec3 p = a + (b - a) * h.z + (c - a) * h.w;
+    vec3 err = (abs(a) + abs(b - a) * abs(h.z) + abs(c - a) * abs(h.w)) * uintBitsToFloat(GAMMA6_BITS);
     vec3 gn = cross(b - a, c - a);
     float len = length(gn);
     vec3 nrm = len > 0.0 ? gn / len : -normalize(incoming);
     if (dot(nrm, incoming) > 0.0) nrm = -nrm;
-    vec3 o = offset_ray_origin(p, nrm);
+    vec3 o = offset_ray_origin(p, err, nrm);
     if (pc.kind == 0u) {
         vec3 to_light = pc.light.xyz - o;
         float dist = length(to_light);

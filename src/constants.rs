@@ -23,3 +23,14 @@ pub const FLAG_STACK_OVERFLOW: u32 = 1;
 /// Bits of the f32 `1 + 2·γ(3)` (γ(n) = nε/(1 − nε), ε = 2⁻²⁴): the factor by which the slab test
 /// pads each far distance (Ize 2013). Shared as bits so Rust and GLSL use the identical float.
 pub const SLAB_PAD_BITS: u32 = 0x3F80_0003;
+
+/// Bits of the f32 `γ(2)`, `γ(3)`, `γ(5)`, `γ(6)` (γ(n) = nε/(1 − nε), ε = 2⁻²⁴): the error-bound
+/// factors of the watertight test's t certification and of the spawned-ray origin offset
+/// (`trace::intersect`, `rays::hit_point_error`). Bits, so Rust and GLSL use the identical floats.
+pub const GAMMA2_BITS: u32 = 0x3400_0001;
+/// `γ(3)`; see [`GAMMA2_BITS`].
+pub const GAMMA3_BITS: u32 = 0x3440_0002;
+/// `γ(5)`; see [`GAMMA2_BITS`].
+pub const GAMMA5_BITS: u32 = 0x34A0_0003;
+/// `γ(6)`; see [`GAMMA2_BITS`].
+pub const GAMMA6_BITS: u32 = 0x34C0_0005;

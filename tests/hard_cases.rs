@@ -415,7 +415,7 @@ fn spawned_secondary_rays_never_rehit_their_source() {
                 // The geometric normal turned towards the side the primary ray came from.
                 let n = hb.normals[e].normalize();
                 let n = if n.dot(hb.incoming[e]) > 0.0 { -n } else { n };
-                let o = rays::offset_ray_origin(p, n);
+                let o = rays::offset_ray_origin(p, hb.errors[e], n);
                 for j in 0..DIRS {
                     let index = src * DIRS + j;
                     let (u1, u2) = (random_f32(seed, index, 5), random_f32(seed, index, 6));
@@ -1026,10 +1026,12 @@ fn empty_and_one_triangle_scenes() {
 }
 
 /// Four stacked quads at z = 1, 2, 4, 8 (powers of two, so an axis-aligned ray's t is exact) and
-/// axis-aligned rays from z = 0 and z = 3. Expected, on the GPU and the CPU, closest and any hit:
-/// tmax = 1 hits the z = 1 layer (the range is closed); tmax one ULP below 1 misses; tmin one ULP
-/// above 1 skips to the z = 2 layer; tmin = tmax = 1 hits; from z = 3 the layers behind the origin
-/// are never hit (the ray going +z hits z = 4 at t = 1, the ray going −z hits z = 2 at t = 1).
+/// axis-aligned rays from z = 0, 1 and 3. The ray interval is `(tmin, tmax]`. Expected, on the GPU
+/// and the CPU, closest and any hit: tmax = 1 hits the z = 1 layer (closed at tmax); tmax one ULP
+/// below 1 misses; tmin one ULP above 1 skips to the z = 2 layer; tmin = tmax = 1 misses (open at
+/// tmin); tmin = 1 skips the layer at t = 1; from z = 1 (on a layer) the layer under the origin
+/// (t = 0 going +z, t = −0 going −z) is not hit; from z = 3 the layers behind the origin are never
+/// hit (the ray going +z hits z = 4 at t = 1, the ray going −z hits z = 2 at t = 1).
 #[test]
 fn hits_at_tmax_and_behind_the_origin() {
     let mut tris = Vec::new();
@@ -1049,11 +1051,14 @@ fn hits_at_tmax_and_behind_the_origin() {
     let above = f32::from_bits(1.0f32.to_bits() + 1);
     let inf = f32::INFINITY;
     // (origin z, dir z, tmin, tmax, expected layer z or None).
-    let cases: [(f32, f32, f32, f32, Option<f32>); 7] = [
+    let cases: [(f32, f32, f32, f32, Option<f32>); 10] = [
         (0.0, 1.0, 0.0, 1.0, Some(1.0)),
         (0.0, 1.0, 0.0, below, None),
         (0.0, 1.0, above, inf, Some(2.0)),
-        (0.0, 1.0, 1.0, 1.0, Some(1.0)),
+        (0.0, 1.0, 1.0, 1.0, None),
+        (0.0, 1.0, 1.0, inf, Some(2.0)),
+        (1.0, 1.0, 0.0, inf, Some(2.0)),
+        (1.0, -1.0, 0.0, inf, None),
         (0.0, -1.0, 0.0, inf, None),
         (3.0, 1.0, 0.0, inf, Some(4.0)),
         (3.0, -1.0, 0.0, inf, Some(2.0)),
@@ -1103,7 +1108,7 @@ fn hits_at_tmax_and_behind_the_origin() {
                 .iter()
                 .filter(|&&z| {
                     let t = (z - r.origin.z) / r.dir.z;
-                    t >= r.tmin && t <= r.tmax
+                    t > r.tmin && t <= r.tmax
                 })
                 .count()
         };

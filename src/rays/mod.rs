@@ -10,9 +10,10 @@
 //! | `ao`         | 0..2 hemisphere sample (index = hit · k + j)            |
 //! | `diffuse`    | 0..2 hemisphere sample (index = hit)                    |
 //!
-//! `primary` and `shadow` use no random numbers. All directions are unit length; `tmin` is 0
-//! (secondary rays are offset instead, [`offset_ray_origin`]); `tmax` is `+inf` except for shadow
-//! (just short of the light) and AO (`max_dist`) rays.
+//! `primary` and `shadow` use no random numbers. All directions are unit length; `tmin` is 0 and
+//! the ray interval `(tmin, tmax]` (a hit at t = 0 or −0 is not a hit); secondary rays start at
+//! [`offset_ray_origin`], just off their surface; `tmax` is `+inf` except for shadow (just short of
+//! the light) and AO (`max_dist`) rays.
 
 pub mod rng;
 
@@ -23,7 +24,7 @@ use glam::Vec3;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::constants::NO_HIT;
+use crate::constants::{GAMMA6_BITS, NO_HIT};
 use crate::geom::{Aabb, Ray, Triangle};
 use crate::layout::{GpuHit, GpuRay};
 use crate::scene::{Camera, PointLight};
@@ -240,29 +241,58 @@ pub fn exterior(scene_box: &Aabb, n: usize, seed: u32) -> Vec<Ray> {
         .collect()
 }
 
-// Constants of Wächter & Binder 2019 (Ray Tracing Gems ch. 6, listing 6-1).
-/// Below this magnitude a coordinate is offset by a fixed float amount instead of in ULPs.
-pub const OFFSET_ORIGIN: f32 = 1.0 / 32.0;
-/// Float offset scale for small coordinates (world units per unit normal).
-pub const OFFSET_FLOAT_SCALE: f32 = 1.0 / 65536.0;
-/// Integer (ULP) offset scale per unit normal.
-pub const OFFSET_INT_SCALE: f32 = 256.0;
+/// Per-component bound on the f32 rounding error of the hit point `a + (b − a)·u + (c − a)·v`
+/// (evaluated in that order, as [`HitBuffer::from_hits`] and `glsl/spawn.comp` do) on triangle
+/// `[a, b, c]`: `γ(6)·(|a| + |b − a|·|u| + |c − a|·|v|)`.
+///
+/// Each term passes through at most four roundings (the difference, the product, two sums: `γ(4)`);
+/// `γ(6)` leaves room for evaluating the bound itself and the offset in f32. The bound grows with the
+/// *vertices'* magnitudes, not the hit point's: on a floor of 300-unit triangles just below `y = 0`
+/// the point's error in y is set by the vertices' y, and in x and z by their x and z (up to ±750).
+/// Errors in `u, v` themselves move the point within the plane and do not matter.
+pub fn hit_point_error(tri: &[Vec3; 3], u: f32, v: f32) -> Vec3 {
+    let [a, b, c] = *tri;
+    (a.abs() + (b - a).abs() * u.abs() + (c - a).abs() * v.abs()) * f32::from_bits(GAMMA6_BITS)
+}
 
-/// Move `p` off the surface along `n` (unit normal pointing to the side the new ray leaves from):
-/// by `256·n` ULPs per coordinate, or by `n / 65536` for coordinates smaller than 1/32 where ULPs
-/// are too fine (Wächter & Binder 2019, "A Fast and Robust Method for Avoiding Self-Intersection").
-pub fn offset_ray_origin(p: Vec3, n: Vec3) -> Vec3 {
-    let offset = |p: f32, n: f32| -> f32 {
-        let of_i = (OFFSET_INT_SCALE * n) as i32;
-        let bits = p.to_bits() as i32;
-        let moved = f32::from_bits(bits.wrapping_add(if p < 0.0 { -of_i } else { of_i }) as u32);
-        if p.abs() < OFFSET_ORIGIN {
-            p + OFFSET_FLOAT_SCALE * n
-        } else {
-            moved
+/// The next f32 above `x` (towards +inf); `x` finite.
+fn next_up(x: f32) -> f32 {
+    if x == 0.0 {
+        f32::from_bits(1)
+    } else if x > 0.0 {
+        f32::from_bits(x.to_bits() + 1)
+    } else {
+        f32::from_bits(x.to_bits() - 1)
+    }
+}
+
+/// The next f32 below `x` (towards −inf); `x` finite.
+fn next_down(x: f32) -> f32 {
+    -next_up(-x)
+}
+
+/// The origin of a secondary ray leaving the surface point `p` (f32 error bound `err` per
+/// component, [`hit_point_error`]) on the side of unit normal `n`: `p + d·n` with `d = |n|·err`,
+/// the largest distance from the plane that the error box of `p` allows, then each component with
+/// `n_i ≠ 0` moved one more float along `n_i` (pbrt-v4's `OffsetRayOrigin`). The exact origin then
+/// lies strictly on `n`'s side of the triangle's plane, so the exact t of the source
+/// triangle and of every coplanar triangle is ≤ 0. The f32 triangle test never reports such a hit:
+/// the ray interval is `(tmin, tmax]` and a hit counts only when its t is certified beyond `tmin`
+/// ([`crate::trace::RayPrep::intersect`]). Together: no self-intersection on any triangle whatever
+/// its size or position, and no offset larger than the point's own error (Wächter & Binder's
+/// 256-ULP offset of the point's coordinates, used before, fails on large triangles near a
+/// coordinate plane, where the test's error is set by the vertices, not by the point).
+pub fn offset_ray_origin(p: Vec3, err: Vec3, n: Vec3) -> Vec3 {
+    let d = n.abs().dot(err);
+    let mut o = p + n * d;
+    for i in 0..3 {
+        if n[i] > 0.0 {
+            o[i] = next_up(o[i]);
+        } else if n[i] < 0.0 {
+            o[i] = next_down(o[i]);
         }
-    };
-    Vec3::new(offset(p.x, n.x), offset(p.y, n.y), offset(p.z, n.z))
+    }
+    o
 }
 
 /// Surface points to spawn secondary rays from, as plain per-hit slices, so that the CPU reference
@@ -271,6 +301,8 @@ pub fn offset_ray_origin(p: Vec3, n: Vec3) -> Vec3 {
 pub struct SurfaceHits<'a> {
     /// Hit points (world units).
     pub points: &'a [Vec3],
+    /// Per-component f32 error bounds of the points ([`hit_point_error`]).
+    pub errors: &'a [Vec3],
     /// Geometric normals (any length, either orientation).
     pub normals: &'a [Vec3],
     /// Directions of the rays that made the hits (the normal is turned to face against them).
@@ -282,6 +314,8 @@ pub struct SurfaceHits<'a> {
 pub struct HitBuffer {
     /// Hit points, from the barycentrics on the hit triangle (more exact than `o + t·d`).
     pub points: Vec<Vec3>,
+    /// Per-component f32 error bounds of the points ([`hit_point_error`]).
+    pub errors: Vec<Vec3>,
     /// Geometric normals of the hit triangles.
     pub normals: Vec<Vec3>,
     /// Directions of the rays that hit.
@@ -304,6 +338,7 @@ impl HitBuffer {
             };
             let [a, b, c] = tri.v;
             out.points.push(a + (b - a) * hit.u + (c - a) * hit.v);
+            out.errors.push(hit_point_error(&tri.v, hit.u, hit.v));
             out.normals.push(tri.normal());
             out.incoming.push(ray.dir);
             out.source.push(i as u32);
@@ -315,6 +350,7 @@ impl HitBuffer {
     pub fn as_hits(&self) -> SurfaceHits<'_> {
         SurfaceHits {
             points: &self.points,
+            errors: &self.errors,
             normals: &self.normals,
             incoming: &self.incoming,
         }
@@ -341,7 +377,7 @@ pub const SHADOW_TMAX_FRACTION: f32 = 1.0 - 1e-4;
 pub fn shadow(hits: &SurfaceHits<'_>, light: &PointLight) -> Vec<Ray> {
     (0..hits.points.len())
         .map(|i| {
-            let origin = offset_ray_origin(hits.points[i], facing_normal(hits, i));
+            let origin = offset_ray_origin(hits.points[i], hits.errors[i], facing_normal(hits, i));
             let to_light = light.position - origin;
             let dist = to_light.length();
             let dir = to_light.try_normalize().unwrap_or(Vec3::Y);
@@ -364,7 +400,7 @@ pub fn ao(hits: &SurfaceHits<'_>, k: u32, max_dist: f32, seed: u32) -> Vec<Ray> 
     let mut rays = Vec::with_capacity(hits.points.len() * k as usize);
     for h in 0..hits.points.len() {
         let n = facing_normal(hits, h);
-        let origin = offset_ray_origin(hits.points[h], n);
+        let origin = offset_ray_origin(hits.points[h], hits.errors[h], n);
         for j in 0..k {
             let i = (h as u32).wrapping_mul(k).wrapping_add(j);
             let dir = cosine_hemisphere(n, random_f32(seed, i, 0), random_f32(seed, i, 1));
@@ -379,7 +415,7 @@ pub fn diffuse(hits: &SurfaceHits<'_>, seed: u32) -> Vec<Ray> {
     (0..hits.points.len())
         .map(|h| {
             let n = facing_normal(hits, h);
-            let origin = offset_ray_origin(hits.points[h], n);
+            let origin = offset_ray_origin(hits.points[h], hits.errors[h], n);
             let i = h as u32;
             let dir = cosine_hemisphere(n, random_f32(seed, i, 0), random_f32(seed, i, 1));
             Ray::new(origin, dir, 0.0, f32::INFINITY)

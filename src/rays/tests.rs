@@ -188,6 +188,7 @@ fn offsets_leave_the_surface_on_the_right_side_at_any_scale() {
                 let n = tri.normal().normalize() * side;
                 let hits = SurfaceHits {
                     points: &[p],
+                    errors: &[hit_point_error(&tri.v, u, v)],
                     normals: &[tri.normal()],
                     incoming: &[-n],
                 };

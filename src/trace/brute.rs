@@ -1,5 +1,11 @@
 //! The f64 brute-force reference: every triangle against every ray, the watertight test of Woop et
-//! al. 2013 evaluated entirely in f64 (inputs are the f32 scene and ray, converted exactly).
+//! al. 2013 evaluated entirely in f64 (inputs are the f32 scene and ray, converted exactly), over
+//! the same ray interval `(tmin, tmax]` as the f32 tests.
+//!
+//! The f32 test reports a hit only when its t is certified beyond `tmin`
+//! ([`super::intersect::t_beyond_tmin_certified`]), so it may miss an exact hit that lies within
+//! its error bound of `tmin` — a surface touching the ray's origin. Such rays are flagged
+//! `ambiguous` here: the f32 answer may differ from the f64 one there without either being wrong.
 
 use glam::DVec3;
 
@@ -17,6 +23,9 @@ pub struct BruteHit {
     pub u: f64,
     /// Weight of v2.
     pub v: f64,
+    /// Some triangle has an exact hit within the f32 test's error band past `tmin` (see the module
+    /// docs): an f32 traversal may legitimately miss it, or report the next hit instead.
+    pub ambiguous: bool,
 }
 
 impl BruteHit {
@@ -35,7 +44,18 @@ impl BruteHit {
         prim_id: NO_HIT,
         u: 0.0,
         v: 0.0,
+        ambiguous: false,
     };
+}
+
+/// An any-hit answer of the f64 brute force.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BruteAny {
+    /// Some triangle is hit with t in `(tmin, tmax]`.
+    pub hit: bool,
+    /// Every such hit lies within the f32 test's error band past `tmin` (see the module docs): an
+    /// f32 traversal may report a miss.
+    pub ambiguous: bool,
 }
 
 struct Prep64 {
@@ -61,7 +81,29 @@ fn prep(ray: &Ray) -> Option<Prep64> {
     })
 }
 
-fn hit64(p: &Prep64, tri: &Triangle) -> Option<(f64, f64, f64)> {
+/// The width past `tmin` within which the f32 test may reject this exact hit: 0 when condition (a)
+/// of [`super::intersect::t_beyond_tmin_certified`] holds with a margin of two bounds, else twice
+/// its bound (b); the f32 bounds evaluated on the f64 values (the f32 values are within one bound).
+fn f32_rejection_band(s: &super::intersect::Sheared<f64>, tmin: f64) -> f64 {
+    use crate::constants::{GAMMA2_BITS, GAMMA3_BITS, GAMMA5_BITS};
+    let g = |bits: u32| f32::from_bits(bits) as f64;
+    let max_abs = |v: [f64; 3]| v[0].abs().max(v[1].abs()).max(v[2].abs());
+    let (max_x, max_y, max_z) = (max_abs(s.x), max_abs(s.y), max_abs(s.z));
+    let dz = g(GAMMA3_BITS) * max_z;
+    let dx = g(GAMMA5_BITS) * (max_x + s.shear[0].abs() * s.max_kz);
+    let dy = g(GAMMA5_BITS) * (max_y + s.shear[1].abs() * s.max_kz);
+    let de = 2.0 * (g(GAMMA2_BITS) * max_x * max_y + dy * max_x + dx * max_y);
+    let min_e = s.e[0].abs().min(s.e[1].abs()).min(s.e[2].abs());
+    if min_e > 2.0 * de && s.z[0].min(s.z[1]).min(s.z[2]) > tmin + 2.0 * dz {
+        return 0.0;
+    }
+    let max_e = max_abs(s.e);
+    let dt = 3.0 * (g(GAMMA3_BITS) * max_e * max_z + 2.0 * de * max_z + dz * max_e) * s.rcp.abs();
+    2.0 * dt
+}
+
+/// An exact hit: t, the weights of v1 and v2, and whether it lies in the f32 rejection band.
+fn hit64(p: &Prep64, tri: &Triangle) -> Option<(f64, f64, f64, bool)> {
     let [kx, ky, kz] = p.k;
     let a = tri.v[0].as_dvec3() - p.o;
     let b = tri.v[1].as_dvec3() - p.o;
@@ -79,12 +121,22 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<(f64, f64, f64)> {
     if det == 0.0 {
         return None;
     }
-    let t = (u * p.s.z * a[kz] + v * p.s.z * b[kz] + w * p.s.z * c[kz]) / det;
-    if t >= p.tmin && t <= p.tmax {
-        Some((t, v / det, w / det))
-    } else {
-        None
+    let (az, bz, cz) = (p.s.z * a[kz], p.s.z * b[kz], p.s.z * c[kz]);
+    let t = (u * az + v * bz + w * cz) / det;
+    if !(t > p.tmin && t <= p.tmax) {
+        return None;
     }
+    let sheared = super::intersect::Sheared {
+        x: [ax, bx, cx],
+        y: [ay, by, cy],
+        z: [az, bz, cz],
+        max_kz: a[kz].abs().max(b[kz].abs()).max(c[kz].abs()),
+        shear: [p.s.x, p.s.y],
+        e: [u, v, w],
+        rcp: 1.0 / det,
+    };
+    let ambiguous = t <= p.tmin + f32_rejection_band(&sheared, p.tmin);
+    Some((t, v / det, w / det, ambiguous))
 }
 
 /// Closest hit over all `(prim_id, triangle)` pairs, ties at equal t to the lowest prim id.
@@ -93,25 +145,48 @@ pub fn brute_closest_f64(tris: &[(u32, Triangle)], ray: &Ray) -> BruteHit {
         return BruteHit::MISS;
     };
     let mut best = BruteHit::MISS;
+    let mut ambiguous = false;
     for &(id, ref tri) in tris {
-        if let Some((t, u, v)) = hit64(&p, tri) {
+        if let Some((t, u, v, near)) = hit64(&p, tri) {
+            ambiguous |= near;
             if t < best.t || (t == best.t && id < best.prim_id) {
                 best = BruteHit {
                     t,
                     prim_id: id,
                     u,
                     v,
+                    ambiguous: false,
                 };
             }
         }
     }
+    best.ambiguous = ambiguous;
     best
 }
 
-/// True when some triangle is hit with t in `[tmin, tmax]`.
-pub fn brute_any_f64(tris: &[(u32, Triangle)], ray: &Ray) -> bool {
-    match prep(ray) {
-        Some(p) => tris.iter().any(|(_, t)| hit64(&p, t).is_some()),
-        None => false,
+/// Any hit with t in `(tmin, tmax]`, and whether every such hit is in the f32 rejection band.
+pub fn brute_any_f64_checked(tris: &[(u32, Triangle)], ray: &Ray) -> BruteAny {
+    let mut out = BruteAny {
+        hit: false,
+        ambiguous: false,
+    };
+    let Some(p) = prep(ray) else {
+        return out;
+    };
+    for (_, tri) in tris {
+        if let Some((_, _, _, near)) = hit64(&p, tri) {
+            out.hit = true;
+            if !near {
+                out.ambiguous = false;
+                return out;
+            }
+            out.ambiguous = true;
+        }
     }
+    out
+}
+
+/// True when some triangle is hit with t in `(tmin, tmax]`.
+pub fn brute_any_f64(tris: &[(u32, Triangle)], ray: &Ray) -> bool {
+    brute_any_f64_checked(tris, ray).hit
 }

@@ -3,6 +3,7 @@
 
 use glam::Vec3;
 
+use crate::constants::{GAMMA2_BITS, GAMMA3_BITS, GAMMA5_BITS};
 use crate::geom::Ray;
 use crate::layout::GpuTriangle;
 
@@ -111,8 +112,10 @@ impl RayPrep {
         (t_near <= t_far, t_near)
     }
 
-    /// Watertight intersection with `tri` for t in `[tmin, tmax]`: `Some((t, u, v))`, `u`/`v` the
-    /// weights of v1/v2.
+    /// Watertight intersection with `tri` for t in the ray interval `(tmin, tmax]`: `Some((t, u, v))`,
+    /// `u`/`v` the weights of v1/v2. A hit is reported only when its exact t is certified to lie
+    /// beyond `tmin` despite the f32 rounding of the test ([`t_beyond_tmin_certified`]): `t = tmin`,
+    /// `t = −0` with `tmin = 0`, and hits within the test's error bound of `tmin` are misses.
     #[inline]
     pub fn intersect(&self, tri: &GpuTriangle, tmin: f32, tmax: f32) -> Option<(f32, f32, f32)> {
         let [kx, ky, kz] = self.k;
@@ -146,10 +149,85 @@ impl RayPrep {
         let t_scaled = u * az + v * bz + w * cz;
         let rcp = 1.0 / det;
         let t = t_scaled * rcp;
-        if t >= tmin && t <= tmax {
-            Some((t, v * rcp, w * rcp))
-        } else {
-            None
+        if !(t > tmin && t <= tmax) {
+            return None;
         }
+        let sheared = Sheared {
+            x: [ax, bx, cx],
+            y: [ay, by, cy],
+            z: [az, bz, cz],
+            max_kz: a[kz].abs().max(b[kz].abs()).max(c[kz].abs()),
+            shear: [sx, sy],
+            e: [u, v, w],
+            rcp,
+        };
+        if !t_beyond_tmin_certified(&sheared, t, tmin) {
+            return None;
+        }
+        Some((t, v * rcp, w * rcp))
     }
+}
+
+/// The watertight test's intermediate values for one ray and triangle: the vertices relative to the
+/// origin in the sheared frame (`z` already scaled by `Sz`, so a point on the ray has `z = t`), the
+/// largest `|(v_i − o)[kz]|` before scaling, the shear constants, the edge functions `U, V, W`
+/// and `1 / (U + V + W)`.
+pub(crate) struct Sheared<T> {
+    pub x: [T; 3],
+    pub y: [T; 3],
+    pub z: [T; 3],
+    pub max_kz: T,
+    pub shear: [T; 2],
+    pub e: [T; 3],
+    pub rcp: T,
+}
+
+fn max3(v: [f32; 3]) -> f32 {
+    v[0].abs().max(v[1].abs()).max(v[2].abs())
+}
+
+fn min3(v: [f32; 3]) -> f32 {
+    v[0].min(v[1]).min(v[2])
+}
+
+/// True when the exact t of an accepted hit (computed `t`, already `> tmin`) is certainly `> tmin`,
+/// despite the f32 rounding of the watertight test. The error bounds (after pbrt-v3 §3.9.6 and
+/// pbrt-v4 §6.8.7, with the shear term of x and y bounded by `|Sx|·max|(v_i − o)[kz]|` instead of
+/// `max|z|`, which stays tight for grazing rays): `δz = γ(3)·max|z|`,
+/// `δx = γ(5)(max|x| + |Sx|·max|v − o|_kz)`, `δy` alike, `δe = 2(γ(2)·max|x|·max|y| + δy·max|x| +
+/// δx·max|y|)` for the edge functions, `δt = 3(γ(3)·max|e|·max|z| + 2·δe·max|z| + δz·max|e|)·|1/det|`
+/// for t (pbrt's bound with the denominator's error added: `|t| ≤ max|z|` for an accepted hit).
+/// Either of two sufficient conditions:
+///
+/// (a) the exact ray certainly crosses the triangle's interior (`min|e| > δe`: the exact edge
+///     functions have the computed signs) and every vertex lies beyond `tmin` along the ray
+///     (`min z > tmin + δz`): the exact t is then a convex combination of the exact `z_i`;
+/// (b) `t > tmin + δt`.
+///
+/// (a) decides almost every hit, grazing ones included, without (b)'s pessimism; (b) decides hits on
+/// triangles that reach back to the origin — the surface a secondary ray was spawned from and its
+/// coplanar neighbours, whose exact t is ≤ 0 (the origin is on or off the plane,
+/// [`crate::rays::offset_ray_origin`]) while the computed t may be a small positive number
+/// (measured: up to 2e-5 on a 300-unit floor triangle) — and hits within rounding of an edge.
+/// The shear constants are taken as exact: the test answers for a direction within ~2⁻²⁴ of the
+/// given one. The same arithmetic in the same order runs in `glsl/intersect.glsl` (`t_certified`).
+#[inline]
+pub(crate) fn t_beyond_tmin_certified(s: &Sheared<f32>, t: f32, tmin: f32) -> bool {
+    let g2 = f32::from_bits(GAMMA2_BITS);
+    let g3 = f32::from_bits(GAMMA3_BITS);
+    let g5 = f32::from_bits(GAMMA5_BITS);
+    let max_x = max3(s.x);
+    let max_y = max3(s.y);
+    let max_z = max3(s.z);
+    let dz = g3 * max_z;
+    let dx = g5 * (max_x + s.shear[0].abs() * s.max_kz);
+    let dy = g5 * (max_y + s.shear[1].abs() * s.max_kz);
+    let de = 2.0 * (g2 * max_x * max_y + dy * max_x + dx * max_y);
+    let min_e = s.e[0].abs().min(s.e[1].abs()).min(s.e[2].abs());
+    if min_e > de && min3(s.z) > tmin + dz {
+        return true;
+    }
+    let max_e = max3(s.e);
+    let dt = 3.0 * (g3 * max_e * max_z + 2.0 * de * max_z + dz * max_e) * s.rcp.abs();
+    t > tmin + dt
 }

@@ -46,7 +46,7 @@ mod intersect;
 #[cfg(test)]
 mod tests;
 
-pub use brute::{brute_any_f64, brute_closest_f64, BruteHit};
+pub use brute::{brute_any_f64, brute_any_f64_checked, brute_closest_f64, BruteAny, BruteHit};
 pub use intersect::{RayPrep, SLAB_PAD};
 
 /// A traced ray: the hit (or a miss: `t = +inf`, `prim_id = NO_HIT`), counters and flags.

@@ -42,7 +42,10 @@ fn brute_f32(tris: &[Triangle], ray: &Ray) -> (f32, u32) {
     }
 }
 
-/// Compares the BVH with both brute forces on every ray; returns (hits, f64 ties accepted).
+/// Compares the BVH with both brute forces on every ray; returns (hits, f64 ties accepted). A ray
+/// the f64 reference flags `ambiguous` (an exact hit within the f32 test's error bound of the
+/// origin, which the f32 test cannot certify) may differ from it; such rays are counted in the
+/// ties and printed.
 fn compare(tris: &[Triangle], flat: &FlatBvh, rays: &[Ray], what: &str) -> (usize, usize) {
     let indexed: Vec<(u32, Triangle)> = tris
         .iter()
@@ -68,6 +71,12 @@ fn compare(tris: &[Triangle], flat: &FlatBvh, rays: &[Ray], what: &str) -> (usiz
             let b = brute_closest_f64(&indexed, ray);
             let tie = if b.prim_id == r.hit.prim_id {
                 false
+            } else if b.ambiguous {
+                eprintln!(
+                    "{what} ray {k}: ambiguous near the origin: BVH {:?} vs f64 {b:?}",
+                    r.hit
+                );
+                true
             } else {
                 // Different triangle: only an equal-t tie (shared edge/vertex, overlap) is allowed.
                 assert!(
@@ -86,10 +95,10 @@ fn compare(tris: &[Triangle], flat: &FlatBvh, rays: &[Ray], what: &str) -> (usiz
                 true
             };
             assert_eq!(a.is_hit(), r.is_hit(), "{what} ray {k}: any-hit disagrees");
-            assert_eq!(
-                a.is_hit(),
-                brute_any_f64(&indexed, ray) || tie,
-                "{what} ray {k}: any vs f64"
+            let any64 = brute_any_f64_checked(&indexed, ray);
+            assert!(
+                a.is_hit() == (any64.hit || tie) || any64.ambiguous,
+                "{what} ray {k}: any vs f64 {any64:?}"
             );
             (r.is_hit(), tie)
         })
