@@ -71,6 +71,10 @@ pub struct Agreement {
     pub ties: usize,
     /// Mismatches.
     pub mismatches: usize,
+    /// Disagreements on rays the f64 oracle flagged ambiguous (an exact hit within the f32 test's
+    /// error bound past `tmin`, which the f32 test may reject): not mismatches
+    /// ([`compare_with_oracle`]).
+    pub ambiguous: usize,
     /// Rays whose hit/miss status agrees but whose counters differ (when counters were compared).
     pub counter_differences: usize,
     /// Up to 10 mismatches (largest rel_dt first), then up to 5 ties.
@@ -84,6 +88,19 @@ pub fn compare(a: &[GpuHit], b: &[GpuHit], rel_tol: f64) -> Agreement {
 
 /// As [`compare`], with an absolute t tolerance as in [`verdict_abs`].
 pub fn compare_abs(a: &[GpuHit], b: &[GpuHit], rel_tol: f64, abs_tol: f64) -> Agreement {
+    compare_with_oracle(a, b, &[], rel_tol, abs_tol)
+}
+
+/// As [`compare_abs`] against an oracle (the f64 brute force) whose answer for ray `i` is flagged
+/// `ambiguous[i]` (missing entries: not ambiguous): a disagreement on such a ray is counted in
+/// [`Agreement::ambiguous`] instead of the mismatches.
+pub fn compare_with_oracle(
+    a: &[GpuHit],
+    b: &[GpuHit],
+    ambiguous: &[bool],
+    rel_tol: f64,
+    abs_tol: f64,
+) -> Agreement {
     let mut out = Agreement {
         rays: a.len().min(b.len()),
         ..Default::default()
@@ -113,6 +130,7 @@ pub fn compare_abs(a: &[GpuHit], b: &[GpuHit], rel_tol: f64, abs_tol: f64) -> Ag
                     ties.push(d());
                 }
             }
+            Verdict::Mismatch if ambiguous.get(i).copied().unwrap_or(false) => out.ambiguous += 1,
             Verdict::Mismatch => {
                 out.mismatches += 1;
                 mism.push(d());
@@ -156,6 +174,31 @@ mod tests {
         assert_eq!((a.rays, a.agree, a.ties, a.mismatches), (3, 1, 1, 1));
         assert_eq!(a.worst[0].ray, 2);
         assert!(a.worst[0].rel_dt.is_infinite());
+    }
+}
+
+#[cfg(test)]
+mod oracle_tests {
+    use super::*;
+
+    #[test]
+    fn ambiguous_rays_are_not_mismatches() {
+        let h = |t: f32, p: u32| GpuHit {
+            t,
+            prim_id: p,
+            u: 0.0,
+            v: 0.0,
+        };
+        let miss = h(f32::INFINITY, NO_HIT);
+        let a = compare_with_oracle(
+            &[miss, miss, h(1.0, 1)],
+            &[h(1e-7, 0), h(1e-7, 0), h(1.0, 1)],
+            &[true, false],
+            1e-5,
+            0.0,
+        );
+        assert_eq!((a.agree, a.ambiguous, a.mismatches), (1, 1, 1));
+        assert_eq!(a.worst[0].ray, 1);
     }
 }
 

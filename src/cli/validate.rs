@@ -11,7 +11,7 @@ use super::common::{
     build_tree, check_frame, check_validation, parse_size, BoxError, GpuOpts, TreeOpts,
 };
 use super::CliResult;
-use crate::agreement::{compare, compare_abs, Agreement, DEFAULT_REL_TOL};
+use crate::agreement::{compare, compare_with_oracle, Agreement, DEFAULT_REL_TOL};
 use crate::bvh::Heuristic;
 use crate::constants::NO_HIT;
 use crate::frame::{self, FrameSpec};
@@ -19,7 +19,7 @@ use crate::gpu::trace::{DeviceTree, RayBatch, Tracer, Variant};
 use crate::layout::GpuHit;
 use crate::rays::{self, RayKind};
 use crate::trace::{
-    brute_any_f64, brute_closest_f64, trace_any_all, trace_closest_all, triangles_of,
+    brute_any_f64_checked, brute_closest_f64, trace_any_all, trace_closest_all, triangles_of,
 };
 
 /// Relative t tolerance against the f64 brute force (f32 rounding of t over the whole path).
@@ -107,29 +107,32 @@ fn brute_subset(
         return Agreement::default();
     }
     let idx: Vec<usize> = (0..n).map(|k| k * rays.len() / n).collect();
-    let brute: Vec<GpuHit> = idx
+    let (brute, ambiguous): (Vec<GpuHit>, Vec<bool>) = idx
         .par_iter()
         .map(|&i| {
             if kind.any_hit() {
-                let hit = brute_any_f64(tris, &rays[i]);
-                GpuHit {
+                let any = brute_any_f64_checked(tris, &rays[i]);
+                let hit = GpuHit {
                     t: 0.0,
-                    prim_id: if hit { 0 } else { NO_HIT },
+                    prim_id: if any.hit { 0 } else { NO_HIT },
                     u: 0.0,
                     v: 0.0,
-                }
+                };
+                (hit, any.ambiguous)
             } else {
-                brute_closest_f64(tris, &rays[i]).to_gpu_hit()
+                let b = brute_closest_f64(tris, &rays[i]);
+                (b.to_gpu_hit(), b.ambiguous)
             }
         })
-        .collect();
+        .unzip();
     let mut sub: Vec<GpuHit> = idx.iter().map(|&i| gpu[i]).collect();
     if kind.any_hit() {
         sub = occlusion(&sub);
     }
-    let mut a = compare_abs(
+    let mut a = compare_with_oracle(
         &sub,
         &brute,
+        &ambiguous,
         BRUTE_REL_TOL,
         BRUTE_ABS_TOL_PER_DIAGONAL * diagonal,
     );

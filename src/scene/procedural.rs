@@ -573,3 +573,177 @@ fn cornell() -> (Mesh, PointLight, Flight) {
     ];
     (m, light, flight(&keys, 60.0))
 }
+
+/// A room whose floor and one wall are large triangles lying near a coordinate plane — the failure
+/// class of secondary rays re-hitting their own surface (issue 12): a floor of strips of two
+/// triangles each at `y ≈ floor_y` (irregular vertex coordinates, each vertex lowered by up to
+/// `uneven`), a wall of large triangles at `x ≈ wall_x` just above it, a far wall and a ceiling,
+/// and small boxes resting on the floor (their bottoms sunk slightly into it, so they share leaves
+/// with the floor triangles). Everything is placed in `[0, extent]` horizontally, then translated by
+/// `offset`. Deterministic from `seed`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FloorRoom {
+    /// Horizontal size of the floor (world units); strips are `extent / 12 … extent / 5` wide.
+    pub extent: f32,
+    /// Height of the floor plane before `offset` (e.g. −0.0602 or 0).
+    pub floor_y: f32,
+    /// Largest amount a floor vertex is lowered below `floor_y` (0: an exactly flat floor).
+    pub uneven: f32,
+    /// x of the wall plane before `offset` (e.g. 0.0417: just off the coordinate plane).
+    pub wall_x: f32,
+    /// Small boxes resting on the floor.
+    pub boxes: u32,
+    /// Translation of the whole room.
+    pub offset: Vec3,
+    /// Random seed.
+    pub seed: u32,
+}
+
+impl Default for FloorRoom {
+    /// The room of issue 12: a 750-unit floor just below y = 0 (y = −0.0602 − [0, 0.002]), a wall
+    /// at x = 0.0417, 60 boxes, at the origin.
+    fn default() -> Self {
+        FloorRoom {
+            extent: 750.0,
+            floor_y: -0.0602,
+            uneven: 0.002,
+            wall_x: 0.0417,
+            boxes: 60,
+            offset: Vec3::ZERO,
+            seed: 12,
+        }
+    }
+}
+
+/// Which part of a [`FloorRoom`] a triangle belongs to (its object id).
+pub mod floor_room_part {
+    /// The floor strips.
+    pub const FLOOR: u32 = 0;
+    /// The wall near the coordinate plane x = 0.
+    pub const WALL: u32 = 1;
+    /// The far wall and the ceiling.
+    pub const SHELL: u32 = 2;
+    /// Boxes resting on the floor (ids 3, 4, …).
+    pub const FIRST_BOX: u32 = 3;
+}
+
+/// Build the [`FloorRoom`] as a scene (object ids: [`floor_room_part`]), with a light under the
+/// ceiling and a flight through the room looking down at the floor.
+pub fn floor_room(spec: &FloorRoom) -> Scene {
+    let start = std::time::Instant::now();
+    let mut rng = Stream::new(spec.seed);
+    let mut m = Mesh::default();
+    let e = spec.extent;
+    let height = 0.25 * e;
+    let o = spec.offset;
+    let depth_z = |rng: &mut Stream| e * (0.97 + 0.03 * rng.next_f32());
+    // Floor: strips along z between irregular x boundaries, from before the wall to the far side.
+    let mut xs = vec![spec.wall_x - e * (0.02 + 0.03 * rng.next_f32())];
+    while *xs.last().unwrap_or(&0.0) < e {
+        let w = e * (1.0 / 12.0 + (1.0 / 5.0 - 1.0 / 12.0) * rng.next_f32());
+        xs.push(xs.last().copied().unwrap_or(0.0) + w);
+    }
+    let z0 = -e * 0.013 * (1.0 + rng.next_f32());
+    let y = |rng: &mut Stream| spec.floor_y - spec.uneven * rng.next_f32();
+    let mut near: Vec<Vec3> = Vec::new();
+    let mut far: Vec<Vec3> = Vec::new();
+    for &x in &xs {
+        near.push(Vec3::new(x, y(&mut rng), z0));
+        far.push(Vec3::new(x, y(&mut rng), z0 + depth_z(&mut rng)));
+    }
+    m.object(); // FLOOR
+    for k in 0..xs.len() - 1 {
+        let (a, b, c, d) = (near[k], near[k + 1], far[k + 1], far[k]);
+        // Alternate the diagonal, as exporters do.
+        if k % 2 == 0 {
+            m.quad(a + o, d + o, c + o, b + o);
+        } else {
+            m.tri(a + o, d + o, b + o);
+            m.tri(b + o, d + o, c + o);
+        }
+    }
+    // The wall at x ≈ wall_x: six large triangles from 1/1000 of the extent above the floor to 2 %
+    // below the ceiling, so that its corners do not lie on another surface (a ray spawned at a
+    // point shared by two surfaces may go either way: see `trace::brute`'s ambiguous rays).
+    let base = spec.floor_y - spec.uneven - 0.01;
+    let (wall_lo, wall_hi) = (spec.floor_y + 1e-3 * e, 0.98 * height);
+    let zs = [z0, z0 + 0.31 * e, z0 + e * 0.67, z0 + e];
+    m.object(); // WALL
+                // Panels share their edge vertices (jittered once per edge), so the wall is watertight.
+    let edges: Vec<[Vec3; 2]> = zs
+        .iter()
+        .map(|&z| {
+            let mut jitter = || spec.wall_x + 1e-3 * (rng.next_f32() - 0.5);
+            [
+                Vec3::new(jitter(), wall_lo, z),
+                Vec3::new(jitter(), wall_hi, z),
+            ]
+        })
+        .collect();
+    for k in 0..edges.len() - 1 {
+        let ([p0, p3], [p1, p2]) = (edges[k], edges[k + 1]);
+        m.quad(p0 + o, p1 + o, p2 + o, p3 + o);
+    }
+    // Far wall (z = z0 + e) and ceiling: a closed-ish room so most rays end on something.
+    m.object(); // SHELL
+    let x_end = *xs.last().unwrap_or(&e);
+    let zf = z0 + e * 1.001;
+    m.quad(
+        Vec3::new(xs[0], base, zf) + o,
+        Vec3::new(x_end, base, zf) + o,
+        Vec3::new(x_end, height, zf) + o,
+        Vec3::new(xs[0], height, zf) + o,
+    );
+    m.quad(
+        Vec3::new(xs[0], height, z0) + o,
+        Vec3::new(xs[0], height, zf) + o,
+        Vec3::new(x_end, height, zf) + o,
+        Vec3::new(x_end, height, z0) + o,
+    );
+    // Boxes resting on the floor, sunk by up to `uneven` + 1/1000 of their height.
+    for _ in 0..spec.boxes {
+        let size = Vec3::new(
+            e * (0.004 + 0.02 * rng.next_f32()),
+            e * (0.004 + 0.03 * rng.next_f32()),
+            e * (0.004 + 0.02 * rng.next_f32()),
+        );
+        let x = spec.wall_x + e * (0.05 + 0.85 * rng.next_f32());
+        let z = z0 + e * (0.05 + 0.85 * rng.next_f32());
+        let y0 = spec.floor_y - spec.uneven - 0.001 * size.y;
+        m.object();
+        let min = Vec3::new(x, y0, z);
+        m.cuboid(min + o, min + size + o);
+    }
+    let c = Vec3::new(0.5 * e, 0.0, 0.5 * e) + o;
+    let light = PointLight {
+        position: c + Vec3::new(0.1 * e, 0.8 * height, 0.05 * e),
+        intensity: 1.0,
+    };
+    let keys = (0..6)
+        .map(|i| {
+            let phi = i as f32 / 6.0 * TAU;
+            let eye = c + Vec3::new(0.3 * e * phi.cos(), 0.4 * height, 0.3 * e * phi.sin());
+            Keyframe {
+                position: eye,
+                look_at: c + Vec3::new(-0.1 * e * phi.cos(), 0.0, -0.1 * e * phi.sin()),
+            }
+        })
+        .collect();
+    let read = m.triangles.len() + m.dropped;
+    Scene {
+        name: format!("floor-room-{}", spec.extent),
+        source: SceneSource::Builtin,
+        triangles: m.triangles,
+        object_ids: m.object_ids,
+        normals: None,
+        light,
+        up: Vec3::Y,
+        flight: Flight::new(keys, Vec3::Y, 60.0),
+        stats: LoadStats {
+            triangles_read: read,
+            zero_area_dropped: m.dropped,
+            objects: m.next_object as usize,
+            load_ms: start.elapsed().as_secs_f64() * 1e3,
+        },
+    }
+}

@@ -1,5 +1,6 @@
 //! The f64 brute-force reference: every triangle against every ray, the watertight test of Woop et
-//! al. 2013 evaluated entirely in f64 (inputs are the f32 scene and ray, converted exactly), over
+//! al. 2013 evaluated entirely in f64 (inputs are the f32 scene and ray, converted exactly; t from
+//! the plane equation, accurate for origins next to the plane), over
 //! the same ray interval `(tmin, tmax]` as the f32 tests.
 //!
 //! The f32 test reports a hit only when its t is certified beyond `tmin`
@@ -60,6 +61,7 @@ pub struct BruteAny {
 
 struct Prep64 {
     o: DVec3,
+    d: DVec3,
     k: [usize; 3],
     s: DVec3,
     tmin: f64,
@@ -74,6 +76,7 @@ fn prep(ray: &Ray) -> Option<Prep64> {
     let [kx, ky, kz] = super::intersect::watertight_axes(ray.dir);
     Some(Prep64 {
         o: ray.origin.as_dvec3(),
+        d,
         k: [kx, ky, kz],
         s: DVec3::new(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]),
         tmin: ray.tmin as f64,
@@ -122,7 +125,17 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<(f64, f64, f64, bool)> {
         return None;
     }
     let (az, bz, cz) = (p.s.z * a[kz], p.s.z * b[kz], p.s.z * c[kz]);
-    let t = (u * az + v * bz + w * cz) / det;
+    // t from the plane equation, t = (v0 − o)·n / (d·n): its error is relative to the origin's
+    // distance from the plane (exact for an axis-aligned plane), where the watertight sum
+    // Σ e_i·z_i errs by ~1e-16 of the scene — which matters for an origin spawned 1 ULP off a floor.
+    let n = (tri.v[1].as_dvec3() - tri.v[0].as_dvec3())
+        .cross(tri.v[2].as_dvec3() - tri.v[0].as_dvec3());
+    let dn = p.d.dot(n);
+    let t = if dn != 0.0 {
+        a.dot(n) / dn
+    } else {
+        (u * az + v * bz + w * cz) / det
+    };
     if !(t > p.tmin && t <= p.tmax) {
         return None;
     }
@@ -135,7 +148,8 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<(f64, f64, f64, bool)> {
         e: [u, v, w],
         rcp: 1.0 / det,
     };
-    let ambiguous = t <= p.tmin + f32_rejection_band(&sheared, p.tmin);
+    let band = f32_rejection_band(&sheared, p.tmin);
+    let ambiguous = t <= p.tmin + band;
     Some((t, v / det, w / det, ambiguous))
 }
 
