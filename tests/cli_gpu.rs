@@ -79,6 +79,33 @@ fn gpu_equals_cpu_on_sponza_conference_and_cornell_box() {
     );
 }
 
+/// The room of issue 12 (large floor triangles just below y = 0, a wall at x ≈ 0, boxes resting
+/// on the floor; `scene::procedural::FloorRoom`), written as an OBJ file as a user's scene would
+/// arrive, at the origin and translated by 1e5: `siroh validate` passes on it (GPU = CPU on every
+/// ray, and the f64 brute force on 1024 rays per distribution).
+#[test]
+fn gpu_equals_cpu_and_brute_force_on_a_floor_room_obj() {
+    use siroh::scene::procedural::{floor_room, FloorRoom};
+    for (name, spec) in [
+        ("floor-room.obj", FloorRoom::default()),
+        (
+            "floor-room-far.obj",
+            FloorRoom {
+                offset: glam::Vec3::new(1e5, 0.0, -1e5),
+                ..FloorRoom::default()
+            },
+        ),
+    ] {
+        let scene = floor_room(&spec);
+        let path = tmp(name);
+        siroh::scene::obj::write_obj(&path, &scene.triangles, &scene.object_ids).unwrap();
+        validate(
+            path.to_str().unwrap(),
+            &["--size", "96x96", "--brute", "1024"],
+        );
+    }
+}
+
 #[test]
 fn gpu_assisted_validation_on_a_small_scene() {
     validate("cornell", &["--gpu-assisted", "--size", "32x32"]);

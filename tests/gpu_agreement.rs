@@ -79,6 +79,14 @@ fn gpu_equals_cpu_per_ray_for_every_metric_and_split() {
         let bounds = tris.iter().fold(Aabb::EMPTY, |b, t| b.union(t.bounds()));
         let rays = rays(&mut rng, 20_000, &bounds);
         let tracer = Tracer::new(gpu, &[Variant::closest(true), Variant::any(true)], 2).unwrap();
+        // The rule of `siroh validate`: counters bit-identical where the device divides like the
+        // CPU, else differing on at most COUNTER_MAX_DIFF_FRACTION of the rays.
+        let probe = siroh::gpu::rounding::probe_division(gpu).unwrap();
+        let allowed = if probe.exact() {
+            0
+        } else {
+            (siroh::cli::validate::COUNTER_MAX_DIFF_FRACTION * rays.len() as f64) as usize
+        };
         for heuristic in [Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact] {
             for split in [SplitSearch::Sweep, SplitSearch::Binned { bins: 16 }] {
                 let cfg = BuildConfig {
@@ -106,8 +114,8 @@ fn gpu_equals_cpu_per_ray_for_every_metric_and_split() {
                         .filter(|&i| counters[i] != [cpu[i].nodes_visited, cpu[i].tris_tested])
                         .collect::<Vec<_>>();
                     assert!(
-                        differing.is_empty(),
-                        "{what}: {} rays with different counters, first {:?}: gpu {:?} cpu {:?}",
+                        differing.len() <= allowed,
+                        "{what}: {} rays with different counters ({allowed} allowed, {probe:?}), first {:?}: gpu {:?} cpu {:?}",
                         differing.len(),
                         differing[0],
                         counters[differing[0]],

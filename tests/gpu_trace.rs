@@ -443,3 +443,18 @@ fn gpu_spawned_secondary_rays_match_the_cpu_generators() {
         }
     });
 }
+
+/// The division probe of `siroh validate` runs under validation and reports every pair; lavapipe
+/// (llvmpipe) divides correctly rounded, as the CPU does, so there its counters must match exactly.
+#[test]
+fn division_probe_reports_how_the_device_rounds() {
+    common::validated(|gpu| {
+        use siroh::gpu::rounding::{probe_division, PROBE_PAIRS};
+        let p = probe_division(gpu).unwrap();
+        assert_eq!(p.pairs, PROBE_PAIRS);
+        assert!(p.reciprocal_differences <= p.pairs && p.quotient_differences <= p.pairs);
+        if gpu.info().name.contains("llvmpipe") {
+            assert!(p.exact(), "{p:?}");
+        }
+    });
+}

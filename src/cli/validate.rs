@@ -32,6 +32,14 @@ pub const BRUTE_ABS_TOL_PER_DIAGONAL: f64 = 1e-5;
 /// legitimately disagree on rays that graze a silhouette edge within rounding. More than this is a bug.
 pub const BRUTE_MAX_MISMATCH_FRACTION: f64 = 1e-3;
 
+/// On a device whose division does not round like the CPU's ([`crate::gpu::rounding`]): the
+/// largest fraction of rays whose counters may differ from the CPU reference's. A counter
+/// difference needs a slab or edge comparison whose margin is within the division's error (2.5 ULP,
+/// ~3e-7 relative) of 0; a ray makes ~10² such comparisons with margins spread smoothly over the
+/// node's scale, so about 10² × 3e-7 ≈ 3e-5 of the rays are expected to differ; 1e-3 leaves a
+/// factor 30 for clustered margins (axis-aligned scenes) and flags a real divergence.
+pub const COUNTER_MAX_DIFF_FRACTION: f64 = 1e-3;
+
 /// Arguments of `siroh validate`.
 #[derive(clap::Args, Debug)]
 pub struct ValidateArgs {
@@ -167,6 +175,22 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         args.frame,
         args.frames
     );
+    let division = crate::gpu::rounding::probe_division(&gpu)?;
+    let exact_counters = division.exact();
+    if exact_counters {
+        println!(
+            "  division: all {} probed 1/b and a/b correctly rounded: counters must match the CPU exactly",
+            division.pairs
+        );
+    } else {
+        println!(
+            "  division: {} of {} probed 1/b and {} a/b differ from correctly rounded: counters may differ on at most {} of the rays",
+            division.reciprocal_differences,
+            division.pairs,
+            division.quotient_differences,
+            COUNTER_MAX_DIFF_FRACTION
+        );
+    }
     let spec = FrameSpec {
         frame: args.frame,
         frames: args.frames,
@@ -232,7 +256,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                 .count();
             let gpu_brute = brute_subset(diagonal, kind, &tris, &fr.rays, &gpu_hits, args.brute);
             println!(
-                "  {:>5} {:<8} {:>7} rays: GPU=CPU {} agree, {} ties, {} mismatches, {} counter diffs | vs f64 brute ({} rays): {} agree, {} ties, {} mismatches{}",
+                "  {:>5} {:<8} {:>7} rays: GPU=CPU {} agree, {} ties, {} mismatches, {} counter diffs | vs f64 brute ({} rays): {} agree, {} ties, {} ambiguous, {} mismatches{}",
                 h.name(),
                 kind.name(),
                 fr.rays.len(),
@@ -243,6 +267,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                 gpu_brute.rays,
                 gpu_brute.agree,
                 gpu_brute.ties,
+                gpu_brute.ambiguous,
                 gpu_brute.mismatches,
                 if status.overflowed > 0 { format!(" | {} STACK OVERFLOWS", status.overflowed) } else { String::new() }
             );
@@ -251,6 +276,25 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                     "        ray {}: ({}, {}) vs ({}, {}), rel dt {:.2e}",
                     d.ray, d.a.0, d.a.1, d.b.0, d.b.1, d.rel_dt
                 );
+            }
+            let counter_limit = if exact_counters {
+                0.0
+            } else {
+                COUNTER_MAX_DIFF_FRACTION * cpu.len() as f64
+            };
+            if gpu_cpu.counter_differences as f64 > counter_limit {
+                failed.push(format!(
+                    "{} {}: counters differ on {} of {} rays{}",
+                    h.name(),
+                    kind.name(),
+                    gpu_cpu.counter_differences,
+                    cpu.len(),
+                    if exact_counters {
+                        " (this device divides like the CPU: they must match)"
+                    } else {
+                        ""
+                    }
+                ));
             }
             if gpu_cpu.mismatches > 0 || status.overflowed > 0 {
                 failed.push(format!(
@@ -288,11 +332,15 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         struct Report<'a> {
             scene: &'a str,
             device: &'a crate::gpu::DeviceInfo,
+            division: crate::gpu::rounding::DivisionProbe,
+            exact_counters: bool,
             rows: &'a [ValidateRow],
         }
         let text = serde_json::to_string_pretty(&Report {
             scene: &scene.name,
             device: gpu.info(),
+            division,
+            exact_counters,
             rows: &rows,
         })?;
         std::fs::write(path, text + "\n")

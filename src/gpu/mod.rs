@@ -10,6 +10,7 @@ pub mod error;
 pub mod instance;
 pub mod memory;
 pub mod pipeline;
+pub mod rounding;
 pub mod scan;
 pub mod spawn;
 pub mod timing;
