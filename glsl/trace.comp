@@ -8,7 +8,7 @@
 //
 // Closest hit (default) returns (t, prim_id, u, v) with ties at equal t broken towards the lower
 // primitive id, so the result does not depend on traversal order. ANY_HIT returns at the first hit
-// found in [tmin, tmax] (occlusion). COUNTERS records per ray: inner nodes visited (each node whose
+// found in (tmin, tmax] (occlusion). COUNTERS records per ray: inner nodes visited (each node whose
 // two child boxes were tested) and triangles tested. MOLLER_TRUMBORE swaps the watertight test for
 // Moller-Trumbore (only to measure speed against leaks). WATERTIGHT_FP64 adds the watertight test's
 // double-precision fallback (needs shaderFloat64); the host picks it where the device has it. The

@@ -12,7 +12,7 @@
 //!    `[tmin, best.t]` (any hit: `[tmin, tmax]`). Both hit: go to the nearer one (smaller entry t;
 //!    at equal entry t the **left**), push the other with its entry t. One hit: go to it. None: pop.
 //! 4. **Leaf**: test its triangles in array order (`tris_tested += 1` each). A hit at `t` in
-//!    `[tmin, best.t]` replaces `best` when `t < best.t`, or `t == best.t` and its prim id is lower
+//!    `(tmin, best.t]`, certified beyond `tmin` ([`RayPrep::intersect`]), replaces `best` when `t < best.t`, or `t == best.t` and its prim id is lower
 //!    (deterministic tie-break for coplanar overlaps). Any hit returns at the first accepted hit.
 //!    Then pop.
 //! 5. **Pop**: take the top entry; closest hit skips entries whose entry t is `> best.t`. Empty stack:
@@ -202,7 +202,7 @@ pub fn trace_closest(bvh: &FlatBvh, ray: &Ray) -> TraceResult {
     traverse(bvh, ray, false)
 }
 
-/// Any hit of `ray` in `bvh` with t in `[tmin, tmax]`: stops at the first one found.
+/// Any hit of `ray` in `bvh` with t in `(tmin, tmax]`: stops at the first one found.
 pub fn trace_any(bvh: &FlatBvh, ray: &Ray) -> TraceResult {
     traverse(bvh, ray, true)
 }
