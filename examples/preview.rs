@@ -419,7 +419,7 @@ mod tests {
                 .triangles
                 .iter()
                 .enumerate()
-                .filter_map(|(i, t)| intersect(t, &ray).map(|t| (t, i as u32)))
+                .filter_map(|(i, t)| intersect(t, &ray).map(|h| (h.0, i as u32)))
                 .min_by(|a, b| a.0.total_cmp(&b.0));
             let g = grid.trace(&scene.triangles, &ray);
             if brute.map(|b| b.1) != g.map(|g| g.1) {
