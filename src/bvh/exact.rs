@@ -13,11 +13,16 @@
 //!    `∫∫_face f(a, b) da db / 4π` with `f(p) = ∫_slab h/|x − p|³ dx`, the "irradiance" of the slab
 //!    at the face point `p`. `f` is an 8-term signed sum of `M(x, y, h) = ∂x∂y G` at the slab's
 //!    corners relative to `p` — each term ~L and their sum ~L, so no catastrophic cancellation — and
-//!    it is smooth over the face except for a weak `δ·ln δ` behaviour where the face reaches the
-//!    slab's lateral boundary (a node touching the scene box). The face integral is a tensor
-//!    Gauss–Legendre rule; on an axis where the face comes within one face width of the slab
-//!    boundary the rule is taken through the smoothstep substitution `s = 3t² − 2t³`, whose
-//!    vanishing derivative at both ends flattens that endpoint behaviour.
+//!    it is analytic over the face except at the slab's lateral bounds (a weak `δ·ln δ` behaviour
+//!    where the face reaches them: a node touching the scene box) and at complex points at the
+//!    depth's or the other lateral bounds' distance from them. The face integral is a tensor
+//!    product of per-axis Gauss–Legendre rules whose panels are graded toward the slab's lateral
+//!    bounds ([`axis_rule`]): the integrand varies on the scale of a face point's distance to the
+//!    slab boundary, so that distance — not the face's size against the slab — sets the points
+//!    (issue 12: a face small against a long scene's largest dimension, or spanning a thin or
+//!    flat scene's thickness, varies on the smallest scale). A half-face touching the boundary
+//!    ends in a panel taken through the smoothstep substitution `s = 3t² − 2t³`, whose vanishing
+//!    derivative flattens the endpoint behaviour.
 //!
 //! Elementary functions are written in forms that stay accurate at the limits: `atanh(x/r)` is
 //! evaluated as `asinh(x/ρ)` with `ρ = sqrt(r² − x²)` by a `ln_1p` formula, and every term whose
@@ -152,8 +157,9 @@ impl SlabFrame {
     }
 
     fn quadrature(&self) -> f64 {
-        let qa = axis_rule(self.a, self.u, self.d);
-        let qb = axis_rule(self.b, self.v, self.d);
+        let gap = |f: [f64; 2], l: [f64; 2]| (f[0] - l[0]).min(l[1] - f[1]).max(0.0);
+        let qa = axis_rule(self.a, self.u, self.d.min(gap(self.b, self.v)));
+        let qb = axis_rule(self.b, self.v, self.d.min(gap(self.a, self.u)));
         let mut sum = 0.0;
         for &(a, wa) in &qa {
             let mut row = 0.0;
@@ -166,36 +172,91 @@ impl SlabFrame {
     }
 }
 
+/// `ln(1 / tolerance)` of one Gauss–Legendre panel: the point count is chosen so that the
+/// classical error bound `~ρ^(−2n)` for a function analytic inside the Bernstein ellipse of
+/// parameter `ρ` is below `e^(−PANEL_LN_TOL)`.
+const PANEL_LN_TOL: f64 = 13.0;
+
+/// A gap to the slab boundary below this fraction of the half-face it faces counts as touching:
+/// the end panel nearest the boundary is taken through the smoothstep substitution.
+const TOUCH_REL: f64 = 1.0 / 64.0;
+
+/// Largest panel length of the graded rule relative to the panel's distance to the boundary.
+const GRADE: f64 = 1.0;
+
+/// Points of the smoothstep panel at a (nearly) touching end.
+const SMOOTH_POINTS: usize = 8;
+
+/// Gauss–Legendre points for a panel of length `len` whose nearest singularity of the integrand
+/// lies at distance `dist` beyond its end: the Bernstein ellipse through it has
+/// `ρ = z + sqrt(z² − 1)`, `z = 1 + 2·dist/len`.
+fn panel_points(len: f64, dist: f64) -> usize {
+    if dist.is_nan() || dist <= 0.0 {
+        return 16;
+    }
+    let z = 1.0 + 2.0 * dist / len;
+    let rho = z + (z * z - 1.0).sqrt();
+    ((PANEL_LN_TOL / (2.0 * rho.ln())).ceil() as usize).clamp(1, 16)
+}
+
 /// Quadrature points and weights over the face interval `face` inside the slab's lateral interval
-/// `lat` (depth `d` sets the scale the integrand varies on).
-fn axis_rule(face: [f64; 2], lat: [f64; 2], d: f64) -> Vec<(f64, f64)> {
+/// `lat`; `c` is the smallest distance, across the face, to the other singular lines (the depth
+/// and the other axis's lateral bounds).
+///
+/// Along one face axis the irradiance is analytic except at the slab's lateral bounds `lat[0]`,
+/// `lat[1]` (`x·ln x` behaviour there) and at complex points `bound ± i·c'` with `c'` the depth
+/// or the distance to the other axis's bounds (`r = 0`, the `atan`'s poles): every singularity
+/// lies at least as far from a face point as the nearer bound, and near a touching bound the
+/// integrand also varies on the scale `c`. So the point count must come from the face's width
+/// against its distance to the slab's lateral boundary (and `c`), not against the slab's size (a
+/// face spanning a thin scene's whole thickness, or one near a side of a long scene, varies across
+/// its whole width). The face is split at the point equidistant from both bounds; each half is
+/// integrated by panels graded geometrically toward its bound (each no longer than `GRADE` × its
+/// distance to the bound, points from [`panel_points`]); a half touching its bound, or within
+/// [`TOUCH_REL`] of its length, ends in a smoothstep panel (`s = 3t² − 2t³`, whose vanishing
+/// derivative flattens the endpoint behaviour) of length `c` (at least `TOUCH_REL` of the half).
+fn axis_rule(face: [f64; 2], lat: [f64; 2], c: f64) -> Vec<(f64, f64)> {
     let w = face[1] - face[0];
-    if w <= 0.0 {
+    if w.is_nan() || w <= 0.0 {
         return Vec::new();
     }
-    let scale = (lat[1] - lat[0]).max(d);
-    let rel = w / scale;
-    let n = if rel < 1e-4 {
-        3
-    } else if rel < 1e-2 {
-        6
-    } else {
-        16
-    };
-    let gap = (face[0] - lat[0]).min(lat[1] - face[1]);
-    let smooth = gap < w;
-    gauss_legendre(n)
-        .iter()
-        .map(|&(t, wt)| {
-            if smooth {
-                let s = t * t * (3.0 - 2.0 * t);
-                let ds = 6.0 * t * (1.0 - t);
-                (face[0] + w * s, w * wt * ds)
+    let mid = (0.5 * (lat[0] + lat[1])).clamp(face[0], face[1]);
+    let mut out = Vec::new();
+    let gaps = [(face[0] - lat[0]).max(0.0), (lat[1] - face[1]).max(0.0)];
+    graded_half(&mut out, face[0], mid - face[0], gaps[0], c, 1.0);
+    graded_half(&mut out, face[1], face[1] - mid, gaps[1], c, -1.0);
+    out
+}
+
+/// Points over `edge + dir·[0, len]`, the integrand's real singularity at `edge − dir·gap` and
+/// complex ones at distance `c` from it.
+fn graded_half(out: &mut Vec<(f64, f64)>, edge: f64, len: f64, gap: f64, c: f64, dir: f64) {
+    if len.is_nan() || len <= 0.0 {
+        return;
+    }
+    let mut push = |s0: f64, s1: f64, n: usize, smooth: bool| {
+        let h = s1 - s0;
+        for &(t, wt) in gauss_legendre(n) {
+            let (s, ds) = if smooth {
+                (t * t * (3.0 - 2.0 * t), 6.0 * t * (1.0 - t))
             } else {
-                (face[0] + w * t, w * wt)
-            }
-        })
-        .collect()
+                (t, 1.0)
+            };
+            out.push((edge + dir * (s0 + h * s), h * wt * ds));
+        }
+    };
+    let mut s0 = 0.0;
+    if gap < TOUCH_REL * len {
+        let e = c.max(TOUCH_REL * len).min(len);
+        push(0.0, e, SMOOTH_POINTS, true);
+        s0 = e;
+    }
+    while s0 < len {
+        let dist = gap + s0;
+        let s1 = (s0 + GRADE * dist).min(len);
+        push(s0, s1, panel_points(s1 - s0, dist), false);
+        s0 = s1;
+    }
 }
 
 /// Gauss–Legendre nodes and weights on [0, 1] for `n` in 1..=16 (computed once by Newton's method).
@@ -266,4 +327,12 @@ pub(crate) fn slab_integral_both(node: &Box3, slab: &Box3, ax: usize) -> (f64, f
         frame.closed_form().0 / (4.0 * PI),
         frame.quadrature() / (4.0 * PI),
     )
+}
+
+/// The closed form's rounding-error bound relative to its value (what [`slab_integral`] compares
+/// with [`CLOSED_FORM_MAX_REL_ERR`]).
+#[cfg(test)]
+pub(crate) fn closed_form_rel_bound(node: &Box3, slab: &Box3, ax: usize) -> f64 {
+    let (sum, mag) = SlabFrame::new(node, slab, ax).closed_form();
+    16.0 * EPS * mag / sum.abs()
 }

@@ -85,6 +85,49 @@ fn exact_metric_hard_cases() {
 
 include!("../../tests/data/exact_extra.rs");
 
+/// Anisotropic (1e3:1 and 1:1e3) and flat scenes: `tests/data/metric_vectors_anisotropic.json`,
+/// made by `scripts/metric_vectors_anisotropic.py` (the closed form in 100-digit mpmath,
+/// independent of this code; flat scenes widened to the documented minimum thickness there too).
+#[test]
+fn exact_metric_matches_anisotropic_reference_vectors() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/metric_vectors_anisotropic.json");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    let json: serde_json::Value = serde_json::from_str(&text).expect("valid JSON");
+    let cases = json["cases"].as_array().expect("cases");
+    assert!(
+        cases.len() >= 350,
+        "expected the anisotropic reference cases"
+    );
+    let mut worst = (0.0f64, "");
+    let mut failed = Vec::new();
+    for c in cases {
+        let s = Box3::new(v3(&c["scene_lo"]), v3(&c["scene_hi"]));
+        let n = Box3::new(v3(&c["node_lo"]), v3(&c["node_hi"]));
+        let note = c["note"].as_str().unwrap_or("");
+        let want = c["p_exact"].as_f64().expect("p_exact");
+        let got = p_exact(&n, &s);
+        let e = rel(got, want);
+        if e > worst.0 {
+            worst = (e, note);
+        }
+        if e.is_nan() || e > 1e-4 {
+            failed.push(format!("{note}: got {got} want {want} (rel {e:.2e})"));
+        }
+    }
+    eprintln!(
+        "anisotropic cases: worst relative error of p_exact {:.1e} ({})",
+        worst.0, worst.1
+    );
+    assert!(
+        failed.is_empty(),
+        "{} cases over 1e-4:\n{}",
+        failed.len(),
+        failed.join("\n")
+    );
+}
+
 #[test]
 fn closed_form_and_quadrature_agree_on_moderate_nodes() {
     let mut rng = Rng::new(11);
@@ -104,6 +147,58 @@ fn closed_form_and_quadrature_agree_on_moderate_nodes() {
             );
         }
     }
+}
+
+/// Random anisotropic scenes (edges 1e-3 … 1e3) and nodes drawn toward the boundary (touching,
+/// near, anywhere; sizes 1e-3 … 1 of each edge): wherever the closed form's rounding bound is
+/// below 1e-9, the face quadrature agrees with it to 1e-5 (its design accuracy, 10× inside SPEC's
+/// 1e-4).
+#[test]
+fn quadrature_matches_closed_form_on_random_anisotropic_boxes() {
+    let mut rng = Rng::new(1212);
+    let (mut compared, mut worst) = (0usize, 0.0f64);
+    for _ in 0..1500 {
+        let ext = DVec3::new(
+            10f64.powf(6.0 * rng.f64() - 3.0),
+            10f64.powf(6.0 * rng.f64() - 3.0),
+            10f64.powf(6.0 * rng.f64() - 3.0),
+        );
+        let s = Box3::new(DVec3::ZERO, ext);
+        let (mut lo, mut hi) = (DVec3::ZERO, DVec3::ZERO);
+        for k in 0..3 {
+            let e = ext[k];
+            let size = e * 10f64.powf(-3.0 * rng.f64());
+            let mode = rng.f64();
+            let a = if mode < 0.25 {
+                0.0
+            } else if mode < 0.5 {
+                e - size
+            } else if mode < 0.75 {
+                size * 10f64.powf(4.0 * rng.f64() - 3.0)
+            } else {
+                rng.f64() * (e - size)
+            };
+            lo[k] = a.clamp(0.0, e - size);
+            hi[k] = (lo[k] + size).min(e);
+        }
+        let n = Box3::new(lo, hi);
+        for (ax, slab) in metric::slabs(&n, &s) {
+            let bound = exact::closed_form_rel_bound(&n, &slab, ax);
+            if slab.volume() <= 0.0 || bound.is_nan() || bound > 1e-9 {
+                continue;
+            }
+            let (closed, quad) = exact::slab_integral_both(&n, &slab, ax);
+            let e = rel(quad, closed);
+            worst = worst.max(e);
+            compared += 1;
+            assert!(
+                e <= 1e-5,
+                "scene {ext:?} node {n:?} axis {ax}: closed {closed} quad {quad} (rel {e:.1e})"
+            );
+        }
+    }
+    eprintln!("{compared} slabs compared, worst relative difference {worst:.1e}");
+    assert!(compared >= 700, "only {compared} slabs compared");
 }
 
 #[test]
