@@ -155,16 +155,27 @@ fn tris_by_prim(flat: &FlatBvh) -> Vec<[glam::DVec3; 3]> {
 
 /// Trace `rays` (any hit for shadow and AO) on the GPU and the CPU, check GPU = CPU bit for bit,
 /// no re-hit of `source`, and CPU = f64 brute force; returns (rays, ambiguous, hits).
+/// One case's device, kernels and tree (uploaded and on the host).
+struct Case<'a> {
+    gpu: &'a Gpu,
+    tracer: &'a Tracer,
+    dev: &'a DeviceTree,
+    flat: &'a FlatBvh,
+}
+
 fn check(
-    gpu: &Gpu,
-    tracer: &Tracer,
-    dev: &DeviceTree,
-    flat: &FlatBvh,
+    case: &Case<'_>,
     what: &str,
     kind: RayKind,
     rays: &[Ray],
     source: &[u32],
 ) -> (usize, usize, usize) {
+    let Case {
+        gpu,
+        tracer,
+        dev,
+        flat,
+    } = *case;
     assert_eq!(rays.len(), source.len(), "{what}");
     let mut batch = RayBatch::new(gpu, rays.len() as u32).unwrap();
     batch.upload(gpu, &rays::to_gpu(rays)).unwrap();
@@ -312,6 +323,12 @@ fn spawned_rays_on_large_triangles_near_a_coordinate_plane() {
                 .unwrap()
                 .flatten(&scene.triangles);
             let dev = DeviceTree::upload(gpu, name, &flat).unwrap();
+            let case = Case {
+                gpu,
+                tracer: &tracer,
+                dev: &dev,
+                flat: &flat,
+            };
             let dist = rays::default_ao_distance(&bounds);
             let seed = 100 + k as u32;
 
@@ -334,7 +351,7 @@ fn spawned_rays_on_large_triangles_near_a_coordinate_plane() {
                     .iter()
                     .flat_map(|&p| std::iter::repeat_n(p, *per))
                     .collect();
-                let (n, amb, hits) = check(gpu, &tracer, &dev, &flat, name, *kind, rs, &source);
+                let (n, amb, hits) = check(&case, name, *kind, rs, &source);
                 eprintln!("{name}: CPU-spawned {kind}: {n} rays, {hits} hits, {amb} ambiguous");
                 total = (total.0 + n, total.1 + amb);
             }
@@ -390,7 +407,7 @@ fn spawned_rays_on_large_triangles_near_a_coordinate_plane() {
                     .iter()
                     .flat_map(|&p| std::iter::repeat_n(p, per))
                     .collect();
-                let (n, amb, hits) = check(gpu, &tracer, &dev, &flat, name, kind, &rs, &source);
+                let (n, amb, hits) = check(&case, name, kind, &rs, &source);
                 eprintln!("{name}: GPU-spawned {kind}: {n} rays, {hits} hits, {amb} ambiguous");
             }
         }
