@@ -36,6 +36,7 @@
 //!   a positive comparison, so NaN vertices never produce a hit.
 
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::constants::{FLAG_STACK_OVERFLOW, NO_HIT, STACK_DEPTH};
 use crate::geom::{Ray, Triangle};
@@ -99,112 +100,230 @@ struct StackEntry {
     t: f32,
 }
 
-fn traverse(bvh: &FlatBvh, ray: &Ray, any_hit: bool) -> TraceResult {
-    let mut out = TraceResult::MISS;
+/// How the traversal loop is organised. Every kernel variant is one of these; the CPU reference
+/// follows each step for step, so hits and counters match per ray.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Traversal {
+    /// One inner node or one leaf per loop pass ("if-if" in Aila & Laine's terms). The kernels'
+    /// "while-while" (an inner loop over inner nodes until a leaf is reached, then a leaf loop)
+    /// and "persistent" (a fixed grid fetching rays through an atomic counter) loops visit the
+    /// same nodes in the same order, so this is their reference too.
+    Ordered,
+    /// Aila & Laine's speculative traversal, per ray: the first leaf found is postponed and
+    /// traversal of inner nodes goes on until a second leaf is reached (or the stack runs empty);
+    /// then the postponed leaf and the reached one are tested, in that order. Closest hit may test
+    /// more nodes (the postponed leaf's hit does not cull the nodes visited meanwhile); the hit is
+    /// the same. (Their warp vote, which ends the speculation when every lane holds a leaf, is
+    /// left out so that a ray's counters do not depend on its neighbours.)
+    Speculative,
+}
+
+/// The state of one ray's traversal: the best hit so far, the stack, the counters.
+struct Walk<'a> {
+    bvh: &'a FlatBvh,
+    ray: &'a Ray,
+    prep: RayPrep,
+    any_hit: bool,
+    best_t: f32,
+    best_prim: u32,
+    best_u: f32,
+    best_v: f32,
+    stack: [StackEntry; STACK_DEPTH as usize],
+    sp: usize,
+    out: TraceResult,
+}
+
+impl<'a> Walk<'a> {
+    fn new(bvh: &'a FlatBvh, ray: &'a Ray, any_hit: bool) -> Self {
+        Walk {
+            bvh,
+            ray,
+            prep: RayPrep::new(ray),
+            any_hit,
+            best_t: ray.tmax,
+            best_prim: NO_HIT,
+            best_u: 0.0,
+            best_v: 0.0,
+            stack: [StackEntry {
+                link: 0,
+                count: 0,
+                t: 0.0,
+            }; STACK_DEPTH as usize],
+            sp: 0,
+            out: TraceResult::MISS,
+        }
+    }
+
+    /// Step 3: test both children of inner node `i`; the child to go to next (the other pushed),
+    /// or `None` when neither box is hit.
+    fn inner(&mut self, i: u32) -> Option<Child> {
+        self.out.nodes_visited += 1;
+        let node: &GpuNode = &self.bvh.nodes[i as usize];
+        let (tmin, best_t) = (self.ray.tmin, self.best_t);
+        let (hit_l, t_l) = self.prep.slab(&node.left_min, &node.left_max, tmin, best_t);
+        let (hit_r, t_r) = self.prep.slab(&node.right_min, &node.right_max, tmin, best_t);
+        if hit_l && hit_r {
+            let right_first = t_r < t_l;
+            let (near, far, t_far) = if right_first {
+                (node.right(), node.left(), t_l)
+            } else {
+                (node.left(), node.right(), t_r)
+            };
+            if self.sp < STACK_DEPTH as usize {
+                let (link, count) = far.encode();
+                self.stack[self.sp] = StackEntry {
+                    link,
+                    count,
+                    t: t_far,
+                };
+                self.sp += 1;
+            } else {
+                self.out.flags |= FLAG_STACK_OVERFLOW;
+            }
+            Some(near)
+        } else if hit_l {
+            Some(node.left())
+        } else if hit_r {
+            Some(node.right())
+        } else {
+            None
+        }
+    }
+
+    /// Step 4: test the leaf's triangles; true when an any-hit query is answered.
+    fn leaf(&mut self, first: u32, count: u32) -> bool {
+        for k in first..first + count {
+            self.out.tris_tested += 1;
+            let tri: &GpuTriangle = &self.bvh.triangles[k as usize];
+            if let Some((t, u, v)) = self.prep.intersect(tri, self.ray.tmin, self.best_t) {
+                if t < self.best_t || (t == self.best_t && tri.prim_id < self.best_prim) {
+                    self.best_t = t;
+                    self.best_prim = tri.prim_id;
+                    self.best_u = u;
+                    self.best_v = v;
+                    if self.any_hit {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+
+    /// Step 5: the next stack entry that can still hold a hit, or `None` when the stack is empty.
+    fn pop(&mut self) -> Option<Child> {
+        while self.sp > 0 {
+            self.sp -= 1;
+            let e = self.stack[self.sp];
+            if self.any_hit || e.t <= self.best_t {
+                return Some(Child::decode(e.link, e.count));
+            }
+        }
+        None
+    }
+
+    fn finish(mut self) -> TraceResult {
+        if self.best_prim != NO_HIT {
+            self.out.hit = GpuHit {
+                t: self.best_t,
+                prim_id: self.best_prim,
+                u: self.best_u,
+                v: self.best_v,
+            };
+        }
+        self.out
+    }
+
+    /// The ordered loop: one inner node or one leaf per pass.
+    fn ordered(mut self) -> TraceResult {
+        let mut cur = Some(Child::Inner(0));
+        while let Some(c) = cur {
+            cur = match c {
+                Child::Inner(i) => match self.inner(i) {
+                    Some(next) => Some(next),
+                    None => self.pop(),
+                },
+                Child::Leaf { first, count } => {
+                    if self.leaf(first, count) {
+                        break;
+                    }
+                    self.pop()
+                }
+            };
+        }
+        self.finish()
+    }
+
+    /// The speculative loop ([`Traversal::Speculative`]).
+    fn speculative(mut self) -> TraceResult {
+        let mut cur = Some(Child::Inner(0));
+        while cur.is_some() {
+            // Inner phase: postpone the first leaf reached, stop at the second.
+            let mut postponed = None;
+            while let Some(c) = cur {
+                match c {
+                    Child::Inner(i) => cur = self.inner(i).or_else(|| self.pop()),
+                    leaf @ Child::Leaf { .. } if postponed.is_none() => {
+                        postponed = Some(leaf);
+                        cur = self.pop();
+                    }
+                    Child::Leaf { .. } => break,
+                }
+            }
+            // Leaf phase: the postponed leaf, then the one reached (if any).
+            if let Some(Child::Leaf { first, count }) = postponed {
+                if self.leaf(first, count) {
+                    return self.finish();
+                }
+            }
+            if let Some(Child::Leaf { first, count }) = cur {
+                if self.leaf(first, count) {
+                    return self.finish();
+                }
+                cur = self.pop();
+            }
+        }
+        self.finish()
+    }
+}
+
+fn traverse(bvh: &FlatBvh, ray: &Ray, any_hit: bool, traversal: Traversal) -> TraceResult {
     if !ray_is_valid(ray) || bvh.nodes.is_empty() {
-        return out;
+        return TraceResult::MISS;
     }
-    let prep = RayPrep::new(ray);
-    let mut best_t = ray.tmax;
-    let mut best_prim = NO_HIT;
-    let (mut best_u, mut best_v) = (0.0f32, 0.0f32);
-    let mut stack = [StackEntry {
-        link: 0,
-        count: 0,
-        t: 0.0,
-    }; STACK_DEPTH as usize];
-    let mut sp = 0usize;
-    let mut cur = Child::Inner(0);
-    loop {
-        match cur {
-            Child::Inner(i) => {
-                out.nodes_visited += 1;
-                let node: &GpuNode = &bvh.nodes[i as usize];
-                let (hit_l, t_l) = prep.slab(&node.left_min, &node.left_max, ray.tmin, best_t);
-                let (hit_r, t_r) = prep.slab(&node.right_min, &node.right_max, ray.tmin, best_t);
-                if hit_l && hit_r {
-                    let right_first = t_r < t_l;
-                    let (near, far, t_far) = if right_first {
-                        (node.right(), node.left(), t_l)
-                    } else {
-                        (node.left(), node.right(), t_r)
-                    };
-                    if sp < STACK_DEPTH as usize {
-                        let (link, count) = far.encode();
-                        stack[sp] = StackEntry {
-                            link,
-                            count,
-                            t: t_far,
-                        };
-                        sp += 1;
-                    } else {
-                        out.flags |= FLAG_STACK_OVERFLOW;
-                    }
-                    cur = near;
-                    continue;
-                } else if hit_l {
-                    cur = node.left();
-                    continue;
-                } else if hit_r {
-                    cur = node.right();
-                    continue;
-                }
-            }
-            Child::Leaf { first, count } => {
-                for k in first..first + count {
-                    out.tris_tested += 1;
-                    let tri: &GpuTriangle = &bvh.triangles[k as usize];
-                    if let Some((t, u, v)) = prep.intersect(tri, ray.tmin, best_t) {
-                        if t < best_t || (t == best_t && tri.prim_id < best_prim) {
-                            best_t = t;
-                            best_prim = tri.prim_id;
-                            best_u = u;
-                            best_v = v;
-                            if any_hit {
-                                out.hit = GpuHit {
-                                    t,
-                                    prim_id: best_prim,
-                                    u,
-                                    v,
-                                };
-                                return out;
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        // Pop the next entry that can still hold a hit.
-        loop {
-            if sp == 0 {
-                if best_prim != NO_HIT {
-                    out.hit = GpuHit {
-                        t: best_t,
-                        prim_id: best_prim,
-                        u: best_u,
-                        v: best_v,
-                    };
-                }
-                return out;
-            }
-            sp -= 1;
-            let e = stack[sp];
-            if any_hit || e.t <= best_t {
-                cur = Child::decode(e.link, e.count);
-                break;
-            }
-        }
+    let walk = Walk::new(bvh, ray, any_hit);
+    match traversal {
+        Traversal::Ordered => walk.ordered(),
+        Traversal::Speculative => walk.speculative(),
     }
+}
+
+/// [`trace_closest`] or [`trace_any`] with the loop organised as `traversal`.
+pub fn trace_with(bvh: &FlatBvh, ray: &Ray, any_hit: bool, traversal: Traversal) -> TraceResult {
+    traverse(bvh, ray, any_hit, traversal)
+}
+
+/// [`trace_with`] for every ray, in parallel (rayon), results in ray order.
+pub fn trace_all_with(
+    bvh: &FlatBvh,
+    rays: &[Ray],
+    any_hit: bool,
+    traversal: Traversal,
+) -> Vec<TraceResult> {
+    rays.par_iter()
+        .map(|r| traverse(bvh, r, any_hit, traversal))
+        .collect()
 }
 
 /// Closest hit of `ray` in `bvh` (see the module docs for the algorithm and the tie-break).
 pub fn trace_closest(bvh: &FlatBvh, ray: &Ray) -> TraceResult {
-    traverse(bvh, ray, false)
+    traverse(bvh, ray, false, Traversal::Ordered)
 }
 
 /// Any hit of `ray` in `bvh` with t in `(tmin, tmax]`: stops at the first one found.
 pub fn trace_any(bvh: &FlatBvh, ray: &Ray) -> TraceResult {
-    traverse(bvh, ray, true)
+    traverse(bvh, ray, true, Traversal::Ordered)
 }
 
 /// [`trace_closest`] for every ray, in parallel (rayon), results in ray order.

@@ -676,3 +676,42 @@ fn grazing_and_in_plane_rays() {
         assert_eq!((r.hit.prim_id, r.hit.t.to_bits()), (id, t.to_bits()));
     }
 }
+
+/// Speculative traversal finds the same closest hit (prim and t bit for bit) and the same any-hit
+/// answer as the ordered loop; it tests at least as many triangles in total for closest hit (a
+/// postponed leaf's hit cannot cull the nodes visited meanwhile), and the loops differ somewhere.
+#[test]
+fn speculative_traversal_finds_the_same_hits() {
+    let mut rng = Rng::new(77);
+    let scene = Aabb::new(Vec3::ZERO, Vec3::new(4.0, 2.0, 3.0));
+    let tris = random_triangles(&mut rng, 2000, &scene, 0.3);
+    let mut rays = interior_rays(&mut rng, 4000, &scene);
+    rays.extend(exterior_rays(&mut rng, 4000, &scene));
+    for cfg in crate::bvh::tests::all_configs() {
+        let flat = flat_of(&tris, &cfg);
+        for any_hit in [false, true] {
+            let ordered = trace_all_with(&flat, &rays, any_hit, Traversal::Ordered);
+            let spec = trace_all_with(&flat, &rays, any_hit, Traversal::Speculative);
+            let mut differing_counters = 0;
+            for (k, (o, s)) in ordered.iter().zip(&spec).enumerate() {
+                if any_hit {
+                    assert_eq!(o.is_hit(), s.is_hit(), "ray {k}");
+                } else {
+                    assert_eq!(
+                        (o.hit.prim_id, o.hit.t.to_bits()),
+                        (s.hit.prim_id, s.hit.t.to_bits()),
+                        "ray {k}"
+                    );
+                }
+                differing_counters += usize::from(
+                    (o.nodes_visited, o.tris_tested) != (s.nodes_visited, s.tris_tested),
+                );
+            }
+            let tris_of = |r: &[TraceResult]| r.iter().map(|t| t.tris_tested as u64).sum::<u64>();
+            if !any_hit {
+                assert!(tris_of(&spec) >= tris_of(&ordered));
+            }
+            assert!(differing_counters > 0, "{any_hit}: speculation changed nothing");
+        }
+    }
+}
