@@ -3,8 +3,17 @@
 #extension GL_ARB_gpu_shader_fp64 : enable
 #endif
 // BVH traversal in the style of Aila & Laine, "Understanding the Efficiency of Ray Traversal on
-// GPUs" (HPG 2009): while-while over 64-byte nodes that hold both children's boxes, near child first,
-// a fixed per-ray stack of STACK_DEPTH entries. One invocation per ray.
+// GPUs" (HPG 2009) over 64-byte nodes that hold both children's boxes, near child first, a fixed
+// per-ray stack of STACK_DEPTH entries. The loop, by variant:
+//   (default)     "if-if": one inner node or one leaf per pass of a single loop;
+//   WHILE_WHILE   an inner loop over inner nodes until a leaf is reached, then a leaf loop;
+//   SPECULATIVE   while-while where the first leaf reached is postponed and inner traversal goes
+//                 on until a second leaf (or an empty stack); then both are tested (Aila & Laine's
+//                 speculative traversal, per ray: no warp vote, so counters match the CPU's);
+//   PERSISTENT    while-while in a fixed grid of workgroups that fetch batches of WORKGROUP_SIZE
+//                 rays through an atomic counter (status[3], zeroed by the host) until none is left.
+// If-if, while-while and persistent visit the same nodes in the same order (trace::Traversal::
+// Ordered); speculative is trace::Traversal::Speculative. One invocation per ray, except persistent.
 //
 // Closest hit (default) returns (t, prim_id, u, v) with ties at equal t broken towards the lower
 // primitive id, so the result does not depend on traversal order. ANY_HIT returns at the first hit
@@ -25,6 +34,18 @@
 // @variant any_fp64_counters ANY_HIT WATERTIGHT_FP64 COUNTERS
 // @variant any_mt ANY_HIT MOLLER_TRUMBORE
 // @variant any_mt_counters ANY_HIT MOLLER_TRUMBORE COUNTERS
+// @variant ww WHILE_WHILE
+// @variant ww_counters WHILE_WHILE COUNTERS
+// @variant any_ww ANY_HIT WHILE_WHILE
+// @variant any_ww_counters ANY_HIT WHILE_WHILE COUNTERS
+// @variant spec SPECULATIVE
+// @variant spec_counters SPECULATIVE COUNTERS
+// @variant any_spec ANY_HIT SPECULATIVE
+// @variant any_spec_counters ANY_HIT SPECULATIVE COUNTERS
+// @variant pers PERSISTENT
+// @variant pers_counters PERSISTENT COUNTERS
+// @variant any_pers ANY_HIT PERSISTENT
+// @variant any_pers_counters ANY_HIT PERSISTENT COUNTERS
 // @variant pad0 SLAB_PAD_ULPS=0u
 // @variant pad1 SLAB_PAD_ULPS=1u
 // @variant pad2 SLAB_PAD_ULPS=2u
@@ -41,7 +62,8 @@ layout(std430, set = 0, binding = 3) writeonly buffer Hits { vec4 hits[]; };
 // Per ray (nodes visited, triangles tested); written by COUNTERS variants only.
 layout(std430, set = 0, binding = 4) writeonly buffer Counters { uvec2 counters[]; };
 // status[0]: rays whose stack overflowed; status[1]: lowest such ray index (init 0xFFFFFFFF);
-// status[2]: rays rejected as invalid (non-finite, zero direction, bad [tmin, tmax]).
+// status[2]: rays rejected as invalid (non-finite, zero direction, bad (tmin, tmax]);
+// status[3]: PERSISTENT only: the next ray to fetch (zeroed before each dispatch).
 layout(std430, set = 0, binding = 5) buffer Status { uint status[]; };
 layout(push_constant) uniform Push { uint ray_count; } pc;
 
@@ -51,9 +73,88 @@ layout(push_constant) uniform Push { uint ray_count; } pc;
 #define HIT_TRIANGLE hit_watertight
 #endif
 
-void main() {
-    uint i = gl_GlobalInvocationID.y * (gl_NumWorkGroups.x * WORKGROUP_SIZE) + gl_GlobalInvocationID.x;
-    if (i >= pc.ray_count) return;
+#if defined(PERSISTENT) && !defined(WHILE_WHILE)
+#define WHILE_WHILE
+#endif
+
+// The three steps every loop is made of (trace::Walk::{inner, leaf, pop} on the CPU), as macros
+// over trace_ray's locals: the stack arrays stay in place (a GLSL function would copy them).
+// Inner node `link`: test both children, go to the nearer (the left at equal entry t), push the
+// other (a push onto a full stack drops it and flags the ray); went = false when neither is hit.
+#define VISIT_INNER()                                                                          \
+    {                                                                                          \
+        nodes_visited++;                                                                       \
+        uint b = 4u * link;                                                                    \
+        Node n = decode_node(nodes[b], nodes[b + 1u], nodes[b + 2u], nodes[b + 3u]);           \
+        float tl, tr;                                                                          \
+        bool hl = slab_hit(p, n.lmin, n.lmax, r.tmin, best_t, tl);                             \
+        bool hr = slab_hit(p, n.rmin, n.rmax, r.tmin, best_t, tr);                             \
+        went = hl || hr;                                                                       \
+        if (hl && hr) {                                                                        \
+            bool right_first = tr < tl;                                                        \
+            if (sp < STACK_DEPTH) {                                                            \
+                stack_link[sp] = right_first ? n.llink : n.rlink;                              \
+                stack_count[sp] = right_first ? n.lcount : n.rcount;                           \
+                stack_t[sp] = right_first ? tl : tr;                                           \
+                sp++;                                                                          \
+            } else {                                                                           \
+                overflow = true;                                                               \
+            }                                                                                  \
+            link = right_first ? n.rlink : n.llink;                                            \
+            count = right_first ? n.rcount : n.lcount;                                         \
+        } else if (hl) {                                                                       \
+            link = n.llink; count = n.lcount;                                                  \
+        } else if (hr) {                                                                       \
+            link = n.rlink; count = n.rcount;                                                  \
+        }                                                                                      \
+    }
+
+// Leaf (leaf_link, leaf_count): test its triangles in order; ANY_HIT sets done at the first hit.
+#ifdef ANY_HIT
+#define ANY_HIT_DONE() { done = true; break; }
+#else
+#define ANY_HIT_DONE() {}
+#endif
+#define TEST_LEAF(leaf_link, leaf_count)                                                       \
+    {                                                                                          \
+        uint first = (leaf_link) & ~LEAF_BIT;                                                  \
+        for (uint k = 0u; k < (leaf_count); ++k) {                                             \
+            tris_tested++;                                                                     \
+            uint tb = 3u * (first + k);                                                        \
+            Tri tri = decode_tri(tris[tb], tris[tb + 1u], tris[tb + 2u]);                      \
+            float t, u, v;                                                                     \
+            if (HIT_TRIANGLE(p, tri, r.tmin, best_t, t, u, v)) {                               \
+                if (t < best_t || (t == best_t && tri.prim < best_prim)) {                     \
+                    best_t = t; best_prim = tri.prim; best_u = u; best_v = v;                  \
+                    ANY_HIT_DONE()                                                             \
+                }                                                                              \
+            }                                                                                  \
+        }                                                                                      \
+    }
+
+// Pop the next entry that can still hold a hit (closest hit skips entries that start beyond the
+// best hit found since they were pushed); has_cur = false when the stack is empty.
+#ifdef ANY_HIT
+#define KEEP_ENTRY() true
+#else
+#define KEEP_ENTRY() (stack_t[sp] <= best_t)
+#endif
+#define POP()                                                                                  \
+    {                                                                                          \
+        has_cur = false;                                                                       \
+        while (sp > 0u) {                                                                      \
+            sp--;                                                                              \
+            if (KEEP_ENTRY()) {                                                                \
+                link = stack_link[sp]; count = stack_count[sp];                                \
+                has_cur = true;                                                                \
+                break;                                                                         \
+            }                                                                                  \
+        }                                                                                      \
+    }
+
+#define IS_LEAF(l) (((l) & LEAF_BIT) != 0u)
+
+void trace_ray(uint i) {
     Ray r = decode_ray(rays[2u * i], rays[2u * i + 1u]);
 
     float best_t = r.tmax;
@@ -68,82 +169,63 @@ void main() {
         atomicAdd(status[2], 1u);
     } else {
         RayPre p = ray_pre(r);
-        // Stack entries: child link, leaf count, entry distance (closest hit skips entries that
-        // start beyond the best hit found since they were pushed).
         uint stack_link[STACK_DEPTH];
         uint stack_count[STACK_DEPTH];
         float stack_t[STACK_DEPTH];
         uint sp = 0u;
         uint link = 0u;  // the root, always an inner node
         uint count = 0u;
-        bool done = false;
-        while (!done) {
-            if ((link & LEAF_BIT) == 0u) {
-                // Inner node: test both children, go to the nearer (the left at equal entry t), push
-                // the other. A push onto a full stack drops that child and flags the ray.
-                nodes_visited++;
-                uint b = 4u * link;
-                Node n = decode_node(nodes[b], nodes[b + 1u], nodes[b + 2u], nodes[b + 3u]);
-                float tl, tr;
-                bool hl = slab_hit(p, n.lmin, n.lmax, r.tmin, best_t, tl);
-                bool hr = slab_hit(p, n.rmin, n.rmax, r.tmin, best_t, tr);
-                if (hl && hr) {
-                    bool right_first = tr < tl;
-                    if (sp < STACK_DEPTH) {
-                        stack_link[sp] = right_first ? n.llink : n.rlink;
-                        stack_count[sp] = right_first ? n.lcount : n.rcount;
-                        stack_t[sp] = right_first ? tl : tr;
-                        sp++;
-                    } else {
-                        overflow = true;
-                    }
-                    link = right_first ? n.rlink : n.llink;
-                    count = right_first ? n.rcount : n.lcount;
-                    continue;
-                } else if (hl) {
-                    link = n.llink; count = n.lcount;
-                    continue;
-                } else if (hr) {
-                    link = n.rlink; count = n.rcount;
-                    continue;
-                }
-            } else {
-                // Leaf: test its triangles in order.
-                uint first = link & ~LEAF_BIT;
-                for (uint k = 0u; k < count; ++k) {
-                    tris_tested++;
-                    uint tb = 3u * (first + k);
-                    Tri tri = decode_tri(tris[tb], tris[tb + 1u], tris[tb + 2u]);
-                    float t, u, v;
-                    if (HIT_TRIANGLE(p, tri, r.tmin, best_t, t, u, v)) {
-                        if (t < best_t || (t == best_t && tri.prim < best_prim)) {
-                            best_t = t; best_prim = tri.prim; best_u = u; best_v = v;
-#ifdef ANY_HIT
-                            done = true;
-                            break;
-#endif
-                        }
-                    }
-                }
-                if (done) break;
-            }
-            // Pop the next entry that can still hold a hit.
-            bool popped = false;
-            while (sp > 0u) {
-                sp--;
-#ifdef ANY_HIT
-                bool keep = true;
-#else
-                bool keep = stack_t[sp] <= best_t;
-#endif
-                if (keep) {
-                    link = stack_link[sp]; count = stack_count[sp];
-                    popped = true;
+        bool has_cur = true;  // link/count hold a node still to visit
+        bool done = false;    // ANY_HIT answered
+        bool went;
+#if defined(SPECULATIVE)
+        while (has_cur && !done) {
+            // Inner phase: postpone the first leaf reached, stop at the second.
+            bool have_post = false;
+            uint post_link = 0u;
+            uint post_count = 0u;
+            while (has_cur) {
+                if (!IS_LEAF(link)) {
+                    VISIT_INNER();
+                    if (!went) POP();
+                } else if (!have_post) {
+                    have_post = true; post_link = link; post_count = count;
+                    POP();
+                } else {
                     break;
                 }
             }
-            if (!popped) done = true;
+            // Leaf phase: the postponed leaf, then the one reached (if any).
+            if (have_post) TEST_LEAF(post_link, post_count);
+            if (!done && has_cur) {
+                TEST_LEAF(link, count);
+                if (!done) POP();
+            }
         }
+#elif defined(WHILE_WHILE)
+        while (has_cur && !done) {
+            while (has_cur && !IS_LEAF(link)) {
+                VISIT_INNER();
+                if (!went) POP();
+            }
+            while (has_cur && IS_LEAF(link)) {
+                TEST_LEAF(link, count);
+                if (done) break;
+                POP();
+            }
+        }
+#else
+        while (has_cur && !done) {
+            if (!IS_LEAF(link)) {
+                VISIT_INNER();
+                if (went) continue;
+            } else {
+                TEST_LEAF(link, count);
+                if (done) break;
+            }
+            POP();
+        }
+#endif
     }
     if (overflow) {
         atomicAdd(status[0], 1u);
@@ -154,3 +236,26 @@ void main() {
     counters[i] = uvec2(nodes_visited, tris_tested);
 #endif
 }
+
+#ifdef PERSISTENT
+shared uint batch_base;
+
+void main() {
+    // The batch index is uniform in the workgroup, so the barriers are in uniform control flow.
+    while (true) {
+        if (gl_LocalInvocationIndex == 0u) batch_base = atomicAdd(status[3], WORKGROUP_SIZE);
+        barrier();
+        uint base = batch_base;
+        barrier();
+        if (base >= pc.ray_count) break;
+        uint i = base + gl_LocalInvocationIndex;
+        if (i < pc.ray_count) trace_ray(i);
+    }
+}
+#else
+void main() {
+    uint i = gl_GlobalInvocationID.y * (gl_NumWorkGroups.x * WORKGROUP_SIZE) + gl_GlobalInvocationID.x;
+    if (i >= pc.ray_count) return;
+    trace_ray(i);
+}
+#endif
