@@ -141,7 +141,7 @@ impl Triangle {
     }
 }
 
-/// A ray segment `origin + t·dir`, `t` in `[tmin, tmax]`. `dir` need not be normalised.
+/// A ray segment `origin + t·dir`, `t` in `(tmin, tmax]` (a hit at `t = tmin` does not count). `dir` need not be normalised.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Ray {
     /// Origin.
@@ -155,7 +155,7 @@ pub struct Ray {
 }
 
 impl Ray {
-    /// A ray over `[tmin, tmax]`.
+    /// A ray over `(tmin, tmax]`.
     pub fn new(origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Self {
         Self {
             origin,

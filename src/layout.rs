@@ -145,7 +145,7 @@ impl GpuTriangle {
     }
 }
 
-/// A ray, 32 bytes = 2 × vec4: `origin + t·dir` for `t` in `[tmin, tmax]`.
+/// A ray, 32 bytes = 2 × vec4: `origin + t·dir` for `t` in `(tmin, tmax]`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct GpuRay {
