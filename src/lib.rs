@@ -22,4 +22,5 @@ pub mod rays;
 pub mod report;
 pub mod scene;
 pub mod shaders;
+pub mod stats;
 pub mod trace;
