@@ -1,38 +1,65 @@
-//! The paper's experiment (SPEC §1, §3, §6): for each scene, build one tree per heuristic with the
-//! same split search (build time = median of several builds), trace every frame of the flight for
-//! every ray distribution with GPU timestamps around each dispatch, trees interleaved in alternating
-//! order each round, after a warm-up; then an untimed counting pass gives nodes visited and
-//! triangles tested per ray, the device-independent figures that make the result reproducible.
+//! The paper's experiment (SPEC §1, §3, §6) with a paired design that resolves ~1 % differences
+//! (issue 13): for each scene, build one tree per heuristic with the same split search (build time =
+//! median of several builds) and upload a second copy of the baseline tree into its own buffers,
+//! the A/A control. Per frame and distribution, every tree's dispatch and the control's are recorded
+//! in one command buffer with a timestamp pair around each (k back-to-back dispatches per pair
+//! where one dispatch is shorter than [`MIN_TIMED_INTERVAL_NS`]), in an order from a seeded
+//! position-balancing design ([`stats::dispatch_order`]). Rounds over the whole flight repeat until
+//! every Δ's 95 % interval is narrower than the target or the time budget runs out; the warm-up
+//! runs until the dispatch time is stable. Every interval's GPU ns is kept (tree × distribution ×
+//! frame × round × position), so every figure can be recomputed from the JSON ([`recompute`]).
+//! An untimed counting pass gives nodes visited and triangles tested per ray, the
+//! device-independent figures that make the result reproducible.
 //!
 //! Rays are identical for every tree and made on the GPU where they are traced (no upload): primary
 //! rays of the frame's camera; shadow, AO and diffuse rays spawned from the first tree's primary hits;
-//! interior and exterior sets seeded by the frame. Nothing is allocated, uploaded or created inside
-//! the timed rounds: every batch and descriptor set exists before the loop, and a frame's rays are
-//! made before its rounds.
+//! interior and exterior sets seeded by `--seed` and the frame. A frame's rays are remade (the same
+//! rays: the generation is deterministic) each time a round comes back to it, so only one frame's
+//! rays are resident. Nothing is allocated, uploaded or created inside the timed rounds.
 
 use std::time::Instant;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::bvh::{BuildConfig, Heuristic};
 use crate::cli::common::{build_tree, BoxError, BuiltTree};
 use crate::frame::{self, FrameSpec};
 use crate::gpu::spawn::{SecondaryRaygen, SpawnBindings, SpawnSpec};
-use crate::gpu::trace::{DeviceTree, PrimaryRaygen, RayBatch, TraceBindings, Tracer, Variant};
+use crate::gpu::trace::{
+    DeviceTree, KernelChoice, PrimaryRaygen, Query, RayBatch, RaygenBindings, TraceBindings,
+    Tracer, Variant,
+};
 use crate::gpu::Gpu;
 use crate::rays::{self, RayKind};
 use crate::scene::Scene;
+use crate::stats::{self, Delta};
+
+/// A timed interval shorter than this (one dispatch of the baseline tree on frame 0, measured at
+/// the end of the warm-up) is stretched to k back-to-back dispatches of the same frame between one
+/// timestamp pair, k = ceil(this / dispatch time): well above timestamp resolution and the gaps
+/// between dispatches on a fast device. 1 ms.
+pub const MIN_TIMED_INTERVAL_NS: f64 = 1.0e6;
+/// Most dispatches per timestamp pair.
+pub const MAX_K: u32 = 256;
+/// The warm-up stops when the last [`WARMUP_WINDOW`] warm-up passes (every tree, every
+/// distribution, frame 0) agree within this relative spread...
+pub const WARMUP_TOLERANCE: f64 = 0.02;
+/// ... over this many passes ...
+pub const WARMUP_WINDOW: usize = 3;
+/// ... or after this many passes (reported as not stable).
+pub const WARMUP_MAX: usize = 15;
 
 /// What to measure.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BenchConfig {
-    /// Heuristics compared (the first is the baseline of every Δ).
+    /// Heuristics compared (the first is the baseline of every Δ, and the A/A control is a second
+    /// copy of its tree).
     pub heuristics: Vec<Heuristic>,
     /// Ray distributions.
     pub rays: Vec<RayKind>,
     /// Frames of the flight traced.
     pub frames: usize,
-    /// Timed rounds per frame (trees interleaved within each round).
+    /// Fewest timed rounds over the flight (each round times every frame once).
     pub repeats: usize,
     /// Builds per tree for the build-time median.
     pub build_repeats: usize,
@@ -42,10 +69,33 @@ pub struct BenchConfig {
     pub height: u32,
     /// AO rays per primary hit.
     pub ao_rays: u32,
+    /// The traversal kernel timed (the same on every device unless asked).
+    #[serde(default)]
+    pub kernel: KernelChoice,
+    /// Base seed of the generated ray sets, the dispatch orders and the bootstrap.
+    #[serde(default = "default_seed")]
+    pub seed: u32,
+    /// Rounds stop once every Δ's 95 % interval has a half-width at most this (Δ FPS, per cent)...
+    #[serde(default)]
+    pub target_ci_pct: f64,
+    /// ... or when another round would take the scene's timed rounds past this many seconds.
+    #[serde(default)]
+    pub budget_s: f64,
+    /// Most timed rounds per scene.
+    #[serde(default = "default_max_rounds")]
+    pub max_rounds: usize,
+}
+
+fn default_seed() -> u32 {
+    frame::DEFAULT_SEED
+}
+
+fn default_max_rounds() -> usize {
+    1000
 }
 
 /// Median, min and max of samples.
-#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Spread {
     /// Median.
     pub median: f64,
@@ -78,7 +128,7 @@ impl Spread {
 }
 
 /// One tree on one scene: SPEC §6 tree fields.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TreeRow {
     /// Scene name.
     pub scene: String,
@@ -112,8 +162,9 @@ pub struct TreeRow {
     pub ci: f64,
 }
 
-/// One tree, one distribution: SPEC §6 ROW fields.
-#[derive(Clone, Debug, Serialize)]
+/// One tree, one distribution: SPEC §6 ROW fields. The timing fields are recomputed from the raw
+/// intervals of [`Timing`] by [`recompute`].
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BenchRow {
     /// The tree.
     #[serde(flatten)]
@@ -124,9 +175,12 @@ pub struct BenchRow {
     pub ray_count: u64,
     /// Frames.
     pub frames: usize,
-    /// Rounds.
+    /// Timed rounds.
     pub repeats: usize,
-    /// Median over rounds of the mean GPU time per frame, ms.
+    /// The kernel timed.
+    pub kernel: KernelChoice,
+    /// Median over rounds of the mean GPU time per frame, ms (per dispatch: an interval of k
+    /// dispatches counts 1/k of its time).
     pub gpu_ms_median: f64,
     /// Fastest round's mean GPU time per frame, ms.
     pub gpu_ms_min: f64,
@@ -145,10 +199,76 @@ pub struct BenchRow {
     pub measured_cost: f64,
     /// Rays that overflowed the stack in any pass (must be 0).
     pub overflowed: u64,
+    /// Δ FPS against the baseline tree, per cent (paired; `None` for the baseline itself).
+    pub delta_fps_pct: Option<f64>,
+    /// Low end of Δ FPS's 95 % interval, per cent.
+    pub delta_ci_lo_pct: Option<f64>,
+    /// High end.
+    pub delta_ci_hi_pct: Option<f64>,
+}
+
+/// The raw GPU intervals of one distribution on one scene.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Timing {
+    /// Distribution.
+    pub rays: RayKind,
+    /// What each dispatch slot traced: the trees in `heuristics` order, then the A/A control
+    /// (a second upload of the baseline tree).
+    pub entries: Vec<String>,
+    /// Back-to-back dispatches of the same frame between one timestamp pair.
+    pub k: u32,
+    /// The baseline's single-dispatch GPU ns on frame 0 at the end of the warm-up, from which `k`
+    /// was chosen.
+    pub k_probe_ns: f64,
+    /// Rays of each frame (0: nothing traced, no samples).
+    pub rays_per_frame: Vec<u32>,
+    /// `gpu_ns[frame][round][entry]`: GPU ns between the timestamp pair around that entry's `k`
+    /// dispatches (multiply by the device's timestamp period already applied).
+    pub gpu_ns: Vec<Vec<Vec<f64>>>,
+    /// `position[frame][round][entry]`: the entry's place in that command buffer (0 = first).
+    pub position: Vec<Vec<Vec<u8>>>,
+}
+
+impl Timing {
+    /// ln(time of `entry` / time of entry 0) per frame and round.
+    pub fn log_ratios(&self, entry: usize) -> Vec<Vec<f64>> {
+        self.gpu_ns
+            .iter()
+            .map(|f| f.iter().map(|r| (r[entry] / r[0]).ln()).collect())
+            .collect()
+    }
+}
+
+/// One paired difference: a tree (or the A/A control) against the baseline, one distribution.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct DeltaRow {
+    /// Distribution.
+    pub rays: RayKind,
+    /// The entry compared (a heuristic's name, or the control's label).
+    pub tree: String,
+    /// The baseline entry.
+    pub baseline: String,
+    /// Whether this is the A/A control (the baseline tree against its own copy).
+    pub control: bool,
+    /// Back-to-back dispatches per timed interval.
+    pub k: u32,
+    /// The statistic (log space).
+    #[serde(flatten)]
+    pub delta: Delta,
+    /// Δ FPS, per cent.
+    pub delta_fps_pct: f64,
+    /// 95 % interval of Δ FPS, per cent.
+    pub ci_lo_pct: f64,
+    /// High end.
+    pub ci_hi_pct: f64,
+    /// Half-width of the interval, per cent.
+    pub half_width_pct: f64,
+    /// "faster (…)", "slower (…)" or "no difference resolved (±x %)".
+    pub verdict: String,
 }
 
 /// Everything measured on one scene.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SceneResult {
     /// Scene name.
     pub scene: String,
@@ -156,6 +276,23 @@ pub struct SceneResult {
     pub trees: Vec<TreeRow>,
     /// Rows, tree-major within each distribution.
     pub rows: Vec<BenchRow>,
+    /// Every paired difference, distribution-major, the A/A control last in each distribution.
+    pub deltas: Vec<DeltaRow>,
+    /// The raw intervals, one per distribution.
+    pub timings: Vec<Timing>,
+    /// The kernel timed.
+    pub kernel: KernelChoice,
+    /// Timed rounds over the flight.
+    pub rounds: usize,
+    /// Why the rounds stopped: "target" (every interval within `target_ci_pct`), "budget" (another
+    /// round would pass `budget_s`) or "max-rounds".
+    pub stopped: String,
+    /// Seconds spent in the timed rounds.
+    pub timed_s: f64,
+    /// Warm-up passes run.
+    pub warmup_passes: usize,
+    /// Whether the warm-up ended stable (otherwise it hit [`WARMUP_MAX`]).
+    pub warmup_stable: bool,
     /// Wall time of the scene's bench, s.
     pub wall_s: f64,
 }
@@ -199,15 +336,82 @@ fn tree_row(scene: &Scene, b: &BuiltTree, builds: &[f64]) -> TreeRow {
     }
 }
 
-/// Per (tree, distribution) accumulators.
+/// Per (tree, distribution) counting-pass accumulators.
 #[derive(Default, Clone)]
-struct Acc {
-    /// Per round: sum over frames of GPU ns.
-    round_ns: Vec<f64>,
+struct Counts {
     rays: u64,
     nodes: u64,
     tris: u64,
     overflowed: u64,
+}
+
+/// What makes one frame's rays: the primary raygen, the first tree's closest-hit pass that the
+/// secondaries spawn from, and the spawner.
+struct FrameMaker<'a> {
+    scene: &'a Scene,
+    cfg: &'a BenchConfig,
+    raygen: &'a PrimaryRaygen,
+    raygen_set: &'a RaygenBindings,
+    tracer: &'a Tracer,
+    primary_set: &'a TraceBindings,
+    spawner: &'a SecondaryRaygen,
+    spawn_sets: &'a [SpawnBindings],
+}
+
+impl FrameMaker<'_> {
+    /// Make frame `f`'s rays of every distribution (deterministic: the same rays each time).
+    fn make(
+        &self,
+        gpu: &Gpu,
+        f: usize,
+        primary: &mut RayBatch,
+        batches: &mut [RayBatch],
+    ) -> Result<(), BoxError> {
+        let cfg = self.cfg;
+        let camera = self.scene.camera(f, cfg.frames);
+        self.raygen.generate(
+            gpu,
+            self.raygen_set,
+            primary,
+            &camera,
+            cfg.width,
+            cfg.height,
+        )?;
+        let closest = cfg.kernel.variant(Query::Closest, false);
+        self.tracer.trace(gpu, self.primary_set, primary, closest)?;
+        let bounds = self.scene.bounds();
+        for (d, &kind) in cfg.rays.iter().enumerate() {
+            if kind != RayKind::Primary {
+                let spec = SpawnSpec {
+                    kind,
+                    light: self.scene.light.position,
+                    seed: frame::seed_with(cfg.seed, kind, f),
+                    ao_rays: cfg.ao_rays,
+                    ao_distance: rays::default_ao_distance(&bounds),
+                    bounds,
+                    count: primary.count,
+                };
+                self.spawner
+                    .generate(gpu, &self.spawn_sets[d], primary, &mut batches[d], &spec)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The timed (no counters) variant of distribution `kind`.
+fn timed_variant(kernel: KernelChoice, kind: RayKind) -> Variant {
+    let q = if kind.any_hit() {
+        Query::Any
+    } else {
+        Query::Closest
+    };
+    kernel.variant(q, false)
+}
+
+/// The seed of distribution `d`'s dispatch orders.
+fn order_seed(seed: u32, d: usize) -> u64 {
+    (seed as u64) << 8 ^ d as u64
 }
 
 /// Run the bench on one scene with builder settings `base` (its heuristic is replaced by each of
@@ -224,13 +428,13 @@ pub fn run_scene(
         || cfg.frames == 0
         || cfg.repeats == 0
         || cfg.build_repeats == 0
+        || cfg.max_rounds < cfg.repeats
     {
         return Err(
-            "bench needs at least one heuristic, ray distribution, frame, repeat and build".into(),
+            "bench needs at least one heuristic, ray distribution, frame, repeat and build, and max rounds ≥ repeats".into(),
         );
     }
     let wall = Instant::now();
-    let bounds = scene.bounds();
     // Build every tree `build_repeats` times (median), keep the last.
     let mut built = Vec::new();
     let mut trees = Vec::new();
@@ -255,10 +459,18 @@ pub fn run_scene(
         trees.push(tree_row(scene, &b, &times));
         built.push(b);
     }
-    let device_trees = built
+    let nt = built.len();
+    let baseline = cfg.heuristics[0].name();
+    let mut device_trees = built
         .iter()
         .map(|b| DeviceTree::upload(gpu, b.cfg.heuristic.name(), &b.flat))
         .collect::<Result<Vec<_>, _>>()?;
+    // The A/A control: the baseline tree again, in buffers of its own.
+    let control_label = format!("{baseline} (A/A copy)");
+    device_trees.push(DeviceTree::upload(gpu, &control_label, &built[0].flat)?);
+    let m = device_trees.len();
+    let mut entries: Vec<String> = cfg.heuristics.iter().map(|h| h.name().into()).collect();
+    entries.push(control_label);
 
     let spec0 = FrameSpec {
         frame: 0,
@@ -276,9 +488,14 @@ pub fn run_scene(
     };
     let variants: Vec<Variant> = [false, true]
         .iter()
-        .flat_map(|&c| [Variant::closest(c), Variant::any(c)])
+        .flat_map(|&c| {
+            [
+                cfg.kernel.variant(Query::Closest, c),
+                cfg.kernel.variant(Query::Any, c),
+            ]
+        })
         .collect();
-    let tracer = Tracer::new(gpu, &variants, 2)?;
+    let tracer = Tracer::with_fp64(gpu, &variants, 2 * m as u32, cfg.kernel.fp64())?;
     // One batch for the primary pass and one per distribution, bound to every tree, made once.
     let raygen = PrimaryRaygen::new(gpu)?;
     let mut primary_batch = RayBatch::new(gpu, pixels)?;
@@ -306,117 +523,194 @@ pub fn run_scene(
         .iter()
         .map(|b| spawner.bind(&primary_batch, b))
         .collect::<Result<_, _>>()?;
-    let nt = built.len();
-    let mut acc = vec![vec![Acc::default(); cfg.rays.len()]; nt];
-    for a in acc.iter_mut().flatten() {
-        a.round_ns = vec![0.0; cfg.repeats];
-    }
+    let maker = FrameMaker {
+        scene,
+        cfg,
+        raygen: &raygen,
+        raygen_set: &raygen_set,
+        tracer: &tracer,
+        primary_set: &primary_sets[0],
+        spawner: &spawner,
+        spawn_sets: &spawn_sets,
+    };
+    // Which batch and bindings distribution `d` traces.
+    let pick = |d: usize| cfg.rays[d] == RayKind::Primary;
 
-    let steps = cfg.frames as u64 * cfg.rays.len() as u64;
+    // Warm-up on frame 0 until a pass over every tree and distribution takes a stable time.
     progress.start(
-        steps,
-        &format!("{}: tracing {} frames", scene.name, cfg.frames),
+        WARMUP_MAX as u64,
+        &format!("{}: warming up until stable", scene.name),
     );
-    let mut warmed = false;
-    for f in 0..cfg.frames {
-        // Every ray is made on the GPU where it is traced: the primary rays, then — from their
-        // closest hits in the first tree — the secondaries, and the frame's uniform sets, all
-        // before any timing, so every tree traces the same rays.
-        let camera = scene.camera(f, cfg.frames);
-        raygen.generate(
-            gpu,
-            &raygen_set,
-            &mut primary_batch,
-            &camera,
-            cfg.width,
-            cfg.height,
-        )?;
-        tracer.trace(
-            gpu,
-            &primary_sets[0],
-            &primary_batch,
-            Variant::closest(false),
-        )?;
+    maker.make(gpu, 0, &mut primary_batch, &mut batches)?;
+    let identity: Vec<usize> = (0..m).collect();
+    let mut passes = Vec::new();
+    let mut probe_ns = vec![0.0; cfg.rays.len()];
+    let mut warmup_stable = false;
+    while passes.len() < WARMUP_MAX {
+        let mut total = 0.0;
         for (d, &kind) in cfg.rays.iter().enumerate() {
-            if kind != RayKind::Primary {
-                let spec = SpawnSpec {
-                    kind,
-                    light: scene.light.position,
-                    seed: frame::seed(kind, f),
-                    ao_rays: cfg.ao_rays,
-                    ao_distance: rays::default_ao_distance(&bounds),
-                    bounds,
-                    count: pixels,
-                };
-                spawner.generate(gpu, &spawn_sets[d], &primary_batch, &mut batches[d], &spec)?;
-            }
-        }
-        for (d, &kind) in cfg.rays.iter().enumerate() {
-            progress.step(&format!(
-                "{} frame {}/{}: {kind}",
-                scene.name,
-                f + 1,
-                cfg.frames
-            ));
-            let (batch, set_row) = if kind == RayKind::Primary {
+            let (batch, row) = if pick(d) {
                 (&primary_batch, &primary_sets)
             } else {
                 (&batches[d], &sets[d])
             };
             if batch.count == 0 {
-                progress.tick();
                 continue;
             }
-            let timed = if kind.any_hit() {
-                Variant::any(false)
-            } else {
-                Variant::closest(false)
-            };
-            let counting = Variant {
-                counters: true,
-                ..timed
-            };
-            if !warmed {
-                for set in set_row {
-                    tracer.trace(gpu, set, batch, timed)?; // warm-up, not recorded
-                }
-            }
-            // Interleaved rounds, alternating the tree order (A B, B A, ...) so drift and order
-            // effects hit every tree alike.
-            for r in 0..cfg.repeats {
-                for j in 0..nt {
-                    let t = if r % 2 == 0 { j } else { nt - 1 - j };
-                    let (ns, status) = tracer.trace(gpu, &set_row[t], batch, timed)?;
-                    acc[t][d].round_ns[r] += ns;
-                    acc[t][d].overflowed += status.overflowed as u64;
-                }
-            }
-            // Counting pass (never timed).
-            for t in 0..nt {
-                let (_, status) = tracer.trace(gpu, &set_row[t], batch, counting)?;
-                let c = batch.counters(gpu)?;
-                let a = &mut acc[t][d];
-                a.rays += c.len() as u64;
-                a.nodes += c.iter().map(|x| x[0] as u64).sum::<u64>();
-                a.tris += c.iter().map(|x| x[1] as u64).sum::<u64>();
-                a.overflowed += status.overflowed as u64;
-            }
-            progress.tick();
+            let set_refs: Vec<&TraceBindings> = row.iter().collect();
+            let (ns, _) = tracer.trace_paired(
+                gpu,
+                &set_refs,
+                &identity,
+                batch,
+                timed_variant(cfg.kernel, kind),
+                1,
+            )?;
+            total += ns.iter().sum::<f64>();
+            probe_ns[d] = ns[0];
         }
-        warmed = true;
+        passes.push(total);
+        progress.tick();
+        if stats::is_stable(&passes, WARMUP_WINDOW, WARMUP_TOLERANCE) {
+            warmup_stable = true;
+            break;
+        }
     }
+    let ks: Vec<u32> = probe_ns
+        .iter()
+        .map(|&ns| {
+            if ns > 0.0 {
+                ((MIN_TIMED_INTERVAL_NS / ns).ceil() as u32).clamp(1, MAX_K)
+            } else {
+                1
+            }
+        })
+        .collect();
+
+    let mut timings: Vec<Timing> = cfg
+        .rays
+        .iter()
+        .enumerate()
+        .map(|(d, &kind)| Timing {
+            rays: kind,
+            entries: entries.clone(),
+            k: ks[d],
+            k_probe_ns: probe_ns[d],
+            rays_per_frame: vec![0; cfg.frames],
+            gpu_ns: vec![Vec::new(); cfg.frames],
+            position: vec![Vec::new(); cfg.frames],
+        })
+        .collect();
+    let mut counts = vec![vec![Counts::default(); cfg.rays.len()]; nt];
+    let timed = Instant::now();
+    let mut rounds = 0;
+    let stopped;
+    let steps = cfg.frames as u64 * cfg.rays.len() as u64;
+    let mut widest = f64::NAN;
+    loop {
+        progress.start(
+            steps,
+            &format!(
+                "{}: round {} (widest Δ CI ±{widest:.2} %)",
+                scene.name,
+                rounds + 1
+            ),
+        );
+        for f in 0..cfg.frames {
+            maker.make(gpu, f, &mut primary_batch, &mut batches)?;
+            for (d, &kind) in cfg.rays.iter().enumerate() {
+                progress.step(&format!(
+                    "{} round {} frame {}/{}: {kind}",
+                    scene.name,
+                    rounds + 1,
+                    f + 1,
+                    cfg.frames
+                ));
+                let (batch, row) = if pick(d) {
+                    (&primary_batch, &primary_sets)
+                } else {
+                    (&batches[d], &sets[d])
+                };
+                timings[d].rays_per_frame[f] = batch.count;
+                if batch.count == 0 {
+                    progress.tick();
+                    continue;
+                }
+                let variant = timed_variant(cfg.kernel, kind);
+                let order = stats::dispatch_order(m, order_seed(cfg.seed, d), rounds, f);
+                let set_refs: Vec<&TraceBindings> = row.iter().collect();
+                let (ns, status) =
+                    tracer.trace_paired(gpu, &set_refs, &order, batch, variant, ks[d])?;
+                if status.overflowed > 0 {
+                    return Err(format!(
+                        "{}: {} rays overflowed the traversal stack (timed {kind} pass, frame {f})",
+                        scene.name, status.overflowed
+                    )
+                    .into());
+                }
+                let mut position = vec![0u8; m];
+                for (p, &e) in order.iter().enumerate() {
+                    position[e] = p as u8;
+                }
+                timings[d].gpu_ns[f].push(ns);
+                timings[d].position[f].push(position);
+                if rounds == 0 {
+                    // Counting pass (never timed), the trees only: the control is the same tree.
+                    let counting = Variant {
+                        counters: true,
+                        ..variant
+                    };
+                    for t in 0..nt {
+                        let (_, status) = tracer.trace(gpu, &row[t], batch, counting)?;
+                        let c = batch.counters(gpu)?;
+                        let a = &mut counts[t][d];
+                        a.rays += c.len() as u64;
+                        a.nodes += c.iter().map(|x| x[0] as u64).sum::<u64>();
+                        a.tris += c.iter().map(|x| x[1] as u64).sum::<u64>();
+                        a.overflowed += status.overflowed as u64;
+                    }
+                }
+                progress.tick();
+            }
+        }
+        rounds += 1;
+        let elapsed = timed.elapsed().as_secs_f64();
+        if let Some(r) = (0..nt)
+            .flat_map(|t| (0..cfg.rays.len()).map(move |d| (t, d)))
+            .find(|&(t, d)| counts[t][d].overflowed > 0)
+        {
+            return Err(format!(
+                "{}: {} rays overflowed the traversal stack ({} tree, {})",
+                scene.name, counts[r.0][r.1].overflowed, cfg.heuristics[r.0], cfg.rays[r.1]
+            )
+            .into());
+        }
+        if rounds < cfg.repeats {
+            continue;
+        }
+        widest = all_deltas(&timings, cfg.seed)
+            .iter()
+            .map(|x| x.half_width_pct)
+            .fold(0.0, f64::max);
+        if widest <= cfg.target_ci_pct {
+            stopped = "target";
+            break;
+        }
+        if rounds >= cfg.max_rounds {
+            stopped = "max-rounds";
+            break;
+        }
+        if elapsed + elapsed / rounds as f64 > cfg.budget_s {
+            stopped = "budget";
+            break;
+        }
+    }
+    let timed_s = timed.elapsed().as_secs_f64();
 
     let mut rows = Vec::new();
     for (d, &kind) in cfg.rays.iter().enumerate() {
         for t in 0..nt {
-            let a = &acc[t][d];
-            let per_frame_ms: Vec<f64> = a
-                .round_ns
-                .iter()
-                .map(|ns| ns * 1e-6 / cfg.frames as f64)
-                .collect();
-            let s = Spread::of(&per_frame_ms);
-            let rays_per_frame = a.rays as f64 / cfg.frames as f64;
+            let a = &counts[t][d];
             let n = a.rays.max(1) as f64;
             let (nodes, tris) = (a.nodes as f64 / n, a.tris as f64 / n);
             rows.push(BenchRow {
@@ -424,54 +718,122 @@ pub fn run_scene(
                 rays: kind,
                 ray_count: a.rays,
                 frames: cfg.frames,
-                repeats: cfg.repeats,
-                gpu_ms_median: s.median,
-                gpu_ms_min: s.min,
-                gpu_ms_max: s.max,
-                mrays_per_s: if s.median > 0.0 {
-                    rays_per_frame / (s.median * 1e-3) / 1e6
-                } else {
-                    0.0
-                },
-                fps: if s.median > 0.0 { 1e3 / s.median } else { 0.0 },
+                repeats: rounds,
+                kernel: cfg.kernel,
+                gpu_ms_median: 0.0,
+                gpu_ms_min: 0.0,
+                gpu_ms_max: 0.0,
+                mrays_per_s: 0.0,
+                fps: 0.0,
                 nodes_per_ray: nodes,
                 tris_per_ray: tris,
                 measured_cost: built[t].cfg.ct * nodes + built[t].cfg.ci * tris,
                 overflowed: a.overflowed,
+                delta_fps_pct: None,
+                delta_ci_lo_pct: None,
+                delta_ci_hi_pct: None,
             });
         }
     }
-    if let Some(r) = rows.iter().find(|r| r.overflowed > 0) {
-        return Err(format!(
-            "{}: {} rays overflowed the traversal stack ({} tree, {})",
-            scene.name, r.overflowed, r.tree.heuristic, r.rays
-        )
-        .into());
-    }
-    Ok(SceneResult {
+    let mut result = SceneResult {
         scene: scene.name.clone(),
         trees,
         rows,
-        wall_s: wall.elapsed().as_secs_f64(),
-    })
+        deltas: Vec::new(),
+        timings,
+        kernel: cfg.kernel,
+        rounds,
+        stopped: stopped.into(),
+        timed_s,
+        warmup_passes: passes.len(),
+        warmup_stable,
+        wall_s: 0.0,
+    };
+    recompute(&mut result, cfg.seed);
+    result.wall_s = wall.elapsed().as_secs_f64();
+    Ok(result)
 }
 
-/// Whether two timings differ by less than their run-to-run spread.
-pub fn within_noise(a: &BenchRow, b: &BenchRow) -> bool {
-    let spread = (a.gpu_ms_max - a.gpu_ms_min).max(b.gpu_ms_max - b.gpu_ms_min);
-    (a.gpu_ms_median - b.gpu_ms_median).abs() <= spread
+/// Every paired difference of `timings`: each entry after the first against the first, per
+/// distribution; the last entry of each is the A/A control.
+pub fn all_deltas(timings: &[Timing], seed: u32) -> Vec<DeltaRow> {
+    let mut out = Vec::new();
+    for (d, t) in timings.iter().enumerate() {
+        for e in 1..t.entries.len() {
+            let boot_seed = (seed as u64) << 16 ^ (d as u64) << 8 ^ e as u64;
+            let Some(delta) =
+                stats::paired_delta(&t.log_ratios(e), stats::BOOTSTRAP_RESAMPLES, boot_seed)
+            else {
+                continue;
+            };
+            let (lo, hi) = delta.fps_ci_pct();
+            out.push(DeltaRow {
+                rays: t.rays,
+                tree: t.entries[e].clone(),
+                baseline: t.entries[0].clone(),
+                control: e + 1 == t.entries.len(),
+                k: t.k,
+                delta,
+                delta_fps_pct: delta.fps_pct(),
+                ci_lo_pct: lo,
+                ci_hi_pct: hi,
+                half_width_pct: delta.half_width_pct(),
+                verdict: delta.verdict(),
+            });
+        }
+    }
+    out
 }
 
-/// The note a difference between two timings carries in the tables: " (within noise)" when it is
-/// smaller than their run-to-run spread, nothing when larger, and " (1 round: noise not
-/// measured)" when either was timed in a single round, which has no spread to compare with.
-pub fn noise_note(a: &BenchRow, b: &BenchRow) -> &'static str {
-    if a.repeats < 2 || b.repeats < 2 {
-        " (1 round: noise not measured)"
-    } else if within_noise(a, b) {
-        " (within noise)"
-    } else {
-        ""
+/// Per-dispatch GPU ms per frame of slot `e` of `t`, one value per round: the sum over frames of
+/// the slot's interval / k, divided by the number of frames.
+pub fn entry_round_ms(t: &Timing, e: usize) -> Vec<f64> {
+    let frames = t.gpu_ns.len().max(1) as f64;
+    let rounds = t.gpu_ns.iter().map(Vec::len).max().unwrap_or(0);
+    (0..rounds)
+        .map(|j| {
+            t.gpu_ns
+                .iter()
+                .filter_map(|f| f.get(j))
+                .map(|x| x[e] / t.k.max(1) as f64)
+                .sum::<f64>()
+                * 1e-6
+                / frames
+        })
+        .collect()
+}
+
+/// Recompute every timing figure of `r` from its raw intervals alone: each row's GPU ms per frame
+/// (median, min, max over rounds of the mean over the flight), Mrays/s and FPS, and every paired
+/// Δ with its interval (bootstrap seeded by `seed`). What the bench does at the end of a scene and
+/// what `siroh bench-report` does with a JSON file.
+pub fn recompute(r: &mut SceneResult, seed: u32) {
+    r.deltas = all_deltas(&r.timings, seed);
+    for row in &mut r.rows {
+        let Some(t) = r.timings.iter().find(|t| t.rays == row.rays) else {
+            continue;
+        };
+        let Some(e) = t.entries.iter().position(|x| x == row.tree.heuristic.name()) else {
+            continue;
+        };
+        let s = Spread::of(&entry_round_ms(t, e));
+        let rays_per_frame = row.ray_count as f64 / row.frames.max(1) as f64;
+        row.gpu_ms_median = s.median;
+        row.gpu_ms_min = s.min;
+        row.gpu_ms_max = s.max;
+        row.mrays_per_s = if s.median > 0.0 {
+            rays_per_frame / (s.median * 1e-3) / 1e6
+        } else {
+            0.0
+        };
+        row.fps = if s.median > 0.0 { 1e3 / s.median } else { 0.0 };
+        let d = r
+            .deltas
+            .iter()
+            .find(|x| x.rays == row.rays && x.tree == row.tree.heuristic.name() && !x.control);
+        row.delta_fps_pct = d.map(|x| x.delta_fps_pct);
+        row.delta_ci_lo_pct = d.map(|x| x.ci_lo_pct);
+        row.delta_ci_hi_pct = d.map(|x| x.ci_hi_pct);
     }
 }
 
@@ -493,55 +855,102 @@ mod tests {
         assert_eq!(Spread::of(&[]), Spread::default());
     }
 
-    /// A difference is "within noise" when below the larger run-to-run spread, unflagged when
-    /// above it, and marked unmeasured when a timing had a single round (no spread at all).
-    #[test]
-    fn noise_notes() {
-        let row = |median: f64, min: f64, max: f64, repeats: usize| BenchRow {
-            tree: TreeRow {
-                scene: "s".into(),
-                triangles: 1,
-                heuristic: Heuristic::Sah,
-                split: "sweep".into(),
-                nodes: 1,
-                leaves: 1,
-                max_depth: 0,
-                build_ms: 0.0,
-                build_ms_min: 0.0,
-                build_ms_max: 0.0,
-                sah_cost: 0.0,
-                siroh_cost: 0.0,
-                exact_cost: 0.0,
-                ct: 1.0,
-                ci: 1.0,
-            },
+    fn tree(h: Heuristic) -> TreeRow {
+        TreeRow {
+            scene: "s".into(),
+            triangles: 1,
+            heuristic: h,
+            split: "sweep".into(),
+            nodes: 1,
+            leaves: 1,
+            max_depth: 0,
+            build_ms: 0.0,
+            build_ms_min: 0.0,
+            build_ms_max: 0.0,
+            sah_cost: 0.0,
+            siroh_cost: 0.0,
+            exact_cost: 0.0,
+            ct: 1.0,
+            ci: 1.0,
+        }
+    }
+
+    fn row(h: Heuristic) -> BenchRow {
+        BenchRow {
+            tree: tree(h),
             rays: RayKind::Primary,
-            ray_count: 1,
-            frames: 1,
-            repeats,
-            gpu_ms_median: median,
-            gpu_ms_min: min,
-            gpu_ms_max: max,
-            mrays_per_s: 1.0,
-            fps: 1.0,
+            ray_count: 200,
+            frames: 2,
+            repeats: 3,
+            kernel: KernelChoice::Watertight,
+            gpu_ms_median: 0.0,
+            gpu_ms_min: 0.0,
+            gpu_ms_max: 0.0,
+            mrays_per_s: 0.0,
+            fps: 0.0,
             nodes_per_ray: 0.0,
             tris_per_ray: 0.0,
             measured_cost: 0.0,
             overflowed: 0,
+            delta_fps_pct: None,
+            delta_ci_lo_pct: None,
+            delta_ci_hi_pct: None,
+        }
+    }
+
+    /// From raw intervals: per-dispatch ms (k = 2 halves each interval), the median over rounds,
+    /// and a SIROH tree 10 % slower on every sample is "slower" with Δ FPS = 1/1.1 − 1.
+    #[test]
+    fn recompute_from_raw_intervals() {
+        let ns = |sah: f64, f: f64| vec![sah * f, sah * f * 1.1, sah * f];
+        let timing = Timing {
+            rays: RayKind::Primary,
+            entries: vec!["sah".into(), "siroh".into(), "sah (A/A copy)".into()],
+            k: 2,
+            k_probe_ns: 1.0,
+            rays_per_frame: vec![100, 100],
+            gpu_ns: vec![
+                vec![ns(2e6, 1.0), ns(2e6, 1.1), ns(2e6, 0.9)],
+                vec![ns(4e6, 1.0), ns(4e6, 1.1), ns(4e6, 0.9)],
+            ],
+            position: vec![vec![vec![0, 1, 2]; 3]; 2],
         };
-        let base = row(10.0, 9.8, 10.3, 3);
-        assert_eq!(
-            noise_note(&row(10.4, 10.3, 10.5, 3), &base),
-            " (within noise)"
-        );
-        assert_eq!(noise_note(&row(11.0, 10.9, 11.1, 3), &base), "");
-        assert_eq!(
-            noise_note(&row(11.0, 11.0, 11.0, 1), &base),
-            " (1 round: noise not measured)"
-        );
-        assert_eq!(
-            noise_note(&base, &row(10.0, 10.0, 10.0, 1)),
-            " (1 round: noise not measured)"
-        );
+        let mut r = SceneResult {
+            scene: "s".into(),
+            trees: vec![tree(Heuristic::Sah), tree(Heuristic::Siroh)],
+            rows: vec![row(Heuristic::Sah), row(Heuristic::Siroh)],
+            deltas: vec![],
+            timings: vec![timing],
+            kernel: KernelChoice::Watertight,
+            rounds: 3,
+            stopped: "budget".into(),
+            timed_s: 1.0,
+            warmup_passes: 3,
+            warmup_stable: true,
+            wall_s: 1.0,
+        };
+        recompute(&mut r, 1);
+        // SAH per frame per dispatch: (1 + 2) ms / 2 frames × {1, 1.1, 0.9}.
+        assert!((r.rows[0].gpu_ms_median - 1.5).abs() < 1e-12);
+        assert!((r.rows[0].gpu_ms_max - 1.65).abs() < 1e-12);
+        assert!((r.rows[0].fps - 1e3 / 1.5).abs() < 1e-9);
+        assert!((r.rows[0].mrays_per_s - 100.0 / 1.5e-3 / 1e6).abs() < 1e-9);
+        assert_eq!(r.deltas.len(), 2);
+        let siroh = &r.deltas[0];
+        assert!(!siroh.control && siroh.tree == "siroh");
+        assert!((siroh.delta_fps_pct - 100.0 * (1.0 / 1.1 - 1.0)).abs() < 1e-9);
+        assert!(siroh.verdict.starts_with("slower"), "{}", siroh.verdict);
+        assert_eq!(r.rows[1].delta_fps_pct, Some(siroh.delta_fps_pct));
+        assert_eq!(r.rows[0].delta_fps_pct, None);
+        let control = &r.deltas[1];
+        assert!(control.control && control.delta_fps_pct.abs() < 1e-12);
+        assert!(control.verdict.starts_with("no difference resolved"));
+        // The JSON round trip gives the same figures.
+        let back: SceneResult =
+            serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        let mut again = back.clone();
+        recompute(&mut again, 1);
+        assert_eq!(again.deltas[0].delta, r.deltas[0].delta);
+        assert_eq!(again.rows[0].gpu_ms_median, r.rows[0].gpu_ms_median);
     }
 }

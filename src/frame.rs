@@ -10,10 +10,19 @@ use crate::scene::Scene;
 /// AO rays per primary hit (default of `--ao-rays`).
 pub const DEFAULT_AO_RAYS: u32 = 4;
 
+/// The base seed of every generated ray set unless `--seed` names another.
+pub const DEFAULT_SEED: u32 = 0x5172_0000;
+
 /// The seed of distribution `kind` in frame `frame` (distinct per pair, fixed across runs).
 pub fn seed(kind: RayKind, frame: usize) -> u32 {
+    seed_with(DEFAULT_SEED, kind, frame)
+}
+
+/// The seed of distribution `kind` in frame `frame` derived from the base seed `base`
+/// ([`DEFAULT_SEED`] gives [`seed`]).
+pub fn seed_with(base: u32, kind: RayKind, frame: usize) -> u32 {
     let k = RayKind::ALL.iter().position(|&x| x == kind).unwrap_or(0) as u32;
-    rays::rng::pcg_hash(0x5172_0000 ^ (k << 24) ^ frame as u32)
+    rays::rng::pcg_hash(base ^ (k << 24) ^ frame as u32)
 }
 
 /// Image size and flight sampling of a frame.

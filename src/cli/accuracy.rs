@@ -258,6 +258,12 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
         width: 256,
         height: 256,
         ao_rays: crate::frame::DEFAULT_AO_RAYS,
+        // One timed round: the cost model needs the counts and a speed, not a resolved Δ.
+        kernel: crate::gpu::trace::KernelChoice::default(),
+        seed: crate::frame::DEFAULT_SEED,
+        target_ci_pct: f64::INFINITY,
+        budget_s: 0.0,
+        max_rounds: 1,
     };
     let base = args.tree.config(Heuristic::Sah)?;
     let mut cost = Vec::new();

@@ -1,26 +1,29 @@
-//! `siroh bench [SCENE ...]`: the paper's table (primary-ray FPS, Δ, build time, Δ build) and the
-//! same comparison per ray distribution, with GPU timestamps, run-to-run spread and the counts that
-//! make each figure reproducible; JSON, CSV, Markdown and SVG charts.
+//! `siroh bench [SCENE ...]`: the paper's table (primary-ray FPS, paired Δ FPS with its 95 %
+//! interval, the A/A control, build time, Δ build) and the same comparison per ray distribution,
+//! with the counts that make each figure reproducible; JSON (with every raw interval), CSV,
+//! Markdown and SVG charts, rewritten atomically after every scene. `siroh bench-report FILE.json`
+//! recomputes the tables from such a JSON file alone.
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use indicatif::{ProgressBar, ProgressStyle};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-use super::common::{check_validation, parse_size, write_file as write, GpuOpts, TreeOpts};
+use super::common::{check_validation, parse_size, write_file_atomic as write, GpuOpts, TreeOpts};
 use super::CliResult;
-use crate::bench::{self, BenchConfig, BenchRow, Progress, SceneResult};
+use crate::bench::{self, BenchConfig, BenchRow, DeltaRow, Progress, SceneResult, Timing};
 use crate::bvh::Heuristic;
+use crate::gpu::trace::{KernelChoice, Query};
 use crate::rays::RayKind;
-use crate::report::svg::{grouped_bars, Series};
+use crate::report::svg::{forest, grouped_bars, ForestRow, Series};
 
 /// Arguments of `siroh bench`.
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
     /// Scenes (default: every built-in scene and every bundled scene whose mesh is found).
     pub scenes: Vec<String>,
-    /// Heuristics compared, the first being the baseline.
+    /// Heuristics compared, the first being the baseline (and the tree of the A/A control).
     #[arg(long, default_value = "sah,siroh")]
     pub heuristic: String,
     /// Ray distributions.
@@ -29,10 +32,28 @@ pub struct BenchArgs {
     /// Frames of the flight (evenly spaced over the whole closed flight).
     #[arg(long, default_value_t = 16)]
     pub frames: usize,
-    /// Timed rounds per frame, trees interleaved (2 or more measure the run-to-run spread that a
-    /// difference is flagged "within noise" against)
-    #[arg(long, default_value_t = 3)]
+    /// Fewest timed rounds over the flight (each round times every frame once, every tree and the
+    /// A/A control paired in one command buffer per frame and distribution).
+    #[arg(long, default_value_t = 2)]
     pub repeat: usize,
+    /// Rounds stop once every Δ FPS 95 % interval (trees and A/A control) is at most ± this many
+    /// per cent wide...
+    #[arg(long, default_value_t = 0.5)]
+    pub target_ci: f64,
+    /// ... or when another round would take a scene's timed rounds past this many seconds.
+    #[arg(long, default_value_t = 45.0)]
+    pub budget_s: f64,
+    /// Most timed rounds per scene.
+    #[arg(long, default_value_t = 1000)]
+    pub max_rounds: usize,
+    /// The traversal kernel timed: watertight, watertight-fp64 (needs shaderFloat64) or
+    /// moller-trumbore. The same default on every device.
+    #[arg(long, default_value = "watertight")]
+    pub kernel: KernelChoice,
+    /// Base seed of the generated ray sets (interior, exterior, diffuse, AO), the dispatch orders
+    /// and the bootstrap.
+    #[arg(long, default_value_t = crate::frame::DEFAULT_SEED)]
+    pub seed: u32,
     /// Builds per tree for the build-time median.
     #[arg(long, default_value_t = 3)]
     pub build_repeat: usize,
@@ -46,7 +67,7 @@ pub struct BenchArgs {
     pub tree: TreeOpts,
     #[command(flatten)]
     pub gpu: GpuOpts,
-    /// Write the results as JSON (SPEC §6: device, config, results).
+    /// Write the results as JSON (SPEC §6: device, config, results; plus every raw interval).
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Write one CSV row per tree and distribution.
@@ -55,12 +76,28 @@ pub struct BenchArgs {
     /// Write the tables as Markdown.
     #[arg(long)]
     pub md: Option<PathBuf>,
-    /// Write SVG charts (fps.svg, cost.svg) into this directory.
+    /// Write SVG charts (fps.svg, cost.svg, delta.svg: the forest plot) into this directory.
     #[arg(long)]
     pub svg_dir: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// Arguments of `siroh bench-report`.
+#[derive(clap::Args, Debug)]
+pub struct BenchReportArgs {
+    /// A JSON file written by `siroh bench --json`.
+    pub json: PathBuf,
+    /// Write the recomputed tables as Markdown.
+    #[arg(long)]
+    pub md: Option<PathBuf>,
+    /// Write the recomputed CSV.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Write the SVG charts into this directory.
+    #[arg(long)]
+    pub svg_dir: Option<PathBuf>,
 }
 
 struct Bar(ProgressBar);
@@ -78,45 +115,151 @@ impl Progress for Bar {
     }
 }
 
-#[derive(Serialize)]
-struct DeviceJson<'a> {
-    name: &'a str,
+/// The device as the JSON names it (SPEC §6).
+#[derive(Serialize, Deserialize, Clone, Debug)]
+pub struct DeviceJson {
+    /// Device name.
+    pub name: String,
+    /// Device type.
     #[serde(rename = "type")]
-    device_type: &'a str,
-    driver: &'a str,
-    api_version: &'a str,
-    timestamp_period_ns: f32,
-    subgroup_size: u32,
+    pub device_type: String,
+    /// Driver name and version.
+    pub driver: String,
+    /// Vulkan API version.
+    pub api_version: String,
+    /// Nanoseconds per timestamp tick.
+    pub timestamp_period_ns: f32,
+    /// Subgroup size.
+    pub subgroup_size: u32,
+    /// Whether the device has shaderFloat64.
+    #[serde(default)]
+    pub shader_float64: bool,
 }
 
-#[derive(Serialize)]
-struct BenchJson<'a> {
-    device: DeviceJson<'a>,
-    config: &'a BenchConfig,
-    split: String,
-    date: String,
-    results: Vec<&'a BenchRow>,
-    scenes: &'a [SceneResult],
+impl DeviceJson {
+    fn describe(&self) -> String {
+        format!("{} ({}), driver {}", self.name, self.device_type, self.driver)
+    }
+}
+
+/// A scene that did not finish, and why.
+#[derive(Serialize, Deserialize, Clone, Debug)]
+pub struct FailedScene {
+    /// The SCENE argument.
+    pub scene: String,
+    /// The error, one line.
+    pub error: String,
+}
+
+/// What `siroh bench --json` writes (and `bench-report` reads).
+#[derive(Serialize, Deserialize)]
+pub struct BenchJson {
+    /// The device.
+    pub device: DeviceJson,
+    /// What was measured.
+    pub config: BenchConfig,
+    /// Split search of every tree.
+    pub split: String,
+    /// Date of the run (UTC).
+    pub date: String,
+    /// Every row of every finished scene (SPEC §6 ROW).
+    pub results: Vec<BenchRow>,
+    /// Every finished scene in full, raw intervals included.
+    pub scenes: Vec<SceneResult>,
+    /// Scenes that failed.
+    #[serde(default)]
+    pub failed: Vec<FailedScene>,
+    /// The scenes asked for, in order.
+    #[serde(default)]
+    pub requested: Vec<String>,
+    /// Whether every requested scene was attempted (false in files written mid-run).
+    #[serde(default)]
+    pub complete: bool,
 }
 
 fn pct(new: f64, base: f64) -> f64 {
     100.0 * (new - base) / base
 }
 
+/// The kernel's `// @variant` names for closest and any hit.
+fn kernel_names(k: KernelChoice) -> String {
+    format!(
+        "`{}`/`{}`",
+        k.variant(Query::Closest, false).kernel_name(k.fp64()),
+        k.variant(Query::Any, false).kernel_name(k.fp64())
+    )
+}
+
+/// Per-dispatch GPU ms per frame of slot `e` of `t`: median, min and max over rounds.
+fn entry_spread(t: &Timing, e: usize) -> bench::Spread {
+    bench::Spread::of(&bench::entry_round_ms(t, e))
+}
+
+fn short_verdict(d: &DeltaRow) -> String {
+    if !d.delta.resolved() {
+        format!("no difference resolved (±{:.2} %)", d.half_width_pct)
+    } else if d.delta.log_hi < 0.0 {
+        "faster".into()
+    } else {
+        "slower".into()
+    }
+}
+
+/// The A/A warning lines (a control whose interval excludes 0: the run is biased).
+pub fn control_warnings(results: &[SceneResult]) -> Vec<String> {
+    results
+        .iter()
+        .flat_map(|r| {
+            r.deltas
+                .iter()
+                .filter(|d| d.control && d.delta.resolved())
+                .map(move |d| {
+                    format!(
+                        "warning: {} {}: the A/A control ({} against {}) gives Δ FPS {}, an interval that excludes 0: this run is biased (order, drift or buffer-placement effects) by about that much",
+                        r.scene, d.rays, d.tree, d.baseline, d.delta.cell()
+                    )
+                })
+        })
+        .collect()
+}
+
 /// The paper's table and the per-distribution tables, as Markdown.
-pub fn markdown(results: &[SceneResult], cfg: &BenchConfig, device: &str) -> String {
+pub fn markdown(
+    results: &[SceneResult],
+    failed: &[FailedScene],
+    cfg: &BenchConfig,
+    device: &str,
+) -> String {
     let mut s = String::new();
     let base = cfg.heuristics[0];
-    let _ = writeln!(s, "Device: {device}. {}×{} frames, {} frames of each flight, {} interleaved rounds, build time median of {}.\n", cfg.width, cfg.height, cfg.frames, cfg.repeats, cfg.build_repeats);
+    let _ = writeln!(
+        s,
+        "Device: {device}. Kernel: {} ({}). {}×{} frames, {} frames of each flight, seed {}. Paired design: per frame and distribution every tree and an A/A control (a second copy of the {} tree) in one command buffer, timestamps around each, order position-balanced; rounds until every Δ FPS 95 % interval is within ±{} % or {} s of timed rounds per scene (at least {} rounds); warm-up until stable; build time median of {}.\n",
+        cfg.kernel,
+        kernel_names(cfg.kernel),
+        cfg.width,
+        cfg.height,
+        cfg.frames,
+        cfg.seed,
+        base.name(),
+        cfg.target_ci_pct,
+        cfg.budget_s,
+        cfg.repeats,
+        cfg.build_repeats
+    );
     let others: Vec<Heuristic> = cfg.heuristics[1..].to_vec();
     let mut head = format!(
         "| Scene | tris | {} FPS (min–max) |",
         base.name().to_uppercase()
     );
     for h in &others {
-        let _ = write!(head, " {} FPS | Δ FPS |", h.name().to_uppercase());
+        let _ = write!(
+            head,
+            " {} FPS | Δ FPS [95 % CI] | verdict |",
+            h.name().to_uppercase()
+        );
     }
-    let _ = write!(head, " {} build (ms) |", base.name().to_uppercase());
+    let _ = write!(head, " rounds (stop) | {} build (ms) |", base.name().to_uppercase());
     for h in &others {
         let _ = write!(head, " Δ build {} |", h.name());
     }
@@ -125,6 +268,11 @@ pub fn markdown(results: &[SceneResult], cfg: &BenchConfig, device: &str) -> Str
     for r in results {
         let row =
             |h: Heuristic, k: RayKind| r.rows.iter().find(|x| x.tree.heuristic == h && x.rays == k);
+        let delta = |name: &str, control: bool| {
+            r.deltas
+                .iter()
+                .find(|d| d.rays == RayKind::Primary && d.control == control && (control || d.tree == name))
+        };
         let Some(p0) = row(base, RayKind::Primary) else {
             continue;
         };
@@ -138,51 +286,92 @@ pub fn markdown(results: &[SceneResult], cfg: &BenchConfig, device: &str) -> Str
             1e3 / p0.gpu_ms_min
         );
         for &h in &others {
-            match row(h, RayKind::Primary) {
-                Some(p) => {
-                    let noise = bench::noise_note(p, p0);
-                    let _ = write!(s, " {:.2} | {:+.1}%{noise} |", p.fps, pct(p.fps, p0.fps));
+            match (row(h, RayKind::Primary), delta(h.name(), false)) {
+                (Some(p), Some(d)) => {
+                    let _ = write!(s, " {:.2} | {} | {} |", p.fps, d.delta.cell(), short_verdict(d));
                 }
-                None => s.push_str(" – | – |"),
+                (Some(p), None) => {
+                    let _ = write!(s, " {:.2} | – | – |", p.fps);
+                }
+                _ => s.push_str(" – | – | – |"),
             }
         }
-        let _ = write!(s, " {:.1} |", p0.tree.build_ms);
+        let _ = write!(s, " {} ({}) | {:.1} |", r.rounds, r.stopped, p0.tree.build_ms);
         for &h in &others {
-            if let Some(t) = r.trees.iter().find(|t| t.heuristic == h) {
-                let _ = write!(s, " {:+.1}% |", pct(t.build_ms, p0.tree.build_ms));
+            match r.trees.iter().find(|t| t.heuristic == h) {
+                Some(t) => {
+                    let _ = write!(s, " {:+.1}% |", pct(t.build_ms, p0.tree.build_ms));
+                }
+                None => s.push_str(" – |"),
             }
         }
         s.push('\n');
+        // The A/A control row: the baseline against its own copy.
+        if let (Some(d), Some(t)) = (
+            delta("", true),
+            r.timings.iter().find(|t| t.rays == RayKind::Primary),
+        ) {
+            let sp = entry_spread(t, t.entries.len() - 1);
+            let fps = if sp.median > 0.0 { 1e3 / sp.median } else { 0.0 };
+            let _ = write!(s, "| ↳ {} A/A control | | |", r.scene);
+            for (i, _) in others.iter().enumerate() {
+                if i == 0 {
+                    let _ = write!(s, " {:.2} | {} | {} |", fps, d.delta.cell(), short_verdict(d));
+                } else {
+                    s.push_str(" | | |");
+                }
+            }
+            if others.is_empty() {
+                let _ = write!(s, " {}: {} ({}) |", d.tree, d.delta.cell(), short_verdict(d));
+            }
+            s.push_str(" | |");
+            for _ in &others {
+                s.push_str(" |");
+            }
+            s.push('\n');
+        }
     }
-    let _ = writeln!(s, "\nPer distribution (GPU ms per frame: median over rounds of the mean over the flight, min–max over rounds; nodes and triangles per ray from the counting pass; measured cost = C_T·nodes + C_I·tris; predicted costs from each metric):\n");
-    let _ = writeln!(s, "| Scene | rays | tree | rays/frame | GPU ms/frame (min–max) | Mrays/s | Δ vs {} | nodes/ray | tris/ray | measured cost | pred. SAH | pred. SIROH | pred. exact |", base.name());
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "\nΔ FPS = exp(−mean over frames and rounds of ln(t_tree / t_{0})) − 1, paired per frame; 95 % interval from a bootstrap resampling frames and rounds within them ({1} resamples); \"faster\"/\"slower\" only when the interval excludes 0. FPS (min–max) = 1000 / GPU ms per frame, median (range) over rounds. The A/A row times the {0} tree against a second upload of itself: its interval shows what \"no difference\" looks like on this device.", base.name(), crate::stats::BOOTSTRAP_RESAMPLES);
+    let warnings = control_warnings(results);
+    if !warnings.is_empty() {
+        s.push('\n');
+        for w in &warnings {
+            let _ = writeln!(s, "**{w}**\n");
+        }
+    }
+    for f in failed {
+        let _ = writeln!(s, "\n**Failed: {}**: {}", f.scene, f.error);
+    }
+    let _ = writeln!(s, "\nPer distribution (GPU ms per frame: median over rounds of the mean over the flight, min–max over rounds, per dispatch; k = dispatches per timed interval; nodes and triangles per ray from the counting pass; measured cost = C_T·nodes + C_I·tris; predicted costs from each metric):\n");
+    let _ = writeln!(s, "| Scene | rays | tree | k | rays/frame | GPU ms/frame (min–max) | Mrays/s | Δ FPS vs {} [95 % CI] | verdict | nodes/ray | tris/ray | measured cost | pred. SAH | pred. SIROH | pred. exact |", base.name());
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in results {
         for &k in &cfg.rays {
-            let b = r
-                .rows
-                .iter()
-                .find(|x| x.tree.heuristic == base && x.rays == k);
+            let timing = r.timings.iter().find(|t| t.rays == k);
+            let kk = timing.map_or(1, |t| t.k);
             for x in r.rows.iter().filter(|x| x.rays == k) {
-                let delta = match b {
-                    Some(b) if x.tree.heuristic != base => {
-                        let noise = bench::noise_note(x, b);
-                        format!("{:+.1}%{noise}", pct(x.mrays_per_s, b.mrays_per_s))
-                    }
-                    _ => "–".into(),
+                let (delta, verdict) = match r
+                    .deltas
+                    .iter()
+                    .find(|d| d.rays == k && !d.control && d.tree == x.tree.heuristic.name())
+                {
+                    Some(d) => (d.delta.cell(), short_verdict(d)),
+                    None => ("–".into(), "–".into()),
                 };
                 let _ = writeln!(
                     s,
-                    "| {} | {} | {} | {} | {:.2} ({:.2}–{:.2}) | {:.2} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                    "| {} | {} | {} | {} | {} | {:.2} ({:.2}–{:.2}) | {:.2} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
                     r.scene,
                     k,
                     x.tree.heuristic,
-                    x.ray_count / x.frames as u64,
+                    kk,
+                    x.ray_count / x.frames.max(1) as u64,
                     x.gpu_ms_median,
                     x.gpu_ms_min,
                     x.gpu_ms_max,
                     x.mrays_per_s,
                     delta,
+                    verdict,
                     x.nodes_per_ray,
                     x.tris_per_ray,
                     x.measured_cost,
@@ -191,29 +380,41 @@ pub fn markdown(results: &[SceneResult], cfg: &BenchConfig, device: &str) -> Str
                     x.tree.exact_cost
                 );
             }
+            if let (Some(t), Some(d)) = (timing, r.deltas.iter().find(|d| d.rays == k && d.control)) {
+                let sp = entry_spread(t, t.entries.len() - 1);
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | {} | | {:.2} ({:.2}–{:.2}) | | {} | {} | | | | | | |",
+                    r.scene, k, d.tree, t.k, sp.median, sp.min, sp.max, d.delta.cell(), short_verdict(d)
+                );
+            }
         }
     }
+    let _ = writeln!(s, "\nRounds per scene: {}.", results.iter().map(|r| format!("{} {} ({}, {:.0} s timed, warm-up {} passes{})", r.scene, r.rounds, r.stopped, r.timed_s, r.warmup_passes, if r.warmup_stable { "" } else { ", not stable" })).collect::<Vec<_>>().join("; "));
     s
 }
 
 fn csv(rows: &[&BenchRow]) -> String {
     let mut s = String::from(
-        "scene,triangles,heuristic,split,nodes,leaves,max_depth,build_ms,build_ms_min,build_ms_max,sah_cost,siroh_cost,exact_cost,ct,ci,rays,ray_count,frames,repeats,gpu_ms_median,gpu_ms_min,gpu_ms_max,mrays_per_s,fps,nodes_per_ray,tris_per_ray,measured_cost\n",
+        "scene,triangles,heuristic,split,nodes,leaves,max_depth,build_ms,build_ms_min,build_ms_max,sah_cost,siroh_cost,exact_cost,ct,ci,rays,ray_count,frames,repeats,gpu_ms_median,gpu_ms_min,gpu_ms_max,mrays_per_s,fps,nodes_per_ray,tris_per_ray,measured_cost,kernel,delta_fps_pct,delta_ci_lo_pct,delta_ci_hi_pct\n",
     );
+    let opt = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.4}"));
     for r in rows {
         let t = &r.tree;
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{:.6},{:.6},{:.6},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            "{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{:.6},{:.6},{:.6},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{}",
             t.scene, t.triangles, t.heuristic, t.split, t.nodes, t.leaves, t.max_depth, t.build_ms, t.build_ms_min, t.build_ms_max,
             t.sah_cost, t.siroh_cost, t.exact_cost, t.ct, t.ci, r.rays, r.ray_count, r.frames, r.repeats, r.gpu_ms_median, r.gpu_ms_min,
-            r.gpu_ms_max, r.mrays_per_s, r.fps, r.nodes_per_ray, r.tris_per_ray, r.measured_cost
+            r.gpu_ms_max, r.mrays_per_s, r.fps, r.nodes_per_ray, r.tris_per_ray, r.measured_cost, r.kernel,
+            opt(r.delta_fps_pct), opt(r.delta_ci_lo_pct), opt(r.delta_ci_hi_pct)
         );
     }
     s
 }
 
-fn charts(results: &[SceneResult], cfg: &BenchConfig) -> (String, String) {
+/// fps.svg, cost.svg and delta.svg (the forest plot of every Δ with its interval).
+fn charts(results: &[SceneResult], cfg: &BenchConfig) -> [(&'static str, String); 3] {
     let scenes: Vec<String> = results.iter().map(|r| r.scene.clone()).collect();
     let fps = cfg
         .heuristics
@@ -260,20 +461,85 @@ fn charts(results: &[SceneResult], cfg: &BenchConfig) -> (String, String) {
             range: vec![],
         })
         .collect::<Vec<_>>();
-    (
-        grouped_bars(
-            "Primary-ray FPS by scene (bars: median; lines: min–max over rounds)",
-            "frames per second",
-            &scenes,
-            &fps,
+    let forest_rows: Vec<ForestRow> = results
+        .iter()
+        .flat_map(|r| {
+            r.deltas.iter().map(move |d| ForestRow {
+                label: if d.control {
+                    format!("{} {} A/A control", r.scene, d.rays)
+                } else {
+                    format!("{} {} {} vs {}", r.scene, d.rays, d.tree, d.baseline)
+                },
+                value: d.delta_fps_pct,
+                ci: (d.ci_lo_pct, d.ci_hi_pct),
+                control: d.control,
+            })
+        })
+        .collect();
+    [
+        (
+            "fps.svg",
+            grouped_bars(
+                "Primary-ray FPS by scene (bars: median; lines: min–max over rounds)",
+                "frames per second",
+                &scenes,
+                &fps,
+            ),
         ),
-        grouped_bars(
-            "Measured cost per ray (C_T·nodes + C_I·tris)",
-            "cost per ray",
-            &groups,
-            &cost,
+        (
+            "cost.svg",
+            grouped_bars(
+                "Measured cost per ray (C_T·nodes + C_I·tris)",
+                "cost per ray",
+                &groups,
+                &cost,
+            ),
         ),
-    )
+        (
+            "delta.svg",
+            forest(
+                &format!(
+                    "Paired Δ FPS against {} with 95 % intervals (kernel {}; hollow: A/A control)",
+                    cfg.heuristics[0].name(),
+                    cfg.kernel
+                ),
+                "Δ FPS, per cent (positive: faster than the baseline)",
+                &forest_rows,
+            ),
+        ),
+    ]
+}
+
+/// Write every requested output for the scenes so far (each file atomically).
+fn write_outputs(
+    json: &BenchJson,
+    md: &str,
+    args_json: Option<&Path>,
+    args_csv: Option<&Path>,
+    args_md: Option<&Path>,
+    svg_dir: Option<&Path>,
+) -> CliResult {
+    if let Some(p) = args_json {
+        write(p, &(serde_json::to_string_pretty(json)? + "\n"))?;
+    }
+    if let Some(p) = args_csv {
+        let rows: Vec<&BenchRow> = json.scenes.iter().flat_map(|r| r.rows.iter()).collect();
+        write(p, &csv(&rows))?;
+    }
+    if let Some(p) = args_md {
+        write(p, md)?;
+    }
+    if let Some(d) = svg_dir {
+        for (name, svg) in charts(&json.scenes, &json.config) {
+            write(&d.join(name), &svg)?;
+        }
+    }
+    Ok(())
+}
+
+/// Whether `spec` names something `scene::load` can try: a catalogue scene or an existing file.
+fn known_scene(spec: &str) -> bool {
+    crate::scene::catalog().iter().any(|e| e.name == spec) || Path::new(spec).is_file()
 }
 
 /// Run `siroh bench`.
@@ -293,9 +559,35 @@ pub fn run(args: &BenchArgs) -> CliResult {
     if args.repeat == 0 || args.build_repeat == 0 {
         return Err("--repeat and --build-repeat must be at least 1".into());
     }
+    if args.max_rounds < args.repeat {
+        return Err(format!(
+            "--max-rounds {} is below --repeat {}",
+            args.max_rounds, args.repeat
+        )
+        .into());
+    }
+    if !(args.target_ci >= 0.0 && args.target_ci.is_finite()) {
+        return Err(format!("--target-ci {}: expected a per cent ≥ 0", args.target_ci).into());
+    }
+    if !(args.budget_s >= 0.0 && args.budget_s.is_finite()) {
+        return Err(format!("--budget-s {}: expected seconds ≥ 0", args.budget_s).into());
+    }
     let (width, height) = parse_size(&args.size)?;
-    // Every scene is loaded first, so a bad name fails before any work.
-    let scenes = args.tree.load_named_or(&args.scenes, |_| true)?;
+    // Every name is checked first, so a typo fails before any work; each scene is loaded when its
+    // turn comes, so a mesh that will not load fails that scene only.
+    let names: Vec<String> = if args.scenes.is_empty() {
+        let dir = crate::scene::scene_dir(args.tree.scene_dir.as_deref());
+        crate::scene::catalog()
+            .into_iter()
+            .filter(|e| e.available(dir.as_deref()))
+            .map(|e| e.name)
+            .collect()
+    } else {
+        args.scenes.clone()
+    };
+    if let Some(bad) = names.iter().find(|n| !known_scene(n)) {
+        args.tree.load(bad)?;
+    }
     let cfg = BenchConfig {
         heuristics,
         rays,
@@ -305,18 +597,31 @@ pub fn run(args: &BenchArgs) -> CliResult {
         width,
         height,
         ao_rays: args.ao_rays,
+        kernel: args.kernel,
+        seed: args.seed,
+        target_ci_pct: args.target_ci,
+        budget_s: args.budget_s,
+        max_rounds: args.max_rounds,
     };
     let base = args.tree.config(cfg.heuristics[0])?;
     let gpu = args.gpu.open()?;
     let info = gpu.info().clone();
+    if cfg.kernel.fp64() && !info.shader_float64 {
+        return Err(format!(
+            "--kernel watertight-fp64 needs shaderFloat64, which {} lacks",
+            info.name
+        )
+        .into());
+    }
     println!(
-        "bench on {} ({}, driver {}): {} scene(s), trees {:?}, rays {:?}",
+        "bench on {} ({}, driver {}): {} scene(s), trees {:?}, rays {:?}, kernel {}",
         info.name,
         info.device_type,
         info.driver,
-        scenes.len(),
+        names.len(),
         cfg.heuristics.iter().map(|h| h.name()).collect::<Vec<_>>(),
-        cfg.rays.iter().map(|k| k.name()).collect::<Vec<_>>()
+        cfg.rays.iter().map(|k| k.name()).collect::<Vec<_>>(),
+        cfg.kernel
     );
     let bar = if args.quiet {
         ProgressBar::hidden()
@@ -329,55 +634,104 @@ pub fn run(args: &BenchArgs) -> CliResult {
             .progress_chars("=> "),
     );
     let progress = Bar(bar);
-    let mut results = Vec::new();
-    for s in &scenes {
-        let r = bench::run_scene(&gpu, s, &base, &cfg, &progress)?;
-        progress
-            .0
-            .println(format!("{}: {:.1} s", r.scene, r.wall_s));
-        results.push(r);
+    let device = DeviceJson {
+        name: info.name.clone(),
+        device_type: info.device_type.clone(),
+        driver: info.driver.clone(),
+        api_version: info.api_version.clone(),
+        timestamp_period_ns: info.timestamp_period_ns,
+        subgroup_size: info.subgroup_size,
+        shader_float64: info.shader_float64,
+    };
+    let mut out = BenchJson {
+        device,
+        config: cfg.clone(),
+        split: base.split.to_string(),
+        date: today(),
+        results: Vec::new(),
+        scenes: Vec::new(),
+        failed: Vec::new(),
+        requested: names.clone(),
+        complete: false,
+    };
+    let describe = out.device.describe();
+    for (i, name) in names.iter().enumerate() {
+        let result = args
+            .tree
+            .load(name)
+            .and_then(|s| bench::run_scene(&gpu, &s, &base, &cfg, &progress));
+        match result {
+            Ok(r) => {
+                progress.0.println(format!(
+                    "{}: {:.1} s, {} rounds ({})",
+                    r.scene, r.wall_s, r.rounds, r.stopped
+                ));
+                out.results.extend(r.rows.iter().cloned());
+                out.scenes.push(r);
+            }
+            Err(e) => {
+                let error = e.to_string().replace('\n', " ");
+                progress
+                    .0
+                    .println(format!("{name}: failed: {error} (going on with the next scene)"));
+                out.failed.push(FailedScene {
+                    scene: name.clone(),
+                    error,
+                });
+            }
+        }
+        out.complete = i + 1 == names.len();
+        let md = markdown(&out.scenes, &out.failed, &cfg, &describe);
+        write_outputs(
+            &out,
+            &md,
+            args.json.as_deref(),
+            args.csv.as_deref(),
+            args.md.as_deref(),
+            args.svg_dir.as_deref(),
+        )?;
     }
     progress.0.finish_and_clear();
-    let md = markdown(
-        &results,
-        &cfg,
-        &format!(
-            "{} ({}), driver {}",
-            info.name, info.device_type, info.driver
-        ),
-    );
+    let md = markdown(&out.scenes, &out.failed, &cfg, &describe);
     println!("\n{md}");
-    let rows: Vec<&BenchRow> = results.iter().flat_map(|r| r.rows.iter()).collect();
-    if let Some(p) = &args.json {
-        let json = BenchJson {
-            device: DeviceJson {
-                name: &info.name,
-                device_type: &info.device_type,
-                driver: &info.driver,
-                api_version: &info.api_version,
-                timestamp_period_ns: info.timestamp_period_ns,
-                subgroup_size: info.subgroup_size,
-            },
-            config: &cfg,
-            split: base.split.to_string(),
-            date: today(),
-            results: rows.clone(),
-            scenes: &results,
-        };
-        write(p, &(serde_json::to_string_pretty(&json)? + "\n"))?;
-    }
-    if let Some(p) = &args.csv {
-        write(p, &csv(&rows))?;
-    }
-    if let Some(p) = &args.md {
-        write(p, &md)?;
-    }
-    if let Some(d) = &args.svg_dir {
-        let (fps, cost) = charts(&results, &cfg);
-        write(&d.join("fps.svg"), &fps)?;
-        write(&d.join("cost.svg"), &cost)?;
+    for w in control_warnings(&out.scenes) {
+        eprintln!("{w}");
     }
     check_validation(&gpu)?;
+    if !out.failed.is_empty() {
+        return Err(format!(
+            "{} of {} scene(s) failed: {}",
+            out.failed.len(),
+            names.len(),
+            out.failed
+                .iter()
+                .map(|f| format!("{} ({})", f.scene, f.error))
+                .collect::<Vec<_>>()
+                .join("; ")
+        )
+        .into());
+    }
+    Ok(())
+}
+
+/// Run `siroh bench-report`: every timing figure and Δ recomputed from the raw intervals of a
+/// `siroh bench --json` file, printed as the bench prints them.
+pub fn report(args: &BenchReportArgs) -> CliResult {
+    let text = std::fs::read_to_string(&args.json)
+        .map_err(|e| format!("{}: {e}", args.json.display()))?;
+    let mut file: BenchJson = serde_json::from_str(&text)
+        .map_err(|e| format!("{}: not a siroh bench JSON file: {e}", args.json.display()))?;
+    if file.config.heuristics.is_empty() {
+        return Err(format!("{}: config names no heuristic", args.json.display()).into());
+    }
+    for r in &mut file.scenes {
+        bench::recompute(r, file.config.seed);
+    }
+    file.results = file.scenes.iter().flat_map(|r| r.rows.iter().cloned()).collect();
+    let md = markdown(&file.scenes, &file.failed, &file.config, &file.device.describe());
+    println!("{md}");
+    let svg = args.svg_dir.as_deref();
+    write_outputs(&file, &md, None, args.csv.as_deref(), args.md.as_deref(), svg)?;
     Ok(())
 }
 

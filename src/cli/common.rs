@@ -157,6 +157,27 @@ pub fn write_file(path: &std::path::Path, text: &str) -> Result<(), BoxError> {
     std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()).into())
 }
 
+/// Write `text` to `path` atomically: into a temporary file beside it, then renamed over it, so a
+/// reader (or an interrupt) sees either the old file or the new one, never a partial one.
+pub fn write_file_atomic(path: &std::path::Path, text: &str) -> Result<(), BoxError> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+    if let Some(dir) = dir {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let name = path
+        .file_name()
+        .ok_or_else(|| format!("{}: not a file name", path.display()))?;
+    let mut tmp_name = std::ffi::OsString::from(".");
+    tmp_name.push(name);
+    tmp_name.push(format!(".tmp{}", std::process::id()));
+    let tmp = path.with_file_name(tmp_name);
+    std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        format!("{}: {e}", path.display()).into()
+    })
+}
+
 /// Check `--frame K --frames N`: N > 0 and K < N.
 pub fn check_frame(frame: usize, frames: usize) -> Result<(), BoxError> {
     if frames == 0 || frame >= frames {
@@ -182,6 +203,21 @@ pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn atomic_write_replaces_and_leaves_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("siroh-atomic-{}", std::process::id()));
+        let p = dir.join("sub").join("out.json");
+        write_file_atomic(&p, "one").unwrap();
+        write_file_atomic(&p, "two").unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "two");
+        let names: Vec<_> = std::fs::read_dir(p.parent().unwrap())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("out.json")]);
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn sizes() {

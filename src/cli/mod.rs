@@ -28,6 +28,8 @@ pub enum Command {
     Render(render::RenderArgs),
     /// The paper's experiment: GPU-timed flights through each scene with SAH and SIROH trees.
     Bench(bench::BenchArgs),
+    /// Recompute `siroh bench`'s tables (every Δ and its interval) from its JSON file alone.
+    BenchReport(bench::BenchReportArgs),
     /// Speed against error of every variant, and the cost model against measured costs.
     Accuracy(accuracy::AccuracyArgs),
     /// Peers side by side: obvhs, bvh and Embree 3 against our builders, traversal and kernel
@@ -52,6 +54,7 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Validate(a) => validate::run(&a),
         Command::Render(a) => render::run(&a),
         Command::Bench(a) => bench::run(&a),
+        Command::BenchReport(a) => bench::report(&a),
         Command::Accuracy(a) => accuracy::run(&a),
         Command::Compare(a) => compare::run(&a),
     }

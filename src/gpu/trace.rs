@@ -93,6 +93,83 @@ impl Variant {
     }
 }
 
+/// The triangle test a timing run names (`--kernel`): the same default on every device, so two
+/// devices' figures time the same code unless asked otherwise.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KernelChoice {
+    /// Woop, Benthin & Wald 2013 in f32 (kernel `base`, `any`): the default everywhere.
+    #[default]
+    Watertight,
+    /// The watertight test with its double-precision fallback for edge values that round to 0
+    /// (kernel `fp64`, `any_fp64`); needs `shaderFloat64`.
+    WatertightFp64,
+    /// Möller & Trumbore 1997 (kernel `mt`, `any_mt`), for the speed-against-leaks comparison.
+    MollerTrumbore,
+}
+
+impl KernelChoice {
+    /// Every choice, in `--kernel` order.
+    pub const ALL: [KernelChoice; 3] = [
+        KernelChoice::Watertight,
+        KernelChoice::WatertightFp64,
+        KernelChoice::MollerTrumbore,
+    ];
+
+    /// The `--kernel` name.
+    pub fn name(self) -> &'static str {
+        match self {
+            KernelChoice::Watertight => "watertight",
+            KernelChoice::WatertightFp64 => "watertight-fp64",
+            KernelChoice::MollerTrumbore => "moller-trumbore",
+        }
+    }
+
+    /// The triangle test.
+    pub fn test(self) -> TriangleTest {
+        match self {
+            KernelChoice::MollerTrumbore => TriangleTest::MollerTrumbore,
+            _ => TriangleTest::Watertight,
+        }
+    }
+
+    /// Whether the double-precision fallback is compiled in.
+    pub fn fp64(self) -> bool {
+        self == KernelChoice::WatertightFp64
+    }
+
+    /// The timed (no counters) variant for `query`.
+    pub fn variant(self, query: Query, counters: bool) -> Variant {
+        Variant {
+            query,
+            counters,
+            test: self.test(),
+            pad_ulps: None,
+        }
+    }
+}
+
+impl std::fmt::Display for KernelChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for KernelChoice {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == s.trim())
+            .ok_or_else(|| {
+                format!(
+                    "--kernel {s:?}: expected one of {}",
+                    Self::ALL.map(|k| k.name()).join(", ")
+                )
+            })
+    }
+}
+
 /// Storage buffers of the trace kernel: nodes, triangles, rays, hits, counters, status.
 const TRACE_BUFFERS: u32 = 6;
 /// Words of the status buffer: overflowed rays, first overflowed ray, invalid rays, (unused).
@@ -330,6 +407,7 @@ impl PrimaryRaygen {
 pub struct Tracer {
     kernels: Vec<(Variant, Kernel)>,
     timestamps: Timestamps,
+    fp64: bool,
 }
 
 /// Descriptor sets binding one tree and one batch to every kernel variant.
@@ -349,26 +427,41 @@ pub fn workgroups(gpu: &Gpu, n: u32) -> [u32; 3] {
 }
 
 impl Tracer {
-    /// Build the pipelines of `variants` (and a timestamp pool of `timestamps` queries).
+    /// Build the pipelines of `variants` (and a timestamp pool of `timestamps` queries), watertight
+    /// variants with the double-precision fallback where the device has `shaderFloat64`.
     pub fn new(gpu: &Gpu, variants: &[Variant], timestamps: u32) -> Result<Self> {
+        Self::with_fp64(gpu, variants, timestamps, gpu.info().shader_float64)
+    }
+
+    /// As [`Tracer::new`], with the fallback chosen by the caller (`fp64` on a device without
+    /// `shaderFloat64` is refused): what a timing run uses, so the kernel does not depend on the
+    /// device.
+    pub fn with_fp64(gpu: &Gpu, variants: &[Variant], timestamps: u32, fp64: bool) -> Result<Self> {
+        if fp64 && !gpu.info().shader_float64 {
+            return Err(Error::Invalid(format!(
+                "the watertight-fp64 kernel needs shaderFloat64, which {} lacks",
+                gpu.info().name
+            )));
+        }
         let kernels = variants
             .iter()
             .map(|v| {
                 Ok((
                     *v,
-                    gpu.kernel(
-                        "trace",
-                        &v.kernel_name(gpu.info().shader_float64),
-                        TRACE_BUFFERS,
-                        4,
-                    )?,
+                    gpu.kernel("trace", &v.kernel_name(fp64), TRACE_BUFFERS, 4)?,
                 ))
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Self {
             kernels,
             timestamps: gpu.timestamps(timestamps.max(2))?,
+            fp64,
         })
+    }
+
+    /// The `// @variant` name `variant` runs as in this tracer.
+    pub fn kernel_name(&self, variant: Variant) -> String {
+        variant.kernel_name(self.fp64)
     }
 
     fn kernel(&self, v: Variant) -> Result<&Kernel> {
@@ -462,9 +555,105 @@ impl Tracer {
     }
 }
 
+impl Tracer {
+    /// Trace `batch` through every tree of `sets` in one command buffer, in the order `order`
+    /// (`order[position]` = index into `sets`), each tree's `k` back-to-back dispatches between one
+    /// timestamp pair: the paired design of `siroh bench`. Returns the GPU ns of each tree's interval
+    /// (indexed like `sets`, covering all `k` dispatches) and the status words summed over every
+    /// dispatch of the submission.
+    pub fn trace_paired(
+        &self,
+        gpu: &Gpu,
+        sets: &[&TraceBindings],
+        order: &[usize],
+        batch: &RayBatch,
+        variant: Variant,
+        k: u32,
+    ) -> Result<(Vec<f64>, TraceStatus)> {
+        let m = sets.len();
+        if batch.count == 0 {
+            return Err(Error::Invalid("tracing an empty ray batch".into()));
+        }
+        let mut sorted = order.to_vec();
+        sorted.sort_unstable();
+        if m == 0 || sorted != (0..m).collect::<Vec<_>>() {
+            return Err(Error::Invalid(format!(
+                "dispatch order {order:?} is not a permutation of {m} trees"
+            )));
+        }
+        if k == 0 || 2 * m as u32 > self.timestamps.count {
+            return Err(Error::Invalid(format!(
+                "{m} trees × k = {k} need k ≥ 1 and {} timestamps, pool has {}",
+                2 * m,
+                self.timestamps.count
+            )));
+        }
+        let kernel = self.kernel(variant)?;
+        let bound = sets
+            .iter()
+            .map(|b| {
+                b.sets
+                    .iter()
+                    .find(|(v, _)| *v == variant)
+                    .map(|(_, s)| s)
+                    .ok_or_else(|| Error::Invalid(format!("trace variant {variant:?} is not bound")))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let push = batch.count.to_ne_bytes();
+        let groups = workgroups(gpu, batch.count);
+        gpu.run(&format!("paired trace {variant:?}"), |r| {
+            r.reset_timestamps(&self.timestamps);
+            // Disjoint ranges (no write-after-write hazard): status[1] starts high for atomicMin.
+            r.fill_range(&batch.status, 0, 4, 0);
+            r.fill_range(&batch.status, 4, 4, u32::MAX);
+            r.fill_range(&batch.status, 8, 8, 0);
+            r.barrier();
+            for (pos, &t) in order.iter().enumerate() {
+                r.timestamp(&self.timestamps, 2 * pos as u32);
+                for i in 0..k {
+                    if i > 0 {
+                        // Every dispatch writes the batch's hits and status: ordered, not overlapped.
+                        r.barrier();
+                    }
+                    r.dispatch(kernel, bound[t], &push, groups);
+                }
+                r.timestamp(&self.timestamps, 2 * pos as u32 + 1);
+                r.barrier();
+            }
+            r.copy(&batch.status, &batch.status_host, (STATUS_WORDS * 4) as u64);
+            Ok(())
+        })?;
+        let by_position = self
+            .timestamps
+            .intervals_ns((0..m as u32).map(|p| 2 * p))?;
+        let mut ns = vec![0.0; m];
+        for (pos, &t) in order.iter().enumerate() {
+            ns[t] = by_position[pos];
+        }
+        Ok((ns, batch.status()?))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn kernel_choices_parse_and_name_their_variants() {
+        for k in KernelChoice::ALL {
+            assert_eq!(k.name().parse::<KernelChoice>(), Ok(k));
+            assert_eq!(
+                serde_json::to_string(&k).unwrap(),
+                format!("\"{}\"", k.name())
+            );
+        }
+        assert_eq!(KernelChoice::default(), KernelChoice::Watertight);
+        let name = |k: KernelChoice, q| k.variant(q, false).kernel_name(k.fp64());
+        assert_eq!(name(KernelChoice::Watertight, Query::Closest), "base");
+        assert_eq!(name(KernelChoice::WatertightFp64, Query::Any), "any_fp64");
+        assert_eq!(name(KernelChoice::MollerTrumbore, Query::Closest), "mt");
+        assert!("fast".parse::<KernelChoice>().unwrap_err().contains("watertight-fp64"));
+    }
 
     #[test]
     fn every_variant_is_embedded() {

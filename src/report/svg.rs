@@ -153,6 +153,110 @@ pub fn grouped_bars(title: &str, y_label: &str, groups: &[String], series: &[Ser
     out
 }
 
+/// One row of a forest plot: an estimate with its interval.
+#[derive(Clone, Debug)]
+pub struct ForestRow {
+    /// Label at the left.
+    pub label: String,
+    /// Point estimate.
+    pub value: f64,
+    /// Interval (low, high).
+    pub ci: (f64, f64),
+    /// A control row (drawn hollow and grey): what "no difference" looks like.
+    pub control: bool,
+}
+
+/// A forest plot: one row per estimate, a dot at the value and a line over its interval, with a
+/// dashed line at 0, x on a linear axis in `x_label` units. A row whose interval excludes 0 is
+/// drawn in the first colour (resolved), otherwise in grey; a control row's dot is hollow.
+pub fn forest(title: &str, x_label: &str, rows: &[ForestRow]) -> String {
+    let row_h = 18.0;
+    let (left, right, top, bottom) = (260.0, 30.0, 40.0, 50.0);
+    let w = 760.0;
+    let h = top + bottom + row_h * rows.len().max(1) as f64;
+    let pw = w - left - right;
+    let finite = |x: f64| x.is_finite();
+    let (mut lo, mut hi) = (0.0f64, 0.0f64);
+    for r in rows {
+        for v in [r.value, r.ci.0, r.ci.1] {
+            if finite(v) {
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+        }
+    }
+    let pad = 0.05 * (hi - lo).max(1e-9);
+    let ticks = linear_ticks(lo - pad, hi + pad);
+    let (xlo, xhi) = (
+        ticks.first().map_or(lo, |t| t.0),
+        ticks.last().map_or(hi, |t| t.0),
+    );
+    let sx = |x: f64| left + pw * ((x - xlo) / (xhi - xlo).max(1e-12)).clamp(0.0, 1.0);
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0}" height="{h:.0}" font-family="sans-serif" font-size="11">"#
+    );
+    let _ = writeln!(out, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    let _ = writeln!(
+        out,
+        r#"<text x="{:.0}" y="22" text-anchor="middle" font-size="14">{}</text>"#,
+        w / 2.0,
+        esc(title)
+    );
+    let y_end = h - bottom;
+    for (v, label) in &ticks {
+        let x = sx(*v);
+        let _ = writeln!(
+            out,
+            r##"<line x1="{x:.1}" y1="{top:.1}" x2="{x:.1}" y2="{y_end:.1}" stroke="#e6e6e6"/><text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
+            y_end + 14.0,
+            esc(label)
+        );
+    }
+    let x0 = sx(0.0);
+    let _ = writeln!(
+        out,
+        r##"<line x1="{x0:.1}" y1="{top:.1}" x2="{x0:.1}" y2="{y_end:.1}" stroke="#333" stroke-dasharray="4 3"/>"##
+    );
+    let _ = writeln!(
+        out,
+        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
+        left + pw / 2.0,
+        h - 12.0,
+        esc(x_label)
+    );
+    for (i, r) in rows.iter().enumerate() {
+        let y = top + row_h * (i as f64 + 0.5);
+        let resolved = r.ci.0 > 0.0 || r.ci.1 < 0.0;
+        let colour = if resolved { COLOURS[0] } else { "#888888" };
+        let _ = writeln!(
+            out,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"#,
+            left - 8.0,
+            y + 4.0,
+            esc(&r.label)
+        );
+        if !(finite(r.value) && finite(r.ci.0) && finite(r.ci.1)) {
+            continue;
+        }
+        let _ = writeln!(
+            out,
+            r#"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="{colour}" stroke-width="2"/>"#,
+            sx(r.ci.0),
+            sx(r.ci.1)
+        );
+        let fill = if r.control { "white" } else { colour };
+        let _ = writeln!(
+            out,
+            r#"<circle cx="{:.1}" cy="{y:.1}" r="4" fill="{fill}" stroke="{colour}" stroke-width="1.5"/>"#,
+            sx(r.value)
+        );
+    }
+    out.push_str("</svg>\n");
+    out
+}
+
 /// Round ticks for a linear axis covering `lo..=hi`: 1, 2 or 5 × 10^k apart (the finest such step
 /// with at most 8 intervals),
 /// from the last multiple of the step at or below `lo` to the first at or above `hi` (so the
@@ -638,5 +742,29 @@ mod scatter_tests {
         );
         assert!(!s.contains("1e-6."), "fractional exponent in {s}");
         assert!(s.contains(">0</text>"));
+    }
+
+    #[test]
+    fn forest_draws_every_row_and_the_zero_line() {
+        let rows = vec![
+            ForestRow {
+                label: "sibenik primary siroh".into(),
+                value: 1.2,
+                ci: (0.8, 1.6),
+                control: false,
+            },
+            ForestRow {
+                label: "sibenik primary A/A <copy>".into(),
+                value: 0.1,
+                ci: (-0.3, 0.5),
+                control: true,
+            },
+        ];
+        let s = forest("Δ FPS", "per cent", &rows);
+        assert!(s.starts_with("<svg") && s.trim_end().ends_with("</svg>"));
+        assert_eq!(s.matches("<circle").count(), 2);
+        assert!(s.contains("A/A &lt;copy&gt;"));
+        assert!(s.contains("stroke-dasharray"));
+        assert!(s.contains(r##"fill="white" stroke="#888888""##));
     }
 }
