@@ -813,7 +813,11 @@ pub fn recompute(r: &mut SceneResult, seed: u32) {
         let Some(t) = r.timings.iter().find(|t| t.rays == row.rays) else {
             continue;
         };
-        let Some(e) = t.entries.iter().position(|x| x == row.tree.heuristic.name()) else {
+        let Some(e) = t
+            .entries
+            .iter()
+            .position(|x| x == row.tree.heuristic.name())
+        else {
             continue;
         };
         let s = Spread::of(&entry_round_ms(t, e));
@@ -946,8 +950,7 @@ mod tests {
         assert!(control.control && control.delta_fps_pct.abs() < 1e-12);
         assert!(control.verdict.starts_with("no difference resolved"));
         // The JSON round trip gives the same figures.
-        let back: SceneResult =
-            serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        let back: SceneResult = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
         let mut again = back.clone();
         recompute(&mut again, 1);
         assert_eq!(again.deltas[0].delta, r.deltas[0].delta);

@@ -299,7 +299,11 @@ mod tests {
 
     #[test]
     fn seeded_and_robust_to_bad_samples() {
-        let lr = vec![vec![0.01, f64::NAN, 0.02], vec![f64::INFINITY], vec![-0.01, 0.0]];
+        let lr = vec![
+            vec![0.01, f64::NAN, 0.02],
+            vec![f64::INFINITY],
+            vec![-0.01, 0.0],
+        ];
         let a = paired_delta(&lr, 300, 5).unwrap();
         assert_eq!(a, paired_delta(&lr, 300, 5).unwrap());
         assert_eq!(a.frames, 2);
@@ -338,8 +342,14 @@ mod tests {
                 }
                 let each = rows / m;
                 for e in 0..m {
-                    assert!(by_frame[e].iter().all(|&c| c == each), "m {m}: {by_frame:?}");
-                    assert!(by_round[e].iter().all(|&c| c == each), "m {m}: {by_round:?}");
+                    assert!(
+                        by_frame[e].iter().all(|&c| c == each),
+                        "m {m}: {by_frame:?}"
+                    );
+                    assert!(
+                        by_round[e].iter().all(|&c| c == each),
+                        "m {m}: {by_round:?}"
+                    );
                     for f in 0..m {
                         if e != f {
                             assert_eq!(follows[e][f], follows[f][e], "m {m}: {follows:?}");

@@ -1,5 +1,8 @@
-//! `siroh bench` as `make bench` runs it, shortened: under validation, JSON with every SPEC §6 field,
-//! finite positive timings, identical ray counts for every tree; bad arguments are one clear line.
+//! `siroh bench` as `make bench` runs it, shortened: under validation, JSON with every SPEC §6 field
+//! and every raw interval (tree × distribution × frame × round × position), finite positive timings,
+//! identical ray counts for every tree, the tables recomputed from the JSON alone by
+//! `siroh bench-report`; a failing scene is reported and the others kept; bad arguments are one
+//! clear line.
 
 mod common;
 
@@ -24,6 +27,12 @@ fn short_bench_writes_every_field() {
         "2",
         "--repeat",
         "2",
+        "--max-rounds",
+        "2",
+        "--budget-s",
+        "0",
+        "--seed",
+        "77",
         "--build-repeat",
         "2",
         "--size",
@@ -48,6 +57,11 @@ fn short_bench_writes_every_field() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.contains("| room | 1200 |"), "{stdout}");
+    assert!(stdout.contains("| ↳ room A/A control |"), "{stdout}");
+    assert!(
+        stdout.contains("Kernel: watertight (`base`/`any`)"),
+        "{stdout}"
+    );
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     for f in [
@@ -60,6 +74,56 @@ fn short_bench_writes_every_field() {
         assert!(!v["device"][f].is_null(), "device.{f}");
     }
     assert!(v["config"].is_object());
+    assert_eq!(v["config"]["seed"], 77);
+    assert_eq!(v["config"]["kernel"], "watertight");
+    assert_eq!(v["complete"], true);
+    assert!(v["device"]["timestamp_period_ns"].as_f64().unwrap() > 0.0);
+    // The raw intervals: every frame × round × entry, positions a permutation per command buffer.
+    let scene = &v["scenes"][0];
+    assert_eq!(scene["rounds"], 2);
+    let timings = scene["timings"].as_array().unwrap();
+    assert_eq!(timings.len(), 6);
+    for t in timings {
+        assert_eq!(
+            t["entries"],
+            serde_json::json!(["sah", "siroh", "sah (A/A copy)"])
+        );
+        assert!(t["k"].as_u64().unwrap() >= 1);
+        let (ns, pos) = (
+            t["gpu_ns"].as_array().unwrap(),
+            t["position"].as_array().unwrap(),
+        );
+        assert_eq!((ns.len(), pos.len()), (2, 2), "two frames");
+        for (f, p) in ns.iter().zip(pos) {
+            let (f, p) = (f.as_array().unwrap(), p.as_array().unwrap());
+            assert_eq!((f.len(), p.len()), (2, 2), "two rounds");
+            for (r, q) in f.iter().zip(p) {
+                let r = r.as_array().unwrap();
+                assert_eq!(r.len(), 3);
+                assert!(r.iter().all(|x| x.as_f64().unwrap() > 0.0), "{r:?}");
+                let mut q: Vec<u64> = q
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_u64().unwrap())
+                    .collect();
+                q.sort();
+                assert_eq!(q, vec![0, 1, 2]);
+            }
+        }
+    }
+    // One Δ per tree and one A/A control per distribution, each with its interval.
+    let deltas = scene["deltas"].as_array().unwrap();
+    assert_eq!(deltas.len(), 12);
+    for d in deltas {
+        let (lo, x, hi) = (
+            d["ci_lo_pct"].as_f64().unwrap(),
+            d["delta_fps_pct"].as_f64().unwrap(),
+            d["ci_hi_pct"].as_f64().unwrap(),
+        );
+        assert!(lo <= x && x <= hi, "{d}");
+    }
+    assert_eq!(deltas.iter().filter(|d| d["control"] == true).count(), 6);
     let rows = v["results"].as_array().unwrap();
     assert_eq!(rows.len(), 2 * 6, "two trees × six distributions");
     let fields = [
@@ -130,11 +194,117 @@ fn short_bench_writes_every_field() {
         1 + 12
     );
     assert!(std::fs::read_to_string(&md).unwrap().contains("Δ FPS"));
-    for svg in ["fps.svg", "cost.svg"] {
+    for svg in ["fps.svg", "cost.svg", "delta.svg"] {
         assert!(std::fs::read_to_string(dir.join(svg))
             .unwrap()
             .starts_with("<svg"));
     }
+    assert!(std::fs::read_to_string(dir.join("delta.svg"))
+        .unwrap()
+        .contains("room primary A/A control"));
+    // The tables recomputed from the JSON alone are the tables the run printed.
+    let md2 = dir.join("again.md");
+    let csv2 = dir.join("again.csv");
+    let out = siroh(&[
+        "bench-report",
+        json.to_str().unwrap(),
+        "--md",
+        md2.to_str().unwrap(),
+        "--csv",
+        csv2.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        std::fs::read_to_string(&md2).unwrap(),
+        std::fs::read_to_string(&md).unwrap()
+    );
+    assert_eq!(
+        std::fs::read_to_string(&csv2).unwrap(),
+        std::fs::read_to_string(&csv).unwrap()
+    );
+    // No temporary file is left beside the outputs.
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let name = e.unwrap().file_name().into_string().unwrap();
+        assert!(!name.contains(".tmp"), "{name}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A run whose second scene fails (a malformed OBJ) reports it, keeps the first and third scenes
+/// in every output, and exits non-zero; the kernel named by --kernel is the one every table names.
+#[test]
+fn a_failing_scene_is_reported_and_the_others_kept() {
+    let dir = std::env::temp_dir().join(format!("siroh-bench-fail-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("broken.obj");
+    std::fs::write(&bad, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n").unwrap();
+    let (json, md) = (dir.join("b.json"), dir.join("b.md"));
+    let out = siroh(&[
+        "bench",
+        "cornell",
+        bad.to_str().unwrap(),
+        "room",
+        "--frames",
+        "1",
+        "--repeat",
+        "1",
+        "--max-rounds",
+        "1",
+        "--build-repeat",
+        "1",
+        "--size",
+        "32x32",
+        "--rays",
+        "primary",
+        "--kernel",
+        "moller-trumbore",
+        "--validation",
+        "--quiet",
+        "--json",
+        json.to_str().unwrap(),
+        "--md",
+        md.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a failed scene must fail the run");
+    assert!(
+        stderr.contains("1 of 3 scene(s) failed") && stderr.contains("out of range"),
+        "{stderr}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let scenes: Vec<&str> = v["scenes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["scene"].as_str().unwrap())
+        .collect();
+    assert_eq!(scenes, ["cornell", "room"]);
+    assert_eq!(v["failed"].as_array().unwrap().len(), 1);
+    assert!(v["failed"][0]["error"]
+        .as_str()
+        .unwrap()
+        .contains("broken.obj"));
+    assert_eq!(v["results"].as_array().unwrap().len(), 4);
+    assert!(v["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|r| r["kernel"] == "moller-trumbore"));
+    let md = std::fs::read_to_string(&md).unwrap();
+    assert!(
+        md.contains("| cornell | 30 |") && md.contains("| room | 1200 |"),
+        "{md}"
+    );
+    assert!(md.contains("**Failed: "), "{md}");
+    assert!(
+        md.contains("Kernel: moller-trumbore (`mt`/`any_mt`)"),
+        "{md}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -148,4 +318,13 @@ fn bad_arguments_are_one_clear_line() {
     common::one_line_error(&siroh(&["bench", "room", "--rays", "primary,xray"]), "xray");
     common::one_line_error(&siroh(&["bench", "room", "--frames", "0"]), "--frames 0");
     common::one_line_error(&siroh(&["bench", "room", "--repeat", "0"]), "--repeat");
+    common::one_line_error(
+        &siroh(&["bench", "room", "--kernel", "fastest"]),
+        "moller-trumbore",
+    );
+    common::one_line_error(&siroh(&["bench", "room", "--target-ci=-1"]), "--target-ci");
+    common::one_line_error(
+        &siroh(&["bench-report", "/nonexistent/bench.json"]),
+        "/nonexistent/bench.json",
+    );
 }

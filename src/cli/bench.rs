@@ -138,7 +138,10 @@ pub struct DeviceJson {
 
 impl DeviceJson {
     fn describe(&self) -> String {
-        format!("{} ({}), driver {}", self.name, self.device_type, self.driver)
+        format!(
+            "{} ({}), driver {}",
+            self.name, self.device_type, self.driver
+        )
     }
 }
 
@@ -259,7 +262,11 @@ pub fn markdown(
             h.name().to_uppercase()
         );
     }
-    let _ = write!(head, " rounds (stop) | {} build (ms) |", base.name().to_uppercase());
+    let _ = write!(
+        head,
+        " rounds (stop) | {} build (ms) |",
+        base.name().to_uppercase()
+    );
     for h in &others {
         let _ = write!(head, " Δ build {} |", h.name());
     }
@@ -269,9 +276,9 @@ pub fn markdown(
         let row =
             |h: Heuristic, k: RayKind| r.rows.iter().find(|x| x.tree.heuristic == h && x.rays == k);
         let delta = |name: &str, control: bool| {
-            r.deltas
-                .iter()
-                .find(|d| d.rays == RayKind::Primary && d.control == control && (control || d.tree == name))
+            r.deltas.iter().find(|d| {
+                d.rays == RayKind::Primary && d.control == control && (control || d.tree == name)
+            })
         };
         let Some(p0) = row(base, RayKind::Primary) else {
             continue;
@@ -288,7 +295,13 @@ pub fn markdown(
         for &h in &others {
             match (row(h, RayKind::Primary), delta(h.name(), false)) {
                 (Some(p), Some(d)) => {
-                    let _ = write!(s, " {:.2} | {} | {} |", p.fps, d.delta.cell(), short_verdict(d));
+                    let _ = write!(
+                        s,
+                        " {:.2} | {} | {} |",
+                        p.fps,
+                        d.delta.cell(),
+                        short_verdict(d)
+                    );
                 }
                 (Some(p), None) => {
                     let _ = write!(s, " {:.2} | – | – |", p.fps);
@@ -296,7 +309,11 @@ pub fn markdown(
                 _ => s.push_str(" – | – | – |"),
             }
         }
-        let _ = write!(s, " {} ({}) | {:.1} |", r.rounds, r.stopped, p0.tree.build_ms);
+        let _ = write!(
+            s,
+            " {} ({}) | {:.1} |",
+            r.rounds, r.stopped, p0.tree.build_ms
+        );
         for &h in &others {
             match r.trees.iter().find(|t| t.heuristic == h) {
                 Some(t) => {
@@ -312,17 +329,33 @@ pub fn markdown(
             r.timings.iter().find(|t| t.rays == RayKind::Primary),
         ) {
             let sp = entry_spread(t, t.entries.len() - 1);
-            let fps = if sp.median > 0.0 { 1e3 / sp.median } else { 0.0 };
+            let fps = if sp.median > 0.0 {
+                1e3 / sp.median
+            } else {
+                0.0
+            };
             let _ = write!(s, "| ↳ {} A/A control | | |", r.scene);
             for (i, _) in others.iter().enumerate() {
                 if i == 0 {
-                    let _ = write!(s, " {:.2} | {} | {} |", fps, d.delta.cell(), short_verdict(d));
+                    let _ = write!(
+                        s,
+                        " {:.2} | {} | {} |",
+                        fps,
+                        d.delta.cell(),
+                        short_verdict(d)
+                    );
                 } else {
                     s.push_str(" | | |");
                 }
             }
             if others.is_empty() {
-                let _ = write!(s, " {}: {} ({}) |", d.tree, d.delta.cell(), short_verdict(d));
+                let _ = write!(
+                    s,
+                    " {}: {} ({}) |",
+                    d.tree,
+                    d.delta.cell(),
+                    short_verdict(d)
+                );
             }
             s.push_str(" | |");
             for _ in &others {
@@ -344,7 +377,10 @@ pub fn markdown(
     }
     let _ = writeln!(s, "\nPer distribution (GPU ms per frame: median over rounds of the mean over the flight, min–max over rounds, per dispatch; k = dispatches per timed interval; nodes and triangles per ray from the counting pass; measured cost = C_T·nodes + C_I·tris; predicted costs from each metric):\n");
     let _ = writeln!(s, "| Scene | rays | tree | k | rays/frame | GPU ms/frame (min–max) | Mrays/s | Δ FPS vs {} [95 % CI] | verdict | nodes/ray | tris/ray | measured cost | pred. SAH | pred. SIROH | pred. exact |", base.name());
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        s,
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    );
     for r in results {
         for &k in &cfg.rays {
             let timing = r.timings.iter().find(|t| t.rays == k);
@@ -380,17 +416,42 @@ pub fn markdown(
                     x.tree.exact_cost
                 );
             }
-            if let (Some(t), Some(d)) = (timing, r.deltas.iter().find(|d| d.rays == k && d.control)) {
+            if let (Some(t), Some(d)) = (timing, r.deltas.iter().find(|d| d.rays == k && d.control))
+            {
                 let sp = entry_spread(t, t.entries.len() - 1);
                 let _ = writeln!(
                     s,
                     "| {} | {} | {} | {} | | {:.2} ({:.2}–{:.2}) | | {} | {} | | | | | | |",
-                    r.scene, k, d.tree, t.k, sp.median, sp.min, sp.max, d.delta.cell(), short_verdict(d)
+                    r.scene,
+                    k,
+                    d.tree,
+                    t.k,
+                    sp.median,
+                    sp.min,
+                    sp.max,
+                    d.delta.cell(),
+                    short_verdict(d)
                 );
             }
         }
     }
-    let _ = writeln!(s, "\nRounds per scene: {}.", results.iter().map(|r| format!("{} {} ({}, {:.0} s timed, warm-up {} passes{})", r.scene, r.rounds, r.stopped, r.timed_s, r.warmup_passes, if r.warmup_stable { "" } else { ", not stable" })).collect::<Vec<_>>().join("; "));
+    let _ = writeln!(
+        s,
+        "\nRounds per scene: {}.",
+        results
+            .iter()
+            .map(|r| format!(
+                "{} {} ({}, {:.0} s timed, warm-up {} passes{})",
+                r.scene,
+                r.rounds,
+                r.stopped,
+                r.timed_s,
+                r.warmup_passes,
+                if r.warmup_stable { "" } else { ", not stable" }
+            ))
+            .collect::<Vec<_>>()
+            .join("; ")
+    );
     s
 }
 
@@ -671,9 +732,9 @@ pub fn run(args: &BenchArgs) -> CliResult {
             }
             Err(e) => {
                 let error = e.to_string().replace('\n', " ");
-                progress
-                    .0
-                    .println(format!("{name}: failed: {error} (going on with the next scene)"));
+                progress.0.println(format!(
+                    "{name}: failed: {error} (going on with the next scene)"
+                ));
                 out.failed.push(FailedScene {
                     scene: name.clone(),
                     error,
@@ -717,8 +778,8 @@ pub fn run(args: &BenchArgs) -> CliResult {
 /// Run `siroh bench-report`: every timing figure and Δ recomputed from the raw intervals of a
 /// `siroh bench --json` file, printed as the bench prints them.
 pub fn report(args: &BenchReportArgs) -> CliResult {
-    let text = std::fs::read_to_string(&args.json)
-        .map_err(|e| format!("{}: {e}", args.json.display()))?;
+    let text =
+        std::fs::read_to_string(&args.json).map_err(|e| format!("{}: {e}", args.json.display()))?;
     let mut file: BenchJson = serde_json::from_str(&text)
         .map_err(|e| format!("{}: not a siroh bench JSON file: {e}", args.json.display()))?;
     if file.config.heuristics.is_empty() {
@@ -727,11 +788,27 @@ pub fn report(args: &BenchReportArgs) -> CliResult {
     for r in &mut file.scenes {
         bench::recompute(r, file.config.seed);
     }
-    file.results = file.scenes.iter().flat_map(|r| r.rows.iter().cloned()).collect();
-    let md = markdown(&file.scenes, &file.failed, &file.config, &file.device.describe());
+    file.results = file
+        .scenes
+        .iter()
+        .flat_map(|r| r.rows.iter().cloned())
+        .collect();
+    let md = markdown(
+        &file.scenes,
+        &file.failed,
+        &file.config,
+        &file.device.describe(),
+    );
     println!("{md}");
     let svg = args.svg_dir.as_deref();
-    write_outputs(&file, &md, None, args.csv.as_deref(), args.md.as_deref(), svg)?;
+    write_outputs(
+        &file,
+        &md,
+        None,
+        args.csv.as_deref(),
+        args.md.as_deref(),
+        svg,
+    )?;
     Ok(())
 }
 

@@ -95,7 +95,9 @@ impl Variant {
 
 /// The triangle test a timing run names (`--kernel`): the same default on every device, so two
 /// devices' figures time the same code unless asked otherwise.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum KernelChoice {
     /// Woop, Benthin & Wald 2013 in f32 (kernel `base`, `any`): the default everywhere.
@@ -596,7 +598,9 @@ impl Tracer {
                     .iter()
                     .find(|(v, _)| *v == variant)
                     .map(|(_, s)| s)
-                    .ok_or_else(|| Error::Invalid(format!("trace variant {variant:?} is not bound")))
+                    .ok_or_else(|| {
+                        Error::Invalid(format!("trace variant {variant:?} is not bound"))
+                    })
             })
             .collect::<Result<Vec<_>>>()?;
         let push = batch.count.to_ne_bytes();
@@ -623,9 +627,7 @@ impl Tracer {
             r.copy(&batch.status, &batch.status_host, (STATUS_WORDS * 4) as u64);
             Ok(())
         })?;
-        let by_position = self
-            .timestamps
-            .intervals_ns((0..m as u32).map(|p| 2 * p))?;
+        let by_position = self.timestamps.intervals_ns((0..m as u32).map(|p| 2 * p))?;
         let mut ns = vec![0.0; m];
         for (pos, &t) in order.iter().enumerate() {
             ns[t] = by_position[pos];
@@ -652,7 +654,10 @@ mod tests {
         assert_eq!(name(KernelChoice::Watertight, Query::Closest), "base");
         assert_eq!(name(KernelChoice::WatertightFp64, Query::Any), "any_fp64");
         assert_eq!(name(KernelChoice::MollerTrumbore, Query::Closest), "mt");
-        assert!("fast".parse::<KernelChoice>().unwrap_err().contains("watertight-fp64"));
+        assert!("fast"
+            .parse::<KernelChoice>()
+            .unwrap_err()
+            .contains("watertight-fp64"));
     }
 
     #[test]
