@@ -43,11 +43,11 @@ pub const MIN_TIMED_INTERVAL_NS: f64 = 1.0e6;
 pub const MAX_K: u32 = 256;
 /// The warm-up stops when the last [`WARMUP_WINDOW`] warm-up passes (every tree, every
 /// distribution, frame 0) agree within this relative spread...
-pub const WARMUP_TOLERANCE: f64 = 0.02;
+pub const WARMUP_TOLERANCE: f64 = 0.03;
 /// ... over this many passes ...
 pub const WARMUP_WINDOW: usize = 3;
 /// ... or after this many passes (reported as not stable).
-pub const WARMUP_MAX: usize = 15;
+pub const WARMUP_MAX: usize = 8;
 
 /// What to measure.
 #[derive(Clone, Debug, Serialize, Deserialize)]

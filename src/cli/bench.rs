@@ -33,8 +33,9 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 16)]
     pub frames: usize,
     /// Fewest timed rounds over the flight (each round times every frame once, every tree and the
-    /// A/A control paired in one command buffer per frame and distribution).
-    #[arg(long, default_value_t = 2)]
+    /// A/A control paired in one command buffer per frame and distribution). One round already
+    /// gives an interval (from the variation between frames, which includes the timing noise).
+    #[arg(long, default_value_t = 1)]
     pub repeat: usize,
     /// Rounds stop once every Δ FPS 95 % interval (trees and A/A control) is at most ± this many
     /// per cent wide...
