@@ -43,11 +43,11 @@ pub const MIN_TIMED_INTERVAL_NS: f64 = 1.0e6;
 pub const MAX_K: u32 = 256;
 /// The warm-up stops when the last [`WARMUP_WINDOW`] warm-up passes (every tree, every
 /// distribution, frame 0) agree within this relative spread...
-pub const WARMUP_TOLERANCE: f64 = 0.03;
+pub const WARMUP_TOLERANCE: f64 = 0.05;
 /// ... over this many passes ...
 pub const WARMUP_WINDOW: usize = 3;
 /// ... or after this many passes (reported as not stable).
-pub const WARMUP_MAX: usize = 8;
+pub const WARMUP_MAX: usize = 6;
 
 /// What to measure.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -287,7 +287,8 @@ pub struct SceneResult {
     /// Why the rounds stopped: "target" (every interval within `target_ci_pct`), "budget" (another
     /// round would pass `budget_s`) or "max-rounds".
     pub stopped: String,
-    /// Seconds spent in the timed rounds.
+    /// Seconds spent in the timed rounds (ray generation and paired dispatches; the counting pass
+    /// of the first round excluded).
     pub timed_s: f64,
     /// Warm-up passes run.
     pub warmup_passes: usize,
@@ -603,6 +604,8 @@ pub fn run_scene(
         .collect();
     let mut counts = vec![vec![Counts::default(); cfg.rays.len()]; nt];
     let timed = Instant::now();
+    // The counting pass runs in the first round; its time is not charged to the budget.
+    let mut counting_s = 0.0;
     let mut rounds = 0;
     let stopped;
     let steps = cfg.frames as u64 * cfg.rays.len() as u64;
@@ -655,6 +658,7 @@ pub fn run_scene(
                 timings[d].gpu_ns[f].push(ns);
                 timings[d].position[f].push(position);
                 if rounds == 0 {
+                    let counting_start = Instant::now();
                     // Counting pass (never timed), the trees only: the control is the same tree.
                     let counting = Variant {
                         counters: true,
@@ -669,12 +673,13 @@ pub fn run_scene(
                         a.tris += c.iter().map(|x| x[1] as u64).sum::<u64>();
                         a.overflowed += status.overflowed as u64;
                     }
+                    counting_s += counting_start.elapsed().as_secs_f64();
                 }
                 progress.tick();
             }
         }
         rounds += 1;
-        let elapsed = timed.elapsed().as_secs_f64();
+        let elapsed = timed.elapsed().as_secs_f64() - counting_s;
         if let Some(r) = (0..nt)
             .flat_map(|t| (0..cfg.rays.len()).map(move |d| (t, d)))
             .find(|&(t, d)| counts[t][d].overflowed > 0)
@@ -705,7 +710,7 @@ pub fn run_scene(
             break;
         }
     }
-    let timed_s = timed.elapsed().as_secs_f64();
+    let timed_s = timed.elapsed().as_secs_f64() - counting_s;
 
     let mut rows = Vec::new();
     for (d, &kind) in cfg.rays.iter().enumerate() {

@@ -1,7 +1,8 @@
 //! Paired timing statistics (issue 13): the difference between two kernels' or trees' GPU times as
-//! the per-frame time ratio averaged in log space, with a 95 % confidence interval from a two-stage
-//! bootstrap (frames resampled, then rounds within each resampled frame), and the seeded
-//! position-balanced orders the timed dispatches are recorded in. Pure Rust, no GPU: the bench, the
+//! the per-frame time ratio averaged in log space, with a 95 % confidence interval from a bootstrap
+//! that resamples frames (and rounds within a frame when there is one frame; the two-stage scheme
+//! is available and measured, see [`Resample`]), and the seeded position-balanced orders the timed
+//! dispatches are recorded in. Pure Rust, no GPU: the bench, the
 //! report recomputed from a JSON file and the unit tests share it.
 //!
 //! Why log ratios: a tree that is x % faster on every frame gives the same Δ on a 2 ms frame and on a
@@ -42,9 +43,58 @@ impl SplitMix64 {
     }
 }
 
-/// Bootstrap resamples behind every interval (the 2.5 % and 97.5 % percentiles of 2000 resampled
-/// means are each ~50 resamples from the end: stable to a few per cent of the interval's width).
-pub const BOOTSTRAP_RESAMPLES: usize = 2000;
+/// Bootstrap resamples behind every interval (with 16 frames the expanded percentiles are ~1.4 %
+/// from each end, ~55 resamples: stable to a few per cent of the interval's width).
+pub const BOOTSTRAP_RESAMPLES: usize = 4000;
+
+/// Standard normal CDF (Abramowitz & Stegun 7.1.26 for erf, |error| < 1.5e-7).
+pub fn normal_cdf(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erf = 1.0 - poly * (-z * z).exp();
+    if x >= 0.0 {
+        0.5 * (1.0 + erf)
+    } else {
+        0.5 * (1.0 - erf)
+    }
+}
+
+/// The 97.5 % quantile of Student's t with `df` degrees of freedom (Cornish–Fisher expansion
+/// around the normal's 1.959964; within 0.3 % of the exact value for df ≥ 3, exact in the limit).
+pub fn t975(df: usize) -> f64 {
+    let z: f64 = 1.959_964;
+    match df {
+        0 => f64::INFINITY,
+        1 => 12.706_205,
+        2 => 4.302_653,
+        3 => 3.182_446,
+        4 => 2.776_445,
+        _ => {
+            let d = df as f64;
+            z + (z.powi(3) + z) / (4.0 * d)
+                + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * d * d)
+                + (3.0 * z.powi(7) + 19.0 * z.powi(5) + 17.0 * z.powi(3) - 15.0 * z)
+                    / (384.0 * d * d * d)
+        }
+    }
+}
+
+/// The lower tail probability of the expanded percentile interval for `n` resampled units
+/// (Hesterberg 2015, "What teachers should know about the bootstrap", §4.3): the plain percentile
+/// interval is too narrow for small n (its variance is (n−1)/n of the true one, and it uses normal
+/// rather than t quantiles), so the percentiles are taken at Φ(−√(n/(n−1)) · t_{0.975, n−1})
+/// instead of 2.5 %: 1.39 % for 16 frames, 2.2 % for 100. n < 2: 2.5 %.
+pub fn expanded_tail(n: usize) -> f64 {
+    if n < 2 {
+        return 0.025;
+    }
+    let nf = n as f64;
+    normal_cdf(-(nf / (nf - 1.0)).sqrt() * t975(n - 1))
+}
 
 /// A paired difference: `log_ratio` = mean over frames of the mean over rounds of
 /// ln(time_tree / time_baseline), with its 95 % bootstrap interval in the same units.
@@ -106,15 +156,42 @@ impl Delta {
     }
 }
 
+/// How [`paired_delta`] resamples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Resample {
+    /// Frames with replacement, each drawn frame contributing the mean of all its rounds (the
+    /// cluster bootstrap; Davison & Hinkley 1997, §3.8, strategy 1). What the bench uses: its
+    /// intervals cover at about the nominal rate.
+    Frames,
+    /// Frames with replacement, then rounds with replacement within each drawn frame (the
+    /// two-stage bootstrap). It counts the timing noise twice (once in the spread of the frame
+    /// means, once more in the resampled rounds), so its intervals are too wide by up to √2:
+    /// measured on synthetic A/A samples of 16 frames × 4 rounds, 0.65 % false calls against the
+    /// nominal 5 % (`tests::coverage_probe`). Kept for comparison.
+    FramesAndRounds,
+}
+
 /// The paired difference of `log_ratios[frame][round]` (ln of tree time over baseline time, one per
-/// frame and round; rounds may differ in number between frames, non-finite values are dropped),
-/// with a 95 % interval from a two-stage bootstrap of `resamples` resamples seeded by `seed`: draw
-/// as many frames as there are, with replacement; within each drawn frame draw as many of its rounds,
-/// with replacement; the statistic is the mean over drawn frames of the mean over drawn rounds.
-/// Resampling frames makes the interval cover the variation between frames of the flight (a tree
-/// faster on some views and slower on others), resampling rounds the timing noise. `None` when no
-/// frame has a finite sample.
+/// frame and round; rounds may differ in number between frames, non-finite values are dropped):
+/// the mean over frames of the mean over rounds, with a 95 % interval from `resamples` bootstrap
+/// resamples seeded by `seed`, drawing as many frames as there are, with replacement, and — for
+/// [`Resample::FramesAndRounds`], or when there is a single frame — as many rounds within each
+/// drawn frame, with replacement. Resampling frames makes the interval cover both the variation
+/// between frames of the flight (a tree faster on some views and slower on others) and the timing
+/// noise, which is in each frame's mean. The interval is the expanded percentile interval
+/// ([`expanded_tail`], n = the frames; with one frame, its rounds), so that 16 frames of one round
+/// still cover at about the nominal rate. `None` when no frame has a finite sample.
 pub fn paired_delta(log_ratios: &[Vec<f64>], resamples: usize, seed: u64) -> Option<Delta> {
+    paired_delta_with(log_ratios, resamples, seed, Resample::Frames)
+}
+
+/// [`paired_delta`] with an explicit resampling scheme.
+pub fn paired_delta_with(
+    log_ratios: &[Vec<f64>],
+    resamples: usize,
+    seed: u64,
+    scheme: Resample,
+) -> Option<Delta> {
     let frames: Vec<Vec<f64>> = log_ratios
         .iter()
         .map(|f| f.iter().copied().filter(|x| x.is_finite()).collect())
@@ -128,26 +205,34 @@ pub fn paired_delta(log_ratios: &[Vec<f64>], resamples: usize, seed: u64) -> Opt
     let point = mean(&frame_means);
     let mut rng = SplitMix64(seed ^ 0xB007_5724_D00D_F00D);
     let nf = frames.len();
+    let within = nf == 1 || scheme == Resample::FramesAndRounds;
     let mut stats: Vec<f64> = (0..resamples.max(1))
         .map(|_| {
             let mut sum = 0.0;
             for _ in 0..nf {
-                let f = &frames[rng.below(nf)];
-                let n = f.len();
-                let mut s = 0.0;
-                for _ in 0..n {
-                    s += f[rng.below(n)];
+                let i = rng.below(nf);
+                if within {
+                    let f = &frames[i];
+                    let n = f.len();
+                    let mut s = 0.0;
+                    for _ in 0..n {
+                        s += f[rng.below(n)];
+                    }
+                    sum += s / n as f64;
+                } else {
+                    sum += frame_means[i];
                 }
-                sum += s / n as f64;
             }
             sum / nf as f64
         })
         .collect();
     stats.sort_by(f64::total_cmp);
+    let units = if nf >= 2 { nf } else { frames[0].len() };
+    let tail = expanded_tail(units);
     Some(Delta {
         log_ratio: point,
-        log_lo: percentile(&stats, 0.025),
-        log_hi: percentile(&stats, 0.975),
+        log_lo: percentile(&stats, tail),
+        log_hi: percentile(&stats, 1.0 - tail),
         frames: nf,
         samples: frames.iter().map(Vec::len).sum(),
     })
@@ -360,6 +445,80 @@ mod tests {
         }
         // Seeded: another seed, another permutation (for some round).
         assert!((0..6).any(|r| dispatch_order(3, 1, r, 0) != dispatch_order(3, 2, r, 0)));
+    }
+
+    #[test]
+    fn small_sample_expansion() {
+        assert!((normal_cdf(1.959964) - 0.975).abs() < 1e-6);
+        assert!((normal_cdf(0.0) - 0.5).abs() < 1e-9);
+        // Exact t quantiles: df 15 → 2.131450, df 5 → 2.570582, df 100 → 1.983972.
+        for (df, exact) in [
+            (15, 2.131450),
+            (5, 2.570582),
+            (100, 1.983972),
+            (3, 3.182446),
+        ] {
+            assert!(
+                (t975(df) / exact - 1.0).abs() < 3e-3,
+                "df {df}: {}",
+                t975(df)
+            );
+        }
+        assert!(
+            (expanded_tail(16) - 0.0139).abs() < 3e-4,
+            "{}",
+            expanded_tail(16)
+        );
+        assert_eq!(expanded_tail(1), 0.025);
+        assert!(expanded_tail(10_000) > 0.0249);
+    }
+
+    /// One round of 16 frames (what a budget-limited bench gives on a slow device): the expanded
+    /// interval keeps false calls near the nominal 5 % (1000 trials: the binomial spread of the
+    /// rate is ~0.7 %, so ≤ 7 % is a real check, not luck of the seed).
+    #[test]
+    fn one_round_of_sixteen_frames_covers() {
+        let mut rng = SplitMix64(23);
+        let trials = 1000;
+        let mut false_calls = 0;
+        for trial in 0..trials {
+            let lr = synthetic(&mut rng, 16, 1, 0.0, 0.0, 0.02);
+            if paired_delta(&lr, 1000, 5000 + trial).unwrap().resolved() {
+                false_calls += 1;
+            }
+        }
+        assert!(
+            false_calls * 100 <= 7 * trials as usize,
+            "CI excluded 0 in {false_calls} of {trials} trials"
+        );
+    }
+
+    /// False-call rates of both schemes on synthetic A/A samples (no effect), 2000 trials each:
+    /// `cargo test --lib coverage_probe -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn coverage_probe() {
+        for scheme in [Resample::Frames, Resample::FramesAndRounds] {
+            for (frames, rounds, frame_sd) in
+                [(16, 1, 0.0), (16, 4, 0.0), (16, 4, 0.01), (64, 1, 0.0)]
+            {
+                let mut rng = SplitMix64(23);
+                let trials = 2000;
+                let mut false_calls = 0;
+                for trial in 0..trials {
+                    let lr = synthetic(&mut rng, frames, rounds, 0.0, frame_sd, 0.02);
+                    if paired_delta_with(&lr, 1000, 5000 + trial, scheme)
+                        .unwrap()
+                        .resolved()
+                    {
+                        false_calls += 1;
+                    }
+                }
+                println!(
+                    "{scheme:?} {frames}x{rounds} frame sd {frame_sd}: {false_calls} of {trials}"
+                );
+            }
+        }
     }
 
     #[test]

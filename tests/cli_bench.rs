@@ -328,3 +328,72 @@ fn bad_arguments_are_one_clear_line() {
         "/nonexistent/bench.json",
     );
 }
+
+/// An interrupt (SIGINT, as Ctrl-C sends) mid-run leaves a valid JSON file holding every scene
+/// finished before it: the outputs are rewritten atomically after each scene.
+#[test]
+fn an_interrupt_leaves_valid_files_with_the_finished_scenes() {
+    let dir = std::env::temp_dir().join(format!("siroh-bench-int-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("b.json");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_siroh"))
+        .args([
+            "bench",
+            "cornell",
+            "room",
+            "room",
+            "room",
+            "room",
+            "--frames",
+            "1",
+            "--build-repeat",
+            "1",
+            "--size",
+            "32x32",
+            "--rays",
+            "primary",
+            "--target-ci",
+            "0",
+            "--budget-s",
+            "2",
+            "--validation",
+            "--quiet",
+            "--json",
+            json.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("run siroh");
+    let started = std::time::Instant::now();
+    let finished = |v: &serde_json::Value| v["scenes"].as_array().map_or(0, |s| s.len());
+    // Wait for the first finished scene.
+    loop {
+        let parsed = std::fs::read_to_string(&json)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+        if parsed.as_ref().is_some_and(|v| finished(v) >= 1) {
+            break;
+        }
+        assert!(
+            started.elapsed().as_secs() < 120,
+            "no scene finished in 2 minutes"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill -INT");
+    assert!(status.success());
+    let exit = child.wait().unwrap();
+    assert!(!exit.success(), "interrupted run must not exit 0");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).expect("valid JSON");
+    let n = finished(&v);
+    assert!((1..5).contains(&n), "{n} scenes finished");
+    assert_eq!(v["complete"], false);
+    assert_eq!(v["results"].as_array().unwrap().len(), 2 * n);
+    assert_eq!(v["scenes"][0]["scene"], "cornell");
+    std::fs::remove_dir_all(&dir).ok();
+}

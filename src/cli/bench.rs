@@ -365,7 +365,7 @@ pub fn markdown(
             s.push('\n');
         }
     }
-    let _ = writeln!(s, "\nΔ FPS = exp(−mean over frames and rounds of ln(t_tree / t_{0})) − 1, paired per frame; 95 % interval from a bootstrap resampling frames and rounds within them ({1} resamples); \"faster\"/\"slower\" only when the interval excludes 0. FPS (min–max) = 1000 / GPU ms per frame, median (range) over rounds. The A/A row times the {0} tree against a second upload of itself: its interval shows what \"no difference\" looks like on this device.", base.name(), crate::stats::BOOTSTRAP_RESAMPLES);
+    let _ = writeln!(s, "\nΔ FPS = exp(−mean over frames and rounds of ln(t_tree / t_{0})) − 1, paired per frame; 95 % interval: the expanded percentile interval of {1} bootstrap resamples of the frames (each frame's mean over its rounds; rounds resampled too when there is one frame); \"faster\"/\"slower\" only when the interval excludes 0. FPS (min–max) = 1000 / GPU ms per frame, median (range) over rounds. The A/A row times the {0} tree against a second upload of itself: its interval shows what \"no difference\" looks like on this device.", base.name(), crate::stats::BOOTSTRAP_RESAMPLES);
     let warnings = control_warnings(results);
     if !warnings.is_empty() {
         s.push('\n');
@@ -724,10 +724,12 @@ pub fn run(args: &BenchArgs) -> CliResult {
             .and_then(|s| bench::run_scene(&gpu, &s, &base, &cfg, &progress));
         match result {
             Ok(r) => {
-                progress.0.println(format!(
+                let line = format!(
                     "{}: {:.1} s, {} rounds ({})",
                     r.scene, r.wall_s, r.rounds, r.stopped
-                ));
+                );
+                // suspend: printed whether or not the bar is drawn (stderr not a terminal).
+                progress.0.suspend(|| eprintln!("{line}"));
                 out.results.extend(r.rows.iter().cloned());
                 out.scenes.push(r);
             }
