@@ -238,7 +238,7 @@ pub fn markdown(
     let base = cfg.heuristics[0];
     let _ = writeln!(
         s,
-        "Device: {device}. Kernel: {} ({}). {}×{} frames, {} frames of each flight, seed {}. Paired design: per frame and distribution every tree and an A/A control (a second copy of the {} tree) in one command buffer, timestamps around each, order position-balanced; rounds until every Δ FPS 95 % interval is within ±{} % or {} s of timed rounds per scene (at least {} rounds); warm-up until stable; build time median of {}.\n",
+        "Device: {device}. Kernel: {} ({}). {}×{} frames, {} frames of each flight, seed {}. Paired design: per frame and distribution every tree and an A/A control (a second copy of the {} tree) in one command buffer, timestamps around each, order position-balanced; rounds until every Δ FPS 95 % interval is within ±{} % or {} s of timed rounds per scene (at least {} round(s)); warm-up until stable; build time median of {}.\n",
         cfg.kernel,
         kernel_names(cfg.kernel),
         cfg.width,
