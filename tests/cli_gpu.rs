@@ -304,6 +304,30 @@ fn accuracy_report_on_a_small_run() {
     assert_eq!(se.len(), 3 * 6 + 3 * 4 + 3 + 5);
     for p in se {
         assert!(p["mrays_per_s"].as_f64().unwrap() > 0.0, "{p}");
+        // Möller–Trumbore and the non-default paddings carry a paired Δ against the default
+        // kernel with its interval (the statistics of `siroh bench`).
+        let paired = |name: &str| {
+            p["extra"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|e| e[0] == name)
+                .and_then(|e| e[1].as_f64())
+        };
+        let compared = (p["study"] == "triangle test" && p["variant"] == "Moller-Trumbore")
+            || (p["study"] == "slab padding"
+                && !p["variant"].as_str().unwrap().ends_with("(default)"));
+        match (
+            paired("paired_delta_mrays_pct"),
+            paired("paired_ci_lo_pct"),
+            paired("paired_ci_hi_pct"),
+        ) {
+            (Some(x), Some(lo), Some(hi)) => {
+                assert!(compared, "{p}");
+                assert!(lo <= x && x <= hi, "{p}");
+            }
+            _ => assert!(!compared, "{p}"),
+        }
         assert!(p["error"].as_f64().unwrap().is_finite(), "{p}");
         let tree_study = p["study"] == "metric" || p["study"] == "split search";
         assert_eq!(p["split"].is_string(), tree_study, "{p}");

@@ -82,6 +82,51 @@ pub fn timed(
     Ok((Spread::of(&mrays), batch.hits(gpu)?))
 }
 
+/// Paired rounds behind the Δ of one variant against another ([`paired_deltas`]).
+pub const PAIRED_ROUNDS: usize = 9;
+
+/// The speed of each of `entries[1..]` against `entries[0]` on `batch`, with the statistics of
+/// `siroh bench` ([`crate::stats`]): [`PAIRED_ROUNDS`] rounds after a warm-up dispatch of each,
+/// every entry in one command buffer per round in a seeded position-balanced order; Δ Mrays/s =
+/// exp(−mean ln(t / t₀)) − 1 over rounds, with its 95 % expanded-percentile bootstrap interval
+/// over rounds. Per cent: (Δ, low, high).
+pub fn paired_deltas(
+    gpu: &Gpu,
+    tracer: &Tracer,
+    entries: &[(&TraceBindings, Variant)],
+    batch: &RayBatch,
+    seed: u64,
+) -> Result<Vec<(f64, f64, f64)>> {
+    let m = entries.len();
+    let identity: Vec<usize> = (0..m).collect();
+    tracer.trace_paired_variants(gpu, entries, &identity, batch, 1)?;
+    let mut ns = Vec::new();
+    for round in 0..PAIRED_ROUNDS {
+        let order = crate::stats::dispatch_order(m, seed, round, 0);
+        let (t, status) = tracer.trace_paired_variants(gpu, entries, &order, batch, 1)?;
+        if status.overflowed > 0 {
+            return Err(format!("{} rays overflowed the stack", status.overflowed).into());
+        }
+        ns.push(t);
+    }
+    Ok((1..m)
+        .map(|e| {
+            let units: Vec<Vec<f64>> = ns.iter().map(|t| vec![(t[e] / t[0]).ln()]).collect();
+            match crate::stats::paired_delta(
+                &units,
+                crate::stats::BOOTSTRAP_RESAMPLES,
+                seed ^ e as u64,
+            ) {
+                Some(d) => {
+                    let (lo, hi) = d.fps_ci_pct();
+                    (d.fps_pct(), lo, hi)
+                }
+                None => (f64::NAN, f64::NAN, f64::NAN),
+            }
+        })
+        .collect())
+}
+
 /// A closed jittered sphere of radius `radius` at `center`, and `n` rays from inside it (origins
 /// uniform in the inner third of the radius, directions uniform): every one must hit.
 pub fn sphere_case(center: Vec3, radius: f32, n: usize, seed: u32) -> (Vec<Triangle>, Vec<Ray>) {
@@ -148,7 +193,7 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
         .collect();
     let mut variants = vec![wt, mt];
     variants.extend(pads.iter().map(|p| p.1));
-    let tracer = Tracer::new(gpu, &variants, 2 * TIMED_RUNS)?;
+    let tracer = Tracer::new(gpu, &variants, 2 * TIMED_RUNS.max(pads.len() as u32))?;
     let mut out = Vec::new();
     for (k, (name, center, radius)) in leak_cases().into_iter().enumerate() {
         let (tris, rays) = sphere_case(center, radius, n, 1000 + k as u32);
@@ -172,7 +217,29 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
                 }
             })
             .collect();
-        for (label, v) in [("watertight", wt), ("Moller-Trumbore", mt)] {
+        // Paired Δ against the default kernel: Möller–Trumbore, and each non-default padding.
+        let tri_delta = paired_deltas(
+            gpu,
+            &tracer,
+            &[(&set, wt), (&set, mt)],
+            &batch,
+            0x7417 + k as u64,
+        )?;
+        let mut pair = vec![(&set, wt)];
+        pair.extend(pads.iter().map(|p| (&set, p.1)).filter(|p| p.1 != wt));
+        let pad_delta = paired_deltas(gpu, &tracer, &pair, &batch, 0x9AD + k as u64)?;
+        let delta_extra = |d: Option<&(f64, f64, f64)>| match d {
+            Some(&(x, lo, hi)) => vec![
+                ("paired_delta_mrays_pct".to_string(), x),
+                ("paired_ci_lo_pct".to_string(), lo),
+                ("paired_ci_hi_pct".to_string(), hi),
+            ],
+            None => Vec::new(),
+        };
+        for (j, (label, v)) in [("watertight", wt), ("Moller-Trumbore", mt)]
+            .into_iter()
+            .enumerate()
+        {
             let (speed, hits) = timed(gpu, &tracer, &set, &batch, v)?;
             let sub: Vec<GpuHit> = subset.iter().map(|&i| hits[i]).collect();
             let a = compare(&sub, &reference, 1e-4);
@@ -185,14 +252,24 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
                 mrays_range: (speed.min, speed.max),
                 error_name: "leaks per million rays from inside".into(),
                 error: misses_per_million(&hits),
-                extra: vec![
-                    ("rays".into(), rays.len() as f64),
+                extra: [
+                    ("rays".to_string(), rays.len() as f64),
                     ("brute_rays".into(), a.rays as f64),
                     ("brute_mismatches".into(), a.mismatches as f64),
-                ],
+                ]
+                .into_iter()
+                .chain(delta_extra(j.checked_sub(1).and_then(|i| tri_delta.get(i))))
+                .collect(),
             });
         }
+        let mut non_default = 0;
         for (label, v) in &pads {
+            let delta = if *v == wt {
+                None
+            } else {
+                non_default += 1;
+                pad_delta.get(non_default - 1)
+            };
             let (speed, hits) = timed(gpu, &tracer, &set, &batch, *v)?;
             out.push(SpeedError {
                 study: "slab padding".into(),
@@ -203,7 +280,9 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
                 mrays_range: (speed.min, speed.max),
                 error_name: "false misses per million rays from inside".into(),
                 error: misses_per_million(&hits),
-                extra: vec![("rays".into(), rays.len() as f64)],
+                extra: std::iter::once(("rays".to_string(), rays.len() as f64))
+                    .chain(delta_extra(delta))
+                    .collect(),
             });
         }
     }

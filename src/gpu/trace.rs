@@ -572,7 +572,21 @@ impl Tracer {
         variant: Variant,
         k: u32,
     ) -> Result<(Vec<f64>, TraceStatus)> {
-        let m = sets.len();
+        let entries: Vec<(&TraceBindings, Variant)> = sets.iter().map(|&s| (s, variant)).collect();
+        self.trace_paired_variants(gpu, &entries, order, batch, k)
+    }
+
+    /// As [`Tracer::trace_paired`], each entry a (bindings, kernel variant) pair: variants of one
+    /// kernel compared on the same rays and tree (e.g. the triangle tests of `siroh accuracy`).
+    pub fn trace_paired_variants(
+        &self,
+        gpu: &Gpu,
+        entries: &[(&TraceBindings, Variant)],
+        order: &[usize],
+        batch: &RayBatch,
+        k: u32,
+    ) -> Result<(Vec<f64>, TraceStatus)> {
+        let m = entries.len();
         if batch.count == 0 {
             return Err(Error::Invalid("tracing an empty ray batch".into()));
         }
@@ -590,22 +604,24 @@ impl Tracer {
                 self.timestamps.count
             )));
         }
-        let kernel = self.kernel(variant)?;
-        let bound = sets
+        let bound = entries
             .iter()
-            .map(|b| {
-                b.sets
+            .map(|(b, variant)| {
+                let kernel = self.kernel(*variant)?;
+                let set = b
+                    .sets
                     .iter()
-                    .find(|(v, _)| *v == variant)
+                    .find(|(v, _)| v == variant)
                     .map(|(_, s)| s)
                     .ok_or_else(|| {
                         Error::Invalid(format!("trace variant {variant:?} is not bound"))
-                    })
+                    })?;
+                Ok((kernel, set))
             })
             .collect::<Result<Vec<_>>>()?;
         let push = batch.count.to_ne_bytes();
         let groups = workgroups(gpu, batch.count);
-        gpu.run(&format!("paired trace {variant:?}"), |r| {
+        gpu.run("paired trace", |r| {
             r.reset_timestamps(&self.timestamps);
             // Disjoint ranges (no write-after-write hazard): status[1] starts high for atomicMin.
             r.fill_range(&batch.status, 0, 4, 0);
@@ -619,7 +635,7 @@ impl Tracer {
                         // Every dispatch writes the batch's hits and status: ordered, not overlapped.
                         r.barrier();
                     }
-                    r.dispatch(kernel, bound[t], &push, groups);
+                    r.dispatch(bound[t].0, bound[t].1, &push, groups);
                 }
                 r.timestamp(&self.timestamps, 2 * pos as u32 + 1);
                 r.barrier();
