@@ -10,8 +10,11 @@
 //   SPECULATIVE   while-while where the first leaf reached is postponed and inner traversal goes
 //                 on until a second leaf (or an empty stack); then both are tested (Aila & Laine's
 //                 speculative traversal, per ray: no warp vote, so counters match the CPU's);
-//   PERSISTENT    while-while in a fixed grid of workgroups that fetch batches of WORKGROUP_SIZE
-//                 rays through an atomic counter (status[3], zeroed by the host) until none is left.
+//   PERSISTENT    while-while in a fixed grid of workgroups whose invocations loop over the rays
+//                 i, i + grid, i + 2 grid, ... (a static schedule). A dynamic fetch through an
+//                 atomic counter (per invocation, or per workgroup through shared memory) was
+//                 tried and lost rays on lavapipe (4-29 of 30,011 came back as misses, varying from
+//                 run to run; tests/gpu_agreement.rs catches it); not understood yet.
 // If-if, while-while and persistent visit the same nodes in the same order (trace::Traversal::
 // Ordered); speculative is trace::Traversal::Speculative. One invocation per ray, except persistent.
 //
@@ -63,7 +66,6 @@ layout(std430, set = 0, binding = 3) writeonly buffer Hits { vec4 hits[]; };
 layout(std430, set = 0, binding = 4) writeonly buffer Counters { uvec2 counters[]; };
 // status[0]: rays whose stack overflowed; status[1]: lowest such ray index (init 0xFFFFFFFF);
 // status[2]: rays rejected as invalid (non-finite, zero direction, bad (tmin, tmax]);
-// status[3]: PERSISTENT only: the next ray to fetch (zeroed before each dispatch).
 layout(std430, set = 0, binding = 5) buffer Status { uint status[]; };
 layout(push_constant) uniform Push { uint ray_count; } pc;
 
@@ -238,18 +240,10 @@ void trace_ray(uint i) {
 }
 
 #ifdef PERSISTENT
-shared uint batch_base;
-
 void main() {
-    // The batch index is uniform in the workgroup, so the barriers are in uniform control flow.
-    while (true) {
-        if (gl_LocalInvocationIndex == 0u) batch_base = atomicAdd(status[3], WORKGROUP_SIZE);
-        barrier();
-        uint base = batch_base;
-        barrier();
-        if (base >= pc.ray_count) break;
-        uint i = base + gl_LocalInvocationIndex;
-        if (i < pc.ray_count) trace_ray(i);
+    uint stride = gl_NumWorkGroups.x * WORKGROUP_SIZE;
+    for (uint i = gl_GlobalInvocationID.x; i < pc.ray_count; i += stride) {
+        trace_ray(i);
     }
 }
 #else

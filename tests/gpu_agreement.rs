@@ -129,3 +129,110 @@ fn gpu_equals_cpu_per_ray_for_every_metric_and_split() {
         }
     });
 }
+
+/// Every traversal loop (`--kernel` while-while, speculative, persistent) against its CPU
+/// reference (`Loop::reference`), per ray, closest and any hit: the same primitive and t bit for
+/// bit (any hit: the same hit/miss), and the same counters where the device divides like the CPU
+/// (else within `siroh validate`'s bound). The timed variants (no counters) return the same hits.
+/// Persistent threads are also dispatched several times back to back, alone and interleaved with
+/// if-if dispatches, in one command buffer (`trace_paired_variants`): every ray is still traced.
+#[test]
+fn every_traversal_loop_equals_its_cpu_reference() {
+    use siroh::gpu::trace::{KernelChoice, Query};
+    use siroh::trace::trace_all_with;
+    common::validated(|gpu| {
+        let mut rng = Lcg(77);
+        let tris = scene(&mut rng, 3000);
+        let bounds = tris.iter().fold(Aabb::EMPTY, |b, t| b.union(t.bounds()));
+        // Not a multiple of the workgroup size, and more batches than persistent workgroups on
+        // lavapipe would need.
+        let rays = rays(&mut rng, 30_011, &bounds);
+        let probe = siroh::gpu::rounding::probe_division(gpu).unwrap();
+        let allowed = if probe.exact() {
+            0
+        } else {
+            (siroh::cli::validate::COUNTER_MAX_DIFF_FRACTION * rays.len() as f64) as usize
+        };
+        let kernels = [
+            KernelChoice::WhileWhile,
+            KernelChoice::Speculative,
+            KernelChoice::Persistent,
+        ];
+        let mut variants = Vec::new();
+        for k in kernels {
+            for q in [Query::Closest, Query::Any] {
+                variants.push(k.variant(q, true));
+                variants.push(k.variant(q, false));
+            }
+        }
+        variants.push(Variant::closest(false));
+        let tracer = Tracer::with_fp64(gpu, &variants, 8, false).unwrap();
+        for heuristic in [Heuristic::Sah, Heuristic::Siroh] {
+            let cfg = BuildConfig {
+                heuristic,
+                ..Default::default()
+            };
+            let flat = build_triangles(&tris, &cfg).unwrap().flatten(&tris);
+            for k in kernels {
+                for q in [Query::Closest, Query::Any] {
+                    let any = q == Query::Any;
+                    let what = format!("{heuristic} {k} {q:?}");
+                    let cpu = trace_all_with(&flat, &rays, any, k.traversal().reference());
+                    let (hits, counters) =
+                        gpu_trace(gpu, &tracer, &flat, &rays, k.variant(q, true));
+                    let (timed, _) = gpu_trace(gpu, &tracer, &flat, &rays, k.variant(q, false));
+                    let mut differing = 0;
+                    for (i, c) in cpu.iter().enumerate() {
+                        for (h, label) in [(&hits[i], "counting"), (&timed[i], "timed")] {
+                            if any {
+                                assert_eq!(
+                                    h.prim_id == siroh::constants::NO_HIT,
+                                    !c.is_hit(),
+                                    "{what} {label} ray {i}"
+                                );
+                            } else {
+                                assert_eq!(
+                                    (h.prim_id, h.t.to_bits()),
+                                    (c.hit.prim_id, c.hit.t.to_bits()),
+                                    "{what} {label} ray {i}"
+                                );
+                            }
+                        }
+                        differing += usize::from(counters[i] != [c.nodes_visited, c.tris_tested]);
+                    }
+                    assert!(
+                        differing <= allowed,
+                        "{what}: {differing} rays with other counters"
+                    );
+                    let n_hits = cpu.iter().filter(|c| c.is_hit()).count();
+                    assert!(n_hits > rays.len() / 4, "{what}: only {n_hits} hits");
+                }
+            }
+            // Persistent dispatches back to back and interleaved with if-if in one submission.
+            let tree = DeviceTree::upload(gpu, "tree", &flat).unwrap();
+            let gr: Vec<GpuRay> = rays.iter().map(|&r| r.into()).collect();
+            let mut batch = RayBatch::new(gpu, gr.len() as u32).unwrap();
+            batch.upload(gpu, &gr).unwrap();
+            let set = tracer.bind(&tree, &batch).unwrap();
+            let cpu = trace_all_with(&flat, &rays, false, siroh::trace::Traversal::Ordered);
+            let pers = KernelChoice::Persistent.variant(Query::Closest, false);
+            let entries = [(&set, Variant::closest(false)), (&set, pers), (&set, pers)];
+            for order in [[0usize, 1, 2], [1, 0, 2], [2, 1, 0]] {
+                let (ns, status) = tracer
+                    .trace_paired_variants(gpu, &entries, &order, &batch, 3)
+                    .unwrap();
+                assert_eq!((status.overflowed, status.invalid), (0, 0));
+                assert!(ns.iter().all(|&t| t > 0.0), "{ns:?}");
+                // The last dispatch recorded wrote the hits: whichever it was, all must match.
+                let hits = batch.hits(gpu).unwrap();
+                for (i, c) in cpu.iter().enumerate() {
+                    assert_eq!(
+                        (hits[i].prim_id, hits[i].t.to_bits()),
+                        (c.hit.prim_id, c.hit.t.to_bits()),
+                        "{heuristic} paired {order:?} ray {i}"
+                    );
+                }
+            }
+        }
+    });
+}

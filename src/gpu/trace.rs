@@ -13,7 +13,7 @@ use crate::layout::{FlatBvh, GpuHit, GpuRay};
 pub enum Query {
     /// Nearest hit with t, primitive id and barycentrics.
     Closest,
-    /// Any hit in [tmin, tmax] (occlusion); stops at the first.
+    /// Any hit in (tmin, tmax] (occlusion); stops at the first.
     Any,
 }
 
@@ -25,6 +25,49 @@ pub enum TriangleTest {
     /// Moller & Trumbore 1997 (for the speed-against-leaks comparison only).
     MollerTrumbore,
 }
+
+/// How a kernel's traversal loop is organised (`glsl/trace.comp`); the CPU reference for each is
+/// [`crate::trace::Traversal`] ([`Loop::reference`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum Loop {
+    /// One inner node or one leaf per pass of a single loop (Aila & Laine's "if-if").
+    #[default]
+    IfIf,
+    /// An inner-node loop until a leaf is reached, then a leaf loop ("while-while").
+    WhileWhile,
+    /// While-while with the first leaf postponed until a second is found (speculative traversal).
+    Speculative,
+    /// While-while in a fixed grid of [`PERSISTENT_GROUPS`] workgroups whose invocations loop over
+    /// the rays `i, i + grid, i + 2·grid, …` (persistent threads with a static schedule; the
+    /// dynamic fetch through an atomic counter lost rays on lavapipe, see `glsl/trace.comp`).
+    Persistent,
+}
+
+impl Loop {
+    /// The CPU traversal with the same node visits and triangle tests per ray.
+    pub fn reference(self) -> crate::trace::Traversal {
+        match self {
+            Loop::Speculative => crate::trace::Traversal::Speculative,
+            _ => crate::trace::Traversal::Ordered,
+        }
+    }
+
+    /// The variant-name part (`glsl/trace.comp` `@variant` lines), `None` for if-if.
+    fn tag(self) -> Option<&'static str> {
+        match self {
+            Loop::IfIf => None,
+            Loop::WhileWhile => Some("ww"),
+            Loop::Speculative => Some("spec"),
+            Loop::Persistent => Some("pers"),
+        }
+    }
+}
+
+/// Workgroups of a persistent-threads dispatch on a GPU (at most one per `WORKGROUP_SIZE` rays):
+/// what an H100 holds resident at once (132 SMs × 32 groups of 64 invocations).
+pub const PERSISTENT_GROUPS: u32 = 4224;
+/// The same on a CPU device (lavapipe): a few groups per core of a large machine.
+pub const PERSISTENT_GROUPS_CPU: u32 = 64;
 
 /// One compiled variant of the traversal kernel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -40,6 +83,8 @@ pub struct Variant {
     /// `pad2` variants, `pad0_fp64` ... with the double-precision fallback where the device has it,
     /// so that only the padding differs from the default kernel).
     pub pad_ulps: Option<u32>,
+    /// The traversal loop. Loops other than if-if exist for the f32 watertight test only.
+    pub traversal: Loop,
 }
 
 impl Variant {
@@ -50,6 +95,7 @@ impl Variant {
             counters,
             test: TriangleTest::Watertight,
             pad_ulps: None,
+            traversal: Loop::IfIf,
         }
     }
 
@@ -60,6 +106,7 @@ impl Variant {
             counters,
             test: TriangleTest::Watertight,
             pad_ulps: None,
+            traversal: Loop::IfIf,
         }
     }
 
@@ -76,6 +123,14 @@ impl Variant {
         let mut parts = Vec::new();
         if self.query == Query::Any {
             parts.push("any");
+        }
+        if let Some(tag) = self.traversal.tag() {
+            // f32 watertight only: the other loops have no fp64 or Möller–Trumbore build.
+            parts.push(tag);
+            if self.counters {
+                parts.push("counters");
+            }
+            return parts.join("_");
         }
         match self.test {
             TriangleTest::Watertight if fp64 => parts.push("fp64"),
@@ -108,14 +163,24 @@ pub enum KernelChoice {
     WatertightFp64,
     /// Möller & Trumbore 1997 (kernel `mt`, `any_mt`), for the speed-against-leaks comparison.
     MollerTrumbore,
+    /// The f32 watertight test in Aila & Laine's while-while loop (kernel `ww`, `any_ww`).
+    WhileWhile,
+    /// While-while with speculative traversal (kernel `spec`, `any_spec`).
+    Speculative,
+    /// While-while in persistent threads fetching rays through an atomic (kernel `pers`,
+    /// `any_pers`).
+    Persistent,
 }
 
 impl KernelChoice {
     /// Every choice, in `--kernel` order.
-    pub const ALL: [KernelChoice; 3] = [
+    pub const ALL: [KernelChoice; 6] = [
         KernelChoice::Watertight,
         KernelChoice::WatertightFp64,
         KernelChoice::MollerTrumbore,
+        KernelChoice::WhileWhile,
+        KernelChoice::Speculative,
+        KernelChoice::Persistent,
     ];
 
     /// The `--kernel` name.
@@ -124,6 +189,19 @@ impl KernelChoice {
             KernelChoice::Watertight => "watertight",
             KernelChoice::WatertightFp64 => "watertight-fp64",
             KernelChoice::MollerTrumbore => "moller-trumbore",
+            KernelChoice::WhileWhile => "while-while",
+            KernelChoice::Speculative => "speculative",
+            KernelChoice::Persistent => "persistent",
+        }
+    }
+
+    /// The traversal loop.
+    pub fn traversal(self) -> Loop {
+        match self {
+            KernelChoice::WhileWhile => Loop::WhileWhile,
+            KernelChoice::Speculative => Loop::Speculative,
+            KernelChoice::Persistent => Loop::Persistent,
+            _ => Loop::IfIf,
         }
     }
 
@@ -147,6 +225,7 @@ impl KernelChoice {
             counters,
             test: self.test(),
             pad_ulps: None,
+            traversal: self.traversal(),
         }
     }
 }
@@ -418,6 +497,23 @@ pub struct TraceBindings {
 }
 
 /// Workgroup counts for `n` invocations, in two dimensions past the per-dimension limit.
+/// Push constants and grid of a dispatch of `variant` over `n` rays: persistent threads get a
+/// fixed grid ([`PERSISTENT_GROUPS`], [`PERSISTENT_GROUPS_CPU`] on a CPU device), the others one
+/// invocation per ray.
+fn trace_dispatch(gpu: &Gpu, variant: Variant, n: u32) -> ([u8; 4], [u32; 3]) {
+    let groups = if variant.traversal == Loop::Persistent {
+        let cap = if gpu.info().device_type == "cpu" {
+            PERSISTENT_GROUPS_CPU
+        } else {
+            PERSISTENT_GROUPS
+        };
+        [n.div_ceil(WORKGROUP_SIZE).clamp(1, cap), 1, 1]
+    } else {
+        workgroups(gpu, n)
+    };
+    (n.to_ne_bytes(), groups)
+}
+
 pub fn workgroups(gpu: &Gpu, n: u32) -> [u32; 3] {
     let groups = n.div_ceil(WORKGROUP_SIZE).max(1);
     let max_x = gpu.info().max_compute_work_group_count[0].max(1);
@@ -534,8 +630,7 @@ impl Tracer {
             .find(|(v, _)| *v == variant)
             .map(|(_, b)| b)
             .ok_or_else(|| Error::Invalid(format!("trace variant {variant:?} is not bound")))?;
-        let push = batch.count.to_ne_bytes();
-        let groups = workgroups(gpu, batch.count);
+        let (push, groups) = trace_dispatch(gpu, variant, batch.count);
         gpu.run(&format!("trace {variant:?}"), |r| {
             r.reset_timestamps(&self.timestamps);
             for k in 0..repeats {
@@ -619,8 +714,6 @@ impl Tracer {
                 Ok((kernel, set))
             })
             .collect::<Result<Vec<_>>>()?;
-        let push = batch.count.to_ne_bytes();
-        let groups = workgroups(gpu, batch.count);
         gpu.run("paired trace", |r| {
             r.reset_timestamps(&self.timestamps);
             // Disjoint ranges (no write-after-write hazard): status[1] starts high for atomicMin.
@@ -635,6 +728,7 @@ impl Tracer {
                         // Every dispatch writes the batch's hits and status: ordered, not overlapped.
                         r.barrier();
                     }
+                    let (push, groups) = trace_dispatch(gpu, entries[t].1, batch.count);
                     r.dispatch(bound[t].0, bound[t].1, &push, groups);
                 }
                 r.timestamp(&self.timestamps, 2 * pos as u32 + 1);
@@ -687,6 +781,7 @@ mod tests {
                             counters,
                             test,
                             pad_ulps: None,
+                            traversal: Loop::IfIf,
                         }
                         .kernel_name(fp64);
                         assert!(
@@ -699,6 +794,25 @@ mod tests {
         }
         assert_eq!(Variant::closest(false).kernel_name(false), "base");
         assert_eq!(Variant::any(true).kernel_name(true), "any_fp64_counters");
+        for traversal in [Loop::WhileWhile, Loop::Speculative, Loop::Persistent] {
+            for query in [Query::Closest, Query::Any] {
+                for counters in [false, true] {
+                    let v = Variant {
+                        query,
+                        counters,
+                        traversal,
+                        ..Variant::closest(false)
+                    };
+                    for fp64 in [false, true] {
+                        let name = v.kernel_name(fp64);
+                        assert!(
+                            crate::shaders::spirv("trace", &name).is_some(),
+                            "trace/{name} missing"
+                        );
+                    }
+                }
+            }
+        }
         for u in 0..3 {
             let v = Variant {
                 pad_ulps: Some(u),

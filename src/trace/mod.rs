@@ -162,7 +162,9 @@ impl<'a> Walk<'a> {
         let node: &GpuNode = &self.bvh.nodes[i as usize];
         let (tmin, best_t) = (self.ray.tmin, self.best_t);
         let (hit_l, t_l) = self.prep.slab(&node.left_min, &node.left_max, tmin, best_t);
-        let (hit_r, t_r) = self.prep.slab(&node.right_min, &node.right_max, tmin, best_t);
+        let (hit_r, t_r) = self
+            .prep
+            .slab(&node.right_min, &node.right_max, tmin, best_t);
         if hit_l && hit_r {
             let right_first = t_r < t_l;
             let (near, far, t_far) = if right_first {

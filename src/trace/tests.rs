@@ -711,7 +711,10 @@ fn speculative_traversal_finds_the_same_hits() {
             if !any_hit {
                 assert!(tris_of(&spec) >= tris_of(&ordered));
             }
-            assert!(differing_counters > 0, "{any_hit}: speculation changed nothing");
+            assert!(
+                differing_counters > 0,
+                "{any_hit}: speculation changed nothing"
+            );
         }
     }
 }
