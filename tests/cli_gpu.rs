@@ -57,6 +57,9 @@ fn validate(scene: &str, extra: &[&str]) {
 fn gpu_equals_cpu_on_room_and_cornell() {
     validate("room", &[]);
     validate("cornell", &[]);
+    for kernel in ["while-while", "speculative", "persistent", "watertight"] {
+        validate("room", &["--kernel", kernel, "--size", "64x64"]);
+    }
 }
 
 #[test]

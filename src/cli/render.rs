@@ -16,7 +16,7 @@ use crate::bvh::Heuristic;
 use crate::constants::NO_HIT;
 use crate::frame::{self, FrameSpec};
 use crate::geom::Ray;
-use crate::gpu::trace::{DeviceTree, RayBatch, Tracer, Variant};
+use crate::gpu::trace::{DeviceTree, KernelChoice, Query, RayBatch, Tracer, Variant};
 use crate::gpu::Gpu;
 use crate::layout::GpuHit;
 use crate::rays::{self, RayKind};
@@ -62,6 +62,10 @@ pub struct RenderArgs {
     /// Two heuristics A,B: write the per-pixel cost difference B − A of their trees.
     #[arg(long, value_name = "A,B")]
     pub diff_heuristics: Option<String>,
+    /// The traversal kernel: watertight (default), watertight-fp64, moller-trumbore,
+    /// while-while, speculative or persistent (the cost channel counts what that loop visits).
+    #[arg(long, default_value = "watertight")]
+    pub kernel: KernelChoice,
     #[command(flatten)]
     pub tree: TreeOpts,
     #[command(flatten)]
@@ -108,9 +112,10 @@ fn primary_pass(
     built: &BuiltTree,
     name: &str,
     rays: &[Ray],
+    variant: Variant,
 ) -> Result<(DeviceTree, Primary), BoxError> {
     let tree = DeviceTree::upload(gpu, name, &built.flat)?;
-    let (hits, counters) = trace(gpu, tracer, &tree, rays, Variant::closest(true))?;
+    let (hits, counters) = trace(gpu, tracer, &tree, rays, variant)?;
     let (ct, ci) = (built.cfg.ct as f32, built.cfg.ci as f32);
     let nodes: Vec<u32> = counters.iter().map(|c| c[0]).collect();
     let tris: Vec<u32> = counters.iter().map(|c| c[1]).collect();
@@ -180,10 +185,14 @@ pub fn run(args: &RenderArgs) -> CliResult {
         height,
     };
     let primary = frame::primary(&scene, &spec);
-    let tracer = Tracer::new(&gpu, &[Variant::closest(true), Variant::any(false)], 2)?;
+    let (primary_v, occlusion_v) = (
+        args.kernel.variant(Query::Closest, true),
+        args.kernel.variant(Query::Any, false),
+    );
+    let tracer = Tracer::with_fp64(&gpu, &[primary_v, occlusion_v], 2, args.kernel.fp64())?;
     let first = diff.map(|d| d.0).unwrap_or(args.heuristic);
     let built = build_tree(&scene, &args.tree.config(first)?)?;
-    let (tree, pass) = primary_pass(&gpu, &tracer, &built, first.name(), &primary)?;
+    let (tree, pass) = primary_pass(&gpu, &tracer, &built, first.name(), &primary, primary_v)?;
     let hit_pixels = pass.hits.iter().filter(|h| h.prim_id != NO_HIT).count();
     println!(
         "render {} frame {}/{} {width}x{height} on {}: {} tree, {hit_pixels} of {} pixels hit, mean cost {:.2} (nodes {:.2}, tris {:.2} per ray)",
@@ -202,7 +211,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
     let cost_diff = match diff {
         Some((a, b)) => {
             let other = build_tree(&scene, &args.tree.config(b)?)?;
-            let (_, pb) = primary_pass(&gpu, &tracer, &other, b.name(), &primary)?;
+            let (_, pb) = primary_pass(&gpu, &tracer, &other, b.name(), &primary, primary_v)?;
             let d: Vec<f32> = pb.cost.iter().zip(&pass.cost).map(|(y, x)| y - x).collect();
             let (ma, mb) = (mean(&pass.cost), mean(&pb.cost));
             let cheaper = d.iter().filter(|&&x| x < 0.0).count();
@@ -245,7 +254,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
         1,
     );
     if !shadow_rays.rays.is_empty() {
-        let (occ, _) = trace(&gpu, &tracer, &tree, &shadow_rays.rays, Variant::any(false))?;
+        let (occ, _) = trace(&gpu, &tracer, &tree, &shadow_rays.rays, occlusion_v)?;
         for (h, &src) in occ.iter().zip(&shadow_rays.source) {
             visible[src as usize] = if h.prim_id == NO_HIT { 1.0 } else { 0.0 };
         }
@@ -262,7 +271,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
             args.ao_rays,
         );
         if !ao.rays.is_empty() {
-            let (occ, _) = trace(&gpu, &tracer, &tree, &ao.rays, Variant::any(false))?;
+            let (occ, _) = trace(&gpu, &tracer, &tree, &ao.rays, occlusion_v)?;
             let mut open = vec![0u32; n];
             for (h, &src) in occ.iter().zip(&ao.source) {
                 open[src as usize] += (h.prim_id == NO_HIT) as u32;

@@ -15,11 +15,11 @@ use crate::agreement::{compare, compare_with_oracle, Agreement, DEFAULT_REL_TOL}
 use crate::bvh::Heuristic;
 use crate::constants::NO_HIT;
 use crate::frame::{self, FrameSpec};
-use crate::gpu::trace::{DeviceTree, RayBatch, Tracer, Variant};
+use crate::gpu::trace::{DeviceTree, KernelChoice, Query, RayBatch, Tracer};
 use crate::layout::GpuHit;
 use crate::rays::{self, RayKind};
 use crate::trace::{
-    brute_any_f64_checked, brute_closest_f64, trace_any_all, trace_closest_all, triangles_of,
+    brute_any_f64_checked, brute_closest_f64, trace_all_with, trace_closest_all, triangles_of,
 };
 
 /// Relative t tolerance against the f64 brute force (f32 rounding of t over the whole path).
@@ -61,6 +61,12 @@ pub struct ValidateArgs {
     /// Frames the flight is divided into.
     #[arg(long, default_value_t = 16)]
     pub frames: usize,
+    /// The traversal kernel checked: watertight, watertight-fp64, moller-trumbore, while-while,
+    /// speculative or persistent, each against the CPU reference of its loop. Default: the
+    /// watertight test with its double-precision fallback where the device has shaderFloat64 (as
+    /// the CPU reference), else without.
+    #[arg(long)]
+    pub kernel: Option<KernelChoice>,
     /// Rays per distribution also checked against the f64 brute force (evenly spread).
     #[arg(long, default_value_t = 512)]
     pub brute: usize,
@@ -198,8 +204,21 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         height,
     };
     let primary = frame::primary(&scene, &spec);
-    let variants = [Variant::closest(true), Variant::any(true)];
-    let tracer = Tracer::new(&gpu, &variants, 2)?;
+    let (kernel, fp64) = match args.kernel {
+        Some(k) => (k, k.fp64()),
+        None => (KernelChoice::Watertight, gpu.info().shader_float64),
+    };
+    let variants = [
+        kernel.variant(Query::Closest, true),
+        kernel.variant(Query::Any, true),
+    ];
+    let tracer = Tracer::with_fp64(&gpu, &variants, 2, fp64)?;
+    let traversal = kernel.traversal().reference();
+    println!(
+        "  kernel {} ({})",
+        kernel,
+        tracer.kernel_name(variants[0])
+    );
     let mut rows = Vec::new();
     let mut failed = Vec::new();
     for &h in &heuristics {
@@ -229,18 +248,14 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             batch.upload(&gpu, &rays::to_gpu(&fr.rays))?;
             let set = tracer.bind(&tree, &batch)?;
             let variant = if kind.any_hit() {
-                Variant::any(true)
+                variants[1]
             } else {
-                Variant::closest(true)
+                variants[0]
             };
             let (_, status) = tracer.trace(&gpu, &set, &batch, variant)?;
             let gpu_hits = batch.hits(&gpu)?;
             let counters = batch.counters(&gpu)?;
-            let cpu = if kind.any_hit() {
-                trace_any_all(&built.flat, &fr.rays)
-            } else {
-                trace_closest_all(&built.flat, &fr.rays)
-            };
+            let cpu = trace_all_with(&built.flat, &fr.rays, kind.any_hit(), traversal);
             let cpu_hits: Vec<GpuHit> = cpu.iter().map(|r| r.hit).collect();
             let mut gpu_cpu = if kind.any_hit() {
                 compare(
