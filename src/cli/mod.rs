@@ -30,6 +30,9 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Recompute `siroh bench`'s tables (every Δ and its interval) from its JSON file alone.
     BenchReport(bench::BenchReportArgs),
+    /// Every traversal kernel (if-if, while-while, speculative, persistent, ...) timed against the
+    /// default one on the same rays and trees, interleaved, with the bench's statistics.
+    Kernels(kernels::KernelsArgs),
     /// Speed against error of every variant, and the cost model against measured costs.
     Accuracy(accuracy::AccuracyArgs),
     /// Peers side by side: obvhs, bvh and Embree 3 against our builders, traversal and kernel
@@ -43,6 +46,7 @@ pub mod build;
 pub mod common;
 pub mod compare;
 pub mod info;
+pub mod kernels;
 pub mod render;
 pub mod validate;
 
@@ -55,6 +59,7 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Render(a) => render::run(&a),
         Command::Bench(a) => bench::run(&a),
         Command::BenchReport(a) => bench::report(&a),
+        Command::Kernels(a) => kernels::run(&a),
         Command::Accuracy(a) => accuracy::run(&a),
         Command::Compare(a) => compare::run(&a),
     }

@@ -214,11 +214,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     ];
     let tracer = Tracer::with_fp64(&gpu, &variants, 2, fp64)?;
     let traversal = kernel.traversal().reference();
-    println!(
-        "  kernel {} ({})",
-        kernel,
-        tracer.kernel_name(variants[0])
-    );
+    println!("  kernel {} ({})", kernel, tracer.kernel_name(variants[0]));
     let mut rows = Vec::new();
     let mut failed = Vec::new();
     for &h in &heuristics {

@@ -1,0 +1,323 @@
+//! `siroh kernels [SCENE ...]`: every traversal kernel (`--kernel` choices) timed against the
+//! default if-if watertight kernel on the same rays and tree, interleaved in one command buffer per
+//! frame (the bench's paired design: position-balanced orders, Δ = mean log time ratio over frames
+//! with a bootstrap 95 % CI), per scene, tree (SAH, SIROH) and distribution; with Mrays/s and the
+//! nodes and triangles per ray each kernel's loop visits (speculative traversal visits more).
+
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use super::common::{build_tree, parse_size, BoxError, GpuOpts, TreeOpts};
+use super::CliResult;
+use crate::bvh::Heuristic;
+use crate::frame::{self, FrameSpec};
+use crate::gpu::trace::{
+    DeviceTree, KernelChoice, Query, RayBatch, TraceBindings, Tracer, Variant,
+};
+use crate::rays::{self, RayKind};
+use crate::stats;
+use crate::trace::trace_closest_all;
+
+/// Arguments of `siroh kernels`.
+#[derive(clap::Args, Debug)]
+pub struct KernelsArgs {
+    /// Scenes (default: sibenik and conference where their meshes are found, else the built-ins).
+    pub scenes: Vec<String>,
+    /// Kernels timed against the first (comma-separated `--kernel` names).
+    #[arg(long, default_value = "watertight,while-while,speculative,persistent")]
+    pub kernels: String,
+    /// Distributions.
+    #[arg(long, default_value = "primary,shadow,diffuse,interior")]
+    pub rays: String,
+    /// Trees (comma-separated heuristics).
+    #[arg(long, default_value = "sah,siroh")]
+    pub heuristic: String,
+    /// Frames of the flight (each a paired unit).
+    #[arg(long, default_value_t = 8)]
+    pub frames: usize,
+    /// Timed rounds per frame (dispatch orders rotate between rounds).
+    #[arg(long, default_value_t = 3)]
+    pub rounds: usize,
+    /// Image size of a frame.
+    #[arg(long, default_value = "256x256")]
+    pub size: String,
+    /// Seed of the dispatch orders and the bootstrap (the ray sets are the bench's defaults).
+    #[arg(long, default_value_t = crate::frame::DEFAULT_SEED)]
+    pub seed: u32,
+    #[command(flatten)]
+    pub tree: TreeOpts,
+    #[command(flatten)]
+    pub gpu: GpuOpts,
+    /// Write the rows (with every interval's GPU ns) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write the table as Markdown.
+    #[arg(long)]
+    pub md: Option<PathBuf>,
+}
+
+/// One kernel on one tree and distribution.
+#[derive(Debug, Serialize)]
+pub struct KernelRow {
+    /// Scene.
+    pub scene: String,
+    /// Tree heuristic.
+    pub heuristic: Heuristic,
+    /// Distribution.
+    pub rays: RayKind,
+    /// Kernel (`--kernel` name).
+    pub kernel: KernelChoice,
+    /// Rays per frame, summed over frames.
+    pub ray_count: u64,
+    /// Median GPU ms per frame.
+    pub gpu_ms_median: f64,
+    /// Rays per second at the median, millions.
+    pub mrays_per_s: f64,
+    /// Nodes visited and triangles tested per ray by this kernel's loop.
+    pub nodes_per_ray: f64,
+    /// Triangles tested per ray.
+    pub tris_per_ray: f64,
+    /// Speed against the first kernel: Δ % (positive = faster) and its 95 % CI.
+    pub delta_pct: f64,
+    /// Lower and upper CI bounds of `delta_pct`.
+    pub delta_ci_pct: (f64, f64),
+    /// The verdict ("faster", "slower", or "no difference resolved (±x %)").
+    pub verdict: String,
+    /// GPU ns of every interval: [frame][round].
+    pub gpu_ns: Vec<Vec<f64>>,
+}
+
+/// Run `siroh kernels`.
+pub fn run(args: &KernelsArgs) -> CliResult {
+    let kernels: Vec<KernelChoice> = args
+        .kernels
+        .split(',')
+        .map(|k| k.trim().parse::<KernelChoice>())
+        .collect::<Result<_, _>>()?;
+    if kernels.len() < 2 {
+        return Err("--kernels: name at least two kernels (the first is the baseline)".into());
+    }
+    let kinds = RayKind::parse_list(&args.rays)?;
+    let heuristics: Vec<Heuristic> = args
+        .heuristic
+        .split(',')
+        .map(|h| h.trim().parse())
+        .collect::<Result<_, _>>()?;
+    let (width, height) = parse_size(&args.size)?;
+    if args.frames == 0 || args.rounds == 0 {
+        return Err("--frames and --rounds must be at least 1".into());
+    }
+    let scenes = args
+        .tree
+        .load_named_or(&args.scenes, |n| n == "sibenik" || n == "conference")?;
+    let gpu = args.gpu.open()?;
+    if kernels.contains(&KernelChoice::WatertightFp64) {
+        // One command buffer holds every kernel, built without the fallback: time
+        // watertight-fp64 with `siroh bench --kernel watertight-fp64` instead.
+        return Err("--kernels: watertight-fp64 cannot be paired with the f32 kernels here; use siroh bench --kernel watertight-fp64".into());
+    }
+    println!(
+        "kernels on {} ({}): {} against {}, {} frames × {} rounds at {width}x{height}",
+        gpu.info().name,
+        gpu.info().driver,
+        kernels[1..]
+            .iter()
+            .map(|k| k.name())
+            .collect::<Vec<_>>()
+            .join(", "),
+        kernels[0],
+        args.frames,
+        args.rounds
+    );
+    let mut rows = Vec::new();
+    for scene in &scenes {
+        let bounds = scene.bounds();
+        for &h in &heuristics {
+            let built = build_tree(scene, &args.tree.config(h)?)?;
+            let tree = DeviceTree::upload(&gpu, h.name(), &built.flat)?;
+            for &kind in &kinds {
+                let q = if kind.any_hit() {
+                    Query::Any
+                } else {
+                    Query::Closest
+                };
+                let variants: Vec<Variant> = kernels.iter().map(|k| k.variant(q, false)).collect();
+                let counting: Vec<Variant> = kernels.iter().map(|k| k.variant(q, true)).collect();
+                let all: Vec<Variant> = variants.iter().chain(&counting).copied().collect();
+                let tracer = Tracer::with_fp64(&gpu, &all, 2 * kernels.len() as u32, false)?;
+                let m = kernels.len();
+                let mut ns = vec![vec![Vec::new(); args.frames]; m];
+                let mut counts = vec![(0u64, 0u64); m];
+                let mut ray_count = 0u64;
+                for f in 0..args.frames {
+                    let spec = FrameSpec {
+                        frame: f,
+                        frames: args.frames,
+                        width,
+                        height,
+                    };
+                    let primary = frame::primary(scene, &spec);
+                    let hits: Vec<_> = trace_closest_all(&built.flat, &primary)
+                        .iter()
+                        .map(|r| r.hit)
+                        .collect();
+                    let fr = frame::generate(
+                        kind,
+                        scene,
+                        &bounds,
+                        &spec,
+                        &primary,
+                        &hits,
+                        frame::DEFAULT_AO_RAYS,
+                    );
+                    if fr.rays.is_empty() {
+                        continue;
+                    }
+                    ray_count += fr.rays.len() as u64;
+                    let mut batch = RayBatch::new(&gpu, fr.rays.len() as u32)?;
+                    batch.upload(&gpu, &rays::to_gpu(&fr.rays))?;
+                    let set: TraceBindings = tracer.bind(&tree, &batch)?;
+                    // Counters of each kernel's loop (untimed).
+                    for (e, &v) in counting.iter().enumerate() {
+                        tracer.trace(&gpu, &set, &batch, v)?;
+                        let c = batch.counters(&gpu)?;
+                        counts[e].0 += c.iter().map(|x| x[0] as u64).sum::<u64>();
+                        counts[e].1 += c.iter().map(|x| x[1] as u64).sum::<u64>();
+                    }
+                    // Every kernel's dispatch in one command buffer between timestamps, in an order
+                    // that rotates over rounds and frames (position-balanced); one warm-up pass.
+                    let entries: Vec<(&TraceBindings, Variant)> =
+                        variants.iter().map(|&v| (&set, v)).collect();
+                    let identity: Vec<usize> = (0..m).collect();
+                    tracer.trace_paired_variants(&gpu, &entries, &identity, &batch, 1)?;
+                    for round in 0..args.rounds {
+                        let order =
+                            stats::dispatch_order(m, args.seed as u64 ^ kind as u64, round, f);
+                        let (t, status) =
+                            tracer.trace_paired_variants(&gpu, &entries, &order, &batch, 1)?;
+                        if status.overflowed > 0 {
+                            return Err(format!(
+                                "{}: {} rays overflowed the stack",
+                                scene.name, status.overflowed
+                            )
+                            .into());
+                        }
+                        for e in 0..m {
+                            ns[e][f].push(t[e]);
+                        }
+                    }
+                }
+                for e in 0..m {
+                    let frames_ns: Vec<Vec<f64>> =
+                        ns[e].iter().filter(|v| !v.is_empty()).cloned().collect();
+                    let mut per_frame: Vec<f64> =
+                        frames_ns.into_iter().map(|mut v| median(&mut v)).collect();
+                    let frames_used = per_frame.len().max(1) as f64;
+                    let med_ms = median(&mut per_frame) * 1e-6;
+                    let rays_per_frame = ray_count as f64 / frames_used;
+                    let units: Vec<Vec<f64>> = (0..args.frames)
+                        .filter(|&f| !ns[0][f].is_empty())
+                        .map(|f| {
+                            ns[e][f]
+                                .iter()
+                                .zip(&ns[0][f])
+                                .map(|(a, b)| (a / b).ln())
+                                .collect()
+                        })
+                        .collect();
+                    let d = if e == 0 {
+                        None
+                    } else {
+                        stats::paired_delta(
+                            &units,
+                            stats::BOOTSTRAP_RESAMPLES,
+                            args.seed as u64 ^ e as u64,
+                        )
+                    };
+                    let (delta_pct, delta_ci_pct, verdict) = match &d {
+                        Some(d) => (d.fps_pct(), d.fps_ci_pct(), d.verdict()),
+                        None => (0.0, (0.0, 0.0), "baseline".to_string()),
+                    };
+                    let n = ray_count.max(1) as f64;
+                    rows.push(KernelRow {
+                        scene: scene.name.clone(),
+                        heuristic: h,
+                        rays: kind,
+                        kernel: kernels[e],
+                        ray_count,
+                        gpu_ms_median: med_ms,
+                        mrays_per_s: if med_ms > 0.0 {
+                            rays_per_frame / (med_ms * 1e3)
+                        } else {
+                            0.0
+                        },
+                        nodes_per_ray: counts[e].0 as f64 / n,
+                        tris_per_ray: counts[e].1 as f64 / n,
+                        delta_pct,
+                        delta_ci_pct,
+                        verdict,
+                        gpu_ns: ns[e].clone(),
+                    });
+                    let r = rows.last().ok_or("no row")?;
+                    println!(
+                        "  {:<12} {:>5} {:<8} {:<16} {:>8.3} ms {:>8.2} Mrays/s  nodes {:>6.2} tris {:>6.2}  Δ {:+.2} % [{:+.2}, {:+.2}] {}",
+                        r.scene, h.name(), kind.name(), r.kernel.name(), r.gpu_ms_median, r.mrays_per_s,
+                        r.nodes_per_ray, r.tris_per_ray, r.delta_pct, r.delta_ci_pct.0, r.delta_ci_pct.1, r.verdict
+                    );
+                }
+            }
+        }
+    }
+    if let Some(path) = &args.json {
+        #[derive(Serialize)]
+        struct Report<'a> {
+            device: &'a crate::gpu::DeviceInfo,
+            frames: usize,
+            rounds: usize,
+            size: &'a str,
+            seed: u32,
+            rows: &'a [KernelRow],
+        }
+        let text = serde_json::to_string_pretty(&Report {
+            device: gpu.info(),
+            frames: args.frames,
+            rounds: args.rounds,
+            size: &args.size,
+            seed: args.seed,
+            rows: &rows,
+        })?;
+        std::fs::write(path, text + "\n")
+            .map_err(|e| -> BoxError { format!("{}: {e}", path.display()).into() })?;
+    }
+    if let Some(path) = &args.md {
+        let mut md = format!(
+            "Kernels on {} ({}), {} frames × {} rounds at {}, seed {}; Δ = speed against `{}` (positive: faster), 95 % CI.\n\n| scene | tree | rays | kernel | ms/frame | Mrays/s | nodes/ray | tris/ray | Δ | verdict |\n|---|---|---|---|---|---|---|---|---|---|\n",
+            gpu.info().name, gpu.info().driver, args.frames, args.rounds, args.size, args.seed, kernels[0]
+        );
+        for r in &rows {
+            md += &format!(
+                "| {} | {} | {} | {} | {:.3} | {:.2} | {:.2} | {:.2} | {:+.2} % [{:+.2}, {:+.2}] | {} |\n",
+                r.scene, r.heuristic.name(), r.rays.name(), r.kernel.name(), r.gpu_ms_median, r.mrays_per_s,
+                r.nodes_per_ray, r.tris_per_ray, r.delta_pct, r.delta_ci_pct.0, r.delta_ci_pct.1, r.verdict
+            );
+        }
+        std::fs::write(path, md)
+            .map_err(|e| -> BoxError { format!("{}: {e}", path.display()).into() })?;
+    }
+    super::common::check_validation(&gpu)?;
+    Ok(())
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
