@@ -82,21 +82,25 @@ pub fn timed(
     Ok((Spread::of(&mrays), batch.hits(gpu)?))
 }
 
-/// Paired rounds behind the Δ of one variant against another ([`paired_deltas`]).
-pub const PAIRED_ROUNDS: usize = 9;
+/// A paired Δ against the first entry, per cent: (Δ, low, high of its 95 % interval).
+pub type PairedDelta = (f64, f64, f64);
 
-/// The speed of each of `entries[1..]` against `entries[0]` on `batch`, with the statistics of
-/// `siroh bench` ([`crate::stats`]): [`PAIRED_ROUNDS`] rounds after a warm-up dispatch of each,
-/// every entry in one command buffer per round in a seeded position-balanced order; Δ Mrays/s =
-/// exp(−mean ln(t / t₀)) − 1 over rounds, with its 95 % expanded-percentile bootstrap interval
-/// over rounds. Per cent: (Δ, low, high).
-pub fn paired_deltas(
+/// Paired rounds of [`paired_speeds`].
+pub const PAIRED_ROUNDS: usize = 7;
+
+/// Mrays/s of each entry and its paired Δ against `entries[0]`, with the statistics of
+/// `siroh bench` ([`crate::stats`]): one warm-up, then [`PAIRED_ROUNDS`] rounds, every entry in
+/// one command buffer per round in a seeded position-balanced order. Per entry: Mrays/s (median,
+/// min, max over rounds) and, from the second on, Δ Mrays/s = exp(−mean ln(t / t₀)) − 1 over
+/// rounds with its 95 % expanded-percentile bootstrap interval over rounds, per cent
+/// (Δ, low, high).
+pub fn paired_speeds(
     gpu: &Gpu,
     tracer: &Tracer,
     entries: &[(&TraceBindings, Variant)],
     batch: &RayBatch,
     seed: u64,
-) -> Result<Vec<(f64, f64, f64)>> {
+) -> Result<Vec<(Spread, Option<PairedDelta>)>> {
     let m = entries.len();
     let identity: Vec<usize> = (0..m).collect();
     tracer.trace_paired_variants(gpu, entries, &identity, batch, 1)?;
@@ -109,20 +113,27 @@ pub fn paired_deltas(
         }
         ns.push(t);
     }
-    Ok((1..m)
+    Ok((0..m)
         .map(|e| {
+            let mrays: Vec<f64> = ns
+                .iter()
+                .map(|t| batch.count as f64 / (t[e] * 1e-9) / 1e6)
+                .collect();
             let units: Vec<Vec<f64>> = ns.iter().map(|t| vec![(t[e] / t[0]).ln()]).collect();
-            match crate::stats::paired_delta(
-                &units,
-                crate::stats::BOOTSTRAP_RESAMPLES,
-                seed ^ e as u64,
-            ) {
-                Some(d) => {
+            let delta = (e > 0)
+                .then(|| {
+                    crate::stats::paired_delta(
+                        &units,
+                        crate::stats::BOOTSTRAP_RESAMPLES,
+                        seed ^ e as u64,
+                    )
+                })
+                .flatten()
+                .map(|d| {
                     let (lo, hi) = d.fps_ci_pct();
                     (d.fps_pct(), lo, hi)
-                }
-                None => (f64::NAN, f64::NAN, f64::NAN),
-            }
+                });
+            (Spread::of(&mrays), delta)
         })
         .collect())
 }
@@ -193,7 +204,7 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
         .collect();
     let mut variants = vec![wt, mt];
     variants.extend(pads.iter().map(|p| p.1));
-    let tracer = Tracer::new(gpu, &variants, 2 * TIMED_RUNS.max(pads.len() as u32))?;
+    let tracer = Tracer::new(gpu, &variants, 2 * TIMED_RUNS.max(variants.len() as u32))?;
     let mut out = Vec::new();
     for (k, (name, center, radius)) in leak_cases().into_iter().enumerate() {
         let (tris, rays) = sphere_case(center, radius, n, 1000 + k as u32);
@@ -217,30 +228,30 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
                 }
             })
             .collect();
-        // Paired Δ against the default kernel: Möller–Trumbore, and each non-default padding.
-        let tri_delta = paired_deltas(
-            gpu,
-            &tracer,
-            &[(&set, wt), (&set, mt)],
-            &batch,
-            0x7417 + k as u64,
-        )?;
-        let mut pair = vec![(&set, wt)];
-        pair.extend(pads.iter().map(|p| (&set, p.1)).filter(|p| p.1 != wt));
-        let pad_delta = paired_deltas(gpu, &tracer, &pair, &batch, 0x9AD + k as u64)?;
-        let delta_extra = |d: Option<&(f64, f64, f64)>| match d {
-            Some(&(x, lo, hi)) => vec![
+        // Every variant timed paired against the default kernel (entry 0), then each traced once
+        // more, untimed, for its hits.
+        let mut entries = vec![(&set, wt), (&set, mt)];
+        entries.extend(pads.iter().filter(|p| p.1 != wt).map(|p| (&set, p.1)));
+        let speeds = paired_speeds(gpu, &tracer, &entries, &batch, 0x7417 + k as u64)?;
+        type Measured = (Spread, Option<PairedDelta>, Vec<GpuHit>);
+        let result = |v: Variant| -> Result<Measured> {
+            let e = entries.iter().position(|x| x.1 == v).unwrap_or(0);
+            let (_, status) = tracer.trace(gpu, &set, &batch, v)?;
+            if status.overflowed > 0 {
+                return Err(format!("{} rays overflowed the stack", status.overflowed).into());
+            }
+            Ok((speeds[e].0, speeds[e].1, batch.hits(gpu)?))
+        };
+        let delta_extra = |d: Option<PairedDelta>| match d {
+            Some((x, lo, hi)) => vec![
                 ("paired_delta_mrays_pct".to_string(), x),
                 ("paired_ci_lo_pct".to_string(), lo),
                 ("paired_ci_hi_pct".to_string(), hi),
             ],
             None => Vec::new(),
         };
-        for (j, (label, v)) in [("watertight", wt), ("Moller-Trumbore", mt)]
-            .into_iter()
-            .enumerate()
-        {
-            let (speed, hits) = timed(gpu, &tracer, &set, &batch, v)?;
+        for (label, v) in [("watertight", wt), ("Moller-Trumbore", mt)] {
+            let (speed, delta, hits) = result(v)?;
             let sub: Vec<GpuHit> = subset.iter().map(|&i| hits[i]).collect();
             let a = compare(&sub, &reference, 1e-4);
             out.push(SpeedError {
@@ -258,19 +269,12 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
                     ("brute_mismatches".into(), a.mismatches as f64),
                 ]
                 .into_iter()
-                .chain(delta_extra(j.checked_sub(1).and_then(|i| tri_delta.get(i))))
+                .chain(delta_extra(delta))
                 .collect(),
             });
         }
-        let mut non_default = 0;
         for (label, v) in &pads {
-            let delta = if *v == wt {
-                None
-            } else {
-                non_default += 1;
-                pad_delta.get(non_default - 1)
-            };
-            let (speed, hits) = timed(gpu, &tracer, &set, &batch, *v)?;
+            let (speed, delta, hits) = result(*v)?;
             out.push(SpeedError {
                 study: "slab padding".into(),
                 variant: label.clone(),
