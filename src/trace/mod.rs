@@ -3,7 +3,9 @@
 //!
 //! # The traversal (closest hit, [`trace_closest`]; any hit, [`trace_any`])
 //!
-//! Aila & Laine 2009 style, while-while, one fixed stack of [`STACK_DEPTH`] entries:
+//! Aila & Laine 2009 style, one fixed stack of [`STACK_DEPTH`] entries, one inner node or one leaf
+//! per step ([`Traversal::Ordered`]; the speculative loop, [`Traversal::Speculative`], reorders the
+//! same steps):
 //!
 //! 1. Reject invalid rays up front with a clean miss and zero counters: any NaN or infinite origin or
 //!    direction component, a zero direction, a NaN `tmin`/`tmax`, or `tmin > tmax`.
