@@ -14,7 +14,7 @@ KIT=${1:-${GPU_KIT:-gpu-kit}}
 [ -x "$KIT/run.sh" ] || { echo "gpu-pack-check: no kit at $KIT (make gpu-pack first)" >&2; exit 1; }
 D=$(mktemp -d "${TMPDIR:-/tmp}/siroh-kit-check.XXXXXX")
 cp -a "$KIT" "$D/kit"
-mkdir -p "$D/out" "$D/tmp" "$D/empty"
+mkdir -p "$D/out" "$D/tmp"
 : >"$D/emptyfile"
 echo "gpu-pack-check: kit copied to $D/kit ($(du -sh "$D/kit" | cut -f1)); output $D/out"
 
@@ -22,9 +22,10 @@ BAKED_BIN=""; . "$KIT/kit.env"
 SCENES=${SIROH_SCENE_DIR:-$PWD/../shared/scenes}
 hide=()
 if [ "${GPU_CHECK_HIDE:-1}" = 1 ] && [ "$(id -u)" -eq 0 ] && unshare -m --propagation private true 2>/dev/null; then
-  for p in "$(dirname "$BAKED_BIN")" "$(cd "$SCENES" 2>/dev/null && pwd)" "$PWD/../shared/reference" \
+  i=0
+  for p in "$(dirname "$BAKED_BIN")" "$(cd "$SCENES" 2>/dev/null && pwd)" "$(cd ../shared/reference 2>/dev/null && pwd)" \
            /usr/share/vulkan/explicit_layer.d; do
-    [ -d "$p" ] && hide+=("mount --bind $D/empty $p")
+    [ -n "$p" ] && [ -d "$p" ] && { i=$((i + 1)); mkdir -p "$D/empty$i"; hide+=("mount --bind $D/empty$i $p"); }
   done
   for f in /usr/lib/x86_64-linux-gnu/libvulkan.so.1.* /usr/lib/x86_64-linux-gnu/libVkLayer_khronos_validation.so; do
     [ -f "$f" ] && hide+=("mount --bind $D/emptyfile $f")

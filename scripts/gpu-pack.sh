@@ -40,11 +40,11 @@ rm -rf "$KIT.tmp"
 mkdir -p "$KIT.tmp"/{bin,tests,debs/fallback,scenes/manifests}
 
 strip --strip-all -o "$KIT.tmp/bin/siroh" "$TARGET_DIR/release/siroh"
-python3 - "$KIT.tmp/tests" "${GPU_TESTS[@]}" <target/gpu-pack-build.json >target/gpu-pack-tests.txt <<'EOF'
+python3 - target/gpu-pack-build.json "${GPU_TESTS[@]}" >target/gpu-pack-tests.txt <<'EOF'
 import json, sys
-dest, wanted = sys.argv[1], sys.argv[2:]
+build_json, wanted = sys.argv[1], sys.argv[2:]
 found = {}
-for line in sys.stdin:
+for line in open(build_json):
     try:
         m = json.loads(line)
     except ValueError:

@@ -242,14 +242,21 @@ step info "$(budget info $T_INFO)" "$S" info --scan 16 --validation "${DEV[@]}" 
 
 # ---------------------------------------------------------------- tests
 # Every GPU test turns the validation layer on itself and fails on any message (SPEC §5); they run
-# in a scratch working folder (TMPDIR too), one test thread at a time on the GPU device.
-TESTS=${KIT_TESTS:-$(cd "$KIT/tests" && ls)}
+# in a scratch working folder (TMPDIR too).
+# The harness's own check first (gpu_runtime plants a validation error), the slow cli tests last.
+ORDER="unit_gpu gpu_runtime gpu_trace gpu_agreement hard_cases self_intersection cli_info cli_gpu"
+if [ -z "${KIT_TESTS:-}" ]; then
+  KIT_TESTS=""
+  for t in $ORDER; do [ -e "$KIT/tests/$t" ] && KIT_TESTS+="$t "; done
+  for t in $(cd "$KIT/tests" && ls); do [[ " $ORDER " == *" $t "* ]] || KIT_TESTS+="$t "; done
+fi
+TESTS=$KIT_TESTS
 for t in $TESTS; do
   [ -x "$KIT/tests/$t" ] || { say "step test-$t: FAIL, no such test executable"; record "test-$t" fail 0 "missing"; continue; }
   filter=(); [ "$t" = unit_gpu ] && filter=(gpu::)
   mkdir -p "$WORK/run-$t"
   STEP_CWD=$WORK/run-$t step "test-$t" "$(budget "test-$t" "$(test_budget "$t")")" \
-    env TMPDIR="$WORK/run-$t" "$KIT/tests/$t" "${filter[@]}" --test-threads=1
+    env TMPDIR="$WORK/run-$t" "$KIT/tests/$t" "${filter[@]}"
   grep -E '^test result|panicked|FAILED|^failures:' "$LOGS/test-$t.log" 2>/dev/null | head -5 | sed 's/^/    = /'
 done
 
