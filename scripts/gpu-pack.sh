@@ -31,9 +31,14 @@ say() { echo "gpu-pack: $*"; }
 #    need it, so cargo builds it in the same profile, with the features the tests unify, and puts it at
 #    the path baked into them; a separate `cargo build --release` would build it a second time with
 #    other features). The JSON names every executable.
-say "building (cargo test --release --no-run)"
+#    GPU_PACK_BUILD=0 skips cargo and repacks the last build (e.g. after editing only the runner).
 targs=(); for t in "${GPU_TESTS[@]}"; do targs+=(--test "$t"); done
-"$CARGO" test --release --no-run --lib "${targs[@]}" --message-format=json >target/gpu-pack-build.json
+if [ "${GPU_PACK_BUILD:-1}" = 0 ] && [ -s target/gpu-pack-build.json ]; then
+  say "GPU_PACK_BUILD=0: repacking the last build (target/gpu-pack-build.json), not building"
+else
+  say "building (cargo test --release --no-run)"
+  "$CARGO" test --release --no-run --lib "${targs[@]}" --message-format=json >target/gpu-pack-build.json
+fi
 TARGET_DIR=$("$CARGO" metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
 
 rm -rf "$KIT.tmp"

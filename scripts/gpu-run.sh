@@ -19,8 +19,10 @@
 #                            discrete > integrated > CPU); e.g. KIT_DEVICE=llvmpipe, KIT_DEVICE=nvidia
 #   KIT_PRESET=gpu|dry       gpu (default): budgets for one H100-class GPU, whole run <= 8 min;
 #                            dry: short budgets, fewer frames and smaller images, for lavapipe
-#   KIT_TOTAL_S=N            hard limit of the whole run in seconds (gpu: 460, dry: 900); a step is
-#                            cut to what is left and skipped when under 5 s remain
+#   KIT_TOTAL_S=N            hard limit of the whole run in seconds (gpu: 450, dry: 900); a step is
+#                            cut to what is left once the budgets of validate, bench and render are
+#                            kept back (the tests can only eat into their own time), and skipped
+#                            when under 5 s remain
 #   KIT_VK=auto|system|root|prefix  where the Vulkan loader and layer come from: system (already
 #                            installed), root (dpkg -x the kit's .debs into / and ldconfig), prefix
 #                            (dpkg -x into a scratch folder, used through LD_LIBRARY_PATH and
@@ -51,12 +53,13 @@ TEE_PID=$!
 
 PRESET=${KIT_PRESET:-gpu}
 case "$PRESET" in
-  gpu) : "${KIT_TOTAL_S:=460}" ;;
+  gpu) : "${KIT_TOTAL_S:=450}" ;;
   dry) : "${KIT_TOTAL_S:=900}" ;;
   *) echo "run.sh: KIT_PRESET must be gpu or dry, not $PRESET"; exit 2 ;;
 esac
 DEADLINE=$((T0 + KIT_TOTAL_S))
 RESULTS=()   # "name|status|seconds|note"
+RESERVE=0    # seconds kept back for the steps after this one (so the bench always gets its budget)
 FAILED=0
 
 now() { date -u +%H:%M:%S; }
@@ -75,7 +78,7 @@ skipped() { [[ " ${KIT_SKIP:-} " == *" $1 "* ]]; }
 step() {
   local name=$1 want=$2; shift 2
   if skipped "$name"; then say "step $name: skipped (KIT_SKIP)"; record "$name" skip 0 "KIT_SKIP"; return 0; fi
-  local left=$((DEADLINE - $(date +%s) - 8))
+  local left=$((DEADLINE - $(date +%s) - 8 - RESERVE))
   if [ "$left" -lt 5 ]; then
     say "step $name: SKIPPED, no time left under KIT_TOTAL_S=$KIT_TOTAL_S"
     record "$name" "no-time" 0 "KIT_TOTAL_S reached"; return 1
@@ -224,10 +227,10 @@ S=$KIT/bin/siroh
 # ---------------------------------------------------------------- presets
 if [ "$PRESET" = gpu ]; then
   : "${KIT_BENCH_FRAMES:=16}" "${KIT_BENCH_REPEAT:=3}" "${KIT_BENCH_SIZE:=512x512}" "${KIT_BENCH_BUDGET_S:=40}"
-  RENDER_SIZE=512x512; VALIDATE_ARGS=(); TB=(20 25 30 30 40 30 30 80); T_INFO=30; T_VALIDATE=45; T_BENCH=170; T_RENDER=30
+  RENDER_SIZE=512x512; VALIDATE_ARGS=(); TB=(20 25 30 30 40 30 30 80); T_INFO=30; T_VALIDATE=45; T_BENCH=150; T_RENDER=30
 else
   : "${KIT_BENCH_FRAMES:=2}" "${KIT_BENCH_REPEAT:=2}" "${KIT_BENCH_SIZE:=128x128}" "${KIT_BENCH_BUDGET_S:=5}"
-  RENDER_SIZE=256x256; VALIDATE_ARGS=(--size 64x64 --brute 128); TB=(60 120 240 240 300 240 240 600); T_INFO=60; T_VALIDATE=240; T_BENCH=400; T_RENDER=120
+  RENDER_SIZE=256x256; VALIDATE_ARGS=(--size 64x64 --brute 128); TB=(60 120 240 240 300 240 240 600); T_INFO=60; T_VALIDATE=60; T_BENCH=120; T_RENDER=60
 fi
 : "${KIT_BENCH_RAYS:=primary,shadow,ao,diffuse,interior,exterior}"
 # Per-test budgets, in the order unit_gpu gpu_runtime gpu_trace gpu_agreement hard_cases self_intersection cli_info cli_gpu.
@@ -237,6 +240,8 @@ test_budget() {
     cli_info) echo "${TB[6]}" ;; cli_gpu) echo "${TB[7]}" ;; *) echo 60 ;; esac
 }
 
+T_VALIDATE=$(budget validate $T_VALIDATE); T_BENCH=$(budget bench $T_BENCH); T_RENDER=$(budget render $T_RENDER)
+T_REPORT=0; "$S" --help 2>/dev/null | grep -q 'bench-report' && T_REPORT=20
 # ---------------------------------------------------------------- info
 step info "$(budget info $T_INFO)" "$S" info --scan 16 --validation "${DEV[@]}" --json "$WORK/info.json"
 
@@ -251,6 +256,7 @@ if [ -z "${KIT_TESTS:-}" ]; then
   for t in $(cd "$KIT/tests" && ls); do [[ " $ORDER " == *" $t "* ]] || KIT_TESTS+="$t "; done
 fi
 TESTS=$KIT_TESTS
+RESERVE=$((T_VALIDATE + T_BENCH + T_REPORT + T_RENDER))
 for t in $TESTS; do
   [ -x "$KIT/tests/$t" ] || { say "step test-$t: FAIL, no such test executable"; record "test-$t" fail 0 "missing"; continue; }
   filter=(); [ "$t" = unit_gpu ] && filter=(gpu::)
@@ -261,7 +267,8 @@ for t in $TESTS; do
 done
 
 # ---------------------------------------------------------------- validate
-step validate "$(budget validate $T_VALIDATE)" "$S" validate sibenik --validation "${DEV[@]}" "${VALIDATE_ARGS[@]}" --json "$WORK/validate.json"
+RESERVE=$((T_BENCH + T_REPORT + T_RENDER))
+step validate "$T_VALIDATE" "$S" validate sibenik --validation "${DEV[@]}" "${VALIDATE_ARGS[@]}" --json "$WORK/validate.json"
 
 # ---------------------------------------------------------------- bench
 BHELP=$("$S" bench --help 2>/dev/null)
@@ -274,15 +281,18 @@ if grep -q -- '--budget-s' <<<"$BHELP"; then BENCH+=(--budget-s "$KIT_BENCH_BUDG
 # shellcheck disable=SC2206
 [ -n "${KIT_BENCH_EXTRA:-}" ] && BENCH+=($KIT_BENCH_EXTRA)
 mkdir -p "$WORK/svg"
-step bench "$(budget bench $T_BENCH)" "${BENCH[@]}"
+RESERVE=$((T_REPORT + T_RENDER))
+step bench "$T_BENCH" "${BENCH[@]}"
 # A JSON the bench wrote (whole, or per scene so far where the bench writes it as it goes) gets its
 # tables recomputed by `siroh bench-report` when this siroh has that command.
 if [ -s "$WORK/bench.json" ] && "$S" --help 2>/dev/null | grep -q 'bench-report'; then
-  step bench-report 30 "$S" bench-report "$WORK/bench.json" --md "$WORK/bench-report.md"
+  RESERVE=$T_RENDER
+  step bench-report "$T_REPORT" "$S" bench-report "$WORK/bench.json" --md "$WORK/bench-report.md"
 fi
 
 # ---------------------------------------------------------------- render
-step render "$(budget render $T_RENDER)" "$S" render sibenik --validation "${DEV[@]}" --size "$RENDER_SIZE" \
+RESERVE=0
+step render "$T_RENDER" "$S" render sibenik --validation "${DEV[@]}" --size "$RENDER_SIZE" \
   --out "$WORK/render.exr" --png "$WORK/render.png"
 
 # ---------------------------------------------------------------- results
@@ -317,7 +327,7 @@ say "finished: $([ "$overall" -eq 0 ] && echo 'every step passed' || echo 'SOME 
 # Close the transcript, then pack the logs (run.log is complete by now).
 exec >&- 2>&-
 wait "$TEE_PID" 2>/dev/null
-tar -C "$WORK" -czf "$OUTDIR/logs.tar.gz" logs 2>/dev/null
+tar -C "$WORK" --exclude='shader_validation_cache*' -czf "$OUTDIR/logs.tar.gz" logs 2>/dev/null
 if [ "$(stat -c %s "$OUTDIR/logs.tar.gz")" -gt $((16 * 1024 * 1024)) ]; then
   # Too big to come back: keep the step logs, drop the rest.
   tar -C "$WORK" -czf "$OUTDIR/logs.tar.gz" $(cd "$WORK" && ls logs/*.log) 2>/dev/null
