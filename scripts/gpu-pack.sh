@@ -112,7 +112,7 @@ chmod +x "$KIT.tmp/run.sh" "$KIT.tmp/bin/siroh" "$KIT.tmp"/tests/*
 {
   echo "siroh GPU kit (issue 14): run with ./run.sh (settings: see its header)"
   echo "commit $(git rev-parse --short HEAD)$(git diff --quiet HEAD -- src glsl tests build.rs Cargo.toml Cargo.lock || echo ' + uncommitted changes')  $(git log -1 --format=%s | cut -c1-80)"
-  echo "built $(date -u +%Y-%m-%dT%H:%M:%SZ) on $(uname -srm), $(rustc --version 2>/dev/null), profile release"
+  echo "packed $(date -u +%Y-%m-%dT%H:%M:%SZ) on $(uname -srm), $(rustc --version 2>/dev/null), profile release$([ "${GPU_PACK_BUILD:-1}" = 0 ] && echo ', binaries of the previous build (GPU_PACK_BUILD=0)')"
   echo "CARGO_BIN_EXE_siroh baked into the cli tests: $BAKED_BIN"
   echo "siroh bench flags: $("$KIT.tmp/bin/siroh" bench --help | grep -o -- '--[a-z0-9-]*' | sort -u | tr '\n' ' ')"
   echo

@@ -150,18 +150,23 @@ if [ "$VKMODE" = auto ]; then
   elif [ "$(id -u)" -eq 0 ] && command -v dpkg >/dev/null 2>&1; then VKMODE=root
   else VKMODE=prefix; fi
 fi
-unpack_debs() { # dest
-  local f ok=1
-  for f in "$KIT"/debs/*.deb; do
-    if command -v dpkg >/dev/null 2>&1; then dpkg -x "$f" "$1" || ok=0
-    else (cd "$1" && ar p "$f" data.tar.xz | tar xJ) || ok=0; fi
-  done
+unpack_debs() { # dest [package-name-prefix...]: the kit's .debs (all, or those named) into dest
+  local dest=$1 f ok=1 p; shift
+  local want=("$@"); [ ${#want[@]} -eq 0 ] && want=("")
+  for p in "${want[@]}"; do for f in "$KIT"/debs/"$p"*.deb; do
+    [ -f "$f" ] || { ok=0; continue; }
+    echo "    unpacking $(basename "$f") into $dest"
+    if command -v dpkg >/dev/null 2>&1; then dpkg -x "$f" "$dest" || ok=0
+    else (cd "$dest" && ar p "$f" data.tar.xz | tar xJ) || ok=0; fi
+  done; done
   [ "$ok" -eq 1 ]
 }
 case "$VKMODE" in
   system) echo "    vulkan: loader and validation layer already installed (KIT_VK=system): not unpacking" ;;
   root)
-    if unpack_debs / && ldconfig; then echo "    vulkan: unpacked $(cd "$KIT/debs" && ls *.deb | tr '\n' ' ')into / and ran ldconfig"
+    # Only what is missing: an installed loader is not replaced by the kit's.
+    pk=(); have_loader || pk+=(libvulkan1_); have_layer || pk+=(vulkan-validationlayers_)
+    if unpack_debs / "${pk[@]}" && ldconfig; then echo "    vulkan: unpacked ${pk[*]} into / and ran ldconfig (KIT_VK=root)"
     else echo "    vulkan: FAILED to unpack the .debs into /"; setup_ok=0; fi ;;
   prefix)
     VKP=$WORK/vkroot; mkdir -p "$VKP"
@@ -200,6 +205,19 @@ if [ "$icd_found" -eq 0 ]; then
 fi
 [ -n "${KIT_DEVICE:-}" ] && export SIROH_DEVICE=$KIT_DEVICE
 DEV=(); [ -n "${KIT_DEVICE:-}" ] && DEV=(--device "$KIT_DEVICE")
+# Ask the loader: when siroh finds no device (or not the one asked for) and NVIDIA's manifest is
+# there but not yet named, name it and ask again.
+probe() { timeout 60 "$KIT/bin/siroh" info "${DEV[@]}" >"$LOGS/probe.log" 2>&1 && grep -q 'selected:' "$LOGS/probe.log"; }
+if probe; then echo "    device probe: $(grep 'selected:' "$LOGS/probe.log" | sed 's/^ *//')"
+else
+  nv=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+  if [ -f "$nv" ] && [ "${VK_DRIVER_FILES:-}" != "$nv" ]; then
+    export VK_DRIVER_FILES=$nv VK_ICD_FILENAMES=$nv
+    echo "    device probe: no device; retrying with VK_DRIVER_FILES=$nv"
+  fi
+  if probe; then echo "    device probe: $(grep 'selected:' "$LOGS/probe.log" | sed 's/^ *//')"
+  else echo "    device probe: FAILED (siroh info finds no usable device):"; tail -5 "$LOGS/probe.log" | sed 's/^/      /'; setup_ok=0; fi
+fi
 
 # Scenes: decompress into the scratch folder.
 export SIROH_SCENE_DIR=$WORK/scenes
@@ -312,7 +330,7 @@ done
 
 {
   echo "siroh GPU kit run, $(date -u +%Y-%m-%dT%H:%M:%SZ), preset $PRESET, device ${KIT_DEVICE:-default}, vulkan $VKMODE"
-  [ -f "$KIT/MANIFEST.txt" ] && grep -E '^(commit|built)' "$KIT/MANIFEST.txt"
+  [ -f "$KIT/MANIFEST.txt" ] && grep -E '^(commit|packed)' "$KIT/MANIFEST.txt"
   printf '%-26s %-8s %7s  %s\n' step status seconds note
   for r in "${RESULTS[@]}"; do
     IFS='|' read -r n st sec note <<<"$r"
