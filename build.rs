@@ -160,7 +160,11 @@ fn main() {
             drop(opts);
             // The generated header lives in OUT_DIR, which cargo rewrites for every build: naming it
             // would mark the build script stale forever. Its source, src/constants.rs, is named.
-            for p in included.borrow().iter().filter(|p| !p.starts_with(&out_dir)) {
+            for p in included
+                .borrow()
+                .iter()
+                .filter(|p| !p.starts_with(&out_dir))
+            {
                 println!("cargo:rerun-if-changed={}", p.display());
             }
             let spv = out_dir.join(format!("{stem}__{variant}.spv"));
