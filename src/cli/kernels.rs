@@ -203,8 +203,8 @@ pub fn run(args: &KernelsArgs) -> CliResult {
                             )
                             .into());
                         }
-                        for e in 0..m {
-                            ns[e][f].push(t[e]);
+                        for (row, &t_e) in ns.iter_mut().zip(&t) {
+                            row[f].push(t_e);
                         }
                     }
                 }
