@@ -47,8 +47,8 @@ pub struct BenchArgs {
     /// Most timed rounds per scene.
     #[arg(long, default_value_t = 1000)]
     pub max_rounds: usize,
-    /// The traversal kernel timed: watertight, watertight-fp64 (needs shaderFloat64) or
-    /// moller-trumbore. The same default on every device.
+    /// The traversal kernel timed: watertight (if-if loop), watertight-fp64 (needs shaderFloat64),
+    /// moller-trumbore, while-while, speculative or persistent. The same default on every device.
     #[arg(long, default_value = "watertight")]
     pub kernel: KernelChoice,
     /// Base seed of the generated ray sets (interior, exterior, diffuse, AO), the dispatch orders
