@@ -27,6 +27,7 @@ use crate::constants::NO_HIT;
 use crate::geom::{Ray, Triangle};
 use crate::layout::{Child, FlatBvh, GpuHit};
 use crate::rays::rng::random_f32;
+use crate::rays::{next_down, next_up};
 use crate::trace::{brute_closest_f64, triangles_of, RayPrep, SLAB_PAD};
 
 /// The paddings studied: name, GPU `pad_ulps` (`None` = the kernel's default), and the factor the
@@ -172,20 +173,6 @@ fn nudge(x: f32, toward: f32, k: u32) -> f32 {
         }
     }
     y
-}
-
-fn next_up(x: f32) -> f32 {
-    if x == 0.0 {
-        f32::from_bits(1)
-    } else if x > 0.0 {
-        f32::from_bits(x.to_bits() + 1)
-    } else {
-        f32::from_bits(x.to_bits() - 1)
-    }
-}
-
-fn next_down(x: f32) -> f32 {
-    -next_up(-x)
 }
 
 /// The case at `center`, size `s`, with `n` rays.

@@ -255,8 +255,8 @@ pub fn hit_point_error(tri: &[Vec3; 3], u: f32, v: f32) -> Vec3 {
     (a.abs() + (b - a).abs() * u.abs() + (c - a).abs() * v.abs()) * f32::from_bits(GAMMA6_BITS)
 }
 
-/// The next f32 above `x` (towards +inf); `x` finite.
-fn next_up(x: f32) -> f32 {
+/// The next f32 above `x` (towards +inf); `x` finite (`f32::next_up` needs Rust 1.86).
+pub(crate) fn next_up(x: f32) -> f32 {
     if x == 0.0 {
         f32::from_bits(1)
     } else if x > 0.0 {
@@ -267,7 +267,7 @@ fn next_up(x: f32) -> f32 {
 }
 
 /// The next f32 below `x` (towards −inf); `x` finite.
-fn next_down(x: f32) -> f32 {
+pub(crate) fn next_down(x: f32) -> f32 {
     -next_up(-x)
 }
 
