@@ -12,9 +12,11 @@ use super::common::{build_tree, parse_size, BoxError, GpuOpts, TreeOpts};
 use super::CliResult;
 use crate::bvh::Heuristic;
 use crate::frame::{self, FrameSpec};
+use crate::geom::Ray;
 use crate::gpu::trace::{
     DeviceTree, KernelChoice, Query, RayBatch, TraceBindings, Tracer, Variant,
 };
+use crate::layout::GpuHit;
 use crate::rays::{self, RayKind};
 use crate::stats;
 use crate::trace::trace_closest_all;
@@ -136,6 +138,27 @@ pub fn run(args: &KernelsArgs) -> CliResult {
         for &h in &heuristics {
             let built = build_tree(scene, &args.tree.config(h)?)?;
             let tree = DeviceTree::upload(&gpu, h.name(), &built.flat)?;
+            // Each frame's primary rays and their hits on this tree (CPU reference), once for
+            // every distribution spawned from them.
+            let specs: Vec<FrameSpec> = (0..args.frames)
+                .map(|f| FrameSpec {
+                    frame: f,
+                    frames: args.frames,
+                    width,
+                    height,
+                })
+                .collect();
+            let primaries: Vec<(Vec<Ray>, Vec<GpuHit>)> = specs
+                .iter()
+                .map(|spec| {
+                    let primary = frame::primary(scene, spec);
+                    let hits = trace_closest_all(&built.flat, &primary)
+                        .iter()
+                        .map(|r| r.hit)
+                        .collect();
+                    (primary, hits)
+                })
+                .collect();
             for &kind in &kinds {
                 let q = if kind.any_hit() {
                     Query::Any
@@ -150,25 +173,14 @@ pub fn run(args: &KernelsArgs) -> CliResult {
                 let mut ns = vec![vec![Vec::new(); args.frames]; m];
                 let mut counts = vec![(0u64, 0u64); m];
                 let mut ray_count = 0u64;
-                for f in 0..args.frames {
-                    let spec = FrameSpec {
-                        frame: f,
-                        frames: args.frames,
-                        width,
-                        height,
-                    };
-                    let primary = frame::primary(scene, &spec);
-                    let hits: Vec<_> = trace_closest_all(&built.flat, &primary)
-                        .iter()
-                        .map(|r| r.hit)
-                        .collect();
+                for (f, (spec, (primary, hits))) in specs.iter().zip(&primaries).enumerate() {
                     let fr = frame::generate(
                         kind,
                         scene,
                         &bounds,
-                        &spec,
-                        &primary,
-                        &hits,
+                        spec,
+                        primary,
+                        hits,
                         frame::DEFAULT_AO_RAYS,
                     );
                     if fr.rays.is_empty() {
@@ -309,15 +321,8 @@ pub fn run(args: &KernelsArgs) -> CliResult {
     Ok(())
 }
 
+/// Median of `v` (sorted in place), the accuracy module's interpolating quantile at 0.5.
 fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
     v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+    crate::accuracy::visits::quantile(v, 0.5)
 }

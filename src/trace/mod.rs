@@ -303,12 +303,8 @@ fn traverse(bvh: &FlatBvh, ray: &Ray, any_hit: bool, traversal: Traversal) -> Tr
     }
 }
 
-/// [`trace_closest`] or [`trace_any`] with the loop organised as `traversal`.
-pub fn trace_with(bvh: &FlatBvh, ray: &Ray, any_hit: bool, traversal: Traversal) -> TraceResult {
-    traverse(bvh, ray, any_hit, traversal)
-}
-
-/// [`trace_with`] for every ray, in parallel (rayon), results in ray order.
+/// [`trace_closest_all`] or [`trace_any_all`] with the loop organised as `traversal`, in
+/// parallel (rayon), results in ray order.
 pub fn trace_all_with(
     bvh: &FlatBvh,
     rays: &[Ray],
