@@ -31,7 +31,7 @@
 use std::f64::consts::PI;
 use std::sync::OnceLock;
 
-use super::metric::Box3;
+use super::box3::Box3;
 
 /// Largest tolerated rounding-error bound of the 32-term closed form, relative to its value; above
 /// it the face quadrature is used.

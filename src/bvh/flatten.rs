@@ -3,7 +3,7 @@
 
 use bytemuck::Zeroable;
 
-use super::build::{Bvh, NodeKind};
+use super::tree::{Bvh, NodeKind};
 use crate::geom::{Aabb, Triangle};
 use crate::layout::{Child, FlatBvh, GpuNode, GpuTriangle};
 

@@ -10,11 +10,16 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-mod build;
+mod binned;
+mod box3;
 pub mod exact;
 mod flatten;
 pub mod metric;
+mod pricer;
 mod stats;
+mod sweep;
+mod topdown;
+mod tree;
 mod validate;
 
 #[cfg(test)]
@@ -22,9 +27,11 @@ pub(crate) mod tests;
 #[cfg(test)]
 pub(crate) mod testutil;
 
-pub use build::{build, build_triangles, Bvh, BvhNode, NodeKind};
-pub use metric::{p_exact, p_sah, p_siroh, Box3, Metric};
+pub use box3::Box3;
+pub use metric::{p_exact, p_sah, p_siroh, Metric};
 pub use stats::TreeStats;
+pub use topdown::{build, build_triangles};
+pub use tree::{Bvh, BvhNode, NodeKind};
 
 /// Which visit probability p(N) the builder minimises (SPEC §2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

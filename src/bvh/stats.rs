@@ -3,8 +3,8 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::build::{Bvh, NodeKind};
 use super::metric::Metric;
+use super::tree::{Bvh, NodeKind};
 use super::{BuildConfig, Heuristic};
 
 /// Shape and cost of a tree. `nodes` counts inner nodes and leaves; `max_depth` is the depth of the

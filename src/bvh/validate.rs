@@ -1,6 +1,6 @@
 //! Tree invariants, checked in tests and after every build in debug builds.
 
-use super::build::{Bvh, NodeKind};
+use super::tree::{Bvh, NodeKind};
 use crate::geom::Aabb;
 
 impl Bvh {

@@ -1,0 +1,306 @@
+//! Binned split search: equal-width centroid bins per axis, planes between bins.
+
+use std::ops::Range;
+
+use glam::Vec3A;
+
+use super::pricer::{best_plane, BinCount, Pricer};
+use super::topdown::{Bx, Split, SplitSearcher, TopDown};
+
+/// Fewest bins a node uses (see [`Binned`]).
+const MIN_BINS: usize = 4;
+
+/// Most bins a node can use: the largest count [`BuildConfig::check`](super::BuildConfig::check) accepts. The bin arrays have
+/// this fixed size, so a bin index that is a `u8` needs no bounds check.
+const MAX_BINS: usize = 256;
+/// Byte offsets of the bins of the three lanes of `f` in an array of 32-byte elements: the bin
+/// index (truncated, then masked below [`MAX_BINS`]) times 32, computed for all
+/// three lanes at once.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+#[inline(always)]
+fn bin_offsets(f: Vec3A) -> [usize; 3] {
+    use std::arch::x86_64::*;
+    const _: () = assert!(MAX_BINS == 256 && std::mem::size_of::<Bx>() == 32);
+    // SAFETY: the intrinsics need SSE2, which this function is compiled for (its `cfg`); they
+    // only compute on registers.
+    let o = unsafe {
+        let v = _mm_slli_epi32::<5>(_mm_and_si128(
+            _mm_cvttps_epi32(f.into()),
+            _mm_set1_epi32(0xff),
+        ));
+        [
+            _mm_cvtsi128_si32(v),
+            _mm_cvtsi128_si32(_mm_srli_si128::<4>(v)),
+            _mm_cvtsi128_si32(_mm_srli_si128::<8>(v)),
+        ]
+    };
+    // Each is in 0..=255 · 32 (the mask), so non-negative.
+    o.map(|o| o as u32 as usize)
+}
+
+/// Bin indices of the three lanes of `f` (each in `0..=MAX_BINS - 1`, fractions truncated):
+/// [`bin_offsets`] without SSE2.
+#[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+#[inline(always)]
+fn bin_index(f: Vec3A) -> [usize; 3] {
+    [f.x as u8 as usize, f.y as u8 as usize, f.z as u8 as usize]
+}
+
+/// Binned search: equal-width centroid bins per axis, in-place partition of one index array. A node
+/// of `n` primitives uses `min(bins, max(MIN_BINS, n))` bins: more planes than primitives buy
+/// little, and the saved metric evaluations dominate small nodes. One pass over the node's
+/// primitives bins all three axes. Each non-empty bin is prepared for the pricer once; a plane right
+/// of an empty bin repeats the plane before it and is skipped. The partition collects the
+/// children's centroid bounds.
+pub(super) struct Binned<P: Pricer> {
+    pricer: P,
+    pub(super) idx: Vec<u32>,
+    /// Configured bin count (the most any node uses).
+    bins: usize,
+    /// Bins used for the node `find` last looked at (for `apply`).
+    cur_bins: usize,
+    /// Per axis and bin: the box of the primitives binned there, and their number.
+    bin_box: Box<[[Bx; MAX_BINS]; 3]>,
+    bin_cnt: Box<[[BinCount; MAX_BINS]; 3]>,
+    /// Scratch for one axis: the non-empty bins prepared, their counts and bin indices, and per
+    /// plane the right side's cost term (see [`best_plane`]).
+    prep: Vec<P::Acc>,
+    prep_n: Vec<u32>,
+    prep_at: Vec<u8>,
+    right: Vec<f64>,
+    /// Binning transform of the node `find` last looked at (for `apply`).
+    cb_min: Vec3A,
+    cb_scale: Vec3A,
+}
+
+impl<P: Pricer> Binned<P> {
+    pub(super) fn new(pricer: P, n: usize, bins: usize) -> Self {
+        debug_assert!((2..=MAX_BINS).contains(&bins));
+        Self {
+            pricer,
+            idx: (0..n as u32).collect(),
+            bins,
+            cur_bins: bins,
+            bin_box: Box::new([[Bx::EMPTY; MAX_BINS]; 3]),
+            bin_cnt: Box::new([[BinCount(0); MAX_BINS]; 3]),
+            prep: vec![P::EMPTY; bins],
+            prep_n: vec![0; bins],
+            prep_at: vec![0; bins],
+            right: vec![0.0; bins],
+            cb_min: Vec3A::ZERO,
+            cb_scale: Vec3A::ZERO,
+        }
+    }
+}
+
+impl<P: Pricer> Binned<P> {
+    /// [`SplitSearcher::find`] for a node of two primitives at `first`, `first + 1` with centroid
+    /// extent `ext` (the binning transform already set): the same split the binned search picks,
+    /// without binning. On every axis of positive extent the two centroids fall in the first and
+    /// the last bin, so all separating planes give the same two sides at the same cost, and the
+    /// search keeps the first: the first plane of the first such axis.
+    fn find_pair(&self, base: &TopDown, first: usize, ext: Vec3A, p_parent: f64) -> Option<Split> {
+        let axis = (0..3).find(|&ax| ext[ax] > 0.0)?;
+        let (a, b) = (
+            &base.prims[self.idx[first] as usize],
+            &base.prims[self.idx[first + 1] as usize],
+        );
+        let (l, r) = if a.c[axis] < b.c[axis] {
+            (a, b)
+        } else {
+            (b, a)
+        };
+        let pr = &self.pricer;
+        let base_cost = p_parent * base.cfg.ct;
+        let cost = pr.plane_cost(&pr.prep(&l.b), &pr.prep(&r.b), 1, 1, base_cost, base.cfg.ci);
+        Some(Split {
+            cost,
+            axis,
+            pos: 1,
+            left: l.b,
+            right: r.b,
+            left_cb: Bx::EMPTY,
+            right_cb: Bx::EMPTY,
+            is_median: false,
+        })
+    }
+}
+
+impl<P: Pricer> SplitSearcher for Binned<P> {
+    fn find(
+        &mut self,
+        base: &TopDown,
+        range: Range<usize>,
+        cb: Bx,
+        p_parent: f64,
+    ) -> Option<Split> {
+        let ext = cb.max - cb.min;
+        let n = range.len();
+        self.cur_bins = self.bins.min(n.max(MIN_BINS));
+        let nb = self.cur_bins;
+        let k = nb as f32;
+        let lo = cb.min;
+        let scale = Vec3A::select(ext.cmpgt(Vec3A::ZERO), Vec3A::splat(k) / ext, Vec3A::ZERO);
+        (self.cb_min, self.cb_scale) = (lo, scale);
+        if n == 2 {
+            return self.find_pair(base, range.start, ext, p_parent);
+        }
+        let (bin_box, bin_cnt) = (&mut *self.bin_box, &mut *self.bin_cnt);
+        for ax in 0..3 {
+            bin_box[ax][..nb].fill(Bx::EMPTY);
+            bin_cnt[ax][..nb].fill(BinCount(0));
+        }
+        // Rounding that would put the maximum centroid at `nb` is clamped.
+        let last = Vec3A::splat((nb - 1) as f32);
+        let prims = base.prims;
+        let bin_box_flat = bin_box.as_flattened_mut();
+        let bin_cnt_flat = bin_cnt.as_flattened_mut();
+        for &p in &self.idx[range] {
+            debug_assert!((p as usize) < prims.len());
+            // SAFETY: `idx` is a permutation of `0..prims.len()` (built so in `new`, only ever
+            // permuted since), so `p` is in bounds. Measured: the bounds check is 2 of the ~45
+            // instructions per primitive of this loop and of the partition's.
+            let pr = unsafe { prims.get_unchecked(p as usize) };
+            let f = ((pr.c - lo) * scale).min(last);
+            #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+            {
+                let off = bin_offsets(f);
+                let (boxes, counts) = (bin_box_flat.as_mut_ptr(), bin_cnt_flat.as_mut_ptr());
+                for (ax, &off) in off.iter().enumerate() {
+                    // SAFETY: `off` is a bin index below MAX_BINS (masked in `bin_offsets`) times
+                    // the 32-byte stride both arrays have, and `ax * MAX_BINS` bins precede the
+                    // axis' own in the flat arrays of 3 · MAX_BINS, so both pointers address an
+                    // element of their array (aligned: the offset is a multiple of the stride).
+                    // Measured: 909 → 867 M instructions for Conference (SAH, binned) against
+                    // indexing, which zero-extends and scales the index per axis.
+                    unsafe {
+                        let b = &mut *boxes.add(ax * MAX_BINS).cast::<u8>().add(off).cast::<Bx>();
+                        *b = b.union(pr.b);
+                        let c = &mut *counts
+                            .add(ax * MAX_BINS)
+                            .cast::<u8>()
+                            .add(off)
+                            .cast::<BinCount>();
+                        c.0 += 1;
+                    }
+                }
+            }
+            #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+            for (ax, &i) in bin_index(f).iter().enumerate() {
+                let k = ax * MAX_BINS + i;
+                let b = &mut bin_box_flat[k];
+                *b = b.union(pr.b);
+                bin_cnt_flat[k].0 += 1;
+            }
+        }
+        // Plane j lies between bins j and j + 1. A plane right of an empty bin repeats its
+        // neighbour exactly (same sides), and the plane right of the last non-empty bin has no
+        // right side, so per axis only the planes between consecutive non-empty bins are priced:
+        // over the non-empty bins, prepared once each.
+        let mut best: Option<(usize, usize)> = None;
+        let mut best_cost = f64::INFINITY;
+        let pricer = &self.pricer;
+        let base_cost = p_parent * base.cfg.ct;
+        for ax in 0..3 {
+            if ext[ax] <= 0.0 {
+                continue;
+            }
+            let k = pricer.prep_nonempty(
+                &self.bin_box[ax][..nb],
+                &self.bin_cnt[ax][..nb],
+                &mut self.prep,
+                &mut self.prep_n,
+                &mut self.prep_at,
+            );
+            let (prep, prep_n) = (&self.prep, &self.prep_n);
+            if let Some((c, j)) = best_plane(
+                pricer,
+                k,
+                |i| prep[i],
+                |i| prep_n[i],
+                &mut self.right,
+                base_cost,
+                base.cfg.ci,
+                best_cost,
+            ) {
+                best_cost = c;
+                // First right bin: the one after the plane's left non-empty bin.
+                best = Some((ax, usize::from(self.prep_at[j]) + 1));
+            }
+        }
+        let (axis, pos) = best?;
+        let bins = &self.bin_box[axis][..nb];
+        let union = |b: &[Bx]| b.iter().fold(Bx::EMPTY, |a, &b| a.union(b));
+        Some(Split {
+            cost: best_cost,
+            axis,
+            pos,
+            left: union(&bins[..pos]),
+            right: union(&bins[pos..]),
+            left_cb: Bx::EMPTY,
+            right_cb: Bx::EMPTY,
+            is_median: false,
+        })
+    }
+
+    fn apply(&mut self, base: &TopDown, range: Range<usize>, split: &mut Split) -> usize {
+        if split.is_median {
+            return range.start + split.pos;
+        }
+        // The binning transform of `find` on all three lanes (so the bin positions are the ones
+        // it binned by), then lane `axis`. First right bin as a float: the bin index is the
+        // truncation of f ≥ 0, and trunc(f) < pos exactly when f < pos.
+        let (lo, scale) = (self.cb_min, self.cb_scale);
+        let last = Vec3A::splat((self.cur_bins - 1) as f32);
+        let pos = Vec3A::splat(split.pos as f32);
+        let lane = 1 << split.axis;
+        let (mut left_cb, mut right_cb) = (Bx::EMPTY, Bx::EMPTY);
+        let start = range.start;
+        let idx = &mut self.idx[range];
+        let (mut i, mut j) = (0, idx.len());
+        while i < j {
+            debug_assert!((idx[i] as usize) < base.prims.len());
+            // SAFETY: as in `find`'s binning loop, `idx` holds indices into `base.prims`.
+            let c = unsafe { base.prims.get_unchecked(idx[i] as usize) }.c;
+            let f = ((c - lo) * scale).min(last);
+            if f.cmplt(pos).bitmask() & lane != 0 {
+                left_cb = left_cb.grow(c);
+                i += 1;
+            } else {
+                right_cb = right_cb.grow(c);
+                j -= 1;
+                idx.swap(i, j);
+            }
+        }
+        let i = start + i;
+        split.left_cb = left_cb;
+        split.right_cb = right_cb;
+        i
+    }
+
+    fn median(&mut self, base: &TopDown, range: Range<usize>) -> Split {
+        let axis = base.centroid_bounds(self, range.clone()).longest_axis();
+        let pos = range.len() / 2;
+        let c = base.prims;
+        self.idx[range.clone()].select_nth_unstable_by(pos, |&a, &b| {
+            c[a as usize].c[axis]
+                .total_cmp(&c[b as usize].c[axis])
+                .then(a.cmp(&b))
+        });
+        let mid = range.start + pos;
+        Split {
+            cost: f64::INFINITY,
+            axis,
+            pos,
+            left: base.union_of(self, range.start..mid),
+            right: base.union_of(self, mid..range.end),
+            left_cb: base.centroid_bounds(self, range.start..mid),
+            right_cb: base.centroid_bounds(self, mid..range.end),
+            is_median: true,
+        }
+    }
+
+    fn prim(&self, i: usize) -> u32 {
+        self.idx[i]
+    }
+}

@@ -1,0 +1,277 @@
+//! The shared top-down driver: one base ([`build`]) that checks the input, decides leaf or split,
+//! enforces the depth cap and records nodes, over the split searches ([`super::sweep`],
+//! [`super::binned`]) that price every candidate with the same [`Metric`] through a
+//! [`super::pricer::Pricer`].
+//!
+//! Split cost `C = p_P·C_T + p_L·N_L·C_I + p_R·N_R·C_I`, leaf cost `p_P·N_P·C_I` (SPEC §2), every p
+//! relative to the scene box.
+
+use std::ops::Range;
+use std::time::Instant;
+
+use glam::{Vec3, Vec3A};
+
+use super::binned::Binned;
+use super::metric::Metric;
+use super::pricer::{AnyPricer, Pricer, SahPricer, SirohPricer};
+use super::sweep::Sweep;
+use super::tree::{Bvh, BvhNode, NodeKind};
+use super::{BuildConfig, BvhError, Heuristic, SplitSearch};
+use crate::geom::{Aabb, Triangle};
+
+/// Builds a tree over primitives given by their boxes and centroids (SPEC §2).
+///
+/// Errors on an empty input, mismatched lengths, an empty or non-finite box or centroid, or a bad
+/// configuration. In debug builds the result is checked with [`Bvh::validate`].
+pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bvh, BvhError> {
+    cfg.check()?;
+    if boxes.len() != centroids.len() {
+        return Err(BvhError::LengthMismatch {
+            boxes: boxes.len(),
+            centroids: centroids.len(),
+        });
+    }
+    if boxes.is_empty() {
+        return Err(BvhError::Empty);
+    }
+    if boxes.len() >= crate::constants::LEAF_BIT as usize {
+        return Err(BvhError::TooMany(boxes.len()));
+    }
+    for (i, (b, c)) in boxes.iter().zip(centroids).enumerate() {
+        if b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite() {
+            return Err(BvhError::BadPrimitive {
+                index: i,
+                bounds: format!("{:?}..{:?}", b.min, b.max),
+                centroid: format!("{c:?}"),
+            });
+        }
+    }
+    let start = Instant::now();
+    let scene = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
+    let metric = Metric::new(cfg.heuristic, &scene);
+    let prims: Vec<Prim> = boxes
+        .iter()
+        .zip(centroids)
+        .map(|(b, &c)| Prim {
+            b: Bx::from(b),
+            c: c.into(),
+        })
+        .collect();
+    let mut base = TopDown {
+        prims: &prims,
+        cfg,
+        metric,
+        nodes: Vec::with_capacity(2 * boxes.len() / cfg.max_leaf.max(1) as usize + 1),
+    };
+    let prim_order = match cfg.heuristic {
+        // A scene of zero area gives every box p = 1 under SAH, which the general pricer does.
+        Heuristic::Sah => match metric.sah_inv_area() {
+            Some(inv_area) => search(&mut base, SahPricer { metric, inv_area }, &scene),
+            None => search(&mut base, AnyPricer(metric), &scene),
+        },
+        Heuristic::Siroh => search(&mut base, SirohPricer(metric), &scene),
+        Heuristic::Exact => search(&mut base, AnyPricer(metric), &scene),
+    };
+    let build_ms = start.elapsed().as_secs_f64() * 1e3;
+    let bvh = Bvh {
+        nodes: base.nodes,
+        prim_order,
+        scene,
+        config: *cfg,
+        build_ms,
+    };
+    #[cfg(debug_assertions)]
+    if let Err(e) = bvh.validate(boxes) {
+        panic!("BVH builder produced an invalid tree: {e}");
+    }
+    Ok(bvh)
+}
+
+/// The split search of `base.cfg` with pricer `pr`, from the root; returns the primitive order.
+fn search<P: Pricer>(base: &mut TopDown, pr: P, scene: &Aabb) -> Vec<u32> {
+    let n = base.prims.len();
+    match base.cfg.split {
+        SplitSearch::Sweep => {
+            let mut s = Sweep::new(pr, base.prims);
+            base.node(&mut s, 0..n, Bx::from(scene), Bx::EMPTY, 0);
+            std::mem::take(&mut s.order[0])
+        }
+        SplitSearch::Binned { bins } => {
+            let mut s = Binned::new(pr, n, bins as usize);
+            let cb = base.prims.iter().fold(Bx::EMPTY, |b, p| b.grow(p.c));
+            base.node(&mut s, 0..n, Bx::from(scene), cb, 0);
+            s.idx
+        }
+    }
+}
+
+/// [`build`] over triangles: their boxes and centroids.
+pub fn build_triangles(tris: &[Triangle], cfg: &BuildConfig) -> Result<Bvh, BvhError> {
+    let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
+    let centroids: Vec<Vec3> = tris.iter().map(Triangle::centroid).collect();
+    build(&boxes, &centroids, cfg)
+}
+
+/// One primitive as the builder sees it: box and centroid, side by side.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Prim {
+    pub(super) b: Bx,
+    pub(super) c: Vec3A,
+}
+
+/// The builder's internal box: SIMD-friendly corners (glam's 16-byte `Vec3A`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Bx {
+    pub(super) min: Vec3A,
+    pub(super) max: Vec3A,
+}
+
+impl Bx {
+    pub(super) const EMPTY: Bx = Bx {
+        min: Vec3A::splat(f32::INFINITY),
+        max: Vec3A::splat(f32::NEG_INFINITY),
+    };
+
+    #[inline(always)]
+    pub(super) fn union(self, o: Bx) -> Bx {
+        Bx {
+            min: self.min.min(o.min),
+            max: self.max.max(o.max),
+        }
+    }
+
+    #[inline(always)]
+    pub(super) fn grow(self, p: Vec3A) -> Bx {
+        Bx {
+            min: self.min.min(p),
+            max: self.max.max(p),
+        }
+    }
+
+    #[inline(always)]
+    pub(super) fn aabb(&self) -> Aabb {
+        Aabb::new(Vec3::from(self.min), Vec3::from(self.max))
+    }
+
+    pub(super) fn longest_axis(&self) -> usize {
+        self.aabb().longest_axis()
+    }
+}
+
+impl From<&Aabb> for Bx {
+    fn from(b: &Aabb) -> Self {
+        Bx {
+            min: b.min.into(),
+            max: b.max.into(),
+        }
+    }
+}
+
+/// A chosen split: the node's primitives in `range` are partitioned so that
+/// `range.start..mid` go left.
+pub(super) struct Split {
+    /// Split cost (unused for forced splits).
+    pub(super) cost: f64,
+    pub(super) axis: usize,
+    /// Search-specific position (sweep: index in the axis order; binned: first right bin).
+    pub(super) pos: usize,
+    pub(super) left: Bx,
+    pub(super) right: Bx,
+    /// Centroid bounds of each side (binned search only, filled in by its `apply` or `median`; the
+    /// sweep reads them off its orders).
+    pub(super) left_cb: Bx,
+    pub(super) right_cb: Bx,
+    /// A median split, whose search already partitioned the range.
+    pub(super) is_median: bool,
+}
+
+/// What the shared base needs from a split search.
+pub(super) trait SplitSearcher {
+    /// Best split of `range` (both sides non-empty; centroid bounds `cb` where the search keeps
+    /// them), or `None` when no plane separates it.
+    fn find(&mut self, base: &TopDown, range: Range<usize>, cb: Bx, p_parent: f64)
+        -> Option<Split>;
+    /// Reorders `range` so the split's left side comes first (completing `split` where the search
+    /// does that while partitioning); returns the boundary.
+    fn apply(&mut self, base: &TopDown, range: Range<usize>, split: &mut Split) -> usize;
+    /// Median split by count on the longest centroid axis (always succeeds for ≥ 2 primitives).
+    fn median(&mut self, base: &TopDown, range: Range<usize>) -> Split;
+    /// The primitive at position `i`.
+    fn prim(&self, i: usize) -> u32;
+}
+
+pub(super) struct TopDown<'a> {
+    pub(super) prims: &'a [Prim],
+    pub(super) cfg: &'a BuildConfig,
+    pub(super) metric: Metric,
+    pub(super) nodes: Vec<BvhNode>,
+}
+
+fn ceil_log2(n: usize) -> u32 {
+    if n <= 1 {
+        0
+    } else {
+        usize::BITS - (n - 1).leading_zeros()
+    }
+}
+
+impl TopDown<'_> {
+    /// Builds the subtree over `range` with box `bounds` (centroid bounds `cb`) at `depth`;
+    /// returns its node index.
+    fn node<S: SplitSearcher>(
+        &mut self,
+        s: &mut S,
+        range: Range<usize>,
+        bounds: Bx,
+        cb: Bx,
+        depth: u32,
+    ) -> u32 {
+        let index = self.nodes.len() as u32;
+        let n = range.len();
+        self.nodes.push(BvhNode {
+            bounds: bounds.aabb(),
+            kind: NodeKind::Leaf {
+                first: range.start as u32,
+                count: n as u32,
+            },
+        });
+        let max_leaf = self.cfg.max_leaf as usize;
+        if n <= self.cfg.min_leaf as usize || n < 2 || depth >= self.cfg.max_depth {
+            return index;
+        }
+        // Median splits from here on still reach leaves of ≤ max_leaf within the depth cap.
+        let need = ceil_log2(n.div_ceil(max_leaf));
+        let split = if need >= self.cfg.max_depth - depth {
+            s.median(self, range.clone())
+        } else {
+            let p_parent = self.p(&bounds);
+            let leaf_cost = p_parent * n as f64 * self.cfg.ci;
+            match s.find(self, range.clone(), cb, p_parent) {
+                Some(sp) if sp.cost < leaf_cost => sp,
+                // Too big for a leaf and no split pays off: fall back to a median split.
+                _ if n > max_leaf => s.median(self, range.clone()),
+                _ => return index,
+            }
+        };
+        let mut split = split;
+        let mid = s.apply(self, range.clone(), &mut split);
+        debug_assert!(mid > range.start && mid < range.end);
+        let left = self.node(s, range.start..mid, split.left, split.left_cb, depth + 1);
+        let right = self.node(s, mid..range.end, split.right, split.right_cb, depth + 1);
+        self.nodes[index as usize].kind = NodeKind::Inner { left, right };
+        index
+    }
+
+    #[inline(always)]
+    fn p(&self, b: &Bx) -> f64 {
+        self.metric.visit_probability(&b.aabb())
+    }
+
+    pub(super) fn union_of(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
+        range.fold(Bx::EMPTY, |a, i| a.union(self.prims[s.prim(i) as usize].b))
+    }
+
+    pub(super) fn centroid_bounds(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
+        range.fold(Bx::EMPTY, |a, i| a.grow(self.prims[s.prim(i) as usize].c))
+    }
+}
