@@ -87,7 +87,7 @@ mod with_peers {
         let ours = bvh::build(
             &boxes,
             &centroids,
-            &our_config(bvh::Heuristic::Sah, bvh::SplitSearch::Sweep),
+            &our_config(bvh::Heuristic::Sah, bvh::SplitSearch::Sweep, false),
         )
         .unwrap()
         .flatten(&s.triangles);

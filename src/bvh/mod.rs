@@ -15,6 +15,7 @@ mod box3;
 pub mod exact;
 mod flatten;
 pub mod metric;
+mod optimize;
 mod pricer;
 mod stats;
 mod sweep;
@@ -29,8 +30,9 @@ pub(crate) mod testutil;
 
 pub use box3::Box3;
 pub use metric::{p_exact, p_sah, p_siroh, Metric};
+pub use optimize::{optimize, OptimizeConfig, OptimizeReport, PassReport, MAX_TREELET_LEAVES};
 pub use stats::TreeStats;
-pub use topdown::{build, build_triangles};
+pub use topdown::{build, build_triangles, build_with_progress};
 pub use tree::{Bvh, BvhNode, NodeKind};
 
 /// Which visit probability p(N) the builder minimises (SPEC §2).
@@ -142,6 +144,10 @@ pub struct BuildConfig {
     /// Deepest allowed node (root = depth 0). Near the cap the builder switches to median splits so
     /// that no node exceeds it; must stay below [`crate::constants::STACK_DEPTH`].
     pub max_depth: u32,
+    /// Run the optimizer ([`optimize()`], default settings) on the top-down tree, under the same
+    /// metric: treelet restructuring with leaf collapse.
+    #[serde(default)]
+    pub optimize: bool,
 }
 
 /// Default and largest depth cap: the GPU's fixed traversal stack minus a margin of 8 entries.
@@ -158,6 +164,7 @@ impl Default for BuildConfig {
             min_leaf: 1,
             max_leaf: 8,
             max_depth: MAX_DEPTH,
+            optimize: false,
         }
     }
 }

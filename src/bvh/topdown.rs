@@ -13,6 +13,7 @@ use glam::{Vec3, Vec3A};
 
 use super::binned::Binned;
 use super::metric::Metric;
+use super::optimize::{optimize, OptimizeConfig, PassReport};
 use super::pricer::{AnyPricer, Pricer, SahPricer, SirohPricer};
 use super::sweep::Sweep;
 use super::tree::{Bvh, BvhNode, NodeKind};
@@ -24,6 +25,16 @@ use crate::geom::{Aabb, Triangle};
 /// Errors on an empty input, mismatched lengths, an empty or non-finite box or centroid, or a bad
 /// configuration. In debug builds the result is checked with [`Bvh::validate`].
 pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bvh, BvhError> {
+    build_with_progress(boxes, centroids, cfg, &mut |_| {})
+}
+
+/// [`build`], calling `on_pass` after every pass of the optimizer (when `cfg.optimize` is set).
+pub fn build_with_progress(
+    boxes: &[Aabb],
+    centroids: &[Vec3],
+    cfg: &BuildConfig,
+    on_pass: &mut dyn FnMut(&PassReport),
+) -> Result<Bvh, BvhError> {
     cfg.check()?;
     if boxes.len() != centroids.len() {
         return Err(BvhError::LengthMismatch {
@@ -77,12 +88,24 @@ pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bv
         nodes: base.nodes,
         prim_order,
         scene,
-        config: *cfg,
+        config: BuildConfig {
+            optimize: false,
+            ..*cfg
+        },
         build_ms,
+        optimize: None,
     };
     #[cfg(debug_assertions)]
     if let Err(e) = bvh.validate(boxes) {
         panic!("BVH builder produced an invalid tree: {e}");
+    }
+    if !cfg.optimize {
+        return Ok(bvh);
+    }
+    let (bvh, _) = optimize(&bvh, cfg, &OptimizeConfig::default(), on_pass)?;
+    #[cfg(debug_assertions)]
+    if let Err(e) = bvh.validate(boxes) {
+        panic!("the optimizer produced an invalid tree: {e}");
     }
     Ok(bvh)
 }

@@ -1,7 +1,7 @@
 //! The builder's tree: nodes in an array, root first, and the primitive order its leaves index.
 //! Every stage (top-down build, optimizer, collapse) takes and returns a [`Bvh`].
 
-use super::BuildConfig;
+use super::{BuildConfig, OptimizeReport};
 use crate::geom::Aabb;
 
 /// What a builder node is.
@@ -46,4 +46,6 @@ pub struct Bvh {
     pub config: BuildConfig,
     /// Wall-clock build time in milliseconds (the split searches and node output, not validation).
     pub build_ms: f64,
+    /// What the optimizer did, when it ran ([`BuildConfig::optimize`]).
+    pub optimize: Option<OptimizeReport>,
 }

@@ -33,6 +33,11 @@ pub struct BuildArgs {
     /// Largest leaf: nodes with more triangles are always split.
     #[arg(long)]
     pub max_leaf: Option<u32>,
+    /// Optimize the tree after the top-down build, under the same metric: treelet restructuring
+    /// (Karras & Aila 2013, 7-leaf treelets, optimal by dynamic programming) with leaf collapse,
+    /// passes until one gains < 0.01 %. Prints the cost after each pass.
+    #[arg(long)]
+    pub optimize: bool,
     /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).
     #[arg(long)]
     pub scene_dir: Option<PathBuf>,
@@ -64,8 +69,12 @@ pub struct BuildReport {
     pub leaves: usize,
     /// Deepest node (root = 0).
     pub max_depth: u32,
-    /// Build time, milliseconds (the builder alone; not loading, not pricing).
+    /// Build time, milliseconds (the builder alone, optimizer included; not loading, not pricing).
     pub build_ms: f64,
+    /// Whether the optimizer ran.
+    pub optimize: bool,
+    /// What the optimizer did (cost per pass, time), when it ran.
+    pub optimize_report: Option<bvh::OptimizeReport>,
     /// Tree cost under SAH.
     pub sah_cost: f64,
     /// Tree cost under SIROH.
@@ -88,6 +97,7 @@ impl BuildReport {
         stats: TreeStats,
         stats_ms: f64,
         load: LoadStats,
+        optimize_report: Option<bvh::OptimizeReport>,
     ) -> Self {
         Self {
             scene: name.to_string(),
@@ -104,6 +114,8 @@ impl BuildReport {
             leaves: stats.leaves,
             max_depth: stats.max_depth,
             build_ms: stats.build_ms,
+            optimize: cfg.optimize,
+            optimize_report,
             sah_cost: stats.sah_cost,
             siroh_cost: stats.siroh_cost,
             exact_cost: stats.exact_cost,
@@ -127,6 +139,7 @@ pub fn config(args: &BuildArgs) -> Result<BuildConfig, bvh::BvhError> {
         ct: args.ct.unwrap_or(defaults.ct),
         ci: args.ci.unwrap_or(defaults.ci),
         max_leaf: args.max_leaf.unwrap_or(defaults.max_leaf),
+        optimize: args.optimize,
         ..defaults
     };
     cfg.check()?;
@@ -147,7 +160,7 @@ pub fn build_report(
         LoadOptions::default(),
     )?;
     let (boxes, centroids) = scene.boxes_and_centroids();
-    let tree = bvh::build(&boxes, &centroids, &cfg)?;
+    let tree = super::common::build_bvh(&scene.name, &boxes, &centroids, &cfg)?;
     tree.validate(&boxes)
         .map_err(|e| format!("scene `{}`: the built tree is invalid: {e}", scene.name))?;
     let start = std::time::Instant::now();
@@ -160,6 +173,7 @@ pub fn build_report(
         stats,
         stats_ms,
         scene.stats,
+        tree.optimize.clone(),
     ))
 }
 
@@ -175,7 +189,7 @@ pub fn summary(r: &BuildReport) -> String {
         .collect();
     format!(
         "scene {}: {} triangles ({} read, {} zero-area dropped, {} objects), loaded in {:.1} ms\n\
-         tree: {} {}{bins}, ct {} ci {}: {} nodes, {} leaves, max depth {}, built in {:.1} ms\n\
+         tree: {} {}{bins}{}, ct {} ci {}: {} nodes, {} leaves, max depth {}, built in {:.1} ms\n\
          cost: sah {:.4}  siroh {:.4}  exact {:.4}  (priced in {:.1} ms)\n\
          leaf sizes (size:count): {}",
         r.scene,
@@ -186,6 +200,7 @@ pub fn summary(r: &BuildReport) -> String {
         r.load.load_ms,
         r.heuristic,
         r.split,
+        if r.optimize { " optimized" } else { "" },
         r.ct,
         r.ci,
         r.nodes,

@@ -26,6 +26,10 @@ pub struct TreeOpts {
     /// Intersection cost C_I of one triangle.
     #[arg(long)]
     pub ci: Option<f64>,
+    /// Optimize every tree after the top-down build, under the metric it was built with
+    /// (treelet restructuring with leaf collapse; see `siroh build --help`).
+    #[arg(long)]
+    pub optimize: bool,
     /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).
     #[arg(long)]
     pub scene_dir: Option<PathBuf>,
@@ -47,6 +51,7 @@ impl TreeOpts {
             split,
             ct: self.ct.unwrap_or(d.ct),
             ci: self.ci.unwrap_or(d.ci),
+            optimize: self.optimize,
             ..d
         };
         cfg.check()?;
@@ -133,7 +138,7 @@ pub struct BuiltTree {
 /// Build `scene`'s tree with `cfg` (validated before use).
 pub fn build_tree(scene: &Scene, cfg: &BuildConfig) -> Result<BuiltTree, BoxError> {
     let (boxes, centroids) = scene.boxes_and_centroids();
-    let tree = bvh::build(&boxes, &centroids, cfg)?;
+    let tree = build_bvh(&scene.name, &boxes, &centroids, cfg)?;
     tree.validate(&boxes).map_err(|e| {
         format!(
             "scene `{}`: the {} tree is invalid: {e}",
@@ -147,6 +152,55 @@ pub fn build_tree(scene: &Scene, cfg: &BuildConfig) -> Result<BuiltTree, BoxErro
         stats,
         flat,
     })
+}
+
+/// [`bvh::build`], and when `cfg.optimize` is set a progress bar on stderr over the optimizer's
+/// passes and one line per pass with the tree's cost under its metric.
+pub fn build_bvh(
+    scene: &str,
+    boxes: &[crate::geom::Aabb],
+    centroids: &[glam::Vec3],
+    cfg: &BuildConfig,
+) -> Result<bvh::Bvh, BoxError> {
+    if !cfg.optimize {
+        return Ok(bvh::build(boxes, centroids, cfg)?);
+    }
+    let max = bvh::OptimizeConfig::default().max_passes;
+    let bar = indicatif::ProgressBar::new(u64::from(max)).with_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:20}] pass {pos}/{len} {msg}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("optimizing {scene} ({})", cfg.heuristic));
+    let mut prev: Option<f64> = None;
+    let tree = bvh::build_with_progress(boxes, centroids, cfg, &mut |r| {
+        let gain = prev.map_or(String::new(), |c| {
+            format!(" ({:+.3} %)", 100.0 * (r.cost - c) / c)
+        });
+        prev = Some(r.cost);
+        bar.set_position(u64::from(r.pass));
+        bar.set_message(format!("cost {:.4}", r.cost));
+        bar.suspend(|| {
+            eprintln!(
+                "optimize {scene} {}: pass {}: cost {:.6}{gain}, {}/{} treelets rewritten, {:.0} ms",
+                cfg.heuristic, r.pass, r.cost, r.rewritten, r.treelets, r.ms
+            )
+        });
+    })?;
+    bar.finish_and_clear();
+    if let Some(rep) = &tree.optimize {
+        eprintln!(
+            "optimize {scene} {}: cost {:.6} -> {:.6} ({:+.3} %) in {} passes, {:.0} ms",
+            cfg.heuristic,
+            rep.initial_cost,
+            rep.passes.last().map_or(rep.initial_cost, |p| p.cost),
+            100.0 * (rep.passes.last().map_or(rep.initial_cost, |p| p.cost) - rep.initial_cost)
+                / rep.initial_cost,
+            rep.passes.len(),
+            rep.ms
+        );
+    }
+    Ok(tree)
 }
 
 /// Write `text` to `path`, creating its directory; errors name the path.

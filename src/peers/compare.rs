@@ -164,27 +164,43 @@ pub fn load_average() -> String {
 }
 
 /// Our builder settings for `heuristic` and `split`, else defaults (C_T = C_I = 1, leaves ≤ 8).
-pub fn our_config(heuristic: Heuristic, split: SplitSearch) -> BuildConfig {
+pub fn our_config(heuristic: Heuristic, split: SplitSearch, optimize: bool) -> BuildConfig {
     BuildConfig {
         heuristic,
         split,
+        optimize,
         ..BuildConfig::default()
     }
 }
 
-const OURS: [(Heuristic, SplitSearch, &str); 4] = [
+/// Our builders in the comparison: metric, split search, optimized, name.
+const OURS: [(Heuristic, SplitSearch, bool, &str); 6] = [
     (
         Heuristic::Sah,
         SplitSearch::Binned { bins: DEFAULT_BINS },
+        false,
         "binned SAH",
     ),
     (
         Heuristic::Siroh,
         SplitSearch::Binned { bins: DEFAULT_BINS },
+        false,
         "binned SIROH",
     ),
-    (Heuristic::Sah, SplitSearch::Sweep, "sweep SAH"),
-    (Heuristic::Siroh, SplitSearch::Sweep, "sweep SIROH"),
+    (Heuristic::Sah, SplitSearch::Sweep, false, "sweep SAH"),
+    (Heuristic::Siroh, SplitSearch::Sweep, false, "sweep SIROH"),
+    (
+        Heuristic::Sah,
+        SplitSearch::Sweep,
+        true,
+        "sweep SAH optimized",
+    ),
+    (
+        Heuristic::Siroh,
+        SplitSearch::Sweep,
+        true,
+        "sweep SIROH optimized",
+    ),
 ];
 
 enum Builder {
@@ -198,7 +214,7 @@ impl Builder {
     fn row(&self, threads: usize) -> (&'static str, String, bool, usize) {
         let t = |all: bool| if all { threads } else { 1 };
         match self {
-            Builder::Ours(i) => ("ours", OURS[*i].2.to_string(), true, 1),
+            Builder::Ours(i) => ("ours", OURS[*i].3.to_string(), true, 1),
             Builder::Obvhs(p, all) => ("obvhs", format!("PLOC {p}"), false, t(*all)),
             Builder::BvhCrate(all) => ("bvh", "binned SAH".into(), true, t(*all)),
             Builder::Embree(all) => ("embree", "BVH (medium quality)".into(), true, t(*all)),
@@ -327,7 +343,7 @@ pub fn run_scene(
             let keep = r + 1 == cfg.build_repeats;
             let ms = match &builders[i] {
                 Builder::Ours(k) => {
-                    let c = our_config(OURS[*k].0, OURS[*k].1);
+                    let c = our_config(OURS[*k].0, OURS[*k].1, OURS[*k].2);
                     let t0 = Instant::now();
                     let t = bvh::build(&boxes, &centroids, &c).map_err(|e| e.to_string())?;
                     let ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -397,8 +413,8 @@ pub fn run_scene(
         }
         tree_rows.push(row);
     }
-    let ref_name = tree_name("ours", OURS[2].2);
-    let siroh_name = tree_name("ours", OURS[3].2);
+    let ref_name = tree_name("ours", OURS[2].3);
+    let siroh_name = tree_name("ours", OURS[3].3);
     let flat_of = |name: &str| {
         flats
             .iter()
@@ -491,8 +507,8 @@ pub fn run_scene(
         }
         // Variants: 0 ours CPU SAH, 1 ours CPU SIROH, 2 Embree 1, 3 Embree 8, 4.. ours Vulkan.
         let mut names = vec![
-            (format!("ours CPU {}", OURS[2].2), "cpu".to_string()),
-            (format!("ours CPU {}", OURS[3].2), "cpu".to_string()),
+            (format!("ours CPU {}", OURS[2].3), "cpu".to_string()),
+            (format!("ours CPU {}", OURS[3].3), "cpu".to_string()),
             ("Embree rtcIntersect1".to_string(), "cpu".to_string()),
             (
                 format!(

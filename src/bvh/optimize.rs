@@ -1,0 +1,726 @@
+//! The optimizer: lowers a finished tree's total cost `C_T·Σ_inner p + C_I·Σ_leaf p·n` under any
+//! [`Metric`] that prices a box — the stage after the top-down build, taking and returning a
+//! [`Bvh`].
+//!
+//! **Treelet restructuring** (Karras & Aila, "Fast Parallel Construction of High-Quality Bounding
+//! Volume Hierarchies", HPG 2013): every inner node, bottom-up, roots a treelet grown by repeatedly
+//! opening the treelet leaf of largest visit probability (their "largest surface area", here the
+//! metric's own p) until it has [`OptimizeConfig::treelet_leaves`] leaves; a dynamic programme over
+//! the treelet's leaf subsets then finds the topology of least cost over those leaves — exactly,
+//! since a node's p depends on its box alone and every subtree below a treelet leaf keeps its cost.
+//! **Leaf collapse** is part of the programme: a subset of at most `max_leaf` primitives may become
+//! one leaf (`C_I·p·n`) when that is cheaper than any inner node over it.
+//!
+//! Properties: the cost never rises (a treelet is rewritten only when the programme's optimum is
+//! below its current cost), the depth cap of the build configuration holds (a rewrite that would
+//! exceed it is not made), boxes stay tight (unions of the same primitive boxes), and the result
+//! depends on the input tree alone (one fixed order, no threads, ties to the first candidate).
+//! Passes repeat until one lowers the cost by less than [`OptimizeConfig::min_gain`] (relative) or
+//! [`OptimizeConfig::max_passes`] have run.
+
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::metric::Metric;
+use super::tree::{Bvh, BvhNode, NodeKind};
+use super::BuildConfig;
+use crate::geom::Aabb;
+
+/// Largest treelet the programme handles (its tables have 2^n entries).
+pub const MAX_TREELET_LEAVES: usize = 10;
+
+/// Settings of [`optimize`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OptimizeConfig {
+    /// Treelet restructuring in every pass.
+    pub treelets: bool,
+    /// Leaves per treelet (3..=[`MAX_TREELET_LEAVES`]; Karras & Aila use 7).
+    pub treelet_leaves: u32,
+    /// Reinsertion in every pass (after the treelets).
+    pub reinsertion: bool,
+    /// Most passes over the tree.
+    pub max_passes: u32,
+    /// Stop when a pass lowers the cost by less than this fraction of it.
+    pub min_gain: f64,
+}
+
+impl Default for OptimizeConfig {
+    fn default() -> Self {
+        Self {
+            treelets: true,
+            treelet_leaves: 7,
+            reinsertion: true,
+            max_passes: 8,
+            min_gain: 1e-4,
+        }
+    }
+}
+
+impl OptimizeConfig {
+    /// Checks every field, naming the first bad one.
+    pub fn check(&self) -> Result<(), super::BvhError> {
+        let bad = |field: &'static str, value: String| {
+            Err(super::BvhError::InvalidConfig { field, value })
+        };
+        if !(3..=MAX_TREELET_LEAVES as u32).contains(&self.treelet_leaves) {
+            return bad("treelet_leaves", self.treelet_leaves.to_string());
+        }
+        if self.max_passes == 0 {
+            return bad("max_passes", self.max_passes.to_string());
+        }
+        if !(self.min_gain.is_finite() && self.min_gain >= 0.0) {
+            return bad("min_gain", self.min_gain.to_string());
+        }
+        Ok(())
+    }
+}
+
+/// One pass of [`optimize`]: the tree's cost under the metric after it, and what it did.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PassReport {
+    /// Pass number (1 = first).
+    pub pass: u32,
+    /// Cost after the pass.
+    pub cost: f64,
+    /// Treelets rewritten.
+    pub rewritten: u64,
+    /// Treelets examined.
+    pub treelets: u64,
+    /// Nodes the reinsertion tried to move.
+    pub tried: u64,
+    /// Nodes it moved.
+    pub moved: u64,
+    /// Wall-clock time of the pass (ms).
+    pub ms: f64,
+}
+
+/// What [`optimize`] did: the cost before and after each pass.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct OptimizeReport {
+    /// The settings it ran with.
+    pub config: Option<OptimizeConfig>,
+    /// Cost of the input tree under the metric.
+    pub initial_cost: f64,
+    /// Every pass, in order.
+    pub passes: Vec<PassReport>,
+    /// Wall-clock time of the whole optimization (ms), conversion included.
+    pub ms: f64,
+}
+
+const NONE: u32 = u32::MAX;
+
+/// A place the reinsertion search may put a node: beside `node` at `depth`, with the growth of its
+/// ancestors' cost `induced`. Ordered for a min-heap on `induced`, ties by node index.
+#[derive(Clone, Copy, Debug)]
+struct Candidate {
+    induced: f64,
+    node: u32,
+    depth: u32,
+}
+
+impl PartialEq for Candidate {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o) == std::cmp::Ordering::Equal
+    }
+}
+impl Eq for Candidate {}
+impl PartialOrd for Candidate {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Candidate {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        o.induced
+            .total_cmp(&self.induced)
+            .then(o.node.cmp(&self.node))
+    }
+}
+
+/// The optimizer's node: the tree with subtree sums kept up to date.
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    bounds: Aabb,
+    /// Children (NONE for an input leaf). A collapsed node keeps its children, so its primitives
+    /// stay reachable, and is a leaf.
+    left: u32,
+    right: u32,
+    /// Parent (NONE for the root; kept by reinsertion, not read by the treelet pass).
+    parent: u32,
+    /// For an input leaf: its range in the input's `prim_order`.
+    first: u32,
+    /// Primitives below.
+    count: u32,
+    /// Traversed as a leaf (an input leaf, or a collapsed subtree).
+    leaf: bool,
+    /// Visit probability of `bounds`.
+    p: f64,
+    /// Cost of the subtree (this node's term included).
+    cost: f64,
+    /// Height of the subtree as traversed (a leaf: 0).
+    height: u32,
+}
+
+/// Optimizes `tree` under the metric `cfg.heuristic` with the costs of `cfg` (see the module
+/// docs). `on_pass` is called after every pass. The tree's own configuration is kept, with
+/// `optimize` set.
+pub fn optimize(
+    tree: &Bvh,
+    cfg: &BuildConfig,
+    opt: &OptimizeConfig,
+    on_pass: &mut dyn FnMut(&PassReport),
+) -> Result<(Bvh, OptimizeReport), super::BvhError> {
+    cfg.check()?;
+    opt.check()?;
+    let start = Instant::now();
+    let metric = Metric::new(cfg.heuristic, &tree.scene);
+    let mut o = Optimizer::new(tree, cfg, opt, metric);
+    let initial_cost = o.nodes[o.root as usize].cost;
+    let mut report = OptimizeReport {
+        config: Some(*opt),
+        initial_cost,
+        passes: Vec::new(),
+        ms: 0.0,
+    };
+    let mut cost = initial_cost;
+    for pass in 1..=opt.max_passes {
+        let t = Instant::now();
+        let (treelets, rewritten) = if opt.treelets { o.pass() } else { (0, 0) };
+        let (tried, moved) = if opt.reinsertion {
+            o.reinsertion_pass()
+        } else {
+            (0, 0)
+        };
+        let new_cost = o.nodes[o.root as usize].cost;
+        let r = PassReport {
+            pass,
+            cost: new_cost,
+            rewritten,
+            treelets,
+            tried,
+            moved,
+            ms: t.elapsed().as_secs_f64() * 1e3,
+        };
+        on_pass(&r);
+        report.passes.push(r);
+        let gain = cost - new_cost;
+        cost = new_cost;
+        // NaN-safe: a NaN gain stops too.
+        let gained = gain > opt.min_gain * cost.abs();
+        if !gained {
+            break;
+        }
+    }
+    let mut out = o.emit(tree);
+    report.ms = start.elapsed().as_secs_f64() * 1e3;
+    out.build_ms = tree.build_ms + report.ms;
+    out.config.optimize = true;
+    out.optimize = Some(report.clone());
+    Ok((out, report))
+}
+
+struct Optimizer<'a> {
+    nodes: Vec<Node>,
+    /// The root's index (reinsertion can put a new node above the old root).
+    root: u32,
+    cfg: &'a BuildConfig,
+    metric: Metric,
+    k: usize,
+    // Per-treelet scratch, 2^k entries each.
+    boxes: Vec<Aabb>,
+    p: Vec<f64>,
+    n: Vec<u32>,
+    c: Vec<f64>,
+    h: Vec<u32>,
+    /// Best left subset of each subset, or 0 for "collapse to a leaf".
+    choice: Vec<u32>,
+}
+
+impl<'a> Optimizer<'a> {
+    fn new(tree: &Bvh, cfg: &'a BuildConfig, opt: &OptimizeConfig, metric: Metric) -> Self {
+        let k = opt.treelet_leaves as usize;
+        let mut nodes: Vec<Node> = tree
+            .nodes
+            .iter()
+            .map(|n| {
+                let (left, right, first, count, leaf) = match n.kind {
+                    NodeKind::Leaf { first, count } => (NONE, NONE, first, count, true),
+                    NodeKind::Inner { left, right } => (left, right, 0, 0, false),
+                };
+                Node {
+                    bounds: n.bounds,
+                    left,
+                    right,
+                    parent: NONE,
+                    first,
+                    count,
+                    leaf,
+                    p: metric.visit_probability(&n.bounds),
+                    cost: 0.0,
+                    height: 0,
+                }
+            })
+            .collect();
+        for i in 0..nodes.len() {
+            if !nodes[i].leaf {
+                let (l, r) = (nodes[i].left, nodes[i].right);
+                nodes[l as usize].parent = i as u32;
+                nodes[r as usize].parent = i as u32;
+            }
+        }
+        // Sums bottom-up: children come after their parent in the input.
+        for i in (0..nodes.len()).rev() {
+            let nd = nodes[i];
+            if nd.leaf {
+                nodes[i].cost = cfg.ci * nd.p * f64::from(nd.count);
+            } else {
+                let (l, r) = (nodes[nd.left as usize], nodes[nd.right as usize]);
+                nodes[i].count = l.count + r.count;
+                nodes[i].cost = cfg.ct * nd.p + l.cost + r.cost;
+                nodes[i].height = 1 + l.height.max(r.height);
+            }
+        }
+        let m = 1usize << k;
+        Self {
+            nodes,
+            root: 0,
+            cfg,
+            metric,
+            k,
+            boxes: vec![Aabb::EMPTY; m],
+            p: vec![0.0; m],
+            n: vec![0; m],
+            c: vec![0.0; m],
+            h: vec![0; m],
+            choice: vec![0; m],
+        }
+    }
+
+    /// One pass: every inner node roots a treelet, children before parents. Returns the number of
+    /// treelets examined and rewritten.
+    fn pass(&mut self) -> (u64, u64) {
+        // Depth of every traversed node, and the inner nodes in post-order (a restructure moves
+        // nodes only inside the treelet's subtree, whose nodes all come earlier in the order, so
+        // the order and the depths of the nodes still to come stay valid).
+        let mut depth = vec![0u32; self.nodes.len()];
+        let mut post = Vec::with_capacity(self.nodes.len() / 2);
+        let mut stack = vec![(self.root, false)];
+        while let Some((i, expanded)) = stack.pop() {
+            let nd = self.nodes[i as usize];
+            if nd.leaf {
+                continue;
+            }
+            if expanded {
+                post.push(i);
+                continue;
+            }
+            stack.push((i, true));
+            for c in [nd.right, nd.left] {
+                depth[c as usize] = depth[i as usize] + 1;
+                stack.push((c, false));
+            }
+        }
+        let (mut treelets, mut rewritten) = (0u64, 0u64);
+        for &r in &post {
+            treelets += 1;
+            if self.restructure(r, depth[r as usize]) {
+                rewritten += 1;
+            }
+        }
+        (treelets, rewritten)
+    }
+
+    /// Forms the treelet at inner node `root` (at `depth`) and rewrites it when its optimal
+    /// topology is cheaper. Returns whether it did.
+    fn restructure(&mut self, root: u32, depth: u32) -> bool {
+        let k = self.k;
+        let root_node = self.nodes[root as usize];
+        let mut leaves: Vec<u32> = vec![root_node.left, root_node.right];
+        let mut inner: Vec<u32> = vec![root];
+        while leaves.len() < k {
+            // Open the treelet leaf of largest p that is an inner node (the first of equals).
+            let mut best: Option<usize> = None;
+            for (j, &l) in leaves.iter().enumerate() {
+                let nd = &self.nodes[l as usize];
+                if !nd.leaf && best.is_none_or(|b| nd.p > self.nodes[leaves[b] as usize].p) {
+                    best = Some(j);
+                }
+            }
+            let Some(j) = best else { break };
+            let l = leaves[j];
+            let nd = self.nodes[l as usize];
+            leaves[j] = nd.left;
+            leaves.push(nd.right);
+            inner.push(l);
+        }
+        let n = leaves.len();
+        let full = (1u32 << n) - 1;
+        let (ct, ci, max_leaf) = (self.cfg.ct, self.cfg.ci, self.cfg.max_leaf);
+        for (j, &l) in leaves.iter().enumerate() {
+            let nd = &self.nodes[l as usize];
+            let s = 1usize << j;
+            self.boxes[s] = nd.bounds;
+            self.p[s] = nd.p;
+            self.n[s] = nd.count;
+            self.c[s] = nd.cost;
+            self.h[s] = nd.height;
+        }
+        for s in 1..=full {
+            if s & (s - 1) == 0 {
+                continue;
+            }
+            let su = s as usize;
+            let low = s & s.wrapping_neg();
+            let rest = (s ^ low) as usize;
+            let b = self.boxes[rest].union(self.boxes[low as usize]);
+            self.boxes[su] = b;
+            let p = self.metric.visit_probability(&b);
+            self.p[su] = p;
+            let cnt = self.n[rest] + self.n[low as usize];
+            self.n[su] = cnt;
+            // Partitions {a, s \ a} with a holding the lowest member (each unordered pair once).
+            let (mut best, mut best_a) = (f64::INFINITY, 0u32);
+            let others = s ^ low;
+            let mut d = 0u32;
+            loop {
+                // `d` runs over the subsets of `others` except `others` itself (a ≠ s).
+                if d != others {
+                    let a = d | low;
+                    let c = self.c[a as usize] + self.c[(s ^ a) as usize];
+                    if c < best {
+                        (best, best_a) = (c, a);
+                    }
+                }
+                d = d.wrapping_sub(others) & others;
+                if d == 0 {
+                    break;
+                }
+            }
+            let inner_cost = ct * p + best;
+            let leaf_cost = ci * p * f64::from(cnt);
+            if cnt <= max_leaf && leaf_cost < inner_cost {
+                self.c[su] = leaf_cost;
+                self.choice[su] = 0;
+                self.h[su] = 0;
+            } else {
+                self.c[su] = inner_cost;
+                self.choice[su] = best_a;
+                self.h[su] = 1 + self.h[best_a as usize].max(self.h[(s ^ best_a) as usize]);
+            }
+        }
+        let fu = full as usize;
+        let old = root_node.cost;
+        let cheaper = self.c[fu] < old - 1e-12 * old.abs();
+        if !cheaper || depth + self.h[fu] > self.cfg.max_depth {
+            return false;
+        }
+        // Rewrite: the root keeps its index, the other opened nodes are reused in order.
+        let mut free = inner[1..].iter().copied();
+        let mut todo = vec![(root, full, false)];
+        let mut post: Vec<(u32, u32)> = Vec::with_capacity(n);
+        while let Some((idx, s, in_leaf)) = todo.pop() {
+            if s & (s - 1) == 0 {
+                continue;
+            }
+            let su = s as usize;
+            let collapse = !in_leaf && self.choice[su] == 0;
+            // Inside a collapsed subset the topology is any (never traversed): lowest member
+            // against the rest.
+            let a = if in_leaf || collapse {
+                s & s.wrapping_neg()
+            } else {
+                self.choice[su]
+            };
+            let child = |t: u32, free: &mut dyn Iterator<Item = u32>| -> u32 {
+                if t & (t - 1) == 0 {
+                    leaves[t.trailing_zeros() as usize]
+                } else {
+                    free.next()
+                        .expect("a binary tree over n leaves has n - 1 inner nodes")
+                }
+            };
+            let (l, r) = (child(a, &mut free), child(s ^ a, &mut free));
+            self.nodes[l as usize].parent = idx;
+            self.nodes[r as usize].parent = idx;
+            let nd = &mut self.nodes[idx as usize];
+            nd.left = l;
+            nd.right = r;
+            nd.bounds = self.boxes[su];
+            nd.p = self.p[su];
+            nd.count = self.n[su];
+            nd.leaf = in_leaf || collapse;
+            post.push((idx, s));
+            todo.push((l, a, in_leaf || collapse));
+            todo.push((r, s ^ a, in_leaf || collapse));
+        }
+        // Sums bottom-up over the rewritten nodes (children were pushed after their parent).
+        for &(idx, _) in post.iter().rev() {
+            let nd = self.nodes[idx as usize];
+            if nd.leaf {
+                self.nodes[idx as usize].cost = ci * nd.p * f64::from(nd.count);
+                self.nodes[idx as usize].height = 0;
+            } else {
+                let (l, r) = (self.nodes[nd.left as usize], self.nodes[nd.right as usize]);
+                self.nodes[idx as usize].cost = ct * nd.p + l.cost + r.cost;
+                self.nodes[idx as usize].height = 1 + l.height.max(r.height);
+            }
+        }
+        true
+    }
+
+    /// Subtree sums (primitive count, cost, height) of every traversed node, children first.
+    fn resum(&mut self) {
+        let (ct, ci) = (self.cfg.ct, self.cfg.ci);
+        let mut post = Vec::with_capacity(self.nodes.len());
+        let mut stack = vec![(self.root, false)];
+        while let Some((i, expanded)) = stack.pop() {
+            let nd = self.nodes[i as usize];
+            if nd.leaf || expanded {
+                post.push(i);
+                continue;
+            }
+            stack.push((i, true));
+            stack.push((nd.right, false));
+            stack.push((nd.left, false));
+        }
+        for i in post {
+            let nd = self.nodes[i as usize];
+            let n = &mut self.nodes[i as usize];
+            if nd.leaf {
+                n.cost = ci * nd.p * f64::from(nd.count);
+                n.height = 0;
+            } else {
+                let (l, r) = (self.nodes[nd.left as usize], self.nodes[nd.right as usize]);
+                let n = &mut self.nodes[i as usize];
+                n.count = l.count + r.count;
+                n.cost = ct * nd.p + l.cost + r.cost;
+                n.height = 1 + l.height.max(r.height);
+            }
+        }
+    }
+
+    /// One reinsertion pass (Bittner, Hapala & Havran 2013): every traversed node below the root's
+    /// children, largest p first, is taken out (its parent removed, its sibling moved up) and put
+    /// back where the tree's cost is least — a branch-and-bound search from the root, bounded by
+    /// the monotonicity of p — when that is cheaper than where it was. Returns the nodes tried
+    /// and moved.
+    fn reinsertion_pass(&mut self) -> (u64, u64) {
+        let mut cand = Vec::with_capacity(self.nodes.len());
+        let mut stack = vec![(self.root, 0u32)];
+        while let Some((i, d)) = stack.pop() {
+            let nd = self.nodes[i as usize];
+            if d >= 2 {
+                cand.push(i);
+            }
+            if !nd.leaf {
+                stack.push((nd.right, d + 1));
+                stack.push((nd.left, d + 1));
+            }
+        }
+        let p_of = |i: &u32| self.nodes[*i as usize].p;
+        cand.sort_by(|a, b| p_of(b).total_cmp(&p_of(a)).then(a.cmp(b)));
+        let tol = 1e-12 * self.nodes[self.root as usize].cost.abs();
+        let (mut tried, mut moved) = (0u64, 0u64);
+        let mut heap = std::collections::BinaryHeap::new();
+        for n in cand {
+            tried += 1;
+            if self.reinsert(n, tol, &mut heap) {
+                moved += 1;
+            }
+        }
+        self.resum();
+        (tried, moved)
+    }
+
+    /// Replaces child `old` of `parent` by `new` (or makes `new` the root).
+    fn replace_child(&mut self, parent: u32, old: u32, new: u32) {
+        self.nodes[new as usize].parent = parent;
+        if parent == NONE {
+            self.root = new;
+            return;
+        }
+        let pn = &mut self.nodes[parent as usize];
+        if pn.left == old {
+            pn.left = new;
+        } else {
+            debug_assert_eq!(pn.right, old);
+            pn.right = new;
+        }
+    }
+
+    /// Refits boxes, p and heights from `a` towards the root, stopping at the first node where
+    /// neither changes (counts are redone by [`Self::resum`] after the pass); returns
+    /// `C_T·Σ (p_old − p_new)` over the refitted nodes.
+    fn refit_up(&mut self, mut a: u32) -> f64 {
+        let ct = self.cfg.ct;
+        let mut saved = 0.0;
+        while a != NONE {
+            let nd = self.nodes[a as usize];
+            let (l, r) = (self.nodes[nd.left as usize], self.nodes[nd.right as usize]);
+            let b = l.bounds.union(r.bounds);
+            let h = 1 + l.height.max(r.height);
+            if b == nd.bounds && h == nd.height {
+                break;
+            }
+            let n = &mut self.nodes[a as usize];
+            if b != nd.bounds {
+                let p = self.metric.visit_probability(&b);
+                saved += ct * (nd.p - p);
+                n.bounds = b;
+                n.p = p;
+            }
+            n.height = h;
+            a = nd.parent;
+        }
+        saved
+    }
+
+    /// Takes node `n` out and puts it back at the cheapest place (see [`Self::reinsertion_pass`]);
+    /// returns whether it moved.
+    fn reinsert(
+        &mut self,
+        n: u32,
+        tol: f64,
+        heap: &mut std::collections::BinaryHeap<Candidate>,
+    ) -> bool {
+        let ct = self.cfg.ct;
+        let par = self.nodes[n as usize].parent;
+        if par == NONE {
+            return false;
+        }
+        let g = self.nodes[par as usize].parent;
+        if g == NONE {
+            return false;
+        }
+        let pn = self.nodes[par as usize];
+        let (sib, n_was_left) = if pn.left == n {
+            (pn.right, true)
+        } else {
+            (pn.left, false)
+        };
+        // Out: the sibling takes the parent's place.
+        self.replace_child(g, par, sib);
+        let removal = ct * pn.p + self.refit_up(g);
+        // Where is it cheapest back in? Induced cost: the growth of the candidate's ancestors.
+        let nb = self.nodes[n as usize].bounds;
+        let (pn_n, hn) = (self.nodes[n as usize].p, self.nodes[n as usize].height);
+        let floor = ct * pn_n;
+        let max_depth = self.cfg.max_depth;
+        let (mut best, mut best_x) = (f64::INFINITY, NONE);
+        heap.clear();
+        heap.push(Candidate {
+            induced: 0.0,
+            node: self.root,
+            depth: 0,
+        });
+        while let Some(Candidate {
+            induced,
+            node: x,
+            depth,
+        }) = heap.pop()
+        {
+            if induced + floor >= best {
+                break;
+            }
+            let xn = self.nodes[x as usize];
+            let u = xn.bounds.union(nb);
+            let pu = self.metric.visit_probability(&u);
+            let total = induced + ct * pu;
+            if total < best && depth + 1 + hn.max(xn.height) <= max_depth {
+                (best, best_x) = (total, x);
+            }
+            if !xn.leaf {
+                let child = induced + ct * (pu - xn.p);
+                if child + floor < best {
+                    for c in [xn.left, xn.right] {
+                        heap.push(Candidate {
+                            induced: child,
+                            node: c,
+                            depth: depth + 1,
+                        });
+                    }
+                }
+            }
+        }
+        let moved = best_x != NONE && best_x != sib && best < removal - tol;
+        let x = if moved { best_x } else { sib };
+        // In: the parent's slot becomes the new node over `x` and `n`.
+        let xp = self.nodes[x as usize].parent;
+        self.replace_child(xp, x, par);
+        let (l, r) = if moved || n_was_left { (n, x) } else { (x, n) };
+        let q = &mut self.nodes[par as usize];
+        q.left = l;
+        q.right = r;
+        q.bounds = Aabb::EMPTY;
+        q.p = 0.0;
+        q.height = u32::MAX;
+        self.nodes[n as usize].parent = par;
+        self.nodes[x as usize].parent = par;
+        self.refit_up(par);
+        moved
+    }
+
+    /// The optimized tree in the builder's layout: nodes in depth-first order (children after
+    /// their parent), each leaf's primitives contiguous in the new primitive order.
+    fn emit(&self, tree: &Bvh) -> Bvh {
+        let mut nodes: Vec<BvhNode> = Vec::with_capacity(self.nodes.len());
+        let mut prim_order: Vec<u32> = Vec::with_capacity(tree.prim_order.len());
+        // (optimizer node, index of the output node to point at it: its parent slot).
+        let mut stack: Vec<(u32, u32, bool)> = vec![(self.root, NONE, false)];
+        let mut gather: Vec<u32> = Vec::new();
+        while let Some((i, parent, is_right)) = stack.pop() {
+            let nd = self.nodes[i as usize];
+            let out = nodes.len() as u32;
+            if parent != NONE {
+                if let NodeKind::Inner { left, right } = &mut nodes[parent as usize].kind {
+                    if is_right {
+                        *right = out;
+                    } else {
+                        *left = out;
+                    }
+                }
+            }
+            if nd.leaf {
+                let first = prim_order.len() as u32;
+                gather.clear();
+                gather.push(i);
+                while let Some(g) = gather.pop() {
+                    let gn = &self.nodes[g as usize];
+                    if gn.left == NONE {
+                        let (f, c) = (gn.first as usize, gn.count as usize);
+                        prim_order.extend_from_slice(&tree.prim_order[f..f + c]);
+                    } else {
+                        gather.push(gn.right);
+                        gather.push(gn.left);
+                    }
+                }
+                nodes.push(BvhNode {
+                    bounds: nd.bounds,
+                    kind: NodeKind::Leaf {
+                        first,
+                        count: nd.count,
+                    },
+                });
+            } else {
+                nodes.push(BvhNode {
+                    bounds: nd.bounds,
+                    kind: NodeKind::Inner {
+                        left: NONE,
+                        right: NONE,
+                    },
+                });
+                stack.push((nd.right, out, true));
+                stack.push((nd.left, out, false));
+            }
+        }
+        Bvh {
+            nodes,
+            prim_order,
+            scene: tree.scene,
+            config: tree.config,
+            build_ms: tree.build_ms,
+            optimize: None,
+        }
+    }
+}
