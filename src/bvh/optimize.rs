@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use super::metric::Metric;
 use super::tree::{Bvh, BvhNode, NodeKind};
-use super::BuildConfig;
+use super::{BuildConfig, Heuristic};
 use crate::geom::Aabb;
 
 /// Largest treelet the programme handles (its tables have 2^n entries).
@@ -79,6 +79,10 @@ impl OptimizeConfig {
 /// One pass of [`optimize`]: the tree's cost under the metric after it, and what it did.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PassReport {
+    /// The metric optimized.
+    pub heuristic: Heuristic,
+    /// The metric of the greedy tree the optimization started from.
+    pub start: Heuristic,
     /// Pass number (1 = first).
     pub pass: u32,
     /// Cost after the pass.
@@ -98,6 +102,10 @@ pub struct PassReport {
 /// What [`optimize`] did: the cost before and after each pass.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct OptimizeReport {
+    /// The metric optimized.
+    pub heuristic: Option<Heuristic>,
+    /// The metric of the greedy tree the optimization started from.
+    pub start: Option<Heuristic>,
     /// The settings it ran with.
     pub config: Option<OptimizeConfig>,
     /// Cost of the input tree under the metric.
@@ -174,10 +182,17 @@ pub fn optimize(
     cfg.check()?;
     opt.check()?;
     let start = Instant::now();
+    let start_metric = tree
+        .optimize
+        .first()
+        .and_then(|r| r.start)
+        .unwrap_or(tree.config.heuristic);
     let metric = Metric::new(cfg.heuristic, &tree.scene);
     let mut o = Optimizer::new(tree, cfg, opt, metric);
     let initial_cost = o.nodes[o.root as usize].cost;
     let mut report = OptimizeReport {
+        heuristic: Some(cfg.heuristic),
+        start: Some(start_metric),
         config: Some(*opt),
         initial_cost,
         passes: Vec::new(),
@@ -194,6 +209,8 @@ pub fn optimize(
         };
         let new_cost = o.nodes[o.root as usize].cost;
         let r = PassReport {
+            heuristic: cfg.heuristic,
+            start: start_metric,
             pass,
             cost: new_cost,
             rewritten,
@@ -215,8 +232,12 @@ pub fn optimize(
     let mut out = o.emit(tree);
     report.ms = start.elapsed().as_secs_f64() * 1e3;
     out.build_ms = tree.build_ms + report.ms;
-    out.config.optimize = true;
-    out.optimize = Some(report.clone());
+    out.config = BuildConfig {
+        optimize: true,
+        ..*cfg
+    };
+    out.optimize = tree.optimize.clone();
+    out.optimize.push(report.clone());
     Ok((out, report))
 }
 
@@ -720,7 +741,7 @@ impl<'a> Optimizer<'a> {
             scene: tree.scene,
             config: tree.config,
             build_ms: tree.build_ms,
-            optimize: None,
+            optimize: Vec::new(),
         }
     }
 }

@@ -57,6 +57,96 @@ pub fn build_with_progress(
             });
         }
     }
+    if !cfg.optimize {
+        return Ok(greedy(boxes, centroids, cfg));
+    }
+    // The optimizer is a local search, so where it starts matters: it starts from the metric's
+    // own greedy tree and from the other closed-form metric's tree (greedy, optimized under that
+    // metric), and keeps the cheaper result under the metric (the first of equals). The exact metric optimizes under SIROH, its
+    // closed-form approximation hundreds of times cheaper to evaluate, and refines the cheaper
+    // of the two under the exact metric itself.
+    let own = match cfg.heuristic {
+        Heuristic::Exact => Heuristic::Siroh,
+        h => h,
+    };
+    let other = match own {
+        Heuristic::Sah => Heuristic::Siroh,
+        _ => Heuristic::Sah,
+    };
+    let t0 = Instant::now();
+    let opt = OptimizeConfig::default();
+    let mut best: Option<(f64, Bvh)> = None;
+    for start in [own, other] {
+        let g = greedy(
+            boxes,
+            centroids,
+            &BuildConfig {
+                heuristic: start,
+                optimize: false,
+                ..*cfg
+            },
+        );
+        // The other metric's start is first optimized under its own metric.
+        let g = if start == own {
+            g
+        } else {
+            let under = BuildConfig {
+                heuristic: start,
+                ..*cfg
+            };
+            optimize(&g, &under, &opt, on_pass)?.0
+        };
+        let under = BuildConfig {
+            heuristic: own,
+            ..*cfg
+        };
+        let (t, _) = optimize(&g, &under, &opt, on_pass)?;
+        let c = t.cost(cfg.heuristic, cfg);
+        if best.as_ref().is_none_or(|(b, _)| c < *b) {
+            best = Some((c, t));
+        }
+    }
+    // Iterated local search: the best tree, optimized under the other metric and then under the
+    // metric again, leaves a local optimum the metric's own moves do not (measured on Sibenik:
+    // optimizing the SIROH tree under SAH lowered its SIROH cost); repeated while it gains.
+    for _ in 0..PERTURBATIONS {
+        let (c, t) = best.as_ref().expect("two starts");
+        let o = BuildConfig {
+            heuristic: other,
+            ..*cfg
+        };
+        let under = BuildConfig {
+            heuristic: own,
+            ..*cfg
+        };
+        let kicked = optimize(t, &o, &opt, on_pass)?.0;
+        let (t2, _) = optimize(&kicked, &under, &opt, on_pass)?;
+        let c2 = t2.cost(cfg.heuristic, cfg);
+        if c2 < *c {
+            best = Some((c2, t2));
+        } else {
+            break;
+        }
+    }
+    let (_, mut bvh) = best.expect("two starts");
+    if own != cfg.heuristic {
+        bvh = optimize(&bvh, cfg, &opt, on_pass)?.0;
+    }
+    bvh.config = *cfg;
+    // Everything: both starts' greedy builds and optimizations.
+    bvh.build_ms = t0.elapsed().as_secs_f64() * 1e3;
+    #[cfg(debug_assertions)]
+    if let Err(e) = bvh.validate(boxes) {
+        panic!("the optimizer produced an invalid tree: {e}");
+    }
+    Ok(bvh)
+}
+
+/// Most rounds of the optimizer's iterated local search (see [`build_with_progress`]).
+const PERTURBATIONS: usize = 3;
+
+/// The greedy top-down tree of `cfg` (the input already checked).
+fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Bvh {
     let start = Instant::now();
     let scene = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
     let metric = Metric::new(cfg.heuristic, &scene);
@@ -88,26 +178,15 @@ pub fn build_with_progress(
         nodes: base.nodes,
         prim_order,
         scene,
-        config: BuildConfig {
-            optimize: false,
-            ..*cfg
-        },
+        config: *cfg,
         build_ms,
-        optimize: None,
+        optimize: Vec::new(),
     };
     #[cfg(debug_assertions)]
     if let Err(e) = bvh.validate(boxes) {
         panic!("BVH builder produced an invalid tree: {e}");
     }
-    if !cfg.optimize {
-        return Ok(bvh);
-    }
-    let (bvh, _) = optimize(&bvh, cfg, &OptimizeConfig::default(), on_pass)?;
-    #[cfg(debug_assertions)]
-    if let Err(e) = bvh.validate(boxes) {
-        panic!("the optimizer produced an invalid tree: {e}");
-    }
-    Ok(bvh)
+    bvh
 }
 
 /// The split search of `base.cfg` with pricer `pr`, from the root; returns the primitive order.

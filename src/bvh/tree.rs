@@ -46,6 +46,7 @@ pub struct Bvh {
     pub config: BuildConfig,
     /// Wall-clock build time in milliseconds (the split searches and node output, not validation).
     pub build_ms: f64,
-    /// What the optimizer did, when it ran ([`BuildConfig::optimize`]).
-    pub optimize: Option<OptimizeReport>,
+    /// What the optimizer did, one report per stage (one metric each), when it ran
+    /// ([`BuildConfig::optimize`]); empty otherwise.
+    pub optimize: Vec<OptimizeReport>,
 }

@@ -73,8 +73,8 @@ pub struct BuildReport {
     pub build_ms: f64,
     /// Whether the optimizer ran.
     pub optimize: bool,
-    /// What the optimizer did (cost per pass, time), when it ran.
-    pub optimize_report: Option<bvh::OptimizeReport>,
+    /// What the optimizer did (cost per pass, time), one entry per stage (metric), when it ran.
+    pub optimize_report: Vec<bvh::OptimizeReport>,
     /// Tree cost under SAH.
     pub sah_cost: f64,
     /// Tree cost under SIROH.
@@ -97,7 +97,7 @@ impl BuildReport {
         stats: TreeStats,
         stats_ms: f64,
         load: LoadStats,
-        optimize_report: Option<bvh::OptimizeReport>,
+        optimize_report: Vec<bvh::OptimizeReport>,
     ) -> Self {
         Self {
             scene: name.to_string(),

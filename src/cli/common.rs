@@ -171,31 +171,35 @@ pub fn build_bvh(
             .expect("a valid template")
             .progress_chars("=> "),
     );
-    bar.set_prefix(format!("optimizing {scene} ({})", cfg.heuristic));
-    let mut prev: Option<f64> = None;
+    bar.set_prefix(format!("optimizing {scene}"));
+    let mut prev: Option<(bvh::Heuristic, f64)> = None;
     let tree = bvh::build_with_progress(boxes, centroids, cfg, &mut |r| {
-        let gain = prev.map_or(String::new(), |c| {
-            format!(" ({:+.3} %)", 100.0 * (r.cost - c) / c)
-        });
-        prev = Some(r.cost);
+        let gain = match prev {
+            Some((h, c)) if h == r.heuristic && r.pass > 1 => {
+                format!(" ({:+.3} %)", 100.0 * (r.cost - c) / c)
+            }
+            _ => String::new(),
+        };
+        prev = Some((r.heuristic, r.cost));
         bar.set_position(u64::from(r.pass));
-        bar.set_message(format!("cost {:.4}", r.cost));
+        bar.set_message(format!("{} cost {:.4}", r.heuristic, r.cost));
         bar.suspend(|| {
             eprintln!(
-                "optimize {scene} {}: pass {}: cost {:.6}{gain}, {}/{} treelets rewritten, {:.0} ms",
-                cfg.heuristic, r.pass, r.cost, r.rewritten, r.treelets, r.ms
+                "optimize {scene} {} from the greedy {} tree: pass {}: cost {:.6}{gain}, {}/{} treelets rewritten, {}/{} nodes reinserted, {:.0} ms",
+                r.heuristic, r.start, r.pass, r.cost, r.rewritten, r.treelets, r.moved, r.tried, r.ms
             )
         });
     })?;
     bar.finish_and_clear();
-    if let Some(rep) = &tree.optimize {
+    for rep in &tree.optimize {
+        let last = rep.passes.last().map_or(rep.initial_cost, |p| p.cost);
         eprintln!(
-            "optimize {scene} {}: cost {:.6} -> {:.6} ({:+.3} %) in {} passes, {:.0} ms",
-            cfg.heuristic,
+            "optimize {scene} {} from the greedy {} tree (the cheaper start): cost {:.6} -> {:.6} ({:+.3} %) in {} passes, {:.0} ms",
+            rep.heuristic.map_or("?", |h| h.name()),
+            rep.start.map_or("?", |h| h.name()),
             rep.initial_cost,
-            rep.passes.last().map_or(rep.initial_cost, |p| p.cost),
-            100.0 * (rep.passes.last().map_or(rep.initial_cost, |p| p.cost) - rep.initial_cost)
-                / rep.initial_cost,
+            last,
+            100.0 * (last - rep.initial_cost) / rep.initial_cost,
             rep.passes.len(),
             rep.ms
         );

@@ -85,7 +85,7 @@ pub(crate) fn convert<'a>(
         scene: root.1,
         config: BuildConfig::default(),
         build_ms,
-        optimize: None,
+        optimize: Vec::new(),
     })
 }
 

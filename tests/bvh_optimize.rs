@@ -1,0 +1,153 @@
+//! The optimizer's property (issue 16 part 2): on every procedural scene and on Sibenik, each
+//! metric's optimized tree (`BuildConfig::optimize`, from the sweep build) has the lowest cost
+//! under that metric among every tree siroh builds — the greedy sweep and binned trees of every
+//! metric, and the optimized trees of the other metrics (a tie counts as lowest). Every tree also passes `validate()`, the
+//! optimized ones are deterministic, and each optimized tree's cost under its own metric is at
+//! most its greedy starting tree's.
+//!
+//! The exact metric takes part on the small scenes (room, cornell, the floor room of issue 12):
+//! its greedy builds and its optimization price boxes by solid-angle integrals, hundreds of times
+//! SIROH's cost, which on the forest (174k triangles) and Sibenik (75k) would take minutes in
+//! `make test`. There the property is checked for SAH and SIROH.
+
+use rayon::prelude::*;
+use siroh::bvh::{build, BuildConfig, Bvh, Heuristic, SplitSearch, DEFAULT_BINS};
+use siroh::geom::{Aabb, Triangle};
+use siroh::scene::{self, LoadOptions};
+
+struct Tree {
+    name: String,
+    cfg: BuildConfig,
+    bvh: Bvh,
+}
+
+fn trees_of(tris: &[Triangle], metrics: &[Heuristic]) -> (Vec<Aabb>, Vec<Tree>) {
+    let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
+    let centroids: Vec<glam::Vec3> = tris.iter().map(Triangle::centroid).collect();
+    let mut cfgs = Vec::new();
+    for &h in metrics {
+        for (split, optimize) in [
+            (SplitSearch::Sweep, false),
+            (SplitSearch::Binned { bins: DEFAULT_BINS }, false),
+            (SplitSearch::Sweep, true),
+        ] {
+            cfgs.push(BuildConfig {
+                heuristic: h,
+                split,
+                optimize,
+                ..BuildConfig::default()
+            });
+        }
+    }
+    let trees = cfgs
+        .par_iter()
+        .map(|cfg| {
+            let bvh = build(&boxes, &centroids, cfg).unwrap_or_else(|e| panic!("{cfg:?}: {e}"));
+            let name = format!(
+                "{} {}{}",
+                cfg.heuristic,
+                cfg.split,
+                if cfg.optimize { " optimized" } else { "" }
+            );
+            Tree {
+                name,
+                cfg: *cfg,
+                bvh,
+            }
+        })
+        .collect();
+    (boxes, trees)
+}
+
+fn check(scene: &str, tris: &[Triangle], metrics: &[Heuristic]) {
+    let (boxes, trees) = trees_of(tris, metrics);
+    for t in &trees {
+        t.bvh
+            .validate(&boxes)
+            .unwrap_or_else(|e| panic!("{scene}: {}: {e}", t.name));
+    }
+    let base = BuildConfig::default();
+    let mut report = String::new();
+    for &h in metrics {
+        let costs: Vec<(String, f64)> = trees
+            .iter()
+            .map(|t| (t.name.clone(), t.bvh.cost(h, &base)))
+            .collect();
+        let ours = trees
+            .iter()
+            .position(|t| t.cfg.heuristic == h && t.cfg.optimize)
+            .expect("an optimized tree per metric");
+        let own = costs[ours].1;
+        for (name, c) in &costs {
+            report.push_str(&format!("{scene} under {h}: {name} {c:.6}\n"));
+        }
+        for (i, (name, c)) in costs.iter().enumerate() {
+            assert!(
+                i == ours || own <= *c,
+                "{scene}: under {h} the optimized {h} tree costs {own:.6}, {name} {c:.6}\n{report}"
+            );
+        }
+        // Never above its greedy sweep start (for the exact metric: the SIROH sweep tree).
+        let start = if h == Heuristic::Exact {
+            Heuristic::Siroh
+        } else {
+            h
+        };
+        let greedy = trees
+            .iter()
+            .position(|t| {
+                t.cfg.heuristic == start && t.cfg.split == SplitSearch::Sweep && !t.cfg.optimize
+            })
+            .expect("a greedy sweep tree");
+        assert!(own <= costs[greedy].1, "{scene}: {h}: rose over its start");
+        // The reports' last cost is the tree's cost.
+        let rep = trees[ours].bvh.optimize.last().expect("a report");
+        let last = rep.passes.last().map_or(rep.initial_cost, |p| p.cost);
+        assert!(
+            (last - own).abs() <= 1e-9 * own,
+            "{scene}: {h}: reported {last} for a tree of cost {own}"
+        );
+    }
+    eprint!("{report}");
+    // Deterministic: the optimized trees again, identical.
+    let (_, again) = trees_of(tris, metrics);
+    for (a, b) in trees.iter().zip(&again).filter(|(a, _)| a.cfg.optimize) {
+        assert_eq!(
+            a.bvh.nodes, b.bvh.nodes,
+            "{scene}: {} not deterministic",
+            a.name
+        );
+        assert_eq!(a.bvh.prim_order, b.bvh.prim_order, "{scene}: {}", a.name);
+    }
+}
+
+fn builtin(name: &str) -> Vec<Triangle> {
+    scene::procedural::build(name, LoadOptions::default())
+        .expect("a built-in scene")
+        .triangles
+}
+
+#[test]
+fn optimized_trees_are_cheapest_on_the_small_procedural_scenes() {
+    let all = [Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact];
+    check("room", &builtin("room"), &all);
+    check("cornell", &builtin("cornell"), &all);
+    let floor = scene::procedural::floor_room(&scene::procedural::FloorRoom::default());
+    check("floor room", &floor.triangles, &all);
+}
+
+#[test]
+fn optimized_trees_are_cheapest_on_the_forest() {
+    check(
+        "forest",
+        &builtin("forest"),
+        &[Heuristic::Sah, Heuristic::Siroh],
+    );
+}
+
+#[test]
+fn optimized_trees_are_cheapest_on_sibenik() {
+    let s = scene::load("sibenik", None, LoadOptions::default())
+        .unwrap_or_else(|e| panic!("sibenik (set SIROH_SCENE_DIR): {e}"));
+    check("sibenik", &s.triangles, &[Heuristic::Sah, Heuristic::Siroh]);
+}
