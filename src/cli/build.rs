@@ -177,6 +177,24 @@ pub fn build_report(
     ))
 }
 
+/// What loading skipped, for the summary line: empty when nothing was.
+fn ignored(load: &LoadStats) -> String {
+    let mut s = String::new();
+    if load.ignored_primitives > 0 {
+        s += &format!(
+            ", {} non-triangle primitives ignored",
+            load.ignored_primitives
+        );
+    }
+    if load.ignored_elements > 0 {
+        s += &format!(
+            ", {} other elements ignored (materials, cameras, unused meshes, ...)",
+            load.ignored_elements
+        );
+    }
+    s
+}
+
 /// Human-readable summary of a report.
 pub fn summary(r: &BuildReport) -> String {
     let bins = r.bins.map(|b| format!(" ({b} bins)")).unwrap_or_default();
@@ -188,7 +206,7 @@ pub fn summary(r: &BuildReport) -> String {
         .map(|(k, n)| format!("{k}:{n}"))
         .collect();
     format!(
-        "scene {}: {} triangles ({} read, {} zero-area dropped, {} objects), loaded in {:.1} ms\n\
+        "scene {}: {} triangles ({} read, {} zero-area dropped, {} objects{}), loaded in {:.1} ms\n\
          tree: {} {}{bins}{}, ct {} ci {}: {} nodes, {} leaves, max depth {}, built in {:.1} ms\n\
          cost: sah {:.4}  siroh {:.4}  exact {:.4}  (priced in {:.1} ms)\n\
          leaf sizes (size:count): {}",
@@ -197,6 +215,7 @@ pub fn summary(r: &BuildReport) -> String {
         r.load.triangles_read,
         r.load.zero_area_dropped,
         r.load.objects,
+        ignored(&r.load),
         r.load.load_ms,
         r.heuristic,
         r.split,

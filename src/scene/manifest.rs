@@ -1,10 +1,11 @@
-//! Scene manifests `scenes/NAME.toml`: which mesh (relative to the scene directory), its up axis and
-//! scale, one point light and a camera flight. The bundled manifests are embedded in the binary, so
-//! they are found wherever the executable runs. Keys are read one by one so that every error names
+//! Scene manifests `scenes/NAME.toml`: which mesh (an OBJ, glTF or PLY file relative to the scene
+//! directory, [`super::MeshFormat`]), its up axis and scale, one point light and a camera flight.
+//! The bundled manifests are embedded in the binary, so they are found wherever the executable
+//! runs. Keys are read one by one so that every error names
 //! the manifest and the key at fault.
 //!
 //! ```toml
-//! mesh = "sponza/sponza.obj"   # relative to --scene-dir / $SIROH_SCENE_DIR
+//! mesh = "sponza/sponza.obj"   # .obj, .gltf, .glb or .ply, relative to --scene-dir / $SIROH_SCENE_DIR
 //! up = "y"                     # "x", "y" or "z": the mesh's up axis (the camera's up)
 //! scale = 1.0                  # applied to every vertex; everything below is in scaled units
 //! [light]

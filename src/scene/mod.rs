@@ -1,13 +1,22 @@
-//! Scenes: OBJ files, manifests in `scenes/`, and built-in procedural scenes, each with one point
-//! light and a closed camera flight. Only what the kernels and the CLI need is modelled: geometry,
-//! optional vertex normals, the light and the flight (no materials, no textures).
+//! Scenes: mesh files (OBJ, glTF 2.0, PLY), manifests in `scenes/`, and built-in procedural scenes,
+//! each with one point light and a closed camera flight. Only what the kernels and the CLI need is
+//! modelled: geometry, optional vertex normals, the light and the flight (no materials, no
+//! textures).
 //!
 //! A SCENE argument ([`load`]) is, in this order: a built-in name ([`procedural::BUILTINS`]), a
-//! bundled manifest name ([`manifest::BUNDLED`]), or a path to an `.obj` (or `.toml` manifest) file.
+//! bundled manifest name ([`manifest::BUNDLED`]), or a path to a mesh file (`.obj`, `.gltf`,
+//! `.glb`, `.ply`; [`MeshFormat::of`]) or a `.toml` manifest.
+//!
+//! Every mesh loader gives the same guarantees ([`Mesh`]): triangles only (polygons
+//! fan-triangulated), zero-area triangles dropped and counted, what is not triangle geometry
+//! skipped and counted, and any bad input (malformed, out of range, non-finite) an error of one line
+//! naming the file and the line or element at fault.
 
 pub mod flight;
+pub mod gltf;
 pub mod manifest;
 pub mod obj;
+pub mod ply;
 pub mod procedural;
 
 use std::path::{Path, PathBuf};
@@ -68,6 +77,17 @@ pub enum SceneError {
         line: Option<usize>,
         /// The value as parsed.
         value: String,
+    },
+    /// A glTF or PLY file is not valid: `at` names the element (a buffer, accessor, node, mesh
+    /// primitive, or a PLY element record and property).
+    #[error("{}: {at}: {message}", path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The element at fault, e.g. `mesh 0 ("body") primitive 1: indices` or `face 17`.
+        at: String,
+        /// What is wrong.
+        message: String,
     },
     /// `tobj` rejected the file and no single line could be blamed.
     #[error("{}: cannot parse OBJ: {message}", path.display())]
@@ -156,8 +176,17 @@ pub struct LoadStats {
     /// collinear triples non-collinear and others collinear (Sibenik: 11 exactly collinear in
     /// the decimals, 8 with the decimals parsed as f64, 7 here).
     pub zero_area_dropped: usize,
-    /// `o`/`g` groups (objects) read.
+    /// Objects read: OBJ `o`/`g` groups, glTF node instances of a mesh, 1 for a PLY file.
     pub objects: usize,
+    /// Primitives or faces skipped because they are not triangles: glTF primitives of mode points
+    /// or lines (strips and fans are triangulated), PLY faces with fewer than three vertices.
+    #[serde(default)]
+    pub ignored_primitives: usize,
+    /// Other elements skipped: glTF materials, textures, images, samplers, cameras, skins,
+    /// animations, morph targets, primitives without positions and meshes no node of the scene
+    /// instances; PLY records of elements other than `vertex` and `face`.
+    #[serde(default)]
+    pub ignored_elements: usize,
     /// Wall time to read and triangulate, milliseconds.
     pub load_ms: f64,
 }
@@ -174,20 +203,20 @@ pub enum SceneSource {
         /// The mesh file read.
         mesh: PathBuf,
     },
-    /// A bare OBJ file (default light and flight).
-    Obj(PathBuf),
+    /// A bare mesh file (default light and flight).
+    File(PathBuf),
 }
 
 /// A loaded scene.
 #[derive(Clone, Debug)]
 pub struct Scene {
-    /// Name (built-in or manifest name, or the OBJ's file stem).
+    /// Name (built-in or manifest name, or the mesh file's stem).
     pub name: String,
     /// Where it came from.
     pub source: SceneSource,
     /// Triangles (zero-area ones dropped); the index is the primitive id.
     pub triangles: Vec<Triangle>,
-    /// Per triangle: object (OBJ group, or procedural part) id.
+    /// Per triangle: object (OBJ group, glTF node, or procedural part) id.
     pub object_ids: Vec<u32>,
     /// Per triangle, per vertex normals, only when [`LoadOptions::normals`] asked for them.
     pub normals: Option<Vec<[Vec3; 3]>>,
@@ -226,8 +255,85 @@ impl Scene {
 /// Loading options.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LoadOptions {
-    /// Keep vertex normals (OBJ `vn`, or geometric normals where absent).
+    /// Keep vertex normals (OBJ `vn`, or geometric normals where absent; glTF and PLY files:
+    /// geometric normals).
     pub normals: bool,
+}
+
+/// Triangles read from one mesh file, zero-area ones already dropped.
+#[derive(Clone, Debug, Default)]
+pub struct Mesh {
+    /// Triangles with non-zero area, in file order.
+    pub triangles: Vec<Triangle>,
+    /// Per triangle: index of the object it came from ([`LoadStats::objects`]).
+    pub object_ids: Vec<u32>,
+    /// Per triangle, per vertex: the file's vertex normal (OBJ), or the normalised geometric normal.
+    /// `None` unless requested.
+    pub normals: Option<Vec<[Vec3; 3]>>,
+    /// What was read and dropped.
+    pub stats: LoadStats,
+}
+
+impl Mesh {
+    /// An empty mesh, with normals when `want_normals`.
+    pub fn new(want_normals: bool) -> Mesh {
+        Mesh {
+            normals: want_normals.then(Vec::new),
+            ..Mesh::default()
+        }
+    }
+
+    /// Count triangle `t` of object `object` as read and keep it unless its area is zero (the
+    /// f64 cross product of its f32 vertices is exactly 0, [`LoadStats::zero_area_dropped`]);
+    /// normals, where kept, are the geometric normal.
+    pub fn push(&mut self, t: Triangle, object: u32) {
+        self.stats.triangles_read += 1;
+        if t.area() == 0.0 {
+            self.stats.zero_area_dropped += 1;
+            return;
+        }
+        self.triangles.push(t);
+        self.object_ids.push(object);
+        if let Some(normals) = self.normals.as_mut() {
+            normals.push([t.normal().normalize_or_zero(); 3]);
+        }
+    }
+}
+
+/// The mesh file formats.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MeshFormat {
+    /// Wavefront OBJ ([`obj`]).
+    Obj,
+    /// glTF 2.0, JSON (`.gltf`) or binary (`.glb`) ([`gltf`]).
+    Gltf,
+    /// PLY, ASCII or binary ([`ply`]).
+    Ply,
+}
+
+impl MeshFormat {
+    /// The format of `path` by its extension (case-insensitive): `.gltf`/`.glb`, `.ply`, and OBJ
+    /// for anything else (`.obj` or none).
+    pub fn of(path: &Path) -> MeshFormat {
+        let ext = path
+            .extension()
+            .map(|e| e.to_string_lossy().to_ascii_lowercase())
+            .unwrap_or_default();
+        match ext.as_str() {
+            "gltf" | "glb" => MeshFormat::Gltf,
+            "ply" => MeshFormat::Ply,
+            _ => MeshFormat::Obj,
+        }
+    }
+}
+
+/// Load the mesh file `path` in the format its extension names ([`MeshFormat::of`]).
+pub fn load_mesh(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
+    match MeshFormat::of(path) {
+        MeshFormat::Obj => obj::load_obj(path, want_normals),
+        MeshFormat::Gltf => gltf::load_gltf(path, want_normals),
+        MeshFormat::Ply => ply::load_ply(path, want_normals),
+    }
 }
 
 /// The scene directory: `explicit` if given, else `$SIROH_SCENE_DIR` if set and non-empty.
@@ -293,7 +399,10 @@ pub fn load(
             let valid: Vec<String> = catalog().into_iter().map(|e| e.name).collect();
             return Err(SceneError::Unknown {
                 spec: spec.to_string(),
-                valid: format!("{} (or a path to an .obj or .toml file)", valid.join(", ")),
+                valid: format!(
+                    "{} (or a path to an .obj, .gltf, .glb, .ply or .toml file)",
+                    valid.join(", ")
+                ),
             });
         }
         if path
@@ -305,7 +414,7 @@ pub fn load(
             let dir = scene_dir(scene_dir_arg).or_else(|| path.parent().map(Path::to_path_buf));
             load_manifest(&manifest, dir.as_deref(), opts)?
         } else {
-            load_obj_scene(path, opts)?
+            load_mesh_scene(path, opts)?
         }
     };
     let b = scene.bounds();
@@ -337,7 +446,7 @@ pub fn load_manifest(
         mesh: m.mesh.clone(),
     })?;
     let mesh_path = dir.join(&m.mesh);
-    let mut mesh = obj::load_obj(&mesh_path, opts.normals)?;
+    let mut mesh = load_mesh(&mesh_path, opts.normals)?;
     if m.scale != 1.0 {
         for t in &mut mesh.triangles {
             for v in &mut t.v {
@@ -361,9 +470,10 @@ pub fn load_manifest(
     })
 }
 
-/// Load a bare OBJ file with a default light and flight ([`default_light`], [`default_flight`]), Y up.
-pub fn load_obj_scene(path: &Path, opts: LoadOptions) -> Result<Scene, SceneError> {
-    let mesh = obj::load_obj(path, opts.normals)?;
+/// Load a bare mesh file (any [`MeshFormat`]) with a default light and flight
+/// ([`default_light`], [`default_flight`]), Y up.
+pub fn load_mesh_scene(path: &Path, opts: LoadOptions) -> Result<Scene, SceneError> {
+    let mesh = load_mesh(path, opts.normals)?;
     let bounds = mesh
         .triangles
         .iter()
@@ -374,7 +484,7 @@ pub fn load_obj_scene(path: &Path, opts: LoadOptions) -> Result<Scene, SceneErro
         .unwrap_or_else(|| path.display().to_string());
     Ok(Scene {
         name,
-        source: SceneSource::Obj(path.to_path_buf()),
+        source: SceneSource::File(path.to_path_buf()),
         triangles: mesh.triangles,
         object_ids: mesh.object_ids,
         normals: mesh.normals,
@@ -424,5 +534,7 @@ pub fn default_flight(bounds: &Aabb, up: Vec3) -> Flight {
     Flight::new(keys, up, 60.0)
 }
 
+#[cfg(test)]
+mod format_tests;
 #[cfg(test)]
 mod tests;

@@ -10,25 +10,14 @@ use std::time::Instant;
 
 use glam::Vec3;
 
-use super::{LoadStats, SceneError};
+use super::{Mesh, SceneError};
 use crate::geom::Triangle;
 
-/// Triangles read from one OBJ file, zero-area ones already dropped.
-#[derive(Clone, Debug, Default)]
-pub struct ObjMesh {
-    /// Triangles with non-zero area, in file order.
-    pub triangles: Vec<Triangle>,
-    /// Per triangle: index of the `o`/`g` group it came from (0 for a file without groups).
-    pub object_ids: Vec<u32>,
-    /// Per triangle, per vertex: the file's vertex normal, or the normalised geometric normal where the
-    /// file has none. `None` unless requested.
-    pub normals: Option<Vec<[Vec3; 3]>>,
-    /// What was read and dropped.
-    pub stats: LoadStats,
-}
+/// Triangles read from one OBJ file (the mesh type every loader returns).
+pub type ObjMesh = Mesh;
 
 /// Load `path`. With `want_normals`, vertex normals are kept (see [`ObjMesh::normals`]).
-pub fn load_obj(path: &Path, want_normals: bool) -> Result<ObjMesh, SceneError> {
+pub fn load_obj(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
     let start = Instant::now();
     let file = File::open(path).map_err(|source| SceneError::Io {
         path: path.to_path_buf(),
@@ -60,9 +49,9 @@ pub fn load_obj(path: &Path, want_normals: bool) -> Result<ObjMesh, SceneError> 
         }
     };
 
-    let mut mesh = ObjMesh {
+    let mut mesh = Mesh {
         normals: want_normals.then(Vec::new),
-        ..ObjMesh::default()
+        ..Mesh::default()
     };
     for (object, model) in models.iter().enumerate() {
         let m = &model.mesh;

@@ -55,6 +55,7 @@ pub fn build(name: &str, opts: LoadOptions) -> Option<Scene> {
             zero_area_dropped: mesh.dropped,
             objects: mesh.next_object as usize,
             load_ms: start.elapsed().as_secs_f64() * 1e3,
+            ..LoadStats::default()
         },
     })
 }
@@ -744,6 +745,7 @@ pub fn floor_room(spec: &FloorRoom) -> Scene {
             zero_area_dropped: m.dropped,
             objects: m.next_object as usize,
             load_ms: start.elapsed().as_secs_f64() * 1e3,
+            ..LoadStats::default()
         },
     }
 }
