@@ -1,5 +1,6 @@
-//! Bad input (issue 6): seeded, deterministic property tests that feed random and mutated OBJ text
-//! to the scene loader (through temporary files) and random primitive boxes — NaN, infinite, huge,
+//! Bad input (issue 6, issue 19): seeded, deterministic property tests that feed random and
+//! mutated OBJ text, glTF documents (JSON and GLB) and PLY files (ASCII and binary) to the scene
+//! loader (through temporary files) and random primitive boxes — NaN, infinite, huge,
 //! zero-extent, inverted — to the BVH builder. Expected, for every input: no panic, no hang (each
 //! case runs on a worker thread under a time limit), an error that is one clear line, and, whenever
 //! a build succeeds, a valid tree whose SAH, SIROH and exact costs are all finite.
@@ -23,6 +24,10 @@ use siroh::scene::{self, LoadOptions, SceneError};
 /// show it exercised the success path too and not only the errors.
 static LOADED_RANDOM: AtomicUsize = AtomicUsize::new(0);
 static LOADED_MUTATED: AtomicUsize = AtomicUsize::new(0);
+static LOADED_GLTF_RANDOM: AtomicUsize = AtomicUsize::new(0);
+static LOADED_GLTF_MUTATED: AtomicUsize = AtomicUsize::new(0);
+static LOADED_PLY_RANDOM: AtomicUsize = AtomicUsize::new(0);
+static LOADED_PLY_MUTATED: AtomicUsize = AtomicUsize::new(0);
 static BUILT_BOXES: AtomicUsize = AtomicUsize::new(0);
 
 /// Time one case may take before it counts as a hang (generous: the 2 cores are shared).
@@ -341,9 +346,29 @@ fn costs_finite(bvh: &siroh::bvh::Bvh, cfg: &BuildConfig) -> Result<(), String> 
 
 /// Load `bytes` as an OBJ file and check the outcome.
 fn check_obj(case: usize, bytes: &[u8], normals: bool, loaded: &AtomicUsize) -> Result<(), String> {
-    let path = temp_dir().join(format!("case{case}.obj"));
+    check_file(case, "obj", bytes, normals, loaded)
+}
+
+/// Load `bytes` as a file `case{case}.{ext}` and check the outcome: a one-line error naming the
+/// file, or a scene of finite, non-zero-area triangles that every builder turns into a valid tree.
+fn check_file(
+    case: usize,
+    ext: &str,
+    bytes: &[u8],
+    normals: bool,
+    loaded: &AtomicUsize,
+) -> Result<(), String> {
+    let path = temp_dir().join(format!("case{case}.{ext}"));
     std::fs::write(&path, bytes).map_err(|e| e.to_string())?;
-    let text = String::from_utf8_lossy(bytes);
+    let text = if ext == "obj" || ext == "gltf" || bytes.starts_with(b"ply\nformat ascii") {
+        String::from_utf8_lossy(bytes).into_owned()
+    } else {
+        format!(
+            "{} bytes: {:02x?}",
+            bytes.len(),
+            &bytes[..bytes.len().min(400)]
+        )
+    };
     let spec = path.to_str().ok_or("temp path is not UTF-8")?;
     let r = scene::load(spec, None, LoadOptions { normals });
     let out = match r {
@@ -409,6 +434,480 @@ fn check_error(e: &SceneError, path: &Path) -> Result<(), String> {
         return Err(format!("error does not name the file: {msg:?}"));
     }
     Ok(())
+}
+
+// ---- glTF ----
+
+/// A valid glTF document using most of what the loader reads: two meshes (an indexed u16 list and
+/// a u8 strip; a fan; a lines primitive), a node hierarchy with matrix and TRS transforms, a
+/// sparse accessor, strides, a material and a camera. The buffer is returned apart.
+fn valid_gltf() -> (serde_json::Value, Vec<u8>) {
+    let mut bin = Vec::new();
+    // 8 cube corners (96 bytes), interleaved with 4 bytes of padding each (stride 16): 128 bytes.
+    for i in 0..8u32 {
+        for a in 0..3 {
+            bin.extend_from_slice(&(((i >> a) & 1) as f32).to_le_bytes());
+        }
+        bin.extend_from_slice(&[0; 4]);
+    }
+    // u16 indices, 12 (24 bytes) at 128.
+    for i in [0u16, 1, 3, 0, 3, 2, 4, 6, 7, 4, 7, 5] {
+        bin.extend_from_slice(&i.to_le_bytes());
+    }
+    // u8 strip, 6 (at 152), padded to 160.
+    bin.extend_from_slice(&[1, 5, 3, 7, 2, 6, 0, 0]);
+    // Sparse: one u8 index (2) at 160, one VEC3 value at 164: 176 bytes.
+    bin.extend_from_slice(&[2, 0, 0, 0]);
+    for x in [0.5f32, 0.5, -0.25] {
+        bin.extend_from_slice(&x.to_le_bytes());
+    }
+    let doc = serde_json::json!({
+        "asset": { "version": "2.0", "generator": "fuzz" },
+        "scene": 0,
+        "scenes": [{ "nodes": [0, 3] }],
+        "nodes": [
+            { "name": "root", "translation": [1, 2, 3], "rotation": [0, 0.38268343, 0, 0.9238795],
+              "children": [1, 2] },
+            { "mesh": 0, "scale": [2, 1, 0.5] },
+            { "mesh": 1, "matrix": [1, 0, 0, 0, 0, 0, 1, 0, 0, -1, 0, 0, 5, 0, 0, 1],
+              "camera": 0 },
+            { "mesh": 0 }
+        ],
+        "meshes": [
+            { "name": "box", "primitives": [
+                { "attributes": { "POSITION": 0 }, "indices": 1, "material": 0 },
+                { "attributes": { "POSITION": 0 }, "mode": 1 }
+            ] },
+            { "primitives": [
+                { "attributes": { "POSITION": 0 }, "indices": 2, "mode": 5 },
+                { "attributes": { "POSITION": 3 }, "mode": 6 }
+            ] }
+        ],
+        "accessors": [
+            { "bufferView": 0, "componentType": 5126, "count": 8, "type": "VEC3",
+              "min": [0, 0, 0], "max": [1, 1, 1] },
+            { "bufferView": 1, "componentType": 5123, "count": 12, "type": "SCALAR" },
+            { "bufferView": 2, "componentType": 5121, "count": 6, "type": "SCALAR" },
+            { "bufferView": 0, "componentType": 5126, "count": 5, "type": "VEC3",
+              "min": [0, 0, -0.25], "max": [1, 1, 1],
+              "sparse": { "count": 1,
+                "indices": { "bufferView": 3, "componentType": 5121 },
+                "values": { "bufferView": 3, "byteOffset": 4 } } }
+        ],
+        "bufferViews": [
+            { "buffer": 0, "byteOffset": 0, "byteLength": 128, "byteStride": 16 },
+            { "buffer": 0, "byteOffset": 128, "byteLength": 24 },
+            { "buffer": 0, "byteOffset": 152, "byteLength": 6 },
+            { "buffer": 0, "byteOffset": 160, "byteLength": 16 }
+        ],
+        "buffers": [{ "byteLength": bin.len() }],
+        "materials": [{ "name": "grey" }],
+        "cameras": [{ "type": "perspective", "perspective": { "yfov": 1.0, "znear": 0.1 } }]
+    });
+    (doc, bin)
+}
+
+/// `doc` with `bin` as a `data:` URI (`.gltf`), or as the GLB binary chunk.
+fn gltf_bytes(mut doc: serde_json::Value, bin: &[u8], glb: bool) -> Vec<u8> {
+    use base64::Engine as _;
+    if glb {
+        return siroh::scene::gltf::glb_container(serde_json::to_vec(&doc).unwrap(), bin.to_vec());
+    }
+    if doc["buffers"][0].is_object() && doc["buffers"][0]["uri"].is_null() {
+        let data = base64::engine::general_purpose::STANDARD.encode(bin);
+        doc["buffers"][0]["uri"] = format!("data:application/octet-stream;base64,{data}").into();
+    }
+    serde_json::to_vec_pretty(&doc).unwrap()
+}
+
+/// A JSON number as a hostile file might hold it.
+fn json_number(rng: &mut Rng, ordinary: f64) -> serde_json::Value {
+    match rng.below(8) {
+        0 => serde_json::json!(-1),
+        1 => serde_json::json!(0),
+        2 => serde_json::json!(*rng.pick(&[1e9, 4294967295.0, 1.8e19, 1e39, -1e39, 0.5])),
+        3 => serde_json::json!(u64::MAX),
+        4 => serde_json::json!(rng.below(300)),
+        5 => serde_json::json!("7"),
+        6 => serde_json::Value::Null,
+        _ => serde_json::json!(ordinary),
+    }
+}
+
+/// The valid document with each numeric field (and some structure) broken with probability
+/// `hostile`: offsets, lengths, strides, counts, component types, indices into every array,
+/// modes, transforms, node children (cycles, shared children), sparse counts; and random bytes in
+/// the buffer.
+fn random_gltf(rng: &mut Rng, hostile: f32) -> (serde_json::Value, Vec<u8>) {
+    let (mut doc, mut bin) = valid_gltf();
+    fn walk(v: &mut serde_json::Value, rng: &mut Rng, hostile: f32) {
+        match v {
+            serde_json::Value::Object(map) => {
+                for (_, x) in map.iter_mut() {
+                    walk(x, rng, hostile);
+                }
+                if rng.chance(hostile / 4.0) {
+                    let keys: Vec<String> = map.keys().cloned().collect();
+                    if !keys.is_empty() {
+                        map.remove(&keys[rng.below(keys.len() as u64) as usize]);
+                    }
+                }
+            }
+            serde_json::Value::Array(a) => {
+                for x in a.iter_mut() {
+                    walk(x, rng, hostile);
+                }
+                if rng.chance(hostile / 4.0) && !a.is_empty() {
+                    let k = rng.below(a.len() as u64) as usize;
+                    let dup = a[k].clone();
+                    a.push(dup);
+                }
+            }
+            serde_json::Value::Number(n) => {
+                if rng.chance(hostile) {
+                    let ordinary = n.as_f64().unwrap_or(0.0) + rng.below(3) as f64 - 1.0;
+                    *v = json_number(rng, ordinary);
+                }
+            }
+            serde_json::Value::String(s) => {
+                if rng.chance(hostile / 2.0) {
+                    *s = rng
+                        .pick(&["VEC2", "MAT4", "SCALAR", "VEC3", "", "x", "2.0", "1.0"])
+                        .to_string();
+                }
+            }
+            _ => {}
+        }
+    }
+    walk(&mut doc, rng, hostile);
+    if rng.chance(hostile) {
+        // Cycles and shared children.
+        let n = rng.below(4) as usize;
+        doc["nodes"][n]["children"] = serde_json::json!([rng.below(4), rng.below(5)]);
+    }
+    if rng.chance(hostile) {
+        let n = rng.below(bin.len() as u64 + 1) as usize;
+        bin.truncate(n);
+    }
+    for _ in 0..(bin.len() as f32 * hostile / 8.0) as usize {
+        if !bin.is_empty() {
+            let at = rng.below(bin.len() as u64) as usize;
+            bin[at] = if rng.chance(0.3) {
+                0xFF
+            } else {
+                rng.u64() as u8
+            };
+        }
+    }
+    (doc, bin)
+}
+
+#[test]
+fn random_gltf_documents_never_panic_or_hang() {
+    let (doc, bin) = valid_gltf();
+    for glb in [false, true] {
+        let path = temp_dir().join(if glb { "valid.glb" } else { "valid.gltf" });
+        std::fs::write(&path, gltf_bytes(doc.clone(), &bin, glb)).unwrap();
+        let m = scene::load_mesh(&path, false).unwrap();
+        // Box: 4 from node 1, 4 from node 3; strip 4, fan 3; the lines primitive ignored.
+        assert_eq!(m.stats.triangles_read, 15, "{glb}");
+        assert_eq!(m.stats.ignored_primitives, 1);
+        assert_eq!(m.stats.objects, 3);
+    }
+    run_cases("random glTF", 1500, |i| {
+        let mut rng = Rng::new(0x617F ^ ((i as u64) << 12));
+        let hostile = *rng.pick(&[0.0, 0.01, 0.03, 0.1, 0.3]);
+        let (doc, bin) = random_gltf(&mut rng, hostile);
+        let glb = rng.chance(0.5);
+        let bytes = gltf_bytes(doc, &bin, glb);
+        let ext = if glb { "glb" } else { "gltf" };
+        check_file(
+            200_000 + i,
+            ext,
+            &bytes,
+            rng.chance(0.5),
+            &LOADED_GLTF_RANDOM,
+        )
+    });
+    let loaded = LOADED_GLTF_RANDOM.load(Ordering::Relaxed);
+    eprintln!("random glTF: {loaded} of 1500 loaded and built");
+    assert!(loaded >= 200, "only {loaded} random glTF files loaded");
+}
+
+#[test]
+fn mutated_gltf_bytes_never_panic_or_hang() {
+    run_cases("mutated glTF", 1500, |i| {
+        let mut rng = Rng::new(0x6C7B ^ ((i as u64) << 14));
+        let (doc, bin) = valid_gltf();
+        let (bytes, ext) = if rng.chance(0.5) {
+            (mutate(&mut rng, &gltf_bytes(doc, &bin, false)), "gltf")
+        } else {
+            (mutate(&mut rng, &gltf_bytes(doc, &bin, true)), "glb")
+        };
+        check_file(
+            300_000 + i,
+            ext,
+            &bytes,
+            rng.chance(0.5),
+            &LOADED_GLTF_MUTATED,
+        )
+    });
+    let loaded = LOADED_GLTF_MUTATED.load(Ordering::Relaxed);
+    eprintln!("mutated glTF: {loaded} of 1500 loaded and built");
+    assert!(loaded >= 40, "only {loaded} mutated glTF files loaded");
+}
+
+// ---- PLY ----
+
+/// Random PLY: a header of random elements and properties (the vertex and face elements usually
+/// present and well typed), then data in the chosen encoding, each piece broken with probability
+/// `hostile`: type names, counts (too many, too few, huge), list lengths, indices, values (NaN,
+/// out of range, not numbers), truncation and trailing bytes.
+fn random_ply(rng: &mut Rng, hostile: f32) -> Vec<u8> {
+    let encoding = *rng.pick(&["ascii", "binary_little_endian", "binary_big_endian"]);
+    let types = [
+        "char", "uchar", "short", "ushort", "int", "uint", "float", "double", "int8", "uint8",
+        "int16", "uint16", "int32", "uint32", "float32", "float64",
+    ];
+    let n_vertices = rng.below(12) as usize;
+    let n_faces = rng.below(10) as usize;
+    // (element, count, properties: (name, type, list count type))
+    let mut elements: Vec<(String, u64, Vec<(String, String, Option<String>)>)> = Vec::new();
+    let float_type = |rng: &mut Rng| rng.pick(&["float", "double", "float32", "int"]).to_string();
+    let mut vprops = vec![
+        ("x".to_string(), float_type(rng), None),
+        ("y".to_string(), float_type(rng), None),
+        ("z".to_string(), float_type(rng), None),
+    ];
+    if rng.chance(0.3) {
+        vprops.insert(0, ("red".into(), "uchar".into(), None));
+    }
+    if rng.chance(0.2) {
+        vprops.push(("nx".into(), "float".into(), None));
+    }
+    elements.push(("vertex".into(), n_vertices as u64, vprops));
+    let index_type = rng
+        .pick(&["int", "uint", "int32", "ushort", "uchar"])
+        .to_string();
+    let count_type = rng.pick(&["uchar", "uint8", "int", "ushort"]).to_string();
+    let fname = rng.pick(&["vertex_indices", "vertex_index"]).to_string();
+    elements.push((
+        "face".into(),
+        n_faces as u64,
+        vec![(fname, index_type, Some(count_type))],
+    ));
+    if rng.chance(0.3) {
+        elements.insert(
+            rng.below(3) as usize,
+            (
+                "edge".into(),
+                rng.below(4),
+                vec![
+                    ("vertex1".into(), "int".into(), None),
+                    ("vertex2".into(), "int".into(), None),
+                ],
+            ),
+        );
+    }
+    if rng.chance(0.1) {
+        elements.swap(0, 1);
+    }
+    // Break the header.
+    for e in elements.iter_mut() {
+        if rng.chance(hostile) {
+            e.1 = *rng.pick(&[0, 1, e.1 + 1, e.1.saturating_sub(1), 1 << 40, u64::MAX]);
+        }
+        for p in e.2.iter_mut() {
+            if rng.chance(hostile) {
+                p.1 = rng.pick(&types).to_string();
+            }
+            if rng.chance(hostile / 2.0) {
+                p.1 = rng.pick(&["integer", "", "list", "float16"]).to_string();
+            }
+            if rng.chance(hostile / 2.0) {
+                p.2 = if p.2.is_some() {
+                    None
+                } else {
+                    Some("uchar".into())
+                };
+            }
+            if rng.chance(hostile / 3.0) {
+                p.0 = rng.pick(&["x", "w", "vertex_indices", "y"]).to_string();
+            }
+        }
+    }
+    let eol = if rng.chance(0.2) { "\r\n" } else { "\n" };
+    let mut out = String::from("ply");
+    out += eol;
+    let version = if rng.chance(hostile / 2.0) {
+        "2.0"
+    } else {
+        "1.0"
+    };
+    out += &format!("format {encoding} {version}{eol}comment fuzz{eol}");
+    for (name, count, props) in &elements {
+        out += &format!("element {name} {count}{eol}");
+        for (pname, ty, list) in props {
+            match list {
+                Some(c) => out += &format!("property list {c} {ty} {pname}{eol}"),
+                None => out += &format!("property {ty} {pname}{eol}"),
+            }
+        }
+    }
+    if rng.chance(hostile / 2.0) {
+        out += &format!("bogus line{eol}");
+    }
+    if !rng.chance(hostile / 4.0) {
+        out += &format!("end_header{eol}");
+    }
+    let mut bytes = out.into_bytes();
+    let big = encoding == "binary_big_endian";
+    // Data: written for the header's types where they parse, plausible values otherwise.
+    let scalar = |rng: &mut Rng, ty: &str, value: f64, bytes: &mut Vec<u8>| {
+        if encoding == "ascii" {
+            let text = if rng.chance(hostile / 2.0) {
+                rng.pick(&["nan", "inf", "x", "1e40", "-1", "256", "1.5", ""])
+                    .to_string()
+            } else if ty.starts_with("float") || ty == "double" {
+                format!("{value}")
+            } else {
+                format!("{}", value.round() as i64)
+            };
+            bytes.extend_from_slice(text.as_bytes());
+            bytes.push(b' ');
+            return;
+        }
+        let mut b: Vec<u8> = match ty {
+            "char" | "int8" => vec![value as i8 as u8],
+            "uchar" | "uint8" => vec![value as u8],
+            "short" | "int16" => (value as i16).to_le_bytes().to_vec(),
+            "ushort" | "uint16" => (value as u16).to_le_bytes().to_vec(),
+            "int" | "int32" => (value as i32).to_le_bytes().to_vec(),
+            "uint" | "uint32" => (value as u32).to_le_bytes().to_vec(),
+            "double" | "float64" => value.to_le_bytes().to_vec(),
+            _ => (value as f32).to_le_bytes().to_vec(),
+        };
+        if rng.chance(hostile / 4.0) {
+            for x in b.iter_mut() {
+                *x = rng.u64() as u8;
+            }
+        }
+        if big {
+            b.reverse();
+        }
+        bytes.extend_from_slice(&b);
+    };
+    for (name, count, props) in &elements {
+        for _ in 0..(*count).min(64) {
+            for (_, ty, list) in props {
+                match list {
+                    Some(c) => {
+                        let n = if rng.chance(hostile) {
+                            *rng.pick(&[0, 1, 2, 200, 70000])
+                        } else {
+                            3 + rng.below(3)
+                        };
+                        scalar(rng, c, n as f64, &mut bytes);
+                        for _ in 0..n.min(300) {
+                            let i = if rng.chance(hostile) {
+                                *rng.pick(&[-1.0, n_vertices as f64, 1e9])
+                            } else {
+                                rng.below(n_vertices.max(1) as u64) as f64
+                            };
+                            scalar(rng, ty, i, &mut bytes);
+                        }
+                    }
+                    None => {
+                        let v = if name == "vertex" {
+                            (rng.f32() as f64 - 0.5) * 10.0
+                        } else {
+                            rng.below(n_vertices.max(1) as u64) as f64
+                        };
+                        scalar(rng, ty, v, &mut bytes);
+                    }
+                }
+            }
+            if encoding == "ascii" {
+                bytes.pop();
+                bytes.extend_from_slice(eol.as_bytes());
+            }
+        }
+    }
+    if rng.chance(hostile) {
+        let n = rng.below(bytes.len() as u64 + 1) as usize;
+        bytes.truncate(n);
+    }
+    if rng.chance(hostile / 2.0) {
+        bytes.extend_from_slice(b"\n1 2 3\n");
+    }
+    bytes
+}
+
+#[test]
+fn random_ply_files_never_panic_or_hang() {
+    run_cases("random PLY", 1500, |i| {
+        let mut rng = Rng::new(0x9717 ^ ((i as u64) << 10));
+        let hostile = *rng.pick(&[0.0, 0.0, 0.02, 0.1, 0.3]);
+        let bytes = random_ply(&mut rng, hostile);
+        check_file(
+            400_000 + i,
+            "ply",
+            &bytes,
+            rng.chance(0.5),
+            &LOADED_PLY_RANDOM,
+        )
+    });
+    let loaded = LOADED_PLY_RANDOM.load(Ordering::Relaxed);
+    eprintln!("random PLY: {loaded} of 1500 loaded and built");
+    assert!(loaded >= 200, "only {loaded} random PLY files loaded");
+}
+
+/// The first 12 triangles of the room as PLY in encoding `k` (ASCII, binary LE, binary BE).
+fn base_ply(k: usize) -> &'static [u8] {
+    use siroh::scene::ply::{write_ply, PlyEncoding};
+    static BASES: std::sync::OnceLock<Vec<Vec<u8>>> = std::sync::OnceLock::new();
+    &BASES.get_or_init(|| {
+        let tris = scene::load("room", None, LoadOptions::default())
+            .unwrap()
+            .triangles;
+        [
+            PlyEncoding::Ascii,
+            PlyEncoding::BinaryLittleEndian,
+            PlyEncoding::BinaryBigEndian,
+        ]
+        .iter()
+        .enumerate()
+        .map(|(k, &e)| {
+            let p = temp_dir().join(format!("base{k}.ply"));
+            write_ply(&p, &tris[..12], e).unwrap();
+            std::fs::read(&p).unwrap()
+        })
+        .collect()
+    })[k]
+}
+
+#[test]
+fn mutated_ply_files_never_panic_or_hang() {
+    for k in 0..3 {
+        let path = temp_dir().join(format!("valid{k}.ply"));
+        std::fs::write(&path, base_ply(k)).unwrap();
+        assert_eq!(scene::load_mesh(&path, false).unwrap().triangles.len(), 12);
+    }
+    run_cases("mutated PLY", 1500, |i| {
+        let mut rng = Rng::new(0x3AB1 ^ ((i as u64) << 18));
+        let base = rng.below(3) as usize;
+        let bytes = mutate(&mut rng, base_ply(base));
+        check_file(
+            500_000 + i,
+            "ply",
+            &bytes,
+            rng.chance(0.5),
+            &LOADED_PLY_MUTATED,
+        )
+    });
+    let loaded = LOADED_PLY_MUTATED.load(Ordering::Relaxed);
+    eprintln!("mutated PLY: {loaded} of 1500 loaded and built");
+    assert!(loaded >= 100, "only {loaded} mutated PLY files loaded");
 }
 
 #[test]

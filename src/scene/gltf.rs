@@ -467,8 +467,33 @@ pub fn load_gltf(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
         at: at.to_string(),
         message,
     };
-    let gltf = match ::gltf::Gltf::from_slice(&bytes) {
-        Ok(g) => g,
+    let unchecked = ::gltf::Gltf::from_slice_without_validation(&bytes).map_err(|e| {
+        // One line: the JSON parser's message carries its own line and column.
+        let message = e.to_string().replace(['\n', '\r'], " ");
+        invalid("document", format!("not glTF 2.0: {message}"))
+    })?;
+    let blob = unchecked.blob;
+    let root = unchecked.document.into_json();
+    // gltf-json 1.4.1's validation indexes the accessors by each POSITION attribute unchecked
+    // (a panic for an out-of-range index, found by tests/fuzz_input.rs): check those first.
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, primitive) in mesh.primitives.iter().enumerate() {
+            for index in primitive.attributes.values() {
+                if index.value() >= root.accessors.len() {
+                    return Err(invalid(
+                        &format!("meshes[{m}].primitives[{p}].attributes"),
+                        format!(
+                            "invalid glTF: accessor {} out of range ({} accessors)",
+                            index.value(),
+                            root.accessors.len()
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    let document = match Document::from_json(root) {
+        Ok(d) => d,
         Err(::gltf::Error::Validation(errors)) => {
             let (p, e) = errors
                 .first()
@@ -481,17 +506,13 @@ pub fn load_gltf(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
             };
             return Err(invalid(&p, format!("invalid glTF: {e}{more}")));
         }
-        Err(e) => {
-            // One line: the JSON parser's message carries its own line and column.
-            let message = e.to_string().replace(['\n', '\r'], " ");
-            return Err(invalid("document", format!("not glTF 2.0: {message}")));
-        }
+        Err(e) => return Err(invalid("document", format!("invalid glTF: {e}"))),
     };
-    let doc = &gltf.document;
+    let doc = &document;
     let mut loader = Loader {
         path,
         doc,
-        blob: gltf.blob.as_deref(),
+        blob: blob.as_deref(),
         buffers: vec![None; doc.buffers().len()],
     };
     let mut mesh = Mesh::new(want_normals);
