@@ -15,7 +15,9 @@
 //! rays of the frame's camera; shadow, AO and diffuse rays spawned from the first tree's primary hits;
 //! interior and exterior sets seeded by `--seed` and the frame. A frame's rays are remade (the same
 //! rays: the generation is deterministic) each time a round comes back to it, so only one frame's
-//! rays are resident. Nothing is allocated, uploaded or created inside the timed rounds.
+//! rays are resident. Rays from a file ([`RayKind::File`]) are uploaded once, before the warm-up,
+//! and traced whole in every frame. Nothing is allocated, uploaded or created inside the timed
+//! rounds.
 
 use std::time::Instant;
 
@@ -24,12 +26,14 @@ use serde::{Deserialize, Serialize};
 use crate::bvh::{BuildConfig, Heuristic};
 use crate::cli::common::{build_tree, BoxError, BuiltTree};
 use crate::frame::{self, FrameSpec};
+use crate::geom::Ray;
 use crate::gpu::spawn::{SecondaryRaygen, SpawnBindings, SpawnSpec};
 use crate::gpu::trace::{
     DeviceTree, KernelChoice, PrimaryRaygen, Query, RayBatch, RaygenBindings, TraceBindings,
     Tracer, Variant,
 };
 use crate::gpu::Gpu;
+use crate::rays::file::InvalidRays;
 use crate::rays::{self, RayKind};
 use crate::scene::Scene;
 use crate::stats::{self, Delta};
@@ -84,6 +88,36 @@ pub struct BenchConfig {
     /// Most timed rounds per scene.
     #[serde(default = "default_max_rounds")]
     pub max_rounds: usize,
+    /// The ray file of [`RayKind::File`] in `rays`, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ray_file: Option<RayFileInfo>,
+}
+
+/// A ray file traced as a distribution: where it came from and what it held.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RayFileInfo {
+    /// The file as named on the command line.
+    pub path: String,
+    /// Rays in it (every one traced, in every frame).
+    pub rays: usize,
+    /// Rays the kernels reject (traced as clean misses).
+    pub invalid: usize,
+    /// Valid rays with `tmin < 0`.
+    #[serde(default)]
+    pub negative_tmin: usize,
+}
+
+impl RayFileInfo {
+    /// Describe `rays`, read from `path`.
+    pub fn new(path: &std::path::Path, rays: &[Ray]) -> RayFileInfo {
+        let invalid = InvalidRays::of(rays);
+        RayFileInfo {
+            path: path.display().to_string(),
+            rays: rays.len(),
+            invalid: invalid.count,
+            negative_tmin: invalid.negative_tmin,
+        }
+    }
 }
 
 fn default_seed() -> u32 {
@@ -382,7 +416,8 @@ impl FrameMaker<'_> {
         self.tracer.trace(gpu, self.primary_set, primary, closest)?;
         let bounds = self.scene.bounds();
         for (d, &kind) in cfg.rays.iter().enumerate() {
-            if kind != RayKind::Primary {
+            // Primary rays were made above; file rays were uploaded once.
+            if kind != RayKind::Primary && kind != RayKind::File {
                 let spec = SpawnSpec {
                     kind,
                     light: self.scene.light.position,
@@ -416,12 +451,13 @@ fn order_seed(seed: u32, d: usize) -> u64 {
 }
 
 /// Run the bench on one scene with builder settings `base` (its heuristic is replaced by each of
-/// `cfg.heuristics`).
+/// `cfg.heuristics`). `file_rays` are the rays of [`RayKind::File`] when `cfg.rays` names it.
 pub fn run_scene(
     gpu: &Gpu,
     scene: &Scene,
     base: &BuildConfig,
     cfg: &BenchConfig,
+    file_rays: Option<&[Ray]>,
     progress: &dyn Progress,
 ) -> Result<SceneResult, BoxError> {
     if cfg.heuristics.is_empty()
@@ -435,6 +471,18 @@ pub fn run_scene(
             "bench needs at least one heuristic, ray distribution, frame, repeat and build, and max rounds ≥ repeats".into(),
         );
     }
+    let file_rays = match (cfg.rays.contains(&RayKind::File), file_rays) {
+        (false, _) => &[][..],
+        (true, Some(r)) if !r.is_empty() && r.len() < u32::MAX as usize => r,
+        (true, Some(r)) => {
+            return Err(format!(
+                "the ray file holds {} rays: 1 to 2^32 − 2 are traced",
+                r.len()
+            )
+            .into())
+        }
+        (true, None) => return Err("--rays names a ray file, but no rays were read".into()),
+    };
     let wall = Instant::now();
     // Build every tree `build_repeats` times (median), keep the last.
     let mut built = Vec::new();
@@ -480,12 +528,10 @@ pub fn run_scene(
         height: cfg.height,
     };
     let pixels = spec0.pixels() as u32;
-    let capacity = |k: RayKind| {
-        if k == RayKind::Ao {
-            pixels * cfg.ao_rays.max(1)
-        } else {
-            pixels
-        }
+    let capacity = |k: RayKind| match k {
+        RayKind::Ao => pixels * cfg.ao_rays.max(1),
+        RayKind::File => file_rays.len() as u32,
+        _ => pixels,
     };
     let variants: Vec<Variant> = [false, true]
         .iter()
@@ -519,6 +565,11 @@ pub fn run_scene(
                 .collect::<Result<Vec<_>, _>>()
         })
         .collect::<Result<_, _>>()?;
+    for (d, &kind) in cfg.rays.iter().enumerate() {
+        if kind == RayKind::File {
+            batches[d].upload(gpu, &rays::to_gpu(file_rays))?;
+        }
+    }
     let spawner = SecondaryRaygen::new(gpu, &scene.triangles, pixels)?;
     let spawn_sets: Vec<SpawnBindings> = batches
         .iter()

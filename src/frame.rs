@@ -67,7 +67,8 @@ pub struct FrameRays {
 
 /// Rays of `kind` for frame `spec`. Secondary kinds need the primary rays and their closest hits
 /// (`primary_hits`, from either the GPU or the CPU reference: the tree's answer, identical for every
-/// tree up to ties). Interior and exterior sets hold one ray per pixel.
+/// tree up to ties). Interior and exterior sets hold one ray per pixel. [`RayKind::File`] gives no
+/// rays: the caller reads them.
 pub fn generate(
     kind: RayKind,
     scene: &Scene,
@@ -102,6 +103,8 @@ pub fn generate(
                 .collect();
             (r, source)
         }
+        // File rays are read ([`rays::file::read_rays`]), not generated.
+        RayKind::File => (Vec::new(), Vec::new()),
     };
     FrameRays { kind, rays, source }
 }

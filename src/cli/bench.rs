@@ -26,7 +26,9 @@ pub struct BenchArgs {
     /// Heuristics compared, the first being the baseline (and the tree of the A/A control).
     #[arg(long, default_value = "sah,siroh")]
     pub heuristic: String,
-    /// Ray distributions.
+    /// Ray distributions: primary, shadow, ao, diffuse, interior, exterior, and at most one
+    /// file:PATH of rays made elsewhere (siroh's ray format or .npy float32 N×8; traced
+    /// closest-hit, the whole file in every frame).
     #[arg(long, default_value = "primary,shadow,diffuse,interior")]
     pub rays: String,
     /// Frames of the flight (evenly spaced over the whole closed flight).
@@ -251,6 +253,13 @@ pub fn markdown(
         cfg.repeats,
         cfg.build_repeats
     );
+    if let Some(f) = &cfg.ray_file {
+        let _ = writeln!(
+            s,
+            "Rays `file`: {} ({} rays, traced closest-hit, the whole file in every frame; {} invalid, traced as clean misses; {} with tmin < 0).\n",
+            f.path, f.rays, f.invalid, f.negative_tmin
+        );
+    }
     let others: Vec<Heuristic> = cfg.heuristics[1..].to_vec();
     let mut head = format!(
         "| Scene | tris | {} FPS (min–max) |",
@@ -611,7 +620,8 @@ pub fn run(args: &BenchArgs) -> CliResult {
         .split(',')
         .map(|h| h.trim().parse())
         .collect::<Result<_, _>>()?;
-    let rays = RayKind::parse_list(&args.rays)?;
+    let selection = crate::rays::RaySelection::parse(&args.rays)?;
+    let rays = selection.kinds;
     if heuristics.is_empty() || rays.is_empty() {
         return Err("--heuristic and --rays need at least one entry each".into());
     }
@@ -650,6 +660,22 @@ pub fn run(args: &BenchArgs) -> CliResult {
     if let Some(bad) = names.iter().find(|n| !known_scene(n)) {
         args.tree.load(bad)?;
     }
+    let file = match &selection.file {
+        Some(path) => {
+            let f = crate::rays::file::read_rays(path)?;
+            if f.rays.is_empty() {
+                return Err(format!("{}: holds no rays", path.display()).into());
+            }
+            println!(
+                "rays from {}: {} rays, {}",
+                path.display(),
+                f.rays.len(),
+                f.invalid.describe()
+            );
+            Some(f)
+        }
+        None => None,
+    };
     let cfg = BenchConfig {
         heuristics,
         rays,
@@ -664,6 +690,9 @@ pub fn run(args: &BenchArgs) -> CliResult {
         target_ci_pct: args.target_ci,
         budget_s: args.budget_s,
         max_rounds: args.max_rounds,
+        ray_file: file
+            .as_ref()
+            .map(|f| bench::RayFileInfo::new(&f.path, &f.rays)),
     };
     let base = args.tree.config(cfg.heuristics[0])?;
     let gpu = args.gpu.open()?;
@@ -718,10 +747,10 @@ pub fn run(args: &BenchArgs) -> CliResult {
     };
     let describe = out.device.describe();
     for (i, name) in names.iter().enumerate() {
-        let result = args
-            .tree
-            .load(name)
-            .and_then(|s| bench::run_scene(&gpu, &s, &base, &cfg, &progress));
+        let result = args.tree.load(name).and_then(|s| {
+            let file_rays = file.as_ref().map(|f| f.rays.as_slice());
+            bench::run_scene(&gpu, &s, &base, &cfg, file_rays, &progress)
+        });
         match result {
             Ok(r) => {
                 let line = format!(

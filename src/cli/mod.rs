@@ -24,6 +24,9 @@ pub enum Command {
     /// Trace the same rays on the GPU and the CPU reference (and a subset by f64 brute force) and
     /// compare per ray; fails on any mismatch.
     Validate(validate::ValidateArgs),
+    /// Write one frame's rays of a distribution to a ray file (siroh's binary format, or .npy),
+    /// or convert a ray file.
+    Rays(rays::RaysArgs),
     /// Render one frame of a scene's flight on the GPU to EXR (and PNG previews).
     Render(render::RenderArgs),
     /// The paper's experiment: GPU-timed flights through each scene with SAH and SIROH trees.
@@ -47,6 +50,7 @@ pub mod common;
 pub mod compare;
 pub mod info;
 pub mod kernels;
+pub mod rays;
 pub mod render;
 pub mod validate;
 
@@ -56,6 +60,7 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Info(a) => info::run(&a),
         Command::Build(a) => build::run(&a),
         Command::Validate(a) => validate::run(&a),
+        Command::Rays(a) => rays::run(&a),
         Command::Render(a) => render::run(&a),
         Command::Bench(a) => bench::run(&a),
         Command::BenchReport(a) => bench::report(&a),

@@ -45,7 +45,9 @@ pub const COUNTER_MAX_DIFF_FRACTION: f64 = 1e-3;
 pub struct ValidateArgs {
     /// An OBJ path, a manifest name, or a built-in scene.
     pub scene: String,
-    /// Ray distributions (comma-separated): primary, shadow, ao, diffuse, interior, exterior.
+    /// Ray distributions (comma-separated): primary, shadow, ao, diffuse, interior, exterior, and
+    /// at most one file:PATH of rays made elsewhere (siroh's ray format or .npy float32 N×8,
+    /// traced closest-hit; invalid rays are clean misses, and the GPU must reject as many).
     #[arg(long, default_value = "primary,shadow,ao,diffuse,interior,exterior")]
     pub rays: String,
     /// Trees to check (comma-separated heuristics).
@@ -158,10 +160,26 @@ fn brute_subset(
 
 /// Run `siroh validate`.
 pub fn run(args: &ValidateArgs) -> CliResult {
-    let kinds = RayKind::parse_list(&args.rays)?;
+    let selection = rays::RaySelection::parse(&args.rays)?;
+    let kinds = selection.kinds;
     if kinds.is_empty() {
         return Err("--rays: no distribution given".into());
     }
+    let file = match &selection.file {
+        Some(path) => {
+            let f = rays::file::read_rays(path)?;
+            if f.rays.is_empty() || f.rays.len() >= u32::MAX as usize {
+                return Err(format!(
+                    "{}: holds {} rays; 1 to 2^32 − 2 can be traced",
+                    path.display(),
+                    f.rays.len()
+                )
+                .into());
+            }
+            Some(f)
+        }
+        None => None,
+    };
     let heuristics: Vec<Heuristic> = args
         .heuristic
         .split(',')
@@ -215,6 +233,14 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     let tracer = Tracer::with_fp64(&gpu, &variants, 2, fp64)?;
     let traversal = kernel.traversal().reference();
     println!("  kernel {} ({})", kernel, tracer.kernel_name(variants[0]));
+    if let Some(f) = &file {
+        println!(
+            "  rays from {}: {} rays, {}",
+            f.path.display(),
+            f.rays.len(),
+            f.invalid.describe()
+        );
+    }
     let mut rows = Vec::new();
     let mut failed = Vec::new();
     for &h in &heuristics {
@@ -227,21 +253,28 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             .map(|r| r.hit)
             .collect();
         for &kind in &kinds {
-            let fr = frame::generate(
-                kind,
-                &scene,
-                &bounds,
-                &spec,
-                &primary,
-                &primary_hits,
-                frame::DEFAULT_AO_RAYS,
-            );
-            if fr.rays.is_empty() {
+            let generated;
+            let ray_set: &[crate::geom::Ray] = match &file {
+                Some(f) if kind == RayKind::File => &f.rays,
+                _ => {
+                    generated = frame::generate(
+                        kind,
+                        &scene,
+                        &bounds,
+                        &spec,
+                        &primary,
+                        &primary_hits,
+                        frame::DEFAULT_AO_RAYS,
+                    );
+                    &generated.rays
+                }
+            };
+            if ray_set.is_empty() {
                 println!("  {h:>5} {kind:<8} no rays (no primary hits)");
                 continue;
             }
-            let mut batch = RayBatch::new(&gpu, fr.rays.len() as u32)?;
-            batch.upload(&gpu, &rays::to_gpu(&fr.rays))?;
+            let mut batch = RayBatch::new(&gpu, ray_set.len() as u32)?;
+            batch.upload(&gpu, &rays::to_gpu(ray_set))?;
             let set = tracer.bind(&tree, &batch)?;
             let variant = if kind.any_hit() {
                 variants[1]
@@ -251,7 +284,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             let (_, status) = tracer.trace(&gpu, &set, &batch, variant)?;
             let gpu_hits = batch.hits(&gpu)?;
             let counters = batch.counters(&gpu)?;
-            let cpu = trace_all_with(&built.flat, &fr.rays, kind.any_hit(), traversal);
+            let cpu = trace_all_with(&built.flat, ray_set, kind.any_hit(), traversal);
             let cpu_hits: Vec<GpuHit> = cpu.iter().map(|r| r.hit).collect();
             let mut gpu_cpu = if kind.any_hit() {
                 compare(
@@ -265,12 +298,12 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             gpu_cpu.counter_differences = (0..cpu.len())
                 .filter(|&i| counters[i] != [cpu[i].nodes_visited, cpu[i].tris_tested])
                 .count();
-            let gpu_brute = brute_subset(diagonal, kind, &tris, &fr.rays, &gpu_hits, args.brute);
+            let gpu_brute = brute_subset(diagonal, kind, &tris, ray_set, &gpu_hits, args.brute);
             println!(
                 "  {:>5} {:<8} {:>7} rays: GPU=CPU {} agree, {} ties, {} mismatches, {} counter diffs | vs f64 brute ({} rays): {} agree, {} ties, {} ambiguous, {} mismatches{}",
                 h.name(),
                 kind.name(),
-                fr.rays.len(),
+                ray_set.len(),
                 gpu_cpu.agree,
                 gpu_cpu.ties,
                 gpu_cpu.mismatches,
@@ -307,6 +340,20 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                     }
                 ));
             }
+            if let Some(f) = file.as_ref().filter(|_| kind == RayKind::File) {
+                println!(
+                    "        GPU rejected {} rays as invalid, the file has {}",
+                    status.invalid, f.invalid.count
+                );
+                if status.invalid as usize != f.invalid.count {
+                    failed.push(format!(
+                        "{} file: the GPU rejected {} rays as invalid, the CPU rule {}",
+                        h.name(),
+                        status.invalid,
+                        f.invalid.count
+                    ));
+                }
+            }
             if gpu_cpu.mismatches > 0 || status.overflowed > 0 {
                 failed.push(format!(
                     "{} {}: {} GPU/CPU mismatches, {} overflows",
@@ -342,6 +389,8 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         #[derive(Serialize)]
         struct Report<'a> {
             scene: &'a str,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            ray_file: Option<crate::bench::RayFileInfo>,
             device: &'a crate::gpu::DeviceInfo,
             division: crate::gpu::rounding::DivisionProbe,
             exact_counters: bool,
@@ -349,6 +398,9 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         }
         let text = serde_json::to_string_pretty(&Report {
             scene: &scene.name,
+            ray_file: file
+                .as_ref()
+                .map(|f| crate::bench::RayFileInfo::new(&f.path, &f.rays)),
             device: gpu.info(),
             division,
             exact_counters,

@@ -127,6 +127,9 @@ impl SecondaryRaygen {
                     "primary rays come from PrimaryRaygen".into(),
                 ))
             }
+            RayKind::File => {
+                return Err(Error::Invalid("file rays are uploaded, not spawned".into()))
+            }
         };
         let n = if kind >= 3 { spec.count } else { primary.count };
         if n == 0 || (kind < 3 && n > self.pixels) {

@@ -10,11 +10,15 @@
 //! | `ao`         | 0..2 hemisphere sample (index = hit · k + j)            |
 //! | `diffuse`    | 0..2 hemisphere sample (index = hit)                    |
 //!
+//! A distribution may also come from a file of rays made elsewhere ([`RayKind::File`], `--rays
+//! file:PATH`; [`file`]).
+//!
 //! `primary` and `shadow` use no random numbers. All directions are unit length; `tmin` is 0 and
 //! the ray interval `(tmin, tmax]` (a hit at t = 0 or −0 is not a hit); secondary rays start at
 //! [`offset_ray_origin`], just off their surface; `tmax` is `+inf` except for shadow (just short of
 //! the light) and AO (`max_dist`) rays.
 
+pub mod file;
 pub mod rng;
 
 use std::fmt;
@@ -46,10 +50,13 @@ pub enum RayKind {
     Interior,
     /// Origins on the box's bounding sphere, aimed into the box (SAH's assumption).
     Exterior,
+    /// Rays read from a file ([`file`]), traced closest-hit, the same set in every frame. Not in
+    /// [`RayKind::ALL`]: it is named `file:PATH` in a list ([`RaySelection::parse`]).
+    File,
 }
 
 impl RayKind {
-    /// Every kind, in the canonical order.
+    /// Every generated kind, in the canonical order.
     pub const ALL: [RayKind; 6] = [
         RayKind::Primary,
         RayKind::Shadow,
@@ -68,6 +75,7 @@ impl RayKind {
             RayKind::Diffuse => "diffuse",
             RayKind::Interior => "interior",
             RayKind::Exterior => "exterior",
+            RayKind::File => "file",
         }
     }
 
@@ -81,7 +89,7 @@ impl RayKind {
         matches!(self, RayKind::Shadow | RayKind::Ao | RayKind::Diffuse)
     }
 
-    /// Parse a comma-separated list such as `primary,shadow`.
+    /// Parse a comma-separated list of generated kinds such as `primary,shadow`.
     pub fn parse_list(list: &str) -> Result<Vec<RayKind>, UnknownRayKind> {
         list.split(',')
             .map(str::trim)
@@ -99,8 +107,58 @@ impl fmt::Display for RayKind {
 
 /// A ray distribution name that is not one of [`RayKind::ALL`].
 #[derive(Debug, Error, PartialEq)]
-#[error("unknown ray distribution `{0}`; valid: primary, shadow, ao, diffuse, interior, exterior")]
+#[error("unknown ray distribution `{0}`; valid: primary, shadow, ao, diffuse, interior, exterior (and file:PATH in validate, bench and rays)")]
 pub struct UnknownRayKind(pub String);
+
+/// A `--rays` list that may name a ray file: `primary,file:dump.npy`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RaySelection {
+    /// The distributions in the order given, [`RayKind::File`] where the file was named.
+    pub kinds: Vec<RayKind>,
+    /// The ray file, when the list names one (`file:PATH`; PATH without commas).
+    pub file: Option<std::path::PathBuf>,
+}
+
+/// A `--rays` list that cannot be used.
+#[derive(Debug, Error, PartialEq)]
+pub enum SelectionError {
+    /// A name that is neither a distribution nor `file:PATH`.
+    #[error(transparent)]
+    Unknown(#[from] UnknownRayKind),
+    /// `file:` with no path.
+    #[error("--rays `file:` needs a path: file:PATH")]
+    NoPath,
+    /// More than one file, or a distribution twice.
+    #[error("--rays names `{0}` twice (one ray file at most, each distribution once)")]
+    Twice(String),
+}
+
+impl RaySelection {
+    /// Parse a comma-separated list of distributions and at most one `file:PATH`.
+    pub fn parse(list: &str) -> Result<RaySelection, SelectionError> {
+        let mut sel = RaySelection::default();
+        for entry in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+            let kind = match entry.strip_prefix("file:") {
+                Some(path) => {
+                    if path.trim().is_empty() {
+                        return Err(SelectionError::NoPath);
+                    }
+                    if sel.file.is_some() {
+                        return Err(SelectionError::Twice("file:".into()));
+                    }
+                    sel.file = Some(path.trim().into());
+                    RayKind::File
+                }
+                None => entry.parse()?,
+            };
+            if kind != RayKind::File && sel.kinds.contains(&kind) {
+                return Err(SelectionError::Twice(kind.name().into()));
+            }
+            sel.kinds.push(kind);
+        }
+        Ok(sel)
+    }
+}
 
 impl FromStr for RayKind {
     type Err = UnknownRayKind;

@@ -36,6 +36,39 @@ fn ray_kind_parses_and_rejects_unknown_names() {
     );
     let err = RayKind::parse_list("primary,glossy").unwrap_err();
     assert!(err.to_string().contains("`glossy`") && err.to_string().contains("interior"));
+    // A file is only for commands that read one.
+    assert!(RayKind::parse_list("file:x.bin").is_err());
+    assert!("file".parse::<RayKind>().is_err());
+}
+
+#[test]
+fn ray_selections_name_at_most_one_file() {
+    let s = RaySelection::parse("primary, file:dumps/a b.npy ,ao").unwrap();
+    assert_eq!(s.kinds, [RayKind::Primary, RayKind::File, RayKind::Ao]);
+    assert_eq!(
+        s.file.as_deref(),
+        Some(std::path::Path::new("dumps/a b.npy"))
+    );
+    assert_eq!(
+        RaySelection::parse("interior").unwrap(),
+        RaySelection {
+            kinds: vec![RayKind::Interior],
+            file: None
+        }
+    );
+    assert_eq!(RaySelection::parse("file:"), Err(SelectionError::NoPath));
+    assert!(matches!(
+        RaySelection::parse("file:a,file:b"),
+        Err(SelectionError::Twice(_))
+    ));
+    assert!(matches!(
+        RaySelection::parse("ao,ao"),
+        Err(SelectionError::Twice(_))
+    ));
+    assert!(matches!(
+        RaySelection::parse("primary,glossy"),
+        Err(SelectionError::Unknown(_))
+    ));
 }
 
 #[test]

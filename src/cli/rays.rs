@@ -1,0 +1,149 @@
+//! `siroh rays SCENE --rays D --out PATH`: write one frame's rays of a generated distribution (the
+//! rays `siroh validate` traces for that frame and size) to a ray file ([`crate::rays::file`]):
+//! `.npy` for NumPy, anything else siroh's binary format. `--rays file:IN` converts a ray file.
+//! Secondary distributions spawn from the primary hits of the `--heuristic` tree (CPU reference),
+//! which every tree agrees on up to ties.
+
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use super::common::{build_tree, check_frame, parse_size, BoxError, TreeOpts};
+use super::CliResult;
+use crate::bvh::Heuristic;
+use crate::frame::{self, FrameSpec};
+use crate::layout::GpuHit;
+use crate::rays::file::{read_rays, write_rays, InvalidRays, RayFileFormat};
+use crate::rays::{RayKind, RaySelection};
+use crate::trace::trace_closest_all;
+
+/// Arguments of `siroh rays`.
+#[derive(clap::Args, Debug)]
+pub struct RaysArgs {
+    /// An OBJ, glTF or PLY path, a manifest name, or a built-in scene.
+    pub scene: String,
+    /// The distribution written: primary, shadow, ao, diffuse, interior or exterior (or file:PATH
+    /// to convert a ray file).
+    #[arg(long)]
+    pub rays: String,
+    /// The ray file written: `.npy` (float32 N×8) or anything else for siroh's binary format.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Image size of the frame (interior and exterior sets have one ray per pixel).
+    #[arg(long, default_value = "512x512")]
+    pub size: String,
+    /// Frame of the flight.
+    #[arg(long, default_value_t = 0)]
+    pub frame: usize,
+    /// Frames the flight is divided into.
+    #[arg(long, default_value_t = 16)]
+    pub frames: usize,
+    /// The tree whose primary hits the secondary distributions spawn from.
+    #[arg(long, default_value = "sah")]
+    pub heuristic: Heuristic,
+    /// AO rays per primary hit (with --rays ao).
+    #[arg(long, default_value_t = frame::DEFAULT_AO_RAYS)]
+    pub ao_rays: u32,
+    #[command(flatten)]
+    pub tree: TreeOpts,
+    /// Write a summary as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// What `siroh rays --json` writes.
+#[derive(Debug, Serialize)]
+pub struct RaysReport {
+    /// Scene name.
+    pub scene: String,
+    /// The distribution ("file" for a conversion).
+    pub rays: RayKind,
+    /// The file written.
+    pub out: String,
+    /// "binary" or "npy".
+    pub format: &'static str,
+    /// Rays written.
+    pub ray_count: usize,
+    /// Rays the kernels reject.
+    pub invalid: InvalidRays,
+}
+
+/// Run `siroh rays`.
+pub fn run(args: &RaysArgs) -> CliResult {
+    let selection = RaySelection::parse(&args.rays)?;
+    let [kind] = selection.kinds[..] else {
+        return Err(format!(
+            "--rays {:?}: name exactly one distribution (or one file:PATH)",
+            args.rays
+        )
+        .into());
+    };
+    let (width, height) = parse_size(&args.size)?;
+    check_frame(args.frame, args.frames)?;
+    let scene = args.tree.load(&args.scene)?;
+    let rays = match &selection.file {
+        Some(path) => read_rays(path)?.rays,
+        None => {
+            let spec = FrameSpec {
+                frame: args.frame,
+                frames: args.frames,
+                width,
+                height,
+            };
+            let primary = frame::primary(&scene, &spec);
+            let primary_hits: Vec<GpuHit> = if kind.secondary() {
+                let built = build_tree(&scene, &args.tree.config(args.heuristic)?)?;
+                trace_closest_all(&built.flat, &primary)
+                    .iter()
+                    .map(|r| r.hit)
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            frame::generate(
+                kind,
+                &scene,
+                &scene.bounds(),
+                &spec,
+                &primary,
+                &primary_hits,
+                args.ao_rays,
+            )
+            .rays
+        }
+    };
+    let format = write_rays(&args.out, &rays)?;
+    let invalid = InvalidRays::of(&rays);
+    let format = match format {
+        RayFileFormat::Binary => "binary",
+        RayFileFormat::Npy => "npy",
+    };
+    let what = match &selection.file {
+        Some(path) => format!("rays of {}", path.display()),
+        None => format!(
+            "{kind} rays (frame {}/{} at {width}x{height})",
+            args.frame, args.frames
+        ),
+    };
+    println!(
+        "rays {}: {} {what} written to {} ({format}); {}",
+        scene.name,
+        rays.len(),
+        args.out.display(),
+        invalid.describe()
+    );
+    if let Some(path) = &args.json {
+        let report = RaysReport {
+            scene: scene.name.clone(),
+            rays: kind,
+            out: args.out.display().to_string(),
+            format,
+            ray_count: rays.len(),
+            invalid,
+        };
+        let text = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, text + "\n")
+            .map_err(|e| -> BoxError { format!("{}: {e}", path.display()).into() })?;
+    }
+    Ok(())
+}
