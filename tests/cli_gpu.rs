@@ -1,5 +1,6 @@
 //! The GPU subcommands as a user runs them, every one under `--validation` (a validation message
 //! makes the command fail): per-ray GPU = CPU agreement on every built-in scene and on Sibenik,
+//! on scenes given as glTF and PLY files, on rays read from a file (validate and bench),
 //! a rendered golden scene whose image statistics are checked, the cost-difference map, GPU-assisted
 //! validation on a small scene, and one-line errors for bad arguments.
 
@@ -106,6 +107,119 @@ fn gpu_equals_cpu_and_brute_force_on_a_floor_room_obj() {
             path.to_str().unwrap(),
             &["--size", "96x96", "--brute", "1024"],
         );
+    }
+}
+
+/// glTF and PLY files as SCENE arguments (issue 19): the room written as GLB, glTF and binary PLY
+/// validates like the built-in room (GPU = CPU on every ray, and the f64 brute force).
+#[test]
+fn gpu_equals_cpu_on_gltf_and_ply_scenes() {
+    use siroh::scene::ply::{write_ply, PlyEncoding};
+    let room = siroh::scene::load("room", None, siroh::scene::LoadOptions::default()).unwrap();
+    let (glb, gltf, ply) = (tmp("room.glb"), tmp("room.gltf"), tmp("room.ply"));
+    siroh::scene::gltf::write_gltf(&glb, &room.triangles).unwrap();
+    siroh::scene::gltf::write_gltf(&gltf, &room.triangles).unwrap();
+    write_ply(&ply, &room.triangles, PlyEncoding::BinaryBigEndian).unwrap();
+    for p in [&glb, &gltf, &ply] {
+        validate(p.to_str().unwrap(), &["--size", "32x32", "--brute", "64"]);
+    }
+}
+
+/// Rays from a file (issue 19): a diffuse set written by `siroh rays`, with three invalid rays
+/// planted (and one with tmin < 0), traced by `siroh validate` (GPU = CPU = brute force per ray,
+/// and the GPU rejects exactly the rays the file's count says, on both trees) and by `siroh bench`
+/// (every frame traces the whole file), both under validation.
+#[test]
+fn rays_from_a_file_in_validate_and_bench() {
+    use siroh::rays::file::{read_rays, write_rays};
+    let written = tmp("diffuse.bin");
+    ok(&siroh(&[
+        "rays",
+        "room",
+        "--rays",
+        "diffuse",
+        "--size",
+        "48x32",
+        "--out",
+        written.to_str().unwrap(),
+    ]));
+    let mut rays = read_rays(&written).unwrap().rays;
+    let n = rays.len();
+    rays[3].origin.y = f32::INFINITY;
+    rays[7].dir = glam::Vec3::ZERO;
+    rays[8].tmin = f32::NAN;
+    rays[10].tmin = -0.5;
+    let path = tmp("planted.npy");
+    write_rays(&path, &rays).unwrap();
+    let list = format!("primary,file:{}", path.display());
+    let out = ok(&siroh(&[
+        "validate",
+        "room",
+        "--rays",
+        &list,
+        "--size",
+        "48x32",
+        "--brute",
+        "256",
+        "--validation",
+    ]));
+    assert!(out.contains("all distributions agree"), "{out}");
+    assert!(
+        out.contains(&format!(
+            "{n} rays, 3 invalid (1 non-finite, 1 zero direction, 1 NaN bound"
+        )) && out.contains("1 with tmin < 0"),
+        "{out}"
+    );
+    assert_eq!(
+        out.matches("GPU rejected 3 rays as invalid, the file has 3")
+            .count(),
+        2,
+        "{out}"
+    );
+    assert_eq!(
+        out.lines()
+            .filter(|l| l.contains(" file ") && l.contains(&format!(" {n} rays: GPU=CPU")))
+            .count(),
+        2,
+        "{out}"
+    );
+
+    let json = tmp("file-bench.json");
+    ok(&siroh(&[
+        "bench",
+        "room",
+        "--rays",
+        &list,
+        "--frames",
+        "2",
+        "--size",
+        "32x32",
+        "--max-rounds",
+        "1",
+        "--budget-s",
+        "0",
+        "--build-repeat",
+        "1",
+        "--quiet",
+        "--validation",
+        "--json",
+        json.to_str().unwrap(),
+    ]));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["config"]["ray_file"]["rays"], n);
+    assert_eq!(v["config"]["ray_file"]["invalid"], 3);
+    let rows: Vec<&serde_json::Value> = v["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["rays"] == "file")
+        .collect();
+    assert_eq!(rows.len(), 2, "one row per tree");
+    for r in rows {
+        assert_eq!(r["ray_count"], 2 * n, "the whole file in each of 2 frames");
+        assert_eq!(r["overflowed"], 0);
+        assert!(r["gpu_ms_median"].as_f64().unwrap() > 0.0);
     }
 }
 

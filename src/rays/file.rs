@@ -388,10 +388,12 @@ fn decode_npy(path: &Path, b: &[u8]) -> Result<Vec<Ray>, RayFileError> {
     let get = |k: &str| dict.iter().find(|(key, _)| key == k).map(|(_, v)| v);
     match get("descr") {
         Some(PyValue::Str(d)) if d == "<f4" => {}
-        Some(PyValue::Str(d)) => return Err(bad(format!(
+        Some(PyValue::Str(d)) => {
+            return Err(bad(format!(
             ".npy dtype '{}' is not '<f4' (little-endian float32); convert with a.astype('<f4')",
             d.escape_debug()
-        ))),
+        )))
+        }
         _ => return Err(bad(format!(".npy header has no string 'descr': {shown}"))),
     }
     match get("fortran_order") {
