@@ -13,7 +13,8 @@ use crate::scene::{self, LoadOptions, LoadStats};
 /// Arguments of `siroh build`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct BuildArgs {
-    /// An OBJ path, a manifest name from `scenes/`, or a built-in scene (room, forest, cornell).
+    /// A mesh file (.obj, .gltf, .glb, .ply), a manifest name from `scenes/` or a .toml manifest, or a
+    /// built-in scene (room, forest, cornell).
     pub scene: String,
     /// Cost metric the builder minimises: sah, siroh or exact.
     #[arg(long, default_value = "sah")]

@@ -20,7 +20,7 @@ use crate::trace::trace_closest_all;
 /// Arguments of `siroh rays`.
 #[derive(clap::Args, Debug)]
 pub struct RaysArgs {
-    /// An OBJ, glTF or PLY path, a manifest name, or a built-in scene.
+    /// A mesh file (.obj, .gltf, .glb, .ply), a manifest, or a built-in scene.
     pub scene: String,
     /// The distribution written: primary, shadow, ao, diffuse, interior or exterior (or file:PATH
     /// to convert a ray file).

@@ -32,7 +32,7 @@ pub const AMBIENT: f32 = 0.06;
 /// Arguments of `siroh render`.
 #[derive(clap::Args, Debug)]
 pub struct RenderArgs {
-    /// An OBJ path, a manifest name, or a built-in scene.
+    /// A mesh file (.obj, .gltf, .glb, .ply), a manifest, or a built-in scene.
     pub scene: String,
     /// Metric of the tree to trace.
     #[arg(long, default_value = "sah")]

@@ -43,7 +43,7 @@ pub const COUNTER_MAX_DIFF_FRACTION: f64 = 1e-3;
 /// Arguments of `siroh validate`.
 #[derive(clap::Args, Debug)]
 pub struct ValidateArgs {
-    /// An OBJ path, a manifest name, or a built-in scene.
+    /// A mesh file (.obj, .gltf, .glb, .ply), a manifest, or a built-in scene.
     pub scene: String,
     /// Ray distributions (comma-separated): primary, shadow, ao, diffuse, interior, exterior, and
     /// at most one file:PATH of rays made elsewhere (siroh's ray format or .npy float32 N×8,
