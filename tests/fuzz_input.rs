@@ -563,18 +563,14 @@ fn random_gltf(rng: &mut Rng, hostile: f32) -> (serde_json::Value, Vec<u8>) {
                     a.push(dup);
                 }
             }
-            serde_json::Value::Number(n) => {
-                if rng.chance(hostile) {
-                    let ordinary = n.as_f64().unwrap_or(0.0) + rng.below(3) as f64 - 1.0;
-                    *v = json_number(rng, ordinary);
-                }
+            serde_json::Value::Number(n) if rng.chance(hostile) => {
+                let ordinary = n.as_f64().unwrap_or(0.0) + rng.below(3) as f64 - 1.0;
+                *v = json_number(rng, ordinary);
             }
-            serde_json::Value::String(s) => {
-                if rng.chance(hostile / 2.0) {
-                    *s = rng
-                        .pick(&["VEC2", "MAT4", "SCALAR", "VEC3", "", "x", "2.0", "1.0"])
-                        .to_string();
-                }
+            serde_json::Value::String(s) if rng.chance(hostile / 2.0) => {
+                *s = rng
+                    .pick(&["VEC2", "MAT4", "SCALAR", "VEC3", "", "x", "2.0", "1.0"])
+                    .to_string();
             }
             _ => {}
         }
@@ -659,6 +655,9 @@ fn mutated_gltf_bytes_never_panic_or_hang() {
 
 // ---- PLY ----
 
+/// A PLY element of a random header: name, count, properties (name, type, list count type).
+type PlyElement = (String, u64, Vec<(String, String, Option<String>)>);
+
 /// Random PLY: a header of random elements and properties (the vertex and face elements usually
 /// present and well typed), then data in the chosen encoding, each piece broken with probability
 /// `hostile`: type names, counts (too many, too few, huge), list lengths, indices, values (NaN,
@@ -671,8 +670,7 @@ fn random_ply(rng: &mut Rng, hostile: f32) -> Vec<u8> {
     ];
     let n_vertices = rng.below(12) as usize;
     let n_faces = rng.below(10) as usize;
-    // (element, count, properties: (name, type, list count type))
-    let mut elements: Vec<(String, u64, Vec<(String, String, Option<String>)>)> = Vec::new();
+    let mut elements: Vec<PlyElement> = Vec::new();
     let float_type = |rng: &mut Rng| rng.pick(&["float", "double", "float32", "int"]).to_string();
     let mut vprops = vec![
         ("x".to_string(), float_type(rng), None),

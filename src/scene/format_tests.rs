@@ -414,7 +414,7 @@ fn square_doc() -> serde_json::Value {
         "nodes": [
             { "translation": [10, 0, 0], "children": [1] },
             { "name": "child", "mesh": 0, "scale": [2, 2, 2],
-              "rotation": [0, 0, 0.7071067811865476, 0.7071067811865476] }
+              "rotation": [0, 0, std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2] }
         ]
     })
 }
