@@ -745,3 +745,155 @@ impl<'a> Optimizer<'a> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bvh::testutil::{random_triangles, Rng};
+    use crate::bvh::{build, SplitSearch};
+    use crate::geom::Triangle;
+    use glam::Vec3;
+
+    fn boxes_of(tris: &[Triangle]) -> (Vec<Aabb>, Vec<Vec3>) {
+        (
+            tris.iter().map(Triangle::bounds).collect(),
+            tris.iter().map(Triangle::centroid).collect(),
+        )
+    }
+
+    /// The least cost of any tree over the primitives in `s` (a bit set), every leaf of at most
+    /// `max_leaf` of them: an independent recursion over all partitions.
+    fn brute(s: u32, boxes: &[Aabb], m: &Metric, cfg: &BuildConfig, memo: &mut [f64]) -> f64 {
+        if !memo[s as usize].is_nan() {
+            return memo[s as usize];
+        }
+        let b = (0..boxes.len())
+            .filter(|i| s >> i & 1 == 1)
+            .fold(Aabb::EMPTY, |a, i| a.union(boxes[i]));
+        let p = m.visit_probability(&b);
+        let n = s.count_ones();
+        let mut best = if n <= cfg.max_leaf {
+            cfg.ci * p * f64::from(n)
+        } else {
+            f64::INFINITY
+        };
+        if n >= 2 {
+            let mut a = (s - 1) & s;
+            while a > 0 {
+                let c =
+                    cfg.ct * p + brute(a, boxes, m, cfg, memo) + brute(s ^ a, boxes, m, cfg, memo);
+                best = best.min(c);
+                a = (a - 1) & s;
+            }
+        }
+        memo[s as usize] = best;
+        best
+    }
+
+    /// On inputs of at most 7 single-primitive leaves the root's treelet holds the whole tree, so
+    /// one treelet pass finds the global optimum over all trees (leaf collapse included): equal
+    /// to the brute force, under every metric, for leaf bounds 1 and 3.
+    #[test]
+    fn treelet_pass_finds_the_global_optimum_of_small_trees() {
+        let mut rng = Rng::new(16);
+        for trial in 0..60 {
+            let n = 2 + trial % 6;
+            let size = 0.1 + 3.0 * rng.f32();
+            let tris = random_triangles(
+                &mut rng,
+                n,
+                &Aabb::new(Vec3::ZERO, Vec3::new(10.0, 4.0, 7.0)),
+                size,
+            );
+            let (boxes, centroids) = boxes_of(&tris);
+            for h in Heuristic::ALL {
+                for max_leaf in [1, 3] {
+                    let cfg = BuildConfig {
+                        heuristic: h,
+                        split: SplitSearch::Sweep,
+                        max_leaf,
+                        ..BuildConfig::default()
+                    };
+                    let greedy =
+                        build(&boxes, &centroids, &BuildConfig { max_leaf: 1, ..cfg }).unwrap();
+                    let opt = OptimizeConfig {
+                        treelets: true,
+                        reinsertion: false,
+                        max_passes: 1,
+                        ..OptimizeConfig::default()
+                    };
+                    let (t, _) = optimize(&greedy, &cfg, &opt, &mut |_| {}).unwrap();
+                    t.validate(&boxes).unwrap();
+                    let m = Metric::new(h, &t.scene);
+                    let mut memo = vec![f64::NAN; 1 << n];
+                    let want = brute((1u32 << n) - 1, &boxes, &m, &cfg, &mut memo);
+                    let got = t.cost(h, &cfg);
+                    assert!(
+                        (got - want).abs() <= 1e-9 * want,
+                        "trial {trial} {h} max_leaf {max_leaf}: {got} vs optimum {want}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// Every pass lowers the cost or stops; the result validates, keeps leaves within
+    /// `max_leaf`, respects a tight depth cap, and its cost is the reported one.
+    #[test]
+    fn passes_never_raise_the_cost_and_the_depth_cap_holds() {
+        let mut rng = Rng::new(17);
+        for (n, max_depth) in [(3000, 13), (3000, MAX_DEPTH_TEST), (500, 9)] {
+            let tris =
+                random_triangles(&mut rng, n, &Aabb::new(Vec3::ZERO, Vec3::splat(50.0)), 2.0);
+            let (boxes, centroids) = boxes_of(&tris);
+            for h in [Heuristic::Sah, Heuristic::Siroh] {
+                let cfg = BuildConfig {
+                    heuristic: h,
+                    max_depth,
+                    ..BuildConfig::default()
+                };
+                let greedy = build(&boxes, &centroids, &cfg).unwrap();
+                let mut costs = vec![greedy.cost(h, &cfg)];
+                let (t, rep) = optimize(&greedy, &cfg, &OptimizeConfig::default(), &mut |r| {
+                    costs.push(r.cost)
+                })
+                .unwrap();
+                t.validate(&boxes).unwrap();
+                assert!(costs.windows(2).all(|w| w[1] <= w[0]), "{h}: {costs:?}");
+                assert!(!rep.passes.is_empty());
+                let got = t.cost(h, &cfg);
+                let last = *costs.last().unwrap();
+                assert!((got - last).abs() <= 1e-9 * got, "{got} vs reported {last}");
+                assert!(got < costs[0], "{h} n {n}: no gain at all");
+                let st = t.stats(&cfg);
+                assert!(st.max_depth <= max_depth, "{h}: depth {}", st.max_depth);
+                assert!(st.leaf_size_histogram.len() <= cfg.max_leaf as usize + 1);
+                // The same input gives the same tree.
+                let (again, _) =
+                    optimize(&greedy, &cfg, &OptimizeConfig::default(), &mut |_| {}).unwrap();
+                assert_eq!(t.nodes, again.nodes);
+                assert_eq!(t.prim_order, again.prim_order);
+            }
+        }
+    }
+
+    const MAX_DEPTH_TEST: u32 = crate::bvh::MAX_DEPTH;
+
+    #[test]
+    fn bad_settings_are_named() {
+        let bad = OptimizeConfig {
+            treelet_leaves: 11,
+            ..OptimizeConfig::default()
+        };
+        assert!(bad
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("treelet_leaves"));
+        let bad = OptimizeConfig {
+            min_gain: f64::NAN,
+            ..OptimizeConfig::default()
+        };
+        assert!(bad.check().unwrap_err().to_string().contains("min_gain"));
+    }
+}
