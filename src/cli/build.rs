@@ -36,7 +36,8 @@ pub struct BuildArgs {
     pub max_leaf: Option<u32>,
     /// Optimize the tree after the top-down build, under the same metric: treelet restructuring
     /// (Karras & Aila 2013, 7-leaf treelets, optimal by dynamic programming) with leaf collapse,
-    /// passes until one gains < 0.01 %. Prints the cost after each pass.
+    /// then reinsertion (Bittner et al. 2013), passes until one gains < 0.01 %, from two starts
+    /// with an iterated local search (README "Commands"). Prints the cost after each pass.
     #[arg(long)]
     pub optimize: bool,
     /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).

@@ -27,7 +27,7 @@ pub struct TreeOpts {
     #[arg(long)]
     pub ci: Option<f64>,
     /// Optimize every tree after the top-down build, under the metric it was built with
-    /// (treelet restructuring with leaf collapse; see `siroh build --help`).
+    /// (treelet restructuring with leaf collapse, and reinsertion; see README "Commands").
     #[arg(long)]
     pub optimize: bool,
     /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).
