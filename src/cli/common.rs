@@ -191,12 +191,21 @@ pub fn build_bvh(
         });
     })?;
     bar.finish_and_clear();
-    for rep in &tree.optimize {
+    if let Some(first) = tree.optimize.first() {
+        eprintln!(
+            "optimize {scene} {}: kept the tree from the greedy {} tree, in {} stage(s), {:.0} ms in all:",
+            cfg.heuristic,
+            first.start.map_or("?", |h| h.name()),
+            tree.optimize.len(),
+            tree.build_ms
+        );
+    }
+    for (i, rep) in tree.optimize.iter().enumerate() {
         let last = rep.passes.last().map_or(rep.initial_cost, |p| p.cost);
         eprintln!(
-            "optimize {scene} {} from the greedy {} tree (the cheaper start): cost {:.6} -> {:.6} ({:+.3} %) in {} passes, {:.0} ms",
+            "  stage {}: under {}: cost {:.6} -> {:.6} ({:+.3} %) in {} passes, {:.0} ms",
+            i + 1,
             rep.heuristic.map_or("?", |h| h.name()),
-            rep.start.map_or("?", |h| h.name()),
             rep.initial_cost,
             last,
             100.0 * (last - rep.initial_cost) / rep.initial_cost,
