@@ -1,4 +1,5 @@
-//! GPU kernels against the CPU reference over trees from every metric and split search, per ray:
+//! GPU kernels against the CPU reference over trees from every metric and split search (and the
+//! optimized trees), per ray:
 //! the same primitive (or an equal-t tie) AND the same nodes-visited / triangles-tested counts,
 //! since both run the same algorithm with the same float arithmetic.
 
@@ -88,10 +89,15 @@ fn gpu_equals_cpu_per_ray_for_every_metric_and_split() {
             (siroh::cli::validate::COUNTER_MAX_DIFF_FRACTION * rays.len() as f64) as usize
         };
         for heuristic in [Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact] {
-            for split in [SplitSearch::Sweep, SplitSearch::Binned { bins: 16 }] {
+            for (split, optimize) in [
+                (SplitSearch::Sweep, false),
+                (SplitSearch::Binned { bins: 16 }, false),
+                (SplitSearch::Sweep, true),
+            ] {
                 let cfg = BuildConfig {
                     heuristic,
                     split,
+                    optimize,
                     ..Default::default()
                 };
                 let flat = build_triangles(&tris, &cfg).unwrap().flatten(&tris);
@@ -102,7 +108,7 @@ fn gpu_equals_cpu_per_ray_for_every_metric_and_split() {
                     let (hits, counters) = gpu_trace(gpu, &tracer, &flat, &rays, variant);
                     let cpu_hits: Vec<GpuHit> = cpu.iter().map(|r| r.hit).collect();
                     let a = compare(&hits, &cpu_hits, DEFAULT_REL_TOL);
-                    let what = format!("{heuristic} {split} {variant:?}");
+                    let what = format!("{heuristic} {split} optimize {optimize} {variant:?}");
                     assert_eq!(a.mismatches, 0, "{what}: {a:?}");
                     assert!(a.agree > rays.len() * 99 / 100, "{what}: {a:?}");
                     let hits_n = hits
