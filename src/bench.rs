@@ -172,6 +172,9 @@ pub struct TreeRow {
     pub heuristic: Heuristic,
     /// Split search.
     pub split: String,
+    /// Whether the tree was optimized after the top-down build (`--optimize`).
+    #[serde(default)]
+    pub optimize: bool,
     /// Inner nodes plus leaves.
     pub nodes: usize,
     /// Leaves.
@@ -357,6 +360,7 @@ fn tree_row(scene: &Scene, b: &BuiltTree, builds: &[f64]) -> TreeRow {
         triangles: scene.triangles.len(),
         heuristic: b.cfg.heuristic,
         split: b.cfg.split.to_string(),
+        optimize: b.cfg.optimize,
         nodes: b.stats.nodes,
         leaves: b.stats.leaves,
         max_depth: b.stats.max_depth,
@@ -921,6 +925,7 @@ mod tests {
             triangles: 1,
             heuristic: h,
             split: "sweep".into(),
+            optimize: false,
             nodes: 1,
             leaves: 1,
             max_depth: 0,

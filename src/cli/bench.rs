@@ -166,6 +166,9 @@ pub struct BenchJson {
     pub config: BenchConfig,
     /// Split search of every tree.
     pub split: String,
+    /// Whether every tree was optimized after the top-down build (`--optimize`).
+    #[serde(default)]
+    pub optimize: bool,
     /// Date of the run (UTC).
     pub date: String,
     /// Every row of every finished scene (SPEC §6 ROW).
@@ -253,6 +256,18 @@ pub fn markdown(
         cfg.repeats,
         cfg.build_repeats
     );
+    if let Some(t) = results.first().and_then(|r| r.trees.first()) {
+        let _ = writeln!(
+            s,
+            "Trees: {} split search{}.\n",
+            t.split,
+            if t.optimize {
+                ", optimized after the top-down build (`--optimize`: each tree the cheapest found under its own metric)"
+            } else {
+                ", greedy top-down (not optimized)"
+            }
+        );
+    }
     if let Some(f) = &cfg.ray_file {
         let _ = writeln!(
             s,
@@ -705,12 +720,13 @@ pub fn run(args: &BenchArgs) -> CliResult {
         .into());
     }
     println!(
-        "bench on {} ({}, driver {}): {} scene(s), trees {:?}, rays {:?}, kernel {}",
+        "bench on {} ({}, driver {}): {} scene(s), trees {:?}{}, rays {:?}, kernel {}",
         info.name,
         info.device_type,
         info.driver,
         names.len(),
         cfg.heuristics.iter().map(|h| h.name()).collect::<Vec<_>>(),
+        if base.optimize { " (optimized)" } else { "" },
         cfg.rays.iter().map(|k| k.name()).collect::<Vec<_>>(),
         cfg.kernel
     );
@@ -738,6 +754,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
         device,
         config: cfg.clone(),
         split: base.split.to_string(),
+        optimize: base.optimize,
         date: today(),
         results: Vec::new(),
         scenes: Vec::new(),
