@@ -95,6 +95,9 @@ pub struct PassReport {
     pub tried: u64,
     /// Nodes it moved.
     pub moved: u64,
+    /// Wall-clock time of the treelet part of the pass (ms; the rest of `ms` is reinsertion).
+    #[serde(default)]
+    pub treelet_ms: f64,
     /// Wall-clock time of the pass (ms).
     pub ms: f64,
 }
@@ -202,6 +205,7 @@ pub fn optimize(
     for pass in 1..=opt.max_passes {
         let t = Instant::now();
         let (treelets, rewritten) = if opt.treelets { o.pass() } else { (0, 0) };
+        let treelet_ms = t.elapsed().as_secs_f64() * 1e3;
         let (tried, moved) = if opt.reinsertion {
             o.reinsertion_pass()
         } else {
@@ -217,6 +221,7 @@ pub fn optimize(
             treelets,
             tried,
             moved,
+            treelet_ms,
             ms: t.elapsed().as_secs_f64() * 1e3,
         };
         on_pass(&r);
@@ -628,7 +633,9 @@ impl<'a> Optimizer<'a> {
         let (pn_n, hn) = (self.nodes[n as usize].p, self.nodes[n as usize].height);
         let floor = ct * pn_n;
         let max_depth = self.cfg.max_depth;
-        let (mut best, mut best_x) = (f64::INFINITY, NONE);
+        // Bounded from the start by the cost of putting it back where it was (= `removal`): only
+        // places strictly cheaper are searched.
+        let (mut best, mut best_x) = (removal - tol, NONE);
         heap.clear();
         heap.push(Candidate {
             induced: 0.0,
@@ -664,7 +671,7 @@ impl<'a> Optimizer<'a> {
                 }
             }
         }
-        let moved = best_x != NONE && best_x != sib && best < removal - tol;
+        let moved = best_x != NONE && best_x != sib;
         let x = if moved { best_x } else { sib };
         // In: the parent's slot becomes the new node over `x` and `n`.
         let xp = self.nodes[x as usize].parent;

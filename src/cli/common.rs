@@ -185,8 +185,8 @@ pub fn build_bvh(
         bar.set_message(format!("{} cost {:.4}", r.heuristic, r.cost));
         bar.suspend(|| {
             eprintln!(
-                "optimize {scene} {} from the greedy {} tree: pass {}: cost {:.6}{gain}, {}/{} treelets rewritten, {}/{} nodes reinserted, {:.0} ms",
-                r.heuristic, r.start, r.pass, r.cost, r.rewritten, r.treelets, r.moved, r.tried, r.ms
+                "optimize {scene} {} from the greedy {} tree: pass {}: cost {:.6}{gain}, {}/{} treelets rewritten, {}/{} nodes reinserted, {:.0} ms ({:.0} treelets)",
+                r.heuristic, r.start, r.pass, r.cost, r.rewritten, r.treelets, r.moved, r.tried, r.ms, r.treelet_ms
             )
         });
     })?;
