@@ -51,6 +51,12 @@ impl Bvh {
 
     /// Statistics of this tree, costs with the `ct`/`ci` of `cfg`.
     pub fn stats(&self, cfg: &BuildConfig) -> TreeStats {
+        self.stats_with(cfg, true)
+    }
+
+    /// [`Bvh::stats`], pricing under the exact metric only when `exact` is set (else its cost is
+    /// NaN): on millions of triangles that pricing takes most of the time.
+    pub fn stats_with(&self, cfg: &BuildConfig, exact: bool) -> TreeStats {
         let mut leaves = 0;
         let mut hist = Vec::new();
         let mut max_depth = 0;
@@ -79,7 +85,11 @@ impl Bvh {
             leaf_size_histogram: hist,
             sah_cost: self.cost(Heuristic::Sah, cfg),
             siroh_cost: self.cost(Heuristic::Siroh, cfg),
-            exact_cost: self.cost(Heuristic::Exact, cfg),
+            exact_cost: if exact {
+                self.cost(Heuristic::Exact, cfg)
+            } else {
+                f64::NAN
+            },
             build_ms: self.build_ms,
         }
     }

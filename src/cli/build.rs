@@ -40,6 +40,10 @@ pub struct BuildArgs {
     /// with an iterated local search (README "Commands"). Prints the cost after each pass.
     #[arg(long)]
     pub optimize: bool,
+    /// Do not price the tree under the exact metric (on millions of triangles that takes most of
+    /// the time); `exact_cost` is then null.
+    #[arg(long)]
+    pub no_exact: bool,
     /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).
     #[arg(long)]
     pub scene_dir: Option<PathBuf>,
@@ -81,8 +85,8 @@ pub struct BuildReport {
     pub sah_cost: f64,
     /// Tree cost under SIROH.
     pub siroh_cost: f64,
-    /// Tree cost under the exact interior metric.
-    pub exact_cost: f64,
+    /// Tree cost under the exact interior metric (None with `--no-exact`).
+    pub exact_cost: Option<f64>,
     /// `leaf_size_histogram[k]` = leaves holding `k` triangles.
     pub leaf_size_histogram: Vec<usize>,
     /// Time to price the tree under all three metrics, milliseconds.
@@ -120,7 +124,7 @@ impl BuildReport {
             optimize_report,
             sah_cost: stats.sah_cost,
             siroh_cost: stats.siroh_cost,
-            exact_cost: stats.exact_cost,
+            exact_cost: (!stats.exact_cost.is_nan()).then_some(stats.exact_cost),
             leaf_size_histogram: stats.leaf_size_histogram,
             stats_ms,
             load,
@@ -166,7 +170,7 @@ pub fn build_report(
     tree.validate(&boxes)
         .map_err(|e| format!("scene `{}`: the built tree is invalid: {e}", scene.name))?;
     let start = std::time::Instant::now();
-    let stats = tree.stats(&cfg);
+    let stats = tree.stats_with(&cfg, !args.no_exact);
     let stats_ms = start.elapsed().as_secs_f64() * 1e3;
     Ok(BuildReport::new(
         &scene.name,
@@ -210,7 +214,7 @@ pub fn summary(r: &BuildReport) -> String {
     format!(
         "scene {}: {} triangles ({} read, {} zero-area dropped, {} objects{}), loaded in {:.1} ms\n\
          tree: {} {}{bins}{}, ct {} ci {}: {} nodes, {} leaves, max depth {}, built in {:.1} ms\n\
-         cost: sah {:.4}  siroh {:.4}  exact {:.4}  (priced in {:.1} ms)\n\
+         cost: sah {:.4}  siroh {:.4}  exact {}  (priced in {:.1} ms)\n\
          leaf sizes (size:count): {}",
         r.scene,
         r.triangles,
@@ -230,7 +234,8 @@ pub fn summary(r: &BuildReport) -> String {
         r.build_ms,
         r.sah_cost,
         r.siroh_cost,
-        r.exact_cost,
+        r.exact_cost
+            .map_or("(not priced)".to_string(), |c| format!("{c:.4}")),
         r.stats_ms,
         hist.join(" ")
     )

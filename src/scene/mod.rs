@@ -146,6 +146,14 @@ pub enum SceneError {
         /// Box upper corner.
         max: [f32; 3],
     },
+    /// A sized built-in (`forest:N`) with a bad size.
+    #[error("scene `{spec}`: {message}")]
+    BadSize {
+        /// The argument.
+        spec: String,
+        /// What is wrong.
+        message: String,
+    },
     #[error("unknown scene `{spec}`: not a file; valid names: {valid}")]
     Unknown {
         /// The argument.
@@ -389,7 +397,12 @@ pub fn load(
     scene_dir_arg: Option<&Path>,
     opts: LoadOptions,
 ) -> Result<Scene, SceneError> {
-    let scene = if let Some(scene) = procedural::build(spec, opts) {
+    let scene = if let Some(sized) = procedural::build_sized(spec, opts) {
+        sized.map_err(|message| SceneError::BadSize {
+            spec: spec.to_string(),
+            message,
+        })?
+    } else if let Some(scene) = procedural::build(spec, opts) {
         scene
     } else if let Some(manifest) = Manifest::bundled(spec) {
         load_manifest(&manifest?, scene_dir_arg, opts)?
@@ -400,7 +413,7 @@ pub fn load(
             return Err(SceneError::Unknown {
                 spec: spec.to_string(),
                 valid: format!(
-                    "{} (or a path to an .obj, .gltf, .glb, .ply or .toml file)",
+                    "{}, forest:N (the forest tiled to N triangles, e.g. forest:4M) (or a path to an .obj, .gltf, .glb, .ply or .toml file)",
                     valid.join(", ")
                 ),
             });

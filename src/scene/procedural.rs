@@ -25,6 +25,80 @@ pub const FOREST_TRIANGLES: usize = 174_511;
 /// Triangle count of `cornell`.
 pub const CORNELL_TRIANGLES: usize = 30;
 
+/// Largest `forest:N` (triangles): about 4 GB of triangles and tree on the host.
+pub const MAX_SIZED_TRIANGLES: u64 = 100_000_000;
+
+/// `forest:N` (N triangles, suffix `k` or `M` allowed: `forest:16M`): the forest tiled on a grid
+/// of 40 m tiles (as square as the count allows, row by row), the last tile cut at N triangles, so
+/// any size exists; the camera flight and the light are the first tile's. `None` when `name` is
+/// not of that form; an error naming the value for a bad or too large N.
+pub fn build_sized(name: &str, opts: LoadOptions) -> Option<Result<Scene, String>> {
+    let n = name.strip_prefix("forest:")?;
+    Some(parse_count(n).and_then(|n| {
+        if n == 0 || n > MAX_SIZED_TRIANGLES {
+            return Err(format!(
+                "{n} triangles: give 1 to {MAX_SIZED_TRIANGLES} (e.g. forest:4M)"
+            ));
+        }
+        let start = std::time::Instant::now();
+        let mut s = build("forest", opts).expect("the forest is built in");
+        let (tile_tris, tile_ids, tile_normals) =
+            (s.triangles.clone(), s.object_ids.clone(), s.normals.clone());
+        let objects = s.stats.objects as u32;
+        let n = n as usize;
+        let tiles = n.div_ceil(tile_tris.len());
+        let cols = (tiles as f64).sqrt().ceil() as usize;
+        s.triangles.clear();
+        s.object_ids.clear();
+        if let Some(v) = s.normals.as_mut() {
+            v.clear();
+        }
+        for t in 0..tiles {
+            let off = Vec3::new(40.0 * (t % cols) as f32, 0.0, 40.0 * (t / cols) as f32);
+            let take = (n - s.triangles.len()).min(tile_tris.len());
+            s.triangles.extend(
+                tile_tris[..take]
+                    .iter()
+                    .map(|tr| Triangle::new(tr.v[0] + off, tr.v[1] + off, tr.v[2] + off)),
+            );
+            s.object_ids
+                .extend(tile_ids[..take].iter().map(|&o| o + t as u32 * objects));
+            if let (Some(v), Some(tn)) = (s.normals.as_mut(), tile_normals.as_ref()) {
+                v.extend_from_slice(&tn[..take]);
+            }
+        }
+        s.name = name.to_string();
+        s.stats = LoadStats {
+            triangles_read: s.triangles.len(),
+            zero_area_dropped: 0,
+            objects: tiles * objects as usize,
+            load_ms: start.elapsed().as_secs_f64() * 1e3,
+            ..s.stats
+        };
+        Ok(s)
+    }))
+}
+
+/// `N`, `Nk` or `NM` (decimal) as a count.
+fn parse_count(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let (digits, mul) = match t.as_bytes().last() {
+        Some(b'k' | b'K') => (&t[..t.len() - 1], 1_000u64),
+        Some(b'M' | b'm') => (&t[..t.len() - 1], 1_000_000u64),
+        _ => (t, 1),
+    };
+    let bad = || format!("{s:?} is not a triangle count (e.g. 1000000, 500k, 4M)");
+    let v: f64 = digits.parse().map_err(|_| bad())?;
+    if !(v.is_finite() && v > 0.0) {
+        return Err(bad());
+    }
+    let n = (v * mul as f64).round();
+    if n > u64::MAX as f64 / 2.0 {
+        return Err(bad());
+    }
+    Ok(n as u64)
+}
+
 /// Build the built-in scene `name`, or `None` if there is no such built-in.
 pub fn build(name: &str, opts: LoadOptions) -> Option<Scene> {
     let start = std::time::Instant::now();
