@@ -21,6 +21,7 @@ mod stats;
 mod sweep;
 mod topdown;
 mod tree;
+pub mod treefile;
 mod validate;
 
 #[cfg(test)]
