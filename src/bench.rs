@@ -24,7 +24,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use crate::bvh::{BuildConfig, Heuristic};
-use crate::cli::common::{build_tree, BoxError, BuiltTree};
+use crate::cli::common::{build_tree, BoxError, BuiltTree, TreeArg};
 use crate::frame::{self, FrameSpec};
 use crate::geom::Ray;
 use crate::gpu::spawn::{SecondaryRaygen, SpawnBindings, SpawnSpec};
@@ -91,6 +91,10 @@ pub struct BenchConfig {
     /// The ray file of [`RayKind::File`] in `rays`, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ray_file: Option<RayFileInfo>,
+    /// The `--tree` file measured in place of the tree of its heuristic (whose rows then say
+    /// split "file"), as named on the command line.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tree_file: Option<String>,
 }
 
 /// A ray file traced as a distribution: where it came from and what it held.
@@ -455,13 +459,16 @@ fn order_seed(seed: u32, d: usize) -> u64 {
 }
 
 /// Run the bench on one scene with builder settings `base` (its heuristic is replaced by each of
-/// `cfg.heuristics`). `file_rays` are the rays of [`RayKind::File`] when `cfg.rays` names it.
+/// `cfg.heuristics`). `file_rays` are the rays of [`RayKind::File`] when `cfg.rays` names it;
+/// `tree_file` is measured in place of the tree of its heuristic (read once, no build time).
+#[allow(clippy::too_many_arguments)]
 pub fn run_scene(
     gpu: &Gpu,
     scene: &Scene,
     base: &BuildConfig,
     cfg: &BenchConfig,
     file_rays: Option<&[Ray]>,
+    tree_file: Option<&TreeArg>,
     progress: &dyn Progress,
 ) -> Result<SceneResult, BoxError> {
     if cfg.heuristics.is_empty()
@@ -492,6 +499,20 @@ pub fn run_scene(
     let mut built = Vec::new();
     let mut trees = Vec::new();
     for &h in &cfg.heuristics {
+        if let Some(t) = tree_file.filter(|t| t.file.heuristic == h) {
+            let b = t.built(
+                scene,
+                &BuildConfig {
+                    heuristic: h,
+                    ..*base
+                },
+            )?;
+            let mut row = tree_row(scene, &b, &[0.0]);
+            row.split = "file".into();
+            trees.push(row);
+            built.push(b);
+            continue;
+        }
         progress.start(
             cfg.build_repeats as u64,
             &format!("{}: building {h} tree", scene.name),

@@ -1,6 +1,7 @@
 //! The GPU subcommands as a user runs them, every one under `--validation` (a validation message
 //! makes the command fail): per-ray GPU = CPU agreement on every built-in scene and on Sibenik,
 //! on scenes given as glTF and PLY files, on rays read from a file (validate and bench),
+//! on trees read from a file (validate, render, bench),
 //! a rendered golden scene whose image statistics are checked, the cost-difference map, GPU-assisted
 //! validation on a small scene, and one-line errors for bad arguments.
 
@@ -221,6 +222,94 @@ fn rays_from_a_file_in_validate_and_bench() {
         assert_eq!(r["overflowed"], 0);
         assert!(r["gpu_ms_median"].as_f64().unwrap() > 0.0);
     }
+}
+
+#[test]
+fn trees_from_a_file_in_validate_render_and_bench() {
+    let tree = tmp("room-siroh.json");
+    let t = tree.to_str().unwrap();
+    ok(&siroh(&[
+        "build",
+        "room",
+        "--heuristic",
+        "siroh",
+        "--out",
+        t,
+    ]));
+    // validate: the file stands in for the SIROH tree, beside the SAH tree built here.
+    let out = ok(&siroh(&[
+        "validate",
+        "room",
+        "--tree",
+        t,
+        "--validation",
+        "--size",
+        "64x48",
+    ]));
+    assert!(out.contains("all distributions agree"), "{out}");
+    assert!(out.contains("in place of the siroh tree"), "{out}");
+    // render: the file's tree.
+    let png = tmp("room-file.png");
+    let out = ok(&siroh(&[
+        "render",
+        "room",
+        "--tree",
+        t,
+        "--size",
+        "32x24",
+        "--png",
+        png.to_str().unwrap(),
+        "--validation",
+    ]));
+    assert!(out.contains("siroh tree"), "{out}");
+    // bench: measured in place of the SIROH tree, the rows say split "file".
+    let json = tmp("tree-bench.json");
+    ok(&siroh(&[
+        "bench",
+        "room",
+        "--tree",
+        t,
+        "--rays",
+        "primary",
+        "--frames",
+        "2",
+        "--size",
+        "32x32",
+        "--max-rounds",
+        "1",
+        "--budget-s",
+        "0",
+        "--build-repeat",
+        "1",
+        "--quiet",
+        "--validation",
+        "--json",
+        json.to_str().unwrap(),
+    ]));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["config"]["tree_file"], t);
+    let splits: Vec<(String, String)> = v["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            (
+                r["heuristic"].as_str().unwrap().into(),
+                r["split"].as_str().unwrap().into(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        splits,
+        [
+            ("sah".into(), "sweep".into()),
+            ("siroh".into(), "file".into())
+        ]
+    );
+    // A tree of another scene is one error line.
+    let out = siroh(&["validate", "cornell", "--tree", t, "--validation"]);
+    common::one_line_error(&out, "not a tree of scene `cornell`");
 }
 
 #[test]

@@ -265,11 +265,12 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
         budget_s: 0.0,
         max_rounds: 1,
         ray_file: None,
+        tree_file: None,
     };
     let base = args.tree.config(Heuristic::Sah)?;
     let mut cost = Vec::new();
     for s in &scenes {
-        let r = bench::run_scene(&gpu, s, &base, &cfg, None, &Quiet)?;
+        let r = bench::run_scene(&gpu, s, &base, &cfg, None, None, &Quiet)?;
         cost.extend(r.rows.iter().map(|x: &BenchRow| CostModelRow {
             scene: r.scene.clone(),
             heuristic: x.tree.heuristic,

@@ -10,7 +10,9 @@ use std::path::{Path, PathBuf};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
-use super::common::{check_validation, parse_size, write_file_atomic as write, GpuOpts, TreeOpts};
+use super::common::{
+    check_validation, parse_size, write_file_atomic as write, GpuOpts, TreeArg, TreeOpts,
+};
 use super::CliResult;
 use crate::bench::{self, BenchConfig, BenchRow, DeltaRow, Progress, SceneResult, Timing};
 use crate::bvh::Heuristic;
@@ -26,6 +28,11 @@ pub struct BenchArgs {
     /// Heuristics compared, the first being the baseline (and the tree of the A/A control).
     #[arg(long, default_value = "sah,siroh")]
     pub heuristic: String,
+    /// A tree built elsewhere (README "Tree files"), for the one scene named: checked against
+    /// its triangles, then measured in place of the tree of its heuristic (added to --heuristic
+    /// when absent; its rows say split "file").
+    #[arg(long = "tree", value_name = "FILE")]
+    pub tree_file: Option<PathBuf>,
     /// Ray distributions: primary, shadow, ao, diffuse, interior, exterior, and at most one
     /// file:PATH of rays made elsewhere (siroh's ray format or .npy float32 N×8; traced
     /// closest-hit, the whole file in every frame).
@@ -273,6 +280,17 @@ pub fn markdown(
             s,
             "Rays `file`: {} ({} rays, traced closest-hit, the whole file in every frame; {} invalid, traced as clean misses; {} with tmin < 0).\n",
             f.path, f.rays, f.invalid, f.negative_tmin
+        );
+    }
+    if let Some(t) = &cfg.tree_file {
+        let h = results
+            .iter()
+            .flat_map(|r| &r.trees)
+            .find(|x| x.split == "file")
+            .map_or("?", |x| x.heuristic.name());
+        let _ = writeln!(
+            s,
+            "Tree from `{t}` in place of the {h} tree (its rows: split `file`, no build time).\n"
         );
     }
     let others: Vec<Heuristic> = cfg.heuristics[1..].to_vec();
@@ -635,6 +653,19 @@ pub fn run(args: &BenchArgs) -> CliResult {
         .split(',')
         .map(|h| h.trim().parse())
         .collect::<Result<_, _>>()?;
+    let tree_file = TreeArg::read(args.tree_file.as_deref())?;
+    let heuristics = TreeArg::add_heuristic(tree_file.as_ref(), heuristics);
+    if let Some(t) = &tree_file {
+        if args.scenes.len() != 1 {
+            return Err(format!(
+                "--tree {}: a tree belongs to one scene; name exactly one (got {})",
+                t.path.display(),
+                args.scenes.len()
+            )
+            .into());
+        }
+        println!("{}", t.describe());
+    }
     let selection = crate::rays::RaySelection::parse(&args.rays)?;
     let rays = selection.kinds;
     if heuristics.is_empty() || rays.is_empty() {
@@ -708,6 +739,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
         ray_file: file
             .as_ref()
             .map(|f| bench::RayFileInfo::new(&f.path, &f.rays)),
+        tree_file: tree_file.as_ref().map(|t| t.path.display().to_string()),
     };
     let base = args.tree.config(cfg.heuristics[0])?;
     let gpu = args.gpu.open()?;
@@ -766,7 +798,15 @@ pub fn run(args: &BenchArgs) -> CliResult {
     for (i, name) in names.iter().enumerate() {
         let result = args.tree.load(name).and_then(|s| {
             let file_rays = file.as_ref().map(|f| f.rays.as_slice());
-            bench::run_scene(&gpu, &s, &base, &cfg, file_rays, &progress)
+            bench::run_scene(
+                &gpu,
+                &s,
+                &base,
+                &cfg,
+                file_rays,
+                tree_file.as_ref(),
+                &progress,
+            )
         });
         match result {
             Ok(r) => {

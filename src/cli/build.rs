@@ -46,6 +46,14 @@ pub struct BuildArgs {
     /// Write the statistics as one JSON object to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Write the tree to this file (README "Tree files"): JSON when the name ends in .json, else
+    /// siroh's binary layout.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Read the tree from this file instead of building one (checked against the scene's
+    /// triangles, then priced; with --out, converts between the binary layout and JSON).
+    #[arg(long, conflicts_with = "optimize")]
+    pub tree: Option<PathBuf>,
 }
 
 /// The JSON written by `siroh build --json` (SPEC §6 `tree` fields, and more).
@@ -162,13 +170,29 @@ pub fn build_report(
         LoadOptions::default(),
     )?;
     let (boxes, centroids) = scene.boxes_and_centroids();
-    let tree = super::common::build_bvh(&scene.name, &boxes, &centroids, &cfg)?;
-    tree.validate(&boxes)
-        .map_err(|e| format!("scene `{}`: the built tree is invalid: {e}", scene.name))?;
+    let (tree, cfg, split) = match &args.tree {
+        Some(path) => {
+            let file = super::common::read_tree_file(&scene.name, &boxes, path)?;
+            let cfg = BuildConfig {
+                heuristic: file.heuristic,
+                ..cfg
+            };
+            (file.bvh, cfg, "file".to_string())
+        }
+        None => {
+            let tree = super::common::build_bvh(&scene.name, &boxes, &centroids, &cfg)?;
+            tree.validate(&boxes)
+                .map_err(|e| format!("scene `{}`: the built tree is invalid: {e}", scene.name))?;
+            (tree, cfg, cfg.split.name().to_string())
+        }
+    };
+    if let Some(out) = &args.out {
+        bvh::treefile::write(out, &tree, cfg.heuristic)?;
+    }
     let start = std::time::Instant::now();
     let stats = tree.stats(&cfg);
     let stats_ms = start.elapsed().as_secs_f64() * 1e3;
-    Ok(BuildReport::new(
+    let mut report = BuildReport::new(
         &scene.name,
         scene.triangles.len(),
         &cfg,
@@ -176,7 +200,12 @@ pub fn build_report(
         stats_ms,
         scene.stats,
         tree.optimize.clone(),
-    ))
+    );
+    if args.tree.is_some() {
+        report.split = split;
+        report.bins = None;
+    }
+    Ok(report)
 }
 
 /// What loading skipped, for the summary line: empty when nothing was.

@@ -154,6 +154,90 @@ pub fn build_tree(scene: &Scene, cfg: &BuildConfig) -> Result<BuiltTree, BoxErro
     })
 }
 
+/// Read the tree file `path` (`--tree`) and check that it is a tree of the scene `name` whose
+/// triangle boxes are `boxes` ([`bvh::treefile::check_for_scene`]: primitive count, `validate()`).
+pub fn read_tree_file(
+    name: &str,
+    boxes: &[crate::geom::Aabb],
+    path: &std::path::Path,
+) -> Result<bvh::treefile::TreeFile, BoxError> {
+    let file = bvh::treefile::read(path)?;
+    bvh::treefile::check_for_scene(&file, path, name, boxes)?;
+    Ok(file)
+}
+
+/// A `--tree FILE` (bench, validate, render): read and checked as a tree before any scene is
+/// loaded; it takes the place of the tree siroh would build for its heuristic.
+pub struct TreeArg {
+    /// The file as named on the command line.
+    pub path: std::path::PathBuf,
+    /// What it holds.
+    pub file: bvh::treefile::TreeFile,
+}
+
+impl TreeArg {
+    /// Read `path`, if given.
+    pub fn read(path: Option<&std::path::Path>) -> Result<Option<TreeArg>, BoxError> {
+        path.map(|p| {
+            Ok(TreeArg {
+                path: p.to_path_buf(),
+                file: bvh::treefile::read(p)?,
+            })
+        })
+        .transpose()
+    }
+
+    /// `heuristics`, with the file's heuristic appended when it is not among them.
+    pub fn add_heuristic(this: Option<&TreeArg>, mut heuristics: Vec<Heuristic>) -> Vec<Heuristic> {
+        if let Some(t) = this {
+            if !heuristics.contains(&t.file.heuristic) {
+                heuristics.push(t.file.heuristic);
+            }
+        }
+        heuristics
+    }
+
+    /// The line that says which tree the file replaces.
+    pub fn describe(&self) -> String {
+        format!(
+            "tree from {}: {} nodes over {} primitives, in place of the {} tree",
+            self.path.display(),
+            self.file.bvh.nodes.len(),
+            self.file.bvh.prim_order.len(),
+            self.file.heuristic
+        )
+    }
+
+    /// The file's tree as a [`BuiltTree`] of `scene`, after [`bvh::treefile::check_for_scene`];
+    /// costs from `base`, its `build_ms` 0.
+    pub fn built(&self, scene: &Scene, base: &BuildConfig) -> Result<BuiltTree, BoxError> {
+        let (boxes, _) = scene.boxes_and_centroids();
+        bvh::treefile::check_for_scene(&self.file, &self.path, &scene.name, &boxes)?;
+        let cfg = BuildConfig {
+            heuristic: self.file.heuristic,
+            ..*base
+        };
+        Ok(BuiltTree {
+            cfg,
+            stats: self.file.bvh.stats(&cfg),
+            flat: self.file.bvh.flatten(&scene.triangles),
+        })
+    }
+}
+
+/// The tree of `cfg.heuristic` for `scene`: the `--tree` file's when it stands in for that
+/// heuristic, else built by [`build_tree`].
+pub fn tree_or_file(
+    scene: &Scene,
+    cfg: &BuildConfig,
+    file: Option<&TreeArg>,
+) -> Result<BuiltTree, BoxError> {
+    match file {
+        Some(t) if t.file.heuristic == cfg.heuristic => t.built(scene, cfg),
+        _ => build_tree(scene, cfg),
+    }
+}
+
 /// [`bvh::build`], and when `cfg.optimize` is set a progress bar on stderr over the optimizer's
 /// passes and one line per pass with the tree's cost under its metric.
 pub fn build_bvh(

@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 use glam::Vec3;
 
 use super::common::{
-    build_tree, check_frame, check_validation, parse_size, BoxError, BuiltTree, GpuOpts, TreeOpts,
+    check_frame, check_validation, parse_size, tree_or_file, BoxError, BuiltTree, GpuOpts, TreeArg,
+    TreeOpts,
 };
 use super::CliResult;
 use crate::bvh::Heuristic;
@@ -59,6 +60,10 @@ pub struct RenderArgs {
     /// --diff-heuristics: the signed cost-difference heat map.
     #[arg(long)]
     pub png: Option<PathBuf>,
+    /// A tree built elsewhere (README "Tree files"): checked against the scene's triangles, then
+    /// rendered (with --diff-heuristics: in place of the tree of its heuristic).
+    #[arg(long = "tree", value_name = "FILE", conflicts_with = "heuristic")]
+    pub tree_file: Option<PathBuf>,
     /// Two heuristics A,B: write the per-pixel cost difference B − A of their trees.
     #[arg(long, value_name = "A,B")]
     pub diff_heuristics: Option<String>,
@@ -175,6 +180,17 @@ pub fn run(args: &RenderArgs) -> CliResult {
     if args.out.is_none() && args.png.is_none() {
         return Err("nothing to write: give --out FILE.exr and/or --png FILE.png".into());
     }
+    let tree_file = TreeArg::read(args.tree_file.as_deref())?;
+    if let (Some(t), Some((a, b))) = (&tree_file, diff) {
+        if t.file.heuristic != a && t.file.heuristic != b {
+            return Err(format!(
+                "{}: the tree stands in for {}, which --diff-heuristics {a},{b} does not name",
+                t.path.display(),
+                t.file.heuristic
+            )
+            .into());
+        }
+    }
     let scene = args.tree.load(&args.scene)?;
     let bounds = scene.bounds();
     let gpu = args.gpu.open()?;
@@ -190,8 +206,15 @@ pub fn run(args: &RenderArgs) -> CliResult {
         args.kernel.variant(Query::Any, false),
     );
     let tracer = Tracer::with_fp64(&gpu, &[primary_v, occlusion_v], 2, args.kernel.fp64())?;
-    let first = diff.map(|d| d.0).unwrap_or(args.heuristic);
-    let built = build_tree(&scene, &args.tree.config(first)?)?;
+    let first = diff.map(|d| d.0).unwrap_or(
+        tree_file
+            .as_ref()
+            .map_or(args.heuristic, |t| t.file.heuristic),
+    );
+    if let Some(t) = &tree_file {
+        println!("{}", t.describe());
+    }
+    let built = tree_or_file(&scene, &args.tree.config(first)?, tree_file.as_ref())?;
     let (tree, pass) = primary_pass(&gpu, &tracer, &built, first.name(), &primary, primary_v)?;
     let hit_pixels = pass.hits.iter().filter(|h| h.prim_id != NO_HIT).count();
     println!(
@@ -210,7 +233,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
     // The other tree for --diff-heuristics.
     let cost_diff = match diff {
         Some((a, b)) => {
-            let other = build_tree(&scene, &args.tree.config(b)?)?;
+            let other = tree_or_file(&scene, &args.tree.config(b)?, tree_file.as_ref())?;
             let (_, pb) = primary_pass(&gpu, &tracer, &other, b.name(), &primary, primary_v)?;
             let d: Vec<f32> = pb.cost.iter().zip(&pass.cost).map(|(y, x)| y - x).collect();
             let (ma, mb) = (mean(&pass.cost), mean(&pb.cost));

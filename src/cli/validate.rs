@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::common::{
-    build_tree, check_frame, check_validation, parse_size, BoxError, GpuOpts, TreeOpts,
+    check_frame, check_validation, parse_size, tree_or_file, BoxError, GpuOpts, TreeArg, TreeOpts,
 };
 use super::CliResult;
 use crate::agreement::{compare, compare_with_oracle, Agreement, DEFAULT_REL_TOL};
@@ -53,6 +53,10 @@ pub struct ValidateArgs {
     /// Trees to check (comma-separated heuristics).
     #[arg(long, default_value = "sah,siroh")]
     pub heuristic: String,
+    /// A tree built elsewhere (README "Tree files"): checked against the scene's triangles, then
+    /// validated in place of the tree of its heuristic (added to --heuristic when absent).
+    #[arg(long = "tree", value_name = "FILE")]
+    pub tree_file: Option<PathBuf>,
     /// Image size of the frame whose primary rays are checked (secondaries follow from its hits;
     /// interior/exterior sets have one ray per pixel).
     #[arg(long, default_value = "128x128")]
@@ -185,6 +189,8 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         .split(',')
         .map(|h| h.trim().parse())
         .collect::<Result<_, _>>()?;
+    let tree_file = TreeArg::read(args.tree_file.as_deref())?;
+    let heuristics = TreeArg::add_heuristic(tree_file.as_ref(), heuristics);
     let (width, height) = parse_size(&args.size)?;
     check_frame(args.frame, args.frames)?;
     let scene = args.tree.load(&args.scene)?;
@@ -241,10 +247,13 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             f.invalid.describe()
         );
     }
+    if let Some(t) = &tree_file {
+        println!("  {}", t.describe());
+    }
     let mut rows = Vec::new();
     let mut failed = Vec::new();
     for &h in &heuristics {
-        let built = build_tree(&scene, &args.tree.config(h)?)?;
+        let built = tree_or_file(&scene, &args.tree.config(h)?, tree_file.as_ref())?;
         let tree = DeviceTree::upload(&gpu, h.name(), &built.flat)?;
         let tris = triangles_of(&built.flat);
         // The primary hits of this tree (CPU reference) seed the secondary distributions.

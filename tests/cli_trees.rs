@@ -1,0 +1,217 @@
+//! Tree files as a user meets them (no GPU needed): `siroh build --out` writes the tree it built
+//! (binary or JSON) and `--tree` reads back the identical nodes and primitive order; bad files and
+//! trees of another scene are one clear line; a tree written from Python (scripts/tree_from_obj.py)
+//! is accepted.
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+use siroh::bvh::{self, treefile, BuildConfig, Heuristic, SplitSearch};
+use siroh::scene::{self, LoadOptions};
+
+fn siroh(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_siroh"))
+        .args(args)
+        .output()
+        .expect("run siroh")
+}
+
+fn ok(out: &Output) -> String {
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("siroh-cli-trees-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+/// The cost line and the shape line of `siroh build`'s summary, minus the build time.
+fn costs(out: &str) -> String {
+    out.lines()
+        .filter(|l| l.starts_with("cost:") || l.starts_with("leaf sizes"))
+        .map(|l| l.split("(priced").next().unwrap().to_string())
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn build_out_then_tree_reads_back_the_identical_tree() {
+    let scene = scene::load("room", None, LoadOptions::default()).unwrap();
+    let (boxes, cents) = scene.boxes_and_centroids();
+    for (h, name) in [
+        (Heuristic::Siroh, "room.bin"),
+        (Heuristic::Sah, "room.json"),
+    ] {
+        let path = tmp(name);
+        let p = path.to_str().unwrap();
+        let built = ok(&siroh(&[
+            "build",
+            "room",
+            "--heuristic",
+            h.name(),
+            "--split",
+            "sweep",
+            "--out",
+            p,
+        ]));
+        let cfg = BuildConfig {
+            heuristic: h,
+            split: SplitSearch::Sweep,
+            ..BuildConfig::default()
+        };
+        let want = bvh::build(&boxes, &cents, &cfg).unwrap();
+        let got = treefile::read(&path).unwrap();
+        assert_eq!(got.heuristic, h);
+        assert_eq!(got.bvh.nodes, want.nodes, "{name}");
+        assert_eq!(got.bvh.prim_order, want.prim_order, "{name}");
+        let read = ok(&siroh(&["build", "room", "--tree", p]));
+        assert!(read.contains(&format!("tree: {h} file")), "{read}");
+        assert_eq!(costs(&read), costs(&built), "{name}");
+        // --tree with --out converts; the content is unchanged.
+        let other = tmp(&format!(
+            "{name}.converted{}",
+            if name.ends_with("json") {
+                ".bin"
+            } else {
+                ".json"
+            }
+        ));
+        ok(&siroh(&[
+            "build",
+            "room",
+            "--tree",
+            p,
+            "--out",
+            other.to_str().unwrap(),
+        ]));
+        assert_eq!(treefile::read(&other).unwrap().bvh.nodes, want.nodes);
+    }
+}
+
+#[test]
+fn bad_tree_files_are_one_clear_line() {
+    let good = tmp("good.bin");
+    ok(&siroh(&["build", "room", "--out", good.to_str().unwrap()]));
+    let bytes = std::fs::read(&good).unwrap();
+    let write = |name: &str, b: &[u8]| {
+        let p = tmp(name);
+        std::fs::write(&p, b).unwrap();
+        p
+    };
+    let mut magic = bytes.clone();
+    magic[..8].copy_from_slice(b"NOTATREE");
+    let mut loose = bytes.clone();
+    // Node 1's box grown: no longer tight (and sticking out of the root).
+    let at = 32 + 32;
+    let x = f32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()) - 1.0;
+    loose[at..at + 4].copy_from_slice(&x.to_le_bytes());
+    let cases: Vec<(PathBuf, &str)> = vec![
+        (
+            write("short.bin", &bytes[..bytes.len() - 3]),
+            "does not match the header's",
+        ),
+        (write("magic.bin", &magic), "magic \"NOTATREE\""),
+        (write("empty.bin", b""), "empty file"),
+        (
+            write("bad.json", b"{\"format\":\"siroh-bvh\"}"),
+            "JSON: missing field",
+        ),
+        (write("loose.bin", &loose), "node 0: child 1 box sticks out"),
+        (tmp("missing.bin"), "missing.bin"),
+    ];
+    for (path, want) in &cases {
+        let out = siroh(&["build", "room", "--tree", path.to_str().unwrap()]);
+        common::one_line_error(&out, want);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains(path.file_name().unwrap().to_str().unwrap()),
+            "{stderr}"
+        );
+    }
+    // A tree of another scene: the primitive count, then the boxes.
+    let out = siroh(&["build", "cornell", "--tree", good.to_str().unwrap()]);
+    common::one_line_error(
+        &out,
+        "not a tree of scene `cornell`: the tree has 1200 primitives, the scene 30 triangles",
+    );
+    let room = scene::load("room", None, LoadOptions::default()).unwrap();
+    // Same count, other triangles: room with every triangle moved.
+    let moved = tmp("moved.obj");
+    let mut obj = String::new();
+    for t in &room.triangles {
+        for v in t.v {
+            obj += &format!("v {} {} {}\n", v.x + 0.5, v.y, v.z);
+        }
+    }
+    for i in 0..room.triangles.len() {
+        obj += &format!("f {} {} {}\n", 3 * i + 1, 3 * i + 2, 3 * i + 3);
+    }
+    std::fs::write(&moved, obj).unwrap();
+    let out = siroh(&[
+        "build",
+        moved.to_str().unwrap(),
+        "--tree",
+        good.to_str().unwrap(),
+    ]);
+    common::one_line_error(&out, "not a tree of scene `moved`");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not tight"));
+}
+
+#[test]
+fn a_tree_written_from_python_is_accepted() {
+    if Command::new("python3").arg("--version").output().is_err() {
+        eprintln!("SKIPPED: python3 not found, scripts/tree_from_obj.py not run");
+        return;
+    }
+    // A jittered grid of triangles as a one-object OBJ.
+    let mut rng = common::Lcg(11);
+    let mut obj = String::new();
+    let n = 500;
+    for i in 0..n {
+        let c = glam::Vec3::new((i % 10) as f32, (i / 10 % 10) as f32, (i / 100) as f32);
+        for _ in 0..3 {
+            let v = c + rng.v();
+            obj += &format!("v {} {} {}\n", v.x, v.y, v.z);
+        }
+    }
+    for i in 0..n {
+        obj += &format!("f {} {} {}\n", 3 * i + 1, 3 * i + 2, 3 * i + 3);
+    }
+    let mesh = tmp("grid.obj");
+    std::fs::write(&mesh, obj).unwrap();
+    let tree = tmp("python.bin");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/tree_from_obj.py");
+    let py = Command::new("python3")
+        .args([
+            script,
+            mesh.to_str().unwrap(),
+            tree.to_str().unwrap(),
+            "siroh",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let out = ok(&siroh(&[
+        "build",
+        mesh.to_str().unwrap(),
+        "--tree",
+        tree.to_str().unwrap(),
+    ]));
+    assert!(
+        out.contains("tree: siroh file") && out.contains(&format!("{n} triangles")),
+        "{out}"
+    );
+}
