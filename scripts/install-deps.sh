@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Installs the Debian/Ubuntu packages siroh needs, if any is missing: the Vulkan loader, Mesa's
 # lavapipe (a CPU Vulkan driver, so everything runs without a GPU), the Khronos validation layer,
-# vulkaninfo, and the static shaderc/glslang libraries the shader build links. With --peers, also
+# vulkaninfo, the static shaderc/glslang libraries the shader build links, and chromium (the headless
+# browser tests/cli_report.rs loads the HTML report in). With --peers, also
 # Embree 3 (libembree-dev), which only the optional `peers` feature (`siroh compare`) links.
 # Uses apt-get directly as root, else through sudo; if neither works, prints the command and stops.
 set -euo pipefail
-PKGS=(libvulkan1 mesa-vulkan-drivers vulkan-validationlayers vulkan-tools libshaderc-dev glslang-dev)
+PKGS=(libvulkan1 mesa-vulkan-drivers vulkan-validationlayers vulkan-tools libshaderc-dev glslang-dev chromium)
 for arg in "$@"; do
   case "$arg" in
     --peers) PKGS+=(libembree-dev) ;;

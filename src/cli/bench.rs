@@ -89,6 +89,9 @@ pub struct BenchArgs {
     /// Write SVG charts (fps.svg, cost.svg, delta.svg: the forest plot) into this directory.
     #[arg(long)]
     pub svg_dir: Option<PathBuf>,
+    /// Write one self-contained HTML page (tables, charts, device, command; see `siroh report`).
+    #[arg(long)]
+    pub html: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -147,7 +150,7 @@ pub struct DeviceJson {
 }
 
 impl DeviceJson {
-    fn describe(&self) -> String {
+    pub fn describe(&self) -> String {
         format!(
             "{} ({}), driver {}",
             self.name, self.device_type, self.driver
@@ -191,6 +194,9 @@ pub struct BenchJson {
     /// Whether every requested scene was attempted (false in files written mid-run).
     #[serde(default)]
     pub complete: bool,
+    /// The command line that ran the bench.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
 }
 
 fn pct(new: f64, base: f64) -> f64 {
@@ -518,7 +524,7 @@ fn csv(rows: &[&BenchRow]) -> String {
 }
 
 /// fps.svg, cost.svg and delta.svg (the forest plot of every Δ with its interval).
-fn charts(results: &[SceneResult], cfg: &BenchConfig) -> [(&'static str, String); 3] {
+pub(crate) fn charts(results: &[SceneResult], cfg: &BenchConfig) -> [(&'static str, String); 3] {
     let scenes: Vec<String> = results.iter().map(|r| r.scene.clone()).collect();
     let fps = cfg
         .heuristics
@@ -793,6 +799,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
         failed: Vec::new(),
         requested: names.clone(),
         complete: false,
+        command: Some(crate::cli::report::command_line()),
     };
     let describe = out.device.describe();
     for (i, name) in names.iter().enumerate() {
@@ -840,6 +847,9 @@ pub fn run(args: &BenchArgs) -> CliResult {
             args.md.as_deref(),
             args.svg_dir.as_deref(),
         )?;
+        if let Some(p) = &args.html {
+            write(p, &crate::cli::report::bench_page(&out, &[])?)?;
+        }
     }
     progress.0.finish_and_clear();
     let md = markdown(&out.scenes, &out.failed, &cfg, &describe);

@@ -41,6 +41,9 @@ pub enum Command {
     /// Peers side by side: obvhs, bvh and Embree 3 against our builders, traversal and kernel
     /// (builds with the `peers` feature only).
     Compare(compare::CompareArgs),
+    /// One self-contained HTML page from the JSON of bench, accuracy and compare, with render
+    /// previews and cost heat maps.
+    Report(report::ReportArgs),
 }
 
 pub mod accuracy;
@@ -52,6 +55,7 @@ pub mod info;
 pub mod kernels;
 pub mod rays;
 pub mod render;
+pub mod report;
 pub mod validate;
 
 /// Parse the process arguments and run the subcommand.
@@ -67,5 +71,6 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Kernels(a) => kernels::run(&a),
         Command::Accuracy(a) => accuracy::run(&a),
         Command::Compare(a) => compare::run(&a),
+        Command::Report(a) => report::run(&a),
     }
 }

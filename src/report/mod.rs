@@ -4,6 +4,7 @@
 pub mod colormap;
 pub mod exr;
 pub mod font;
+pub mod html;
 pub mod png;
 pub mod svg;
 

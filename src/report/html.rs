@@ -1,0 +1,258 @@
+//! One self-contained HTML page (`siroh report`, `siroh bench --html`): inline CSS, inline SVG
+//! charts, PNG images as `data:` URIs, and a small inline script; nothing is fetched.
+//!
+//! The script is the page's own check: on load it counts the tables and rows and writes
+//! `<p id="report-status">report ok: T tables, R rows</p>`; any script error (`window.onerror`)
+//! writes `report error: ...` there instead. `tests/cli_report.rs` loads the page in headless
+//! Chromium and reads that line from the DOM.
+
+use base64::Engine;
+
+/// Escape text for HTML content and attribute values.
+pub fn escape(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&#39;"),
+            _ => o.push(c),
+        }
+    }
+    o
+}
+
+/// Inline Markdown of one line: `code` and **bold**, the rest escaped.
+fn inline(s: &str) -> String {
+    let mut out = String::new();
+    for (i, part) in s.split('`').enumerate() {
+        if i % 2 == 1 {
+            out += &format!("<code>{}</code>", escape(part));
+        } else {
+            for (j, p) in escape(part).split("**").enumerate() {
+                if j % 2 == 1 {
+                    out += &format!("<b>{p}</b>");
+                } else {
+                    out += p;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The Markdown siroh writes (headings, paragraphs, pipe tables) as HTML.
+pub fn markdown_to_html(md: &str) -> String {
+    let mut out = String::new();
+    let lines: Vec<&str> = md.lines().collect();
+    let mut i = 0;
+    while i < lines.len() {
+        let l = lines[i].trim();
+        if l.starts_with('|') {
+            let mut rows = Vec::new();
+            while i < lines.len() && lines[i].trim().starts_with('|') {
+                rows.push(lines[i].trim());
+                i += 1;
+            }
+            out += "<table>\n";
+            for (k, r) in rows.iter().enumerate() {
+                let cells: Vec<&str> = r.trim_matches('|').split('|').map(str::trim).collect();
+                if cells
+                    .iter()
+                    .all(|c| !c.is_empty() && c.chars().all(|x| "-: ".contains(x)))
+                {
+                    continue; // the separator row
+                }
+                let tag = if k == 0 { "th" } else { "td" };
+                out += "<tr>";
+                for c in cells {
+                    out += &format!("<{tag}>{}</{tag}>", inline(c));
+                }
+                out += "</tr>\n";
+            }
+            out += "</table>\n";
+            continue;
+        }
+        if let Some(h) = l.strip_prefix('#') {
+            let level = 1 + h.chars().take_while(|&c| c == '#').count();
+            let level = (level + 1).min(6);
+            out += &format!(
+                "<h{level}>{}</h{level}>\n",
+                inline(h.trim_start_matches('#').trim())
+            );
+        } else if !l.is_empty() {
+            out += &format!("<p>{}</p>\n", inline(l));
+        }
+        i += 1;
+    }
+    out
+}
+
+fn cell(v: &serde_json::Value) -> String {
+    match v {
+        serde_json::Value::String(s) => escape(s),
+        serde_json::Value::Number(n) => match n.as_f64() {
+            Some(x) if n.is_f64() => format!("{x:.4}"),
+            _ => n.to_string(),
+        },
+        serde_json::Value::Null => String::new(),
+        other => {
+            let s = other.to_string();
+            if s.len() > 80 {
+                format!("{}…", escape(&s[..s.floor_char_boundary_compat(80)]))
+            } else {
+                escape(&s)
+            }
+        }
+    }
+}
+
+trait FloorBoundary {
+    fn floor_char_boundary_compat(&self, at: usize) -> usize;
+}
+impl FloorBoundary for str {
+    fn floor_char_boundary_compat(&self, mut at: usize) -> usize {
+        while !self.is_char_boundary(at) {
+            at -= 1;
+        }
+        at
+    }
+}
+
+/// Every array of objects in a JSON document, as one table each (columns: the keys of its first
+/// object whose values are not arrays), headed by its path. Used for the JSON of `siroh accuracy`
+/// and `siroh compare`, whose own structure the page does not need to know.
+pub fn json_tables(v: &serde_json::Value) -> String {
+    let mut out = String::new();
+    walk(v, "", &mut out);
+    out
+}
+
+fn walk(v: &serde_json::Value, path: &str, out: &mut String) {
+    match v {
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                let p = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                walk(x, &p, out);
+            }
+        }
+        serde_json::Value::Array(a) if a.first().is_some_and(|x| x.is_object()) => {
+            let cols: Vec<&String> = a[0]
+                .as_object()
+                .map(|o| {
+                    o.iter()
+                        .filter(|(_, x)| !x.is_array())
+                        .map(|(k, _)| k)
+                        .collect()
+                })
+                .unwrap_or_default();
+            if cols.is_empty() {
+                return;
+            }
+            *out += &format!("<h3>{}</h3>\n<table>\n<tr>", escape(path));
+            for c in &cols {
+                *out += &format!("<th>{}</th>", escape(c));
+            }
+            *out += "</tr>\n";
+            for row in a {
+                *out += "<tr>";
+                for c in &cols {
+                    *out += &format!(
+                        "<td>{}</td>",
+                        row.get(c.as_str()).map(cell).unwrap_or_default()
+                    );
+                }
+                *out += "</tr>\n";
+            }
+            *out += "</table>\n";
+        }
+        _ => {}
+    }
+}
+
+/// A PNG as an `<img>` with a `data:` URI.
+pub fn png_img(bytes: &[u8], alt: &str) -> String {
+    format!(
+        "<figure><img alt=\"{0}\" src=\"data:image/png;base64,{1}\"><figcaption>{0}</figcaption></figure>\n",
+        escape(alt),
+        base64::engine::general_purpose::STANDARD.encode(bytes)
+    )
+}
+
+/// An SVG document inline (its XML declaration dropped).
+pub fn svg_inline(svg: &str, caption: &str) -> String {
+    let body = match svg.find("<svg") {
+        Some(i) => &svg[i..],
+        None => svg,
+    };
+    format!(
+        "<figure class=\"chart\">{body}<figcaption>{}</figcaption></figure>\n",
+        escape(caption)
+    )
+}
+
+const STYLE: &str = "body{font-family:system-ui,sans-serif;margin:2em;max-width:110em;color:#222}\
+table{border-collapse:collapse;margin:1em 0;font-size:0.85em}\
+td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}th{background:#eee}\
+td:first-child,th:first-child{text-align:left}code{background:#f4f4f4;padding:0 3px}\
+figure{display:inline-block;margin:1em}figure svg,figure img{max-width:100%;border:1px solid #ddd}\
+#report-status{color:#777;font-size:0.8em}pre{background:#f4f4f4;padding:0.5em;white-space:pre-wrap}";
+
+const SCRIPT: &str = "window.onerror=function(m){var s=document.getElementById('report-status');\
+if(s){s.textContent='report error: '+m;}};\
+window.addEventListener('load',function(){var s=document.getElementById('report-status');\
+if(s.textContent.indexOf('report error')===0){return;}\
+var t=document.querySelectorAll('table').length,r=document.querySelectorAll('tr').length;\
+s.textContent='report ok: '+t+' tables, '+r+' rows';});";
+
+/// The whole page around `body`.
+pub fn page(title: &str, body: &str) -> String {
+    format!(
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\
+<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; img-src data:; style-src 'unsafe-inline'; script-src 'unsafe-inline'\">\
+<title>{0}</title><style>{STYLE}</style><script>{SCRIPT}</script></head>\n<body>\n<h1>{0}</h1>\n\
+<p id=\"report-status\">report not checked (scripts off)</p>\n{body}</body></html>\n",
+        escape(title)
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn markdown_tables_become_html_tables() {
+        let h = markdown_to_html(
+            "## Title\n\nSome `x<y` **bold**.\n\n| a | b |\n|---|--:|\n| 1 | <2> |\n",
+        );
+        assert!(h.contains("<h3>Title</h3>"), "{h}");
+        assert!(h.contains("<code>x&lt;y</code> <b>bold</b>"), "{h}");
+        assert!(
+            h.contains("<tr><th>a</th><th>b</th></tr>\n<tr><td>1</td><td>&lt;2&gt;</td></tr>"),
+            "{h}"
+        );
+    }
+
+    #[test]
+    fn json_arrays_of_objects_become_tables() {
+        let v: serde_json::Value = serde_json::from_str(
+            r#"{"rows":[{"name":"a","x":1.5,"v":[1]},{"name":"b","x":2}],"n":3}"#,
+        )
+        .unwrap();
+        let h = json_tables(&v);
+        assert!(
+            h.contains("<h3>rows</h3>") && h.contains("<th>name</th><th>x</th></tr>"),
+            "{h}"
+        );
+        assert!(
+            h.contains("<td>a</td><td>1.5000</td>") && h.contains("<td>b</td><td>2</td>"),
+            "{h}"
+        );
+    }
+}
