@@ -160,8 +160,8 @@ fn report_page_loads_in_a_headless_browser_with_the_expected_rows() {
             .lines()
             .filter(|l| l.starts_with("<tr><td>room</td>"))
             .collect();
-        // The paper table's row, then one per tree and distribution (sah, siroh) and the A/A rows.
-        assert!(rows.len() >= 1 + 2 * 2, "{rows:#?}");
+        // The paper table's row, then per distribution (primary, shadow): sah, siroh, A/A copy.
+        assert!(rows.len() >= 7, "{rows:#?}");
         for tree in ["<td>sah</td>", "<td>siroh</td>", "A/A"] {
             assert!(rows.iter().any(|r| r.contains(tree)), "{tree} in {rows:#?}");
         }
