@@ -313,7 +313,11 @@ mod tests {
                             .map(|(k, n)| k * n)
                             .sum::<usize>()
                     );
-                    assert!(r.sah_cost > 0.0 && r.siroh_cost > 0.0 && r.exact_cost > 0.0);
+                    assert!(
+                        r.sah_cost > 0.0
+                            && r.siroh_cost > 0.0
+                            && r.exact_cost.is_some_and(|c| c > 0.0)
+                    );
                     assert!(r.nodes == 2 * r.leaves - 1);
                 }
             }
