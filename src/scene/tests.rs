@@ -482,3 +482,37 @@ fn scene_whose_extent_overflows_f32_is_rejected() {
     assert!(e.contains("overflows f32"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `forest:N` has exactly N triangles (the forest's own, tiled and translated, the last tile cut),
+/// any suffix spelling of the same N gives the same scene, and a bad N is one error naming it.
+#[test]
+fn sized_forest_has_exactly_n_triangles() {
+    let base = super::procedural::build("forest", LoadOptions::default()).unwrap();
+    let n = base.triangles.len() + 1234;
+    let s = super::load(&format!("forest:{n}"), None, LoadOptions::default()).unwrap();
+    assert_eq!(s.triangles.len(), n);
+    assert_eq!(s.object_ids.len(), n);
+    assert_eq!(s.triangles[..base.triangles.len()], base.triangles[..]);
+    let t = &s.triangles[base.triangles.len()];
+    assert_eq!(
+        t.v[0],
+        base.triangles[0].v[0] + glam::Vec3::new(40.0, 0.0, 0.0)
+    );
+    let a = super::load("forest:200k", None, LoadOptions::default()).unwrap();
+    let b = super::load("forest:200000", None, LoadOptions::default()).unwrap();
+    assert_eq!(a.triangles, b.triangles);
+    for bad in [
+        "forest:",
+        "forest:abc",
+        "forest:0",
+        "forest:-5",
+        "forest:1e9",
+        "forest:inf",
+    ] {
+        let e = super::load(bad, None, LoadOptions::default())
+            .err()
+            .unwrap_or_else(|| panic!("{bad} loaded"))
+            .to_string();
+        assert!(e.contains(bad), "{bad}: {e}");
+    }
+}
