@@ -18,7 +18,7 @@ use crate::bench::{self, BenchConfig, BenchRow, DeltaRow, Progress, SceneResult,
 use crate::bvh::Heuristic;
 use crate::gpu::trace::{KernelChoice, Query};
 use crate::rays::RayKind;
-use crate::report::svg::{forest, grouped_bars, ForestRow, Series};
+use crate::report::plot::{forest, grouped_bars, ForestRow, Series};
 
 /// Arguments of `siroh bench`.
 #[derive(clap::Args, Debug)]

@@ -1,47 +1,22 @@
-//! Colour maps: a sequential map for costs (viridis, by its published control points, linearly
-//! interpolated) and a diverging blue–white–red map for signed differences.
+//! Colour maps (from the `colorous` crate): a sequential map for costs (viridis) and a diverging
+//! blue–white–red map for signed differences (RdBu).
 
-/// Viridis (van der Walt & Smith, matplotlib 2015) at 9 evenly spaced points (its published hex
-/// values), sRGB 0..1.
-const VIRIDIS: [[f32; 3]; 9] = [
-    [0.267, 0.004, 0.329], // #440154
-    [0.278, 0.176, 0.482], // #472d7b
-    [0.231, 0.322, 0.545], // #3b528b
-    [0.173, 0.447, 0.557], // #2c728e
-    [0.129, 0.569, 0.549], // #21918c
-    [0.157, 0.682, 0.502], // #28ae80
-    [0.369, 0.788, 0.384], // #5ec962
-    [0.678, 0.863, 0.188], // #addc30
-    [0.992, 0.906, 0.145], // #fde725
-];
-
-fn lerp3(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
-    [
-        a[0] + (b[0] - a[0]) * t,
-        a[1] + (b[1] - a[1]) * t,
-        a[2] + (b[2] - a[2]) * t,
-    ]
+fn srgb(c: colorous::Color) -> [f32; 3] {
+    [c.r, c.g, c.b].map(|v| f32::from(v) / 255.0)
 }
 
-/// Sequential colour (sRGB 0..1) of `x` in [0, 1] (clamped; NaN maps to 0).
+/// Sequential colour (sRGB 0..1) of `x` in [0, 1] (clamped; NaN maps to 0): viridis (van der Walt
+/// & Smith, matplotlib 2015), from the `colorous` crate's continuous version of it.
 pub fn sequential(x: f32) -> [f32; 3] {
     let x = if x.is_nan() { 0.0 } else { x.clamp(0.0, 1.0) };
-    let f = x * (VIRIDIS.len() - 1) as f32;
-    let i = (f.floor() as usize).min(VIRIDIS.len() - 2);
-    lerp3(VIRIDIS[i], VIRIDIS[i + 1], f - i as f32)
+    srgb(colorous::VIRIDIS.eval_continuous(f64::from(x)))
 }
 
-/// Diverging colour (sRGB 0..1) of `x` in [-1, 1]: blue for negative, white at 0, red for positive.
+/// Diverging colour (sRGB 0..1) of `x` in [-1, 1]: blue for negative, near-white at 0, red for
+/// positive (ColorBrewer's RdBu, from `colorous`).
 pub fn diverging(x: f32) -> [f32; 3] {
     let x = if x.is_nan() { 0.0 } else { x.clamp(-1.0, 1.0) };
-    let blue = [0.129, 0.400, 0.674];
-    let red = [0.698, 0.094, 0.169];
-    let white = [0.969, 0.969, 0.969];
-    if x < 0.0 {
-        lerp3(white, blue, -x)
-    } else {
-        lerp3(white, red, x)
-    }
+    srgb(colorous::RED_BLUE.eval_continuous(f64::from((1.0 - x) * 0.5)))
 }
 
 /// Linear radiance to an 8-bit sRGB value (Reinhard tone mapping x/(1+x), then the sRGB curve).
@@ -71,10 +46,22 @@ mod tests {
 
     #[test]
     fn maps_are_continuous_and_clamped() {
-        assert_eq!(sequential(0.0), VIRIDIS[0]);
-        assert!((0..3).all(|k| (sequential(1.0)[k] - VIRIDIS[8][k]).abs() < 1e-6));
-        assert_eq!(sequential(-3.0), VIRIDIS[0]);
-        assert_eq!(sequential(f32::NAN), VIRIDIS[0]);
+        // Viridis's published end points, #440154 and #fde725.
+        let end = |c: [f32; 3], hex: [u8; 3]| {
+            (0..3).all(|k| (c[k] * 255.0 - f32::from(hex[k])).abs() <= 1.5)
+        };
+        assert!(
+            end(sequential(0.0), [0x44, 0x01, 0x54]),
+            "{:?}",
+            sequential(0.0)
+        );
+        assert!(
+            end(sequential(1.0), [0xfd, 0xe7, 0x25]),
+            "{:?}",
+            sequential(1.0)
+        );
+        assert_eq!(sequential(-3.0), sequential(0.0));
+        assert_eq!(sequential(f32::NAN), sequential(0.0));
         for i in 0..100 {
             let (a, b) = (
                 sequential(i as f32 / 100.0),
@@ -82,7 +69,11 @@ mod tests {
             );
             assert!((0..3).all(|k| (a[k] - b[k]).abs() < 0.1), "jump at {i}");
         }
-        assert_eq!(diverging(0.0), [0.969, 0.969, 0.969]);
+        assert!(
+            diverging(0.0).iter().all(|&v| v > 0.9),
+            "{:?}",
+            diverging(0.0)
+        );
         assert!(diverging(1.0)[0] > diverging(1.0)[2]);
         assert!(diverging(-1.0)[2] > diverging(-1.0)[0]);
         assert_eq!(tonemap_srgb8(0.0), 0);

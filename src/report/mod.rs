@@ -5,6 +5,7 @@ pub mod colormap;
 pub mod exr;
 pub mod font;
 pub mod html;
+pub mod plot;
 pub mod png;
 pub mod svg;
 

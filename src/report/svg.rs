@@ -1,5 +1,6 @@
-//! Minimal SVG charts (grouped bars with optional error bars), written directly so the default
-//! build needs no plotting library.
+//! The scatter plot of `siroh accuracy` (log axes, labelled points, the Pareto front), written
+//! directly; the bench's charts are drawn with `plotters` ([`super::plot`]). Also the row types
+//! both use.
 
 use std::fmt::Write as _;
 
@@ -14,143 +15,10 @@ pub struct Series {
     pub range: Vec<Option<(f64, f64)>>,
 }
 
-const COLOURS: [&str; 6] = [
-    "#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860",
-];
-
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
-}
-
-/// A grouped bar chart: `groups` along x, one bar per series in each, y from 0.
-pub fn grouped_bars(title: &str, y_label: &str, groups: &[String], series: &[Series]) -> String {
-    let (w, h) = (
-        120.0 + 90.0 * groups.len().max(1) as f64 * (series.len().max(1) as f64 * 0.5 + 0.5),
-        420.0,
-    );
-    let (left, right, top, bottom) = (70.0, 20.0, 40.0, 110.0);
-    let plot_w = w - left - right;
-    let plot_h = h - top - bottom;
-    let ymax = series
-        .iter()
-        .flat_map(|s| {
-            s.values
-                .iter()
-                .flatten()
-                .copied()
-                .chain(s.range.iter().flatten().map(|r| r.1))
-        })
-        .filter(|v| v.is_finite())
-        .fold(0.0f64, f64::max)
-        .max(1e-12);
-    let y_ticks = linear_ticks(0.0, ymax);
-    let ymax = y_ticks.last().map_or(ymax, |t| t.0);
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0}" height="{h:.0}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = writeln!(out, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(
-        out,
-        r#"<text x="{:.0}" y="22" text-anchor="middle" font-size="15">{}</text>"#,
-        w / 2.0,
-        esc(title)
-    );
-    // Axes and ticks.
-    let _ = writeln!(
-        out,
-        r#"<line x1="{left}" y1="{top}" x2="{left}" y2="{:.1}" stroke="black"/>"#,
-        top + plot_h
-    );
-    let _ = writeln!(
-        out,
-        r#"<line x1="{left}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="black"/>"#,
-        top + plot_h,
-        left + plot_w,
-        top + plot_h
-    );
-    for (v, label) in &y_ticks {
-        let y = top + plot_h * (1.0 - v / ymax);
-        let _ = writeln!(
-            out,
-            r##"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#ddd"/>"##,
-            left,
-            left + plot_w
-        );
-        let _ = writeln!(
-            out,
-            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{label}</text>"#,
-            left - 5.0,
-            y + 4.0,
-        );
-    }
-    let _ = writeln!(
-        out,
-        r#"<text x="16" y="{:.1}" transform="rotate(-90 16 {:.1})" text-anchor="middle">{}</text>"#,
-        top + plot_h / 2.0,
-        top + plot_h / 2.0,
-        esc(y_label)
-    );
-    let gw = plot_w / groups.len().max(1) as f64;
-    let bw = gw * 0.8 / series.len().max(1) as f64;
-    for (g, label) in groups.iter().enumerate() {
-        let gx = left + gw * g as f64 + gw * 0.1;
-        for (s, ser) in series.iter().enumerate() {
-            let Some(v) = ser.values.get(g).copied().flatten() else {
-                continue;
-            };
-            let bh = plot_h * (v / ymax).clamp(0.0, 1.0);
-            let x = gx + bw * s as f64;
-            let _ = writeln!(
-                out,
-                r#"<rect x="{x:.1}" y="{:.1}" width="{:.1}" height="{bh:.1}" fill="{}"><title>{}: {}</title></rect>"#,
-                top + plot_h - bh,
-                bw * 0.92,
-                COLOURS[s % COLOURS.len()],
-                esc(&ser.name),
-                fmt(v)
-            );
-            if let Some((lo, hi)) = ser.range.get(g).copied().flatten() {
-                let cx = x + bw * 0.46;
-                let (ylo, yhi) = (
-                    top + plot_h * (1.0 - lo / ymax),
-                    top + plot_h * (1.0 - hi / ymax),
-                );
-                let _ = writeln!(
-                    out,
-                    r#"<line x1="{cx:.1}" y1="{ylo:.1}" x2="{cx:.1}" y2="{yhi:.1}" stroke="black"/>"#
-                );
-            }
-        }
-        let lx = gx + gw * 0.4;
-        let ly = top + plot_h + 14.0;
-        let _ = writeln!(
-            out,
-            r#"<text x="{lx:.1}" y="{ly:.1}" text-anchor="end" transform="rotate(-35 {lx:.1} {ly:.1})">{}</text>"#,
-            esc(label)
-        );
-    }
-    for (s, ser) in series.iter().enumerate() {
-        let x = left + 10.0 + 110.0 * s as f64;
-        let y = h - 14.0;
-        let _ = writeln!(
-            out,
-            r#"<rect x="{x:.1}" y="{:.1}" width="12" height="12" fill="{}"/>"#,
-            y - 10.0,
-            COLOURS[s % COLOURS.len()]
-        );
-        let _ = writeln!(
-            out,
-            r#"<text x="{:.1}" y="{y:.1}">{}</text>"#,
-            x + 16.0,
-            esc(&ser.name)
-        );
-    }
-    out.push_str("</svg>\n");
-    out
 }
 
 /// One row of a forest plot: an estimate with its interval.
@@ -164,97 +32,6 @@ pub struct ForestRow {
     pub ci: (f64, f64),
     /// A control row (drawn hollow and grey): what "no difference" looks like.
     pub control: bool,
-}
-
-/// A forest plot: one row per estimate, a dot at the value and a line over its interval, with a
-/// dashed line at 0, x on a linear axis in `x_label` units. A row whose interval excludes 0 is
-/// drawn in the first colour (resolved), otherwise in grey; a control row's dot is hollow.
-pub fn forest(title: &str, x_label: &str, rows: &[ForestRow]) -> String {
-    let row_h = 18.0;
-    let (left, right, top, bottom) = (260.0, 30.0, 40.0, 50.0);
-    let w = 760.0;
-    let h = top + bottom + row_h * rows.len().max(1) as f64;
-    let pw = w - left - right;
-    let finite = |x: f64| x.is_finite();
-    let (mut lo, mut hi) = (0.0f64, 0.0f64);
-    for r in rows {
-        for v in [r.value, r.ci.0, r.ci.1] {
-            if finite(v) {
-                lo = lo.min(v);
-                hi = hi.max(v);
-            }
-        }
-    }
-    let pad = 0.05 * (hi - lo).max(1e-9);
-    let ticks = linear_ticks(lo - pad, hi + pad);
-    let (xlo, xhi) = (
-        ticks.first().map_or(lo, |t| t.0),
-        ticks.last().map_or(hi, |t| t.0),
-    );
-    let sx = |x: f64| left + pw * ((x - xlo) / (xhi - xlo).max(1e-12)).clamp(0.0, 1.0);
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0}" height="{h:.0}" font-family="sans-serif" font-size="11">"#
-    );
-    let _ = writeln!(out, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(
-        out,
-        r#"<text x="{:.0}" y="22" text-anchor="middle" font-size="14">{}</text>"#,
-        w / 2.0,
-        esc(title)
-    );
-    let y_end = h - bottom;
-    for (v, label) in &ticks {
-        let x = sx(*v);
-        let _ = writeln!(
-            out,
-            r##"<line x1="{x:.1}" y1="{top:.1}" x2="{x:.1}" y2="{y_end:.1}" stroke="#e6e6e6"/><text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
-            y_end + 14.0,
-            esc(label)
-        );
-    }
-    let x0 = sx(0.0);
-    let _ = writeln!(
-        out,
-        r##"<line x1="{x0:.1}" y1="{top:.1}" x2="{x0:.1}" y2="{y_end:.1}" stroke="#333" stroke-dasharray="4 3"/>"##
-    );
-    let _ = writeln!(
-        out,
-        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
-        left + pw / 2.0,
-        h - 12.0,
-        esc(x_label)
-    );
-    for (i, r) in rows.iter().enumerate() {
-        let y = top + row_h * (i as f64 + 0.5);
-        let resolved = r.ci.0 > 0.0 || r.ci.1 < 0.0;
-        let colour = if resolved { COLOURS[0] } else { "#888888" };
-        let _ = writeln!(
-            out,
-            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"#,
-            left - 8.0,
-            y + 4.0,
-            esc(&r.label)
-        );
-        if !(finite(r.value) && finite(r.ci.0) && finite(r.ci.1)) {
-            continue;
-        }
-        let _ = writeln!(
-            out,
-            r#"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="{colour}" stroke-width="2"/>"#,
-            sx(r.ci.0),
-            sx(r.ci.1)
-        );
-        let fill = if r.control { "white" } else { colour };
-        let _ = writeln!(
-            out,
-            r#"<circle cx="{:.1}" cy="{y:.1}" r="4" fill="{fill}" stroke="{colour}" stroke-width="1.5"/>"#,
-            sx(r.value)
-        );
-    }
-    out.push_str("</svg>\n");
-    out
 }
 
 /// Round ticks for a linear axis covering `lo..=hi`: 1, 2 or 5 × 10^k apart (the finest such step
@@ -352,39 +129,6 @@ fn fmt(v: f64) -> String {
         format!("{v:.3}")
     } else {
         format!("{v:.1e}")
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn chart_has_a_bar_per_value_and_escapes_text() {
-        let s = grouped_bars(
-            "FPS <by scene>",
-            "fps",
-            &["a".into(), "b".into()],
-            &[
-                Series {
-                    name: "SAH".into(),
-                    values: vec![Some(1.0), Some(2.0)],
-                    range: vec![Some((0.9, 1.1)), None],
-                },
-                Series {
-                    name: "SIROH".into(),
-                    values: vec![Some(1.5), None],
-                    range: vec![],
-                },
-            ],
-        );
-        assert_eq!(
-            s.matches("<rect x=").count(),
-            3 + 2,
-            "3 bars + 2 legend swatches"
-        );
-        assert!(s.contains("FPS &lt;by scene&gt;"));
-        assert!(s.starts_with("<svg") && s.trim_end().ends_with("</svg>"));
     }
 }
 
@@ -742,29 +486,5 @@ mod scatter_tests {
         );
         assert!(!s.contains("1e-6."), "fractional exponent in {s}");
         assert!(s.contains(">0</text>"));
-    }
-
-    #[test]
-    fn forest_draws_every_row_and_the_zero_line() {
-        let rows = vec![
-            ForestRow {
-                label: "sibenik primary siroh".into(),
-                value: 1.2,
-                ci: (0.8, 1.6),
-                control: false,
-            },
-            ForestRow {
-                label: "sibenik primary A/A <copy>".into(),
-                value: 0.1,
-                ci: (-0.3, 0.5),
-                control: true,
-            },
-        ];
-        let s = forest("Δ FPS", "per cent", &rows);
-        assert!(s.starts_with("<svg") && s.trim_end().ends_with("</svg>"));
-        assert_eq!(s.matches("<circle").count(), 2);
-        assert!(s.contains("A/A &lt;copy&gt;"));
-        assert!(s.contains("stroke-dasharray"));
-        assert!(s.contains(r##"fill="white" stroke="#888888""##));
     }
 }
