@@ -19,7 +19,7 @@ use crate::bench::{self, BenchConfig, BenchRow, Quiet};
 use crate::bvh::Heuristic;
 use crate::bvh::{build_triangles, BuildConfig};
 use crate::rays::RayKind;
-use crate::report::svg::{scatter, Point};
+use crate::report::plot::{scatter, Point};
 
 /// Arguments of `siroh accuracy`.
 #[derive(clap::Args, Debug)]

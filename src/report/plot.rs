@@ -4,7 +4,8 @@
 
 use plotters::prelude::*;
 
-pub use super::svg::{ForestRow, Series};
+use super::svg::{fmt, Axis};
+pub use super::svg::{pareto_front, ForestRow, Point, Series};
 
 /// The series colours (Tableau 10, as matplotlib's default cycle).
 fn colour(i: usize) -> RGBColor {
@@ -206,6 +207,137 @@ pub fn forest(title: &str, x_label: &str, rows: &[ForestRow]) -> String {
     })
 }
 
+/// A scatter plot of `points` (x: larger is better, y: smaller is better) with the Pareto front
+/// drawn as a dashed line through its points and those points ringed. `log_x` and `log_y` plot
+/// that axis on a log scale (whole decades; zeros and negatives on a floor one decade below the
+/// smallest positive value, labelled 0); linear axes have round ticks. Points are plotted in the
+/// axes' own units ([`Axis`]), the tick labels are the axes' own.
+pub fn scatter(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    points: &[Point],
+    log_x: bool,
+    log_y: bool,
+    pareto: bool,
+) -> String {
+    let finite: Vec<&Point> = points
+        .iter()
+        .filter(|p| p.x.is_finite() && p.y.is_finite())
+        .collect();
+    let xs: Vec<f64> = finite.iter().map(|p| p.x).collect();
+    let ys: Vec<f64> = finite.iter().map(|p| p.y).collect();
+    let (ax, ay) = (Axis::new(&xs, log_x), Axis::new(&ys, log_y));
+    let x_desc = format!("{x_label}{}", if log_x { " (log)" } else { "" });
+    let y_desc = format!("{y_label}{}", if log_y { " (log)" } else { "" });
+    let front = if pareto {
+        pareto_front(points)
+    } else {
+        Vec::new()
+    };
+    let tick_label = |ticks: &[(f64, String)], v: f64, span: f64| {
+        ticks
+            .iter()
+            .find(|(t, _)| (t - v).abs() <= 1e-9 * span.max(1e-300))
+            .map(|(_, l)| l.clone())
+            .unwrap_or_default()
+    };
+    svg((680, 460), |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 16))
+            .margin(14)
+            .x_label_area_size(46)
+            .y_label_area_size(70)
+            .build_cartesian_2d(ax.lo..ax.hi, ay.lo..ay.hi)
+            .map_err(|e| e.to_string())?;
+        let (xt, yt): (Vec<f64>, Vec<f64>) = (
+            ax.ticks.iter().map(|t| t.0).collect(),
+            ay.ticks.iter().map(|t| t.0).collect(),
+        );
+        let (xspan, yspan) = (ax.hi - ax.lo, ay.hi - ay.lo);
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(0)
+            .y_labels(0)
+            .x_desc(x_desc.as_str())
+            .y_desc(y_desc.as_str())
+            .draw()
+            .map_err(|e| e.to_string())?;
+        // The axes' own ticks: light grid lines and labels.
+        let grid = RGBColor(221, 221, 221);
+        chart
+            .draw_series(
+                xt.iter()
+                    .map(|&x| PathElement::new(vec![(x, ay.lo), (x, ay.hi)], grid)),
+            )
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(
+                yt.iter()
+                    .map(|&y| PathElement::new(vec![(ax.lo, y), (ax.hi, y)], grid)),
+            )
+            .map_err(|e| e.to_string())?;
+        let font = ("sans-serif", 11).into_font().color(&BLACK);
+        for &x in &xt {
+            let (px, py) = chart.backend_coord(&(x, ay.lo));
+            let l = tick_label(&ax.ticks, x, xspan);
+            root.draw(&Text::new(l, (px - 8, py + 6), font.clone()))
+                .map_err(|e| e.to_string())?;
+        }
+        for &y in &yt {
+            let (px, py) = chart.backend_coord(&(ax.lo, y));
+            let l = tick_label(&ay.ticks, y, yspan);
+            root.draw(&Text::new(l, (px - 44, py - 6), font.clone()))
+                .map_err(|e| e.to_string())?;
+        }
+        let red = RGBColor(196, 78, 82);
+        let mut fp: Vec<(f64, f64)> = front
+            .iter()
+            .map(|&i| &points[i])
+            .filter(|p| p.x.is_finite() && p.y.is_finite())
+            .map(|p| (ax.t(p.x), ay.t(p.y)))
+            .collect();
+        fp.sort_by(|a, b| a.0.total_cmp(&b.0));
+        if fp.len() > 1 {
+            chart
+                .draw_series(DashedLineSeries::new(fp, 4, 3, red.into()))
+                .map_err(|e| e.to_string())?;
+        }
+        let blue = colour(0);
+        for (i, p) in points.iter().enumerate() {
+            if !(p.x.is_finite() && p.y.is_finite()) {
+                continue;
+            }
+            let at = (ax.t(p.x), ay.t(p.y));
+            chart
+                .draw_series(std::iter::once(Circle::new(at, 4, blue.filled())))
+                .map_err(|e| e.to_string())?;
+            if front.contains(&i) {
+                chart
+                    .draw_series(std::iter::once(Circle::new(at, 7, red.stroke_width(1))))
+                    .map_err(|e| e.to_string())?;
+            }
+            let (px, py) = chart.backend_coord(&at);
+            root.draw(&Text::new(
+                format!("{} ({}, {})", p.label, fmt(p.x), fmt(p.y)),
+                (px + 8, py - 14),
+                font.clone(),
+            ))
+            .map_err(|e| e.to_string())?;
+        }
+        if pareto {
+            root.draw(&Text::new(
+                "ringed, dashed: Pareto front (faster: right; more accurate: down)".to_string(),
+                (300, 30),
+                ("sans-serif", 11).into_font().color(&red),
+            ))
+            .map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -277,5 +409,44 @@ mod tests {
         assert!(!s.contains("chart failed"));
         // No rows at all: still a document.
         assert!(forest("t", "x", &[]).starts_with("<svg"));
+    }
+
+    #[test]
+    fn scatter_draws_every_finite_point_rings_the_front_and_labels_log_decades() {
+        let pts = vec![
+            Point {
+                label: "a".into(),
+                x: 10.0,
+                y: 0.0,
+            },
+            Point {
+                label: "b".into(),
+                x: 100.0,
+                y: 1e-3,
+            },
+            Point {
+                label: "c".into(),
+                x: 50.0,
+                y: 1e-1,
+            },
+            Point {
+                label: "nan".into(),
+                x: f64::NAN,
+                y: 1.0,
+            },
+        ];
+        let s = scatter("t <x>", "Mrays/s", "error", &pts, true, true, true);
+        assert!(s.starts_with("<svg") && s.trim_end().ends_with("</svg>"));
+        assert!(!s.contains("chart failed"));
+        assert!(s.contains("t &lt;x&gt;"));
+        // Three dots and a ring per front point (a and b: c is dominated by b).
+        assert_eq!(s.matches("<circle").count(), 3 + 2, "{s}");
+        assert!(s.contains("(log)"));
+        // The y axis's zero floor is labelled 0.
+        assert!(
+            s.contains(">\n0\n<") || s.contains(">0<"),
+            "zero floor label"
+        );
+        assert!(!s.contains("nan ("));
     }
 }

@@ -1,8 +1,6 @@
-//! The scatter plot of `siroh accuracy` (log axes, labelled points, the Pareto front), written
-//! directly; the bench's charts are drawn with `plotters` ([`super::plot`]). Also the row types
-//! both use.
-
-use std::fmt::Write as _;
+//! Chart data and axis models shared by the charts of [`super::plot`] (drawn with `plotters`): bar
+//! series, forest-plot rows, scatter points, the Pareto front, and axes with round linear ticks or
+//! whole decades on a log axis with a zero floor.
 
 /// One bar series.
 #[derive(Clone, Debug)]
@@ -13,12 +11,6 @@ pub struct Series {
     pub values: Vec<Option<f64>>,
     /// Optional (min, max) per group, drawn as an error bar.
     pub range: Vec<Option<(f64, f64)>>,
-}
-
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
 }
 
 /// One row of a forest plot: an estimate with its interval.
@@ -118,7 +110,7 @@ fn y_ticks(ymin: f64, ymax: f64, log_y: bool, floor: Option<f64>) -> Vec<(f64, S
     ticks
 }
 
-fn fmt(v: f64) -> String {
+pub(super) fn fmt(v: f64) -> String {
     if v == 0.0 {
         "0".into()
     } else if v.abs() >= 100.0 {
@@ -159,18 +151,18 @@ pub fn pareto_front(points: &[Point]) -> Vec<usize> {
 /// One scatter-plot axis: its transform (the value, or its log10 on a log axis, where zeros and
 /// negatives sit on a floor one decade below the smallest positive value, labelled "0"), its
 /// range in axis units and its ticks.
-struct Axis {
+pub(super) struct Axis {
     log: bool,
     floor: f64,
-    lo: f64,
-    hi: f64,
-    ticks: Vec<(f64, String)>,
+    pub(super) lo: f64,
+    pub(super) hi: f64,
+    pub(super) ticks: Vec<(f64, String)>,
 }
 
 impl Axis {
     /// An axis for `vals` (finite): a linear one starts at 0 or below and ends at round ticks
     /// ([`linear_ticks`]), with a little headroom; a log one spans the values' decades, padded.
-    fn new(vals: &[f64], log: bool) -> Axis {
+    pub(super) fn new(vals: &[f64], log: bool) -> Axis {
         let min_pos = vals
             .iter()
             .copied()
@@ -216,7 +208,7 @@ impl Axis {
     }
 
     /// `v` in axis units.
-    fn t(&self, v: f64) -> f64 {
+    pub(super) fn t(&self, v: f64) -> f64 {
         if !self.log {
             v
         } else if v > 0.0 {
@@ -225,156 +217,18 @@ impl Axis {
             self.floor
         }
     }
-
-    /// Where axis-unit value `u` lies along the axis, 0 to 1.
-    fn at(&self, u: f64) -> f64 {
-        ((u - self.lo) / (self.hi - self.lo)).clamp(0.0, 1.0)
-    }
-}
-
-/// A scatter plot of `points` (x: larger is better, y: smaller is better) with the Pareto front
-/// drawn as a line through its points and those points ringed. `log_x` and `log_y` plot that axis
-/// on a log scale (zeros are drawn on the axis floor); linear axes have round ticks.
-pub fn scatter(
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    points: &[Point],
-    log_x: bool,
-    log_y: bool,
-    pareto: bool,
-) -> String {
-    let (w, h) = (640.0, 440.0);
-    let (left, right, top, bottom) = (80.0, 30.0, 40.0, 60.0);
-    let (pw, ph) = (w - left - right, h - top - bottom);
-    let finite: Vec<&Point> = points
-        .iter()
-        .filter(|p| p.x.is_finite() && p.y.is_finite())
-        .collect();
-    let xs: Vec<f64> = finite.iter().map(|p| p.x).collect();
-    let ys: Vec<f64> = finite.iter().map(|p| p.y).collect();
-    let (ax, ay) = (Axis::new(&xs, log_x), Axis::new(&ys, log_y));
-    let sx = |x: f64| left + pw * ax.at(ax.t(x));
-    let sy = |y: f64| top + ph * (1.0 - ay.at(ay.t(y)));
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11">"#
-    );
-    let _ = writeln!(out, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(
-        out,
-        r#"<text x="{}" y="22" text-anchor="middle" font-size="14">{}</text>"#,
-        w / 2.0,
-        esc(title)
-    );
-    let _ = writeln!(
-        out,
-        r#"<line x1="{left}" y1="{top}" x2="{left}" y2="{}" stroke="black"/>"#,
-        top + ph
-    );
-    let _ = writeln!(
-        out,
-        r#"<line x1="{left}" y1="{}" x2="{}" y2="{}" stroke="black"/>"#,
-        top + ph,
-        left + pw,
-        top + ph
-    );
-    for (xv, label) in &ax.ticks {
-        let _ = writeln!(
-            out,
-            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{label}</text>"#,
-            left + pw * ax.at(*xv),
-            top + ph + 16.0,
-        );
-    }
-    for (yv, label) in &ay.ticks {
-        let _ = writeln!(
-            out,
-            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{label}</text>"#,
-            left - 6.0,
-            top + ph * (1.0 - ay.at(*yv)) + 4.0
-        );
-    }
-    let _ = writeln!(
-        out,
-        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}{}</text>"#,
-        left + pw / 2.0,
-        h - 20.0,
-        esc(x_label),
-        if log_x { " (log)" } else { "" }
-    );
-    let _ = writeln!(
-        out,
-        r#"<text x="18" y="{:.1}" transform="rotate(-90 18 {:.1})" text-anchor="middle">{}{}</text>"#,
-        top + ph / 2.0,
-        top + ph / 2.0,
-        esc(y_label),
-        if log_y { " (log)" } else { "" }
-    );
-    let front = if pareto {
-        pareto_front(points)
-    } else {
-        Vec::new()
-    };
-    let mut fp: Vec<&Point> = front
-        .iter()
-        .map(|&i| &points[i])
-        .filter(|p| p.x.is_finite() && p.y.is_finite())
-        .collect();
-    fp.sort_by(|a, b| a.x.total_cmp(&b.x));
-    if fp.len() > 1 {
-        let path: Vec<String> = fp
-            .iter()
-            .map(|p| format!("{:.1},{:.1}", sx(p.x), sy(p.y)))
-            .collect();
-        let _ = writeln!(
-            out,
-            r##"<polyline points="{}" fill="none" stroke="#c44e52" stroke-dasharray="4 3"/>"##,
-            path.join(" ")
-        );
-    }
-    for (i, p) in points.iter().enumerate() {
-        if !(p.x.is_finite() && p.y.is_finite()) {
-            continue;
-        }
-        let (x, y) = (sx(p.x), sy(p.y));
-        let _ = writeln!(
-            out,
-            r##"<circle cx="{x:.1}" cy="{y:.1}" r="4" fill="#4c72b0"><title>{}: x {}, y {}</title></circle>"##,
-            esc(&p.label),
-            fmt(p.x),
-            fmt(p.y)
-        );
-        if front.contains(&i) {
-            let _ = writeln!(
-                out,
-                r##"<circle cx="{x:.1}" cy="{y:.1}" r="7" fill="none" stroke="#c44e52"/>"##
-            );
-        }
-        let _ = writeln!(
-            out,
-            r#"<text x="{:.1}" y="{:.1}">{}</text>"#,
-            x + 8.0,
-            y - 6.0,
-            esc(&p.label)
-        );
-    }
-    if pareto {
-        let _ = writeln!(
-            out,
-            r##"<text x="{}" y="{}" text-anchor="end" fill="#c44e52">ringed, dashed: Pareto front (faster: right; more accurate: down)</text>"##,
-            w - right,
-            top - 6.0
-        );
-    }
-    out.push_str("</svg>\n");
-    out
 }
 
 #[cfg(test)]
 mod scatter_tests {
     use super::*;
+    use crate::report::plot::scatter;
+
+    /// Whether the SVG has a text element reading exactly `l` (plotters writes the text on its own
+    /// line).
+    fn lab(s: &str, l: &str) -> bool {
+        s.contains(&format!(">{l}<")) || s.contains(&format!(">\n{l}\n<"))
+    }
 
     #[test]
     fn pareto_front_keeps_the_undominated() {
@@ -450,13 +304,10 @@ mod scatter_tests {
             true,
         );
         assert!(s.contains("builds per second (log)"));
-        for decade in [">0.1<", ">1<", ">10<"] {
-            assert!(s.contains(decade), "{decade} missing in {s}");
+        for decade in ["0.1", "1", "10"] {
+            assert!(lab(&s, decade), "{decade} missing in {s}");
         }
-        assert!(
-            s.contains(">0.5<") || s.contains(">1.0<"),
-            "round y ticks in {s}"
-        );
+        assert!(lab(&s, "0.5") || lab(&s, "1.0"), "round y ticks in {s}");
     }
 
     #[test]
@@ -485,6 +336,6 @@ mod scatter_tests {
             false,
         );
         assert!(!s.contains("1e-6."), "fractional exponent in {s}");
-        assert!(s.contains(">0</text>"));
+        assert!(lab(&s, "0"), "zero floor label in {s}");
     }
 }
