@@ -235,14 +235,29 @@ mod with_peers {
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         let sc = &v["scenes"][0];
         assert_eq!(sc["scene"], "room");
-        // 4 ours + 3 obvhs presets × 2 + bvh × 2 + Embree × 2 builders; 8 binary trees, all valid.
-        assert_eq!(sc["builds"].as_array().unwrap().len(), 14);
+        // 6 ours (4 greedy, 2 optimized) + 3 obvhs presets × 2 + bvh × 2 + Embree × 2 builders;
+        // 10 binary trees, all valid.
+        assert_eq!(sc["builds"].as_array().unwrap().len(), 16);
         let trees = sc["trees"].as_array().unwrap();
-        assert_eq!(trees.len(), 8);
+        assert_eq!(trees.len(), 10);
         assert!(trees.iter().all(|t| t["validate"] == "ok"), "{trees:?}");
-        // 8 trees × 3 distributions, none with a hit differing from the reference tree's.
+        // Each optimized tree is cheaper under its own metric than the greedy sweep tree.
+        let cost = |name: &str, field: &str| {
+            trees
+                .iter()
+                .find(|t| t["tree"] == name)
+                .unwrap_or_else(|| panic!("no tree {name}: {trees:?}"))[field]
+                .as_f64()
+                .unwrap()
+        };
+        for (m, field) in [("SAH", "sah_cost"), ("SIROH", "siroh_cost")] {
+            let greedy = cost(&format!("ours sweep {m}"), field);
+            let optimized = cost(&format!("ours sweep {m} optimized"), field);
+            assert!(optimized < greedy, "{m}: {optimized} vs {greedy}");
+        }
+        // 10 trees × 3 distributions, none with a hit differing from the reference tree's.
         let q = sc["quality"].as_array().unwrap();
-        assert_eq!(q.len(), 24);
+        assert_eq!(q.len(), 30);
         assert!(q.iter().all(|r| r["vs_reference"]["mismatches"] == 0));
         // 2 CPU + 2 Embree + 2 Vulkan variants × 3 distributions, every one timed and agreeing.
         let sp = sc["speed"].as_array().unwrap();
