@@ -8,34 +8,15 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use exr::prelude::{read, FlatSamples, ReadChannels, ReadLayers};
 
-fn siroh(args: &[&str]) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_siroh"));
-    c.args(args);
-    if std::env::var_os("SIROH_SCENE_DIR").is_none() {
-        let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes");
-        c.env("SIROH_SCENE_DIR", d);
-    }
-    c.output().expect("run siroh")
-}
-
-fn ok(out: &Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
+#[path = "support/cli.rs"]
+mod cli;
+use cli::{ok, siroh};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("siroh-cli-gpu-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    cli::tmp_in("cli-gpu", name)
 }
 
 fn validate(scene: &str, extra: &[&str]) {

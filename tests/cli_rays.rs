@@ -5,7 +5,6 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use siroh::bvh::Heuristic;
 use siroh::cli::common::build_tree;
@@ -16,27 +15,12 @@ use siroh::rays::file::{read_rays, write_rays, RayFileFormat};
 use siroh::rays::RayKind;
 use siroh::scene::{self, LoadOptions};
 
-fn siroh(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_siroh"))
-        .args(args)
-        .output()
-        .expect("run siroh")
-}
-
-fn ok(out: &Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
+#[path = "support/cli.rs"]
+mod cli;
+use cli::{ok, siroh};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("siroh-cli-rays-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    cli::tmp_in("cli-rays", name)
 }
 
 fn bits(r: &[Ray]) -> Vec<[u32; 8]> {

@@ -10,29 +10,14 @@
 //! `make test` installs chromium (scripts/install-deps.sh).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
-fn siroh(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_siroh"))
-        .args(args)
-        .output()
-        .expect("run siroh")
-}
-
-fn ok(out: &Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
+#[path = "support/cli.rs"]
+mod cli;
+use cli::{ok, siroh};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("siroh-cli-report-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    cli::tmp_in("cli-report", name)
 }
 
 /// The browser, or None (after saying why) when the test may skip.

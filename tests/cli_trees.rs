@@ -6,32 +6,17 @@
 mod common;
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::Command;
 
 use siroh::bvh::{self, treefile, BuildConfig, Heuristic, SplitSearch};
 use siroh::scene::{self, LoadOptions};
 
-fn siroh(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_siroh"))
-        .args(args)
-        .output()
-        .expect("run siroh")
-}
-
-fn ok(out: &Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
+#[path = "support/cli.rs"]
+mod cli;
+use cli::{ok, siroh};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("siroh-cli-trees-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    cli::tmp_in("cli-trees", name)
 }
 
 /// The cost line and the shape line of `siroh build`'s summary, minus the build time.
