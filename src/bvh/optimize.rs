@@ -295,20 +295,8 @@ impl<'a> Optimizer<'a> {
                 nodes[r as usize].parent = i as u32;
             }
         }
-        // Sums bottom-up: children come after their parent in the input.
-        for i in (0..nodes.len()).rev() {
-            let nd = nodes[i];
-            if nd.leaf {
-                nodes[i].cost = cfg.ci * nd.p * f64::from(nd.count);
-            } else {
-                let (l, r) = (nodes[nd.left as usize], nodes[nd.right as usize]);
-                nodes[i].count = l.count + r.count;
-                nodes[i].cost = cfg.ct * nd.p + l.cost + r.cost;
-                nodes[i].height = 1 + l.height.max(r.height);
-            }
-        }
         let m = 1usize << k;
-        Self {
+        let mut o = Self {
             nodes,
             root: 0,
             cfg,
@@ -320,7 +308,9 @@ impl<'a> Optimizer<'a> {
             c: vec![0.0; m],
             h: vec![0; m],
             choice: vec![0; m],
-        }
+        };
+        o.resum();
+        o
     }
 
     /// One pass: every inner node roots a treelet, children before parents. Returns the number of
@@ -482,22 +472,13 @@ impl<'a> Optimizer<'a> {
         }
         // Sums bottom-up over the rewritten nodes (children were pushed after their parent).
         for &(idx, _) in post.iter().rev() {
-            let nd = self.nodes[idx as usize];
-            if nd.leaf {
-                self.nodes[idx as usize].cost = ci * nd.p * f64::from(nd.count);
-                self.nodes[idx as usize].height = 0;
-            } else {
-                let (l, r) = (self.nodes[nd.left as usize], self.nodes[nd.right as usize]);
-                self.nodes[idx as usize].cost = ct * nd.p + l.cost + r.cost;
-                self.nodes[idx as usize].height = 1 + l.height.max(r.height);
-            }
+            self.sum(idx);
         }
         true
     }
 
     /// Subtree sums (primitive count, cost, height) of every traversed node, children first.
     fn resum(&mut self) {
-        let (ct, ci) = (self.cfg.ct, self.cfg.ci);
         let mut post = Vec::with_capacity(self.nodes.len());
         let mut stack = vec![(self.root, false)];
         while let Some((i, expanded)) = stack.pop() {
@@ -511,18 +492,24 @@ impl<'a> Optimizer<'a> {
             stack.push((nd.left, false));
         }
         for i in post {
-            let nd = self.nodes[i as usize];
+            self.sum(i);
+        }
+    }
+
+    /// Node `i`'s subtree sums from its children's (a leaf: its own term): primitive count, cost
+    /// `C_T·p + cost(left) + cost(right)` or `C_I·p·n`, height.
+    fn sum(&mut self, i: u32) {
+        let nd = self.nodes[i as usize];
+        if nd.leaf {
             let n = &mut self.nodes[i as usize];
-            if nd.leaf {
-                n.cost = ci * nd.p * f64::from(nd.count);
-                n.height = 0;
-            } else {
-                let (l, r) = (self.nodes[nd.left as usize], self.nodes[nd.right as usize]);
-                let n = &mut self.nodes[i as usize];
-                n.count = l.count + r.count;
-                n.cost = ct * nd.p + l.cost + r.cost;
-                n.height = 1 + l.height.max(r.height);
-            }
+            n.cost = self.cfg.ci * nd.p * f64::from(nd.count);
+            n.height = 0;
+        } else {
+            let (l, r) = (self.nodes[nd.left as usize], self.nodes[nd.right as usize]);
+            let n = &mut self.nodes[i as usize];
+            n.count = l.count + r.count;
+            n.cost = self.cfg.ct * nd.p + l.cost + r.cost;
+            n.height = 1 + l.height.max(r.height);
         }
     }
 
