@@ -64,6 +64,7 @@ fn p_ref(heuristic: Heuristic, node: &Aabb, scene: &Aabb) -> f64 {
         Heuristic::Sah => p_sah(&n, &s),
         Heuristic::Siroh => p_siroh(&n, &s),
         Heuristic::Exact => p_exact(&n, &s),
+        Heuristic::Rays => unreachable!("only the box metrics (Heuristic::ALL) are checked here"),
     }
 }
 

@@ -1011,6 +1011,7 @@ fn random_boxes_never_panic_hang_or_cost_non_finite() {
         };
         let min_leaf = 1 + rng.below(4) as u32;
         let cfg = BuildConfig {
+            rays: None,
             heuristic,
             split,
             ct: *rng.pick(&[0.0, 1.0, 3.0, 1e-6]),

@@ -475,11 +475,7 @@ pub fn tree_studies(
             .map(|x| bcfg.ct * x[0] as f64 + bcfg.ci * x[1] as f64)
             .sum::<f64>()
             / c.len().max(1) as f64;
-        let predicted = match bcfg.heuristic {
-            Heuristic::Sah => stats.sah_cost,
-            Heuristic::Siroh => stats.siroh_cost,
-            Heuristic::Exact => stats.exact_cost,
-        };
+        let predicted = stats.cost_under(bcfg.heuristic);
         let build = Spread::of(&times);
         let (error_name, error) = if study == "metric" {
             (

@@ -23,7 +23,8 @@ pub use super::box3::{
     Box3, MIN_SCENE_THICKNESS_ABS, MIN_SCENE_THICKNESS_COORD, MIN_SCENE_THICKNESS_REL,
 };
 use super::exact;
-use super::Heuristic;
+use super::rayfield::RayField;
+use super::{BuildConfig, Heuristic};
 use crate::geom::Aabb;
 
 /// Common guards: `Some(p)` when the answer is fixed by a degenerate case, else the node clipped
@@ -139,6 +140,8 @@ pub struct Metric {
     /// 1 / A(S), or 0 when A(S) = 0 (then SAH returns 1).
     inv_area: f64,
     siroh: SirohConsts,
+    /// The fitted metric's field ([`Heuristic::Rays`]).
+    rays: Option<&'static RayField>,
 }
 
 /// Scene constants of the SIROH fast path (normalised units).
@@ -307,7 +310,23 @@ impl Metric {
                 0.0
             },
             siroh: SirohConsts::new(&scene),
+            rays: None,
         }
+    }
+
+    /// The metric `heuristic` over `scene`, the fitted metric's field taken from `cfg` (where
+    /// `heuristic` is [`Heuristic::Rays`] and `cfg` has no field, every probability is NaN:
+    /// [`BuildConfig::check`] refuses such a build).
+    pub fn with_config(heuristic: Heuristic, cfg: &BuildConfig, scene: &Aabb) -> Self {
+        Self {
+            rays: cfg.rays,
+            ..Self::new(heuristic, scene)
+        }
+    }
+
+    /// [`Metric::with_config`] for `cfg`'s own heuristic.
+    pub fn for_config(cfg: &BuildConfig, scene: &Aabb) -> Self {
+        Self::with_config(cfg.heuristic, cfg, scene)
     }
 
     /// SAH fast path for a non-empty box inside the scene box (what [`Metric::visit_probability`]
@@ -383,6 +402,7 @@ impl Metric {
                 .siroh
                 .p_prepared(&self.siroh.prepare(b.min.as_dvec3(), b.max.as_dvec3())),
             Heuristic::Exact => p_exact(&Box3::from(b), &self.scene),
+            Heuristic::Rays => self.rays.map_or(f64::NAN, |f| f.p(&Box3::from(b))),
         }
     }
 }

@@ -18,6 +18,7 @@ mod flatten;
 pub mod metric;
 mod optimize;
 mod pricer;
+pub mod rayfield;
 mod stats;
 mod sweep;
 mod topdown;
@@ -35,6 +36,7 @@ pub use box3::Box3;
 pub use epo::{epo, epo_flat, Epo};
 pub use metric::{p_exact, p_sah, p_siroh, Metric};
 pub use optimize::{optimize, OptimizeConfig, OptimizeReport, PassReport, MAX_TREELET_LEAVES};
+pub use rayfield::{FieldConfig, FieldInfo, RayField, Segment};
 pub use stats::TreeStats;
 pub use topdown::{build, build_triangles, build_with_progress};
 pub use tree::{Bvh, BvhNode, NodeKind};
@@ -50,10 +52,14 @@ pub enum Heuristic {
     Siroh,
     /// The exact interior-origin visit probability (solid-angle integrals).
     Exact,
+    /// The metric fitted to the scene's own rays ([`rayfield`]): needs a [`RayField`] in
+    /// [`BuildConfig::rays`].
+    Rays,
 }
 
 impl Heuristic {
-    /// Every heuristic, in a fixed order.
+    /// Every metric that needs only the scene box, in a fixed order (the fitted metric
+    /// [`Heuristic::Rays`] also needs the scene's rays).
     pub const ALL: [Heuristic; 3] = [Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact];
 
     /// The lowercase name used on the command line and in JSON.
@@ -62,6 +68,7 @@ impl Heuristic {
             Heuristic::Sah => "sah",
             Heuristic::Siroh => "siroh",
             Heuristic::Exact => "exact",
+            Heuristic::Rays => "rays",
         }
     }
 }
@@ -79,6 +86,7 @@ impl FromStr for Heuristic {
             "sah" => Ok(Heuristic::Sah),
             "siroh" => Ok(Heuristic::Siroh),
             "exact" => Ok(Heuristic::Exact),
+            "rays" => Ok(Heuristic::Rays),
             _ => Err(BvhError::UnknownHeuristic(s.to_string())),
         }
     }
@@ -153,6 +161,10 @@ pub struct BuildConfig {
     /// metric: treelet restructuring with leaf collapse.
     #[serde(default)]
     pub optimize: bool,
+    /// The fitted metric's field, required when `heuristic` is [`Heuristic::Rays`] (ignored by
+    /// the other metrics). Not serialized: reports write its [`RayField::info`].
+    #[serde(skip)]
+    pub rays: Option<&'static RayField>,
 }
 
 /// Default and largest depth cap: the GPU's fixed traversal stack minus a margin of 8 entries.
@@ -170,6 +182,7 @@ impl Default for BuildConfig {
             max_leaf: 8,
             max_depth: MAX_DEPTH,
             optimize: false,
+            rays: None,
         }
     }
 }
@@ -239,8 +252,11 @@ pub enum BvhError {
         value: String,
     },
     /// Unknown heuristic name.
-    #[error("unknown heuristic {0:?} (expected sah, siroh or exact)")]
+    #[error("unknown heuristic {0:?} (expected sah, siroh, exact or rays)")]
     UnknownHeuristic(String),
+    /// The fitted metric without its field (a programming error of the caller).
+    #[error("the fitted metric `rays` needs the scene's ray field (BuildConfig::rays)")]
+    NoRayField,
     /// Unknown split-search name.
     #[error("unknown split search {0:?} (expected sweep or binned)")]
     UnknownSplit(String),

@@ -184,13 +184,16 @@ pub fn optimize(
 ) -> Result<(Bvh, OptimizeReport), super::BvhError> {
     cfg.check()?;
     opt.check()?;
+    if cfg.heuristic == super::Heuristic::Rays && cfg.rays.is_none() {
+        return Err(super::BvhError::NoRayField);
+    }
     let start = Instant::now();
     let start_metric = tree
         .optimize
         .first()
         .and_then(|r| r.start)
         .unwrap_or(tree.config.heuristic);
-    let metric = Metric::new(cfg.heuristic, &tree.scene);
+    let metric = Metric::for_config(cfg, &tree.scene);
     let mut o = Optimizer::new(tree, cfg, opt, metric);
     let initial_cost = o.nodes[o.root as usize].cost;
     let mut report = OptimizeReport {

@@ -27,6 +27,9 @@ pub struct TreeStats {
     pub siroh_cost: f64,
     /// Cost under the exact interior metric.
     pub exact_cost: f64,
+    /// Cost under the fitted metric, when the configuration has its field.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rays_cost: Option<f64>,
     /// The tree's build time in milliseconds.
     pub build_ms: f64,
 }
@@ -34,7 +37,7 @@ pub struct TreeStats {
 impl Bvh {
     /// Cost of this tree under `heuristic` with the traversal/intersection costs of `cfg`.
     pub fn cost(&self, heuristic: Heuristic, cfg: &BuildConfig) -> f64 {
-        let m = Metric::new(heuristic, &self.scene);
+        let m = Metric::with_config(heuristic, cfg, &self.scene);
         let per_node = |n: &super::BvhNode| {
             let p = m.visit_probability(&n.bounds);
             match n.kind {
@@ -90,7 +93,20 @@ impl Bvh {
             } else {
                 f64::NAN
             },
+            rays_cost: cfg.rays.map(|_| self.cost(Heuristic::Rays, cfg)),
             build_ms: self.build_ms,
+        }
+    }
+}
+
+impl TreeStats {
+    /// The cost under `h` (NaN for the fitted metric when it was not priced).
+    pub fn cost_under(&self, h: Heuristic) -> f64 {
+        match h {
+            Heuristic::Sah => self.sah_cost,
+            Heuristic::Siroh => self.siroh_cost,
+            Heuristic::Exact => self.exact_cost,
+            Heuristic::Rays => self.rays_cost.unwrap_or(f64::NAN),
         }
     }
 }

@@ -38,6 +38,9 @@ pub fn build_with_progress(
     on_pass: &mut dyn FnMut(&PassReport),
 ) -> Result<Bvh, BvhError> {
     cfg.check()?;
+    if cfg.heuristic == Heuristic::Rays && cfg.rays.is_none() {
+        return Err(BvhError::NoRayField);
+    }
     if boxes.len() != centroids.len() {
         return Err(BvhError::LengthMismatch {
             boxes: boxes.len(),
@@ -155,7 +158,7 @@ fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Bvh {
         .par_iter()
         .fold(|| Aabb::EMPTY, |a, b| a.union(*b))
         .reduce(|| Aabb::EMPTY, Aabb::union);
-    let metric = Metric::new(cfg.heuristic, &scene);
+    let metric = Metric::for_config(cfg, &scene);
     let prims: Vec<Prim> = boxes
         .par_iter()
         .zip(centroids)
@@ -172,7 +175,7 @@ fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Bvh {
             None => search(&base, AnyPricer(metric), &scene),
         },
         Heuristic::Siroh => search(&base, SirohPricer(metric), &scene),
-        Heuristic::Exact => search(&base, AnyPricer(metric), &scene),
+        Heuristic::Exact | Heuristic::Rays => search(&base, AnyPricer(metric), &scene),
     };
     let build_ms = start.elapsed().as_secs_f64() * 1e3;
     let bvh = Bvh {

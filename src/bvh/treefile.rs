@@ -124,6 +124,7 @@ fn heuristic_code(h: Heuristic) -> u32 {
         Heuristic::Sah => 0,
         Heuristic::Siroh => 1,
         Heuristic::Exact => 2,
+        Heuristic::Rays => 3,
     }
 }
 
@@ -303,9 +304,10 @@ fn parse_binary(b: &[u8]) -> Result<(Heuristic, Vec<BvhNode>, Vec<u32>), String>
         0 => Heuristic::Sah,
         1 => Heuristic::Siroh,
         2 => Heuristic::Exact,
+        3 => Heuristic::Rays,
         _ => {
             return Err(format!(
-                "heuristic code {code} (expected 0 sah, 1 siroh or 2 exact)"
+                "heuristic code {code} (expected 0 sah, 1 siroh, 2 exact or 3 rays)"
             ))
         }
     };

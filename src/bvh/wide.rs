@@ -122,7 +122,7 @@ pub fn collapse(tree: &Bvh, width: u32, cfg: &BuildConfig) -> Result<WideBvh, Wi
     }
     let t0 = std::time::Instant::now();
     let w = width as usize;
-    let metric = Metric::new(cfg.heuristic, &tree.scene);
+    let metric = Metric::for_config(cfg, &tree.scene);
     let p: Vec<f64> = tree
         .nodes
         .par_iter()

@@ -112,6 +112,12 @@ pub struct BuildReport {
     pub load: LoadStats,
     /// End-point overlap and ray-set cost (`crate::measures`; None with `--no-measures`).
     pub measures: Option<crate::measures::TreeMeasures>,
+    /// Tree cost under the fitted metric (heuristic `rays` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rays_cost: Option<f64>,
+    /// What the fitted metric was fitted from (heuristic `rays` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fitted: Option<bvh::FieldInfo>,
     /// The wide trees of `--width`, in the order asked.
     pub wide: Vec<WideReport>,
 }
@@ -174,6 +180,8 @@ impl BuildReport {
             stats_ms,
             load,
             measures: None,
+            rays_cost: stats.rays_cost,
+            fitted: cfg.rays.map(|f| f.info.clone()),
             wide: Vec::new(),
         }
     }
@@ -212,6 +220,7 @@ pub fn build_report(
         args.scene_dir.as_deref(),
         LoadOptions::default(),
     )?;
+    let cfg = crate::fit::with_field(&scene, &cfg)?;
     let (boxes, centroids) = scene.boxes_and_centroids();
     let (tree, cfg, split) = match &args.tree {
         Some(path) => {
@@ -322,8 +331,8 @@ pub fn summary(r: &BuildReport) -> String {
     format!(
         "scene {}: {} triangles ({} read, {} zero-area dropped, {} objects{}), loaded in {:.1} ms\n\
          tree: {} {}{bins}{}, ct {} ci {}: {} nodes, {} leaves, max depth {}, built in {:.1} ms\n\
-         cost: sah {:.4}  siroh {:.4}  exact {}  (priced in {:.1} ms)\n\
-         leaf sizes (size:count): {}",
+         cost: sah {:.4}  siroh {:.4}  exact {}{}  (priced in {:.1} ms)\n\
+         leaf sizes (size:count): {}{}",
         r.scene,
         r.triangles,
         r.load.triangles_read,
@@ -344,8 +353,14 @@ pub fn summary(r: &BuildReport) -> String {
         r.siroh_cost,
         r.exact_cost
             .map_or("(not priced)".to_string(), |c| format!("{c:.4}")),
+        r.rays_cost
+            .map_or(String::new(), |c| format!("  rays {c:.4}")),
         r.stats_ms,
-        hist.join(" ")
+        hist.join(" "),
+        r.fitted.as_ref().map_or(String::new(), |f| format!(
+            "\nfitted metric: {}×{}×{} cells, {} segments, prior {}, fitted in {:.0} ms from {}",
+            f.dims[0], f.dims[1], f.dims[2], f.segments, f.prior, f.ms, f.sample
+        ))
     )
 }
 

@@ -140,6 +140,7 @@ pub struct BuiltTree {
 
 /// Build `scene`'s tree with `cfg` (validated before use).
 pub fn build_tree(scene: &Scene, cfg: &BuildConfig) -> Result<BuiltTree, BoxError> {
+    let cfg = &crate::fit::with_field(scene, cfg)?;
     let (boxes, centroids) = scene.boxes_and_centroids();
     let tree = build_bvh(&scene.name, &boxes, &centroids, cfg)?;
     tree.validate(&boxes).map_err(|e| {
