@@ -271,4 +271,44 @@ mod tests {
         // An empty sample is an error.
         assert!(fit(&scene, &FitConfig { frames: 0, ..cfg }).is_err());
     }
+
+    /// The issue-16 property for the fitted metric: its optimized tree is the cheapest under it
+    /// among the greedy sweep and binned trees of SAH, SIROH and itself and the optimized SAH and
+    /// SIROH trees, on a room and on the Cornell box.
+    #[test]
+    fn the_optimized_fitted_tree_is_the_cheapest_under_its_metric() {
+        for name in ["room", "cornell"] {
+            let scene = crate::scene::load(name, None, Default::default()).unwrap();
+            let field = fitted(&scene, &FitConfig::default()).unwrap();
+            let (boxes, centroids) = scene.boxes_and_centroids();
+            let cfg = |h, split, optimize| BuildConfig {
+                heuristic: h,
+                split,
+                optimize,
+                rays: Some(field),
+                ..BuildConfig::default()
+            };
+            let ours = bvh::build(
+                &boxes,
+                &centroids,
+                &cfg(Heuristic::Rays, SplitSearch::Sweep, true),
+            )
+            .unwrap();
+            ours.validate(&boxes).unwrap();
+            let price = cfg(Heuristic::Rays, SplitSearch::Sweep, false);
+            let best = ours.cost(Heuristic::Rays, &price);
+            for h in [Heuristic::Sah, Heuristic::Siroh, Heuristic::Rays] {
+                for split in [SplitSearch::Sweep, SplitSearch::Binned { bins: 16 }] {
+                    for optimize in [false, h != Heuristic::Rays] {
+                        let t = bvh::build(&boxes, &centroids, &cfg(h, split, optimize)).unwrap();
+                        let c = t.cost(Heuristic::Rays, &price);
+                        assert!(
+                            best <= c * (1.0 + 1e-12),
+                            "{name}: optimized rays {best} > {h} {split} optimize={optimize} {c}"
+                        );
+                    }
+                }
+            }
+        }
+    }
 }

@@ -122,6 +122,8 @@ pub struct PredictTree {
     pub siroh_cost: f64,
     /// Cost under the exact interior metric.
     pub exact_cost: f64,
+    /// Cost under the metric fitted to the scene's rays (`rays`, [`crate::fit`]).
+    pub rays_cost: f64,
     /// EPO and the ray-set cost.
     pub measures: TreeMeasures,
     /// Other builds that gave this very tree (same nodes, same primitive order): counted once.
@@ -304,7 +306,7 @@ pub fn correlate(
 /// The trees of ours for a scene of `triangles` triangles: (name, config).
 pub fn our_configs(triangles: usize, cfg: &PredictConfig) -> Vec<(String, BuildConfig)> {
     let mut out = Vec::new();
-    for h in Heuristic::ALL {
+    for h in Heuristic::ALL.into_iter().chain([Heuristic::Rays]) {
         if h == Heuristic::Exact && triangles > cfg.exact_limit {
             continue;
         }
@@ -381,6 +383,7 @@ pub fn predictors(trees: &[PredictTree], kind: RayKind, alpha: f64) -> Vec<(Stri
     if exact.iter().all(|x| x.is_finite()) {
         out.push(("exact".into(), exact));
     }
+    out.push(("fitted (rays)".into(), col(&|t| t.rays_cost)));
     out.push(("EPO".into(), epo));
     out.push((format!("SAH–EPO (α = {alpha})"), blend));
     out.push((
@@ -408,8 +411,14 @@ pub fn run_scene(
     let (boxes, centroids) = scene.boxes_and_centroids();
     // ---- Trees.
     let mut built: Vec<(String, Bvh)> = Vec::new();
+    // Every tree is priced under the fitted metric too (one field per scene).
+    let priced = crate::fit::priced_by_field(scene, &cfg.base)?;
     for (name, c) in our_configs(scene.triangles.len(), cfg) {
         log.line(&format!("{}: building {name}", scene.name));
+        let c = BuildConfig {
+            rays: priced.rays,
+            ..c
+        };
         built.push((name, bvh::build(&boxes, &centroids, &c)?));
     }
     built.extend(peer_trees(scene)?);
@@ -448,13 +457,14 @@ pub fn run_scene(
         .zip(&flats)
         .zip(same_as)
         .map(|(((name, t), f), same_as)| {
-            let s = t.stats(&cfg.base);
+            let s = t.stats(&priced);
             PredictTree {
                 name: name.clone(),
                 build_ms: t.build_ms,
                 sah_cost: s.sah_cost,
                 siroh_cost: s.siroh_cost,
                 exact_cost: s.exact_cost,
+                rays_cost: s.cost_under(Heuristic::Rays),
                 measures: measures::measure(f, &sample, cfg.base.ct, cfg.base.ci),
                 same_as,
             }
@@ -623,7 +633,7 @@ pub fn markdown(results: &[ScenePredict], cfg: &PredictConfig) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "Trees: SAH, SIROH and exact (scenes ≤ {} triangles) × sweep, binned {} × greedy, optimized (scenes ≤ {} triangles){}. Time: {} frames of {}×{} per distribution, every tree in one command buffer per frame, position-balanced order, {} rounds after a warm-up; a tree's time is its geometric-mean paired ratio to the first tree's. Predictors: SAH, SIROH, exact costs, EPO, SAH–EPO = (1 − α)·SAH/SAH₀ + α·EPO/EPO₀ (α = {}, fixed), ray-set cost of the distribution (4 frames × 32×32, CPU count). Correlation over the trees: Pearson r and Spearman ρ, 95 % bootstrap intervals ({} resamples of trees and frames).\n",
+        "Trees: SAH, SIROH, exact (scenes ≤ {} triangles) and the fitted metric `rays` × sweep, binned {} × greedy, optimized (scenes ≤ {} triangles){}. Time: {} frames of {}×{} per distribution, every tree in one command buffer per frame, position-balanced order, {} rounds after a warm-up; a tree's time is its geometric-mean paired ratio to the first tree's. Predictors: SAH, SIROH, exact and fitted-metric costs, EPO, SAH–EPO = (1 − α)·SAH/SAH₀ + α·EPO/EPO₀ (α = {}, fixed), ray-set cost of the distribution (4 frames × 32×32, CPU count). Correlation over the trees: Pearson r and Spearman ρ, 95 % bootstrap intervals ({} resamples of trees and frames).\n",
         cfg.exact_limit,
         DEFAULT_BINS,
         cfg.optimize_limit,
@@ -648,7 +658,7 @@ pub fn markdown(results: &[ScenePredict], cfg: &PredictConfig) -> String {
             r.trees.len(),
             r.wall_s
         );
-        let mut head = String::from("| tree | SAH | SIROH | exact | EPO | ray-set mean |");
+        let mut head = String::from("| tree | SAH | SIROH | exact | fitted | EPO | ray-set mean |");
         for t in &r.timings {
             let _ = write!(head, " {} time (ms) |", t.rays);
         }
@@ -662,11 +672,12 @@ pub fn markdown(results: &[ScenePredict], cfg: &PredictConfig) -> String {
             };
             let _ = write!(
                 s,
-                "| {}{same} | {:.3} | {:.3} | {:.3} | {:.4} | {:.3} |",
+                "| {}{same} | {:.3} | {:.3} | {:.3} | {:.3} | {:.4} | {:.3} |",
                 t.name,
                 t.sah_cost,
                 t.siroh_cost,
                 t.exact_cost,
+                t.rays_cost,
                 t.measures.epo.epo,
                 t.measures.ray_set_cost
             );

@@ -61,11 +61,11 @@ pub struct FieldConfig {
 }
 
 impl Default for FieldConfig {
-    /// 32,768 cells, β = 0.05 (see README "The fitted metric" for how they were chosen).
+    /// 32,768 cells, β = 0.1 (see README "The fitted metric" for how they were chosen).
     fn default() -> Self {
         Self {
             cells: 32_768,
-            prior: 0.05,
+            prior: 0.1,
         }
     }
 }

@@ -433,7 +433,7 @@ mod tests {
     #[test]
     fn builds_every_builtin_with_every_metric_and_split() {
         for scene in ["room", "cornell"] {
-            for h in ["sah", "siroh", "exact"] {
+            for h in ["sah", "siroh", "exact", "rays"] {
                 for split in ["sweep", "binned"] {
                     let args = parse(&[scene, "--heuristic", h, "--split", split]).unwrap();
                     let r = build_report(&args).unwrap();
@@ -453,6 +453,13 @@ mod tests {
                             && r.exact_cost.is_some_and(|c| c > 0.0)
                     );
                     assert!(r.nodes == 2 * r.leaves - 1);
+                    // The fitted metric reports its cost and what it was fitted from.
+                    assert_eq!(r.rays_cost.is_some(), h == "rays");
+                    assert_eq!(r.fitted.is_some(), h == "rays");
+                    if let Some(f) = &r.fitted {
+                        assert!(r.rays_cost.unwrap() > 0.0 && f.segments > 0);
+                        assert!(summary(&r).contains("fitted metric:"));
+                    }
                 }
             }
         }

@@ -182,7 +182,7 @@ pub fn our_config(heuristic: Heuristic, split: SplitSearch, optimize: bool) -> B
 }
 
 /// Our builders in the comparison: metric, split search, optimized, name.
-const OURS: [(Heuristic, SplitSearch, bool, &str); 6] = [
+const OURS: [(Heuristic, SplitSearch, bool, &str); 8] = [
     (
         Heuristic::Sah,
         SplitSearch::Binned { bins: DEFAULT_BINS },
@@ -208,6 +208,18 @@ const OURS: [(Heuristic, SplitSearch, bool, &str); 6] = [
         SplitSearch::Sweep,
         true,
         "sweep SIROH optimized",
+    ),
+    (
+        Heuristic::Rays,
+        SplitSearch::Binned { bins: DEFAULT_BINS },
+        false,
+        "binned rays (fitted)",
+    ),
+    (
+        Heuristic::Rays,
+        SplitSearch::Sweep,
+        false,
+        "sweep rays (fitted)",
     ),
 ];
 
@@ -316,7 +328,8 @@ pub fn run_scene(
     let n = boxes.len();
     let diagonal = scene.bounds().extent().as_dvec3().length();
 
-    // ---- Builds, interleaved.
+    // ---- Builds, interleaved. The fitted metric's field is fitted once, before the timed builds.
+    let field = crate::fit::fitted(scene, &crate::fit::FitConfig::default())?;
     let dev1 = Device::new(Some(1))?;
     let dev_all = Device::new(None)?;
     let o_input = obvhs_peer::input(&boxes);
@@ -360,7 +373,10 @@ pub fn run_scene(
             let keep = r + 1 == cfg.build_repeats;
             let ms = match &builders[i] {
                 Builder::Ours(k, all) => {
-                    let c = our_config(OURS[*k].0, OURS[*k].1, OURS[*k].2);
+                    let c = BuildConfig {
+                        rays: Some(field),
+                        ..our_config(OURS[*k].0, OURS[*k].1, OURS[*k].2)
+                    };
                     let (t, ms) = with_threads((!all).then_some(1), || {
                         let t0 = Instant::now();
                         bvh::build(&boxes, &centroids, &c)
