@@ -4,7 +4,7 @@
 //! the measuring sample, which is disjoint from the fitting sample).
 //!
 //!     SIROH_SCENE_DIR=../shared/scenes cargo run --release --example fit_tune -- \
-//!         [--split sweep|binned] [--cells N,N,..] [--prior B,B,..] [--frames N] [--optimize] SCENE ...
+//!         [--split sweep|binned] [--cells N,N,..] [--prior B,B,..] [--frames N] [--size WxH] [--optimize] SCENE ...
 //!
 //! Prints one line per tree: build time, the ray-set cost per distribution and its mean, and the
 //! mean's ratio to the better of the SAH and SIROH trees (the target: ≤ 0.95).
@@ -38,6 +38,7 @@ fn main() {
     let mut cells = vec![FieldConfig::default().cells];
     let mut priors = vec![FieldConfig::default().prior];
     let mut frames = FitConfig::default().frames;
+    let (mut width, mut height) = (FitConfig::default().width, FitConfig::default().height);
     let mut optimize = false;
     let mut scenes = Vec::new();
     let mut it = std::env::args().skip(1);
@@ -48,6 +49,11 @@ fn main() {
             "--prior" => priors = list(&it.next().expect("--prior needs a list")),
             "--frames" => frames = it.next().expect("--frames needs N").parse().unwrap(),
             "--optimize" => optimize = true,
+            "--size" => {
+                let v = it.next().expect("--size needs WxH");
+                let (w, h) = v.split_once('x').expect("--size WxH");
+                (width, height) = (w.parse().unwrap(), h.parse().unwrap());
+            }
             s if s.starts_with("--") => panic!("unknown option {s}"),
             s => scenes.push(s.to_string()),
         }
@@ -91,6 +97,8 @@ fn main() {
             for &prior in &priors {
                 let fc = FitConfig {
                     frames,
+                    width,
+                    height,
                     field: FieldConfig { cells, prior },
                     ..FitConfig::default()
                 };

@@ -384,6 +384,11 @@ impl Metric {
         (self.siroh_p(a), self.siroh_p(b))
     }
 
+    /// The fitted metric's field, when it has one.
+    pub(crate) fn rays_field(&self) -> Option<&'static RayField> {
+        self.rays
+    }
+
     /// Which metric this is.
     pub fn heuristic(&self) -> Heuristic {
         self.heuristic

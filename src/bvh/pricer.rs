@@ -3,6 +3,7 @@
 //! both split searches share.
 
 use super::metric::{Metric, SirohBox};
+use super::rayfield::RayField;
 use super::topdown::Bx;
 #[cfg(test)]
 use super::Heuristic;
@@ -281,6 +282,31 @@ impl Pricer for SirohPricer {
     fn side_costs(&self, a: &SirohBox, b: &SirohBox, n_a: u32, n_b: u32) -> (f64, f64) {
         let (pa, pb) = self.0.siroh_p2(a, b);
         (pa * f64::from(n_a), pb * f64::from(n_b))
+    }
+}
+
+/// The fitted metric: boxes, priced by [`RayField::p_inside`] (the builder's boxes lie inside
+/// the scene box).
+#[derive(Clone, Copy)]
+pub(super) struct RaysPricer(pub(super) &'static RayField);
+
+impl Pricer for RaysPricer {
+    type Acc = Bx;
+    const EMPTY: Bx = Bx::EMPTY;
+    #[inline(always)]
+    fn prep(&self, b: &Bx) -> Bx {
+        *b
+    }
+    #[inline(always)]
+    fn join(a: Bx, b: Bx) -> Bx {
+        a.union(b)
+    }
+    #[inline(always)]
+    fn p(&self, a: &Bx) -> f64 {
+        self.0.p_inside(
+            glam::Vec3::from(a.min).as_dvec3(),
+            glam::Vec3::from(a.max).as_dvec3(),
+        )
     }
 }
 

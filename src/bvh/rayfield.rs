@@ -112,6 +112,8 @@ pub struct RayField {
     ends_prefix: Vec<f64>,
     /// 1 / (2W), or 0 when no segment met the scene box.
     inv_two_w: f64,
+    /// 1 / A(scene), or 0 when the scene has no area (the prior is then 1).
+    inv_area: f64,
     prior: f64,
     /// What it was fitted from.
     pub info: FieldInfo,
@@ -347,6 +349,14 @@ impl RayField {
             face_prefix,
             ends_prefix,
             inv_two_w: if weight > 0.0 { 0.5 / weight } else { 0.0 },
+            inv_area: {
+                let a = scene.area();
+                if a > 0.0 && a.is_finite() {
+                    1.0 / a
+                } else {
+                    0.0
+                }
+            },
             prior: cfg.prior,
             info: FieldInfo {
                 dims,
@@ -583,13 +593,20 @@ impl RayField {
         if n.is_empty() {
             return Some(0.0);
         }
+        Some(self.p_grid(n.lo, n.hi))
+    }
+
+    /// [`RayField::p_field`] of a non-empty box `[lo, hi]` already spanning the widened axes and
+    /// inside the grid, `inv_two_w > 0`.
+    #[inline(always)]
+    fn p_grid(&self, lo: DVec3, hi: DVec3) -> f64 {
         let nd = DVec3::new(
             self.dims[0] as f64,
             self.dims[1] as f64,
             self.dims[2] as f64,
         );
-        let lo = ((n.lo - self.grid.lo) * self.inv_cell).clamp(DVec3::ZERO, nd);
-        let hi = ((n.hi - self.grid.lo) * self.inv_cell).clamp(DVec3::ZERO, nd);
+        let lo = ((lo - self.grid.lo) * self.inv_cell).clamp(DVec3::ZERO, nd);
+        let hi = ((hi - self.grid.lo) * self.inv_cell).clamp(DVec3::ZERO, nd);
         let d = self.dims;
         let c0 = [cell(lo.x, d[0]), cell(lo.y, d[1]), cell(lo.z, d[2])];
         let c1 = [
@@ -597,20 +614,37 @@ impl RayField {
             cell_hi(hi.y, d[1]).max(c0[1]),
             cell_hi(hi.z, d[2]).max(c0[2]),
         ];
-        if c1[0] - c0[0] <= 1 && c1[1] - c0[1] <= 1 && c1[2] - c0[2] <= 1 {
-            let p = self.local(lo, hi, nd, c0, c1) * self.inv_two_w;
-            return Some(if p.is_finite() {
-                p.clamp(0.0, 1.0)
-            } else {
-                1.0
-            });
-        }
-        let p = self.general(lo, hi, nd) * self.inv_two_w;
-        Some(if p.is_finite() {
+        let total = if c1[0] - c0[0] <= 1 && c1[1] - c0[1] <= 1 && c1[2] - c0[2] <= 1 {
+            self.local(lo, hi, nd, c0, c1)
+        } else {
+            self.general(lo, hi, nd)
+        };
+        let p = total * self.inv_two_w;
+        if p.is_finite() {
             p.clamp(0.0, 1.0)
         } else {
             1.0
-        })
+        }
+    }
+
+    /// [`RayField::p`] of a builder's box: non-empty, finite and inside the scene box (what the
+    /// split searches price), without its guards; equal to [`RayField::p`] up to the rounding of
+    /// the prior's area ratio (a test: within 1e-12 relative).
+    #[inline(always)]
+    pub(crate) fn p_inside(&self, min: DVec3, max: DVec3) -> f64 {
+        let e = max - min;
+        let prior = if self.inv_area == 0.0 {
+            1.0
+        } else {
+            (2.0 * (e.x * e.y + e.y * e.z + e.z * e.x) * self.inv_area).min(1.0)
+        };
+        if self.inv_two_w == 0.0 {
+            return prior;
+        }
+        let w = glam::BVec3::from(self.widened);
+        let lo = DVec3::select(w, self.grid.lo, min.max(self.grid.lo));
+        let hi = DVec3::select(w, self.grid.hi, max.min(self.grid.hi));
+        (1.0 - self.prior) * self.p_grid(lo, hi) + self.prior * prior
     }
 
     /// The fitted visit probability of `node`: `(1 − β)·p_field + β·p_SAH`, or p_SAH when no
@@ -907,6 +941,21 @@ mod tests {
                 (got - want).abs() <= 1e-9 * (1.0 + want),
                 "{lo} {hi}: {got} {want}"
             );
+        }
+    }
+
+    /// The builder's fast path gives what the guarded one gives, for boxes inside the scene.
+    #[test]
+    fn the_fast_path_is_the_guarded_one() {
+        let mut r = Rng::new(4);
+        let s = scene();
+        let segs = segments(&mut r, &s, 2000);
+        let f = RayField::new(&s, &segs, &FieldConfig::default()).unwrap();
+        for _ in 0..3000 {
+            let a = rand_point(&mut r, &s);
+            let b = a + (s.hi - a) * DVec3::new(r.f64(), r.f64(), r.f64()).powf(3.0);
+            let (x, y) = (f.p(&Box3::new(a, b)), f.p_inside(a, b));
+            assert!((x - y).abs() <= 1e-12 * x.max(1e-300), "{a} {b}: {x} {y}");
         }
     }
 

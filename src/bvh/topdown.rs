@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use super::binned::Binned;
 use super::metric::Metric;
 use super::optimize::{optimize, OptimizeConfig, PassReport};
-use super::pricer::{AnyPricer, Pricer, SahPricer, SirohPricer};
+use super::pricer::{AnyPricer, Pricer, RaysPricer, SahPricer, SirohPricer};
 use super::sweep::{Sweep, SweepData};
 use super::tree::{Bvh, BvhNode, NodeKind};
 use super::{BuildConfig, BvhError, Heuristic, SplitSearch};
@@ -175,7 +175,11 @@ fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Bvh {
             None => search(&base, AnyPricer(metric), &scene),
         },
         Heuristic::Siroh => search(&base, SirohPricer(metric), &scene),
-        Heuristic::Exact | Heuristic::Rays => search(&base, AnyPricer(metric), &scene),
+        Heuristic::Exact => search(&base, AnyPricer(metric), &scene),
+        Heuristic::Rays => match metric.rays_field() {
+            Some(f) => search(&base, RaysPricer(f), &scene),
+            None => search(&base, AnyPricer(metric), &scene),
+        },
     };
     let build_ms = start.elapsed().as_secs_f64() * 1e3;
     let bvh = Bvh {
