@@ -197,6 +197,9 @@ pub struct TreeRow {
     pub siroh_cost: f64,
     /// Predicted cost under the exact interior metric.
     pub exact_cost: f64,
+    /// Predicted cost under the fitted metric (trees built with `rays` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rays_cost: Option<f64>,
     /// C_T.
     pub ct: f64,
     /// C_I.
@@ -378,6 +381,7 @@ fn tree_row(scene: &Scene, b: &BuiltTree, builds: &[f64]) -> TreeRow {
         sah_cost: b.stats.sah_cost,
         siroh_cost: b.stats.siroh_cost,
         exact_cost: b.stats.exact_cost,
+        rays_cost: b.stats.rays_cost,
         ct: b.cfg.ct,
         ci: b.cfg.ci,
     }
@@ -968,6 +972,7 @@ mod tests {
             sah_cost: 0.0,
             siroh_cost: 0.0,
             exact_cost: 0.0,
+            rays_cost: None,
             ct: 1.0,
             ci: 1.0,
         }

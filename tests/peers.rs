@@ -235,10 +235,11 @@ mod with_peers {
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         let sc = &v["scenes"][0];
         assert_eq!(sc["scene"], "room");
-        // 6 ours (4 greedy on one thread and on all, 2 optimized on one) + 3 obvhs presets × 2 +
-        // bvh × 2 + Embree × 2 builders; 10 binary trees, all valid.
+        // 8 ours (6 greedy — SAH, SIROH and the fitted metric, binned and sweep — on one thread
+        // and on all, 2 optimized on one) + 3 obvhs presets × 2 + bvh × 2 + Embree × 2 builders;
+        // 12 binary trees, all valid.
         let builds = sc["builds"].as_array().unwrap();
-        assert_eq!(builds.len(), 20);
+        assert_eq!(builds.len(), 24);
         let ours_all = builds
             .iter()
             .filter(|b| b["family"] == "ours" && b["threads"].as_u64().unwrap() > 1)
@@ -246,14 +247,14 @@ mod with_peers {
         assert_eq!(
             ours_all,
             if rayon::current_num_threads() > 1 {
-                4
+                6
             } else {
                 0
             },
             "{builds:?}"
         );
         let trees = sc["trees"].as_array().unwrap();
-        assert_eq!(trees.len(), 10);
+        assert_eq!(trees.len(), 12);
         assert!(trees.iter().all(|t| t["validate"] == "ok"), "{trees:?}");
         // Each optimized tree is cheaper under its own metric than the greedy sweep tree.
         let cost = |name: &str, field: &str| {
@@ -278,9 +279,9 @@ mod with_peers {
             assert_eq!(m["ray_set"].as_array().unwrap().len(), 4);
             assert_eq!(m["ray_set"][0]["ray_count"], count);
         }
-        // 10 trees × 3 distributions, none with a hit differing from the reference tree's.
+        // 12 trees × 3 distributions, none with a hit differing from the reference tree's.
         let q = sc["quality"].as_array().unwrap();
-        assert_eq!(q.len(), 30);
+        assert_eq!(q.len(), 36);
         assert!(q.iter().all(|r| r["vs_reference"]["mismatches"] == 0));
         // 2 CPU + 2 Embree + 2 Vulkan variants × 3 distributions, every one timed and agreeing.
         let sp = sc["speed"].as_array().unwrap();
