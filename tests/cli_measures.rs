@@ -173,15 +173,17 @@ fn accuracy_predicts_time_from_every_predictor() {
     assert_eq!(sc["scene"], "cornell");
     let trees = sc["trees"].as_array().unwrap();
     let m = trees.len();
-    // 12 builds (3 metrics × 2 splits × greedy/optimized), identical trees counted once.
+    // 16 builds (SAH, SIROH, exact, the fitted metric × 2 splits × greedy/optimized), identical
+    // trees counted once.
     let builds = m + trees
         .iter()
         .map(|t| t["same_as"].as_array().unwrap().len())
         .sum::<usize>();
-    assert_eq!(builds, 12);
+    assert_eq!(builds, 16);
     assert!(m >= 4, "{m} distinct trees");
     for t in trees {
         assert!(t["measures"]["epo"]["epo"].as_f64().unwrap() >= 0.0);
+        assert!(t["rays_cost"].as_f64().unwrap() > 0.0, "{t}");
     }
     let timings = sc["timings"].as_array().unwrap();
     assert_eq!(timings.len(), 2);
@@ -209,9 +211,10 @@ fn accuracy_predicts_time_from_every_predictor() {
         }
         assert_eq!(t["rel_time"][0], 1.0, "relative to the first tree");
     }
-    // 6 predictors (SAH, SIROH, exact, EPO, SAH–EPO, ray-set) × 2 distributions.
+    // 7 predictors (SAH, SIROH, exact, fitted, EPO, SAH–EPO, ray-set) × 2 distributions.
     let c = sc["correlations"].as_array().unwrap();
-    assert_eq!(c.len(), 12);
+    assert_eq!(c.len(), 14);
+    assert!(c.iter().any(|x| x["predictor"] == "fitted (rays)"));
     for x in c {
         for (k, lo, hi) in [
             ("pearson", "pearson_lo", "pearson_hi"),

@@ -836,12 +836,19 @@ mod tests {
     #[test]
     fn tree_lists_respect_the_limits() {
         let cfg = PredictConfig::default();
-        assert_eq!(our_configs(1000, &cfg).len(), 12);
+        // SAH, SIROH, exact and the fitted metric × sweep, binned × greedy, optimized.
+        assert_eq!(our_configs(1000, &cfg).len(), 16);
         let mid = our_configs(20_000, &cfg);
-        assert_eq!(mid.len(), 8);
+        assert_eq!(mid.len(), 12);
         assert!(mid.iter().all(|(_, c)| c.heuristic != Heuristic::Exact));
+        assert_eq!(
+            mid.iter()
+                .filter(|(_, c)| c.heuristic == Heuristic::Rays)
+                .count(),
+            4
+        );
         let big = our_configs(1_000_000, &cfg);
-        assert_eq!(big.len(), 4);
+        assert_eq!(big.len(), 6);
         assert!(big.iter().all(|(_, c)| !c.optimize));
         assert!(PredictConfig {
             rays: vec![RayKind::Ao],
