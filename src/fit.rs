@@ -151,6 +151,40 @@ pub fn fit(scene: &Scene, cfg: &FitConfig) -> Result<RayField, String> {
     Ok(field)
 }
 
+/// The configuration commands fit with ([`process_config`]): the default unless the command line
+/// set another (`--fit-cells`, `--fit-prior`, `--fit-frames`, `--fit-size`).
+static PROCESS_CONFIG: Mutex<Option<FitConfig>> = Mutex::new(None);
+
+/// Set the configuration every later fit of this process uses, after checking it (one line
+/// naming the bad value).
+pub fn set_process_config(cfg: FitConfig) -> Result<(), String> {
+    if cfg.frames == 0 || cfg.width == 0 || cfg.height == 0 {
+        return Err(format!(
+            "fitted metric: the sample of {} frames of {}x{} rays is empty",
+            cfg.frames, cfg.width, cfg.height
+        ));
+    }
+    // The field's own checks (cells, prior), on an empty sample.
+    RayField::new(
+        &bvh::Box3::new(glam::DVec3::ZERO, glam::DVec3::ONE),
+        &[],
+        &cfg.field,
+    )?;
+    *PROCESS_CONFIG
+        .lock()
+        .map_err(|_| "fitted metric: configuration lock poisoned".to_string())? = Some(cfg);
+    Ok(())
+}
+
+/// The configuration fits use in this process ([`set_process_config`], else the default).
+pub fn process_config() -> FitConfig {
+    PROCESS_CONFIG
+        .lock()
+        .ok()
+        .and_then(|c| *c)
+        .unwrap_or_default()
+}
+
 /// Fields fitted in this process, by scene name, triangle count, scene box and configuration.
 type FieldKey = (String, usize, [u64; 6], String);
 static FITTED: Mutex<Option<HashMap<FieldKey, &'static RayField>>> = Mutex::new(None);
@@ -184,13 +218,13 @@ pub fn fitted(scene: &Scene, cfg: &FitConfig) -> Result<&'static RayField, Strin
 }
 
 /// `cfg` with the fitted field of `scene` when its heuristic is [`Heuristic::Rays`] and it has
-/// none yet (the default fitting sample); otherwise `cfg` as it is.
+/// none yet (fitted with [`process_config`]); otherwise `cfg` as it is.
 pub fn with_field(scene: &Scene, cfg: &BuildConfig) -> Result<BuildConfig, String> {
     if cfg.heuristic != Heuristic::Rays || cfg.rays.is_some() {
         return Ok(*cfg);
     }
     Ok(BuildConfig {
-        rays: Some(fitted(scene, &FitConfig::default())?),
+        rays: Some(fitted(scene, &process_config())?),
         ..*cfg
     })
 }
@@ -201,7 +235,7 @@ pub fn priced_by_field(scene: &Scene, cfg: &BuildConfig) -> Result<BuildConfig, 
     Ok(BuildConfig {
         rays: Some(match cfg.rays {
             Some(f) => f,
-            None => fitted(scene, &FitConfig::default())?,
+            None => fitted(scene, &process_config())?,
         }),
         ..*cfg
     })

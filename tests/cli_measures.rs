@@ -249,3 +249,61 @@ fn accuracy_predictor_bad_input_is_one_line() {
     common::one_line_error(&run(&["--predict-size", "0x5"]), "--size");
     common::one_line_error(&run(&["--predict-frames", "0"]), "at least one");
 }
+
+/// The fitted metric from the command line: `--heuristic rays` builds, reports its cost and what it
+/// was fitted from, the `--fit-*` flags reach the field, and a bad one is one error line.
+#[test]
+fn build_with_the_fitted_metric_and_its_flags() {
+    let j = tmp("rays.json");
+    let out = ok(&siroh(&[
+        "--fit-cells",
+        "4096",
+        "--fit-prior",
+        "0.2",
+        "--fit-frames",
+        "3",
+        "--fit-size",
+        "16x12",
+        "build",
+        "room",
+        "--heuristic",
+        "rays",
+        "--no-exact",
+        "--json",
+        j.to_str().unwrap(),
+    ]));
+    assert!(
+        out.contains("fitted metric:") && out.contains("rays "),
+        "{out}"
+    );
+    let v = json(&j);
+    assert_eq!(v["heuristic"], "rays");
+    assert!(v["rays_cost"].as_f64().unwrap() > 0.0);
+    let f = &v["fitted"];
+    assert_eq!(f["prior"], 0.2);
+    let cells: u64 = f["dims"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d.as_u64().unwrap())
+        .product();
+    assert!((2000..8200).contains(&cells), "{f}");
+    assert!(
+        f["sample"]
+            .as_str()
+            .unwrap()
+            .starts_with("3 frames × 16×12"),
+        "{f}"
+    );
+    for bad in [
+        ["--fit-cells", "0"],
+        ["--fit-prior", "1.5"],
+        ["--fit-frames", "0"],
+        ["--fit-size", "0x4"],
+    ] {
+        let o = siroh(&[bad[0], bad[1], "build", "room", "--heuristic", "rays"]);
+        assert!(!o.status.success(), "{bad:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(err.trim().lines().count(), 1, "{bad:?}: {err}");
+    }
+}

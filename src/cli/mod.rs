@@ -14,6 +14,19 @@ pub struct Cli {
     /// same tree for any count), pricing, the CPU reference. Default: every core.
     #[arg(long, global = true, value_name = "N")]
     pub threads: Option<usize>,
+    /// The fitted metric (`--heuristic rays`, README "The fitted metric"): about how many grid
+    /// cells its field has [default: 32768].
+    #[arg(long, global = true, value_name = "N")]
+    pub fit_cells: Option<usize>,
+    /// The fitted metric's SAH prior weight β in [0, 1] [default: 0.1].
+    #[arg(long, global = true, value_name = "B")]
+    pub fit_prior: Option<f64>,
+    /// The fitted metric's sample: camera positions along the flight [default: 8] …
+    #[arg(long, global = true, value_name = "N")]
+    pub fit_frames: Option<usize>,
+    /// … and primary rays per position, WxH [default: 64x48].
+    #[arg(long, global = true, value_name = "WxH")]
+    pub fit_size: Option<String>,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -76,6 +89,28 @@ pub fn run(cli: Cli) -> CliResult {
             .num_threads(n)
             .build_global()
             .map_err(|e| format!("--threads {n}: {e}"))?;
+    }
+    if cli.fit_cells.is_some()
+        || cli.fit_prior.is_some()
+        || cli.fit_frames.is_some()
+        || cli.fit_size.is_some()
+    {
+        let d = crate::fit::FitConfig::default();
+        let (width, height) = match &cli.fit_size {
+            Some(s) => common::parse_size(s).map_err(|e| format!("--fit-size: {e}"))?,
+            None => (d.width, d.height),
+        };
+        let cfg = crate::fit::FitConfig {
+            frames: cli.fit_frames.unwrap_or(d.frames),
+            width,
+            height,
+            field: crate::bvh::FieldConfig {
+                cells: cli.fit_cells.unwrap_or(d.field.cells),
+                prior: cli.fit_prior.unwrap_or(d.field.prior),
+            },
+            ..d
+        };
+        crate::fit::set_process_config(cfg)?;
     }
     match cli.command {
         Command::Info(a) => info::run(&a),

@@ -329,7 +329,7 @@ pub fn run_scene(
     let diagonal = scene.bounds().extent().as_dvec3().length();
 
     // ---- Builds, interleaved. The fitted metric's field is fitted once, before the timed builds.
-    let field = crate::fit::fitted(scene, &crate::fit::FitConfig::default())?;
+    let field = crate::fit::fitted(scene, &crate::fit::process_config())?;
     let dev1 = Device::new(Some(1))?;
     let dev_all = Device::new(None)?;
     let o_input = obvhs_peer::input(&boxes);
