@@ -3,7 +3,6 @@
 //! both split searches share.
 
 use super::metric::{Metric, SirohBox};
-use super::rayfield::RayField;
 use super::topdown::Bx;
 #[cfg(test)]
 use super::Heuristic;
@@ -285,12 +284,14 @@ impl Pricer for SirohPricer {
     }
 }
 
-/// The fitted metric: boxes, priced by [`RayField::p_inside`] (the builder's boxes lie inside
-/// the scene box).
+/// Any other metric (exact, fitted): boxes, joined by union and priced by a function of the box
+/// (for the exact metric [`Metric::visit_probability`], for the fitted one
+/// [`RayField::p_inside`](super::rayfield::RayField::p_inside): the builder's boxes lie inside the
+/// scene box).
 #[derive(Clone, Copy)]
-pub(super) struct RaysPricer(pub(super) &'static RayField);
+pub(super) struct BoxPricer<F>(pub(super) F);
 
-impl Pricer for RaysPricer {
+impl<F: Fn(&Bx) -> f64 + Copy + Send + Sync> Pricer for BoxPricer<F> {
     type Acc = Bx;
     const EMPTY: Bx = Bx::EMPTY;
     #[inline(always)]
@@ -303,32 +304,13 @@ impl Pricer for RaysPricer {
     }
     #[inline(always)]
     fn p(&self, a: &Bx) -> f64 {
-        self.0.p_inside(
-            glam::Vec3::from(a.min).as_dvec3(),
-            glam::Vec3::from(a.max).as_dvec3(),
-        )
+        (self.0)(a)
     }
 }
 
-/// Any metric (the exact one): boxes, priced by [`Metric::visit_probability`].
-#[derive(Clone, Copy)]
-pub(super) struct AnyPricer(pub(super) Metric);
-
-impl Pricer for AnyPricer {
-    type Acc = Bx;
-    const EMPTY: Bx = Bx::EMPTY;
-    #[inline(always)]
-    fn prep(&self, b: &Bx) -> Bx {
-        *b
-    }
-    #[inline(always)]
-    fn join(a: Bx, b: Bx) -> Bx {
-        a.union(b)
-    }
-    #[inline(always)]
-    fn p(&self, a: &Bx) -> f64 {
-        self.0.visit_probability(&a.aabb())
-    }
+/// [`BoxPricer`] over [`Metric::visit_probability`].
+pub(super) fn any_pricer(metric: Metric) -> BoxPricer<impl Fn(&Bx) -> f64 + Copy + Send + Sync> {
+    BoxPricer(move |b: &Bx| metric.visit_probability(&b.aabb()))
 }
 
 #[cfg(test)]

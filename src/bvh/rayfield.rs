@@ -710,6 +710,14 @@ mod tests {
             .collect()
     }
 
+    /// `n` random segments in the test scene and their field with `cells` cells and no prior.
+    fn random_field(r: &mut Rng, n: usize, cells: usize) -> (Box3, Vec<Segment>, RayField) {
+        let s = scene();
+        let segs = segments(r, &s, n);
+        let f = RayField::new(&s, &segs, &FieldConfig { cells, prior: 0.0 }).unwrap();
+        (s, segs, f)
+    }
+
     fn grid_box(f: &RayField, lo: [usize; 3], hi: [usize; 3]) -> Box3 {
         let cell = f.grid.extent() / DVec3::from_array(f.dims.map(|d| d as f64));
         Box3::new(
@@ -723,17 +731,7 @@ mod tests {
     #[test]
     fn the_scene_box_has_probability_one_and_ends_are_counted() {
         let mut r = Rng::new(3);
-        let s = scene();
-        let segs = segments(&mut r, &s, 500);
-        let f = RayField::new(
-            &s,
-            &segs,
-            &FieldConfig {
-                cells: 512,
-                prior: 0.0,
-            },
-        )
-        .unwrap();
+        let (s, segs, f) = random_field(&mut r, 500, 512);
         assert_eq!(f.info.segments, 500);
         // The scene box: no crossings at the boundary (segments stay inside), 2 ends each.
         assert!((f.p(&s) - 1.0).abs() < 1e-12, "{}", f.p(&s));
@@ -758,17 +756,7 @@ mod tests {
     #[test]
     fn the_estimate_matches_a_brute_force_count() {
         let mut r = Rng::new(11);
-        let s = scene();
-        let segs = segments(&mut r, &s, 20_000);
-        let f = RayField::new(
-            &s,
-            &segs,
-            &FieldConfig {
-                cells: 4096,
-                prior: 0.0,
-            },
-        )
-        .unwrap();
+        let (s, segs, f) = random_field(&mut r, 20_000, 4096);
         let mut errs = Vec::new();
         for k in 0..300 {
             let size = [0.02, 0.1, 0.3, 0.7][k % 4];
@@ -792,17 +780,7 @@ mod tests {
     #[test]
     fn the_two_ways_of_integrating_agree() {
         let mut r = Rng::new(5);
-        let s = scene();
-        let segs = segments(&mut r, &s, 3000);
-        let f = RayField::new(
-            &s,
-            &segs,
-            &FieldConfig {
-                cells: 1000,
-                prior: 0.0,
-            },
-        )
-        .unwrap();
+        let (_, _, f) = random_field(&mut r, 3000, 1000);
         for _ in 0..200 {
             let lo = DVec3::new(r.f64() * 5.0, r.f64() * 5.0, r.f64() * 5.0);
             let d = DVec3::from_array(f.dims().map(|x| x as f64));
@@ -846,17 +824,7 @@ mod tests {
     #[test]
     fn the_local_path_is_the_general_one() {
         let mut r = Rng::new(8);
-        let s = scene();
-        let segs = segments(&mut r, &s, 2000);
-        let f = RayField::new(
-            &s,
-            &segs,
-            &FieldConfig {
-                cells: 600,
-                prior: 0.0,
-            },
-        )
-        .unwrap();
+        let (_, _, f) = random_field(&mut r, 2000, 600);
         let nd = DVec3::from_array(f.dims().map(|x| x as f64));
         for k in 0..2000 {
             let mut lo = DVec3::new(r.f64(), r.f64(), r.f64()) * nd;
@@ -917,17 +885,7 @@ mod tests {
     #[test]
     fn both_paths_match_the_cell_by_cell_oracle() {
         let mut r = Rng::new(21);
-        let s = scene();
-        let segs = segments(&mut r, &s, 3000);
-        let f = RayField::new(
-            &s,
-            &segs,
-            &FieldConfig {
-                cells: 700,
-                prior: 0.0,
-            },
-        )
-        .unwrap();
+        let (_, _, f) = random_field(&mut r, 3000, 700);
         let nd = DVec3::from_array(f.dims().map(|x| x as f64));
         for k in 0..600 {
             let size = [0.05, 0.2, 0.5, 1.0][k % 4];

@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use super::binned::Binned;
 use super::metric::Metric;
 use super::optimize::{optimize, OptimizeConfig, PassReport};
-use super::pricer::{AnyPricer, Pricer, RaysPricer, SahPricer, SirohPricer};
+use super::pricer::{any_pricer, BoxPricer, Pricer, SahPricer, SirohPricer};
 use super::sweep::{Sweep, SweepData};
 use super::tree::{Bvh, BvhNode, NodeKind};
 use super::{BuildConfig, BvhError, Heuristic, SplitSearch};
@@ -172,13 +172,19 @@ fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Bvh {
         // A scene of zero area gives every box p = 1 under SAH, which the general pricer does.
         Heuristic::Sah => match metric.sah_inv_area() {
             Some(inv_area) => search(&base, SahPricer { metric, inv_area }, &scene),
-            None => search(&base, AnyPricer(metric), &scene),
+            None => search(&base, any_pricer(metric), &scene),
         },
         Heuristic::Siroh => search(&base, SirohPricer(metric), &scene),
-        Heuristic::Exact => search(&base, AnyPricer(metric), &scene),
+        Heuristic::Exact => search(&base, any_pricer(metric), &scene),
         Heuristic::Rays => match metric.rays_field() {
-            Some(f) => search(&base, RaysPricer(f), &scene),
-            None => search(&base, AnyPricer(metric), &scene),
+            Some(f) => search(
+                &base,
+                BoxPricer(move |b: &Bx| {
+                    f.p_inside(Vec3::from(b.min).as_dvec3(), Vec3::from(b.max).as_dvec3())
+                }),
+                &scene,
+            ),
+            None => search(&base, any_pricer(metric), &scene),
         },
     };
     let build_ms = start.elapsed().as_secs_f64() * 1e3;
