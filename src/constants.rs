@@ -34,3 +34,8 @@ pub const GAMMA3_BITS: u32 = 0x3440_0002;
 pub const GAMMA5_BITS: u32 = 0x34A0_0003;
 /// `γ(6)`; see [`GAMMA2_BITS`].
 pub const GAMMA6_BITS: u32 = 0x34C0_0005;
+
+/// Entries of the compressed 8-wide kernel's node-group stack (`glsl/trace_cwbvh.comp`, issue 18):
+/// each visited node pushes at most one group (its children not yet taken), so a tree of depth d
+/// needs at most d entries; [`crate::cwbvh::CwBvh::new`] refuses deeper trees.
+pub const CW_STACK_DEPTH: u32 = 64;

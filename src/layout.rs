@@ -64,6 +64,40 @@ impl GpuWideSlot {
     };
 }
 
+/// A compressed 8-wide node (Ylitie, Karras & Laine, HPG 2017, §3.2; `glsl/trace_cwbvh.comp`),
+/// 80 bytes = 5 × uvec4. Child slot k's box is decoded per axis a as
+/// `lo = origin[a] + q_lo[a][k] · 2^(exp[a] − 127)`, `hi = origin[a] + q_hi[a][k] · 2^(exp[a] − 127)`,
+/// in f32 (the product is exact, the sum rounds once); the quantized values are chosen so that the
+/// decoded box always contains the child's box ([`crate::cwbvh`]).
+///
+/// `meta[k]`: 0 for an empty slot; `0b001_11sss` (= 32 + 24 + k) for an inner child in slot k;
+/// `unary(n) << 5 | offset` for a leaf of n = 1…3 triangles `tri_base + offset …` (`unary(n)` =
+/// `2^n − 1`, offset + n ≤ 24). Inner children's nodes are consecutive from `child_base`, in slot
+/// order (the child in slot k is `child_base + popcount(imask & (2^k − 1))`); every leaf
+/// triangle of the node is in `tri_base … tri_base + 23`. Bytes: origin 0–11, exp 12–14, imask
+/// 15, child_base 16–19, tri_base 20–23, meta 24–31, q_lo x/y/z 32–55, q_hi x/y/z 56–79.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct GpuCwNode {
+    /// Quantization origin p (world units): the node box's lower corner.
+    pub origin: [f32; 3],
+    /// Biased exponents of the per-axis scale (the f32 exponent field: scale = 2^(e − 127)).
+    pub exp: [u8; 3],
+    /// Bit k set when slot k holds an inner child.
+    pub imask: u8,
+    /// Index of the first inner child's node.
+    pub child_base: u32,
+    /// Index of the node's first leaf triangle.
+    pub tri_base: u32,
+    /// Per slot: empty, inner or leaf (see type docs).
+    pub meta: [u8; 8],
+    /// Quantized lower corners, [axis][slot], rounded down.
+    pub q_lo: [[u8; 8]; 3],
+    /// Quantized upper corners, [axis][slot], rounded up.
+    pub q_hi: [[u8; 8]; 3],
+}
+const _: () = assert!(std::mem::size_of::<GpuCwNode>() == 80);
+
 /// One child of a [`GpuNode`] as Rust sees it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Child {

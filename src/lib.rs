@@ -12,6 +12,7 @@ pub mod bench;
 pub mod bvh;
 pub mod cli;
 pub mod constants;
+pub mod cwbvh;
 pub mod frame;
 pub mod geom;
 pub mod gpu;

@@ -45,6 +45,7 @@ use crate::geom::{Ray, Triangle};
 use crate::layout::{Child, FlatBvh, GpuHit, GpuNode, GpuTriangle};
 
 mod brute;
+pub mod cwbvh;
 mod intersect;
 #[cfg(test)]
 mod tests;
