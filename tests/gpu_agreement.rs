@@ -243,18 +243,26 @@ fn every_traversal_loop_equals_its_cpu_reference() {
     });
 }
 
-/// The wide kernel (`glsl/trace_wide.comp`, widths 4 and 8) against its CPU reference
-/// (`trace::wide`), per ray, closest and any hit, with counters and without, over the wide
-/// collapses of SAH, SIROH and optimized trees, under validation: the same primitive (or an
+/// The wide kernels (`glsl/trace_wide.comp`, widths 4 and 8; `glsl/trace_cwbvh.comp`, compressed
+/// 8-wide, "8c") against their CPU references (`trace::wide`, `trace::cwbvh`), per ray, closest
+/// and any hit, with counters and without, over the wide collapses of SAH, SIROH and optimized
+/// trees (the compressed one at leaves of ≤ 3 and, split, of ≤ 8), on interior rays and rays
+/// from the bounding sphere, under validation: the same primitive (or an
 /// equal-t tie) and the same wide nodes visited / triangles tested where the device divides like
 /// the CPU (else within `siroh validate`'s bound); the timed variant returns the counting one's
 /// hits; no ray overflows the stack.
 #[test]
 fn wide_kernels_equal_the_wide_cpu_reference() {
     use siroh::bvh::collapse;
+    use siroh::cwbvh::{compressed_config, CwBvh};
     use siroh::gpu::trace::Query;
     use siroh::gpu::wide::{DeviceWideTree, WideTracer, WideVariant};
-    use siroh::trace::wide::{trace_wide_all, FlatWide};
+    use siroh::trace::cwbvh::trace_cw_all;
+    use siroh::trace::wide::{trace_wide_all, FlatWide, WideTrace};
+    enum Tree {
+        Plain(FlatWide),
+        Compressed(CwBvh),
+    }
     common::validated(|gpu| {
         let mut rng = Lcg(808);
         let tris = scene(&mut rng, 3000);
@@ -263,13 +271,14 @@ fn wide_kernels_equal_the_wide_cpu_reference() {
         let mut batch = RayBatch::new(gpu, rays.len() as u32).unwrap();
         batch.upload(gpu, &siroh::rays::to_gpu(&rays)).unwrap();
         let mut variants = Vec::new();
-        for width in [4, 8] {
+        for (width, compressed) in [(4, false), (8, false), (8, true)] {
             for query in [Query::Closest, Query::Any] {
                 for counters in [true, false] {
                     variants.push(WideVariant {
                         width,
                         query,
                         counters,
+                        compressed,
                     });
                 }
             }
@@ -293,21 +302,40 @@ fn wide_kernels_equal_the_wide_cpu_reference() {
                 ..Default::default()
             };
             let bin = build_triangles(&tris, &cfg).unwrap();
-            for width in [4, 8] {
-                let wide = collapse(&bin, width, &cfg).unwrap();
-                let flat = FlatWide::new(&wide, &tris);
-                let dev = DeviceWideTree::upload(gpu, "wide", &flat).unwrap();
+            for (width, compressed, max_leaf) in
+                [(4, false, 8), (8, false, 8), (8, true, 3), (8, true, 8)]
+            {
+                let tree = if compressed {
+                    let c = BuildConfig { max_leaf, ..cfg };
+                    let wide = collapse(&bin, width, &compressed_config(&c)).unwrap();
+                    let cw = CwBvh::new(&wide, &tris).unwrap();
+                    cw.validate().unwrap();
+                    Tree::Compressed(cw)
+                } else {
+                    Tree::Plain(FlatWide::new(&collapse(&bin, width, &cfg).unwrap(), &tris))
+                };
+                let dev = match &tree {
+                    Tree::Plain(f) => DeviceWideTree::upload(gpu, "wide", f).unwrap(),
+                    Tree::Compressed(c) => DeviceWideTree::upload_compressed(gpu, "cw", c).unwrap(),
+                };
                 let set = tracer.bind(&dev, &batch).unwrap();
                 for query in [Query::Closest, Query::Any] {
-                    let cpu = trace_wide_all(&flat, &rays, query == Query::Any);
+                    let cpu: Vec<WideTrace> = match &tree {
+                        Tree::Plain(f) => trace_wide_all(f, &rays, query == Query::Any),
+                        Tree::Compressed(c) => trace_cw_all(c, &rays, query == Query::Any),
+                    };
                     let cpu_hits: Vec<GpuHit> = cpu.iter().map(|r| r.result.hit).collect();
-                    let what = format!("{heuristic} optimize {optimize} width {width} {query:?}");
+                    let what = format!(
+                        "{heuristic} optimize {optimize} width {width} compressed {compressed} \
+                         leaf {max_leaf} {query:?}"
+                    );
                     let mut counted = None;
                     for counters in [true, false] {
                         let v = WideVariant {
                             width,
                             query,
                             counters,
+                            compressed,
                         };
                         let (_, status) = tracer.trace(gpu, &set, &batch, v).unwrap();
                         assert_eq!(status.overflowed, 0, "{what}");

@@ -254,6 +254,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         width: args.width,
         query,
         counters: true,
+        compressed: false,
     });
     let wtracer = if args.width > 2 {
         let t = WideTracer::new(&gpu, &wide_variants, 2)?;

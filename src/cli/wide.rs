@@ -193,6 +193,7 @@ pub fn run(args: &WideArgs) -> CliResult {
                 width: w,
                 query: q,
                 counters,
+                compressed: false,
             };
             let tracer = Tracer::with_fp64(&gpu, &[bvar(false), bvar(true)], 2, false)?;
             let wide_variants: Vec<WideVariant> = [4, 8]

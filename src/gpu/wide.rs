@@ -1,23 +1,27 @@
-//! Host side of the wide-tree kernel (`glsl/trace_wide.comp`, issue 18): a wide tree uploaded
-//! once, traced over a [`RayBatch`] with the binary kernel's buffers (rays, hits, counters,
-//! status), closest or any hit, with or without counters.
+//! Host side of the wide-tree kernels (issue 18): `glsl/trace_wide.comp` (uncompressed 4- and
+//! 8-wide nodes) and `glsl/trace_cwbvh.comp` (compressed 8-wide nodes, [`crate::cwbvh`]): a wide
+//! tree uploaded once, traced over a [`RayBatch`] with the binary kernel's buffers (rays, hits,
+//! counters, status), closest or any hit, with or without counters.
 
 use super::trace::{
     find_bound, trace_dispatch, trace_kernels, workgroups, Query, RayBatch, Repeated,
     TraceBindings, TraceStatus, Tracer, Variant, STATUS_WORDS,
 };
 use super::{Bindings, Buffer, Error, Gpu, Kernel, Result, Timestamps};
+use crate::cwbvh::CwBvh;
 use crate::trace::wide::FlatWide;
 use ash::vk;
 
 /// A wide tree on the device.
 pub struct DeviceWideTree {
-    /// Nodes: `width` [`crate::layout::GpuWideSlot`]s each.
+    /// Nodes: `width` [`crate::layout::GpuWideSlot`]s each, or [`crate::layout::GpuCwNode`]s.
     pub nodes: Buffer,
     /// Triangles in leaf order.
     pub triangles: Buffer,
     /// Children per node.
     pub width: u32,
+    /// Compressed 8-wide nodes (`glsl/trace_cwbvh.comp`).
+    pub compressed: bool,
 }
 
 impl DeviceWideTree {
@@ -39,6 +43,23 @@ impl DeviceWideTree {
             nodes: gpu.upload(&format!("{name} wide nodes"), &tree.gpu_slots(), usage)?,
             triangles: gpu.upload(&format!("{name} triangles"), &tree.triangles, usage)?,
             width: tree.width,
+            compressed: false,
+        })
+    }
+
+    /// Upload a compressed 8-wide tree (once per tree).
+    pub fn upload_compressed(gpu: &Gpu, name: &str, tree: &CwBvh) -> Result<Self> {
+        if tree.nodes.is_empty() || tree.triangles.is_empty() {
+            return Err(Error::Invalid(format!(
+                "compressed tree {name:?} is empty: nothing to upload"
+            )));
+        }
+        let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        Ok(Self {
+            nodes: gpu.upload(&format!("{name} cw nodes"), &tree.nodes, usage)?,
+            triangles: gpu.upload(&format!("{name} triangles"), &tree.triangles, usage)?,
+            width: 8,
+            compressed: true,
         })
     }
 }
@@ -52,12 +73,18 @@ pub struct WideVariant {
     pub query: Query,
     /// Record wide nodes visited / triangles tested per ray.
     pub counters: bool,
+    /// The compressed 8-wide kernel (`glsl/trace_cwbvh.comp`; width 8).
+    pub compressed: bool,
 }
 
 impl WideVariant {
-    /// The `// @variant` name in `glsl/trace_wide.comp`.
+    /// The `// @variant` name in `glsl/trace_wide.comp` (`glsl/trace_cwbvh.comp` when compressed).
     pub fn kernel_name(&self, fp64: bool) -> String {
-        let mut s = format!("w{}", self.width);
+        let mut s = if self.compressed {
+            "cw8".to_string()
+        } else {
+            format!("w{}", self.width)
+        };
         if self.query == Query::Any {
             s += "_any";
         }
@@ -98,7 +125,21 @@ impl WideTracer {
         timestamps: u32,
         fp64: bool,
     ) -> Result<Self> {
-        let kernels = trace_kernels(gpu, "trace_wide", variants, fp64, |v| v.kernel_name(fp64))?;
+        if let Some(v) = variants.iter().find(|v| {
+            if v.compressed {
+                v.width != 8
+            } else {
+                !matches!(v.width, 4 | 8)
+            }
+        }) {
+            return Err(Error::Invalid(format!("no wide kernel for {v:?}")));
+        }
+        let (cw, plain): (Vec<WideVariant>, Vec<WideVariant>) =
+            variants.iter().partition(|v| v.compressed);
+        let mut kernels = trace_kernels(gpu, "trace_wide", &plain, fp64, |v| v.kernel_name(fp64))?;
+        kernels.extend(trace_kernels(gpu, "trace_cwbvh", &cw, fp64, |v| {
+            v.kernel_name(fp64)
+        })?);
         Ok(Self {
             kernels,
             timestamps: gpu.timestamps(timestamps.max(2))?,
@@ -111,12 +152,12 @@ impl WideTracer {
         variant.kernel_name(self.fp64)
     }
 
-    /// Bind `tree` and `batch` to every prepared variant of the tree's width.
+    /// Bind `tree` and `batch` to every prepared variant of the tree's width and layout.
     pub fn bind(&self, tree: &DeviceWideTree, batch: &RayBatch) -> Result<WideBindings> {
         let sets = self
             .kernels
             .iter()
-            .filter(|(v, _)| v.width == tree.width)
+            .filter(|(v, _)| v.width == tree.width && v.compressed == tree.compressed)
             .map(|(v, k)| Ok((*v, batch.bind(k, &tree.nodes, &tree.triangles)?)))
             .collect::<Result<Vec<_>>>()?;
         Ok(WideBindings { sets })
