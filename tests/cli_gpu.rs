@@ -589,7 +589,9 @@ fn accuracy_report_on_a_small_run() {
 /// `siroh wide` as a user runs it, under validation: every tree × width × distribution row, each
 /// wide row with its Δ against the binary kernel and each SIROH row with its Δ against SAH (an
 /// interval around the estimate), every interval's GPU ns kept, wide nodes fewer per ray than
-/// binary nodes, the Markdown written; a bad width and a bad heuristic are one line each.
+/// binary nodes, the compressed 8-wide rows ("8c", the default widths 2,4,8,8c) with fewer node
+/// bytes per triangle than the uncompressed 8-wide ones, the Markdown written; a bad width and a
+/// bad heuristic are one line each.
 #[test]
 fn wide_times_binary_and_wide_trees_paired() {
     let (json, md) = (tmp("wide.json"), tmp("wide.md"));
@@ -613,7 +615,26 @@ fn wide_times_binary_and_wide_trees_paired() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = v["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 2 * 3 * 2, "{rows:?}");
+    assert_eq!(rows.len(), 2 * 4 * 2, "{rows:?}");
+    let compressed: Vec<_> = rows.iter().filter(|r| r["compressed"] == true).collect();
+    assert_eq!(compressed.len(), 2 * 2);
+    for c in &compressed {
+        assert_eq!(c["width"], 8);
+        let plain = rows
+            .iter()
+            .find(|b| {
+                b["width"] == 8
+                    && b["compressed"] == false
+                    && b["heuristic"] == c["heuristic"]
+                    && b["rays"] == c["rays"]
+            })
+            .unwrap();
+        assert!(
+            c["node_bytes_per_triangle"].as_f64().unwrap()
+                < plain["node_bytes_per_triangle"].as_f64().unwrap(),
+            "{c}\n{plain}"
+        );
+    }
     let delta_ok = |d: &serde_json::Value| {
         let (lo, m, hi) = (
             d["ci_pct"][0].as_f64().unwrap(),
@@ -650,11 +671,14 @@ fn wide_times_binary_and_wide_trees_paired() {
     let text = std::fs::read_to_string(&md).unwrap();
     assert_eq!(
         text.lines().filter(|l| l.starts_with("| room |")).count(),
-        12,
+        16,
         "{text}"
     );
+    assert!(text.lines().any(|l| l.contains("| 8c |")), "{text}");
     let out = siroh(&["wide", "room", "--width", "3"]);
     common::one_line_error(&out, "--width 3");
+    let out = siroh(&["wide", "room", "--width", "4c"]);
+    common::one_line_error(&out, "--width 4c");
     let out = siroh(&["wide", "room", "--heuristic", "fast"]);
     assert!(!out.status.success());
     assert_eq!(
@@ -663,13 +687,14 @@ fn wide_times_binary_and_wide_trees_paired() {
     );
 }
 
-/// `siroh validate --width 4|8`: the wide kernel equals the wide CPU reference per ray (hits and
-/// counters) on every distribution of both trees, under validation, on the room and cornell; a
+/// `siroh validate --width 4|8|8c`: the wide kernel (uncompressed, or compressed 8-wide) equals its
+/// CPU reference per ray (hits and counters) on every distribution of both trees, under
+/// validation, on the room and cornell; a
 /// bad width, and a binary kernel asked for with a wide tree, are one line each.
 #[test]
 fn validate_checks_wide_trees() {
     for scene in ["room", "cornell"] {
-        for w in ["4", "8"] {
+        for w in ["4", "8", "8c"] {
             validate(scene, &["--width", w, "--size", "48x48"]);
         }
     }
@@ -683,6 +708,6 @@ fn validate_checks_wide_trees() {
             "--kernel",
             "speculative",
         ]),
-        "--width 4 or 8",
+        "--width 4, 8 or 8c",
     );
 }

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 
+use super::width::{WideTree, Width};
 use super::CliResult;
 use crate::bvh::{self, BuildConfig, Heuristic, SplitSearch, TreeStats};
 use crate::scene::{self, LoadOptions, LoadStats};
@@ -47,12 +48,13 @@ pub struct BuildArgs {
     /// Do not compute the end-point overlap and the ray-set cost (`measures` is then null).
     #[arg(long)]
     pub no_measures: bool,
-    /// Also collapse the tree to wide trees of these widths (a list of 2, 4, 8) by Ylitie et al.'s
-    /// dynamic programme under the same metric, C_T per wide node, leaves of at most --max-leaf
-    /// triangles; each is validated, priced under every metric and traced over the ray sample by
-    /// the CPU reference (wide nodes, child boxes and triangles per ray).
+    /// Also collapse the tree to wide trees of these widths (a list of 2, 4, 8, 8c) by Ylitie et
+    /// al.'s dynamic programme under the same metric, C_T per wide node, leaves of at most
+    /// --max-leaf triangles (8c: 8-wide, leaves of at most 3, laid out as compressed 80-byte
+    /// nodes); each is validated, priced under every metric and traced over the ray sample by the
+    /// CPU reference (wide nodes, child boxes and triangles per ray).
     #[arg(long, value_delimiter = ',', value_name = "W")]
-    pub width: Vec<u32>,
+    pub width: Vec<String>,
     /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).
     #[arg(long)]
     pub scene_dir: Option<PathBuf>,
@@ -119,8 +121,12 @@ pub struct BuildReport {
 /// One wide collapse of the tree: its statistics and its counts over the ray sample.
 #[derive(Clone, Debug, Serialize)]
 pub struct WideReport {
-    /// Shape, memory and cost.
+    /// The layout: "2", "4", "8" or "8c" (compressed).
+    pub layout: Width,
+    /// Shape, memory and cost of the collapse.
     pub stats: bvh::WideStats,
+    /// The compressed layout's shape and memory (8c only).
+    pub compressed: Option<crate::cwbvh::CwStats>,
     /// The ray sample's counts per distribution (the sample of `measures`).
     pub ray_set: Vec<WideRaySet>,
 }
@@ -248,27 +254,31 @@ pub fn build_report(
         report.split = split;
         report.bins = None;
     }
-    if let Some(&w) = args.width.iter().find(|w| !bvh::WIDTHS.contains(w)) {
-        return Err(format!("--width {w}: a width is 2, 4 or 8").into());
-    }
-    if !args.no_measures || !args.width.is_empty() {
+    let widths = Width::parse_list(&args.width)?;
+    if !args.no_measures || !widths.is_empty() {
         // The tree's own primary hits spawn the sample's secondaries.
         let flat = tree.flatten(&scene.triangles);
         let sample = crate::measures::RaySample::new(&scene, &flat, Default::default());
         if !args.no_measures {
             report.measures = Some(crate::measures::measure(&flat, &sample, cfg.ct, cfg.ci));
         }
-        for &w in &args.width {
-            let wide = bvh::collapse(&tree, w, &cfg)?;
-            wide.validate(&boxes).map_err(|e| {
-                format!("scene `{}`: the {w}-wide tree is invalid: {e}", scene.name)
-            })?;
-            let fw = crate::trace::wide::FlatWide::new(&wide, &scene.triangles);
+        for &w in &widths {
+            let what = format!("scene `{}`", scene.name);
+            let wt = if w == Width::Binary {
+                // The binary tree re-optimized with leaf collapse, traced uncompressed.
+                let wide = bvh::collapse(&tree, 2, &cfg)?;
+                wide.validate(&boxes)
+                    .map_err(|e| format!("{what}: the 2-wide tree is invalid: {e}"))?;
+                let fw = crate::trace::wide::FlatWide::new(&wide, &scene.triangles);
+                WideTree::Plain(wide, fw)
+            } else {
+                WideTree::build(&what, &tree, &cfg, &boxes, &scene.triangles, w)?
+            };
             let ray_set = sample
                 .sets
                 .iter()
                 .map(|(kind, rays)| {
-                    let res = crate::trace::wide::trace_wide_all(&fw, rays, kind.any_hit());
+                    let res = wt.trace_all(rays, kind.any_hit());
                     let n = rays.len().max(1) as f64;
                     let mean = |f: &dyn Fn(&crate::trace::wide::WideTrace) -> u32| {
                         res.iter().map(|r| f64::from(f(r))).sum::<f64>() / n
@@ -283,7 +293,9 @@ pub fn build_report(
                 })
                 .collect();
             report.wide.push(WideReport {
-                stats: wide.stats(!args.no_exact),
+                layout: w,
+                stats: wt.wide().stats(!args.no_exact),
+                compressed: wt.compressed_stats(),
                 ray_set,
             });
         }
@@ -362,10 +374,25 @@ pub fn wide_summary(w: &WideReport) -> String {
             )
         })
         .collect();
+    let compressed = w.compressed.as_ref().map_or(String::new(), |c| {
+        format!(
+            "\n  compressed: {} nodes of 80 bytes ({:.2} children each), {} leaves of ≤ 3 ({} split), \
+             max depth {}, {:.1} node bytes/tri ({:.1} with triangles), decoded/exact child box \
+             area {:.3}",
+            c.nodes,
+            c.mean_children,
+            c.leaves,
+            c.split_leaves,
+            c.max_depth,
+            c.node_bytes_per_triangle,
+            c.total_bytes_per_triangle,
+            c.quantized_area_ratio
+        )
+    });
     format!(
         "{}-wide: {} nodes ({:.2} children each), {} leaves, max depth {}, {:.1} node bytes/tri, \
-         collapsed in {:.1} ms; cost sah {:.4} siroh {:.4} exact {}\n  per ray (CPU count): {}",
-        s.width,
+         collapsed in {:.1} ms; cost sah {:.4} siroh {:.4} exact {}{compressed}\n  per ray (CPU count): {}",
+        w.layout,
         s.nodes,
         s.mean_children,
         s.leaves,
@@ -463,6 +490,7 @@ mod tests {
         .unwrap();
         let r = build_report(&args).unwrap();
         assert_eq!(r.wide.len(), 3);
+        assert!(r.wide.iter().all(|w| w.compressed.is_none()));
         assert!(r.measures.is_none());
         let mut prev = f64::INFINITY;
         for (w, want) in r.wide.iter().zip([2, 4, 8]) {
@@ -486,6 +514,23 @@ mod tests {
         let bad = parse(&["room", "--width", "3"]).unwrap();
         let e = build_report(&bad).unwrap_err().to_string();
         assert!(e.contains("--width 3"), "{e}");
+        // 8c: the compressed layout's stats beside the collapse's, leaves of ≤ 3, 80-byte nodes.
+        let cw = parse(&["room", "--width", "8,8c", "--no-measures", "--no-exact"]).unwrap();
+        let r = build_report(&cw).unwrap();
+        assert_eq!(r.wide.len(), 2);
+        assert_eq!(r.wide[1].layout, Width::Cw8);
+        let c = r.wide[1].compressed.as_ref().unwrap();
+        assert!(c.node_bytes_per_triangle < r.wide[0].stats.node_bytes_per_triangle);
+        assert_eq!(
+            c.node_bytes_per_triangle,
+            80.0 * c.nodes as f64 / r.triangles as f64
+        );
+        assert!(c.quantized_area_ratio >= 1.0);
+        for set in &r.wide[1].ray_set {
+            assert!(set.nodes_per_ray >= 1.0 && set.boxes_per_ray <= 8.0 * set.nodes_per_ray);
+        }
+        assert!(wide_summary(&r.wide[1]).starts_with("8c-wide: "));
+        assert!(wide_summary(&r.wide[1]).contains("compressed: "));
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -65,6 +65,7 @@ pub mod render;
 pub mod report;
 pub mod validate;
 pub mod wide;
+pub mod width;
 
 /// Parse the process arguments and run the subcommand.
 pub fn run(cli: Cli) -> CliResult {

@@ -10,16 +10,16 @@ use serde::Serialize;
 use super::common::{
     check_frame, check_validation, parse_size, tree_or_file, BoxError, GpuOpts, TreeArg, TreeOpts,
 };
+use super::width::{WideTree, Width};
 use super::CliResult;
 use crate::agreement::{compare, compare_with_oracle, Agreement, DEFAULT_REL_TOL};
 use crate::bvh::Heuristic;
 use crate::constants::NO_HIT;
 use crate::frame::{self, FrameSpec};
 use crate::gpu::trace::{DeviceTree, KernelChoice, Query, RayBatch, Tracer};
-use crate::gpu::wide::{DeviceWideTree, WideTracer, WideVariant};
+use crate::gpu::wide::{WideTracer, WideVariant};
 use crate::layout::GpuHit;
 use crate::rays::{self, RayKind};
-use crate::trace::wide::{trace_wide_all, FlatWide};
 use crate::trace::{
     brute_any_f64_checked, brute_closest_f64, trace_all_with, trace_closest_all, triangles_of,
 };
@@ -76,9 +76,10 @@ pub struct ValidateArgs {
     #[arg(long)]
     pub kernel: Option<KernelChoice>,
     /// Check the tree collapsed to this width (4 or 8: `glsl/trace_wide.comp` against the wide
-    /// CPU reference, hits and counters) instead of the binary tree (2, the default).
-    #[arg(long, default_value_t = 2)]
-    pub width: u32,
+    /// CPU reference, hits and counters; 8c: the compressed 8-wide tree, `glsl/trace_cwbvh.comp`
+    /// against its CPU reference) instead of the binary tree (2, the default).
+    #[arg(long, default_value = "2")]
+    pub width: String,
     /// Rays per distribution also checked against the f64 brute force (evenly spread).
     #[arg(long, default_value_t = 512)]
     pub brute: usize,
@@ -199,11 +200,11 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     let heuristics = TreeArg::add_heuristic(tree_file.as_ref(), heuristics);
     let (width, height) = parse_size(&args.size)?;
     check_frame(args.frame, args.frames)?;
-    if !matches!(args.width, 2 | 4 | 8) {
-        return Err(format!("--width {}: a width is 2, 4 or 8", args.width).into());
-    }
-    if args.width > 2 && args.kernel.is_some() {
-        return Err("--kernel names a binary kernel; --width 4 or 8 checks the wide kernel".into());
+    let layout = Width::parse(&args.width)?;
+    if layout != Width::Binary && args.kernel.is_some() {
+        return Err(
+            "--kernel names a binary kernel; --width 4, 8 or 8c checks a wide kernel".into(),
+        );
     }
     let scene = args.tree.load(&args.scene)?;
     let bounds = scene.bounds();
@@ -251,16 +252,20 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     let tracer = Tracer::with_fp64(&gpu, &variants, 2, fp64)?;
     let traversal = kernel.traversal().reference();
     let wide_variants = [Query::Closest, Query::Any].map(|query| WideVariant {
-        width: args.width,
+        width: layout.children(),
         query,
         counters: true,
-        compressed: false,
+        compressed: layout.compressed(),
     });
-    let wtracer = if args.width > 2 {
+    let wtracer = if layout != Width::Binary {
         let t = WideTracer::new(&gpu, &wide_variants, 2)?;
         println!(
-            "  {}-wide trees, kernel trace_wide/{}",
-            args.width,
+            "  {layout}-wide trees, kernel {}/{}",
+            if layout.compressed() {
+                "trace_cwbvh"
+            } else {
+                "trace_wide"
+            },
             t.kernel_name(wide_variants[0])
         );
         Some(t)
@@ -287,17 +292,18 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         let tris = triangles_of(&built.flat);
         let wide = match &wtracer {
             Some(_) => {
-                let w = crate::bvh::collapse(&built.tree, args.width, &built.cfg)?;
                 let (boxes, _) = scene.boxes_and_centroids();
-                w.validate(&boxes).map_err(|e| {
-                    format!(
-                        "scene `{}`: the {}-wide {h} tree is invalid: {e}",
-                        scene.name, args.width
-                    )
-                })?;
-                let fw = FlatWide::new(&w, &scene.triangles);
-                let dev = DeviceWideTree::upload(&gpu, &format!("{h} wide"), &fw)?;
-                Some((fw, dev))
+                let what = format!("scene `{}`, {h} tree", scene.name);
+                let wt = WideTree::build(
+                    &what,
+                    &built.tree,
+                    &built.cfg,
+                    &boxes,
+                    &scene.triangles,
+                    layout,
+                )?;
+                let dev = wt.upload(&gpu, &format!("{h} wide"))?;
+                Some((wt, dev))
             }
             None => None,
         };
@@ -335,7 +341,8 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                 (Some(wt), Some((fw, dev))) => {
                     let set = wt.bind(dev, &batch)?;
                     let (_, status) = wt.trace(&gpu, &set, &batch, wide_variants[pick])?;
-                    let cpu: Vec<_> = trace_wide_all(fw, ray_set, kind.any_hit())
+                    let cpu: Vec<_> = fw
+                        .trace_all(ray_set, kind.any_hit())
                         .iter()
                         .map(|r| r.result)
                         .collect();
@@ -460,6 +467,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             ray_file: Option<crate::bench::RayFileInfo>,
             device: &'a crate::gpu::DeviceInfo,
             width: u32,
+            layout: Width,
             division: crate::gpu::rounding::DivisionProbe,
             exact_counters: bool,
             rows: &'a [ValidateRow],
@@ -470,7 +478,8 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                 .as_ref()
                 .map(|f| crate::bench::RayFileInfo::new(&f.path, &f.rays)),
             device: gpu.info(),
-            width: args.width,
+            width: layout.children(),
+            layout,
             division,
             exact_counters,
             rows: &rows,

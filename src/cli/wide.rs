@@ -3,31 +3,33 @@
 //! position-balanced orders, Δ = mean log time ratio over frames with a bootstrap 95 % CI): each
 //! width against the same tree's binary kernel, and SIROH against SAH at each width. Width 2 is the
 //! binary tree and kernel (`glsl/trace.comp`, if-if, f32 watertight); 4 and 8 are the tree collapsed
-//! by [`crate::bvh::collapse`] under its own metric, traced by `glsl/trace_wide.comp` (f32
-//! watertight as well, so only the layout and loop differ). Counts per ray come from each kernel's
-//! counting variant on the same rays (untimed).
+//! by [`crate::bvh::collapse`] under its own metric, traced by `glsl/trace_wide.comp`; 8c the tree
+//! collapsed to 8 wide with leaves of ≤ 3 and laid out as compressed nodes ([`crate::cwbvh`]),
+//! traced by `glsl/trace_cwbvh.comp` (f32 watertight everywhere, so only the layout and loop
+//! differ). Counts per ray come from each kernel's counting variant on the same rays (untimed).
 
 use serde::Serialize;
 
 use super::common::{build_bvh, BoxError, GpuOpts, PairedOpts, TreeOpts};
+use super::width::{WideTree, Width};
 use super::CliResult;
-use crate::bvh::{self, Heuristic};
+use crate::bvh::Heuristic;
 use crate::gpu::trace::{DeviceTree, Query, TraceBindings, Tracer, Variant};
 use crate::gpu::wide::{
     trace_paired_mixed, DeviceWideTree, Dispatch, WideBindings, WideTracer, WideVariant,
 };
 use crate::rays::RayKind;
 use crate::stats;
-use crate::trace::wide::FlatWide;
 
 /// Arguments of `siroh wide`.
 #[derive(clap::Args, Debug)]
 pub struct WideArgs {
     /// Scenes (default: sibenik and conference where their meshes are found, else the built-ins).
     pub scenes: Vec<String>,
-    /// Widths (2 = the binary tree and kernel; 4, 8 = collapsed wide trees).
-    #[arg(long, value_delimiter = ',', default_value = "2,4,8")]
-    pub width: Vec<u32>,
+    /// Widths (2 = the binary tree and kernel; 4, 8 = collapsed wide trees; 8c = the compressed
+    /// 8-wide tree).
+    #[arg(long, value_delimiter = ',', default_value = "2,4,8,8c")]
+    pub width: Vec<String>,
     #[command(flatten)]
     pub paired: PairedOpts,
     #[command(flatten)]
@@ -73,6 +75,8 @@ pub struct WideRow {
     pub heuristic: Heuristic,
     /// Width (2: binary).
     pub width: u32,
+    /// The compressed 8-wide layout ("8c").
+    pub compressed: bool,
     /// Distribution.
     pub rays: RayKind,
     /// Rays over all frames.
@@ -85,7 +89,8 @@ pub struct WideRow {
     pub nodes_per_ray: f64,
     /// Triangles tested per ray.
     pub tris_per_ray: f64,
-    /// Node bytes per triangle (64-byte binary nodes; 32 bytes per wide child slot).
+    /// Node bytes per triangle (64-byte binary nodes; 32 bytes per wide child slot; 80-byte
+    /// compressed nodes).
     pub node_bytes_per_triangle: f64,
     /// The tree's cost under its own metric at this width.
     pub cost: f64,
@@ -100,7 +105,7 @@ pub struct WideRow {
 /// One tree at one width, ready on the device.
 struct Entry {
     heuristic: Heuristic,
-    width: u32,
+    width: Width,
     binary: Option<DeviceTree>,
     wide: Option<DeviceWideTree>,
     bytes_per_tri: f64,
@@ -109,10 +114,8 @@ struct Entry {
 
 /// Run `siroh wide`.
 pub fn run(args: &WideArgs) -> CliResult {
-    if let Some(&w) = args.width.iter().find(|w| !bvh::WIDTHS.contains(w)) {
-        return Err(format!("--width {w}: a width is 2, 4 or 8").into());
-    }
-    if args.width.is_empty() {
+    let widths = Width::parse_list(&args.width)?;
+    if widths.is_empty() {
         return Err("--width: name at least one width".into());
     }
     let (kinds, heuristics, (width, height)) = args.paired.parse()?;
@@ -121,10 +124,10 @@ pub fn run(args: &WideArgs) -> CliResult {
         .load_named_or(&args.scenes, |n| n == "sibenik" || n == "conference")?;
     let gpu = args.gpu.open()?;
     println!(
-        "wide on {} ({}): widths {:?} × trees {}, {} frames × {} rounds at {width}x{height}",
+        "wide on {} ({}): widths {} × trees {}, {} frames × {} rounds at {width}x{height}",
         gpu.info().name,
         gpu.info().driver,
-        args.width,
+        args.width.join(","),
         args.paired.heuristic,
         args.paired.frames,
         args.paired.rounds
@@ -141,32 +144,26 @@ pub fn run(args: &WideArgs) -> CliResult {
             tree.validate(&boxes)
                 .map_err(|e| format!("scene `{}`: the {h} tree is invalid: {e}", scene.name))?;
             let flat = tree.flatten(&scene.triangles);
-            for &w in &args.width {
+            for &w in &widths {
                 let tris = scene.triangles.len().max(1) as f64;
-                let e = if w == 2 {
+                let e = if w == Width::Binary {
                     Entry {
                         heuristic: h,
-                        width: 2,
+                        width: w,
                         binary: Some(DeviceTree::upload(&gpu, h.name(), &flat)?),
                         wide: None,
                         bytes_per_tri: flat.nodes.len() as f64 * 64.0 / tris,
                         cost: tree.cost(h, &cfg),
                     }
                 } else {
-                    let wt = bvh::collapse(&tree, w, &cfg)?;
-                    wt.validate(&boxes).map_err(|e| {
-                        format!(
-                            "scene `{}`: the {w}-wide {h} tree is invalid: {e}",
-                            scene.name
-                        )
-                    })?;
-                    let fw = FlatWide::new(&wt, &scene.triangles);
+                    let what = format!("scene `{}`, {h} tree", scene.name);
+                    let wt = WideTree::build(&what, &tree, &cfg, &boxes, &scene.triangles, w)?;
                     Entry {
                         heuristic: h,
                         width: w,
                         binary: None,
-                        wide: Some(DeviceWideTree::upload(&gpu, &format!("{h} {w}-wide"), &fw)?),
-                        bytes_per_tri: fw.nodes.len() as f64 * 32.0 * f64::from(w) / tris,
+                        wide: Some(wt.upload(&gpu, &format!("{h} {w}-wide"))?),
+                        bytes_per_tri: wt.node_bytes_per_triangle(),
                         cost: wt.cost(h, cfg.ct, cfg.ci),
                     }
                 };
@@ -189,16 +186,16 @@ pub fn run(args: &WideArgs) -> CliResult {
                 Query::Any => Variant::any(counters),
                 Query::Closest => Variant::closest(counters),
             };
-            let wvar = |w, counters| WideVariant {
-                width: w,
+            let wvar = |w: Width, counters| WideVariant {
+                width: w.children(),
                 query: q,
                 counters,
-                compressed: false,
+                compressed: w.compressed(),
             };
             let tracer = Tracer::with_fp64(&gpu, &[bvar(false), bvar(true)], 2, false)?;
-            let wide_variants: Vec<WideVariant> = [4, 8]
+            let wide_variants: Vec<WideVariant> = [Width::W4, Width::W8, Width::Cw8]
                 .into_iter()
-                .filter(|w| args.width.contains(w))
+                .filter(|w| widths.contains(w))
                 .flat_map(|w| [wvar(w, false), wvar(w, true)])
                 .collect();
             let wtracer = WideTracer::with_fp64(&gpu, &wide_variants, 2, false)?;
@@ -298,7 +295,7 @@ pub fn run(args: &WideArgs) -> CliResult {
             for (i, e) in entries.iter().enumerate() {
                 let binary = entries
                     .iter()
-                    .position(|x| x.heuristic == e.heuristic && x.width == 2);
+                    .position(|x| x.heuristic == e.heuristic && x.width == Width::Binary);
                 let first = entries
                     .iter()
                     .position(|x| x.heuristic == heuristics[0] && x.width == e.width);
@@ -316,7 +313,8 @@ pub fn run(args: &WideArgs) -> CliResult {
                 rows.push(WideRow {
                     scene: scene.name.clone(),
                     heuristic: e.heuristic,
-                    width: e.width,
+                    width: e.width.children(),
+                    compressed: e.width.compressed(),
                     rays: kind,
                     ray_count,
                     gpu_ms_median: med_ms,
@@ -335,8 +333,8 @@ pub fn run(args: &WideArgs) -> CliResult {
                 });
                 let r = rows.last().ok_or("no row")?;
                 println!(
-                    "  {:<12} {:>5} w{} {:<8} {:>8.3} ms {:>8.2} Mrays/s  nodes {:>6.2} tris {:>6.2}  {:>5.1} B/tri  vs binary {}  vs {} {}",
-                    r.scene, r.heuristic.name(), r.width, kind.name(), r.gpu_ms_median, r.mrays_per_s,
+                    "  {:<12} {:>5} w{:<2} {:<8} {:>8.3} ms {:>8.2} Mrays/s  nodes {:>6.2} tris {:>6.2}  {:>5.1} B/tri  vs binary {}  vs {} {}",
+                    r.scene, r.heuristic.name(), e.width.to_string(), kind.name(), r.gpu_ms_median, r.mrays_per_s,
                     r.nodes_per_ray, r.tris_per_ray, r.node_bytes_per_triangle,
                     DeltaCell::cell(&r.vs_binary), heuristics[0], DeltaCell::cell(&r.vs_first_tree)
                 );
@@ -354,7 +352,11 @@ pub fn run(args: &WideArgs) -> CliResult {
                 "| {} | {} | {} | {} | {:.3} | {:.2} | {:.2} | {:.2} | {:.1} | {:.3} | {} | {} |\n",
                 r.scene,
                 r.heuristic.name(),
-                r.width,
+                if r.compressed {
+                    "8c".to_string()
+                } else {
+                    r.width.to_string()
+                },
                 r.rays.name(),
                 r.gpu_ms_median,
                 r.mrays_per_s,
