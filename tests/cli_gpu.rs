@@ -293,6 +293,57 @@ fn trees_from_a_file_in_validate_render_and_bench() {
     common::one_line_error(&out, "not a tree of scene `cornell`");
 }
 
+/// `siroh render --width 4|8|8c` traces the wide tree: the same hits and shadows as the binary
+/// tree, so the same image byte for byte (the cost channel differs: it counts wide nodes), under
+/// validation; a bad width and a binary kernel with a wide tree are one line each.
+#[test]
+fn render_traces_wide_trees() {
+    let mut images = Vec::new();
+    for w in ["2", "4", "8", "8c"] {
+        let png = tmp(&format!("room-w{w}.png"));
+        let out = ok(&siroh(&[
+            "render",
+            "room",
+            "--width",
+            w,
+            "--size",
+            "40x30",
+            "--rays",
+            "shadow,ao",
+            "--ao-rays",
+            "2",
+            "--png",
+            png.to_str().unwrap(),
+            "--validation",
+        ]));
+        assert_eq!(out.contains("collapsed to width"), w != "2", "{out}");
+        images.push(std::fs::read(&png).unwrap());
+    }
+    for (i, img) in images.iter().enumerate().skip(1) {
+        assert!(
+            img == &images[0],
+            "width #{i}: the image differs from the binary tree's"
+        );
+    }
+    common::one_line_error(
+        &siroh(&["render", "room", "--width", "5", "--png", "/tmp/x.png"]),
+        "--width 5",
+    );
+    common::one_line_error(
+        &siroh(&[
+            "render",
+            "room",
+            "--width",
+            "8c",
+            "--kernel",
+            "speculative",
+            "--png",
+            "/tmp/x.png",
+        ]),
+        "--width 8c",
+    );
+}
+
 #[test]
 fn gpu_assisted_validation_on_a_small_scene() {
     validate("cornell", &["--gpu-assisted", "--size", "32x32"]);

@@ -2,7 +2,8 @@
 //! counters, shadow rays to the point light, optional ambient occlusion — shaded with Lambert from
 //! the light, written as one EXR with named channels and optionally PNG previews (tone-mapped colour
 //! and the per-pixel cost as a heat map); or, with `--diff-heuristics A,B`, the signed per-pixel cost
-//! difference between two trees.
+//! difference between two trees. `--width 4|8|8c` traces the tree collapsed to that width instead
+//! (the wide kernels; the counter channels then count wide nodes).
 
 use std::path::{Path, PathBuf};
 
@@ -12,12 +13,14 @@ use super::common::{
     check_frame, check_validation, parse_size, tree_or_file, BoxError, BuiltTree, GpuOpts, TreeArg,
     TreeOpts,
 };
+use super::width::{WideTree, Width};
 use super::CliResult;
 use crate::bvh::Heuristic;
 use crate::constants::NO_HIT;
 use crate::frame::{self, FrameSpec};
 use crate::geom::Ray;
 use crate::gpu::trace::{DeviceTree, KernelChoice, Query, RayBatch, Tracer, Variant};
+use crate::gpu::wide::{DeviceWideTree, WideTracer, WideVariant};
 use crate::gpu::Gpu;
 use crate::layout::GpuHit;
 use crate::rays::{self, RayKind};
@@ -71,6 +74,11 @@ pub struct RenderArgs {
     /// while-while, speculative or persistent (the cost channel counts what that loop visits).
     #[arg(long, default_value = "watertight")]
     pub kernel: KernelChoice,
+    /// Trace the tree collapsed to this width: 2 (the binary tree, default), 4 or 8 (uncompressed
+    /// wide nodes, `glsl/trace_wide.comp`), 8c (compressed 8-wide, `glsl/trace_cwbvh.comp`); the
+    /// counter channels then count wide nodes. Wide kernels run the watertight test.
+    #[arg(long, default_value = "2")]
+    pub width: String,
     #[command(flatten)]
     pub tree: TreeOpts,
     #[command(flatten)]
@@ -85,17 +93,80 @@ struct Primary {
     cost: Vec<f32>,
 }
 
+/// The kernels of a render: the binary tracer, or the wide one for `--width` 4, 8, 8c.
+struct Kernels {
+    tracer: Tracer,
+    primary: Variant,
+    occlusion: Variant,
+    wide: Option<(WideTracer, Width)>,
+}
+
+impl Kernels {
+    fn new(gpu: &Gpu, kernel: KernelChoice, width: Width) -> Result<Self, BoxError> {
+        let (primary, occlusion) = (
+            kernel.variant(Query::Closest, true),
+            kernel.variant(Query::Any, false),
+        );
+        let tracer = Tracer::with_fp64(gpu, &[primary, occlusion], 2, kernel.fp64())?;
+        let wide = if width == Width::Binary {
+            None
+        } else {
+            let variants = [(Query::Closest, true), (Query::Any, false)]
+                .map(|(query, counters)| Self::wide_variant(width, query, counters));
+            Some((WideTracer::new(gpu, &variants, 2)?, width))
+        };
+        Ok(Self {
+            tracer,
+            primary,
+            occlusion,
+            wide,
+        })
+    }
+
+    fn wide_variant(width: Width, query: Query, counters: bool) -> WideVariant {
+        WideVariant {
+            width: width.children(),
+            query,
+            counters,
+            compressed: width.compressed(),
+        }
+    }
+}
+
+/// A tree on the device: binary or wide.
+enum RenderTree {
+    Binary(DeviceTree),
+    Wide(DeviceWideTree),
+}
+
+/// Trace `rays` (closest hit with counters, or any hit without) through `tree`.
 fn trace(
     gpu: &Gpu,
-    tracer: &Tracer,
-    tree: &DeviceTree,
+    kernels: &Kernels,
+    tree: &RenderTree,
     rays: &[Ray],
-    variant: Variant,
+    query: Query,
 ) -> Result<(Vec<GpuHit>, Vec<[u32; 2]>), BoxError> {
     let mut batch = RayBatch::new(gpu, rays.len() as u32)?;
     batch.upload(gpu, &rays::to_gpu(rays))?;
-    let set = tracer.bind(tree, &batch)?;
-    let (_, status) = tracer.trace(gpu, &set, &batch, variant)?;
+    let counters = query == Query::Closest;
+    let status = match (tree, &kernels.wide) {
+        (RenderTree::Binary(t), _) => {
+            let variant = if counters {
+                kernels.primary
+            } else {
+                kernels.occlusion
+            };
+            let set = kernels.tracer.bind(t, &batch)?;
+            kernels.tracer.trace(gpu, &set, &batch, variant)?.1
+        }
+        (RenderTree::Wide(t), Some((wt, w))) => {
+            let set = wt.bind(t, &batch)?;
+            let v = Kernels::wide_variant(*w, query, counters);
+            wt.trace(gpu, &set, &batch, v)?.1
+        }
+        (RenderTree::Wide(_), None) => return Err("a wide tree without the wide kernels".into()),
+    };
     if status.overflowed > 0 {
         return Err(format!(
             "{} rays overflowed the traversal stack (first: ray {})",
@@ -103,7 +174,7 @@ fn trace(
         )
         .into());
     }
-    let counters = if variant.counters {
+    let counters = if counters {
         batch.counters(gpu)?
     } else {
         Vec::new()
@@ -113,14 +184,22 @@ fn trace(
 
 fn primary_pass(
     gpu: &Gpu,
-    tracer: &Tracer,
+    kernels: &Kernels,
     built: &BuiltTree,
+    scene: &crate::scene::Scene,
     name: &str,
     rays: &[Ray],
-    variant: Variant,
-) -> Result<(DeviceTree, Primary), BoxError> {
-    let tree = DeviceTree::upload(gpu, name, &built.flat)?;
-    let (hits, counters) = trace(gpu, tracer, &tree, rays, variant)?;
+) -> Result<(RenderTree, Primary), BoxError> {
+    let tree = match &kernels.wide {
+        None => RenderTree::Binary(DeviceTree::upload(gpu, name, &built.flat)?),
+        Some((_, w)) => {
+            let (boxes, _) = scene.boxes_and_centroids();
+            let what = format!("scene `{}`, {name} tree", scene.name);
+            let wt = WideTree::build(&what, &built.tree, &built.cfg, &boxes, &scene.triangles, *w)?;
+            RenderTree::Wide(wt.upload(gpu, &format!("{name} {w}-wide"))?)
+        }
+    };
+    let (hits, counters) = trace(gpu, kernels, &tree, rays, Query::Closest)?;
     let (ct, ci) = (built.cfg.ct as f32, built.cfg.ci as f32);
     let nodes: Vec<u32> = counters.iter().map(|c| c[0]).collect();
     let tris: Vec<u32> = counters.iter().map(|c| c[1]).collect();
@@ -164,6 +243,14 @@ pub fn run(args: &RenderArgs) -> CliResult {
         return Err(format!("--rays {k}: render shades with shadow and ao rays only").into());
     }
     let want_ao = kinds.contains(&RayKind::Ao);
+    let layout = Width::parse(&args.width)?;
+    if layout != Width::Binary && args.kernel != KernelChoice::Watertight {
+        return Err(format!(
+            "--kernel {} is a binary kernel; --width {layout} traces a wide kernel",
+            args.kernel
+        )
+        .into());
+    }
     let diff: Option<(Heuristic, Heuristic)> = match &args.diff_heuristics {
         None => None,
         Some(s) => {
@@ -201,11 +288,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
         height,
     };
     let primary = frame::primary(&scene, &spec);
-    let (primary_v, occlusion_v) = (
-        args.kernel.variant(Query::Closest, true),
-        args.kernel.variant(Query::Any, false),
-    );
-    let tracer = Tracer::with_fp64(&gpu, &[primary_v, occlusion_v], 2, args.kernel.fp64())?;
+    let kernels = Kernels::new(&gpu, args.kernel, layout)?;
     let first = diff.map(|d| d.0).unwrap_or(
         tree_file
             .as_ref()
@@ -215,15 +298,20 @@ pub fn run(args: &RenderArgs) -> CliResult {
         println!("{}", t.describe());
     }
     let built = tree_or_file(&scene, &args.tree.config(first)?, tree_file.as_ref())?;
-    let (tree, pass) = primary_pass(&gpu, &tracer, &built, first.name(), &primary, primary_v)?;
+    let (tree, pass) = primary_pass(&gpu, &kernels, &built, &scene, first.name(), &primary)?;
     let hit_pixels = pass.hits.iter().filter(|h| h.prim_id != NO_HIT).count();
     println!(
-        "render {} frame {}/{} {width}x{height} on {}: {} tree, {hit_pixels} of {} pixels hit, mean cost {:.2} (nodes {:.2}, tris {:.2} per ray)",
+        "render {} frame {}/{} {width}x{height} on {}: {} tree{}, {hit_pixels} of {} pixels hit, mean cost {:.2} (nodes {:.2}, tris {:.2} per ray)",
         scene.name,
         args.frame,
         args.frames,
         gpu.info().name,
         first,
+        if layout == Width::Binary {
+            String::new()
+        } else {
+            format!(" collapsed to width {layout}")
+        },
         primary.len(),
         mean(&pass.cost),
         mean(&pass.nodes.iter().map(|&x| x as f32).collect::<Vec<_>>()),
@@ -234,7 +322,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
     let cost_diff = match diff {
         Some((a, b)) => {
             let other = tree_or_file(&scene, &args.tree.config(b)?, tree_file.as_ref())?;
-            let (_, pb) = primary_pass(&gpu, &tracer, &other, b.name(), &primary, primary_v)?;
+            let (_, pb) = primary_pass(&gpu, &kernels, &other, &scene, b.name(), &primary)?;
             let d: Vec<f32> = pb.cost.iter().zip(&pass.cost).map(|(y, x)| y - x).collect();
             let (ma, mb) = (mean(&pass.cost), mean(&pb.cost));
             let cheaper = d.iter().filter(|&&x| x < 0.0).count();
@@ -277,7 +365,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
         1,
     );
     if !shadow_rays.rays.is_empty() {
-        let (occ, _) = trace(&gpu, &tracer, &tree, &shadow_rays.rays, occlusion_v)?;
+        let (occ, _) = trace(&gpu, &kernels, &tree, &shadow_rays.rays, Query::Any)?;
         for (h, &src) in occ.iter().zip(&shadow_rays.source) {
             visible[src as usize] = if h.prim_id == NO_HIT { 1.0 } else { 0.0 };
         }
@@ -294,7 +382,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
             args.ao_rays,
         );
         if !ao.rays.is_empty() {
-            let (occ, _) = trace(&gpu, &tracer, &tree, &ao.rays, occlusion_v)?;
+            let (occ, _) = trace(&gpu, &kernels, &tree, &ao.rays, Query::Any)?;
             let mut open = vec![0u32; n];
             for (h, &src) in occ.iter().zip(&ao.source) {
                 open[src as usize] += (h.prim_id == NO_HIT) as u32;
