@@ -18,6 +18,11 @@
 //! rays are resident. Rays from a file ([`RayKind::File`]) are uploaded once, before the warm-up,
 //! and traced whole in every frame. Nothing is allocated, uploaded or created inside the timed
 //! rounds.
+//!
+//! With a tree width other than 2 ([`BenchConfig::tree_width`], `--width 4|8|8c`) every tree and
+//! the control are collapsed to that width and timed and counted through the wide kernel
+//! (`glsl/trace_wide.comp` or `glsl/trace_cwbvh.comp`, the watertight test); the rays are still
+//! made from the first binary tree's primary hits, so they are the same rays at every width.
 
 use std::time::Instant;
 
@@ -25,6 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::bvh::{BuildConfig, Heuristic};
 use crate::cli::common::{build_tree, BoxError, BuiltTree, TreeArg};
+use crate::cli::width::{WideTree, Width};
 use crate::frame::{self, FrameSpec};
 use crate::geom::Ray;
 use crate::gpu::spawn::{SecondaryRaygen, SpawnBindings, SpawnSpec};
@@ -32,7 +38,8 @@ use crate::gpu::trace::{
     DeviceTree, KernelChoice, PrimaryRaygen, Query, RayBatch, RaygenBindings, TraceBindings,
     Tracer, Variant,
 };
-use crate::gpu::Gpu;
+use crate::gpu::wide::{trace_paired_mixed, DeviceWideTree, Dispatch, WideBindings, WideTracer};
+use crate::gpu::{Gpu, Timestamps};
 use crate::rays::file::InvalidRays;
 use crate::rays::{self, RayKind};
 use crate::scene::Scene;
@@ -95,6 +102,10 @@ pub struct BenchConfig {
     /// split "file"), as named on the command line.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tree_file: Option<String>,
+    /// The layout timed: "2" (binary trees, the default), "4", "8" (every tree collapsed to
+    /// uncompressed wide nodes) or "8c" (compressed 8-wide); `--width`.
+    #[serde(default)]
+    pub tree_width: Width,
 }
 
 /// A ray file traced as a distribution: where it came from and what it held.
@@ -449,17 +460,63 @@ impl FrameMaker<'_> {
 
 /// The timed (no counters) variant of distribution `kind`.
 fn timed_variant(kernel: KernelChoice, kind: RayKind) -> Variant {
-    let q = if kind.any_hit() {
-        Query::Any
-    } else {
-        Query::Closest
-    };
-    kernel.variant(q, false)
+    kernel.variant(query_of(kind), false)
 }
 
 /// The seed of distribution `d`'s dispatch orders.
 fn order_seed(seed: u32, d: usize) -> u64 {
     (seed as u64) << 8 ^ d as u64
+}
+
+/// The wide trees of a `--width 4|8|8c` run: the kernels, a timestamp pool for the paired
+/// submission, every tree and the control collapsed and uploaded, bound to every batch.
+struct WideRun {
+    tracer: WideTracer,
+    timestamps: Timestamps,
+    width: Width,
+    /// Kept alive for the bindings.
+    _trees: Vec<DeviceWideTree>,
+    primary_sets: Vec<WideBindings>,
+    sets: Vec<Vec<WideBindings>>,
+}
+
+/// One paired submission of every entry over `batch` in `order`, `k` dispatches per interval:
+/// binary trees through `tracer`, or (with `wide`) wide trees through the wide kernel.
+#[allow(clippy::too_many_arguments)]
+fn paired(
+    gpu: &Gpu,
+    tracer: &Tracer,
+    binary: &[TraceBindings],
+    wide: Option<(&WideRun, &[WideBindings])>,
+    order: &[usize],
+    batch: &RayBatch,
+    kernel: KernelChoice,
+    kind: RayKind,
+    k: u32,
+) -> Result<(Vec<f64>, crate::gpu::trace::TraceStatus), BoxError> {
+    Ok(match wide {
+        None => {
+            let refs: Vec<&TraceBindings> = binary.iter().collect();
+            tracer.trace_paired(gpu, &refs, order, batch, timed_variant(kernel, kind), k)?
+        }
+        Some((w, sets)) => {
+            let v = w.width.variant(query_of(kind), false);
+            let entries: Vec<Dispatch> = sets
+                .iter()
+                .map(|s| Dispatch::Wide(&w.tracer, s, v))
+                .collect();
+            trace_paired_mixed(gpu, &w.timestamps, &entries, order, batch, k)?
+        }
+    })
+}
+
+/// The query of distribution `kind`.
+fn query_of(kind: RayKind) -> Query {
+    if kind.any_hit() {
+        Query::Any
+    } else {
+        Query::Closest
+    }
 }
 
 /// Run the bench on one scene with builder settings `base` (its heuristic is replaced by each of
@@ -606,6 +663,70 @@ pub fn run_scene(
             batches[d].upload(gpu, &rays::to_gpu(file_rays))?;
         }
     }
+    let wide = if cfg.tree_width == Width::Binary {
+        None
+    } else {
+        if cfg.kernel != KernelChoice::Watertight {
+            return Err(format!(
+                "--kernel {} is a binary kernel; --width {} times a wide kernel",
+                cfg.kernel, cfg.tree_width
+            )
+            .into());
+        }
+        progress.step(&format!(
+            "{}: collapsing the trees to width {}",
+            scene.name, cfg.tree_width
+        ));
+        let (boxes, _) = scene.boxes_and_centroids();
+        let mut trees = Vec::new();
+        for (i, b) in built.iter().enumerate() {
+            let what = format!("scene `{}`, {} tree", scene.name, b.cfg.heuristic);
+            let wt = WideTree::build(
+                &what,
+                &b.tree,
+                &b.cfg,
+                &boxes,
+                &scene.triangles,
+                cfg.tree_width,
+            )?;
+            trees.push(wt.upload(gpu, &entries[i])?);
+            if i == 0 {
+                // The control: the baseline's wide tree again, in buffers of its own.
+                trees.push(wt.upload(gpu, &entries[nt])?);
+            }
+        }
+        // Entry order: the trees, then the control.
+        let control = trees.remove(1);
+        trees.push(control);
+        let variants: Vec<_> = [Query::Closest, Query::Any]
+            .into_iter()
+            .flat_map(|q| [false, true].map(|c| cfg.tree_width.variant(q, c)))
+            .collect();
+        let tracer = WideTracer::with_fp64(gpu, &variants, 2, false)?;
+        let primary_sets = trees
+            .iter()
+            .map(|t| tracer.bind(t, &primary_batch))
+            .collect::<Result<_, _>>()?;
+        let sets = batches
+            .iter()
+            .map(|b| trees.iter().map(|t| tracer.bind(t, b)).collect())
+            .collect::<Result<_, _>>()?;
+        Some(WideRun {
+            timestamps: gpu.timestamps(2 * m as u32)?,
+            tracer,
+            width: cfg.tree_width,
+            _trees: trees,
+            primary_sets,
+            sets,
+        })
+    };
+    // The wide bindings of distribution `d`.
+    let wide_of = |d: usize, primary: bool| {
+        wide.as_ref().map(|w| {
+            let s: &[WideBindings] = if primary { &w.primary_sets } else { &w.sets[d] };
+            (w, s)
+        })
+    };
     let spawner = SecondaryRaygen::new(gpu, &scene.triangles, pixels)?;
     let spawn_sets: Vec<SpawnBindings> = batches
         .iter()
@@ -645,13 +766,15 @@ pub fn run_scene(
             if batch.count == 0 {
                 continue;
             }
-            let set_refs: Vec<&TraceBindings> = row.iter().collect();
-            let (ns, _) = tracer.trace_paired(
+            let (ns, _) = paired(
                 gpu,
-                &set_refs,
+                &tracer,
+                row,
+                wide_of(d, pick(d)),
                 &identity,
                 batch,
-                timed_variant(cfg.kernel, kind),
+                cfg.kernel,
+                kind,
                 1,
             )?;
             total += ns.iter().sum::<f64>();
@@ -728,9 +851,10 @@ pub fn run_scene(
                 }
                 let variant = timed_variant(cfg.kernel, kind);
                 let order = stats::dispatch_order(m, order_seed(cfg.seed, d), rounds, f);
-                let set_refs: Vec<&TraceBindings> = row.iter().collect();
-                let (ns, status) =
-                    tracer.trace_paired(gpu, &set_refs, &order, batch, variant, ks[d])?;
+                let wide_sets = wide_of(d, pick(d));
+                let (ns, status) = paired(
+                    gpu, &tracer, row, wide_sets, &order, batch, cfg.kernel, kind, ks[d],
+                )?;
                 if status.overflowed > 0 {
                     return Err(format!(
                         "{}: {} rays overflowed the traversal stack (timed {kind} pass, frame {f})",
@@ -752,7 +876,15 @@ pub fn run_scene(
                         ..variant
                     };
                     for t in 0..nt {
-                        let (_, status) = tracer.trace(gpu, &row[t], batch, counting)?;
+                        let (_, status) = match wide_sets {
+                            None => tracer.trace(gpu, &row[t], batch, counting)?,
+                            Some((w, sets)) => w.tracer.trace(
+                                gpu,
+                                &sets[t],
+                                batch,
+                                w.width.variant(query_of(kind), true),
+                            )?,
+                        };
                         let c = batch.counters(gpu)?;
                         let a = &mut counts[t][d];
                         a.rays += c.len() as u64;

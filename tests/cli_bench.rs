@@ -308,6 +308,71 @@ fn a_failing_scene_is_reported_and_the_others_kept() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// `siroh bench --width 4|8c` times the collapsed trees (and their A/A control) through the
+/// wide kernels under validation, on the same rays as the binary trees: the same ray counts, fewer
+/// (wide) nodes per ray, positive speeds, the width in the JSON config and the Markdown.
+#[test]
+fn bench_times_wide_trees() {
+    let dir = std::env::temp_dir().join(format!("siroh-bench-wide-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |w: &str| -> (serde_json::Value, String) {
+        let (json, md) = (dir.join(format!("w{w}.json")), dir.join(format!("w{w}.md")));
+        let out = siroh(&[
+            "bench",
+            "room",
+            "--width",
+            w,
+            "--frames",
+            "2",
+            "--max-rounds",
+            "1",
+            "--budget-s",
+            "0",
+            "--build-repeat",
+            "1",
+            "--size",
+            "32x32",
+            "--rays",
+            "primary,shadow,interior",
+            "--quiet",
+            "--validation",
+            "--json",
+            json.to_str().unwrap(),
+            "--md",
+            md.to_str().unwrap(),
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        (v, std::fs::read_to_string(&md).unwrap())
+    };
+    let (bin, _) = run("2");
+    assert_eq!(bin["config"]["tree_width"], "2");
+    for w in ["4", "8c"] {
+        let (v, md) = run(w);
+        assert_eq!(v["config"]["tree_width"], w);
+        assert!(md.contains(&format!("collapsed to width {w}")), "{md}");
+        let rows = v["results"].as_array().unwrap();
+        let base = bin["results"].as_array().unwrap();
+        assert_eq!(rows.len(), base.len());
+        for (r, b) in rows.iter().zip(base) {
+            assert_eq!((&r["heuristic"], &r["rays"]), (&b["heuristic"], &b["rays"]));
+            assert_eq!(r["ray_count"], b["ray_count"], "{r}");
+            assert!(r["mrays_per_s"].as_f64().unwrap() > 0.0, "{r}");
+            assert!(
+                r["nodes_per_ray"].as_f64().unwrap() < b["nodes_per_ray"].as_f64().unwrap(),
+                "width {w}: {r}\n{b}"
+            );
+            assert_eq!(r["overflowed"], 0);
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bad_arguments_are_one_clear_line() {
     common::one_line_error(&siroh(&["bench", "atlantis"]), "atlantis");
@@ -323,6 +388,11 @@ fn bad_arguments_are_one_clear_line() {
         "moller-trumbore",
     );
     common::one_line_error(&siroh(&["bench", "room", "--target-ci=-1"]), "--target-ci");
+    common::one_line_error(&siroh(&["bench", "room", "--width", "6"]), "--width 6");
+    common::one_line_error(
+        &siroh(&["bench", "room", "--width", "8c", "--kernel", "persistent"]),
+        "--width 8c",
+    );
     common::one_line_error(
         &siroh(&["bench-report", "/nonexistent/bench.json"]),
         "/nonexistent/bench.json",

@@ -407,6 +407,7 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
         max_rounds: 1,
         ray_file: None,
         tree_file: None,
+        tree_width: Default::default(),
     };
     let base = args.tree.config(Heuristic::Sah)?;
     let mut cost = Vec::new();

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use super::common::{
     check_validation, parse_size, write_file_atomic as write, GpuOpts, TreeArg, TreeOpts,
 };
+use super::width::Width;
 use super::CliResult;
 use crate::bench::{self, BenchConfig, BenchRow, DeltaRow, Progress, SceneResult, Timing};
 use crate::bvh::Heuristic;
@@ -60,6 +61,12 @@ pub struct BenchArgs {
     /// moller-trumbore, while-while, speculative or persistent. The same default on every device.
     #[arg(long, default_value = "watertight")]
     pub kernel: KernelChoice,
+    /// The tree layout timed: 2 (binary trees, default), 4 or 8 (every tree and the control
+    /// collapsed to uncompressed wide nodes, `glsl/trace_wide.comp`), 8c (compressed 8-wide,
+    /// `glsl/trace_cwbvh.comp`); wide layouts run the watertight test. The rays are the same at
+    /// every width (spawned from the first binary tree's hits).
+    #[arg(long, default_value = "2")]
+    pub width: String,
     /// Base seed of the generated ray sets (interior, exterior, diffuse, AO), the dispatch orders
     /// and the bootstrap.
     #[arg(long, default_value_t = crate::frame::DEFAULT_SEED)]
@@ -204,7 +211,19 @@ fn pct(new: f64, base: f64) -> f64 {
 }
 
 /// The kernel's `// @variant` names for closest and any hit.
-fn kernel_names(k: KernelChoice) -> String {
+fn kernel_names(k: KernelChoice, w: Width) -> String {
+    if w != Width::Binary {
+        let file = if w.compressed() {
+            "trace_cwbvh"
+        } else {
+            "trace_wide"
+        };
+        return format!(
+            "`{file}/{}`/`{file}/{}`",
+            w.variant(Query::Closest, false).kernel_name(false),
+            w.variant(Query::Any, false).kernel_name(false)
+        );
+    }
     format!(
         "`{}`/`{}`",
         k.variant(Query::Closest, false).kernel_name(k.fp64()),
@@ -256,9 +275,17 @@ pub fn markdown(
     let base = cfg.heuristics[0];
     let _ = writeln!(
         s,
-        "Device: {device}. Kernel: {} ({}). {}×{} frames, {} frames of each flight, seed {}. Paired design: per frame and distribution every tree and an A/A control (a second copy of the {} tree) in one command buffer, timestamps around each, order position-balanced; rounds until every Δ FPS 95 % interval is within ±{} % or {} s of timed rounds per scene (at least {} round(s)); warm-up until stable; build time median of {}.\n",
+        "Device: {device}. Kernel: {} ({}). {}{}×{} frames, {} frames of each flight, seed {}. Paired design: per frame and distribution every tree and an A/A control (a second copy of the {} tree) in one command buffer, timestamps around each, order position-balanced; rounds until every Δ FPS 95 % interval is within ±{} % or {} s of timed rounds per scene (at least {} round(s)); warm-up until stable; build time median of {}.\n",
         cfg.kernel,
-        kernel_names(cfg.kernel),
+        kernel_names(cfg.kernel, cfg.tree_width),
+        if cfg.tree_width == Width::Binary {
+            String::new()
+        } else {
+            format!(
+                "Every tree collapsed to width {} (`--width`; nodes per ray count wide nodes). ",
+                cfg.tree_width
+            )
+        },
         cfg.width,
         cfg.height,
         cfg.frames,
@@ -733,6 +760,14 @@ pub fn run(args: &BenchArgs) -> CliResult {
         return Err(format!("--budget-s {}: expected seconds ≥ 0", args.budget_s).into());
     }
     let (width, height) = parse_size(&args.size)?;
+    let tree_width = Width::parse(&args.width)?;
+    if tree_width != Width::Binary && args.kernel != KernelChoice::Watertight {
+        return Err(format!(
+            "--kernel {} is a binary kernel; --width {tree_width} times a wide kernel",
+            args.kernel
+        )
+        .into());
+    }
     // Every name is checked first, so a typo fails before any work; each scene is loaded when its
     // turn comes, so a mesh that will not load fails that scene only.
     let names: Vec<String> = if args.scenes.is_empty() {
@@ -782,6 +817,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
             .as_ref()
             .map(|f| bench::RayFileInfo::new(&f.path, &f.rays)),
         tree_file: tree_file.as_ref().map(|t| t.path.display().to_string()),
+        tree_width,
     };
     let base = args.tree.config(cfg.heuristics[0])?;
     let gpu = args.gpu.open()?;
@@ -794,7 +830,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
         .into());
     }
     println!(
-        "bench on {} ({}, driver {}): {} scene(s), trees {:?}{}, rays {:?}, kernel {}",
+        "bench on {} ({}, driver {}): {} scene(s), trees {:?}{}, rays {:?}, kernel {}{}",
         info.name,
         info.device_type,
         info.driver,
@@ -802,7 +838,12 @@ pub fn run(args: &BenchArgs) -> CliResult {
         cfg.heuristics.iter().map(|h| h.name()).collect::<Vec<_>>(),
         if base.optimize { " (optimized)" } else { "" },
         cfg.rays.iter().map(|k| k.name()).collect::<Vec<_>>(),
-        cfg.kernel
+        cfg.kernel,
+        if cfg.tree_width == Width::Binary {
+            String::new()
+        } else {
+            format!(", trees collapsed to width {}", cfg.tree_width)
+        }
     );
     let bar = if args.quiet {
         ProgressBar::hidden()

@@ -11,15 +11,17 @@ use super::common::BoxError;
 use crate::bvh::{self, BuildConfig, Bvh, Heuristic, WideBvh};
 use crate::cwbvh::{compressed_config, CwBvh, CwStats};
 use crate::geom::{Aabb, Ray, Triangle};
-use crate::gpu::wide::DeviceWideTree;
+use crate::gpu::trace::Query;
+use crate::gpu::wide::{DeviceWideTree, WideVariant};
 use crate::gpu::Gpu;
 use crate::trace::cwbvh::trace_cw_all;
 use crate::trace::wide::{trace_wide_all, FlatWide, WideTrace};
 
 /// A tree layout named by `--width`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Width {
     /// The binary tree (`2`).
+    #[default]
     Binary,
     /// Uncompressed 4-wide nodes (`4`).
     W4,
@@ -65,6 +67,17 @@ impl Width {
     pub fn compressed(self) -> bool {
         self == Width::Cw8
     }
+
+    /// The wide kernel variant tracing this layout (not [`Width::Binary`]): `query`, with or
+    /// without counters.
+    pub fn variant(self, query: Query, counters: bool) -> WideVariant {
+        WideVariant {
+            width: self.children(),
+            query,
+            counters,
+            compressed: self.compressed(),
+        }
+    }
 }
 
 impl fmt::Display for Width {
@@ -79,6 +92,13 @@ impl fmt::Display for Width {
 impl Serialize for Width {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         s.serialize_str(&self.to_string())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Width {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        Width::parse(&s).map_err(serde::de::Error::custom)
     }
 }
 
@@ -198,5 +218,12 @@ mod tests {
             serde_json::to_string(&Width::Cw8).unwrap(),
             "\"8c\"".to_string()
         );
+        for w in Width::ALL {
+            let back: Width = serde_json::from_str(&serde_json::to_string(&w).unwrap()).unwrap();
+            assert_eq!(back, w);
+        }
+        assert!(serde_json::from_str::<Width>("\"3\"").is_err());
+        let v = Width::Cw8.variant(Query::Any, true);
+        assert_eq!((v.width, v.compressed, v.counters), (8, true, true));
     }
 }
