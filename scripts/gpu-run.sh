@@ -10,7 +10,7 @@
 #   validate  siroh validate sibenik --validation
 #   bench     siroh bench sibenik conference, every ray distribution
 #   kernels   siroh kernels sibenik conference (every traversal loop against if-if), where present
-#   wide      siroh wide sibenik conference (binary against 4-/8-wide trees), where present
+#   wide      siroh wide sibenik conference (binary against 4-, 8-wide and compressed 8-wide trees), where present
 #   render    siroh render sibenik to EXR + PNG
 # At most 8 files land in the output folder ($OUT when set, else ./gpu-out): run.log (this transcript),
 # summary.txt, info.json, bench.json, bench.md, render.exr, render.png, logs.tar.gz (every step's full
@@ -269,7 +269,8 @@ T_REPORT=0; "$S" --help 2>/dev/null | grep -q 'bench-report' && T_REPORT=20
 # `siroh kernels` (every traversal loop against if-if, paired) where this siroh has it.
 "$S" --help 2>/dev/null | grep -q '^  kernels' || T_KERNELS=0
 T_KERNELS=$(budget kernels $T_KERNELS)
-# `siroh wide` (binary against 4- and 8-wide trees, SIROH against SAH at each width, paired).
+# `siroh wide` (binary against 4-, 8-wide and compressed 8-wide trees — its default widths 2,4,8,8c —
+# SIROH against SAH at each width, paired).
 "$S" --help 2>/dev/null | grep -q '^  wide' || T_WIDE=0
 T_WIDE=$(budget wide $T_WIDE)
 # ---------------------------------------------------------------- info
