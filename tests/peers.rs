@@ -218,6 +218,8 @@ mod with_peers {
             "1",
             "--build-repeat",
             "1",
+            "--width",
+            "4,8c",
             "--validation",
             "--quiet",
             "--json",
@@ -278,10 +280,33 @@ mod with_peers {
             assert_eq!(m["ray_set"].as_array().unwrap().len(), 4);
             assert_eq!(m["ray_set"][0]["ray_count"], count);
         }
-        // 10 trees × 3 distributions, none with a hit differing from the reference tree's.
+        // 10 trees × 3 distributions and (`--width 4,8c`) our sweep SAH and SIROH trees at 4 and
+        // 8c wide, none with a hit differing from the reference tree's; the wide rows visit
+        // fewer (wide) nodes than their binary trees.
         let q = sc["quality"].as_array().unwrap();
-        assert_eq!(q.len(), 30);
+        assert_eq!(q.len(), 30 + 2 * 2 * 3);
         assert!(q.iter().all(|r| r["vs_reference"]["mismatches"] == 0));
+        for m in ["SAH", "SIROH"] {
+            for w in ["4", "8c"] {
+                let name = format!("ours sweep {m} {w}-wide");
+                for r in q.iter().filter(|r| r["tree"] == name.as_str()) {
+                    let bin = q
+                        .iter()
+                        .find(|b| b["tree"] == format!("ours sweep {m}") && b["rays"] == r["rays"])
+                        .unwrap();
+                    assert!(
+                        r["nodes_per_ray"].as_f64().unwrap()
+                            < bin["nodes_per_ray"].as_f64().unwrap(),
+                        "{r}\n{bin}"
+                    );
+                }
+                assert_eq!(
+                    q.iter().filter(|r| r["tree"] == name.as_str()).count(),
+                    3,
+                    "{name}"
+                );
+            }
+        }
         // 2 CPU + 2 Embree + 2 Vulkan variants × 3 distributions, every one timed and agreeing.
         let sp = sc["speed"].as_array().unwrap();
         assert_eq!(sp.len(), 18);
@@ -319,6 +344,7 @@ mod with_peers {
             &["compare", "no-such-scene"][..],
             &["compare", "room", "--rays", "shadow", "--no-gpu"][..],
             &["compare", "room", "--frames", "0"][..],
+            &["compare", "room", "--width", "3", "--no-gpu"][..],
         ] {
             let out = siroh(args);
             assert!(!out.status.success(), "{args:?}");

@@ -61,6 +61,11 @@ mod with_peers {
         /// Skip our Vulkan kernel (CPU comparisons only).
         #[arg(long)]
         pub no_gpu: bool,
+        /// Also count the wide layouts of our sweep SAH and SIROH trees (4, 8, 8c: a list) by
+        /// their CPU references: rows `ours sweep SAH 8c-wide` etc. in the counts table (nodes per
+        /// ray count wide nodes).
+        #[arg(long, value_delimiter = ',', value_name = "W")]
+        pub width: Vec<String>,
         /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).
         #[arg(long)]
         pub scene_dir: Option<PathBuf>,
@@ -453,6 +458,7 @@ mod with_peers {
             repeats: args.repeat,
             build_repeats: args.build_repeat,
             threads: rayon::current_num_threads(),
+            widths: crate::cli::width::Width::parse_list(&args.width)?,
         };
         if let Some(k) = cfg.rays.iter().find(|k| k.any_hit()) {
             return Err(format!("--rays {k}: compare traces closest hits only (primary, diffuse, interior, exterior)").into());

@@ -17,6 +17,7 @@ use super::{bvh_crate, obvhs_peer, with_threads};
 use crate::agreement::{compare, compare_abs, Agreement, DEFAULT_REL_TOL};
 use crate::bench::Spread;
 use crate::bvh::{self, BuildConfig, Bvh, Heuristic, SplitSearch, DEFAULT_BINS};
+use crate::cli::width::{WideTree, Width};
 use crate::constants::FLAG_STACK_OVERFLOW;
 use crate::frame::{self, FrameSpec};
 use crate::geom::{Aabb, Ray};
@@ -51,6 +52,10 @@ pub struct CompareConfig {
     pub build_repeats: usize,
     /// Rayon threads of "all threads" (the global pool).
     pub threads: usize,
+    /// Wide layouts (`--width 4,8,8c`) of our sweep SAH and SIROH trees also counted by their CPU
+    /// references (rows `ours sweep SAH 8c-wide` etc. in the quality table; wide nodes per ray).
+    #[serde(default)]
+    pub widths: Vec<Width>,
 }
 
 /// One builder's build times (and, for binary trees built on one thread, the tree's quality).
@@ -458,6 +463,29 @@ pub fn run_scene(
         scene, reference, &cfg.rays, cfg.frames, cfg.width, cfg.height,
     );
 
+    // ---- Wide layouts of our sweep SAH and SIROH trees (`widths`), each collapsed under its
+    // own metric.
+    let mut wides = Vec::new();
+    for &w in cfg.widths.iter().filter(|&&w| w != Width::Binary) {
+        for o in [&OURS[2], &OURS[3]] {
+            let name = tree_name("ours", o.3);
+            let t = &trees
+                .iter()
+                .find(|(n, _)| *n == name)
+                .ok_or(format!("tree {name} is missing"))?
+                .1;
+            let bc = BuildConfig {
+                heuristic: o.0,
+                split: o.1,
+                ..BuildConfig::default()
+            };
+            let what = format!("scene `{}`, {name}", scene.name);
+            let wt = WideTree::build(&what, t, &bc, &boxes, &scene.triangles, w)
+                .map_err(|e| e.to_string())?;
+            wides.push((format!("{name} {w}-wide"), wt));
+        }
+    }
+
     // ---- Counts: every valid tree, our CPU traversal.
     let mut quality = Vec::new();
     let mut ref_hits = Vec::new();
@@ -488,6 +516,30 @@ pub fn run_scene(
                 overflowed: res
                     .iter()
                     .filter(|r| r.flags & FLAG_STACK_OVERFLOW != 0)
+                    .count(),
+                vs_reference: compare(&hits, &reference_hits, DEFAULT_REL_TOL),
+            });
+        }
+        for (name, wt) in &wides {
+            let res = wt.trace_all(rays, false);
+            let m = rays.len().max(1) as f64;
+            let nodes = res
+                .iter()
+                .map(|r| r.result.nodes_visited as u64)
+                .sum::<u64>() as f64
+                / m;
+            let tris = res.iter().map(|r| r.result.tris_tested as u64).sum::<u64>() as f64 / m;
+            let hits: Vec<GpuHit> = res.iter().map(|r| r.result.hit).collect();
+            quality.push(QualityRow {
+                tree: name.clone(),
+                rays: *kind,
+                ray_count: rays.len(),
+                nodes_per_ray: nodes,
+                tris_per_ray: tris,
+                measured_cost: nodes + tris,
+                overflowed: res
+                    .iter()
+                    .filter(|r| r.result.flags & FLAG_STACK_OVERFLOW != 0)
                     .count(),
                 vs_reference: compare(&hits, &reference_hits, DEFAULT_REL_TOL),
             });
