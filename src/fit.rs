@@ -41,6 +41,19 @@ pub struct FitConfig {
     pub field: FieldConfig,
 }
 
+impl FitConfig {
+    /// Checks the sample size and the field's values, naming the bad one.
+    pub fn check(&self) -> Result<(), String> {
+        if self.frames == 0 || self.width == 0 || self.height == 0 {
+            return Err(format!(
+                "fitted metric: the sample of {} frames of {}x{} rays is empty",
+                self.frames, self.width, self.height
+            ));
+        }
+        self.field.check()
+    }
+}
+
 impl Default for FitConfig {
     /// 8 frames of 64 × 48 (24,576 primary rays, as many shadow and diffuse rays at most).
     fn default() -> Self {
@@ -81,12 +94,7 @@ fn segment(ray: &Ray, r: &TraceResult, far: f64, w: f64) -> Segment {
 /// configuration is out of range (one line).
 pub fn fit(scene: &Scene, cfg: &FitConfig) -> Result<RayField, String> {
     let start = Instant::now();
-    if cfg.frames == 0 || cfg.width == 0 || cfg.height == 0 {
-        return Err(format!(
-            "fitted metric: the sample of {} frames of {}x{} rays is empty",
-            cfg.frames, cfg.width, cfg.height
-        ));
-    }
+    cfg.check()?;
     let (boxes, centroids) = scene.boxes_and_centroids();
     let quick = BuildConfig {
         heuristic: Heuristic::Sah,
@@ -158,18 +166,7 @@ static PROCESS_CONFIG: Mutex<Option<FitConfig>> = Mutex::new(None);
 /// Set the configuration every later fit of this process uses, after checking it (one line
 /// naming the bad value).
 pub fn set_process_config(cfg: FitConfig) -> Result<(), String> {
-    if cfg.frames == 0 || cfg.width == 0 || cfg.height == 0 {
-        return Err(format!(
-            "fitted metric: the sample of {} frames of {}x{} rays is empty",
-            cfg.frames, cfg.width, cfg.height
-        ));
-    }
-    // The field's own checks (cells, prior), on an empty sample.
-    RayField::new(
-        &bvh::Box3::new(glam::DVec3::ZERO, glam::DVec3::ONE),
-        &[],
-        &cfg.field,
-    )?;
+    cfg.check()?;
     *PROCESS_CONFIG
         .lock()
         .map_err(|_| "fitted metric: configuration lock poisoned".to_string())? = Some(cfg);

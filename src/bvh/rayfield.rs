@@ -70,6 +70,25 @@ impl Default for FieldConfig {
     }
 }
 
+impl FieldConfig {
+    /// Checks both values, naming the bad one.
+    pub fn check(&self) -> Result<(), String> {
+        if !(1..=MAX_FIELD_CELLS).contains(&self.cells) {
+            return Err(format!(
+                "fitted metric: cells = {} is out of range 1..={MAX_FIELD_CELLS}",
+                self.cells
+            ));
+        }
+        if !(self.prior.is_finite() && (0.0..=1.0).contains(&self.prior)) {
+            return Err(format!(
+                "fitted metric: prior = {} is out of range [0, 1]",
+                self.prior
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Largest [`FieldConfig::cells`] accepted (the tables take about 40 bytes per cell).
 pub const MAX_FIELD_CELLS: usize = 1 << 22;
 
@@ -193,18 +212,7 @@ impl RayField {
     /// non-finite or empty scene box, or a segment with a non-finite point or a negative or
     /// non-finite weight.
     pub fn new(scene: &Box3, segments: &[Segment], cfg: &FieldConfig) -> Result<RayField, String> {
-        if !(1..=MAX_FIELD_CELLS).contains(&cfg.cells) {
-            return Err(format!(
-                "fitted metric: cells = {} is out of range 1..={MAX_FIELD_CELLS}",
-                cfg.cells
-            ));
-        }
-        if !(cfg.prior.is_finite() && (0.0..=1.0).contains(&cfg.prior)) {
-            return Err(format!(
-                "fitted metric: prior = {} is out of range [0, 1]",
-                cfg.prior
-            ));
-        }
+        cfg.check()?;
         if !scene.is_finite() || scene.is_empty() {
             return Err(format!(
                 "fitted metric: the scene box {:?}..{:?} is empty or not finite",
