@@ -432,16 +432,21 @@ impl RayField {
         (f(u1, v1) - f(u0, v1)) - (f(u1, v0) - f(u0, v0))
     }
 
+    /// The first and last cell per axis of the box `[lo, hi]` (grid units; a side of zero width on
+    /// a cell boundary has its last cell equal to its first).
+    #[inline(always)]
+    fn cells_of(&self, lo: DVec3, hi: DVec3) -> ([usize; 3], [usize; 3]) {
+        let d = self.dims;
+        let c0 = [cell(lo.x, d[0]), cell(lo.y, d[1]), cell(lo.z, d[2])];
+        let c1 = [0, 1, 2].map(|a| cell_hi(hi[a], d[a]).max(c0[a]));
+        (c0, c1)
+    }
+
     /// `∫ ends` over the box `[lo, hi]` (grid units).
     #[inline(always)]
     fn ends_integral(&self, lo: DVec3, hi: DVec3) -> f64 {
         let d = self.dims;
-        let c0 = [cell(lo.x, d[0]), cell(lo.y, d[1]), cell(lo.z, d[2])];
-        let c1 = [
-            cell_hi(hi.x, d[0]).max(c0[0]),
-            cell_hi(hi.y, d[1]).max(c0[1]),
-            cell_hi(hi.z, d[2]).max(c0[2]),
-        ];
+        let (c0, c1) = self.cells_of(lo, hi);
         if (0..3).all(|a| c1[a] - c0[a] <= 1) {
             let frac =
                 |a: usize, j: usize| (hi[a].min((j + 1) as f64) - lo[a].max(j as f64)).max(0.0);
@@ -524,8 +529,7 @@ impl RayField {
         let d = self.dims;
         let sl = [split(lo.x, d[0]), split(lo.y, d[1]), split(lo.z, d[2])];
         let sh = [split(hi.x, d[0]), split(hi.y, d[1]), split(hi.z, d[2])];
-        let c0 = [sl[0].0, sl[1].0, sl[2].0];
-        let c1 = [0, 1, 2].map(|a| cell_hi(hi[a], d[a]).max(c0[a]));
+        let (c0, c1) = self.cells_of(lo, hi);
         let mut total = if (0..3).all(|a| c1[a] - c0[a] <= 1) {
             self.ends_integral(lo, hi)
         } else {
@@ -615,13 +619,7 @@ impl RayField {
         );
         let lo = ((lo - self.grid.lo) * self.inv_cell).clamp(DVec3::ZERO, nd);
         let hi = ((hi - self.grid.lo) * self.inv_cell).clamp(DVec3::ZERO, nd);
-        let d = self.dims;
-        let c0 = [cell(lo.x, d[0]), cell(lo.y, d[1]), cell(lo.z, d[2])];
-        let c1 = [
-            cell_hi(hi.x, d[0]).max(c0[0]),
-            cell_hi(hi.y, d[1]).max(c0[1]),
-            cell_hi(hi.z, d[2]).max(c0[2]),
-        ];
+        let (c0, c1) = self.cells_of(lo, hi);
         let total = if c1[0] - c0[0] <= 1 && c1[1] - c0[1] <= 1 && c1[2] - c0[2] <= 1 {
             self.local(lo, hi, nd, c0, c1)
         } else {
