@@ -442,9 +442,6 @@ impl CwBvh {
             }
             *s = true;
         }
-        let tri_box = |t: &GpuTriangle| {
-            Aabb::from_points(&[Vec3::from(t.v0), Vec3::from(t.v1), Vec3::from(t.v2)])
-        };
         // Parents before children (breadth-first), so boxes are computed in reverse.
         let mut parent = vec![usize::MAX; n];
         let mut depth = vec![0u32; n];
@@ -513,38 +510,17 @@ impl CwBvh {
         if let Some(t) = covered.iter().position(|&c| !c) {
             return Err(format!("triangle {t} is in no leaf"));
         }
-        // Subtree boxes, children first, and each decoded box against its child's.
-        let mut subtree = vec![Aabb::EMPTY; n];
-        for i in (0..n).rev() {
-            let node = &self.nodes[i];
-            let mut rank = 0usize;
-            let mut union = Aabb::EMPTY;
-            for k in 0..CW_WIDTH {
-                let exact = match Meta::of(node.meta[k]) {
-                    Meta::Inner(_) => {
-                        let j = node.child_base as usize + rank;
-                        rank += 1;
-                        subtree[j]
-                    }
-                    Meta::Leaf { offset, count } => {
-                        let a = node.tri_base as usize + offset as usize;
-                        self.triangles[a..a + count as usize]
-                            .iter()
-                            .fold(Aabb::EMPTY, |b, t| b.union(tri_box(t)))
-                    }
-                    _ => continue,
-                };
-                let (lo, hi) = node.child_box(k);
-                let inside = (0..3).all(|a| lo[a] <= exact.min[a] && hi[a] >= exact.max[a]);
-                if !inside {
-                    return Err(format!(
-                        "node {i} slot {k}: decoded box {lo:?}–{hi:?} does not contain {exact:?}"
-                    ));
-                }
-                union = union.union(exact);
+        // Each decoded box against its child's exact box.
+        self.each_child_box(|i, k, exact, (lo, hi)| {
+            let inside = (0..3).all(|a| lo[a] <= exact.min[a] && hi[a] >= exact.max[a]);
+            if inside {
+                Ok(())
+            } else {
+                Err(format!(
+                    "node {i} slot {k}: decoded box {lo:?}–{hi:?} does not contain {exact:?}"
+                ))
             }
-            subtree[i] = union;
-        }
+        })?;
         Ok(())
     }
 
@@ -581,25 +557,47 @@ impl CwBvh {
 
     /// Mean decoded / exact child box area (exact boxes recomputed from the triangles).
     fn quantized_area_ratio(&self) -> f64 {
-        let n = self.nodes.len();
-        let tri_box = |t: &GpuTriangle| {
-            Aabb::from_points(&[Vec3::from(t.v0), Vec3::from(t.v1), Vec3::from(t.v2)])
-        };
         let area = |b: &Aabb| {
             let d = (b.max - b.min).as_dvec3();
             2.0 * (d.x * d.y + d.y * d.z + d.z * d.x)
         };
-        let mut subtree = vec![Aabb::EMPTY; n];
         let (mut sum, mut count) = (0.0, 0usize);
-        for i in (0..n).rev() {
+        let walked: Result<(), String> = self.each_child_box(|_, _, exact, (lo, hi)| {
+            let ea = area(&exact);
+            if ea > 0.0 && ea.is_finite() {
+                sum += area(&Aabb::new(Vec3::from(lo), Vec3::from(hi))) / ea;
+                count += 1;
+            }
+            Ok(())
+        });
+        if walked.is_err() || count == 0 {
+            1.0
+        } else {
+            sum / count as f64
+        }
+    }
+
+    /// Calls `f(node, slot, exact box, decoded box)` for every child of every node, children's
+    /// subtrees first (nodes are stored parents before children, so in reverse), the exact box of
+    /// an inner child being the union of its subtree's triangle boxes; stops at `f`'s first error.
+    fn each_child_box(
+        &self,
+        mut f: impl FnMut(usize, usize, Aabb, ([f32; 3], [f32; 3])) -> Result<(), String>,
+    ) -> Result<(), String> {
+        let tri_box = |t: &GpuTriangle| {
+            Aabb::from_points(&[Vec3::from(t.v0), Vec3::from(t.v1), Vec3::from(t.v2)])
+        };
+        let mut subtree = vec![Aabb::EMPTY; self.nodes.len()];
+        for i in (0..self.nodes.len()).rev() {
             let node = &self.nodes[i];
             let mut rank = 0usize;
             let mut union = Aabb::EMPTY;
             for k in 0..CW_WIDTH {
                 let exact = match Meta::of(node.meta[k]) {
                     Meta::Inner(_) => {
+                        let j = node.child_base as usize + rank;
                         rank += 1;
-                        subtree[node.child_base as usize + rank - 1]
+                        subtree[j]
                     }
                     Meta::Leaf { offset, count } => {
                         let a = node.tri_base as usize + offset as usize;
@@ -609,21 +607,12 @@ impl CwBvh {
                     }
                     _ => continue,
                 };
-                let (lo, hi) = node.child_box(k);
-                let ea = area(&exact);
-                if ea > 0.0 && ea.is_finite() {
-                    sum += area(&Aabb::new(Vec3::from(lo), Vec3::from(hi))) / ea;
-                    count += 1;
-                }
+                f(i, k, exact, node.child_box(k))?;
                 union = union.union(exact);
             }
             subtree[i] = union;
         }
-        if count == 0 {
-            1.0
-        } else {
-            sum / count as f64
-        }
+        Ok(())
     }
 }
 

@@ -26,7 +26,7 @@ use crate::gpu::Gpu;
 use crate::layout::{FlatBvh, GpuHit};
 use crate::rays::{self, RayKind};
 use crate::scene::Scene;
-use crate::trace::trace_closest_all;
+use crate::trace::{trace_closest_all, TraceResult};
 
 /// Relative t tolerance for Embree against our traversal: the two use different ray/triangle tests
 /// (Embree's is not Woop's watertight one), so t agrees to f32 rounding of two different formulas.
@@ -516,14 +516,14 @@ pub fn run_scene(
             .iter()
             .map(|r| r.hit)
             .collect();
-        for (name, flat) in &flats {
-            let res = trace_closest_all(flat, rays);
+        // One row from a tree's per-ray results (binary or wide: the same counters).
+        let row = |tree: &str, res: &[&TraceResult]| {
             let m = rays.len().max(1) as f64;
             let nodes = res.iter().map(|r| r.nodes_visited as u64).sum::<u64>() as f64 / m;
             let tris = res.iter().map(|r| r.tris_tested as u64).sum::<u64>() as f64 / m;
             let hits: Vec<GpuHit> = res.iter().map(|r| r.hit).collect();
-            quality.push(QualityRow {
-                tree: name.clone(),
+            QualityRow {
+                tree: tree.to_string(),
                 rays: *kind,
                 ray_count: rays.len(),
                 nodes_per_ray: nodes,
@@ -534,31 +534,18 @@ pub fn run_scene(
                     .filter(|r| r.flags & FLAG_STACK_OVERFLOW != 0)
                     .count(),
                 vs_reference: compare(&hits, &reference_hits, DEFAULT_REL_TOL),
-            });
+            }
+        };
+        for (name, flat) in &flats {
+            let res = trace_closest_all(flat, rays);
+            quality.push(row(name, &res.iter().collect::<Vec<_>>()));
         }
         for (name, wt) in &wides {
             let res = wt.trace_all(rays, false);
-            let m = rays.len().max(1) as f64;
-            let nodes = res
-                .iter()
-                .map(|r| r.result.nodes_visited as u64)
-                .sum::<u64>() as f64
-                / m;
-            let tris = res.iter().map(|r| r.result.tris_tested as u64).sum::<u64>() as f64 / m;
-            let hits: Vec<GpuHit> = res.iter().map(|r| r.result.hit).collect();
-            quality.push(QualityRow {
-                tree: name.clone(),
-                rays: *kind,
-                ray_count: rays.len(),
-                nodes_per_ray: nodes,
-                tris_per_ray: tris,
-                measured_cost: nodes + tris,
-                overflowed: res
-                    .iter()
-                    .filter(|r| r.result.flags & FLAG_STACK_OVERFLOW != 0)
-                    .count(),
-                vs_reference: compare(&hits, &reference_hits, DEFAULT_REL_TOL),
-            });
+            quality.push(row(
+                name,
+                &res.iter().map(|r| &r.result).collect::<Vec<_>>(),
+            ));
         }
         ref_hits.push(reference_hits);
     }
