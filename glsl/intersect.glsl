@@ -74,6 +74,20 @@ bool slab_hit(RayPre p, vec3 bmin, vec3 bmax, float tmin, float tmax, out float 
     return tn <= tf;
 }
 
+// slab_hit with each axis's near and far planes already chosen by the ray's signs (the same
+// arithmetic in the same order; no entry distance returned).
+bool slab_hit_planes(RayPre p, vec3 pnear, vec3 pfar, float tmin, float tmax) {
+    float tn = tmin;
+    float tf = tmax;
+    for (int a = 0; a < 3; ++a) {
+        precise float t0 = (pnear[a] - p.org[a]) * p.inv[a];
+        precise float t1 = ((pfar[a] - p.org[a]) * p.inv[a]) * SLAB_PAD;
+        if (t0 > tn) tn = t0;
+        if (t1 < tf) tf = t1;
+    }
+    return tn <= tf;
+}
+
 // True when the exact t of an accepted hit (computed t, already > tmin) is certainly > tmin despite
 // the f32 rounding: (a) the exact ray crosses the triangle's interior (min|e| > de) and every vertex
 // lies beyond tmin along the ray (min z > tmin + dz), or (b) t > tmin + dt. Same arithmetic, same

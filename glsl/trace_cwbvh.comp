@@ -28,6 +28,7 @@
 // @variant cw8_any_counters ANY_HIT COUNTERS
 // @variant cw8_any_fp64 ANY_HIT WATERTIGHT_FP64
 // @variant cw8_any_fp64_counters ANY_HIT WATERTIGHT_FP64 COUNTERS
+#extension GL_EXT_control_flow_attributes : enable
 #include "intersect.glsl"
 
 layout(local_size_x = WORKGROUP_SIZE) in;
@@ -93,22 +94,27 @@ void trace_ray(uint i) {
             nodes_visited++;
             vec3 org = uintBitsToFloat(w0.xyz);
             vec3 scale = uintBitsToFloat(uvec3(w0.w & 0xFFu, (w0.w >> 8u) & 0xFFu, (w0.w >> 16u) & 0xFFu) << 23u);
+            // The near and far planes' bytes of each axis, chosen once per node by the ray's signs
+            // (the slab test's per-axis choice, made for all 8 children at once).
+            uvec2 nx = p.neg.x ? w3.zw : w2.xy;
+            uvec2 fx = p.neg.x ? w2.xy : w3.zw;
+            uvec2 ny = p.neg.y ? w4.xy : w2.zw;
+            uvec2 fy = p.neg.y ? w2.zw : w4.xy;
+            uvec2 nz = p.neg.z ? w4.zw : w3.xy;
+            uvec2 fz = p.neg.z ? w3.xy : w4.zw;
+            // An inner child's meta byte is 001 | 24 + slot, so (m >> 5) << (m & 31) is its bit; xor
+            // with oct_inv (bits 0..2) puts it at 24 + (slot ^ oct_inv). A leaf's is its unary count
+            // << its offset, not xored.
             uint hit_bits = 0u;
-            for (uint k = 0u; k < 8u; ++k) {
-                uint m = byte8(w1.zw, k);
-                if (m == 0u) continue;
-                vec3 qlo = vec3(float(byte8(w2.xy, k)), float(byte8(w2.zw, k)), float(byte8(w3.xy, k)));
-                vec3 qhi = vec3(float(byte8(w3.zw, k)), float(byte8(w4.xy, k)), float(byte8(w4.zw, k)));
-                precise vec3 lo = org + qlo * scale;
-                precise vec3 hi = org + qhi * scale;
-                float t;
-                if (slab_hit(p, lo, hi, r.tmin, best_t, t)) {
-                    if ((m & 0x18u) == 0x18u) {
-                        hit_bits |= 1u << ((m & 31u) ^ oct_inv);
-                    } else {
-                        hit_bits |= (m >> 5u) << (m & 31u);
-                    }
-                }
+            [[unroll]] for (uint k = 0u; k < 8u; ++k) {
+                uint m = byte8(w1.zw, k);  // 0 for an empty slot, whose hit adds no bit
+                vec3 qn = vec3(float(byte8(nx, k)), float(byte8(ny, k)), float(byte8(nz, k)));
+                vec3 qf = vec3(float(byte8(fx, k)), float(byte8(fy, k)), float(byte8(fz, k)));
+                precise vec3 pn = org + qn * scale;
+                precise vec3 pf = org + qf * scale;
+                uint shift = (m & 31u) ^ (((m & 0x18u) == 0x18u) ? oct_inv : 0u);
+                uint bits = (m >> 5u) << shift;
+                hit_bits |= slab_hit_planes(p, pn, pf, r.tmin, best_t) ? bits : 0u;
             }
             uint tri_bits = hit_bits & 0x00FFFFFFu;
             while (tri_bits != 0u) {
