@@ -308,9 +308,20 @@ mod with_peers {
                 );
             }
         }
-        // 2 CPU + 2 Embree + 2 Vulkan variants × 3 distributions, every one timed and agreeing.
+        // 2 CPU + 2 Embree + 2 Vulkan binary + 4 Vulkan wide (SAH and SIROH at 4 and 8c) variants
+        // × 3 distributions, every one timed and agreeing.
         let sp = sc["speed"].as_array().unwrap();
-        assert_eq!(sp.len(), 18);
+        assert_eq!(sp.len(), 30);
+        for m in ["SAH", "SIROH"] {
+            for w in ["4", "8c"] {
+                let name = format!("ours Vulkan sweep {m} {w}-wide");
+                assert_eq!(
+                    sp.iter().filter(|r| r["variant"] == name.as_str()).count(),
+                    3,
+                    "{name}: {sp:?}"
+                );
+            }
+        }
         for r in sp {
             assert!(r["mrays_per_s"].as_f64().unwrap() > 0.0, "{r}");
             // Every round's time, and (but for Embree's rtcIntersect1 itself) the paired Δ

@@ -63,7 +63,8 @@ mod with_peers {
         pub no_gpu: bool,
         /// Also count the wide layouts of our sweep SAH and SIROH trees (4, 8, 8c: a list) by
         /// their CPU references: rows `ours sweep SAH 8c-wide` etc. in the counts table (nodes per
-        /// ray count wide nodes).
+        /// ray count wide nodes); with a Vulkan device also time them by the wide kernels (speed
+        /// rows `ours Vulkan sweep SAH 8c-wide` etc.).
         #[arg(long, value_delimiter = ',', value_name = "W")]
         pub width: Vec<String>,
         /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).
@@ -346,7 +347,8 @@ mod with_peers {
                     .fold(f64::NAN, f64::max)
             };
             let emb = sp(&|v| v.starts_with("Embree"));
-            let gpu = sp(&|v| v.starts_with("ours Vulkan"));
+            // Issue 7's target is about the binary kernel (the wide rows of `--width` aside).
+            let gpu = sp(&|v| v.starts_with("ours Vulkan") && !v.ends_with("-wide"));
             let cpu = sp(&|v| v.starts_with("ours CPU"));
             let t3 = if gpu.is_nan() {
                 "not run".into()

@@ -21,7 +21,8 @@ use crate::cli::width::{WideTree, Width};
 use crate::constants::FLAG_STACK_OVERFLOW;
 use crate::frame::{self, FrameSpec};
 use crate::geom::{Aabb, Ray};
-use crate::gpu::trace::{DeviceTree, RayBatch, Tracer, Variant};
+use crate::gpu::trace::{DeviceTree, Query, RayBatch, Tracer, Variant};
+use crate::gpu::wide::{DeviceWideTree, WideTracer};
 use crate::gpu::Gpu;
 use crate::layout::{FlatBvh, GpuHit};
 use crate::rays::{self, RayKind};
@@ -53,7 +54,9 @@ pub struct CompareConfig {
     /// Rayon threads of "all threads" (the global pool).
     pub threads: usize,
     /// Wide layouts (`--width 4,8,8c`) of our sweep SAH and SIROH trees also counted by their CPU
-    /// references (rows `ours sweep SAH 8c-wide` etc. in the quality table; wide nodes per ray).
+    /// references (rows `ours sweep SAH 8c-wide` etc. in the quality table; wide nodes per ray)
+    /// and, with a Vulkan device, timed by the wide kernels beside the binary one (speed rows
+    /// `ours Vulkan sweep SAH 8c-wide` etc.).
     #[serde(default)]
     pub widths: Vec<Width>,
 }
@@ -563,6 +566,26 @@ pub fn run_scene(
         ],
         None => Vec::new(),
     };
+    // The wide kernels (closest hit, no counters; the double fallback chosen as the binary
+    // tracer's) and every wide tree on the device.
+    let wide_tracer = match gpu {
+        Some(g) if !wides.is_empty() => {
+            let mut variants: Vec<_> = wides
+                .iter()
+                .map(|(_, wt)| wt.width().variant(Query::Closest, false))
+                .collect();
+            variants.dedup();
+            Some(WideTracer::new(g, &variants, 2).map_err(|e| e.to_string())?)
+        }
+        _ => None,
+    };
+    let device_wides: Vec<DeviceWideTree> = match gpu {
+        Some(g) => wides
+            .iter()
+            .map(|(name, wt)| wt.upload(g, name).map_err(|e| e.to_string()))
+            .collect::<Result<_, _>>()?,
+        None => Vec::new(),
+    };
     let timer_gpu = gpu.map(|g| g.info().name.clone()).unwrap_or_default();
     for ((kind, rays), reference_hits) in sets.iter().zip(&ref_hits) {
         if rays.is_empty() {
@@ -577,6 +600,7 @@ pub fn run_scene(
         let coherent = *kind == RayKind::Primary;
         let mut batch = None;
         let mut sets_gpu = Vec::new();
+        let mut wide_sets = Vec::new();
         if let (Some(g), Some(t)) = (gpu, &tracer) {
             let cap = u32::try_from(rays.len()).map_err(|_| "too many rays for one batch")?;
             let mut b = RayBatch::new(g, cap).map_err(|e| e.to_string())?;
@@ -585,9 +609,15 @@ pub fn run_scene(
             for dt in &device_trees {
                 sets_gpu.push(t.bind(dt, &b).map_err(|e| e.to_string())?);
             }
+            if let Some(wtr) = &wide_tracer {
+                for dw in &device_wides {
+                    wide_sets.push(wtr.bind(dw, &b).map_err(|e| e.to_string())?);
+                }
+            }
             batch = Some(b);
         }
-        // Variants: 0 ours CPU SAH, 1 ours CPU SIROH, 2 Embree 1, 3 Embree 8, 4.. ours Vulkan.
+        // Variants: 0 ours CPU SAH, 1 ours CPU SIROH, 2 Embree 1, 3 Embree 8, 4.. ours Vulkan
+        // (the binary trees, then the wide ones).
         let mut names = vec![
             (format!("ours CPU {}", OURS[2].3), "cpu".to_string()),
             (format!("ours CPU {}", OURS[3].3), "cpu".to_string()),
@@ -602,6 +632,15 @@ pub fn run_scene(
         ];
         for (name, _) in [(&ref_name, ()), (&siroh_name, ())] {
             if gpu.is_some() {
+                names.push((
+                    format!("ours Vulkan {}", name.trim_start_matches("ours ")),
+                    timer_gpu.clone(),
+                ));
+            }
+        }
+        let first_wide = names.len();
+        if gpu.is_some() {
+            for (name, _) in &wides {
                 names.push((
                     format!("ours Vulkan {}", name.trim_start_matches("ours ")),
                     timer_gpu.clone(),
@@ -636,9 +675,19 @@ pub fn run_scene(
                         tracer.as_ref().ok_or("no tracer")?,
                         batch.as_ref().ok_or("no batch")?,
                     );
-                    let (ns, status) = t
-                        .trace(g, &sets_gpu[v - 4], b, Variant::closest(false))
-                        .map_err(|e| e.to_string())?;
+                    let (ns, status) = if v < first_wide {
+                        t.trace(g, &sets_gpu[v - 4], b, Variant::closest(false))
+                    } else {
+                        let w = v - first_wide;
+                        let variant = wides[w].1.width().variant(Query::Closest, false);
+                        wide_tracer.as_ref().ok_or("no wide tracer")?.trace(
+                            g,
+                            &wide_sets[w],
+                            b,
+                            variant,
+                        )
+                    }
+                    .map_err(|e| e.to_string())?;
                     if status.overflowed > 0 {
                         return Err(format!(
                             "{}: {} rays overflowed",
