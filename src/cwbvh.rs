@@ -32,9 +32,10 @@
 
 use std::collections::VecDeque;
 
+use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::bvh::{BuildConfig, WideBvh, WideKind};
+use crate::bvh::{BuildConfig, Heuristic, Metric, WideBvh, WideKind};
 use crate::constants::CW_STACK_DEPTH;
 use crate::geom::{Aabb, Triangle};
 use crate::layout::{GpuCwNode, GpuTriangle};
@@ -151,6 +152,8 @@ pub struct CwBvh {
     pub split_leaves: usize,
     /// Triangles of the scene (the primitive ids are 0…scene_triangles − 1).
     pub scene_triangles: usize,
+    /// The scene box S the metrics price against (the wide tree's).
+    pub scene: Aabb,
 }
 
 /// Shape and memory of a compressed tree.
@@ -173,6 +176,11 @@ pub struct CwStats {
     /// Mean over children of decoded box area / exact box area (1 = no quantization loss; children
     /// with a flat exact box left out).
     pub quantized_area_ratio: f64,
+    /// Cost under SAH of the layout as traced ([`CwBvh::cost`]: decoded boxes, the split leaves'
+    /// extra nodes included).
+    pub sah_cost: f64,
+    /// Cost under SIROH of the layout as traced.
+    pub siroh_cost: f64,
 }
 
 /// The source tree of the conversion: children per node, leaves as runs of `prims`.
@@ -367,6 +375,7 @@ impl CwBvh {
             max_depth: 0,
             split_leaves: src.split,
             scene_triangles: triangles.len(),
+            scene: tree.scene,
         };
         let mut queue = VecDeque::from([(0usize, 0usize, 0u32)]);
         while let Some((s, o, depth)) = queue.pop_front() {
@@ -525,7 +534,47 @@ impl CwBvh {
     }
 
     /// Shape and memory.
-    pub fn stats(&self) -> CwStats {
+    /// Cost under `h` of the layout as the kernel traces it: `ct` for the root and for every
+    /// inner child (the split leaves' extra nodes among them) and `ci` per triangle of every leaf,
+    /// each weighted by the visit probability of its **decoded** box (the quantized box the
+    /// kernel tests, the root's the union of its children's), against the wide tree's scene box.
+    pub fn cost(&self, h: Heuristic, ct: f64, ci: f64) -> f64 {
+        let m = Metric::new(h, &self.scene);
+        let decoded = |n: &GpuCwNode, k: usize| {
+            let (lo, hi) = n.child_box(k);
+            Aabb::new(Vec3::from(lo), Vec3::from(hi))
+        };
+        let root = (0..CW_WIDTH)
+            .filter(|&k| {
+                matches!(
+                    Meta::of(self.nodes[0].meta[k]),
+                    Meta::Inner(_) | Meta::Leaf { .. }
+                )
+            })
+            .fold(Aabb::EMPTY, |b, k| b.union(decoded(&self.nodes[0], k)));
+        let per_node = |n: &GpuCwNode| {
+            let mut c = 0.0;
+            for k in 0..CW_WIDTH {
+                match Meta::of(n.meta[k]) {
+                    Meta::Inner(_) => c += ct * m.visit_probability(&decoded(n, k)),
+                    Meta::Leaf { count, .. } => {
+                        c += ci * f64::from(count) * m.visit_probability(&decoded(n, k))
+                    }
+                    _ => {}
+                }
+            }
+            c
+        };
+        let children: f64 = if h == Heuristic::Exact {
+            self.nodes.par_iter().map(per_node).sum()
+        } else {
+            self.nodes.iter().map(per_node).sum()
+        };
+        ct * m.visit_probability(&root) + children
+    }
+
+    /// Shape, memory and cost (`ct`, `ci`: the tree's; see [`CwBvh::cost`]).
+    pub fn stats(&self, ct: f64, ci: f64) -> CwStats {
         let tris = self.triangles.len().max(1) as f64;
         let (mut children, mut leaves) = (0usize, 0usize);
         for n in &self.nodes {
@@ -552,6 +601,8 @@ impl CwBvh {
                 as f64
                 / tris,
             quantized_area_ratio: self.quantized_area_ratio(),
+            sah_cost: self.cost(Heuristic::Sah, ct, ci),
+            siroh_cost: self.cost(Heuristic::Siroh, ct, ci),
         }
     }
 
@@ -672,7 +723,7 @@ mod tests {
             for max_leaf in [1, 3, 8] {
                 for t in trees(tris, max_leaf) {
                     t.validate().unwrap_or_else(|e| panic!("{e}"));
-                    let s = t.stats();
+                    let s = t.stats(1.0, 1.0);
                     assert!(s.mean_children <= 8.0 && s.mean_children >= 1.0);
                     assert!(s.quantized_area_ratio >= 1.0 - 1e-9, "{s:?}");
                     assert_eq!(
@@ -684,6 +735,58 @@ mod tests {
             }
         }
         assert!(split > 0, "no leaf was split");
+    }
+
+    /// The layout's cost (decoded boxes, split leaves' nodes) equals the collapse's where the
+    /// quantization is exact and no leaf is split (integer vertices in [0, 255]: every frame's
+    /// scale is a power of two ≤ 1, so every corner decodes exactly), and is never below it with
+    /// leaves of ≤ 3 elsewhere (each decoded box contains the exact one).
+    #[test]
+    fn layout_cost_is_the_collapses_where_quantization_is_exact() {
+        let mut rng = Rng::new(5);
+        let mut int = |r: &mut Rng, n: f32| (r.f32() * n).floor();
+        let grid: Vec<Triangle> = (0..1500)
+            .map(|_| {
+                let c = Vec3::new(
+                    int(&mut rng, 250.0),
+                    int(&mut rng, 250.0),
+                    int(&mut rng, 250.0),
+                );
+                let mut v =
+                    || c + Vec3::new(int(&mut rng, 6.0), int(&mut rng, 6.0), int(&mut rng, 6.0));
+                Triangle::new(v(), v(), v())
+            })
+            .collect();
+        let unit = Aabb::new(Vec3::ZERO, Vec3::new(8.0, 3.0, 5.0));
+        let float = random_triangles(&mut rng, 2000, &unit, 0.4);
+        for (tris, exact) in [(&grid, true), (&float, false)] {
+            for h in [Heuristic::Sah, Heuristic::Siroh] {
+                let cfg = BuildConfig {
+                    heuristic: h,
+                    max_leaf: 3,
+                    ..BuildConfig::default()
+                };
+                let bin = build_triangles(tris, &cfg).unwrap();
+                let wide = collapse(&bin, 8, &compressed_config(&cfg)).unwrap();
+                let cw = CwBvh::new(&wide, tris).unwrap();
+                assert_eq!(cw.split_leaves, 0);
+                let s = cw.stats(1.0, 1.0);
+                for (m, c) in [
+                    (Heuristic::Sah, s.sah_cost),
+                    (Heuristic::Siroh, s.siroh_cost),
+                ] {
+                    let w = wide.cost(m, 1.0, 1.0);
+                    assert_eq!(c, cw.cost(m, 1.0, 1.0));
+                    if exact {
+                        assert!((s.quantized_area_ratio - 1.0).abs() < 1e-12, "{s:?}");
+                        assert!((c - w).abs() <= 1e-9 * w, "{h} tree under {m}: {c} vs {w}");
+                    } else {
+                        assert!(s.quantized_area_ratio > 1.0, "{s:?}");
+                        assert!(c > w, "{h} tree under {m}: {c} vs {w}");
+                    }
+                }
+            }
+        }
     }
 
     /// The decoded box contains the exact one on hand-made cases where the f32 sum rounds: a

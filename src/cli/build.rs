@@ -393,7 +393,7 @@ pub fn wide_summary(w: &WideReport) -> String {
         format!(
             "\n  compressed: {} nodes of 80 bytes ({:.2} children each), {} leaves of ≤ 3 ({} split), \
              max depth {}, {:.1} node bytes/tri ({:.1} with triangles), decoded/exact child box \
-             area {:.3}",
+             area {:.3}, cost as traced (decoded boxes, split leaves' nodes) sah {:.4} siroh {:.4}",
             c.nodes,
             c.mean_children,
             c.leaves,
@@ -401,7 +401,9 @@ pub fn wide_summary(w: &WideReport) -> String {
             c.max_depth,
             c.node_bytes_per_triangle,
             c.total_bytes_per_triangle,
-            c.quantized_area_ratio
+            c.quantized_area_ratio,
+            c.sah_cost,
+            c.siroh_cost
         )
     });
     format!(

@@ -181,20 +181,24 @@ impl WideTree {
     pub fn node_bytes_per_triangle(&self) -> f64 {
         match self {
             WideTree::Plain(w, _) => w.stats(false).node_bytes_per_triangle,
-            WideTree::Compressed(_, c) => c.stats().node_bytes_per_triangle,
+            WideTree::Compressed(w, c) => c.stats(w.config.ct, w.config.ci).node_bytes_per_triangle,
         }
     }
 
-    /// The collapse's cost under `h` (the compressed layout's split leaves not priced).
+    /// The cost under `h` of the layout traced: the collapse's, or for the compressed layout its
+    /// own ([`CwBvh::cost`]: decoded boxes, the split leaves' extra nodes included).
     pub fn cost(&self, h: Heuristic, ct: f64, ci: f64) -> f64 {
-        self.wide().cost(h, ct, ci)
+        match self {
+            WideTree::Plain(w, _) => w.cost(h, ct, ci),
+            WideTree::Compressed(_, c) => c.cost(h, ct, ci),
+        }
     }
 
     /// The compressed layout's statistics (None for an uncompressed tree).
     pub fn compressed_stats(&self) -> Option<CwStats> {
         match self {
             WideTree::Plain(..) => None,
-            WideTree::Compressed(_, c) => Some(c.stats()),
+            WideTree::Compressed(w, c) => Some(c.stats(w.config.ct, w.config.ci)),
         }
     }
 }
