@@ -744,7 +744,7 @@ mod tests {
     #[test]
     fn layout_cost_is_the_collapses_where_quantization_is_exact() {
         let mut rng = Rng::new(5);
-        let mut int = |r: &mut Rng, n: f32| (r.f32() * n).floor();
+        let int = |r: &mut Rng, n: f32| (r.f32() * n).floor();
         let grid: Vec<Triangle> = (0..1500)
             .map(|_| {
                 let c = Vec3::new(
