@@ -14,7 +14,14 @@
 //                 i, i + grid, i + 2 grid, ... (a static schedule). A dynamic fetch through an
 //                 atomic counter (per invocation, or per workgroup through shared memory) was
 //                 tried and lost rays on lavapipe (4-29 of 30,011 came back as misses, varying from
-//                 run to run; tests/gpu_agreement.rs catches it); not understood yet.
+//                 run to run; tests/gpu_agreement.rs catches it). Retried 2026-12-19 with a count
+//                 of the rays fetched (an extra status word): per invocation, every ray was fetched
+//                 exactly once and the counter reset itself, yet some fetched rays came back as
+//                 misses — the traversal loops inside the dynamic loop are mis-executed (Mesa
+//                 22.3.6 llvmpipe), not a fetch lost; per workgroup (shared word between two
+//                 barriers), one group of 64 never finished its fetches. A form with no loop
+//                 around the traversal (fetch a new ray inside the one traversal loop when the
+//                 lane's ray is done, as Aila & Laine's kernel does) is the next thing to try.
 // If-if, while-while and persistent visit the same nodes in the same order (trace::Traversal::
 // Ordered); speculative is trace::Traversal::Speculative. One invocation per ray, except persistent.
 //
