@@ -19,9 +19,12 @@
 //                 exactly once and the counter reset itself, yet some fetched rays came back as
 //                 misses — the traversal loops inside the dynamic loop are mis-executed (Mesa
 //                 22.3.6 llvmpipe), not a fetch lost; per workgroup (shared word between two
-//                 barriers), one group of 64 never finished its fetches. A form with no loop
-//                 around the traversal (fetch a new ray inside the one traversal loop when the
-//                 lane's ray is done, as Aila & Laine's kernel does) is the next thing to try.
+//                 barriers), one group of 64 never finished its fetches. The form with no loop
+//                 around the traversal (one loop that fetches a ray when the invocation's ray is
+//                 done, then runs one while-while round of it, as Aila & Laine's kernel) returned
+//                 every hit right but other counters on 31 of 30,011 rays (nodes visited off by
+//                 1-11 either way, triangles by 0-1): the per-ray stack is apparently not kept
+//                 per invocation when invocations diverge over rays. Not kept either.
 // If-if, while-while and persistent visit the same nodes in the same order (trace::Traversal::
 // Ordered); speculative is trace::Traversal::Speculative. One invocation per ray, except persistent.
 //
