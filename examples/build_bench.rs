@@ -13,6 +13,8 @@
 //! are slow); sweep + exact only with `--exact-sweep`. Traversal: random interior rays (origins
 //! uniform in the scene box, directions uniform), closest hit, on all cores and on one thread.
 //! `--bins-table` prints, instead, bin count against build time and tree cost (SAH and SIROH).
+//! `--check-filter` checks, instead, that binned SIROH through its f32 filter builds the tree the
+//! all-f64 search builds (`siroh::bvh::build_unfiltered`), bit for bit, at 4, 8, 32 and 256 bins.
 //! `--one METRIC:SPLIT` (for example `sah:binned`, `siroh:sweep`) builds that variant once (on one
 //! thread, or on `--threads N` when given) and
 //! prints its time and costs, nothing else: the mode to run under
@@ -35,6 +37,7 @@ struct Args {
     exact: bool,
     exact_sweep: bool,
     bins_table: bool,
+    check_filter: bool,
     one: Option<String>,
     /// Threads of the "all threads" pool (default: every core).
     threads: Option<usize>,
@@ -50,6 +53,7 @@ fn parse_args() -> Result<Args, String> {
         exact: true,
         exact_sweep: false,
         bins_table: false,
+        check_filter: false,
         one: None,
         threads: None,
         one_repeat: 0,
@@ -81,6 +85,7 @@ fn parse_args() -> Result<Args, String> {
             "--no-exact" => a.exact = false,
             "--exact-sweep" => a.exact_sweep = true,
             "--bins-table" => a.bins_table = true,
+            "--check-filter" => a.check_filter = true,
             "--one" => a.one = Some(it.next().ok_or("--one needs METRIC:SPLIT")?),
             _ if s.starts_with("--") => return Err(format!("unknown option {s}")),
             _ => a.scenes.push(s),
@@ -154,6 +159,9 @@ fn run_scene(
     );
     if args.bins_table {
         return bins_table(&boxes, &centroids, args, one);
+    }
+    if args.check_filter {
+        return check_filter(&boxes, &centroids, one);
     }
     if let Some(v) = &args.one {
         return build_one(
@@ -397,6 +405,54 @@ fn run_scene(
                 tested as f64 / rays.len() as f64,
                 hits as f64 / rays.len() as f64
             );
+        }
+    }
+    Ok(())
+}
+
+/// `--check-filter`: binned SIROH with and without its f32 filter, compared bit for bit.
+fn check_filter(
+    boxes: &[Aabb],
+    centroids: &[glam::Vec3],
+    pool: &rayon::ThreadPool,
+) -> Result<(), String> {
+    let bits = |t: &Bvh| {
+        let mut v: Vec<u32> = Vec::with_capacity(t.nodes.len() * 9 + t.prim_order.len());
+        for n in &t.nodes {
+            v.extend(n.bounds.min.to_array().map(f32::to_bits));
+            v.extend(n.bounds.max.to_array().map(f32::to_bits));
+            match n.kind {
+                siroh::bvh::NodeKind::Leaf { first, count } => v.extend([0, first, count]),
+                siroh::bvh::NodeKind::Inner { left, right } => v.extend([1, left, right]),
+            }
+        }
+        v.extend(&t.prim_order);
+        v
+    };
+    for bins in [4, 8, 32, 256] {
+        let c = cfg(Heuristic::Siroh, SplitSearch::Binned { bins });
+        let (fast, exact) = pool.install(|| {
+            let t = Instant::now();
+            let fast = build(boxes, centroids, &c).map(|b| (b, t.elapsed().as_secs_f64() * 1e3));
+            let t = Instant::now();
+            let exact = siroh::bvh::build_unfiltered(boxes, centroids, &c)
+                .map(|b| (b, t.elapsed().as_secs_f64() * 1e3));
+            (fast, exact)
+        });
+        let ((fast, fast_ms), (exact, exact_ms)) = (
+            fast.map_err(|e| e.to_string())?,
+            exact.map_err(|e| e.to_string())?,
+        );
+        let same = bits(&fast) == bits(&exact);
+        println!(
+            "  siroh binned {bins:>3} bins: filtered {fast_ms:.1} ms, f64 {exact_ms:.1} ms, {} nodes: {}",
+            fast.nodes.len(),
+            if same { "the same tree, bit for bit" } else { "TREES DIFFER" }
+        );
+        if !same {
+            return Err(format!(
+                "{bins} bins: the filtered tree differs from the f64 one"
+            ));
         }
     }
     Ok(())

@@ -5,6 +5,7 @@ use std::ops::Range;
 use glam::Vec3A;
 use rayon::prelude::*;
 
+use super::filter::{Bin32, Siroh32, TAU};
 use super::pricer::{best_plane, BinCount, Pricer};
 use super::topdown::{Bx, Prim, Split, SplitSearcher, TopDown};
 
@@ -74,6 +75,37 @@ pub(super) struct Binned<'a, P: Pricer> {
     /// Binning transform of the node `find` last looked at (for `apply`).
     cb_min: Vec3A,
     cb_scale: Vec3A,
+    /// The f32 filter's scratch, for a pricer that has one ([`Pricer::filter`]).
+    filtered: Option<Box<Filtered>>,
+}
+
+/// Scratch of the f32 filter ([`super::filter`]): one axis' non-empty bins prepared, their counts
+/// and per plane the right side's f32 term; and for all three axes per plane the left non-empty
+/// bin's index, the left side's count, the scaled f32 cost and the two sides' boxes.
+struct Filtered {
+    bins: [Bin32; MAX_BINS],
+    n: [u32; MAX_BINS],
+    right: [f32; MAX_BINS],
+    at: [[u8; MAX_BINS]; 3],
+    n_left: [[u32; MAX_BINS]; 3],
+    cost: [[f32; MAX_BINS]; 3],
+    left_box: [[Bx; MAX_BINS]; 3],
+    right_box: [[Bx; MAX_BINS]; 3],
+}
+
+impl Filtered {
+    fn new() -> Box<Filtered> {
+        Box::new(Filtered {
+            bins: [Bin32::EMPTY; MAX_BINS],
+            n: [0; MAX_BINS],
+            right: [0.0; MAX_BINS],
+            at: [[0; MAX_BINS]; 3],
+            n_left: [[0; MAX_BINS]; 3],
+            cost: [[0.0; MAX_BINS]; 3],
+            left_box: [[Bx::EMPTY; MAX_BINS]; 3],
+            right_box: [[Bx::EMPTY; MAX_BINS]; 3],
+        })
+    }
 }
 
 impl<'a, P: Pricer> Binned<'a, P> {
@@ -94,6 +126,7 @@ impl<'a, P: Pricer> Binned<'a, P> {
             right: vec![0.0; bins],
             cb_min: Vec3A::ZERO,
             cb_scale: Vec3A::ZERO,
+            filtered: pricer.filter().map(|_| Filtered::new()),
         }
     }
 }
@@ -134,6 +167,139 @@ impl<P: Pricer> Binned<'_, P> {
             left_cb: Bx::EMPTY,
             right_cb: Bx::EMPTY,
             is_median: false,
+            p_sides: None,
+        })
+    }
+}
+
+impl<P: Pricer> Binned<'_, P> {
+    /// The rest of [`SplitSearcher::find`] (the bins filled) through the f32 filter `f` (see
+    /// [`super::filter`]): every plane priced in f32, the planes whose f32 cost is within the
+    /// error bound of the least re-priced exactly, in the order the f64 search takes them —
+    /// the same split and cost as [`best_plane`] over every axis gives.
+    #[allow(clippy::too_many_arguments)]
+    fn find_filtered(
+        &mut self,
+        f: &Siroh32,
+        base: &TopDown,
+        n: usize,
+        nb: usize,
+        ext: Vec3A,
+        bounds: &Bx,
+        p_parent: f64,
+    ) -> Option<Split> {
+        let fs = self
+            .filtered
+            .as_deref_mut()
+            .expect("a filtered pricer's searcher has the scratch");
+        let ci = base.cfg.ci;
+        let base_cost = p_parent * base.cfg.ct;
+        // Costs in units of C_I / V(S) (see the module docs of `filter`).
+        let unit = ci / f.vol();
+        let base32 = (base_cost / unit) as f32;
+        let mut planes = [0usize; 3];
+        let mut min32 = f32::INFINITY;
+        for ax in 0..3 {
+            if ext[ax] <= 0.0 {
+                continue;
+            }
+            let (bins, cnt) = (&self.bin_box[ax][..nb], &self.bin_cnt[ax][..nb]);
+            let (at, counts) = (&mut fs.at[ax][..nb], &mut fs.n[..nb]);
+            // Branch-free, as `Pricer::prep_nonempty`.
+            let mut k = 0;
+            for (i, &BinCount(c)) in cnt.iter().enumerate() {
+                counts[k] = c;
+                at[k] = i as u8;
+                k += usize::from(c > 0);
+            }
+            if k < 2 {
+                continue;
+            }
+            for (p, &i) in fs.bins.iter_mut().zip(&at[..k]) {
+                *p = f.prep(&bins[usize::from(i)]);
+            }
+            // Plane j has the non-empty bins ..=j on its left.
+            let planes_ax = k - 1;
+            let (mut acc, mut n_r) = (Bin32::EMPTY, 0u32);
+            let right_box = &mut fs.right_box[ax];
+            for j in (0..planes_ax).rev() {
+                acc = acc.join(&fs.bins[j + 1]);
+                n_r += counts[j + 1];
+                fs.right[j] = f.t(&acc) * n_r as f32;
+                right_box[j] = acc.bx();
+            }
+            let (mut acc, mut n_l) = (Bin32::EMPTY, 0u32);
+            let (cost, n_left, left_box) =
+                (&mut fs.cost[ax], &mut fs.n_left[ax], &mut fs.left_box[ax]);
+            for j in 0..planes_ax {
+                acc = acc.join(&fs.bins[j]);
+                n_l += counts[j];
+                let c = base32 + (f.t(&acc) * n_l as f32 + fs.right[j]);
+                cost[j] = c;
+                n_left[j] = n_l;
+                left_box[j] = acc.bx();
+                // Not `f32::min`: no NaN can occur, and this is one instruction.
+                min32 = if c < min32 { c } else { min32 };
+            }
+            planes[ax] = planes_ax;
+        }
+        if planes == [0; 3] {
+            return None;
+        }
+        // Every plane's f64 cost C has |C / unit − c32| ≤ TAU·c32 + slack.
+        let slack = n as f64 * f.slack(bounds);
+        const UP: f64 = 1.0 + 16.0 * f64::EPSILON;
+        let threshold = ((1.0 + TAU) * f64::from(min32) + 2.0 * slack) * (UP / (1.0 - TAU));
+        // The least f32 value at least `threshold`: c32 ≤ threshold exactly when c32 ≤ it.
+        let mut threshold32 = threshold as f32;
+        if f64::from(threshold32) < threshold {
+            // The next f32 up (`threshold` > 0: the slack is positive).
+            threshold32 = f32::from_bits(threshold32.to_bits() + 1);
+        }
+        let pr = &self.pricer;
+        let mut best: Option<(f64, usize, usize, f64, f64)> = None;
+        for (ax, &planes_ax) in planes.iter().enumerate() {
+            for j in 0..planes_ax {
+                let c32 = fs.cost[ax][j];
+                // Tests price every plane in f64, to check the bound on each.
+                if c32 > threshold32 && !cfg!(test) {
+                    continue;
+                }
+                let (l, r) = (fs.left_box[ax][j], fs.right_box[ax][j]);
+                let (n_l, n_r) = (fs.n_left[ax][j], n as u32 - fs.n_left[ax][j]);
+                let (p_l, p_r) = pr.side_ps(&pr.prep(&l), &pr.prep(&r));
+                // `Pricer::plane_cost`'s operations.
+                let c = base_cost + ci * (p_l * f64::from(n_l) + p_r * f64::from(n_r));
+                if cfg!(any(test, debug_assertions)) {
+                    assert!(
+                        (c / unit - f64::from(c32)).abs() <= TAU * f64::from(c32) + slack,
+                        "f32 filter bound broken: f64 cost {c}, f32 cost {c32}·{unit}, slack {slack}"
+                    );
+                }
+                if c32 > threshold32 {
+                    continue;
+                }
+                if best.as_ref().is_none_or(|b| c < b.0) {
+                    best = Some((c, ax, j, p_l, p_r));
+                }
+            }
+        }
+        let (cost, axis, j, p_l, p_r) = best.expect("the least f32 cost is under the threshold");
+        Some(Split {
+            cost,
+            axis,
+            // First right bin: the one after the plane's left non-empty bin.
+            pos: usize::from(fs.at[axis][j]) + 1,
+            left: fs.left_box[axis][j],
+            // As the f64 search computes it (the stored box, joined from the right, may differ
+            // from it in the sign of a zero).
+            right: self.bin_box[axis][usize::from(fs.at[axis][j]) + 1..nb]
+                .iter()
+                .fold(Bx::EMPTY, |a, &b| a.union(b)),
+            left_cb: Bx::EMPTY,
+            right_cb: Bx::EMPTY,
+            is_median: false,
+            p_sides: Some((p_l, p_r)),
         })
     }
 }
@@ -233,6 +399,7 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
         &mut self,
         base: &TopDown,
         range: Range<usize>,
+        bounds: &Bx,
         cb: Bx,
         p_parent: f64,
     ) -> Option<Split> {
@@ -277,6 +444,10 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
             }
         } else {
             bin(base.prims, idx, &to, bin_box, bin_cnt);
+        }
+        if let Some(f) = self.pricer.filter() {
+            let f = *f;
+            return self.find_filtered(&f, base, n, nb, ext, bounds, p_parent);
         }
         // Plane j lies between bins j and j + 1. A plane right of an empty bin repeats its
         // neighbour exactly (same sides), and the plane right of the last non-empty bin has no
@@ -325,6 +496,7 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
             left_cb: Bx::EMPTY,
             right_cb: Bx::EMPTY,
             is_median: false,
+            p_sides: None,
         })
     }
 
@@ -384,6 +556,7 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
             left_cb: base.centroid_bounds(self, range.start..mid),
             right_cb: base.centroid_bounds(self, mid..range.end),
             is_median: true,
+            p_sides: None,
         }
     }
 

@@ -384,6 +384,15 @@ impl Metric {
         (self.siroh_p(a), self.siroh_p(b))
     }
 
+    /// The binned search's f32 filter for this scene ([`super::filter`]), where it applies (the
+    /// scene not widened and of positive volume).
+    pub(super) fn siroh32(&self) -> Option<super::filter::Siroh32> {
+        if self.siroh.any_widened || self.siroh.inv_vol == 0.0 {
+            return None;
+        }
+        super::filter::Siroh32::new(&self.scene)
+    }
+
     /// The fitted metric's field, when it has one.
     pub(crate) fn rays_field(&self) -> Option<&'static RayField> {
         self.rays

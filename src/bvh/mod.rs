@@ -14,6 +14,7 @@ mod binned;
 mod box3;
 pub mod epo;
 pub mod exact;
+mod filter;
 mod flatten;
 pub mod metric;
 mod optimize;
@@ -38,7 +39,7 @@ pub use metric::{p_exact, p_sah, p_siroh, Metric};
 pub use optimize::{optimize, OptimizeConfig, OptimizeReport, PassReport, MAX_TREELET_LEAVES};
 pub use rayfield::{FieldConfig, FieldInfo, RayField, Segment};
 pub use stats::TreeStats;
-pub use topdown::{build, build_triangles, build_with_progress};
+pub use topdown::{build, build_triangles, build_unfiltered, build_with_progress};
 pub use tree::{Bvh, BvhNode, NodeKind};
 pub use wide::{collapse, WideBvh, WideChild, WideKind, WideNode, WideStats, WIDTHS};
 

@@ -2,6 +2,7 @@
 //! price), one pricer per metric, and [`best_plane`], the plane search over prepared items that
 //! both split searches share.
 
+use super::filter::Siroh32;
 use super::metric::{Metric, SirohBox};
 use super::topdown::Bx;
 #[cfg(test)]
@@ -58,6 +59,17 @@ pub(super) trait Pricer: Copy + Send + Sync {
     }
     fn join(a: Self::Acc, b: Self::Acc) -> Self::Acc;
     fn p(&self, a: &Self::Acc) -> f64;
+    /// The f32 filter of the binned search ([`super::filter`]), for a pricer that has one: SIROH
+    /// in a scene it applies to.
+    #[inline(always)]
+    fn filter(&self) -> Option<&Siroh32> {
+        None
+    }
+    /// `(p(a), p(b))`, bit for bit what [`Pricer::side_costs`] multiplies by the counts.
+    #[inline(always)]
+    fn side_ps(&self, a: &Self::Acc, b: &Self::Acc) -> (f64, f64) {
+        (self.p(a), self.p(b))
+    }
     /// The side terms `p(a)·n_a` and `p(b)·n_b` of split costs (see [`Pricer::plane_cost`]).
     /// Counts are `u32` (the builder takes fewer than `LEAF_BIT` primitives): converting those to
     /// f64 is one instruction.
@@ -258,16 +270,39 @@ impl Pricer for SahPricer {
     }
 }
 
-/// SIROH: [`SirohBox`]es, whose union needs no division.
+/// SIROH: [`SirohBox`]es, whose union needs no division, and the binned search's f32 filter
+/// where the scene allows it.
 #[derive(Clone, Copy)]
-pub(super) struct SirohPricer(pub(super) Metric);
+pub(super) struct SirohPricer {
+    metric: Metric,
+    filter: Option<Siroh32>,
+}
+
+impl SirohPricer {
+    /// The pricer of `metric` (a SIROH metric), with the f32 filter where it applies.
+    pub(super) fn new(metric: Metric) -> Self {
+        Self {
+            metric,
+            filter: metric.siroh32(),
+        }
+    }
+
+    /// The pricer without the filter: every plane priced in f64 (what the filter must agree
+    /// with; the tests compare the two).
+    pub(super) fn without_filter(metric: Metric) -> Self {
+        Self {
+            metric,
+            filter: None,
+        }
+    }
+}
 
 impl Pricer for SirohPricer {
     type Acc = SirohBox;
     const EMPTY: SirohBox = SirohBox::EMPTY;
     #[inline(always)]
     fn prep(&self, b: &Bx) -> SirohBox {
-        self.0.siroh_prepare(b.min, b.max)
+        self.metric.siroh_prepare(b.min, b.max)
     }
     #[inline(always)]
     fn join(a: SirohBox, b: SirohBox) -> SirohBox {
@@ -275,12 +310,20 @@ impl Pricer for SirohPricer {
     }
     #[inline(always)]
     fn p(&self, a: &SirohBox) -> f64 {
-        self.0.siroh_p(a)
+        self.metric.siroh_p(a)
+    }
+    #[inline(always)]
+    fn side_ps(&self, a: &SirohBox, b: &SirohBox) -> (f64, f64) {
+        self.metric.siroh_p2(a, b)
     }
     #[inline(always)]
     fn side_costs(&self, a: &SirohBox, b: &SirohBox, n_a: u32, n_b: u32) -> (f64, f64) {
-        let (pa, pb) = self.0.siroh_p2(a, b);
+        let (pa, pb) = self.side_ps(a, b);
         (pa * f64::from(n_a), pb * f64::from(n_b))
+    }
+    #[inline(always)]
+    fn filter(&self) -> Option<&Siroh32> {
+        self.filter.as_ref()
     }
 }
 
@@ -436,7 +479,7 @@ mod plane_tests {
             metric: sah,
             inv_area: sah.sah_inv_area().expect("area"),
         };
-        let siroh = SirohPricer(Metric::new(Heuristic::Siroh, &scene));
+        let siroh = SirohPricer::new(Metric::new(Heuristic::Siroh, &scene));
         for k in 0..=40 {
             for _ in 0..20 {
                 let mut boxes: Vec<Bx> = (0..k)

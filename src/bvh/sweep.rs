@@ -101,6 +101,7 @@ impl<P: Pricer> SplitSearcher for Sweep<'_, P> {
         &mut self,
         base: &TopDown,
         range: Range<usize>,
+        _bounds: &Bx,
         _cb: Bx,
         p_parent: f64,
     ) -> Option<Split> {
@@ -142,6 +143,7 @@ impl<P: Pricer> SplitSearcher for Sweep<'_, P> {
             left_cb: Bx::EMPTY,
             right_cb: Bx::EMPTY,
             is_median: false,
+            p_sides: None,
         })
     }
 
@@ -202,6 +204,7 @@ impl<P: Pricer> SplitSearcher for Sweep<'_, P> {
             left_cb: Bx::EMPTY,
             right_cb: Bx::EMPTY,
             is_median: true,
+            p_sides: None,
         }
     }
 

@@ -897,3 +897,142 @@ fn builds_are_the_same_on_any_number_of_threads() {
         }
     }
 }
+
+/// Every node's box and kind and the primitive order, as bits (so that even the sign of a zero
+/// in a box counts).
+fn tree_bits(t: &Bvh) -> (Vec<u32>, Vec<u32>) {
+    let mut v = Vec::new();
+    for n in &t.nodes {
+        v.extend(n.bounds.min.to_array().map(f32::to_bits));
+        v.extend(n.bounds.max.to_array().map(f32::to_bits));
+        match n.kind {
+            NodeKind::Leaf { first, count } => v.extend([0, first, count]),
+            NodeKind::Inner { left, right } => v.extend([1, left, right]),
+        }
+    }
+    (v, t.prim_order.clone())
+}
+
+/// Scenes where the binned SIROH search's f32 filter could go wrong: random, clustered (ties on
+/// every axis), identical triangles, a regular grid (exactly equal plane costs), slivers and
+/// axis-aligned flat triangles (zero edges) in a solid scene, huge coordinates (far from the
+/// origin), a huge and a tiny scene, a thin (but not flat) scene, nested sizes; and a flat
+/// scene, where the filter does not apply.
+fn filter_scenes() -> Vec<(&'static str, Vec<Triangle>, bool)> {
+    let mut rng = Rng::new(1515);
+    let unit = Aabb::new(Vec3::ZERO, Vec3::new(4.0, 2.0, 3.0));
+    let random = random_triangles(&mut rng, 3000, &unit, 0.3);
+    let clustered: Vec<Triangle> = (0..3000)
+        .map(|i| {
+            let c = Vec3::new((i % 7) as f32, (i % 5) as f32, (i % 3) as f32);
+            Triangle::new(c, c + Vec3::X * 0.5, c + Vec3::Y * 0.5)
+        })
+        .collect();
+    let identical = vec![Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y + Vec3::Z); 500];
+    let grid: Vec<Triangle> = (0..16 * 16 * 8)
+        .map(|i| {
+            let c = Vec3::new((i % 16) as f32, ((i / 16) % 16) as f32, (i / 256) as f32);
+            Triangle::new(
+                c,
+                c + Vec3::new(0.5, 0.0, 0.0),
+                c + Vec3::new(0.0, 0.5, 0.5),
+            )
+        })
+        .collect();
+    let slivers: Vec<Triangle> = (0..2000)
+        .map(|i| {
+            let c = rng.in_box(&unit);
+            let d = match i % 4 {
+                0 => Vec3::new(1e-6, 0.7, 0.0),
+                1 => Vec3::new(0.0, 1e-7, 0.9),
+                2 => Vec3::new(0.6, 0.0, 0.0),
+                _ => Vec3::splat(1e-5),
+            };
+            Triangle::new(c, c + d, c + d * Vec3::new(1.0, 0.0, 1.0))
+        })
+        .collect();
+    let far_box = Aabb::new(
+        Vec3::splat(1.0e7),
+        Vec3::splat(1.0e7) + Vec3::new(400.0, 200.0, 300.0),
+    );
+    let far = random_triangles(&mut rng, 2000, &far_box, 20.0);
+    let huge_box = Aabb::new(Vec3::splat(-3.0e8), Vec3::new(3.0e8, 1.0e8, 2.0e8));
+    let huge = random_triangles(&mut rng, 2000, &huge_box, 1.0e7);
+    let tiny_box = Aabb::new(
+        Vec3::splat(1e-3),
+        Vec3::splat(1e-3) + Vec3::new(4e-4, 1e-4, 3e-4),
+    );
+    let tiny = random_triangles(&mut rng, 2000, &tiny_box, 2e-5);
+    let thin_box = Aabb::new(Vec3::ZERO, Vec3::new(100.0, 100.0, 1e-3));
+    let thin = random_triangles(&mut rng, 2000, &thin_box, 1.0)
+        .into_iter()
+        .map(|t| {
+            let z = |v: Vec3| Vec3::new(v.x, v.y, v.z.clamp(0.0, 1e-3));
+            Triangle::new(z(t.v[0]), z(t.v[1]), z(t.v[2]))
+        })
+        .collect();
+    let mut nested = random_triangles(&mut rng, 1500, &unit, 0.3);
+    nested.extend(random_triangles(
+        &mut rng,
+        1500,
+        &Aabb::new(Vec3::splat(1.0), Vec3::splat(1.001)),
+        1e-5,
+    ));
+    let flat: Vec<Triangle> = random_triangles(&mut rng, 1000, &unit, 0.3)
+        .into_iter()
+        .map(|t| {
+            Triangle::new(
+                t.v[0] * Vec3::new(1.0, 1.0, 0.0),
+                t.v[1] * Vec3::new(1.0, 1.0, 0.0),
+                t.v[2] * Vec3::new(1.0, 1.0, 0.0),
+            )
+        })
+        .collect();
+    vec![
+        ("random", random, true),
+        ("clustered", clustered, true),
+        ("identical", identical, true),
+        ("grid", grid, true),
+        ("slivers", slivers, true),
+        ("huge coordinates", far, true),
+        ("huge scene", huge, true),
+        ("tiny scene", tiny, true),
+        ("thin scene", thin, true),
+        ("nested sizes", nested, true),
+        ("flat", flat, false),
+    ]
+}
+
+/// The binned SIROH search through its f32 filter ([`filter`]) builds the tree the all-f64
+/// search builds, bit for bit (every node's box, kind and the primitive order), for several bin
+/// counts and leaf costs, on every scene of [`filter_scenes`]; and the filter applies where it
+/// should (so the comparison is not vacuous). In test builds the filtered search also prices
+/// every plane in f64 and asserts the filter's error bound on each.
+#[test]
+fn filtered_siroh_builds_are_the_f64_builds() {
+    for (name, tris, applies) in filter_scenes() {
+        let (boxes, centroids) = boxes_of(&tris);
+        let scene = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
+        let m = Metric::new(Heuristic::Siroh, &scene);
+        assert_eq!(m.siroh32().is_some(), applies, "{name}: filter applies");
+        for bins in [4, 8, DEFAULT_BINS, 256] {
+            for (ct, ci) in [(1.0, 1.0), (0.3, 1.7)] {
+                let cfg = BuildConfig {
+                    heuristic: Heuristic::Siroh,
+                    split: SplitSearch::Binned { bins },
+                    ct,
+                    ci,
+                    ..BuildConfig::default()
+                };
+                let fast = build(&boxes, &centroids, &cfg).expect("build");
+                let f64_only = build_unfiltered(&boxes, &centroids, &cfg).expect("build");
+                assert!(
+                    tree_bits(&fast) == tree_bits(&f64_only),
+                    "{name}, {bins} bins, ct {ct} ci {ci}: the filtered tree differs"
+                );
+                fast.validate(&boxes)
+                    .unwrap_or_else(|e| panic!("{name}: {e}"));
+            }
+        }
+    }
+}

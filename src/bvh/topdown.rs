@@ -37,33 +37,9 @@ pub fn build_with_progress(
     cfg: &BuildConfig,
     on_pass: &mut dyn FnMut(&PassReport),
 ) -> Result<Bvh, BvhError> {
-    cfg.check()?;
-    if cfg.heuristic == Heuristic::Rays && cfg.rays.is_none() {
-        return Err(BvhError::NoRayField);
-    }
-    if boxes.len() != centroids.len() {
-        return Err(BvhError::LengthMismatch {
-            boxes: boxes.len(),
-            centroids: centroids.len(),
-        });
-    }
-    if boxes.is_empty() {
-        return Err(BvhError::Empty);
-    }
-    if boxes.len() >= crate::constants::LEAF_BIT as usize {
-        return Err(BvhError::TooMany(boxes.len()));
-    }
-    for (i, (b, c)) in boxes.iter().zip(centroids).enumerate() {
-        if b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite() {
-            return Err(BvhError::BadPrimitive {
-                index: i,
-                bounds: format!("{:?}..{:?}", b.min, b.max),
-                centroid: format!("{c:?}"),
-            });
-        }
-    }
+    check_input(boxes, centroids, cfg)?;
     if !cfg.optimize {
-        return Ok(greedy(boxes, centroids, cfg));
+        return Ok(greedy(boxes, centroids, cfg, true));
     }
     // The optimizer is a local search, so where it starts matters: it starts from the metric's
     // own greedy tree and from the other closed-form metric's tree (greedy, optimized under that
@@ -90,6 +66,7 @@ pub fn build_with_progress(
                 optimize: false,
                 ..*cfg
             },
+            true,
         );
         // The other metric's start is first optimized under its own metric.
         let g = if start == own {
@@ -147,12 +124,56 @@ pub fn build_with_progress(
     Ok(bvh)
 }
 
+/// The input checks of [`build`].
+fn check_input(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<(), BvhError> {
+    cfg.check()?;
+    if cfg.heuristic == Heuristic::Rays && cfg.rays.is_none() {
+        return Err(BvhError::NoRayField);
+    }
+    if boxes.len() != centroids.len() {
+        return Err(BvhError::LengthMismatch {
+            boxes: boxes.len(),
+            centroids: centroids.len(),
+        });
+    }
+    if boxes.is_empty() {
+        return Err(BvhError::Empty);
+    }
+    if boxes.len() >= crate::constants::LEAF_BIT as usize {
+        return Err(BvhError::TooMany(boxes.len()));
+    }
+    for (i, (b, c)) in boxes.iter().zip(centroids).enumerate() {
+        if b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite() {
+            return Err(BvhError::BadPrimitive {
+                index: i,
+                bounds: format!("{:?}..{:?}", b.min, b.max),
+                centroid: format!("{c:?}"),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Most rounds of the optimizer's iterated local search (see [`build_with_progress`]).
 const PERTURBATIONS: usize = 3;
 
+/// [`build`] of the greedy tree (`cfg.optimize` ignored) with every SIROH plane priced in f64,
+/// not through the binned search's f32 filter ([`super::filter`]): the reference the filtered
+/// build must equal bit for bit (tests and `examples/build_bench --check-filter` compare them).
+#[doc(hidden)]
+pub fn build_unfiltered(
+    boxes: &[Aabb],
+    centroids: &[Vec3],
+    cfg: &BuildConfig,
+) -> Result<Bvh, BvhError> {
+    check_input(boxes, centroids, cfg)?;
+    Ok(greedy(boxes, centroids, cfg, false))
+}
+
 /// The greedy top-down tree of `cfg` (the input already checked), built on the calling thread's
-/// rayon pool (see [`FORK_SIDE`]: the same tree for any number of threads).
-fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Bvh {
+/// rayon pool (see [`FORK_SIDE`]: the same tree for any number of threads); `filter`: whether
+/// SIROH's binned search uses its f32 filter (the same tree either way).
+fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig, filter: bool) -> Bvh {
     let start = Instant::now();
     let scene = boxes
         .par_iter()
@@ -174,7 +195,8 @@ fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Bvh {
             Some(inv_area) => search(&base, SahPricer { metric, inv_area }, &scene),
             None => search(&base, any_pricer(metric), &scene),
         },
-        Heuristic::Siroh => search(&base, SirohPricer(metric), &scene),
+        Heuristic::Siroh if filter => search(&base, SirohPricer::new(metric), &scene),
+        Heuristic::Siroh => search(&base, SirohPricer::without_filter(metric), &scene),
         Heuristic::Exact => search(&base, any_pricer(metric), &scene),
         Heuristic::Rays => match metric.rays_field() {
             Some(f) => search(
@@ -215,7 +237,7 @@ fn search<P: Pricer>(base: &TopDown, pr: P, scene: &Aabb) -> (Vec<BvhNode>, Vec<
         SplitSearch::Sweep => {
             let mut data = SweepData::new(&pr, base.prims);
             let mut s = Sweep::over(pr, &mut data);
-            base.node(&mut s, slots, 0, 0..n, Bx::from(scene), Bx::EMPTY, 0);
+            base.node(&mut s, slots, 0, 0..n, Bx::from(scene), Bx::EMPTY, None, 0);
             let [order, _, _] = data.order;
             order
         }
@@ -227,7 +249,7 @@ fn search<P: Pricer>(base: &TopDown, pr: P, scene: &Aabb) -> (Vec<BvhNode>, Vec<
                 .fold(|| Bx::EMPTY, |b, p| b.grow(p.c))
                 .reduce(|| Bx::EMPTY, Bx::union);
             let mut s = Binned::new(pr, &mut idx, 0, bins as usize);
-            base.node(&mut s, slots, 0, 0..n, Bx::from(scene), cb, 0);
+            base.node(&mut s, slots, 0, 0..n, Bx::from(scene), cb, None, 0);
             idx
         }
     };
@@ -363,6 +385,9 @@ pub(super) struct Split {
     pub(super) right_cb: Bx,
     /// A median split, whose search already partitioned the range.
     pub(super) is_median: bool,
+    /// The two sides' visit probabilities, where the search computed them (the values
+    /// [`SplitSearcher::p`] gives `left` and `right`, bit for bit).
+    pub(super) p_sides: Option<(f64, f64)>,
 }
 
 /// What the shared base needs from a split search. A searcher covers one range of the primitive
@@ -373,10 +398,16 @@ pub(super) trait SplitSearcher: Send {
     type Fork<'b>: SplitSearcher
     where
         Self: 'b;
-    /// Best split of `range` (both sides non-empty; centroid bounds `cb` where the search keeps
+    /// Best split of `range` (box `bounds`; both sides non-empty; centroid bounds `cb` where the search keeps
     /// them), or `None` when no plane separates it.
-    fn find(&mut self, base: &TopDown, range: Range<usize>, cb: Bx, p_parent: f64)
-        -> Option<Split>;
+    fn find(
+        &mut self,
+        base: &TopDown,
+        range: Range<usize>,
+        bounds: &Bx,
+        cb: Bx,
+        p_parent: f64,
+    ) -> Option<Split>;
     /// Reorders `range` so the split's left side comes first (completing `split` where the search
     /// does that while partitioning); returns the boundary.
     fn apply(&mut self, base: &TopDown, range: Range<usize>, split: &mut Split) -> usize;
@@ -426,6 +457,7 @@ impl TopDown<'_> {
         range: Range<usize>,
         bounds: Bx,
         cb: Bx,
+        p_known: Option<f64>,
         depth: u32,
     ) {
         let n = range.len();
@@ -435,7 +467,7 @@ impl TopDown<'_> {
             // moved to the front of its slots, so its unused slots stay together, at the end
             // (never written, so never resident).
             let mut local = Vec::with_capacity(2 * n.div_ceil(self.cfg.max_leaf as usize) + 1);
-            self.node_local(s, &mut local, range, bounds, cb, depth);
+            self.node_local(s, &mut local, range, bounds, cb, p_known, depth);
             for (slot, mut node) in slots.iter_mut().zip(local) {
                 if let NodeKind::Inner { left, right } = &mut node.kind {
                     *left += at as u32;
@@ -452,7 +484,7 @@ impl TopDown<'_> {
                 count: n as u32,
             },
         };
-        let Some(mut split) = self.choose(s, range.clone(), bounds, cb, depth) else {
+        let Some(mut split) = self.choose(s, range.clone(), bounds, cb, p_known, depth) else {
             slots[0].write(leaf);
             return;
         };
@@ -462,25 +494,24 @@ impl TopDown<'_> {
         let (root, rest) = slots.split_at_mut(1);
         let (ls, rs) = rest.split_at_mut(2 * l.len() - 1);
         let (left, right) = (at + 1, at + 2 * l.len());
+        let (p_l, p_r) = split.p_sides.unzip();
         if l.len() >= FORK_SIDE && r.len() >= FORK_SIDE {
             let (mut sl, mut sr) = s.fork(range, mid);
             rayon::join(
-                || self.node(&mut sl, ls, left, l, split.left, split.left_cb, depth + 1),
                 || {
-                    self.node(
-                        &mut sr,
-                        rs,
-                        right,
-                        r,
-                        split.right,
-                        split.right_cb,
-                        depth + 1,
-                    )
+                    let (b, cb) = (split.left, split.left_cb);
+                    self.node(&mut sl, ls, left, l, b, cb, p_l, depth + 1)
+                },
+                || {
+                    let (b, cb) = (split.right, split.right_cb);
+                    self.node(&mut sr, rs, right, r, b, cb, p_r, depth + 1)
                 },
             );
         } else {
-            self.node(s, ls, left, l, split.left, split.left_cb, depth + 1);
-            self.node(s, rs, right, r, split.right, split.right_cb, depth + 1);
+            let (b, cb) = (split.left, split.left_cb);
+            self.node(s, ls, left, l, b, cb, p_l, depth + 1);
+            let (b, cb) = (split.right, split.right_cb);
+            self.node(s, rs, right, r, b, cb, p_r, depth + 1);
         }
         root[0].write(BvhNode {
             bounds: leaf.bounds,
@@ -493,6 +524,7 @@ impl TopDown<'_> {
 
     /// [`TopDown::node`] for a subtree that does not fork, into `out` (pushed in preorder);
     /// returns its root's index there.
+    #[allow(clippy::too_many_arguments)]
     fn node_local<S: SplitSearcher>(
         &self,
         s: &mut S,
@@ -500,6 +532,7 @@ impl TopDown<'_> {
         range: Range<usize>,
         bounds: Bx,
         cb: Bx,
+        p_known: Option<f64>,
         depth: u32,
     ) -> u32 {
         let index = out.len() as u32;
@@ -511,32 +544,22 @@ impl TopDown<'_> {
                 count: n as u32,
             },
         });
-        let Some(mut split) = self.choose(s, range.clone(), bounds, cb, depth) else {
+        let Some(mut split) = self.choose(s, range.clone(), bounds, cb, p_known, depth) else {
             return index;
         };
         let mid = s.apply(self, range.clone(), &mut split);
         debug_assert!(mid > range.start && mid < range.end);
-        let left = self.node_local(
-            s,
-            out,
-            range.start..mid,
-            split.left,
-            split.left_cb,
-            depth + 1,
-        );
-        let right = self.node_local(
-            s,
-            out,
-            mid..range.end,
-            split.right,
-            split.right_cb,
-            depth + 1,
-        );
+        let (p_l, p_r) = split.p_sides.unzip();
+        let (b, cb) = (split.left, split.left_cb);
+        let left = self.node_local(s, out, range.start..mid, b, cb, p_l, depth + 1);
+        let (b, cb) = (split.right, split.right_cb);
+        let right = self.node_local(s, out, mid..range.end, b, cb, p_r, depth + 1);
         out[index as usize].kind = NodeKind::Inner { left, right };
         index
     }
 
-    /// The split of the node over `range` (box `bounds`, centroid bounds `cb`) at `depth`, or
+    /// The split of the node over `range` (box `bounds`, centroid bounds `cb`, visit probability
+    /// `p_known` where the parent's search computed it) at `depth`, or
     /// `None` for a leaf: a leaf when it is small enough or at the depth cap; else a median split
     /// when only median splits still reach leaves of ≤ max_leaf within the depth cap; else the
     /// search's best split when it costs less than a leaf, a median split when none does and the
@@ -547,6 +570,7 @@ impl TopDown<'_> {
         range: Range<usize>,
         bounds: Bx,
         cb: Bx,
+        p_known: Option<f64>,
         depth: u32,
     ) -> Option<Split> {
         let n = range.len();
@@ -558,9 +582,10 @@ impl TopDown<'_> {
         if need >= self.cfg.max_depth - depth {
             return Some(s.median(self, range));
         }
-        let p_parent = s.p(&bounds);
+        let p_parent = p_known.unwrap_or_else(|| s.p(&bounds));
+        debug_assert_eq!(p_parent.to_bits(), s.p(&bounds).to_bits());
         let leaf_cost = p_parent * n as f64 * self.cfg.ci;
-        match s.find(self, range.clone(), cb, p_parent) {
+        match s.find(self, range.clone(), &bounds, cb, p_parent) {
             Some(sp) if sp.cost < leaf_cost => Some(sp),
             _ if n > max_leaf => Some(s.median(self, range)),
             _ => None,
