@@ -257,7 +257,7 @@ impl<P: Pricer> Binned<'_, P> {
             threshold32 = f32::from_bits(threshold32.to_bits() + 1);
         }
         let pr = &self.pricer;
-        let mut best: Option<(f64, usize, usize, f64, f64)> = None;
+        let mut best: Option<(f64, usize, usize, f64, f64, Bx, Bx, u32)> = None;
         for (ax, &planes_ax) in planes.iter().enumerate() {
             for j in 0..planes_ax {
                 let c32 = fs.cost[ax][j];
@@ -267,6 +267,15 @@ impl<P: Pricer> Binned<'_, P> {
                 }
                 let (l, r) = (fs.left_box[ax][j], fs.right_box[ax][j]);
                 let (n_l, n_r) = (fs.n_left[ax][j], n as u32 - fs.n_left[ax][j]);
+                // The same sides as the best so far (the same partition found on another axis,
+                // common in small nodes): the same f64 cost, which does not replace it.
+                if !cfg!(test) {
+                    if let Some((.., bl, br, bn)) = &best {
+                        if *bn == n_l && same_bits(bl, &l) && same_bits(br, &r) {
+                            continue;
+                        }
+                    }
+                }
                 let (p_l, p_r) = pr.side_ps(&pr.prep(&l), &pr.prep(&r));
                 // `Pricer::plane_cost`'s operations.
                 let c = base_cost + ci * (p_l * f64::from(n_l) + p_r * f64::from(n_r));
@@ -280,11 +289,12 @@ impl<P: Pricer> Binned<'_, P> {
                     continue;
                 }
                 if best.as_ref().is_none_or(|b| c < b.0) {
-                    best = Some((c, ax, j, p_l, p_r));
+                    best = Some((c, ax, j, p_l, p_r, l, r, n_l));
                 }
             }
         }
-        let (cost, axis, j, p_l, p_r) = best.expect("the least f32 cost is under the threshold");
+        let (cost, axis, j, p_l, p_r, ..) =
+            best.expect("the least f32 cost is under the threshold");
         Some(Split {
             cost,
             axis,
@@ -302,6 +312,13 @@ impl<P: Pricer> Binned<'_, P> {
             p_sides: Some((p_l, p_r)),
         })
     }
+}
+
+/// Whether two boxes are the same, bit for bit.
+#[inline(always)]
+fn same_bits(a: &Bx, b: &Bx) -> bool {
+    let bits = |v: Vec3A| v.to_array().map(f32::to_bits);
+    bits(a.min) == bits(b.min) && bits(a.max) == bits(b.max)
 }
 
 /// Nodes of at least this many primitives are binned on several threads, in chunks of half as
