@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use super::filter::{Bin32, Siroh32, TAU};
 use super::pricer::{best_plane, BinCount, Pricer};
-use super::topdown::{Bx, Prim, Split, SplitSearcher, TopDown};
+use super::topdown::{Bx, NodeP, Prim, Split, SplitSearcher, TopDown};
 
 /// Fewest bins a node uses (see [`Binned`]).
 const MIN_BINS: usize = 4;
@@ -80,30 +80,41 @@ pub(super) struct Binned<'a, P: Pricer> {
 }
 
 /// Scratch of the f32 filter ([`super::filter`]): one axis' non-empty bins prepared, their counts
-/// and per plane the right side's f32 term; and for all three axes per plane the left non-empty
-/// bin's index, the left side's count, the scaled f32 cost and the two sides' boxes.
+/// and per plane the right side's f32 term; and for all three axes (`st` entries each) per plane
+/// the left non-empty bin's index, the left side's count, the scaled f32 cost, the two sides'
+/// boxes and f32 prices.
 struct Filtered {
-    bins: [Bin32; MAX_BINS],
-    n: [u32; MAX_BINS],
-    right: [f32; MAX_BINS],
-    at: [[u8; MAX_BINS]; 3],
-    n_left: [[u32; MAX_BINS]; 3],
-    cost: [[f32; MAX_BINS]; 3],
-    left_box: [[Bx; MAX_BINS]; 3],
-    right_box: [[Bx; MAX_BINS]; 3],
+    st: usize,
+    bins: Vec<Bin32>,
+    n: Vec<u32>,
+    right: Vec<f32>,
+    at: Vec<u8>,
+    n_left: Vec<u32>,
+    cost: Vec<f32>,
+    left_box: Vec<Bx>,
+    right_box: Vec<Bx>,
+    t_left: Vec<f32>,
+    t_right: Vec<f32>,
+    /// The re-priced winner's f64 cost, the node's and its sides' visit probabilities.
+    cost_exact: (f64, f64, f64, f64),
 }
 
 impl Filtered {
-    fn new() -> Box<Filtered> {
+    /// Scratch for nodes of at most `bins` bins.
+    fn new(bins: usize) -> Box<Filtered> {
         Box::new(Filtered {
-            bins: [Bin32::EMPTY; MAX_BINS],
-            n: [0; MAX_BINS],
-            right: [0.0; MAX_BINS],
-            at: [[0; MAX_BINS]; 3],
-            n_left: [[0; MAX_BINS]; 3],
-            cost: [[0.0; MAX_BINS]; 3],
-            left_box: [[Bx::EMPTY; MAX_BINS]; 3],
-            right_box: [[Bx::EMPTY; MAX_BINS]; 3],
+            st: bins,
+            bins: vec![Bin32::EMPTY; bins],
+            n: vec![0; bins],
+            right: vec![0.0; bins],
+            at: vec![0; 3 * bins],
+            n_left: vec![0; 3 * bins],
+            cost: vec![0.0; 3 * bins],
+            left_box: vec![Bx::EMPTY; 3 * bins],
+            right_box: vec![Bx::EMPTY; 3 * bins],
+            t_left: vec![0.0; 3 * bins],
+            t_right: vec![0.0; 3 * bins],
+            cost_exact: (0.0, 0.0, 0.0, 0.0),
         })
     }
 }
@@ -126,7 +137,7 @@ impl<'a, P: Pricer> Binned<'a, P> {
             right: vec![0.0; bins],
             cb_min: Vec3A::ZERO,
             cb_scale: Vec3A::ZERO,
-            filtered: pricer.filter().map(|_| Filtered::new()),
+            filtered: pricer.filter().map(|_| Filtered::new(bins)),
         }
     }
 }
@@ -143,7 +154,14 @@ impl<P: Pricer> Binned<'_, P> {
     /// without binning. On every axis of positive extent the two centroids fall in the first and
     /// the last bin, so all separating planes give the same two sides at the same cost, and the
     /// search keeps the first: the first plane of the first such axis.
-    fn find_pair(&self, base: &TopDown, first: usize, ext: Vec3A, p_parent: f64) -> Option<Split> {
+    fn find_pair(
+        &self,
+        base: &TopDown,
+        first: usize,
+        ext: Vec3A,
+        bounds: &Bx,
+        p_parent: NodeP,
+    ) -> Option<Split> {
         let axis = (0..3).find(|&ax| ext[ax] > 0.0)?;
         let first = first - self.offset;
         let (a, b) = (
@@ -155,11 +173,8 @@ impl<P: Pricer> Binned<'_, P> {
         } else {
             (b, a)
         };
-        let pr = &self.pricer;
-        let base_cost = p_parent * base.cfg.ct;
-        let cost = pr.plane_cost(&pr.prep(&l.b), &pr.prep(&r.b), 1, 1, base_cost, base.cfg.ci);
-        Some(Split {
-            cost,
+        let mut split = Split {
+            cost: f64::NAN,
             axis,
             pos: 1,
             left: l.b,
@@ -168,15 +183,60 @@ impl<P: Pricer> Binned<'_, P> {
             right_cb: Bx::EMPTY,
             is_median: false,
             p_sides: None,
-        })
+            cost_bounds: None,
+            p_node: None,
+            n_left: 1,
+        };
+        let pr = &self.pricer;
+        match (p_parent, pr.filter()) {
+            // Bounds on the cost from the f32 prices (see `find_filtered`).
+            (NodeP::Bounds { lo, mid, hi }, Some(f)) => {
+                let ct = base.cfg.ct;
+                let unit = base.cfg.ci / f.vol();
+                let base32 = (mid * ct / unit) as f32;
+                let c32 = base32 + (f.t(&f.prep(&l.b)) + f.t(&f.prep(&r.b)));
+                let slack = 2.0 * f.slack(bounds) + base_slack(lo, hi, ct, unit);
+                split.cost_bounds = Some(cost_bounds(c32, slack, unit));
+            }
+            (p, _) => {
+                let p = p.exact_or(|| self.p(bounds));
+                let base_cost = p * base.cfg.ct;
+                split.cost =
+                    pr.plane_cost(&pr.prep(&l.b), &pr.prep(&r.b), 1, 1, base_cost, base.cfg.ci);
+                split.p_node = Some(p);
+            }
+        }
+        Some(split)
     }
+}
+
+/// How far the exact split cost's first term `p·C_T` (p in `[lo, hi]`) may lie from
+/// `mid·C_T` (mid in `[lo, hi]`), in units of `unit` (see `find_filtered`).
+#[inline(always)]
+fn base_slack(lo: f64, hi: f64, ct: f64, unit: f64) -> f64 {
+    ((hi - lo) * ct + 4.0 * f64::EPSILON * hi * ct) / unit * (1.0 + 4.0 * f64::EPSILON)
+}
+
+/// Bounds on a split's f64 cost from its scaled f32 cost `c32` (see `find_filtered`): within
+/// `TAU·c32 + slack` of `c32`, times `unit` (doubled, for the rounding of these few f64
+/// operations).
+#[inline(always)]
+fn cost_bounds(c32: f32, slack: f64, unit: f64) -> (f64, f64) {
+    let c = f64::from(c32);
+    (
+        ((1.0 - 2.0 * TAU) * c - 2.0 * slack) * unit,
+        ((1.0 + 2.0 * TAU) * c + 2.0 * slack) * unit,
+    )
 }
 
 impl<P: Pricer> Binned<'_, P> {
     /// The rest of [`SplitSearcher::find`] (the bins filled) through the f32 filter `f` (see
-    /// [`super::filter`]): every plane priced in f32, the planes whose f32 cost is within the
-    /// error bound of the least re-priced exactly, in the order the f64 search takes them —
-    /// the same split and cost as [`best_plane`] over every axis gives.
+    /// [`super::filter`]): every plane priced in f32; the planes whose f32 cost is within the
+    /// error bound of the least are the candidates. Where they all have the same sides (one
+    /// plane, or one partition found on several axes), the first is the f64 search's split, and
+    /// its cost and sides' visit probabilities are left as bounds; otherwise the candidates are
+    /// re-priced in f64 (with the node's exact visit probability), in the order the f64 search
+    /// takes them — the same split and cost as [`best_plane`] over every axis gives.
     #[allow(clippy::too_many_arguments)]
     fn find_filtered(
         &mut self,
@@ -186,25 +246,32 @@ impl<P: Pricer> Binned<'_, P> {
         nb: usize,
         ext: Vec3A,
         bounds: &Bx,
-        p_parent: f64,
+        p_parent: NodeP,
     ) -> Option<Split> {
         let fs = self
             .filtered
             .as_deref_mut()
             .expect("a filtered pricer's searcher has the scratch");
-        let ci = base.cfg.ci;
-        let base_cost = p_parent * base.cfg.ct;
-        // Costs in units of C_I / V(S) (see the module docs of `filter`).
+        let st = fs.st;
+        let (ct, ci) = (base.cfg.ct, base.cfg.ci);
+        // Costs in units of C_I / V(S) (see the module docs of `filter`); the first term from
+        // the node's probability or an estimate of it.
         let unit = ci / f.vol();
-        let base32 = (base_cost / unit) as f32;
+        let (p_mid, base_err) = match p_parent {
+            NodeP::Exact(p) => (p, 0.0),
+            NodeP::Bounds { lo, mid, hi } => (mid, base_slack(lo, hi, ct, unit)),
+        };
+        let base32 = (p_mid * ct / unit) as f32;
         let mut planes = [0usize; 3];
-        let mut min32 = f32::INFINITY;
+        // The least f32 cost, the first plane that has it, and the second least (equal to the
+        // least where two planes have it).
+        let (mut min32, mut min32_at, mut second32) = (f32::INFINITY, (0, 0), f32::INFINITY);
         for ax in 0..3 {
             if ext[ax] <= 0.0 {
                 continue;
             }
             let (bins, cnt) = (&self.bin_box[ax][..nb], &self.bin_cnt[ax][..nb]);
-            let (at, counts) = (&mut fs.at[ax][..nb], &mut fs.n[..nb]);
+            let (at, counts) = (&mut fs.at[ax * st..ax * st + nb], &mut fs.n[..nb]);
             // Branch-free, as `Pricer::prep_nonempty`.
             let mut k = 0;
             for (i, &BinCount(c)) in cnt.iter().enumerate() {
@@ -221,25 +288,43 @@ impl<P: Pricer> Binned<'_, P> {
             // Plane j has the non-empty bins ..=j on its left.
             let planes_ax = k - 1;
             let (mut acc, mut n_r) = (Bin32::EMPTY, 0u32);
-            let right_box = &mut fs.right_box[ax];
+            let (right_box, t_right) = (
+                &mut fs.right_box[ax * st..(ax + 1) * st],
+                &mut fs.t_right[ax * st..(ax + 1) * st],
+            );
             for j in (0..planes_ax).rev() {
-                acc = acc.join(&fs.bins[j + 1]);
+                // The new bin first: the box is then the one a union from the left gives, bit
+                // for bit (`minps` keeps its second operand of two equal zeros).
+                acc = fs.bins[j + 1].join(&acc);
                 n_r += counts[j + 1];
-                fs.right[j] = f.t(&acc) * n_r as f32;
+                let t = f.t(&acc);
+                t_right[j] = t;
+                fs.right[j] = t * n_r as f32;
                 right_box[j] = acc.bx();
             }
             let (mut acc, mut n_l) = (Bin32::EMPTY, 0u32);
-            let (cost, n_left, left_box) =
-                (&mut fs.cost[ax], &mut fs.n_left[ax], &mut fs.left_box[ax]);
+            let (cost, n_left, left_box, t_left) = (
+                &mut fs.cost[ax * st..(ax + 1) * st],
+                &mut fs.n_left[ax * st..(ax + 1) * st],
+                &mut fs.left_box[ax * st..(ax + 1) * st],
+                &mut fs.t_left[ax * st..(ax + 1) * st],
+            );
             for j in 0..planes_ax {
                 acc = acc.join(&fs.bins[j]);
                 n_l += counts[j];
-                let c = base32 + (f.t(&acc) * n_l as f32 + fs.right[j]);
+                let t = f.t(&acc);
+                let c = base32 + (t * n_l as f32 + fs.right[j]);
                 cost[j] = c;
+                t_left[j] = t;
                 n_left[j] = n_l;
                 left_box[j] = acc.bx();
                 // Not `f32::min`: no NaN can occur, and this is one instruction.
-                min32 = if c < min32 { c } else { min32 };
+                // Branch-free selects (no NaN can occur), not `f32::min`.
+                let above = if c > min32 { c } else { min32 };
+                second32 = if above < second32 { above } else { second32 };
+                let lt = c < min32;
+                min32 = if lt { c } else { min32 };
+                min32_at = if lt { (ax, j) } else { min32_at };
             }
             planes[ax] = planes_ax;
         }
@@ -247,7 +332,7 @@ impl<P: Pricer> Binned<'_, P> {
             return None;
         }
         // Every plane's f64 cost C has |C / unit − c32| ≤ TAU·c32 + slack.
-        let slack = n as f64 * f.slack(bounds);
+        let slack = n as f64 * f.slack(bounds) + base_err;
         const UP: f64 = 1.0 + 16.0 * f64::EPSILON;
         let threshold = ((1.0 + TAU) * f64::from(min32) + 2.0 * slack) * (UP / (1.0 - TAU));
         // The least f32 value at least `threshold`: c32 ≤ threshold exactly when c32 ≤ it.
@@ -256,62 +341,147 @@ impl<P: Pricer> Binned<'_, P> {
             // The next f32 up (`threshold` > 0: the slack is positive).
             threshold32 = f32::from_bits(threshold32.to_bits() + 1);
         }
-        let pr = &self.pricer;
-        let mut best: Option<(f64, usize, usize, f64, f64, Bx, Bx, u32)> = None;
-        for (ax, &planes_ax) in planes.iter().enumerate() {
+        // The first candidate, and whether another one has other sides.
+        let same = |fs: &Filtered, (a, i): (usize, usize), (b, j): (usize, usize)| {
+            fs.n_left[a * st + i] == fs.n_left[b * st + j]
+                && same_bits(&fs.left_box[a * st + i], &fs.left_box[b * st + j])
+                && same_bits(&fs.right_box[a * st + i], &fs.right_box[b * st + j])
+        };
+        // One candidate when the second least cost is above the threshold: the least's plane.
+        let mut first = (second32 > threshold32).then_some(min32_at);
+        let mut others = false;
+        'scan: for (ax, &planes_ax) in planes.iter().enumerate() {
+            if first.is_some() && !others && second32 > threshold32 {
+                break;
+            }
             for j in 0..planes_ax {
-                let c32 = fs.cost[ax][j];
-                // Tests price every plane in f64, to check the bound on each.
-                if c32 > threshold32 && !cfg!(test) {
-                    continue;
-                }
-                let (l, r) = (fs.left_box[ax][j], fs.right_box[ax][j]);
-                let (n_l, n_r) = (fs.n_left[ax][j], n as u32 - fs.n_left[ax][j]);
-                // The same sides as the best so far (the same partition found on another axis,
-                // common in small nodes): the same f64 cost, which does not replace it.
-                if !cfg!(test) {
-                    if let Some((.., bl, br, bn)) = &best {
-                        if *bn == n_l && same_bits(bl, &l) && same_bits(br, &r) {
-                            continue;
+                if fs.cost[ax * st + j] <= threshold32 {
+                    match first {
+                        None => first = Some((ax, j)),
+                        Some(a) if !same(fs, a, (ax, j)) => {
+                            others = true;
+                            break 'scan;
                         }
+                        Some(_) => {}
                     }
-                }
-                let (p_l, p_r) = pr.side_ps(&pr.prep(&l), &pr.prep(&r));
-                // `Pricer::plane_cost`'s operations.
-                let c = base_cost + ci * (p_l * f64::from(n_l) + p_r * f64::from(n_r));
-                if cfg!(any(test, debug_assertions)) {
-                    assert!(
-                        (c / unit - f64::from(c32)).abs() <= TAU * f64::from(c32) + slack,
-                        "f32 filter bound broken: f64 cost {c}, f32 cost {c32}·{unit}, slack {slack}"
-                    );
-                }
-                if c32 > threshold32 {
-                    continue;
-                }
-                if best.as_ref().is_none_or(|b| c < b.0) {
-                    best = Some((c, ax, j, p_l, p_r, l, r, n_l));
                 }
             }
         }
-        let (cost, axis, j, p_l, p_r, ..) =
-            best.expect("the least f32 cost is under the threshold");
-        Some(Split {
-            cost,
+        let first = first.expect("the least f32 cost is under the threshold");
+        // Tests price every plane in f64 (with the exact probability) and check the bound.
+        #[cfg(test)]
+        {
+            let p = p_parent.exact_or(|| self.pricer.p(&self.pricer.prep(bounds)));
+            let pr = &self.pricer;
+            for (ax, &planes_ax) in planes.iter().enumerate() {
+                for j in 0..planes_ax {
+                    let (l, r) = (fs.left_box[ax * st + j], fs.right_box[ax * st + j]);
+                    let (n_l, n_r) = (fs.n_left[ax * st + j], n as u32 - fs.n_left[ax * st + j]);
+                    let (p_l, p_r) = pr.side_ps(&pr.prep(&l), &pr.prep(&r));
+                    let c = p * ct + ci * (p_l * f64::from(n_l) + p_r * f64::from(n_r));
+                    let c32 = f64::from(fs.cost[ax * st + j]);
+                    assert!(
+                        (c / unit - c32).abs() <= TAU * c32 + slack,
+                        "f32 filter bound broken: f64 cost {c}, f32 cost {c32}·{unit}, slack {slack}"
+                    );
+                    let (lo, hi) = side_bounds(f, fs.t_left[ax * st + j], &l);
+                    assert!(lo <= p_l && p_l <= hi, "left p {p_l} outside [{lo}, {hi}]");
+                    let (lo, hi) = side_bounds(f, fs.t_right[ax * st + j], &r);
+                    assert!(lo <= p_r && p_r <= hi, "right p {p_r} outside [{lo}, {hi}]");
+                }
+            }
+        }
+        let (axis, j) = if others {
+            // Re-priced in f64, as the f64 search would (the first strict minimum).
+            let p = p_parent.exact_or(|| self.pricer.p(&self.pricer.prep(bounds)));
+            let base_cost = p * ct;
+            let pr = &self.pricer;
+            let mut best: Option<(f64, (usize, usize), f64, f64)> = None;
+
+            for (ax, &planes_ax) in planes.iter().enumerate() {
+                for j in 0..planes_ax {
+                    let c32 = fs.cost[ax * st + j];
+                    if c32 > threshold32 {
+                        continue;
+                    }
+                    // The same sides as the best so far (the same partition found on another
+                    // axis): the same f64 cost, which does not replace it.
+                    if best.is_some_and(|b| same(fs, b.1, (ax, j))) {
+                        continue;
+                    }
+                    let (l, r) = (fs.left_box[ax * st + j], fs.right_box[ax * st + j]);
+                    let (n_l, n_r) = (fs.n_left[ax * st + j], n as u32 - fs.n_left[ax * st + j]);
+                    let (p_l, p_r) = pr.side_ps(&pr.prep(&l), &pr.prep(&r));
+                    // `Pricer::plane_cost`'s operations.
+                    let c = base_cost + ci * (p_l * f64::from(n_l) + p_r * f64::from(n_r));
+                    if cfg!(debug_assertions) {
+                        let c32 = f64::from(c32);
+                        assert!(
+                            (c / unit - c32).abs() <= TAU * c32 + slack,
+                            "f32 filter bound broken: f64 cost {c}, f32 cost {c32}·{unit}"
+                        );
+                    }
+                    if best.is_none_or(|b| c < b.0) {
+                        best = Some((c, (ax, j), p_l, p_r));
+                    }
+                }
+            }
+            let (c, at, p_l, p_r) = best.expect("a candidate");
+            fs.cost_exact = (c, p, p_l, p_r);
+            at
+        } else {
+            first
+        };
+        let pos = usize::from(fs.at[axis * st + j]) + 1;
+        let mut split = Split {
+            cost: f64::NAN,
             axis,
             // First right bin: the one after the plane's left non-empty bin.
-            pos: usize::from(fs.at[axis][j]) + 1,
-            left: fs.left_box[axis][j],
-            // As the f64 search computes it (the stored box, joined from the right, may differ
-            // from it in the sign of a zero).
-            right: self.bin_box[axis][usize::from(fs.at[axis][j]) + 1..nb]
-                .iter()
-                .fold(Bx::EMPTY, |a, &b| a.union(b)),
+            pos,
+            left: fs.left_box[axis * st + j],
+            right: fs.right_box[axis * st + j],
             left_cb: Bx::EMPTY,
             right_cb: Bx::EMPTY,
             is_median: false,
-            p_sides: Some((p_l, p_r)),
-        })
+            p_sides: None,
+            cost_bounds: None,
+            p_node: None,
+            n_left: fs.n_left[axis * st + j],
+        };
+        if others {
+            let (c, p, p_l, p_r) = fs.cost_exact;
+            split.cost = c;
+            split.p_node = Some(p);
+            split.p_sides = Some((NodeP::Exact(p_l), NodeP::Exact(p_r)));
+        } else {
+            split.cost_bounds = Some(cost_bounds(fs.cost[axis * st + j], slack, unit));
+            let side = |t: f32, b: &Bx| {
+                let (lo, hi) = side_bounds(f, t, b);
+                NodeP::Bounds {
+                    lo,
+                    mid: f64::from(t) * f.inv_vol(),
+                    hi,
+                }
+            };
+            split.p_sides = Some((
+                side(fs.t_left[axis * st + j], &fs.left_box[axis * st + j]),
+                side(fs.t_right[axis * st + j], &fs.right_box[axis * st + j]),
+            ));
+        }
+        Some(split)
     }
+}
+
+/// Bounds on the f64 visit probability of box `b` from its f32 price `t` (= p·V(S), see
+/// [`super::filter`]): within `TAU·t + slack`, over V(S), and in [0, 1] (doubled, for the
+/// rounding of these few f64 operations).
+#[inline(always)]
+fn side_bounds(f: &Siroh32, t: f32, b: &Bx) -> (f64, f64) {
+    let (t, slack) = (f64::from(t), f.slack(b));
+    (
+        (((1.0 - 2.0 * TAU) * t - 2.0 * slack) * f.inv_vol()).max(0.0),
+        (((1.0 + 2.0 * TAU) * t + 2.0 * slack) * f.inv_vol()).min(1.0),
+    )
 }
 
 /// Whether two boxes are the same, bit for bit.
@@ -418,7 +588,7 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
         range: Range<usize>,
         bounds: &Bx,
         cb: Bx,
-        p_parent: f64,
+        p_parent: NodeP,
     ) -> Option<Split> {
         let ext = cb.max - cb.min;
         let n = range.len();
@@ -429,7 +599,7 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
         let scale = Vec3A::select(ext.cmpgt(Vec3A::ZERO), Vec3A::splat(k) / ext, Vec3A::ZERO);
         (self.cb_min, self.cb_scale) = (lo, scale);
         if n == 2 {
-            return self.find_pair(base, range.start, ext, p_parent);
+            return self.find_pair(base, range.start, ext, bounds, p_parent);
         }
         // Rounding that would put the maximum centroid at `nb` is clamped.
         let last = Vec3A::splat((nb - 1) as f32);
@@ -472,6 +642,7 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
         // over the non-empty bins, prepared once each.
         let mut best: Option<(usize, usize)> = None;
         let mut best_cost = f64::INFINITY;
+        let p_parent = p_parent.exact_or(|| self.p(bounds));
         let pricer = &self.pricer;
         let base_cost = p_parent * base.cfg.ct;
         for ax in 0..3 {
@@ -514,6 +685,9 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
             right_cb: Bx::EMPTY,
             is_median: false,
             p_sides: None,
+            cost_bounds: None,
+            p_node: None,
+            n_left: 0,
         })
     }
 
@@ -574,6 +748,9 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
             right_cb: base.centroid_bounds(self, mid..range.end),
             is_median: true,
             p_sides: None,
+            cost_bounds: None,
+            p_node: None,
+            n_left: 0,
         }
     }
 

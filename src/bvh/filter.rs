@@ -52,8 +52,9 @@ pub(super) struct Siroh32 {
     shi: Vec3A,
     /// Per axis `r_a = 2·(1/E_b + 1/E_c)`.
     r: Vec3A,
-    /// V(S), world units.
+    /// V(S), world units, and its inverse.
     vol: f64,
+    inv_vol: f64,
     /// The square of the least power of two at least the scene's longest edge.
     len2: f64,
 }
@@ -138,6 +139,7 @@ impl Siroh32 {
             shi: hi.into(),
             r: r32.into(),
             vol,
+            inv_vol: 1.0 / vol,
             len2: len_pow2 * len_pow2,
         })
     }
@@ -169,6 +171,12 @@ impl Siroh32 {
     #[inline(always)]
     pub(super) fn vol(&self) -> f64 {
         self.vol
+    }
+
+    /// 1 / V(S).
+    #[inline(always)]
+    pub(super) fn inv_vol(&self) -> f64 {
+        self.inv_vol
     }
 
     /// The absolute slack per primitive, in units of T, of the f64 path against the SIROH

@@ -8,7 +8,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::pricer::{best_plane, Pricer};
-use super::topdown::{Bx, Prim, Split, SplitSearcher, TopDown};
+use super::topdown::{Bx, NodeP, Prim, Split, SplitSearcher, TopDown};
 use crate::geom::Aabb;
 
 /// What every [`Sweep`] of one build shares: the primitives sorted by centroid once per axis (ties
@@ -101,10 +101,11 @@ impl<P: Pricer> SplitSearcher for Sweep<'_, P> {
         &mut self,
         base: &TopDown,
         range: Range<usize>,
-        _bounds: &Bx,
+        bounds: &Bx,
         _cb: Bx,
-        p_parent: f64,
+        p_parent: NodeP,
     ) -> Option<Split> {
+        let p_parent = p_parent.exact_or(|| self.p(bounds));
         let n = range.len();
         let range = self.local(range);
         let mut best: Option<(usize, usize)> = None;
@@ -144,6 +145,9 @@ impl<P: Pricer> SplitSearcher for Sweep<'_, P> {
             right_cb: Bx::EMPTY,
             is_median: false,
             p_sides: None,
+            cost_bounds: None,
+            p_node: None,
+            n_left: 0,
         })
     }
 
@@ -205,6 +209,9 @@ impl<P: Pricer> SplitSearcher for Sweep<'_, P> {
             right_cb: Bx::EMPTY,
             is_median: true,
             p_sides: None,
+            cost_bounds: None,
+            p_node: None,
+            n_left: 0,
         }
     }
 

@@ -369,11 +369,53 @@ impl From<&Aabb> for Bx {
     }
 }
 
+/// A node's visit probability, as its parent's search left it: the exact value
+/// ([`SplitSearcher::p`] of its box), or bounds on it (from the binned SIROH search's f32 filter,
+/// [`super::filter`]), which the node's own search and leaf decision use unless they cannot
+/// decide without the exact value.
+#[derive(Clone, Copy, Debug)]
+pub(super) enum NodeP {
+    Exact(f64),
+    /// `lo ≤ p ≤ hi` for the exact value p; `mid` an estimate of it.
+    Bounds {
+        lo: f64,
+        mid: f64,
+        hi: f64,
+    },
+}
+
+impl NodeP {
+    /// The exact value, `exact()` where only bounds are known.
+    #[inline(always)]
+    pub(super) fn exact_or(self, exact: impl FnOnce() -> f64) -> f64 {
+        match self {
+            NodeP::Exact(p) => p,
+            NodeP::Bounds { .. } => exact(),
+        }
+    }
+
+    /// Lower and upper bounds on the exact value.
+    #[inline(always)]
+    pub(super) fn range(self) -> (f64, f64) {
+        match self {
+            NodeP::Exact(p) => (p, p),
+            NodeP::Bounds { lo, hi, .. } => (lo, hi),
+        }
+    }
+}
+
 /// A chosen split: the node's primitives in `range` are partitioned so that
 /// `range.start..mid` go left.
 pub(super) struct Split {
-    /// Split cost (unused for forced splits).
+    /// Split cost (unused for forced splits, and where `cost_bounds` is set).
     pub(super) cost: f64,
+    /// Bounds on the split cost where the search did not compute it exactly (the binned SIROH
+    /// search's f32 filter); [`SplitSearcher::exact_cost`] gives it.
+    pub(super) cost_bounds: Option<(f64, f64)>,
+    /// The node's exact visit probability, where the search computed it.
+    pub(super) p_node: Option<f64>,
+    /// Primitives on the left side (where `cost_bounds` is set).
+    pub(super) n_left: u32,
     pub(super) axis: usize,
     /// Search-specific position (sweep: index in the axis order; binned: first right bin).
     pub(super) pos: usize,
@@ -385,9 +427,9 @@ pub(super) struct Split {
     pub(super) right_cb: Bx,
     /// A median split, whose search already partitioned the range.
     pub(super) is_median: bool,
-    /// The two sides' visit probabilities, where the search computed them (the values
-    /// [`SplitSearcher::p`] gives `left` and `right`, bit for bit).
-    pub(super) p_sides: Option<(f64, f64)>,
+    /// The two sides' visit probabilities (the values [`SplitSearcher::p`] gives `left` and
+    /// `right`, bit for bit) or bounds on them, where the search computed them.
+    pub(super) p_sides: Option<(NodeP, NodeP)>,
 }
 
 /// What the shared base needs from a split search. A searcher covers one range of the primitive
@@ -406,8 +448,25 @@ pub(super) trait SplitSearcher: Send {
         range: Range<usize>,
         bounds: &Bx,
         cb: Bx,
-        p_parent: f64,
+        p_parent: NodeP,
     ) -> Option<Split>;
+    /// The exact cost of `split` (found by this search, with `cost_bounds` set) of a node of
+    /// `n` primitives and exact visit probability `p_parent`, and its sides' visit
+    /// probabilities: the values the search's f64 pricing gives, bit for bit.
+    fn exact_cost(
+        &self,
+        base: &TopDown,
+        split: &Split,
+        n: usize,
+        p_parent: f64,
+    ) -> (f64, f64, f64) {
+        let (p_l, p_r) = (self.p(&split.left), self.p(&split.right));
+        let n_l = split.n_left;
+        let n_r = n as u32 - n_l;
+        let c =
+            p_parent * base.cfg.ct + base.cfg.ci * (p_l * f64::from(n_l) + p_r * f64::from(n_r));
+        (c, p_l, p_r)
+    }
     /// Reorders `range` so the split's left side comes first (completing `split` where the search
     /// does that while partitioning); returns the boundary.
     fn apply(&mut self, base: &TopDown, range: Range<usize>, split: &mut Split) -> usize;
@@ -457,7 +516,7 @@ impl TopDown<'_> {
         range: Range<usize>,
         bounds: Bx,
         cb: Bx,
-        p_known: Option<f64>,
+        p_known: Option<NodeP>,
         depth: u32,
     ) {
         let n = range.len();
@@ -532,7 +591,7 @@ impl TopDown<'_> {
         range: Range<usize>,
         bounds: Bx,
         cb: Bx,
-        p_known: Option<f64>,
+        p_known: Option<NodeP>,
         depth: u32,
     ) -> u32 {
         let index = out.len() as u32;
@@ -570,7 +629,7 @@ impl TopDown<'_> {
         range: Range<usize>,
         bounds: Bx,
         cb: Bx,
-        p_known: Option<f64>,
+        p_known: Option<NodeP>,
         depth: u32,
     ) -> Option<Split> {
         let n = range.len();
@@ -582,14 +641,66 @@ impl TopDown<'_> {
         if need >= self.cfg.max_depth - depth {
             return Some(s.median(self, range));
         }
-        let p_parent = p_known.unwrap_or_else(|| s.p(&bounds));
-        debug_assert_eq!(p_parent.to_bits(), s.p(&bounds).to_bits());
-        let leaf_cost = p_parent * n as f64 * self.cfg.ci;
-        match s.find(self, range.clone(), &bounds, cb, p_parent) {
-            Some(sp) if sp.cost < leaf_cost => Some(sp),
-            _ if n > max_leaf => Some(s.median(self, range)),
-            _ => None,
+        let p = p_known.unwrap_or_else(|| NodeP::Exact(s.p(&bounds)));
+        #[cfg(any(test, debug_assertions))]
+        {
+            let exact = s.p(&bounds);
+            match p {
+                NodeP::Exact(q) => assert_eq!(q.to_bits(), exact.to_bits(), "a node's p"),
+                NodeP::Bounds { lo, hi, .. } => {
+                    assert!(lo <= exact && exact <= hi, "p {exact} outside [{lo}, {hi}]")
+                }
+            }
         }
+        if let Some(mut sp) = s.find(self, range.clone(), &bounds, cb, p) {
+            if self.cheaper_than_leaf(s, &mut sp, n, &bounds, p) {
+                return Some(sp);
+            }
+        }
+        if n > max_leaf {
+            Some(s.median(self, range))
+        } else {
+            None
+        }
+    }
+
+    /// Whether split `sp` of the node over `n` primitives with box `bounds` and visit
+    /// probability `p` costs less than a leaf: `sp.cost < p·n·C_I` in f64, decided from the
+    /// bounds on both sides where they suffice, else from the exact values (then filled in).
+    #[inline(always)]
+    fn cheaper_than_leaf<S: SplitSearcher>(
+        &self,
+        s: &S,
+        sp: &mut Split,
+        n: usize,
+        bounds: &Bx,
+        p: NodeP,
+    ) -> bool {
+        let ci = self.cfg.ci;
+        let p = sp.p_node.map_or(p, NodeP::Exact);
+        if let (NodeP::Exact(p), None) = (p, sp.cost_bounds) {
+            return sp.cost < p * n as f64 * ci;
+        }
+        // The leaf cost `p·n·C_I` (two roundings) within 4 ε of its exact value.
+        const LO: f64 = 1.0 - 4.0 * f64::EPSILON;
+        const HI: f64 = 1.0 + 4.0 * f64::EPSILON;
+        let (c_lo, c_hi) = sp.cost_bounds.unwrap_or((sp.cost, sp.cost));
+        let (p_lo, p_hi) = p.range();
+        let (leaf_lo, leaf_hi) = (p_lo * n as f64 * ci * LO, p_hi * n as f64 * ci * HI);
+        if c_hi < leaf_lo {
+            return true;
+        }
+        if c_lo >= leaf_hi {
+            return false;
+        }
+        let p = p.exact_or(|| s.p(bounds));
+        if sp.cost_bounds.is_some() {
+            let (c, p_l, p_r) = s.exact_cost(self, sp, n, p);
+            sp.cost = c;
+            sp.cost_bounds = None;
+            sp.p_sides = Some((NodeP::Exact(p_l), NodeP::Exact(p_r)));
+        }
+        sp.cost < p * n as f64 * ci
     }
 
     pub(super) fn union_of(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
