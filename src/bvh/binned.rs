@@ -97,6 +97,8 @@ struct Filtered {
     t_right: Vec<f32>,
     /// The re-priced winner's f64 cost, the node's and its sides' visit probabilities.
     cost_exact: (f64, f64, f64, f64),
+    /// C_I, the cost unit C_I / V(S) and its inverse (computed once per C_I).
+    units: (f64, f64, f64),
 }
 
 impl Filtered {
@@ -115,7 +117,17 @@ impl Filtered {
             t_left: vec![0.0; 3 * bins],
             t_right: vec![0.0; 3 * bins],
             cost_exact: (0.0, 0.0, 0.0, 0.0),
+            units: (f64::NAN, f64::NAN, f64::NAN),
         })
+    }
+
+    /// The cost unit C_I / V(S) of the filter `f` and its inverse.
+    #[inline(always)]
+    fn units(&mut self, f: &Siroh32, ci: f64) -> (f64, f64) {
+        if self.units.0 != ci {
+            self.units = (ci, ci * f.inv_vol(), f.vol() / ci);
+        }
+        (self.units.1, self.units.2)
     }
 }
 
@@ -155,7 +167,7 @@ impl<P: Pricer> Binned<'_, P> {
     /// the last bin, so all separating planes give the same two sides at the same cost, and the
     /// search keeps the first: the first plane of the first such axis.
     fn find_pair(
-        &self,
+        &mut self,
         base: &TopDown,
         first: usize,
         ext: Vec3A,
@@ -192,10 +204,14 @@ impl<P: Pricer> Binned<'_, P> {
             // Bounds on the cost from the f32 prices (see `find_filtered`).
             (NodeP::Bounds { lo, mid, hi }, Some(f)) => {
                 let ct = base.cfg.ct;
-                let unit = base.cfg.ci / f.vol();
-                let base32 = (mid * ct / unit) as f32;
+                let fs = self
+                    .filtered
+                    .as_deref_mut()
+                    .expect("a filtered pricer's searcher has the scratch");
+                let (unit, inv_unit) = fs.units(f, base.cfg.ci);
+                let base32 = (mid * ct * inv_unit) as f32;
                 let c32 = base32 + (f.t(&f.prep(&l.b)) + f.t(&f.prep(&r.b)));
-                let slack = 2.0 * f.slack(bounds) + base_slack(lo, hi, ct, unit);
+                let slack = 2.0 * f.slack(bounds) + base_slack(lo, hi, ct, inv_unit);
                 split.cost_bounds = Some(cost_bounds(c32, slack, unit));
             }
             (p, _) => {
@@ -211,10 +227,10 @@ impl<P: Pricer> Binned<'_, P> {
 }
 
 /// How far the exact split cost's first term `p·C_T` (p in `[lo, hi]`) may lie from
-/// `mid·C_T` (mid in `[lo, hi]`), in units of `unit` (see `find_filtered`).
+/// `mid·C_T` (mid in `[lo, hi]`), in units of `1 / inv_unit` (see `find_filtered`).
 #[inline(always)]
-fn base_slack(lo: f64, hi: f64, ct: f64, unit: f64) -> f64 {
-    ((hi - lo) * ct + 4.0 * f64::EPSILON * hi * ct) / unit * (1.0 + 4.0 * f64::EPSILON)
+fn base_slack(lo: f64, hi: f64, ct: f64, inv_unit: f64) -> f64 {
+    ((hi - lo) * ct + 4.0 * f64::EPSILON * hi * ct) * inv_unit * (1.0 + 8.0 * f64::EPSILON)
 }
 
 /// Bounds on a split's f64 cost from its scaled f32 cost `c32` (see `find_filtered`): within
@@ -256,12 +272,12 @@ impl<P: Pricer> Binned<'_, P> {
         let (ct, ci) = (base.cfg.ct, base.cfg.ci);
         // Costs in units of C_I / V(S) (see the module docs of `filter`); the first term from
         // the node's probability or an estimate of it.
-        let unit = ci / f.vol();
+        let (unit, inv_unit) = fs.units(f, ci);
         let (p_mid, base_err) = match p_parent {
             NodeP::Exact(p) => (p, 0.0),
-            NodeP::Bounds { lo, mid, hi } => (mid, base_slack(lo, hi, ct, unit)),
+            NodeP::Bounds { lo, mid, hi } => (mid, base_slack(lo, hi, ct, inv_unit)),
         };
-        let base32 = (p_mid * ct / unit) as f32;
+        let base32 = (p_mid * ct * inv_unit) as f32;
         let mut planes = [0usize; 3];
         // The least f32 cost, the first plane that has it, and the second least (equal to the
         // least where two planes have it).
