@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use super::filter::{Bin32, Siroh32, TAU};
 use super::pricer::{best_plane, BinCount, Pricer};
-use super::topdown::{down32, up32, Bx, NodeP, Prim, Split, SplitSearcher, TopDown};
+use super::topdown::{Bx, NodeP, Prim, Split, SplitSearcher, TopDown};
 
 /// Fewest bins a node uses (see [`Binned`]).
 const MIN_BINS: usize = 4;
@@ -203,7 +203,6 @@ impl<P: Pricer> Binned<'_, P> {
         match (p_parent, pr.filter()) {
             // Bounds on the cost from the f32 prices (see `find_filtered`).
             (NodeP::Bounds { lo, mid, hi }, Some(f)) => {
-                let (lo, mid, hi) = (f64::from(lo), f64::from(mid), f64::from(hi));
                 let ct = base.cfg.ct;
                 let fs = self
                     .filtered
@@ -238,11 +237,11 @@ fn base_slack(lo: f64, hi: f64, ct: f64, inv_unit: f64) -> f64 {
 /// `TAU·c32 + slack` of `c32`, times `unit` (doubled, for the rounding of these few f64
 /// operations).
 #[inline(always)]
-fn cost_bounds(c32: f32, slack: f64, unit: f64) -> (f32, f32) {
+fn cost_bounds(c32: f32, slack: f64, unit: f64) -> (f64, f64) {
     let c = f64::from(c32);
     (
-        down32(((1.0 - 2.0 * TAU) * c - 2.0 * slack) * unit),
-        up32(((1.0 + 2.0 * TAU) * c + 2.0 * slack) * unit),
+        ((1.0 - 2.0 * TAU) * c - 2.0 * slack) * unit,
+        ((1.0 + 2.0 * TAU) * c + 2.0 * slack) * unit,
     )
 }
 
@@ -276,10 +275,7 @@ impl<P: Pricer> Binned<'_, P> {
         let (unit, inv_unit) = fs.units(f, ci);
         let (p_mid, base_err) = match p_parent {
             NodeP::Exact(p) => (p, 0.0),
-            NodeP::Bounds { lo, mid, hi } => (
-                f64::from(mid),
-                base_slack(f64::from(lo), f64::from(hi), ct, inv_unit),
-            ),
+            NodeP::Bounds { lo, mid, hi } => (mid, base_slack(lo, hi, ct, inv_unit)),
         };
         let base32 = (p_mid * ct * inv_unit) as f32;
         let mut planes = [0usize; 3];
@@ -477,7 +473,11 @@ impl<P: Pricer> Binned<'_, P> {
             split.cost_bounds = Some(cost_bounds(fs.cost[axis * st + j], slack, unit));
             let side = |t: f32, b: &Bx| {
                 let (lo, hi) = side_bounds(f, t, b);
-                NodeP::bounds(lo, (f64::from(t) * f.inv_vol()).clamp(lo, hi), hi)
+                NodeP::Bounds {
+                    lo,
+                    mid: f64::from(t) * f.inv_vol(),
+                    hi,
+                }
             };
             split.p_sides = Some((
                 side(fs.t_left[axis * st + j], &fs.left_box[axis * st + j]),

@@ -376,63 +376,15 @@ impl From<&Aabb> for Bx {
 #[derive(Clone, Copy, Debug)]
 pub(super) enum NodeP {
     Exact(f64),
-    /// `lo ≤ p ≤ hi` for the exact value p; `mid` an estimate of it (in f32, to keep a
-    /// [`Split`] small: it is moved at every node).
+    /// `lo ≤ p ≤ hi` for the exact value p; `mid` an estimate of it.
     Bounds {
-        lo: f32,
-        mid: f32,
-        hi: f32,
+        lo: f64,
+        mid: f64,
+        hi: f64,
     },
 }
 
-/// The greatest f32 at most `x` (finite).
-#[inline(always)]
-pub(super) fn down32(x: f64) -> f32 {
-    let y = x as f32;
-    if f64::from(y) > x {
-        next_toward(y, f32::NEG_INFINITY)
-    } else {
-        y
-    }
-}
-
-/// The least f32 at least `x` (finite).
-#[inline(always)]
-pub(super) fn up32(x: f64) -> f32 {
-    let y = x as f32;
-    if f64::from(y) < x {
-        next_toward(y, f32::INFINITY)
-    } else {
-        y
-    }
-}
-
-/// The f32 next to finite `y` toward `to` (±∞).
-#[inline(always)]
-fn next_toward(y: f32, to: f32) -> f32 {
-    if y == 0.0 {
-        return f32::from_bits(1).copysign(to);
-    }
-    // Away from zero: one ulp more magnitude; toward zero: one less.
-    let away = (y > 0.0) == (to > 0.0);
-    f32::from_bits(if away {
-        y.to_bits() + 1
-    } else {
-        y.to_bits() - 1
-    })
-}
-
 impl NodeP {
-    /// Bounds `lo ≤ p ≤ hi`, rounded outward to f32, and the estimate `mid`.
-    #[inline(always)]
-    pub(super) fn bounds(lo: f64, mid: f64, hi: f64) -> NodeP {
-        NodeP::Bounds {
-            lo: down32(lo),
-            mid: mid as f32,
-            hi: up32(hi),
-        }
-    }
-
     /// The exact value, `exact()` where only bounds are known.
     #[inline(always)]
     pub(super) fn exact_or(self, exact: impl FnOnce() -> f64) -> f64 {
@@ -447,7 +399,7 @@ impl NodeP {
     pub(super) fn range(self) -> (f64, f64) {
         match self {
             NodeP::Exact(p) => (p, p),
-            NodeP::Bounds { lo, hi, .. } => (f64::from(lo), f64::from(hi)),
+            NodeP::Bounds { lo, hi, .. } => (lo, hi),
         }
     }
 }
@@ -459,7 +411,7 @@ pub(super) struct Split {
     pub(super) cost: f64,
     /// Bounds on the split cost where the search did not compute it exactly (the binned SIROH
     /// search's f32 filter); [`SplitSearcher::exact_cost`] gives it.
-    pub(super) cost_bounds: Option<(f32, f32)>,
+    pub(super) cost_bounds: Option<(f64, f64)>,
     /// The node's exact visit probability, where the search computed it.
     pub(super) p_node: Option<f64>,
     /// Primitives on the left side (where `cost_bounds` is set).
@@ -695,8 +647,7 @@ impl TopDown<'_> {
             let exact = s.p(&bounds);
             match p {
                 NodeP::Exact(q) => assert_eq!(q.to_bits(), exact.to_bits(), "a node's p"),
-                NodeP::Bounds { .. } => {
-                    let (lo, hi) = p.range();
+                NodeP::Bounds { lo, hi, .. } => {
                     assert!(lo <= exact && exact <= hi, "p {exact} outside [{lo}, {hi}]")
                 }
             }
@@ -733,9 +684,7 @@ impl TopDown<'_> {
         // The leaf cost `p·n·C_I` (two roundings) within 4 ε of its exact value.
         const LO: f64 = 1.0 - 4.0 * f64::EPSILON;
         const HI: f64 = 1.0 + 4.0 * f64::EPSILON;
-        let (c_lo, c_hi) = sp.cost_bounds.map_or((sp.cost, sp.cost), |(lo, hi)| {
-            (f64::from(lo), f64::from(hi))
-        });
+        let (c_lo, c_hi) = sp.cost_bounds.unwrap_or((sp.cost, sp.cost));
         let (p_lo, p_hi) = p.range();
         let (leaf_lo, leaf_hi) = (p_lo * n as f64 * ci * LO, p_hi * n as f64 * ci * HI);
         if c_hi < leaf_lo {
