@@ -37,33 +37,9 @@ pub fn build_with_progress(
     cfg: &BuildConfig,
     on_pass: &mut dyn FnMut(&PassReport),
 ) -> Result<Bvh, BvhError> {
-    cfg.check()?;
-    if cfg.heuristic == Heuristic::Rays && cfg.rays.is_none() {
-        return Err(BvhError::NoRayField);
-    }
-    if boxes.len() != centroids.len() {
-        return Err(BvhError::LengthMismatch {
-            boxes: boxes.len(),
-            centroids: centroids.len(),
-        });
-    }
-    if boxes.is_empty() {
-        return Err(BvhError::Empty);
-    }
-    if boxes.len() >= crate::constants::LEAF_BIT as usize {
-        return Err(BvhError::TooMany(boxes.len()));
-    }
-    for (i, (b, c)) in boxes.iter().zip(centroids).enumerate() {
-        if b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite() {
-            return Err(BvhError::BadPrimitive {
-                index: i,
-                bounds: format!("{:?}..{:?}", b.min, b.max),
-                centroid: format!("{c:?}"),
-            });
-        }
-    }
+    check_input(boxes, centroids, cfg)?;
     if !cfg.optimize {
-        return Ok(greedy(boxes, centroids, cfg));
+        return Ok(greedy(boxes, centroids, cfg, true));
     }
     // The optimizer is a local search, so where it starts matters: it starts from the metric's
     // own greedy tree and from the other closed-form metric's tree (greedy, optimized under that
@@ -90,6 +66,7 @@ pub fn build_with_progress(
                 optimize: false,
                 ..*cfg
             },
+            true,
         );
         // The other metric's start is first optimized under its own metric.
         let g = if start == own {
@@ -147,12 +124,56 @@ pub fn build_with_progress(
     Ok(bvh)
 }
 
+/// The input checks of [`build`].
+fn check_input(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<(), BvhError> {
+    cfg.check()?;
+    if cfg.heuristic == Heuristic::Rays && cfg.rays.is_none() {
+        return Err(BvhError::NoRayField);
+    }
+    if boxes.len() != centroids.len() {
+        return Err(BvhError::LengthMismatch {
+            boxes: boxes.len(),
+            centroids: centroids.len(),
+        });
+    }
+    if boxes.is_empty() {
+        return Err(BvhError::Empty);
+    }
+    if boxes.len() >= crate::constants::LEAF_BIT as usize {
+        return Err(BvhError::TooMany(boxes.len()));
+    }
+    for (i, (b, c)) in boxes.iter().zip(centroids).enumerate() {
+        if b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite() {
+            return Err(BvhError::BadPrimitive {
+                index: i,
+                bounds: format!("{:?}..{:?}", b.min, b.max),
+                centroid: format!("{c:?}"),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Most rounds of the optimizer's iterated local search (see [`build_with_progress`]).
 const PERTURBATIONS: usize = 3;
 
+/// [`build`] of the greedy tree (`cfg.optimize` ignored) with every SIROH plane priced in f64,
+/// not through the binned search's f32 filter ([`super::filter`]): the reference the filtered
+/// build must equal bit for bit (tests and `examples/build_bench --check-filter` compare them).
+#[doc(hidden)]
+pub fn build_unfiltered(
+    boxes: &[Aabb],
+    centroids: &[Vec3],
+    cfg: &BuildConfig,
+) -> Result<Bvh, BvhError> {
+    check_input(boxes, centroids, cfg)?;
+    Ok(greedy(boxes, centroids, cfg, false))
+}
+
 /// The greedy top-down tree of `cfg` (the input already checked), built on the calling thread's
-/// rayon pool (see [`FORK_SIDE`]: the same tree for any number of threads).
-fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Bvh {
+/// rayon pool (see [`FORK_SIDE`]: the same tree for any number of threads); `filter`: whether
+/// SIROH's binned search uses its f32 filter (the same tree either way).
+fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig, filter: bool) -> Bvh {
     let start = Instant::now();
     let scene = boxes
         .par_iter()
@@ -174,7 +195,8 @@ fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Bvh {
             Some(inv_area) => search(&base, SahPricer { metric, inv_area }, &scene),
             None => search(&base, any_pricer(metric), &scene),
         },
-        Heuristic::Siroh => search(&base, SirohPricer(metric), &scene),
+        Heuristic::Siroh if filter => search(&base, SirohPricer::new(metric), &scene),
+        Heuristic::Siroh => search(&base, SirohPricer::without_filter(metric), &scene),
         Heuristic::Exact => search(&base, any_pricer(metric), &scene),
         Heuristic::Rays => match metric.rays_field() {
             Some(f) => search(
@@ -215,7 +237,7 @@ fn search<P: Pricer>(base: &TopDown, pr: P, scene: &Aabb) -> (Vec<BvhNode>, Vec<
         SplitSearch::Sweep => {
             let mut data = SweepData::new(&pr, base.prims);
             let mut s = Sweep::over(pr, &mut data);
-            base.node(&mut s, slots, 0, 0..n, Bx::from(scene), Bx::EMPTY, 0);
+            base.node(&mut s, slots, 0, 0..n, Bx::from(scene), Bx::EMPTY, None, 0);
             let [order, _, _] = data.order;
             order
         }
@@ -227,7 +249,7 @@ fn search<P: Pricer>(base: &TopDown, pr: P, scene: &Aabb) -> (Vec<BvhNode>, Vec<
                 .fold(|| Bx::EMPTY, |b, p| b.grow(p.c))
                 .reduce(|| Bx::EMPTY, Bx::union);
             let mut s = Binned::new(pr, &mut idx, 0, bins as usize);
-            base.node(&mut s, slots, 0, 0..n, Bx::from(scene), cb, 0);
+            base.node(&mut s, slots, 0, 0..n, Bx::from(scene), cb, None, 0);
             idx
         }
     };
@@ -347,11 +369,53 @@ impl From<&Aabb> for Bx {
     }
 }
 
+/// A node's visit probability, as its parent's search left it: the exact value
+/// ([`SplitSearcher::p`] of its box), or bounds on it (from the binned SIROH search's f32 filter,
+/// [`super::filter`]), which the node's own search and leaf decision use unless they cannot
+/// decide without the exact value.
+#[derive(Clone, Copy, Debug)]
+pub(super) enum NodeP {
+    Exact(f64),
+    /// `lo ≤ p ≤ hi` for the exact value p; `mid` an estimate of it.
+    Bounds {
+        lo: f64,
+        mid: f64,
+        hi: f64,
+    },
+}
+
+impl NodeP {
+    /// The exact value, `exact()` where only bounds are known.
+    #[inline(always)]
+    pub(super) fn exact_or(self, exact: impl FnOnce() -> f64) -> f64 {
+        match self {
+            NodeP::Exact(p) => p,
+            NodeP::Bounds { .. } => exact(),
+        }
+    }
+
+    /// Lower and upper bounds on the exact value.
+    #[inline(always)]
+    pub(super) fn range(self) -> (f64, f64) {
+        match self {
+            NodeP::Exact(p) => (p, p),
+            NodeP::Bounds { lo, hi, .. } => (lo, hi),
+        }
+    }
+}
+
 /// A chosen split: the node's primitives in `range` are partitioned so that
 /// `range.start..mid` go left.
 pub(super) struct Split {
-    /// Split cost (unused for forced splits).
+    /// Split cost (unused for forced splits, and where `cost_bounds` is set).
     pub(super) cost: f64,
+    /// Bounds on the split cost where the search did not compute it exactly (the binned SIROH
+    /// search's f32 filter); [`SplitSearcher::exact_cost`] gives it.
+    pub(super) cost_bounds: Option<(f64, f64)>,
+    /// The node's exact visit probability, where the search computed it.
+    pub(super) p_node: Option<f64>,
+    /// Primitives on the left side (where `cost_bounds` is set).
+    pub(super) n_left: u32,
     pub(super) axis: usize,
     /// Search-specific position (sweep: index in the axis order; binned: first right bin).
     pub(super) pos: usize,
@@ -363,6 +427,9 @@ pub(super) struct Split {
     pub(super) right_cb: Bx,
     /// A median split, whose search already partitioned the range.
     pub(super) is_median: bool,
+    /// The two sides' visit probabilities (the values [`SplitSearcher::p`] gives `left` and
+    /// `right`, bit for bit) or bounds on them, where the search computed them.
+    pub(super) p_sides: Option<(NodeP, NodeP)>,
 }
 
 /// What the shared base needs from a split search. A searcher covers one range of the primitive
@@ -373,10 +440,33 @@ pub(super) trait SplitSearcher: Send {
     type Fork<'b>: SplitSearcher
     where
         Self: 'b;
-    /// Best split of `range` (both sides non-empty; centroid bounds `cb` where the search keeps
+    /// Best split of `range` (box `bounds`; both sides non-empty; centroid bounds `cb` where the search keeps
     /// them), or `None` when no plane separates it.
-    fn find(&mut self, base: &TopDown, range: Range<usize>, cb: Bx, p_parent: f64)
-        -> Option<Split>;
+    fn find(
+        &mut self,
+        base: &TopDown,
+        range: Range<usize>,
+        bounds: &Bx,
+        cb: Bx,
+        p_parent: NodeP,
+    ) -> Option<Split>;
+    /// The exact cost of `split` (found by this search, with `cost_bounds` set) of a node of
+    /// `n` primitives and exact visit probability `p_parent`, and its sides' visit
+    /// probabilities: the values the search's f64 pricing gives, bit for bit.
+    fn exact_cost(
+        &self,
+        base: &TopDown,
+        split: &Split,
+        n: usize,
+        p_parent: f64,
+    ) -> (f64, f64, f64) {
+        let (p_l, p_r) = (self.p(&split.left), self.p(&split.right));
+        let n_l = split.n_left;
+        let n_r = n as u32 - n_l;
+        let c =
+            p_parent * base.cfg.ct + base.cfg.ci * (p_l * f64::from(n_l) + p_r * f64::from(n_r));
+        (c, p_l, p_r)
+    }
     /// Reorders `range` so the split's left side comes first (completing `split` where the search
     /// does that while partitioning); returns the boundary.
     fn apply(&mut self, base: &TopDown, range: Range<usize>, split: &mut Split) -> usize;
@@ -426,6 +516,7 @@ impl TopDown<'_> {
         range: Range<usize>,
         bounds: Bx,
         cb: Bx,
+        p_known: Option<NodeP>,
         depth: u32,
     ) {
         let n = range.len();
@@ -435,7 +526,7 @@ impl TopDown<'_> {
             // moved to the front of its slots, so its unused slots stay together, at the end
             // (never written, so never resident).
             let mut local = Vec::with_capacity(2 * n.div_ceil(self.cfg.max_leaf as usize) + 1);
-            self.node_local(s, &mut local, range, bounds, cb, depth);
+            self.node_local(s, &mut local, range, bounds, cb, p_known, depth);
             for (slot, mut node) in slots.iter_mut().zip(local) {
                 if let NodeKind::Inner { left, right } = &mut node.kind {
                     *left += at as u32;
@@ -452,7 +543,7 @@ impl TopDown<'_> {
                 count: n as u32,
             },
         };
-        let Some(mut split) = self.choose(s, range.clone(), bounds, cb, depth) else {
+        let Some(mut split) = self.choose(s, range.clone(), bounds, cb, p_known, depth) else {
             slots[0].write(leaf);
             return;
         };
@@ -462,25 +553,24 @@ impl TopDown<'_> {
         let (root, rest) = slots.split_at_mut(1);
         let (ls, rs) = rest.split_at_mut(2 * l.len() - 1);
         let (left, right) = (at + 1, at + 2 * l.len());
+        let (p_l, p_r) = split.p_sides.unzip();
         if l.len() >= FORK_SIDE && r.len() >= FORK_SIDE {
             let (mut sl, mut sr) = s.fork(range, mid);
             rayon::join(
-                || self.node(&mut sl, ls, left, l, split.left, split.left_cb, depth + 1),
                 || {
-                    self.node(
-                        &mut sr,
-                        rs,
-                        right,
-                        r,
-                        split.right,
-                        split.right_cb,
-                        depth + 1,
-                    )
+                    let (b, cb) = (split.left, split.left_cb);
+                    self.node(&mut sl, ls, left, l, b, cb, p_l, depth + 1)
+                },
+                || {
+                    let (b, cb) = (split.right, split.right_cb);
+                    self.node(&mut sr, rs, right, r, b, cb, p_r, depth + 1)
                 },
             );
         } else {
-            self.node(s, ls, left, l, split.left, split.left_cb, depth + 1);
-            self.node(s, rs, right, r, split.right, split.right_cb, depth + 1);
+            let (b, cb) = (split.left, split.left_cb);
+            self.node(s, ls, left, l, b, cb, p_l, depth + 1);
+            let (b, cb) = (split.right, split.right_cb);
+            self.node(s, rs, right, r, b, cb, p_r, depth + 1);
         }
         root[0].write(BvhNode {
             bounds: leaf.bounds,
@@ -493,6 +583,7 @@ impl TopDown<'_> {
 
     /// [`TopDown::node`] for a subtree that does not fork, into `out` (pushed in preorder);
     /// returns its root's index there.
+    #[allow(clippy::too_many_arguments)]
     fn node_local<S: SplitSearcher>(
         &self,
         s: &mut S,
@@ -500,6 +591,7 @@ impl TopDown<'_> {
         range: Range<usize>,
         bounds: Bx,
         cb: Bx,
+        p_known: Option<NodeP>,
         depth: u32,
     ) -> u32 {
         let index = out.len() as u32;
@@ -511,32 +603,22 @@ impl TopDown<'_> {
                 count: n as u32,
             },
         });
-        let Some(mut split) = self.choose(s, range.clone(), bounds, cb, depth) else {
+        let Some(mut split) = self.choose(s, range.clone(), bounds, cb, p_known, depth) else {
             return index;
         };
         let mid = s.apply(self, range.clone(), &mut split);
         debug_assert!(mid > range.start && mid < range.end);
-        let left = self.node_local(
-            s,
-            out,
-            range.start..mid,
-            split.left,
-            split.left_cb,
-            depth + 1,
-        );
-        let right = self.node_local(
-            s,
-            out,
-            mid..range.end,
-            split.right,
-            split.right_cb,
-            depth + 1,
-        );
+        let (p_l, p_r) = split.p_sides.unzip();
+        let (b, cb) = (split.left, split.left_cb);
+        let left = self.node_local(s, out, range.start..mid, b, cb, p_l, depth + 1);
+        let (b, cb) = (split.right, split.right_cb);
+        let right = self.node_local(s, out, mid..range.end, b, cb, p_r, depth + 1);
         out[index as usize].kind = NodeKind::Inner { left, right };
         index
     }
 
-    /// The split of the node over `range` (box `bounds`, centroid bounds `cb`) at `depth`, or
+    /// The split of the node over `range` (box `bounds`, centroid bounds `cb`, visit probability
+    /// `p_known` where the parent's search computed it) at `depth`, or
     /// `None` for a leaf: a leaf when it is small enough or at the depth cap; else a median split
     /// when only median splits still reach leaves of ≤ max_leaf within the depth cap; else the
     /// search's best split when it costs less than a leaf, a median split when none does and the
@@ -547,6 +629,7 @@ impl TopDown<'_> {
         range: Range<usize>,
         bounds: Bx,
         cb: Bx,
+        p_known: Option<NodeP>,
         depth: u32,
     ) -> Option<Split> {
         let n = range.len();
@@ -558,13 +641,66 @@ impl TopDown<'_> {
         if need >= self.cfg.max_depth - depth {
             return Some(s.median(self, range));
         }
-        let p_parent = s.p(&bounds);
-        let leaf_cost = p_parent * n as f64 * self.cfg.ci;
-        match s.find(self, range.clone(), cb, p_parent) {
-            Some(sp) if sp.cost < leaf_cost => Some(sp),
-            _ if n > max_leaf => Some(s.median(self, range)),
-            _ => None,
+        let p = p_known.unwrap_or_else(|| NodeP::Exact(s.p(&bounds)));
+        #[cfg(any(test, debug_assertions))]
+        {
+            let exact = s.p(&bounds);
+            match p {
+                NodeP::Exact(q) => assert_eq!(q.to_bits(), exact.to_bits(), "a node's p"),
+                NodeP::Bounds { lo, hi, .. } => {
+                    assert!(lo <= exact && exact <= hi, "p {exact} outside [{lo}, {hi}]")
+                }
+            }
         }
+        if let Some(mut sp) = s.find(self, range.clone(), &bounds, cb, p) {
+            if self.cheaper_than_leaf(s, &mut sp, n, &bounds, p) {
+                return Some(sp);
+            }
+        }
+        if n > max_leaf {
+            Some(s.median(self, range))
+        } else {
+            None
+        }
+    }
+
+    /// Whether split `sp` of the node over `n` primitives with box `bounds` and visit
+    /// probability `p` costs less than a leaf: `sp.cost < p·n·C_I` in f64, decided from the
+    /// bounds on both sides where they suffice, else from the exact values (then filled in).
+    #[inline(always)]
+    fn cheaper_than_leaf<S: SplitSearcher>(
+        &self,
+        s: &S,
+        sp: &mut Split,
+        n: usize,
+        bounds: &Bx,
+        p: NodeP,
+    ) -> bool {
+        let ci = self.cfg.ci;
+        let p = sp.p_node.map_or(p, NodeP::Exact);
+        if let (NodeP::Exact(p), None) = (p, sp.cost_bounds) {
+            return sp.cost < p * n as f64 * ci;
+        }
+        // The leaf cost `p·n·C_I` (two roundings) within 4 ε of its exact value.
+        const LO: f64 = 1.0 - 4.0 * f64::EPSILON;
+        const HI: f64 = 1.0 + 4.0 * f64::EPSILON;
+        let (c_lo, c_hi) = sp.cost_bounds.unwrap_or((sp.cost, sp.cost));
+        let (p_lo, p_hi) = p.range();
+        let (leaf_lo, leaf_hi) = (p_lo * n as f64 * ci * LO, p_hi * n as f64 * ci * HI);
+        if c_hi < leaf_lo {
+            return true;
+        }
+        if c_lo >= leaf_hi {
+            return false;
+        }
+        let p = p.exact_or(|| s.p(bounds));
+        if sp.cost_bounds.is_some() {
+            let (c, p_l, p_r) = s.exact_cost(self, sp, n, p);
+            sp.cost = c;
+            sp.cost_bounds = None;
+            sp.p_sides = Some((NodeP::Exact(p_l), NodeP::Exact(p_r)));
+        }
+        sp.cost < p * n as f64 * ci
     }
 
     pub(super) fn union_of(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
