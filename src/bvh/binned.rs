@@ -186,18 +186,8 @@ impl<P: Pricer> Binned<'_, P> {
             (b, a)
         };
         let mut split = Split {
-            cost: f64::NAN,
-            axis,
-            pos: 1,
-            left: l.b,
-            right: r.b,
-            left_cb: Bx::EMPTY,
-            right_cb: Bx::EMPTY,
-            is_median: false,
-            p_sides: None,
-            cost_bounds: None,
-            p_node: None,
             n_left: 1,
+            ..Split::new(f64::NAN, axis, 1, l.b, r.b)
         };
         let pr = &self.pricer;
         match (p_parent, pr.filter()) {
@@ -449,20 +439,16 @@ impl<P: Pricer> Binned<'_, P> {
             first
         };
         let pos = usize::from(fs.at[axis * st + j]) + 1;
+        // pos: the first right bin, the one after the plane's left non-empty bin.
         let mut split = Split {
-            cost: f64::NAN,
-            axis,
-            // First right bin: the one after the plane's left non-empty bin.
-            pos,
-            left: fs.left_box[axis * st + j],
-            right: fs.right_box[axis * st + j],
-            left_cb: Bx::EMPTY,
-            right_cb: Bx::EMPTY,
-            is_median: false,
-            p_sides: None,
-            cost_bounds: None,
-            p_node: None,
             n_left: fs.n_left[axis * st + j],
+            ..Split::new(
+                f64::NAN,
+                axis,
+                pos,
+                fs.left_box[axis * st + j],
+                fs.right_box[axis * st + j],
+            )
         };
         if others {
             let (c, p, p_l, p_r) = fs.cost_exact;
@@ -691,20 +677,13 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
         let (axis, pos) = best?;
         let bins = &self.bin_box[axis][..nb];
         let union = |b: &[Bx]| b.iter().fold(Bx::EMPTY, |a, &b| a.union(b));
-        Some(Split {
-            cost: best_cost,
+        Some(Split::new(
+            best_cost,
             axis,
             pos,
-            left: union(&bins[..pos]),
-            right: union(&bins[pos..]),
-            left_cb: Bx::EMPTY,
-            right_cb: Bx::EMPTY,
-            is_median: false,
-            p_sides: None,
-            cost_bounds: None,
-            p_node: None,
-            n_left: 0,
-        })
+            union(&bins[..pos]),
+            union(&bins[pos..]),
+        ))
     }
 
     fn apply(&mut self, base: &TopDown, range: Range<usize>, split: &mut Split) -> usize {
@@ -755,18 +734,16 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
         });
         let mid = range.start + pos;
         Split {
-            cost: f64::INFINITY,
-            axis,
-            pos,
-            left: base.union_of(self, range.start..mid),
-            right: base.union_of(self, mid..range.end),
             left_cb: base.centroid_bounds(self, range.start..mid),
             right_cb: base.centroid_bounds(self, mid..range.end),
             is_median: true,
-            p_sides: None,
-            cost_bounds: None,
-            p_node: None,
-            n_left: 0,
+            ..Split::new(
+                f64::INFINITY,
+                axis,
+                pos,
+                base.union_of(self, range.start..mid),
+                base.union_of(self, mid..range.end),
+            )
         }
     }
 

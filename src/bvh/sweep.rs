@@ -135,20 +135,13 @@ impl<P: Pricer> SplitSearcher for Sweep<'_, P> {
             s.iter()
                 .fold(Bx::EMPTY, |a, &p| a.union(base.prims[p as usize].b))
         };
-        Some(Split {
-            cost: best_cost,
+        Some(Split::new(
+            best_cost,
             axis,
             pos,
-            left: union(&ord[..pos]),
-            right: union(&ord[pos..]),
-            left_cb: Bx::EMPTY,
-            right_cb: Bx::EMPTY,
-            is_median: false,
-            p_sides: None,
-            cost_bounds: None,
-            p_node: None,
-            n_left: 0,
-        })
+            union(&ord[..pos]),
+            union(&ord[pos..]),
+        ))
     }
 
     fn apply(&mut self, _base: &TopDown, range: Range<usize>, split: &mut Split) -> usize {
@@ -200,18 +193,8 @@ impl<P: Pricer> SplitSearcher for Sweep<'_, P> {
         let left = (range.start..m).fold(Bx::EMPTY, |a, i| a.union(base.prims[ord[i] as usize].b));
         let right = (m..range.end).fold(Bx::EMPTY, |a, i| a.union(base.prims[ord[i] as usize].b));
         Split {
-            cost: f64::INFINITY,
-            axis,
-            pos,
-            left,
-            right,
-            left_cb: Bx::EMPTY,
-            right_cb: Bx::EMPTY,
             is_median: true,
-            p_sides: None,
-            cost_bounds: None,
-            p_node: None,
-            n_left: 0,
+            ..Split::new(f64::INFINITY, axis, pos, left, right)
         }
     }
 

@@ -432,6 +432,27 @@ pub(super) struct Split {
     pub(super) p_sides: Option<(NodeP, NodeP)>,
 }
 
+impl Split {
+    /// A split at (`axis`, `pos`) with side boxes `left` and `right` and cost `cost`: no centroid
+    /// bounds, side probabilities, cost bounds or node probability yet, not a median split.
+    pub(super) fn new(cost: f64, axis: usize, pos: usize, left: Bx, right: Bx) -> Split {
+        Split {
+            cost,
+            cost_bounds: None,
+            p_node: None,
+            n_left: 0,
+            axis,
+            pos,
+            left,
+            right,
+            left_cb: Bx::EMPTY,
+            right_cb: Bx::EMPTY,
+            is_median: false,
+            p_sides: None,
+        }
+    }
+}
+
 /// What the shared base needs from a split search. A searcher covers one range of the primitive
 /// order (positions are absolute) and can hand its two sides to two new searchers, which the base
 /// runs in parallel.
