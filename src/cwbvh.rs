@@ -672,7 +672,7 @@ use bytemuck::Zeroable;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bvh::testutil::{random_triangles, Rng};
+    use crate::bvh::testutil::{random_triangles, scaled, Rng};
     use crate::bvh::{build_triangles, collapse, Heuristic};
 
     fn trees(tris: &[Triangle], max_leaf: u32) -> Vec<CwBvh> {
@@ -701,16 +701,10 @@ mod tests {
         let mut rng = Rng::new(21);
         let unit = Aabb::new(Vec3::ZERO, Vec3::new(8.0, 3.0, 5.0));
         let far = Aabb::new(Vec3::splat(1.0e6), Vec3::splat(1.0e6 + 3.0));
-        let flat: Vec<Triangle> = random_triangles(&mut rng, 400, &unit, 0.5)
-            .into_iter()
-            .map(|t| {
-                Triangle::new(
-                    t.v[0] * Vec3::new(1.0, 0.0, 1.0),
-                    t.v[1] * Vec3::new(1.0, 0.0, 1.0),
-                    t.v[2] * Vec3::new(1.0, 0.0, 1.0),
-                )
-            })
-            .collect();
+        let flat: Vec<Triangle> = scaled(
+            random_triangles(&mut rng, 400, &unit, 0.5),
+            Vec3::new(1.0, 0.0, 1.0),
+        );
         let scenes = [
             random_triangles(&mut rng, 3000, &unit, 0.4),
             random_triangles(&mut rng, 2000, &far, 0.01),

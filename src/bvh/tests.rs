@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use glam::{DVec3, Vec3};
 
-use super::testutil::{random_triangles, Rng};
+use super::testutil::{random_triangles, scaled, Rng};
 use super::*;
 use crate::geom::{Aabb, Triangle};
 
@@ -352,16 +352,10 @@ pub(crate) fn test_scenes() -> Vec<(&'static str, Vec<Triangle>)> {
     let random = random_triangles(&mut rng, 600, &unit, 0.3);
     let one = vec![Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y)];
     let same = vec![Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y); 40];
-    let flat: Vec<Triangle> = random_triangles(&mut rng, 300, &unit, 0.3)
-        .into_iter()
-        .map(|t| {
-            Triangle::new(
-                t.v[0] * Vec3::new(1.0, 1.0, 0.0),
-                t.v[1] * Vec3::new(1.0, 1.0, 0.0),
-                t.v[2] * Vec3::new(1.0, 1.0, 0.0),
-            )
-        })
-        .collect();
+    let flat: Vec<Triangle> = scaled(
+        random_triangles(&mut rng, 300, &unit, 0.3),
+        Vec3::new(1.0, 1.0, 0.0),
+    );
     let far_box = Aabb::new(
         Vec3::splat(1.0e7),
         Vec3::splat(1.0e7) + Vec3::new(4000.0, 2000.0, 3000.0),
@@ -978,16 +972,10 @@ fn filter_scenes() -> Vec<(&'static str, Vec<Triangle>, bool)> {
         &Aabb::new(Vec3::splat(1.0), Vec3::splat(1.001)),
         1e-5,
     ));
-    let flat: Vec<Triangle> = random_triangles(&mut rng, 1000, &unit, 0.3)
-        .into_iter()
-        .map(|t| {
-            Triangle::new(
-                t.v[0] * Vec3::new(1.0, 1.0, 0.0),
-                t.v[1] * Vec3::new(1.0, 1.0, 0.0),
-                t.v[2] * Vec3::new(1.0, 1.0, 0.0),
-            )
-        })
-        .collect();
+    let flat: Vec<Triangle> = scaled(
+        random_triangles(&mut rng, 1000, &unit, 0.3),
+        Vec3::new(1.0, 1.0, 0.0),
+    );
     vec![
         ("random", random, true),
         ("clustered", clustered, true),

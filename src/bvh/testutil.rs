@@ -68,3 +68,11 @@ pub fn exterior_rays(rng: &mut Rng, n: usize, b: &Aabb) -> Vec<Ray> {
         })
         .collect()
 }
+
+/// `tris` with every vertex scaled by `s` component-wise (a zero component flattens the scene
+/// onto a coordinate plane).
+pub fn scaled(tris: Vec<Triangle>, s: Vec3) -> Vec<Triangle> {
+    tris.into_iter()
+        .map(|t| Triangle::new(t.v[0] * s, t.v[1] * s, t.v[2] * s))
+        .collect()
+}
