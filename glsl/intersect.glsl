@@ -54,29 +54,12 @@ bool ray_valid(Ray r) {
 #define SLAB_PAD uintBitsToFloat(SLAB_PAD_BITS)
 #endif
 
-// Conservative slab test of the box [bmin, bmax] over [tmin, tmax] (Ize 2013, as in pbrt-v3): per
-// axis the near/far planes are chosen by the direction's sign bit, each axis's far distance is
+// Conservative slab test over [tmin, tmax] (Ize 2013, as in pbrt-v3) of the box whose near and far
+// planes per axis (chosen by the direction's sign bit) are pnear and pfar: each axis's far distance is
 // multiplied by SLAB_PAD, and the running [tnear, tfar] is narrowed by compare-and-select, so a NaN
 // from 0 * inf (the origin on a slab plane with a zero direction component, i.e. inside the closed
 // slab) never replaces a bound. Returns the entry distance in tnear. Same as trace::RayPrep::slab.
-bool slab_hit(RayPre p, vec3 bmin, vec3 bmax, float tmin, float tmax, out float tnear) {
-    float tn = tmin;
-    float tf = tmax;
-    for (int a = 0; a < 3; ++a) {
-        float near_plane = p.neg[a] ? bmax[a] : bmin[a];
-        float far_plane = p.neg[a] ? bmin[a] : bmax[a];
-        precise float t0 = (near_plane - p.org[a]) * p.inv[a];
-        precise float t1 = ((far_plane - p.org[a]) * p.inv[a]) * SLAB_PAD;
-        if (t0 > tn) tn = t0;
-        if (t1 < tf) tf = t1;
-    }
-    tnear = tn;
-    return tn <= tf;
-}
-
-// slab_hit with each axis's near and far planes already chosen by the ray's signs (the same
-// arithmetic in the same order; no entry distance returned).
-bool slab_hit_planes(RayPre p, vec3 pnear, vec3 pfar, float tmin, float tmax) {
+bool slab_hit_planes(RayPre p, vec3 pnear, vec3 pfar, float tmin, float tmax, out float tnear) {
     float tn = tmin;
     float tf = tmax;
     for (int a = 0; a < 3; ++a) {
@@ -85,7 +68,17 @@ bool slab_hit_planes(RayPre p, vec3 pnear, vec3 pfar, float tmin, float tmax) {
         if (t0 > tn) tn = t0;
         if (t1 < tf) tf = t1;
     }
+    tnear = tn;
     return tn <= tf;
+}
+
+// slab_hit_planes of the box [bmin, bmax], its planes chosen per axis (the compressed kernel
+// chooses them once per node for all its children).
+bool slab_hit(RayPre p, vec3 bmin, vec3 bmax, float tmin, float tmax, out float tnear) {
+    bvec3 n = p.neg;
+    vec3 pnear = vec3(n.x ? bmax.x : bmin.x, n.y ? bmax.y : bmin.y, n.z ? bmax.z : bmin.z);
+    vec3 pfar = vec3(n.x ? bmin.x : bmax.x, n.y ? bmin.y : bmax.y, n.z ? bmin.z : bmax.z);
+    return slab_hit_planes(p, pnear, pfar, tmin, tmax, tnear);
 }
 
 // True when the exact t of an accepted hit (computed t, already > tmin) is certainly > tmin despite

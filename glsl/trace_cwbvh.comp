@@ -114,7 +114,8 @@ void trace_ray(uint i) {
                 precise vec3 pf = org + qf * scale;
                 uint shift = (m & 31u) ^ (((m & 0x18u) == 0x18u) ? oct_inv : 0u);
                 uint bits = (m >> 5u) << shift;
-                hit_bits |= slab_hit_planes(p, pn, pf, r.tmin, best_t) ? bits : 0u;
+                float tn;
+                hit_bits |= slab_hit_planes(p, pn, pf, r.tmin, best_t, tn) ? bits : 0u;
             }
             uint tri_bits = hit_bits & 0x00FFFFFFu;
             while (tri_bits != 0u) {

@@ -573,6 +573,11 @@ impl CwBvh {
         ct * m.visit_probability(&root) + children
     }
 
+    /// Node bytes per triangle (80 bytes per node).
+    pub fn node_bytes_per_triangle(&self) -> f64 {
+        (self.nodes.len() * CW_NODE_BYTES) as f64 / self.triangles.len().max(1) as f64
+    }
+
     /// Shape, memory and cost (`ct`, `ci`: the tree's; see [`CwBvh::cost`]).
     pub fn stats(&self, ct: f64, ci: f64) -> CwStats {
         let tris = self.triangles.len().max(1) as f64;
@@ -595,7 +600,7 @@ impl CwBvh {
             mean_children: children as f64 / self.nodes.len().max(1) as f64,
             max_depth: self.max_depth,
             split_leaves: self.split_leaves,
-            node_bytes_per_triangle: (self.nodes.len() * CW_NODE_BYTES) as f64 / tris,
+            node_bytes_per_triangle: self.node_bytes_per_triangle(),
             total_bytes_per_triangle: (self.nodes.len() * CW_NODE_BYTES
                 + self.triangles.len() * std::mem::size_of::<GpuTriangle>())
                 as f64

@@ -181,7 +181,7 @@ impl WideTree {
     pub fn node_bytes_per_triangle(&self) -> f64 {
         match self {
             WideTree::Plain(w, _) => w.stats(false).node_bytes_per_triangle,
-            WideTree::Compressed(w, c) => c.stats(w.config.ct, w.config.ci).node_bytes_per_triangle,
+            WideTree::Compressed(_, c) => c.node_bytes_per_triangle(),
         }
     }
 

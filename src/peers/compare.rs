@@ -570,11 +570,13 @@ pub fn run_scene(
     // tracer's) and every wide tree on the device.
     let wide_tracer = match gpu {
         Some(g) if !wides.is_empty() => {
-            let mut variants: Vec<_> = wides
-                .iter()
-                .map(|(_, wt)| wt.width().variant(Query::Closest, false))
-                .collect();
-            variants.dedup();
+            let mut variants = Vec::new();
+            for (_, wt) in &wides {
+                let v = wt.width().variant(Query::Closest, false);
+                if !variants.contains(&v) {
+                    variants.push(v);
+                }
+            }
             Some(WideTracer::new(g, &variants, 2).map_err(|e| e.to_string())?)
         }
         _ => None,
