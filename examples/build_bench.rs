@@ -316,28 +316,38 @@ fn run_scene(
             st.exact_cost
         );
     }
-    // Cost of one visit-probability evaluation, over the SAH tree's node boxes (one thread).
+    // Cost of one visit-probability evaluation, over the SAH tree's node boxes (one thread); the
+    // exact metric over an evenly strided sample of at most 20,000 of them (every depth), with and
+    // without its small-node expansion.
     let node_boxes: Vec<Aabb> = rows[0].2.nodes.iter().map(|n| n.bounds).collect();
+    let stride = node_boxes.len().div_ceil(20_000).max(1);
+    let sample: Vec<Aabb> = node_boxes.iter().step_by(stride).copied().collect();
     let mut line = String::from("metric evaluation, ns per call over the SAH tree's nodes:");
-    for h in Heuristic::ALL {
-        let metric = siroh::bvh::Metric::new(h, &rows[0].2.scene);
-        let take = if h == Heuristic::Exact {
-            node_boxes.len().min(20_000)
-        } else {
-            node_boxes.len()
-        };
+    let scene_box = siroh::bvh::Box3::from(&rows[0].2.scene);
+    let unexpanded =
+        |b: &Aabb| siroh::bvh::p_exact_unexpanded(&siroh::bvh::Box3::from(b), &scene_box);
+    let mut time = |name: &str, boxes: &[Aabb], p: &dyn Fn(&Aabb) -> f64| {
         let t = Instant::now();
         let mut acc = 0.0;
-        for b in &node_boxes[..take] {
-            acc += metric.visit_probability(std::hint::black_box(b));
+        for b in boxes {
+            acc += p(std::hint::black_box(b));
         }
         std::hint::black_box(acc);
         line += &format!(
-            " {} {:.1}",
-            h.name(),
-            t.elapsed().as_secs_f64() * 1e9 / take as f64
+            " {name} {:.1}",
+            t.elapsed().as_secs_f64() * 1e9 / boxes.len() as f64
         );
+    };
+    for h in Heuristic::ALL {
+        let metric = siroh::bvh::Metric::new(h, &rows[0].2.scene);
+        let boxes = if h == Heuristic::Exact {
+            &sample
+        } else {
+            &node_boxes
+        };
+        time(h.name(), boxes, &|b| metric.visit_probability(b));
     }
+    time("exact-unexpanded", &sample, &unexpanded);
     println!("{line}");
     let m = |k: usize| rows[k].1 .0;
     println!(

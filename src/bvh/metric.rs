@@ -81,8 +81,8 @@ fn face_area(n: &Box3, ax: usize) -> f64 {
 /// SIROH visit probability (Fabianowski et al. 2009 as reconstructed in SPEC §2):
 /// `(V(N) + Σ_i V(R'_i)·A(N_i)/A(R'_i)) / V(S)`, with S thickened (module docs).
 pub fn p_siroh(node: &Box3, scene: &Box3) -> f64 {
-    interior_probability(node, scene, |n, r, ax| {
-        r.volume() * face_area(n, ax) / r.area()
+    interior_probability(node, scene, |n, s| {
+        per_slab(n, s, |n, r, ax| r.volume() * face_area(n, ax) / r.area())
     })
 }
 
@@ -90,17 +90,32 @@ pub fn p_siroh(node: &Box3, scene: &Box3) -> f64 {
 /// better than 1e-4 relative error for nodes down to 1e-8 of the scene extent (see
 /// [`exact`](super::exact) for how), with S thickened (module docs).
 pub fn p_exact(node: &Box3, scene: &Box3) -> f64 {
-    interior_probability(node, scene, exact::slab_integral)
+    interior_probability(node, scene, exact::interior_sum)
+}
+
+/// [`p_exact`] with every face through the closed form or the quadrature, never the small-node
+/// expansion: the reference the expansion is checked against (tests, `build_bench`).
+#[doc(hidden)]
+pub fn p_exact_unexpanded(node: &Box3, scene: &Box3) -> f64 {
+    interior_probability(node, scene, |n, s| per_slab(n, s, exact::slab_integral))
+}
+
+/// `Σ slab_term(N, R'_i, axis)` over the slabs of positive volume.
+fn per_slab(n: &Box3, s: &Box3, slab_term: impl Fn(&Box3, &Box3, usize) -> f64) -> f64 {
+    let mut total = 0.0;
+    for (ax, r) in slabs(n, s) {
+        if r.volume() > 0.0 {
+            total += slab_term(n, &r, ax);
+        }
+    }
+    total
 }
 
 /// The interior-origin visit probability shared by SIROH and the exact metric:
-/// `(V(N) + Σ_i slab_term(N, R'_i, axis)) / V(S)` over the slabs of positive volume, with S
-/// thickened, the node spanning the widened axes, and the degenerate cases of the module docs.
-fn interior_probability(
-    node: &Box3,
-    scene: &Box3,
-    slab_term: impl Fn(&Box3, &Box3, usize) -> f64,
-) -> f64 {
+/// `(V(N) + slab_sum(N, S)) / V(S)`, `slab_sum` the sum of the slab terms over the slabs of
+/// positive volume, with S thickened, the node spanning the widened axes, and the degenerate cases
+/// of the module docs.
+fn interior_probability(node: &Box3, scene: &Box3, slab_sum: impl Fn(&Box3, &Box3) -> f64) -> f64 {
     let (s, widened) = scene.thickened_axes();
     if node.is_empty() && node.is_finite() {
         return 0.0;
@@ -113,13 +128,7 @@ fn interior_probability(
     if !(v_s > 0.0 && v_s.is_finite()) {
         return 1.0;
     }
-    let mut total = n.volume();
-    for (ax, r) in slabs(&n, &s) {
-        if r.volume() > 0.0 {
-            total += slab_term(&n, &r, ax);
-        }
-    }
-    let p = total / v_s;
+    let p = (n.volume() + slab_sum(&n, &s)) / v_s;
     if p.is_finite() {
         p.clamp(0.0, 1.0)
     } else {

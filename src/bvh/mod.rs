@@ -35,7 +35,7 @@ pub(crate) mod testutil;
 
 pub use box3::Box3;
 pub use epo::{epo, epo_flat, Epo};
-pub use metric::{p_exact, p_sah, p_siroh, Metric};
+pub use metric::{p_exact, p_exact_unexpanded, p_sah, p_siroh, Metric};
 pub use optimize::{optimize, OptimizeConfig, OptimizeReport, PassReport, MAX_TREELET_LEAVES};
 pub use rayfield::{FieldConfig, FieldInfo, RayField, Segment};
 pub use stats::TreeStats;

@@ -1024,3 +1024,81 @@ fn filtered_siroh_builds_are_the_f64_builds() {
         }
     }
 }
+
+/// The small-node expansion of the exact metric (`exact::pair_expansion`) against the closed form
+/// / quadrature it replaces, on random nodes (1e-6 … 0.4 of the scene, cubes, slabs, needles)
+/// anywhere in cubic, long, flat-ish and offset scenes: its error never exceeds its bound plus the
+/// reference's own error (also cut into sub-faces), and where `p_exact` uses it the result agrees with
+/// `p_exact_unexpanded` to the documented budget.
+#[test]
+fn exact_expansion_is_within_its_bound() {
+    let scenes = [
+        Box3::new(DVec3::ZERO, DVec3::ONE),
+        Box3::new(DVec3::new(-3.0, 0.0, 0.0), DVec3::new(3.0, 1.0, 0.5)),
+        Box3::new(DVec3::ZERO, DVec3::new(200.0, 200.0, 20.0)),
+        Box3::new(
+            DVec3::new(1.5e5, -2.0e5, 7.0e4),
+            DVec3::new(1.5e5 + 30.0, -2.0e5 + 8.0, 7.0e4 + 40.0),
+        ),
+        Box3::new(DVec3::ZERO, DVec3::new(1e3, 1.0, 1e-3)),
+    ];
+    let mut rng = Rng::new(0x5eed_e4a1);
+    let (mut checked, mut used, mut worst_ratio, mut worst_p) = (0usize, 0usize, 0.0f64, 0.0f64);
+    for s in &scenes {
+        let e = s.extent();
+        for i in 0..1500 {
+            // Node size: log-uniform 1e-6 … 0.4 of each scene edge, shape from cube to needle.
+            let size = 10f64.powf(-6.0 + 5.6 * rng.f64());
+            let shape =
+                DVec3::new(rng.f64(), rng.f64(), rng.f64()).map(|t| 10f64.powf(-2.0 * t * t));
+            let ext = e * size * shape;
+            let lo = s.lo + (e - ext) * DVec3::new(rng.f64(), rng.f64(), rng.f64());
+            let n = Box3::new(lo, (lo + ext).min(s.hi));
+            for ax in 0..3 {
+                // The plain expansion, and the one cut into sub-faces for a random budget.
+                let budget = 10f64.powf(-8.0 - 8.0 * rng.f64()) * s.volume();
+                let Some((v, b)) = (if i % 2 == 0 {
+                    exact::pair_expansion(&n, s, ax)
+                } else {
+                    exact::pair_expansion_within(&n, s, ax, budget)
+                }) else {
+                    continue;
+                };
+                let mut reference = 0.0;
+                for (k, slab) in metric::slabs(&n, s).into_iter().skip(2 * ax).take(2) {
+                    if slab.volume() > 0.0 {
+                        reference += exact::slab_integral(&n, &slab, k);
+                    }
+                }
+                let err = (v - reference).abs();
+                // The reference is good to ~2e-6 relative (closed form 1e-6, quadrature panels).
+                let slack = 1e-5 * reference.abs() + 1e-300;
+                assert!(
+                    err <= b + slack,
+                    "scene {s:?} node {n:?} axis {ax} (case {i}): expansion {v} reference \
+                     {reference} error {err:.3e} > bound {b:.3e}"
+                );
+                if b > 1e3 * slack {
+                    worst_ratio = worst_ratio.max(err / b);
+                }
+                checked += 1;
+            }
+            let (p, q) = (p_exact(&n, s), p_exact_unexpanded(&n, s));
+            let r = rel(p, q);
+            worst_p = worst_p.max(r);
+            assert!(
+                r <= 2e-5,
+                "scene {s:?} node {n:?}: p_exact {p} unexpanded {q} (rel {r:.2e})"
+            );
+            used += usize::from(p != q);
+        }
+    }
+    eprintln!(
+        "expansion: {checked} face pairs checked, worst error / bound {worst_ratio:.3} where the \
+         bound is large; p_exact differs from the unexpanded value on {used} nodes, worst {worst_p:.1e}"
+    );
+    assert!(
+        checked > 10_000 && used > 1000,
+        "too few cases exercised the expansion"
+    );
+}
