@@ -3,14 +3,16 @@
 //!     SIROH_SCENE_DIR=../shared/scenes cargo run --release --example build_bench -- \
 //!         [--repeat N] [--rays N] [--threads N] [--no-exact] [--exact-sweep] [--bins-table] [SCENE ...]
 //!
-//! The four fast variants (SAH and SIROH, binned and sweep) are built on a one-thread pool and on
-//! a pool of `--threads` threads (default: every core), interleaved; the speed-up and the SIROH/SAH
-//! time ratios are printed as paired geometric means with 95 % bootstrap intervals, and a tree
+//! The five fast variants (SAH and SIROH, binned and sweep, and binned exact where it matters —
+//! `exact-n` in the tables, issue 15 part 3) are built on a one-thread pool and on a pool of
+//! `--threads` threads (default: every core), interleaved; the speed-up, the SIROH/SAH and the
+//! exact-where-needed/SIROH time ratios are printed as paired geometric means with 95 % bootstrap intervals, and a tree
 //! that differs between the two pools is an error (the builder is deterministic).
 //! SCENE is a folder name under `$SIROH_SCENE_DIR` (default: sibenik sponza conference). Variants
 //! are run interleaved, `--repeat` times each after one warm-up; medians with min and max are
-//! printed next to every tree's cost under all three metrics. Exact-metric builds run once (they
-//! are slow); sweep + exact only with `--exact-sweep`. Traversal: random interior rays (origins
+//! printed next to every tree's cost under all three metrics. Builds with every plane priced
+//! exactly (`exact` in the tables: `--exact-everywhere`) run once (they are slow), and not with
+//! `--no-exact`; sweep + exact only with `--exact-sweep`. Traversal: random interior rays (origins
 //! uniform in the scene box, directions uniform), closest hit, on all cores and on one thread.
 //! `--bins-table` prints, instead, bin count against build time and tree cost (SAH and SIROH).
 //! `--check-filter` checks, instead, that binned SIROH through its f32 filter builds the tree the
@@ -133,6 +135,15 @@ fn main() {
     }
 }
 
+/// A variant's name in the tables: the metric, `exact-n` for the exact metric where it matters
+/// (binned, not `exact_everywhere`).
+fn label(c: &BuildConfig) -> &'static str {
+    match (c.heuristic, c.split) {
+        (Heuristic::Exact, SplitSearch::Binned { .. }) if !c.exact_everywhere => "exact-n",
+        (h, _) => h.name(),
+    }
+}
+
 fn cfg(h: Heuristic, split: SplitSearch) -> BuildConfig {
     BuildConfig {
         heuristic: h,
@@ -178,6 +189,8 @@ fn run_scene(
         cfg(Heuristic::Siroh, binned),
         cfg(Heuristic::Sah, SplitSearch::Sweep),
         cfg(Heuristic::Siroh, SplitSearch::Sweep),
+        // The exact metric where it matters (binned, issue 15 part 3).
+        cfg(Heuristic::Exact, binned),
     ];
     // Every variant on one thread and on all, interleaved: per repeat, each variant once on each
     // pool, the pools' order alternating between repeats and the variants' order reversed on
@@ -247,8 +260,8 @@ fn run_scene(
         let (mut a, mut b) = (times[k].clone(), times_all[k].clone());
         let s = ratio(&times[k], &times_all[k]);
         println!(
-            "  {:<6} {:<7} one thread {:>8.1} ms, all threads {:>8.1} ms, speed-up {}",
-            c.heuristic.name(),
+            "  {:<7} {:<7} one thread {:>8.1} ms, all threads {:>8.1} ms, speed-up {}",
+            label(c),
             c.split.name(),
             stats_ms(&mut a).0,
             stats_ms(&mut b).0,
@@ -262,6 +275,11 @@ fn run_scene(
         ratio_cell(ratio(&times[3], &times[2])),
         ratio_cell(ratio(&times_all[3], &times_all[2])),
     );
+    println!(
+        "  exact-where-needed/SIROH time ratio (paired, binned): one thread {}, all threads {}",
+        ratio_cell(ratio(&times[4], &times[1])),
+        ratio_cell(ratio(&times_all[4], &times_all[1])),
+    );
     let mut rows: Vec<(BuildConfig, (f64, f64, f64), Bvh)> = Vec::new();
     for ((c, mut t), b) in fast.iter().zip(times).zip(trees) {
         let b = b.ok_or("no tree")?;
@@ -269,7 +287,10 @@ fn run_scene(
     }
     let mut slow = Vec::new();
     if args.exact {
-        slow.push(cfg(Heuristic::Exact, binned));
+        slow.push(BuildConfig {
+            exact_everywhere: true,
+            ..cfg(Heuristic::Exact, binned)
+        });
     }
     if args.exact_sweep {
         slow.push(cfg(Heuristic::Exact, SplitSearch::Sweep));
@@ -302,7 +323,7 @@ fn run_scene(
         let st = b.stats(&def);
         println!(
             "{:<7} {:<7} {:>10.1} {:>10.1} {:>10.1} {:>8.2} {:>8} {:>7} {:>5} {:>10.4} {:>10.4} {:>10.4}",
-            c.heuristic.name(),
+            label(c),
             c.split.name(),
             med,
             lo,

@@ -1020,6 +1020,7 @@ fn random_boxes_never_panic_hang_or_cost_non_finite() {
             max_leaf: min_leaf + rng.below(12) as u32,
             max_depth: *rng.pick(&[1, 4, 16, MAX_DEPTH]),
             optimize: rng.below(2) == 0,
+            exact_everywhere: rng.below(4) == 0,
         };
         let first_bad = boxes.iter().zip(&centroids).position(|(b, c)| {
             b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite()

@@ -6,7 +6,7 @@ use glam::Vec3A;
 use rayon::prelude::*;
 
 use super::filter::{Bin32, Siroh32, TAU};
-use super::pricer::{best_plane, BinCount, Pricer};
+use super::pricer::{best_plane, plane_costs, BinCount, Pricer};
 use super::topdown::{Bx, NodeP, Prim, Split, SplitSearcher, TopDown};
 
 /// Fewest bins a node uses (see [`Binned`]).
@@ -578,6 +578,80 @@ fn bin(
     }
 }
 
+impl<P: Pricer> Binned<'_, P> {
+    /// The split of a node re-priced under the exact metric ([`super::hybrid`]): every plane's
+    /// SIROH cost, then exact costs in increasing SIROH cost while a plane could still beat the
+    /// best exact cost; the best by exact cost, its cost scaled to the node's SIROH p (`p_s`) for
+    /// the leaf decision.
+    #[allow(clippy::too_many_arguments)]
+    fn find_exact(
+        &mut self,
+        h: &super::hybrid::Hybrid,
+        base: &TopDown,
+        n: usize,
+        nb: usize,
+        ext: Vec3A,
+        bounds: &Bx,
+        p_s: f64,
+    ) -> Option<Split> {
+        let (ct, ci) = (base.cfg.ct, base.cfg.ci);
+        // (SIROH cost, axis, first right bin) of every distinct plane.
+        let mut planes: Vec<(f64, usize, usize)> = Vec::with_capacity(3 * nb);
+        for ax in 0..3 {
+            if ext[ax] <= 0.0 {
+                continue;
+            }
+            let k = self.pricer.prep_nonempty(
+                &self.bin_box[ax][..nb],
+                &self.bin_cnt[ax][..nb],
+                &mut self.prep,
+                &mut self.prep_n,
+                &mut self.prep_at,
+            );
+            let (prep, prep_n, at) = (&self.prep, &self.prep_n, &self.prep_at);
+            plane_costs(
+                &self.pricer,
+                k,
+                |i| prep[i],
+                |i| prep_n[i],
+                &mut self.right,
+                (p_s * ct, ci),
+                |j, c| planes.push((c, ax, usize::from(at[j]) + 1)),
+            );
+        }
+        // Increasing SIROH cost; ties keep axis and position order (a stable sort), so the
+        // choice never depends on anything but the node.
+        planes.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let p_e = h.p(bounds);
+        let union = |b: &[Bx]| b.iter().fold(Bx::EMPTY, |a, &b| a.union(b));
+        let mut evaluations = 1u64;
+        let mut rho = f64::INFINITY;
+        let mut best: Option<(f64, usize, usize, Bx, Bx)> = None;
+        for &(c_s, ax, pos) in &planes {
+            if let Some((c_best, ..)) = best {
+                if c_s * rho * (1.0 - super::hybrid::SLACK) >= c_best {
+                    break;
+                }
+            }
+            let bins = &self.bin_box[ax][..nb];
+            let (l, r) = (union(&bins[..pos]), union(&bins[pos..]));
+            let n_l: u32 = self.bin_cnt[ax][..pos].iter().map(|c| c.0).sum();
+            let n_r = n as u32 - n_l;
+            let c_e = p_e * ct + ci * (h.p(&l) * f64::from(n_l) + h.p(&r) * f64::from(n_r));
+            evaluations += 2;
+            rho = rho.min(c_e / c_s);
+            if best.is_none_or(|(c, ..)| c_e < c) {
+                best = Some((c_e, ax, pos, l, r));
+            }
+        }
+        h.tally.add(evaluations);
+        let (c_e, axis, pos, l, r) = best?;
+        // Scaled so that `cost < p_s·n·C_I` is the exact metric's `c_e < p_e·n·C_I`.
+        let cost = if p_e > 0.0 { c_e * (p_s / p_e) } else { c_e };
+        Some(Split::new(cost, axis, pos, l, r))
+    }
+}
+
 impl<P: Pricer> SplitSearcher for Binned<'_, P> {
     type Fork<'b>
         = Binned<'b, P>
@@ -642,9 +716,15 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
         // neighbour exactly (same sides), and the plane right of the last non-empty bin has no
         // right side, so per axis only the planes between consecutive non-empty bins are priced:
         // over the non-empty bins, prepared once each.
+        let p_parent = p_parent.exact_or(|| self.p(bounds));
+        let pricer = self.pricer;
+        if let Some(h) = pricer.hybrid() {
+            if h.applies(p_parent, n) {
+                return self.find_exact(h, base, n, nb, ext, bounds, p_parent);
+            }
+        }
         let mut best: Option<(usize, usize)> = None;
         let mut best_cost = f64::INFINITY;
-        let p_parent = p_parent.exact_or(|| self.p(bounds));
         let pricer = &self.pricer;
         let base_cost = p_parent * base.cfg.ct;
         for ax in 0..3 {

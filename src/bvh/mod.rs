@@ -16,6 +16,7 @@ pub mod epo;
 pub mod exact;
 mod filter;
 mod flatten;
+pub mod hybrid;
 pub mod metric;
 mod optimize;
 mod pricer;
@@ -35,6 +36,7 @@ pub(crate) mod testutil;
 
 pub use box3::Box3;
 pub use epo::{epo, epo_flat, Epo};
+pub use hybrid::ExactPricing;
 pub use metric::{p_exact, p_exact_unexpanded, p_sah, p_siroh, Metric};
 pub use optimize::{optimize, OptimizeConfig, OptimizeReport, PassReport, MAX_TREELET_LEAVES};
 pub use rayfield::{FieldConfig, FieldInfo, RayField, Segment};
@@ -166,6 +168,12 @@ pub struct BuildConfig {
     /// the other metrics). Not serialized: reports write its [`RayField::info`].
     #[serde(skip)]
     pub rays: Option<&'static RayField>,
+    /// The exact metric (`heuristic` [`Heuristic::Exact`]) with the binned search: price every
+    /// candidate plane of every node exactly, instead of only where SIROH and the exact metric
+    /// could rank the best planes differently ([`ExactWhere`], the default). The sweep search
+    /// always prices every plane exactly.
+    #[serde(default)]
+    pub exact_everywhere: bool,
 }
 
 /// Default and largest depth cap: the GPU's fixed traversal stack minus a margin of 8 entries.
@@ -184,6 +192,7 @@ impl Default for BuildConfig {
             max_depth: MAX_DEPTH,
             optimize: false,
             rays: None,
+            exact_everywhere: false,
         }
     }
 }

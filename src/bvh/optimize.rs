@@ -739,6 +739,7 @@ impl<'a> Optimizer<'a> {
             config: tree.config,
             build_ms: tree.build_ms,
             optimize: Vec::new(),
+            exact_pricing: tree.exact_pricing,
         }
     }
 }

@@ -65,6 +65,11 @@ pub(super) trait Pricer: Copy + Send + Sync {
     fn filter(&self) -> Option<&Siroh32> {
         None
     }
+    /// The exact re-pricing of [`super::hybrid`], for the pricer that has it.
+    #[inline(always)]
+    fn hybrid(&self) -> Option<&super::hybrid::Hybrid<'_>> {
+        None
+    }
     /// `(p(a), p(b))`, bit for bit what [`Pricer::side_costs`] multiplies by the counts.
     #[inline(always)]
     fn side_ps(&self, a: &Self::Acc, b: &Self::Acc) -> (f64, f64) {
@@ -167,6 +172,35 @@ pub(super) fn best_plane<P: Pricer>(
         }
     }
     (best_j != usize::MAX).then_some((best, best_j))
+}
+
+/// Every plane's cost through `k` prepared items in order (as [`best_plane`] numbers and prices
+/// them): `out(j, cost)` for each plane `j` in `0..k − 1`; `right` is scratch of at least `k − 1`.
+pub(super) fn plane_costs<P: Pricer>(
+    pr: &P,
+    k: usize,
+    item: impl Fn(usize) -> P::Acc,
+    count: impl Fn(usize) -> u32,
+    right: &mut [f64],
+    (base, ci): (f64, f64),
+    mut out: impl FnMut(usize, f64),
+) {
+    if k < 2 {
+        return;
+    }
+    let planes = k - 1;
+    let (mut acc, mut n_r) = (P::EMPTY, 0u32);
+    for j in (0..planes).rev() {
+        acc = P::join(acc, item(j + 1));
+        n_r += count(j + 1);
+        right[j] = pr.side_cost(&acc, n_r);
+    }
+    let (mut acc, mut n_l) = (P::EMPTY, 0u32);
+    for (j, &r) in right[..planes].iter().enumerate() {
+        acc = P::join(acc, item(j));
+        n_l += count(j);
+        out(j, base + ci * (pr.side_cost(&acc, n_l) + r));
+    }
 }
 
 /// [`Pricer::side_costs`] under SAH with SSE2 (in the x86-64 baseline): both sides priced at once

@@ -877,6 +877,15 @@ fn builds_are_the_same_on_any_number_of_threads() {
             ..BuildConfig::default()
         },
     ));
+    // The exact metric where it matters, on a tree big enough to fork.
+    cases.push((
+        "random 70k",
+        &big,
+        BuildConfig {
+            heuristic: Heuristic::Exact,
+            ..BuildConfig::default()
+        },
+    ));
     for (name, tris, cfg) in cases {
         let one = build_on(1, tris, &cfg);
         assert!(is_preorder(&one), "{name} {cfg:?}: not in preorder");
@@ -1101,4 +1110,84 @@ fn exact_expansion_is_within_its_bound() {
         checked > 10_000 && used > 1000,
         "too few cases exercised the expansion"
     );
+}
+
+/// The exact metric where it matters (`hybrid`, the default for `--heuristic exact` binned)
+/// against every plane priced exactly (`exact_everywhere`): on rooms with large floor triangles on
+/// and near a coordinate plane, boxes and slivers, random soups in cubic and long scenes and the
+/// built-in room and Cornell box, its tree's exact cost is within 0.5 % of the all-exact build's,
+/// it prices some nodes exactly but far from all, and it is deterministic.
+#[test]
+fn exact_where_needed_is_within_half_a_percent_of_all_exact() {
+    use crate::scene::procedural::{self, FloorRoom};
+    let mut scenes: Vec<(String, Vec<Triangle>)> = Vec::new();
+    for (k, (floor_y, uneven, wall_x)) in
+        [(0.0, 0.0, 0.0417), (-0.0602, 1e-4, 0.0), (3.0, 0.0, 2.5)]
+            .into_iter()
+            .enumerate()
+    {
+        let room = procedural::floor_room(&FloorRoom {
+            extent: 20.0,
+            floor_y,
+            uneven,
+            wall_x,
+            boxes: 60,
+            offset: Vec3::new(0.0, 0.0, 1e3 * k as f32),
+            seed: 7 + k as u32,
+        });
+        scenes.push((format!("floor room {k}"), room.triangles.clone()));
+    }
+    let mut rng = Rng::new(99);
+    let cube = Aabb::new(Vec3::ZERO, Vec3::splat(10.0));
+    let long = Aabb::new(Vec3::ZERO, Vec3::new(200.0, 4.0, 6.0));
+    scenes.push(("soup".into(), random_triangles(&mut rng, 3000, &cube, 0.8)));
+    scenes.push((
+        "long soup".into(),
+        random_triangles(&mut rng, 3000, &long, 1.5),
+    ));
+    for name in ["room", "cornell"] {
+        let sc = procedural::build(name, Default::default()).expect("built-in scene");
+        scenes.push((name.into(), sc.triangles.clone()));
+    }
+    for (name, tris) in &scenes {
+        let cfg = BuildConfig {
+            heuristic: Heuristic::Exact,
+            ..BuildConfig::default()
+        };
+        let all = BuildConfig {
+            exact_everywhere: true,
+            ..cfg
+        };
+        let (hyb, every) = (
+            build_triangles(tris, &cfg).unwrap(),
+            build_triangles(tris, &all).unwrap(),
+        );
+        let (c_h, c_a) = (
+            hyb.cost(Heuristic::Exact, &cfg),
+            every.cost(Heuristic::Exact, &cfg),
+        );
+        let e = hyb
+            .exact_pricing
+            .expect("the where-needed build reports its exact pricing");
+        eprintln!(
+            "{name}: {} triangles, exact cost where needed {c_h:.4}, everywhere {c_a:.4} ({:+.3} %), \
+             {} of {} nodes priced exactly ({} evaluations)",
+            tris.len(),
+            100.0 * (c_h / c_a - 1.0),
+            e.nodes,
+            hyb.nodes.len(),
+            e.evaluations
+        );
+        assert!(c_h <= 1.005 * c_a, "{name}: {c_h} against all-exact {c_a}");
+        assert!(
+            e.nodes > 0 && (e.nodes as usize) < hyb.nodes.len(),
+            "{name}: {e:?}"
+        );
+        assert!(every.exact_pricing.is_none());
+        let again = build_triangles(tris, &cfg).unwrap();
+        assert_eq!(
+            again.prim_order, hyb.prim_order,
+            "{name}: not deterministic"
+        );
+    }
 }

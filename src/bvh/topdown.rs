@@ -14,6 +14,7 @@ use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
 
 use super::binned::Binned;
+use super::hybrid::{ExactTally, Hybrid, HybridPricer};
 use super::metric::Metric;
 use super::optimize::{optimize, OptimizeConfig, PassReport};
 use super::pricer::{any_pricer, BoxPricer, Pricer, SahPricer, SirohPricer};
@@ -189,6 +190,7 @@ fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig, filter: bool) -
         })
         .collect();
     let base = TopDown { prims: &prims, cfg };
+    let tally = ExactTally::default();
     let (nodes, prim_order) = match cfg.heuristic {
         // A scene of zero area gives every box p = 1 under SAH, which the general pricer does.
         Heuristic::Sah => match metric.sah_inv_area() {
@@ -197,6 +199,21 @@ fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig, filter: bool) -
         },
         Heuristic::Siroh if filter => search(&base, SirohPricer::new(metric), &scene),
         Heuristic::Siroh => search(&base, SirohPricer::without_filter(metric), &scene),
+        Heuristic::Exact
+            if matches!(cfg.split, SplitSearch::Binned { .. }) && !cfg.exact_everywhere =>
+        {
+            let siroh = Metric::new(Heuristic::Siroh, &scene);
+            let hybrid = Hybrid {
+                exact: metric,
+                total: prims.len() as f64,
+                tally: &tally,
+            };
+            let pricer = HybridPricer {
+                siroh: SirohPricer::without_filter(siroh),
+                hybrid,
+            };
+            search(&base, pricer, &scene)
+        }
         Heuristic::Exact => search(&base, any_pricer(metric), &scene),
         Heuristic::Rays => match metric.rays_field() {
             Some(f) => search(
@@ -217,6 +234,10 @@ fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig, filter: bool) -
         config: *cfg,
         build_ms,
         optimize: Vec::new(),
+        exact_pricing: (cfg.heuristic == Heuristic::Exact
+            && matches!(cfg.split, SplitSearch::Binned { .. })
+            && !cfg.exact_everywhere)
+            .then(|| tally.get()),
     };
     #[cfg(debug_assertions)]
     if let Err(e) = bvh.validate(boxes) {

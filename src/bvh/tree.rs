@@ -49,4 +49,7 @@ pub struct Bvh {
     /// What the optimizer did, one report per stage (one metric each), when it ran
     /// ([`BuildConfig::optimize`]); empty otherwise.
     pub optimize: Vec<OptimizeReport>,
+    /// How much exact pricing the greedy build did (the exact metric with the binned search,
+    /// where it matters: [`super::hybrid`]; `None` for every other build).
+    pub exact_pricing: Option<super::ExactPricing>,
 }

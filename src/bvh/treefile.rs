@@ -261,6 +261,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<TreeFile, String> {
             },
             build_ms: 0.0,
             optimize: Vec::new(),
+            exact_pricing: None,
         },
     })
 }

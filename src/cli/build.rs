@@ -41,6 +41,12 @@ pub struct BuildArgs {
     /// with an iterated local search (README "Commands"). Prints the cost after each pass.
     #[arg(long)]
     pub optimize: bool,
+    /// With `--heuristic exact --split binned`: price every plane of every node under the exact
+    /// metric, not only where SIROH and the exact metric could rank the best planes differently
+    /// (the default, README "The exact metric where it matters"; the report's `exact_pricing`
+    /// counts the nodes priced exactly).
+    #[arg(long)]
+    pub exact_everywhere: bool,
     /// Do not price the tree under the exact metric (on millions of triangles that takes most of
     /// the time); `exact_cost` is then null.
     #[arg(long)]
@@ -110,6 +116,10 @@ pub struct BuildReport {
     pub leaf_size_histogram: Vec<usize>,
     /// Time to price the tree under all three metrics, milliseconds.
     pub stats_ms: f64,
+    /// How much exact pricing the build did (`--heuristic exact --split binned` without
+    /// `--exact-everywhere`: nodes whose planes were priced exactly, exact evaluations); null for
+    /// every other build.
+    pub exact_pricing: Option<bvh::ExactPricing>,
     /// What loading read and dropped.
     pub load: LoadStats,
     /// End-point overlap and ray-set cost (`crate::measures`; None with `--no-measures`).
@@ -184,6 +194,7 @@ impl BuildReport {
             exact_cost: (!stats.exact_cost.is_nan()).then_some(stats.exact_cost),
             leaf_size_histogram: stats.leaf_size_histogram,
             stats_ms,
+            exact_pricing: None,
             load,
             measures: None,
             rays_cost: stats.rays_cost,
@@ -207,6 +218,7 @@ pub fn config(args: &BuildArgs) -> Result<BuildConfig, bvh::BvhError> {
         ci: args.ci.unwrap_or(defaults.ci),
         max_leaf: args.max_leaf.unwrap_or(defaults.max_leaf),
         optimize: args.optimize,
+        exact_everywhere: args.exact_everywhere,
         ..defaults
     };
     cfg.check()?;
@@ -259,6 +271,7 @@ pub fn build_report(
         scene.stats,
         tree.optimize.clone(),
     );
+    report.exact_pricing = tree.exact_pricing;
     if args.tree.is_some() {
         report.split = split;
         report.bins = None;
@@ -344,7 +357,7 @@ pub fn summary(r: &BuildReport) -> String {
         "scene {}: {} triangles ({} read, {} zero-area dropped, {} objects{}), loaded in {:.1} ms\n\
          tree: {} {}{bins}{}, ct {} ci {}: {} nodes, {} leaves, max depth {}, built in {:.1} ms\n\
          cost: sah {:.4}  siroh {:.4}  exact {}{}  (priced in {:.1} ms)\n\
-         leaf sizes (size:count): {}{}",
+         leaf sizes (size:count): {}{}{}",
         r.scene,
         r.triangles,
         r.load.triangles_read,
@@ -369,6 +382,10 @@ pub fn summary(r: &BuildReport) -> String {
             .map_or(String::new(), |c| format!("  rays {c:.4}")),
         r.stats_ms,
         hist.join(" "),
+        r.exact_pricing.map_or(String::new(), |e| format!(
+            "\nexact metric where it matters: {} of {} nodes priced exactly ({} evaluations)",
+            e.nodes, r.nodes, e.evaluations
+        )),
         r.fitted.as_ref().map_or(String::new(), |f| format!(
             "\nfitted metric: {}×{}×{} cells, {} segments, prior {}, fitted in {:.0} ms from {}",
             f.dims[0], f.dims[1], f.dims[2], f.segments, f.prior, f.ms, f.sample

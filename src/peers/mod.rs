@@ -86,6 +86,7 @@ pub(crate) fn convert<'a>(
         config: BuildConfig::default(),
         build_ms,
         optimize: Vec::new(),
+        exact_pricing: None,
     })
 }
 

@@ -1,0 +1,127 @@
+//! The exact metric where it could change a decision ("exact where needed", issue 15 part 3): the
+//! binned search prices every plane under SIROH, its closed-form approximation (hundreds of times
+//! cheaper), and re-prices planes under the exact metric only where the two could rank the best
+//! planes differently.
+//!
+//! At a node whose share of the tree's cost can matter — its SIROH leaf cost `p·n` at least
+//! [`MIN_SHARE`] of the root's, `n` the whole scene's primitive count — the planes are taken in
+//! increasing SIROH cost `c_s`: the SIROH-best is priced exactly (`c_e`, the node's own p exact
+//! too), and so is each next plane while it could still beat the best exact cost found, `c_s·ρ <
+//! c_e*`, with `ρ` the smallest ratio `c_e / c_s` seen at the node so far less [`SLACK`] (SIROH's
+//! error relative to the exact metric, measured where it matters: at this node, on its own
+//! candidates; across a node's candidates it varies far less than SIROH's −9 … +16 % error over
+//! arbitrary boxes). The node takes the best plane by exact cost. Below (nodes deep in the tree,
+//! whose share of the cost is small), the node is SIROH's. The root's neighbourhood is always
+//! re-priced (its nodes have the largest `p·n`).
+//!
+//! The leaf-or-split decision compares the split cost with `p·n·C_I` in the node's own
+//! probability: a re-priced node's exact split cost is scaled by `p_SIROH / p_exact` of the node,
+//! which makes that comparison the exact metric's own. The build counts the nodes re-priced and
+//! the exact evaluations ([`ExactPricing`]).
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use serde::{Deserialize, Serialize};
+
+use super::metric::Metric;
+use super::pricer::{Pricer, SirohPricer};
+use super::topdown::Bx;
+use crate::bvh::metric::SirohBox;
+
+/// Nodes whose SIROH leaf cost `p·n` is below this fraction of the root's (the scene's primitive
+/// count) are SIROH's alone.
+pub const MIN_SHARE: f64 = 1e-4;
+
+/// How far below the smallest exact-to-SIROH cost ratio seen at a node another plane's ratio is
+/// assumed possible (relative).
+pub const SLACK: f64 = 0.03;
+
+/// How much exact pricing a build did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ExactPricing {
+    /// Nodes whose planes were (partly) priced under the exact metric.
+    pub nodes: u64,
+    /// Exact visit-probability evaluations (node and side boxes).
+    pub evaluations: u64,
+}
+
+/// The counters behind [`ExactPricing`], shared by a build's tasks.
+#[derive(Default)]
+pub(super) struct ExactTally {
+    nodes: AtomicU64,
+    evaluations: AtomicU64,
+}
+
+impl ExactTally {
+    pub(super) fn add(&self, evaluations: u64) {
+        self.nodes.fetch_add(1, Ordering::Relaxed);
+        self.evaluations.fetch_add(evaluations, Ordering::Relaxed);
+    }
+
+    pub(super) fn get(&self) -> ExactPricing {
+        ExactPricing {
+            nodes: self.nodes.load(Ordering::Relaxed),
+            evaluations: self.evaluations.load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// What the binned search needs to re-price a node's planes exactly.
+#[derive(Clone, Copy)]
+pub(super) struct Hybrid<'a> {
+    /// The exact metric of the scene.
+    pub(super) exact: Metric,
+    /// The scene's primitive count (the root's leaf cost per unit p).
+    pub(super) total: f64,
+    pub(super) tally: &'a ExactTally,
+}
+
+impl Hybrid<'_> {
+    /// Whether a node of `n` primitives and SIROH visit probability `p` is re-priced.
+    #[inline]
+    pub(super) fn applies(&self, p: f64, n: usize) -> bool {
+        p * n as f64 >= MIN_SHARE * self.total
+    }
+
+    /// The exact visit probability of a box.
+    #[inline]
+    pub(super) fn p(&self, b: &Bx) -> f64 {
+        self.exact.visit_probability(&b.aabb())
+    }
+}
+
+/// SIROH's pricer (every plane in f64, no f32 filter) with the exact re-pricing of [`Hybrid`].
+#[derive(Clone, Copy)]
+pub(super) struct HybridPricer<'a> {
+    pub(super) siroh: SirohPricer,
+    pub(super) hybrid: Hybrid<'a>,
+}
+
+impl Pricer for HybridPricer<'_> {
+    type Acc = SirohBox;
+    const EMPTY: SirohBox = SirohBox::EMPTY;
+    #[inline(always)]
+    fn prep(&self, b: &Bx) -> SirohBox {
+        self.siroh.prep(b)
+    }
+    #[inline(always)]
+    fn join(a: SirohBox, b: SirohBox) -> SirohBox {
+        a.union(b)
+    }
+    #[inline(always)]
+    fn p(&self, a: &SirohBox) -> f64 {
+        self.siroh.p(a)
+    }
+    #[inline(always)]
+    fn side_ps(&self, a: &SirohBox, b: &SirohBox) -> (f64, f64) {
+        self.siroh.side_ps(a, b)
+    }
+    #[inline(always)]
+    fn side_costs(&self, a: &SirohBox, b: &SirohBox, n_a: u32, n_b: u32) -> (f64, f64) {
+        self.siroh.side_costs(a, b, n_a, n_b)
+    }
+    #[inline(always)]
+    fn hybrid(&self) -> Option<&Hybrid<'_>> {
+        Some(&self.hybrid)
+    }
+}
