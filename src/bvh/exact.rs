@@ -154,6 +154,31 @@ impl SlabFrame {
         (sum, mag)
     }
 
+    /// [`SlabFrame::closed_form`] at two depths `d` (the slabs beyond a node's two faces on one
+    /// axis share the face and lateral bounds: only the depth differs), the `h = 0` terms
+    /// computed once: per depth `(sum, mag)`; a depth ≤ 0 gives `(0, 0)`.
+    fn closed_form_pair(&self, d: [f64; 2]) -> [(f64, f64); 2] {
+        let mut out = [(0.0, 0.0); 2];
+        for (a, sa) in [(self.a[1], 1.0), (self.a[0], -1.0)] {
+            for (b, sb) in [(self.b[1], 1.0), (self.b[0], -1.0)] {
+                for (x, sx) in [(a - self.u[0], 1.0), (a - self.u[1], -1.0)] {
+                    for (y, sy) in [(b - self.v[0], 1.0), (b - self.v[1], -1.0)] {
+                        let (g_0, m_0) = g_term(x, y, 0.0);
+                        let s: f64 = sa * sb * sx * sy;
+                        for (o, &dk) in out.iter_mut().zip(&d) {
+                            if dk > 0.0 {
+                                let (g_d, m_d) = g_term(x, y, dk);
+                                o.0 += s * (g_d - g_0);
+                                o.1 += m_d + m_0;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
     /// `f(a, b) = ∫_slab h/|x − p|³ dx` at face point `(a, b)`.
     #[inline]
     fn irradiance(&self, a: f64, b: f64) -> f64 {
@@ -303,6 +328,45 @@ fn gl_rule(n: usize) -> Vec<(f64, f64)> {
         out.push(((1.0 - x) * 0.5, w * 0.5));
     }
     out
+}
+
+/// [`slab_integral`] of both faces of `node` (inside `s`) perpendicular to axis `ax`, summed:
+/// the same choices per face, the closed forms' `h = 0` terms shared
+/// ([`SlabFrame::closed_form_pair`]).
+fn slab_integral_pair(node: &Box3, s: &Box3, ax: usize) -> f64 {
+    let mut slab = *s;
+    slab.hi[ax] = node.lo[ax];
+    let frame = SlabFrame::new(node, &slab, ax);
+    let d = [node.lo[ax] - s.lo[ax], s.hi[ax] - node.hi[ax]];
+    if frame.a[1] <= frame.a[0] || frame.b[1] <= frame.b[0] || (d[0] <= 0.0 && d[1] <= 0.0) {
+        return 0.0;
+    }
+    let w = (frame.a[1] - frame.a[0]).max(frame.b[1] - frame.b[0]);
+    let lat = (frame.u[1] - frame.u[0]).max(frame.v[1] - frame.v[0]);
+    let closed = if w < QUADRATURE_ONLY_REL * lat.max(d[0]).max(d[1]) {
+        None
+    } else {
+        Some(frame.closed_form_pair(d))
+    };
+    let mut total = 0.0;
+    for (k, &dk) in d.iter().enumerate() {
+        if dk <= 0.0 {
+            continue;
+        }
+        let f = SlabFrame { d: dk, ..frame };
+        let scale = lat.max(dk);
+        let value = match closed {
+            Some(c)
+                if w >= QUADRATURE_ONLY_REL * scale
+                    && 16.0 * EPS * c[k].1 <= CLOSED_FORM_MAX_REL_ERR * c[k].0.abs() =>
+            {
+                c[k].0
+            }
+            _ => f.quadrature(),
+        };
+        total += (value / (4.0 * PI)).max(0.0);
+    }
+    total
 }
 
 /// `∫_{slab} Ω(x)/4π dx` for the face of `node` perpendicular to axis `ax` that faces `slab`.
@@ -615,13 +679,7 @@ pub(crate) fn interior_sum(n: &Box3, s: &Box3) -> f64 {
         };
         match refined {
             Some(v) => sum += v.max(0.0),
-            None => {
-                for (k, slab) in super::metric::slabs(n, s).into_iter().skip(2 * ax).take(2) {
-                    if slab.volume() > 0.0 {
-                        sum += slab_integral(n, &slab, k);
-                    }
-                }
-            }
+            None => sum += slab_integral_pair(n, s, ax),
         }
     }
     sum
