@@ -1191,3 +1191,43 @@ fn exact_where_needed_is_within_half_a_percent_of_all_exact() {
         );
     }
 }
+
+/// `build_triangles` makes the builder's records from the triangles directly (no box and centroid
+/// arrays): the same tree as `build` over the arrays, for every metric and split search, and the
+/// same error, naming the first bad triangle, for a non-finite vertex.
+#[test]
+fn building_from_triangles_is_building_from_boxes() {
+    let mut rng = Rng::new(5);
+    let b = Aabb::new(Vec3::ZERO, Vec3::new(30.0, 5.0, 12.0));
+    let tris = random_triangles(&mut rng, 5000, &b, 0.7);
+    let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
+    let centroids: Vec<Vec3> = tris.iter().map(Triangle::centroid).collect();
+    for h in Heuristic::ALL {
+        for split in [SplitSearch::Sweep, SplitSearch::Binned { bins: 16 }] {
+            let cfg = BuildConfig {
+                heuristic: h,
+                split,
+                ..BuildConfig::default()
+            };
+            let (a, t) = (
+                build(&boxes, &centroids, &cfg).unwrap(),
+                build_triangles(&tris, &cfg).unwrap(),
+            );
+            assert_eq!(a.nodes, t.nodes, "{h:?} {split:?}");
+            assert_eq!(a.prim_order, t.prim_order, "{h:?} {split:?}");
+            assert_eq!(a.scene, t.scene);
+        }
+    }
+    let mut bad = tris.clone();
+    bad[1234].v[1].y = f32::NAN;
+    let boxes: Vec<Aabb> = bad.iter().map(Triangle::bounds).collect();
+    let centroids: Vec<Vec3> = bad.iter().map(Triangle::centroid).collect();
+    let cfg = BuildConfig::default();
+    let e = build_triangles(&bad, &cfg).unwrap_err();
+    assert!(
+        matches!(e, BvhError::BadPrimitive { index: 1234, .. }),
+        "{e:?}"
+    );
+    assert_eq!(e, build(&boxes, &centroids, &cfg).unwrap_err());
+    assert_eq!(build_triangles(&[], &cfg).unwrap_err(), BvhError::Empty);
+}

@@ -127,30 +127,37 @@ pub fn build_with_progress(
 
 /// The input checks of [`build`].
 fn check_input(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<(), BvhError> {
-    cfg.check()?;
-    if cfg.heuristic == Heuristic::Rays && cfg.rays.is_none() {
-        return Err(BvhError::NoRayField);
-    }
     if boxes.len() != centroids.len() {
+        cfg.check()?;
         return Err(BvhError::LengthMismatch {
             boxes: boxes.len(),
             centroids: centroids.len(),
         });
     }
-    if boxes.is_empty() {
-        return Err(BvhError::Empty);
-    }
-    if boxes.len() >= crate::constants::LEAF_BIT as usize {
-        return Err(BvhError::TooMany(boxes.len()));
-    }
+    check_config(boxes.len(), cfg)?;
     for (i, (b, c)) in boxes.iter().zip(centroids).enumerate() {
-        if b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite() {
+        if !prim_ok(b, *c) {
             return Err(BvhError::BadPrimitive {
                 index: i,
                 bounds: format!("{:?}..{:?}", b.min, b.max),
                 centroid: format!("{c:?}"),
             });
         }
+    }
+    Ok(())
+}
+
+/// The checks of [`build`] that need only the configuration and the primitive count `n`.
+fn check_config(n: usize, cfg: &BuildConfig) -> Result<(), BvhError> {
+    cfg.check()?;
+    if cfg.heuristic == Heuristic::Rays && cfg.rays.is_none() {
+        return Err(BvhError::NoRayField);
+    }
+    if n == 0 {
+        return Err(BvhError::Empty);
+    }
+    if n >= crate::constants::LEAF_BIT as usize {
+        return Err(BvhError::TooMany(n));
     }
     Ok(())
 }
@@ -176,11 +183,6 @@ pub fn build_unfiltered(
 /// SIROH's binned search uses its f32 filter (the same tree either way).
 fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig, filter: bool) -> Bvh {
     let start = Instant::now();
-    let scene = boxes
-        .par_iter()
-        .fold(|| Aabb::EMPTY, |a, b| a.union(*b))
-        .reduce(|| Aabb::EMPTY, Aabb::union);
-    let metric = Metric::for_config(cfg, &scene);
     let prims: Vec<Prim> = boxes
         .par_iter()
         .zip(centroids)
@@ -189,6 +191,17 @@ fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig, filter: bool) -
             c: c.into(),
         })
         .collect();
+    greedy_prims(prims, cfg, filter, start)
+}
+
+/// [`greedy`] over the primitive records (checked), the build having started at `start`.
+fn greedy_prims(prims: Vec<Prim>, cfg: &BuildConfig, filter: bool, start: Instant) -> Bvh {
+    let scene = prims
+        .par_iter()
+        .fold(|| Bx::EMPTY, |a, p| a.union(p.b))
+        .reduce(|| Bx::EMPTY, Bx::union)
+        .aabb();
+    let metric = Metric::for_config(cfg, &scene);
     let base = TopDown { prims: &prims, cfg };
     let tally = ExactTally::default();
     let (nodes, prim_order) = match cfg.heuristic {
@@ -240,8 +253,11 @@ fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig, filter: bool) -
             .then(|| tally.get()),
     };
     #[cfg(debug_assertions)]
-    if let Err(e) = bvh.validate(boxes) {
-        panic!("BVH builder produced an invalid tree: {e}");
+    {
+        let boxes: Vec<Aabb> = prims.iter().map(|p| p.b.aabb()).collect();
+        if let Err(e) = bvh.validate(&boxes) {
+            panic!("BVH builder produced an invalid tree: {e}");
+        }
     }
     bvh
 }
@@ -328,11 +344,41 @@ fn compact(slots: &mut [MaybeUninit<BvhNode>]) -> usize {
     next
 }
 
-/// [`build`] over triangles: their boxes and centroids.
+/// [`build`] over triangles: their boxes and centroids, the same tree. Without the optimizer the
+/// builder's records are made from the triangles directly, with no arrays of boxes and centroids
+/// beside them (on millions of triangles that is 36 bytes per triangle less at the peak).
 pub fn build_triangles(tris: &[Triangle], cfg: &BuildConfig) -> Result<Bvh, BvhError> {
-    let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
-    let centroids: Vec<Vec3> = tris.iter().map(Triangle::centroid).collect();
-    build(&boxes, &centroids, cfg)
+    if cfg.optimize {
+        let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
+        let centroids: Vec<Vec3> = tris.iter().map(Triangle::centroid).collect();
+        return build(&boxes, &centroids, cfg);
+    }
+    check_config(tris.len(), cfg)?;
+    let start = Instant::now();
+    let prims: Vec<Prim> = tris
+        .par_iter()
+        .map(|t| Prim {
+            b: Bx::from(&t.bounds()),
+            c: t.centroid().into(),
+        })
+        .collect();
+    if let Some(i) = prims
+        .iter()
+        .position(|p| !prim_ok(&p.b.aabb(), Vec3::from(p.c)))
+    {
+        let (b, c) = (tris[i].bounds(), tris[i].centroid());
+        return Err(BvhError::BadPrimitive {
+            index: i,
+            bounds: format!("{:?}..{:?}", b.min, b.max),
+            centroid: format!("{c:?}"),
+        });
+    }
+    Ok(greedy_prims(prims, cfg, true, start))
+}
+
+/// Whether a primitive's box and centroid are usable: a non-empty, finite box, a finite centroid.
+fn prim_ok(b: &Aabb, c: Vec3) -> bool {
+    !(b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite())
 }
 
 /// One primitive as the builder sees it: box and centroid, side by side.

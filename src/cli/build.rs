@@ -239,21 +239,34 @@ pub fn build_report(
         LoadOptions::default(),
     )?;
     let cfg = crate::fit::with_field(&scene, &cfg)?;
-    let (boxes, centroids) = scene.boxes_and_centroids();
-    let (tree, cfg, split) = match &args.tree {
+    let boxes_of = |s: &scene::Scene| -> Vec<crate::geom::Aabb> {
+        s.triangles.iter().map(|t| t.bounds()).collect()
+    };
+    let (tree, cfg, split, boxes) = match &args.tree {
         Some(path) => {
+            let boxes = boxes_of(&scene);
             let file = super::common::read_tree_file(&scene.name, &boxes, path)?;
             let cfg = BuildConfig {
                 heuristic: file.heuristic,
                 ..cfg
             };
-            (file.bvh, cfg, "file".to_string())
+            (file.bvh, cfg, "file".to_string(), boxes)
         }
         None => {
-            let tree = super::common::build_bvh(&scene.name, &boxes, &centroids, &cfg)?;
+            // Without the optimizer the builder reads the triangles directly (no arrays of boxes
+            // and centroids beside its own records: less memory at the peak); the boxes for the
+            // checks are made after.
+            let tree = if cfg.optimize {
+                let (boxes, centroids) = scene.boxes_and_centroids();
+                super::common::build_bvh(&scene.name, &boxes, &centroids, &cfg)?
+            } else {
+                bvh::build_triangles(&scene.triangles, &cfg)
+                    .map_err(|e| format!("scene `{}`: {e}", scene.name))?
+            };
+            let boxes = boxes_of(&scene);
             tree.validate(&boxes)
                 .map_err(|e| format!("scene `{}`: the built tree is invalid: {e}", scene.name))?;
-            (tree, cfg, cfg.split.name().to_string())
+            (tree, cfg, cfg.split.name().to_string(), boxes)
         }
     };
     if let Some(out) = &args.out {
