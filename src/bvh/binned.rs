@@ -619,32 +619,17 @@ impl<P: Pricer> Binned<'_, P> {
                 |j, c| planes.push((c, ax, usize::from(at[j]) + 1)),
             );
         }
-        // Increasing SIROH cost; ties keep axis and position order (a stable sort), so the
-        // choice never depends on anything but the node.
-        planes.sort_by(|a, b| a.0.total_cmp(&b.0));
         let p_e = h.p(bounds);
         let union = |b: &[Bx]| b.iter().fold(Bx::EMPTY, |a, &b| a.union(b));
-        let mut evaluations = 1u64;
-        let mut rho = f64::INFINITY;
-        let mut best: Option<(f64, usize, usize, Bx, Bx)> = None;
-        for &(c_s, ax, pos) in &planes {
-            if let Some((c_best, ..)) = best {
-                if c_s * rho * (1.0 - super::hybrid::SLACK) >= c_best {
-                    break;
-                }
-            }
-            let bins = &self.bin_box[ax][..nb];
+        let (bin_box, bin_cnt) = (&self.bin_box, &self.bin_cnt);
+        let best = super::hybrid::choose(h, &mut planes, |ax, pos| {
+            let bins = &bin_box[ax][..nb];
             let (l, r) = (union(&bins[..pos]), union(&bins[pos..]));
-            let n_l: u32 = self.bin_cnt[ax][..pos].iter().map(|c| c.0).sum();
+            let n_l: u32 = bin_cnt[ax][..pos].iter().map(|c| c.0).sum();
             let n_r = n as u32 - n_l;
             let c_e = p_e * ct + ci * (h.p(&l) * f64::from(n_l) + h.p(&r) * f64::from(n_r));
-            evaluations += 2;
-            rho = rho.min(c_e / c_s);
-            if best.is_none_or(|(c, ..)| c_e < c) {
-                best = Some((c_e, ax, pos, l, r));
-            }
-        }
-        h.tally.add(evaluations);
+            (c_e, l, r)
+        });
         let (c_e, axis, pos, l, r) = best?;
         // Scaled so that `cost < p_s·n·C_I` is the exact metric's `c_e < p_e·n·C_I`.
         let cost = if p_e > 0.0 { c_e * (p_s / p_e) } else { c_e };

@@ -36,6 +36,13 @@ pub const MIN_SHARE: f64 = 1e-4;
 /// assumed possible (relative).
 pub const SLACK: f64 = 0.03;
 
+/// Most planes a node prices exactly (a bound on the work; the binned search's nodes price about
+/// three). Not used by the sweep search, whose neighbouring planes differ by one primitive, so
+/// that hundreds lie within [`SLACK`] of the best (measured on Sponza: capped at 32 its tree was
+/// 0.77 % dearer than the all-exact sweep's, uncapped it took 33× SIROH's time): the sweep prices
+/// every plane exactly.
+pub const MAX_PLANES: usize = 32;
+
 /// How much exact pricing a build did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ExactPricing {
@@ -88,6 +95,52 @@ impl Hybrid<'_> {
     pub(super) fn p(&self, b: &Bx) -> f64 {
         self.exact.visit_probability(&b.aabb())
     }
+}
+
+/// The planes taken in increasing SIROH cost (`planes`: `(SIROH cost, axis, position)`; ties in
+/// their given order): each priced exactly by `exact(axis, position)` — `(exact cost, left box,
+/// right box)`, two exact evaluations — while it could still beat the best exact cost found
+/// (module docs), at most [`MAX_PLANES`]; the best by exact cost. Counts the node and its evaluations (one more for the
+/// node's own p, which the caller evaluated).
+pub(super) fn choose(
+    h: &Hybrid,
+    planes: &mut [(f64, usize, usize)],
+    mut exact: impl FnMut(usize, usize) -> (f64, Bx, Bx),
+) -> Option<(f64, usize, usize, Bx, Bx)> {
+    // Sorted lazily: the first `HEAD` planes, then (rarely) the rest.
+    const HEAD: usize = 2 * MAX_PLANES;
+    let by_cost = |a: &(f64, usize, usize), b: &(f64, usize, usize)| {
+        a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2))
+    };
+    let head = planes.len().min(HEAD);
+    if planes.len() > HEAD {
+        planes.select_nth_unstable_by(HEAD, by_cost);
+    }
+    planes[..head].sort_unstable_by(by_cost);
+    let mut evaluations = 1u64;
+    let mut rho = f64::INFINITY;
+    let mut best: Option<(f64, usize, usize, Bx, Bx)> = None;
+    let mut i = 0;
+    while i < planes.len() {
+        if i == head {
+            planes[head..].sort_unstable_by(by_cost);
+        }
+        let (c_s, ax, pos) = planes[i];
+        i += 1;
+        if let Some((c_best, ..)) = best {
+            if c_s * rho * (1.0 - SLACK) >= c_best || i > MAX_PLANES {
+                break;
+            }
+        }
+        let (c_e, l, r) = exact(ax, pos);
+        evaluations += 2;
+        rho = rho.min(c_e / c_s);
+        if best.is_none_or(|(c, ..)| c_e < c) {
+            best = Some((c_e, ax, pos, l, r));
+        }
+    }
+    h.tally.add(evaluations);
+    best
 }
 
 /// SIROH's pricer (every plane in f64, no f32 filter) with the exact re-pricing of [`Hybrid`].

@@ -1179,10 +1179,24 @@ fn exact_where_needed_is_within_half_a_percent_of_all_exact() {
             e.evaluations
         );
         assert!(c_h <= 1.005 * c_a, "{name}: {c_h} against all-exact {c_a}");
+        // Some nodes priced exactly; on a scene of hundreds of triangles or more, a minority.
+        let few = tris.len() < 100 || (e.nodes as usize) < hyb.nodes.len() / 2;
         assert!(
-            e.nodes > 0 && (e.nodes as usize) < hyb.nodes.len(),
-            "{name}: {e:?}"
+            e.nodes > 0 && few,
+            "{name}: {e:?} of {} nodes",
+            hyb.nodes.len()
         );
+        // The sweep prices every plane exactly and reports nothing.
+        let sweep = BuildConfig {
+            split: SplitSearch::Sweep,
+            ..cfg
+        };
+        if tris.len() <= 1200 {
+            assert!(build_triangles(tris, &sweep)
+                .unwrap()
+                .exact_pricing
+                .is_none());
+        }
         assert!(every.exact_pricing.is_none());
         let again = build_triangles(tris, &cfg).unwrap();
         assert_eq!(
