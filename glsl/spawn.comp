@@ -11,6 +11,10 @@
 // The hit's index among the hits (the CPU's h) is (counts[i] - k) / k, so the random numbers of
 // each ray match the CPU generator's; sqrt/sin/cos may round differently, so validation reads
 // these rays back instead of regenerating them.
+//
+// The `split` variant reads the scene triangles through chunk accessors (arrays larger than the
+// device's maxStorageBufferRange are bound as several descriptors; see split.glsl).
+// @split
 #include "layout.glsl"
 
 layout(local_size_x = WORKGROUP_SIZE) in;
@@ -32,6 +36,19 @@ layout(push_constant) uniform Push {
     float max_dist; // ao tmax
     float shadow_fraction; // shadow tmax = fraction * distance to the light
 } pc;
+
+#ifdef SPLIT
+#define SPLIT_SCENE_TRIS
+#include "siroh_split.glsl"
+#define SPLIT_SCENE_WORDS(a) w0 = a[j]; w1 = a[j + 1u]; w2 = a[j + 2u];
+void fetch_scene_tri(uint i, out vec3 a, out vec3 b, out vec3 c) {
+    uint k = i >> TRI_CHUNK_SHIFT;
+    uint j = 3u * (i & ((1u << TRI_CHUNK_SHIFT) - 1u));
+    vec4 w0, w1, w2;
+    SWITCH_SCENE_TRIS(k, SPLIT_SCENE_WORDS)
+    a = w0.xyz; b = w1.xyz; c = w2.xyz;
+}
+#endif
 
 uint pcg_hash(uint x) {
     uint state = x * 747796405u + 2891336453u;
@@ -129,9 +146,14 @@ void main() {
     if (!hit) return;
     uint first = counts[i] - pc.k;
     uint hit_index = first / pc.k;
+#ifdef SPLIT
+    vec3 a, b, c;
+    fetch_scene_tri(prim, a, b, c);
+#else
     vec3 a = scene_tris[3u * prim].xyz;
     vec3 b = scene_tris[3u * prim + 1u].xyz;
     vec3 c = scene_tris[3u * prim + 2u].xyz;
+#endif
     vec3 incoming = primary[2u * i + 1u].xyz;
     vec3 p = a + (b - a) * h.z + (c - a) * h.w;
     vec3 err = (abs(a) + abs(b - a) * abs(h.z) + abs(c - a) * abs(h.w)) * uintBitsToFloat(GAMMA6_BITS);

@@ -65,6 +65,11 @@
 // @variant pad0_fp64 SLAB_PAD_ULPS=0u WATERTIGHT_FP64
 // @variant pad1_fp64 SLAB_PAD_ULPS=1u WATERTIGHT_FP64
 // @variant pad2_fp64 SLAB_PAD_ULPS=2u WATERTIGHT_FP64
+//
+// Every variant also exists as NAME_split (base: split), which reads nodes and triangles through
+// chunk accessors (split.glsl): arrays larger than the device's maxStorageBufferRange are bound as
+// up to MAX_CHUNKS descriptors each. Without SPLIT the code is the plain array access.
+// @split
 #include "intersect.glsl"
 
 layout(local_size_x = WORKGROUP_SIZE) in;
@@ -78,6 +83,8 @@ layout(std430, set = 0, binding = 4) writeonly buffer Counters { uvec2 counters[
 // status[2]: rays rejected as invalid (non-finite, zero direction, bad (tmin, tmax]);
 layout(std430, set = 0, binding = 5) buffer Status { uint status[]; };
 layout(push_constant) uniform Push { uint ray_count; } pc;
+#define BINARY_NODES
+#include "split.glsl"
 
 #ifdef MOLLER_TRUMBORE
 #define HIT_TRIANGLE hit_moller_trumbore
@@ -96,8 +103,7 @@ layout(push_constant) uniform Push { uint ray_count; } pc;
 #define VISIT_INNER()                                                                          \
     {                                                                                          \
         nodes_visited++;                                                                       \
-        uint b = 4u * link;                                                                    \
-        Node n = decode_node(nodes[b], nodes[b + 1u], nodes[b + 2u], nodes[b + 3u]);           \
+        FETCH_NODE(n, link);                                                                   \
         float tl, tr;                                                                          \
         bool hl = slab_hit(p, n.lmin, n.lmax, r.tmin, best_t, tl);                             \
         bool hr = slab_hit(p, n.rmin, n.rmax, r.tmin, best_t, tr);                             \
@@ -132,8 +138,7 @@ layout(push_constant) uniform Push { uint ray_count; } pc;
         uint first = (leaf_link) & ~LEAF_BIT;                                                  \
         for (uint k = 0u; k < (leaf_count); ++k) {                                             \
             tris_tested++;                                                                     \
-            uint tb = 3u * (first + k);                                                        \
-            Tri tri = decode_tri(tris[tb], tris[tb + 1u], tris[tb + 2u]);                      \
+            FETCH_TRI(tri, first + k);                                                         \
             float t, u, v;                                                                     \
             if (HIT_TRIANGLE(p, tri, r.tmin, best_t, t, u, v)) {                               \
                 if (t < best_t || (t == best_t && tri.prim < best_prim)) {                     \

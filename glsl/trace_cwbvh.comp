@@ -28,6 +28,8 @@
 // @variant cw8_any_counters ANY_HIT COUNTERS
 // @variant cw8_any_fp64 ANY_HIT WATERTIGHT_FP64
 // @variant cw8_any_fp64_counters ANY_HIT WATERTIGHT_FP64 COUNTERS
+// Each also as NAME_split: nodes and triangles read through chunk accessors (split.glsl).
+// @split
 #extension GL_EXT_control_flow_attributes : enable
 #include "intersect.glsl"
 
@@ -40,6 +42,18 @@ layout(std430, set = 0, binding = 4) writeonly buffer Counters { uvec2 counters[
 // status[0]: rays whose stack overflowed; status[1]: lowest such ray index; status[2]: invalid rays.
 layout(std430, set = 0, binding = 5) buffer Status { uint status[]; };
 layout(push_constant) uniform Push { uint ray_count; } pc;
+#define SPLIT_NODE_TYPE uvec4
+#include "split.glsl"
+
+#ifdef SPLIT
+// The five words of node i (an element is one 80-byte node).
+#define SPLIT_CW_WORDS(a) w0 = a[j]; w1 = a[j + 1u]; w2 = a[j + 2u]; w3 = a[j + 3u]; w4 = a[j + 4u];
+void fetch_cw_node(uint i, out uvec4 w0, out uvec4 w1, out uvec4 w2, out uvec4 w3, out uvec4 w4) {
+    uint c = i >> NODE_CHUNK_SHIFT;
+    uint j = 5u * (i & ((1u << NODE_CHUNK_SHIFT) - 1u));
+    SWITCH_NODES(c, SPLIT_CW_WORDS)
+}
+#endif
 
 // Byte k (0..7) of the 8 bytes in (w.x, w.y), little-endian.
 uint byte8(uvec2 w, uint k) {
@@ -85,12 +99,17 @@ void trace_ray(uint i) {
             }
             uint slot = (bit - 24u) ^ oct_inv;
             uint below = group.y & 0xFFu & ((1u << slot) - 1u);
+#ifdef SPLIT
+            uvec4 w0, w1, w2, w3, w4;
+            fetch_cw_node(group.x + uint(bitCount(below)), w0, w1, w2, w3, w4);
+#else
             uint base = 5u * (group.x + uint(bitCount(below)));
             uvec4 w0 = nodes[base];
             uvec4 w1 = nodes[base + 1u];
             uvec4 w2 = nodes[base + 2u];
             uvec4 w3 = nodes[base + 3u];
             uvec4 w4 = nodes[base + 4u];
+#endif
             nodes_visited++;
             vec3 org = uintBitsToFloat(w0.xyz);
             vec3 scale = uintBitsToFloat(uvec3(w0.w & 0xFFu, (w0.w >> 8u) & 0xFFu, (w0.w >> 16u) & 0xFFu) << 23u);
@@ -122,8 +141,7 @@ void trace_ray(uint i) {
                 uint b = uint(findMSB(tri_bits));
                 tri_bits &= ~(1u << b);
                 tris_tested++;
-                uint tb = 3u * (w1.y + b);
-                Tri tri = decode_tri(tris[tb], tris[tb + 1u], tris[tb + 2u]);
+                FETCH_TRI(tri, w1.y + b);
                 float t, u, v;
                 if (hit_watertight(p, tri, r.tmin, best_t, t, u, v)) {
                     if (t < best_t || (t == best_t && tri.prim < best_prim)) {

@@ -30,6 +30,8 @@
 // @variant w8_any_counters WIDTH=8 ANY_HIT COUNTERS
 // @variant w8_any_fp64 WIDTH=8 ANY_HIT WATERTIGHT_FP64
 // @variant w8_any_fp64_counters WIDTH=8 ANY_HIT WATERTIGHT_FP64 COUNTERS
+// Each also as NAME_split: nodes (per slot) and triangles read through chunk accessors (split.glsl).
+// @split
 #include "intersect.glsl"
 
 #ifndef WIDTH
@@ -46,6 +48,21 @@ layout(std430, set = 0, binding = 4) writeonly buffer Counters { uvec2 counters[
 // status[0]: rays whose stack overflowed; status[1]: lowest such ray index; status[2]: invalid rays.
 layout(std430, set = 0, binding = 5) buffer Status { uint status[]; };
 layout(push_constant) uniform Push { uint ray_count; } pc;
+#include "split.glsl"
+
+// Slot k of node `link`: (child box min, link) (child box max, count). Split: the slot's global
+// index WIDTH * link + k selects the chunk (an element is one 32-byte slot).
+#ifdef SPLIT
+#define SPLIT_SLOT_WORDS(a) lo = a[j]; hi = a[j + 1u];
+void fetch_slot(uint s, out vec4 lo, out vec4 hi) {
+    uint c = s >> NODE_CHUNK_SHIFT;
+    uint j = 2u * (s & ((1u << NODE_CHUNK_SHIFT) - 1u));
+    SWITCH_NODES(c, SPLIT_SLOT_WORDS)
+}
+#define FETCH_SLOT(lo, hi, k) vec4 lo, hi; fetch_slot(WIDTH * link + (k), lo, hi)
+#else
+#define FETCH_SLOT(lo, hi, k) vec4 lo = nodes[base + 2u * (k)]; vec4 hi = nodes[base + 2u * (k) + 1u]
+#endif
 
 #define IS_LEAF(l) (((l) & LEAF_BIT) != 0u)
 
@@ -76,15 +93,16 @@ void trace_ray(uint i) {
             has_cur = false;
             if (!IS_LEAF(link)) {
                 nodes_visited++;
+#ifndef SPLIT
                 uint base = 2u * WIDTH * link;
+#endif
                 // The children hit, by entry t (insertion sort, stable).
                 float ht[WIDTH];
                 uint hl[WIDTH];
                 uint hc[WIDTH];
                 uint n = 0u;
                 for (uint k = 0u; k < WIDTH; ++k) {
-                    vec4 lo = nodes[base + 2u * k];
-                    vec4 hi = nodes[base + 2u * k + 1u];
+                    FETCH_SLOT(lo, hi, k);
                     float t;
                     if (slab_hit(p, lo.xyz, hi.xyz, r.tmin, best_t, t)) {
                         uint j = n;
@@ -115,8 +133,7 @@ void trace_ray(uint i) {
                 uint first = link & ~LEAF_BIT;
                 for (uint k = 0u; k < count; ++k) {
                     tris_tested++;
-                    uint tb = 3u * (first + k);
-                    Tri tri = decode_tri(tris[tb], tris[tb + 1u], tris[tb + 2u]);
+                    FETCH_TRI(tri, first + k);
                     float t, u, v;
                     if (hit_watertight(p, tri, r.tmin, best_t, t, u, v)) {
                         if (t < best_t || (t == best_t && tri.prim < best_prim)) {

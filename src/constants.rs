@@ -39,3 +39,11 @@ pub const GAMMA6_BITS: u32 = 0x34C0_0005;
 /// each visited node pushes at most one group (its children not yet taken), so a tree of depth d
 /// needs at most d entries; [`crate::cwbvh::CwBvh::new`] refuses deeper trees.
 pub const CW_STACK_DEPTH: u32 = 64;
+
+/// Most chunks (descriptors) a split array is bound as (`_split` kernel variants; see
+/// `crate::gpu::memory::Chunked`): an array larger than the device's `maxStorageBufferRange` is
+/// uploaded as chunks of a power-of-two number of elements, each its own buffer and binding, and the
+/// kernels select the chunk with constant-index branches. A split traversal kernel binds
+/// `6 + 2·(MAX_CHUNKS − 1)` = 28 storage buffers (lavapipe allows 32 per stage); on lavapipe's
+/// 128 MiB range that holds 12 · 2^21 = 25.2 M triangles and as many binary nodes.
+pub const MAX_CHUNKS: u32 = 12;

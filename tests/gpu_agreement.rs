@@ -370,3 +370,261 @@ fn wide_kernels_equal_the_wide_cpu_reference() {
         }
     });
 }
+
+/// Everything one run of the split test traced: per kernel, per ray, the hits and counters.
+struct SplitRun {
+    /// (what, hits, counters) of every binary and wide kernel variant.
+    traced: Vec<(String, Vec<GpuHit>, Vec<[u32; 2]>)>,
+    /// (what, rays) of every distribution the spawn kernel made from the primary hits.
+    spawned: Vec<(String, Vec<GpuRay>)>,
+}
+
+/// Trace the room through every kernel variant on `gpu`: binary (watertight f32 and, where the
+/// device has it, fp64; Möller–Trumbore; while-while, speculative, persistent; closest and any hit,
+/// counting and timed), 4- and 8-wide, compressed 8-wide (closest and any, counting and timed), and
+/// spawn every secondary distribution from the GPU's primary hits. `split`: the device's chunk limit
+/// is small, so every tree's nodes and triangles and the scene triangles must be in several chunks.
+fn split_run(gpu: &Gpu, split: bool) -> SplitRun {
+    use siroh::bvh::collapse;
+    use siroh::cwbvh::{compressed_config, CwBvh};
+    use siroh::gpu::spawn::{SecondaryRaygen, SpawnSpec};
+    use siroh::gpu::trace::{KernelChoice, PrimaryRaygen, Query};
+    use siroh::gpu::wide::{DeviceWideTree, WideTracer, WideVariant};
+    use siroh::rays::RayKind;
+    use siroh::trace::wide::FlatWide;
+    let scene = siroh::scene::load("room", None, Default::default()).unwrap();
+    let tris = &scene.triangles;
+    let bounds = scene.bounds();
+    let mut rng = Lcg(4242);
+    let rays = rays(&mut rng, 6_001, &bounds);
+    let gr = siroh::rays::to_gpu(&rays);
+    let mut batch = RayBatch::new(gpu, gr.len() as u32).unwrap();
+    batch.upload(gpu, &gr).unwrap();
+    let mut traced = Vec::new();
+    let chunked = |what: String, (n, t): (u32, u32)| {
+        if split {
+            assert!(n >= 3 && t >= 3, "{what}: {n} node and {t} triangle chunks");
+        } else {
+            assert_eq!((n, t), (1, 1), "{what}");
+        }
+    };
+
+    let cfg = BuildConfig::default();
+    let bin = build_triangles(tris, &cfg).unwrap();
+    let flat = bin.flatten(tris);
+    let tree = DeviceTree::upload(gpu, "room", &flat).unwrap();
+    chunked(
+        "binary".into(),
+        (tree.nodes.plan.chunks, tree.triangles.plan.chunks),
+    );
+    let mut variants = Vec::new();
+    for k in [
+        KernelChoice::Watertight,
+        KernelChoice::MollerTrumbore,
+        KernelChoice::WhileWhile,
+        KernelChoice::Speculative,
+        KernelChoice::Persistent,
+    ] {
+        for q in [Query::Closest, Query::Any] {
+            for counters in [true, false] {
+                variants.push(k.variant(q, counters));
+            }
+        }
+    }
+    let mut fp64s = vec![false];
+    if gpu.info().shader_float64 {
+        fp64s.push(true);
+    }
+    for fp64 in fp64s {
+        let tracer = Tracer::with_fp64(gpu, &variants, 2, fp64).unwrap();
+        let set = tracer.bind(&tree, &batch).unwrap();
+        for &v in &variants {
+            let (_, status) = tracer.trace(gpu, &set, &batch, v).unwrap();
+            assert_eq!((status.overflowed, status.invalid), (0, 0), "{v:?}");
+            let counters = if v.counters {
+                batch.counters(gpu).unwrap()
+            } else {
+                Vec::new()
+            };
+            let name = tracer.kernel_name(v);
+            traced.push((format!("trace/{name}"), batch.hits(gpu).unwrap(), counters));
+        }
+    }
+
+    let mut wide_variants = Vec::new();
+    for (width, compressed) in [(4, false), (8, false), (8, true)] {
+        for query in [Query::Closest, Query::Any] {
+            for counters in [true, false] {
+                wide_variants.push(WideVariant {
+                    width,
+                    query,
+                    counters,
+                    compressed,
+                });
+            }
+        }
+    }
+    let wtracer = WideTracer::new(gpu, &wide_variants, 2).unwrap();
+    for (width, compressed) in [(4, false), (8, false), (8, true)] {
+        let dev = if compressed {
+            let c = compressed_config(&cfg);
+            let cw = CwBvh::new(&collapse(&bin, 8, &c).unwrap(), tris).unwrap();
+            DeviceWideTree::upload_compressed(gpu, "cw", &cw).unwrap()
+        } else {
+            let wide = FlatWide::new(&collapse(&bin, width, &cfg).unwrap(), tris);
+            DeviceWideTree::upload(gpu, "wide", &wide).unwrap()
+        };
+        chunked(
+            format!("width {width} compressed {compressed}"),
+            (dev.nodes.plan.chunks, dev.triangles.plan.chunks),
+        );
+        let set = wtracer.bind(&dev, &batch).unwrap();
+        for v in wide_variants
+            .iter()
+            .filter(|v| v.width == width && v.compressed == compressed)
+        {
+            let (_, status) = wtracer.trace(gpu, &set, &batch, *v).unwrap();
+            assert_eq!((status.overflowed, status.invalid), (0, 0), "{v:?}");
+            let counters = if v.counters {
+                batch.counters(gpu).unwrap()
+            } else {
+                Vec::new()
+            };
+            let name = wtracer.kernel_name(*v);
+            traced.push((format!("wide/{name}"), batch.hits(gpu).unwrap(), counters));
+        }
+    }
+
+    // Spawn: primary rays and hits on the GPU (the split binary kernel), then every distribution.
+    let (w, h) = (48u32, 32u32);
+    let tracer = Tracer::new(gpu, &[Variant::closest(false)], 2).unwrap();
+    let raygen = PrimaryRaygen::new(gpu).unwrap();
+    let mut primary = RayBatch::new(gpu, w * h).unwrap();
+    let rg = raygen.bind(&primary).unwrap();
+    raygen
+        .generate(gpu, &rg, &mut primary, &scene.camera(2, 16), w, h)
+        .unwrap();
+    let set = tracer.bind(&tree, &primary).unwrap();
+    tracer
+        .trace(gpu, &set, &primary, Variant::closest(false))
+        .unwrap();
+    let k = 3;
+    let spawner = SecondaryRaygen::new(gpu, tris, w * h).unwrap();
+    assert_eq!(spawner.scene_triangles().is_split(), split);
+    let mut out = RayBatch::new(gpu, w * h * k).unwrap();
+    let sset = spawner.bind(&primary, &out).unwrap();
+    let mut spawned = Vec::new();
+    for kind in [
+        RayKind::Shadow,
+        RayKind::Diffuse,
+        RayKind::Ao,
+        RayKind::Interior,
+        RayKind::Exterior,
+    ] {
+        let spec = SpawnSpec {
+            kind,
+            light: scene.light.position,
+            seed: 77,
+            ao_rays: k,
+            ao_distance: siroh::rays::default_ao_distance(&bounds),
+            bounds,
+            count: w * h,
+        };
+        let n = spawner
+            .generate(gpu, &sset, &primary, &mut out, &spec)
+            .unwrap();
+        assert!(n as usize > (w * h) as usize / 2, "{kind}: {n} rays");
+        spawned.push((kind.to_string(), out.rays(gpu).unwrap()));
+    }
+    SplitRun { traced, spawned }
+}
+
+/// Issue 15 part 4: arrays larger than a descriptor can span are split into chunks, each its own
+/// buffer and binding, and read by the `_split` kernel variants. With a test chunk limit of 8 KiB
+/// (`GpuOptions::max_chunk_bytes`) the room's binary, 4-wide, 8-wide and compressed trees and its
+/// scene triangles span 3–10 chunks each; every kernel variant (binary loops and tests, wide,
+/// compressed, spawn) then returns, per ray and bit for bit, the hits and counters of the unsplit
+/// run (and the spawn kernel the same rays), and the watertight kernels the CPU reference's.
+#[test]
+fn split_kernels_equal_the_unsplit_kernels_and_the_cpu() {
+    let plain = common::validated(|gpu| split_run(gpu, false));
+    let mut opts = common::options(false);
+    opts.max_chunk_bytes = Some(8192);
+    let split = common::validated_with(opts, |gpu| split_run(gpu, true));
+    assert_eq!(plain.traced.len(), split.traced.len());
+    for ((what, hits, counters), (what2, hits2, counters2)) in
+        plain.traced.iter().zip(&split.traced)
+    {
+        assert_eq!(what, what2);
+        let n_hits = hits
+            .iter()
+            .filter(|h| h.prim_id != siroh::constants::NO_HIT)
+            .count();
+        assert!(n_hits > hits.len() / 4, "{what}: only {n_hits} hits");
+        for i in 0..hits.len() {
+            let key = |h: &GpuHit| (h.prim_id, h.t.to_bits(), h.u.to_bits(), h.v.to_bits());
+            assert_eq!(key(&hits[i]), key(&hits2[i]), "{what} split: ray {i}");
+        }
+        assert_eq!(counters, counters2, "{what} split: counters");
+    }
+    assert_eq!(plain.spawned.len(), 5);
+    for ((what, rays), (_, rays2)) in plain.spawned.iter().zip(&split.spawned) {
+        let bits = |r: &GpuRay| bytemuck::bytes_of(r).to_vec();
+        assert_eq!(rays.len(), rays2.len(), "{what}");
+        for i in 0..rays.len() {
+            assert_eq!(
+                bits(&rays[i]),
+                bits(&rays2[i]),
+                "spawned {what} split: ray {i}"
+            );
+        }
+    }
+    // The split watertight kernels against the CPU reference (the unsplit ones are checked
+    // against it by the tests above; lavapipe divides like the CPU, so counters match exactly).
+    let scene = siroh::scene::load("room", None, Default::default()).unwrap();
+    let flat = build_triangles(&scene.triangles, &BuildConfig::default())
+        .unwrap()
+        .flatten(&scene.triangles);
+    let rays = rays(&mut Lcg(4242), 6_001, &scene.bounds());
+    let exact = common::validated(|gpu| siroh::gpu::rounding::probe_division(gpu).unwrap().exact());
+    let mut checked = 0;
+    for (what, hits, counters) in &split.traced {
+        let Some(name) = what.strip_prefix("trace/") else {
+            continue;
+        };
+        if name.contains("mt") {
+            continue;
+        }
+        let any = name.starts_with("any");
+        let traversal = if name.contains("spec") {
+            siroh::trace::Traversal::Speculative
+        } else {
+            siroh::trace::Traversal::Ordered
+        };
+        let cpu = siroh::trace::trace_all_with(&flat, &rays, any, traversal);
+        for (i, c) in cpu.iter().enumerate() {
+            if any {
+                assert_eq!(
+                    hits[i].prim_id == siroh::constants::NO_HIT,
+                    !c.is_hit(),
+                    "{what} {i}"
+                );
+            } else {
+                assert_eq!(
+                    (hits[i].prim_id, hits[i].t.to_bits()),
+                    (c.hit.prim_id, c.hit.t.to_bits()),
+                    "{what} ray {i}"
+                );
+            }
+            if exact && !counters.is_empty() {
+                assert_eq!(
+                    counters[i],
+                    [c.nodes_visited, c.tris_tested],
+                    "{what} ray {i}"
+                );
+            }
+        }
+        checked += 1;
+    }
+    assert!(checked >= 16, "{checked} kernels checked against the CPU");
+}

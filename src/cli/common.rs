@@ -112,6 +112,7 @@ impl GpuOpts {
             validation: self.validation,
             gpu_assisted: self.gpu_assisted,
             device: self.device.clone(),
+            ..Default::default()
         })?)
     }
 }

@@ -289,6 +289,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     for &h in &heuristics {
         let built = tree_or_file(&scene, &args.tree.config(h)?, tree_file.as_ref())?;
         let tree = DeviceTree::upload(&gpu, h.name(), &built.flat)?;
+        println!("  {:>5} tree on the device: {}", h.name(), tree.describe());
         let tris = triangles_of(&built.flat);
         let wide = match &wtracer {
             Some(_) => {
@@ -303,6 +304,11 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                     layout,
                 )?;
                 let dev = wt.upload(&gpu, &format!("{h} wide"))?;
+                println!(
+                    "  {:>5} {layout}-wide tree on the device: {}",
+                    h.name(),
+                    dev.describe()
+                );
                 Some((wt, dev))
             }
             None => None,

@@ -38,6 +38,14 @@ pub struct DeviceInfo {
     pub timestamp_valid_bits: u32,
     /// Largest storage-buffer binding, bytes.
     pub max_storage_buffer_range: u32,
+    /// Storage buffers one shader stage may bind (`maxPerStageDescriptorStorageBuffers`).
+    pub max_per_stage_storage_buffers: u32,
+    /// Largest single memory allocation, bytes (`maxMemoryAllocationSize`, Vulkan 1.1).
+    pub max_memory_allocation_size: u64,
+    /// Largest buffer, bytes (`maxBufferSize`, Vulkan 1.3; 0 where the device does not say).
+    pub max_buffer_size: u64,
+    /// Size of the largest device-local memory heap, bytes.
+    pub device_local_heap_bytes: u64,
     /// Most invocations in one compute workgroup.
     pub max_compute_work_group_invocations: u32,
     /// Largest workgroup count per dimension.
@@ -83,14 +91,34 @@ pub fn enumerate(instance: &Instance) -> Result<Vec<(vk::PhysicalDevice, DeviceI
         .vk("vkEnumeratePhysicalDevices", "instance")?;
     let mut out = Vec::new();
     for (index, &pd) in devices.iter().enumerate() {
+        // SAFETY: plain query.
+        let api13 = {
+            let v = unsafe { inst.get_physical_device_properties(pd) }.api_version;
+            vk::api_version_major(v) > 1 || vk::api_version_minor(v) >= 3
+        };
         let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
         let mut driver = vk::PhysicalDeviceDriverProperties::default();
+        let mut maint3 = vk::PhysicalDeviceMaintenance3Properties::default();
+        let mut maint4 = vk::PhysicalDeviceMaintenance4Properties::default();
         let mut props2 = vk::PhysicalDeviceProperties2::default()
             .push_next(&mut subgroup)
-            .push_next(&mut driver);
-        // SAFETY: the chain points at locals; the device supports 1.1 queries (instance is 1.2).
+            .push_next(&mut driver)
+            .push_next(&mut maint3);
+        if api13 {
+            props2 = props2.push_next(&mut maint4);
+        }
+        // SAFETY: the chain points at locals; the device supports 1.1 queries (instance is 1.2),
+        // and the maintenance-4 properties are chained only on a Vulkan 1.3 device.
         unsafe { inst.get_physical_device_properties2(pd, &mut props2) };
         let p = props2.properties;
+        // SAFETY: plain query.
+        let memory = unsafe { inst.get_physical_device_memory_properties(pd) };
+        let device_local_heap_bytes = memory.memory_heaps[..memory.memory_heap_count as usize]
+            .iter()
+            .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+            .map(|h| h.size)
+            .max()
+            .unwrap_or(0);
         // SAFETY: plain query.
         let families = unsafe { inst.get_physical_device_queue_family_properties(pd) };
         // Prefer a compute-only family (dedicated async compute), else any with compute.
@@ -142,6 +170,10 @@ pub fn enumerate(instance: &Instance) -> Result<Vec<(vk::PhysicalDevice, DeviceI
                     .map(|i| families[i].timestamp_valid_bits)
                     .unwrap_or(0),
                 max_storage_buffer_range: p.limits.max_storage_buffer_range,
+                max_per_stage_storage_buffers: p.limits.max_per_stage_descriptor_storage_buffers,
+                max_memory_allocation_size: maint3.max_memory_allocation_size,
+                max_buffer_size: if api13 { maint4.max_buffer_size } else { 0 },
+                device_local_heap_bytes,
                 max_compute_work_group_invocations: p.limits.max_compute_work_group_invocations,
                 max_compute_work_group_count: p.limits.max_compute_work_group_count,
                 max_compute_shared_memory_size: p.limits.max_compute_shared_memory_size,
@@ -234,6 +266,12 @@ pub struct Device {
     pub(crate) device: ash::Device,
     pub(crate) queue: Mutex<vk::Queue>,
     pub(crate) queue_family: u32,
+    /// Bytes one descriptor of a split array spans: `maxStorageBufferRange`, or less where
+    /// [`super::GpuOptions::max_chunk_bytes`] (or `$SIROH_MAX_CHUNK_BYTES`) asks, to test the split
+    /// kernels on small scenes.
+    pub chunk_bytes: u64,
+    /// Bytes of the device-local buffers alive now (checked against the device-local heap).
+    pub(crate) device_local_in_use: std::sync::atomic::AtomicU64,
     allocator: ManuallyDrop<Mutex<Allocator>>,
     debug_utils: Option<ext::debug_utils::Device>,
 }
@@ -244,6 +282,7 @@ impl Device {
         instance: Arc<Instance>,
         physical: vk::PhysicalDevice,
         info: DeviceInfo,
+        chunk_bytes: u64,
     ) -> Result<Arc<Self>> {
         let family = info
             .compute_queue_family
@@ -300,6 +339,8 @@ impl Device {
             device,
             queue: Mutex::new(queue),
             queue_family: family,
+            chunk_bytes,
+            device_local_in_use: std::sync::atomic::AtomicU64::new(0),
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
             debug_utils,
         }))
@@ -326,6 +367,16 @@ impl Device {
             .object_name(name.as_c_str());
         // SAFETY: `handle` is a live object of this device; naming has no other effect.
         let _ = unsafe { du.set_debug_utils_object_name(&info) };
+    }
+
+    /// What limits a descriptor's span here, for errors: the device's `maxStorageBufferRange`,
+    /// or the test chunk limit where one is set below it.
+    pub fn chunk_limit_name(&self) -> &'static str {
+        if self.chunk_bytes < self.info.max_storage_buffer_range as u64 {
+            "the test chunk limit (SIROH_MAX_CHUNK_BYTES)"
+        } else {
+            "the device's maxStorageBufferRange"
+        }
     }
 
     /// The physical device handle.
@@ -376,6 +427,10 @@ mod tests {
             timestamp_period_ns: 1.0,
             timestamp_valid_bits: 64,
             max_storage_buffer_range: 1 << 27,
+            max_per_stage_storage_buffers: 32,
+            max_memory_allocation_size: 1 << 31,
+            max_buffer_size: u32::MAX as u64,
+            device_local_heap_bytes: 1 << 34,
             max_compute_work_group_invocations: 1024,
             max_compute_work_group_count: [65535; 3],
             max_compute_shared_memory_size: 32768,

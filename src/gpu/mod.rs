@@ -43,6 +43,10 @@ pub struct GpuOptions {
     pub gpu_assisted: bool,
     /// `--device`: an index or a name substring.
     pub device: Option<String>,
+    /// Test only: split arrays larger than this many bytes (instead of the device's
+    /// `maxStorageBufferRange`) so that small scenes exercise the split kernels. `None`: the
+    /// environment variable `SIROH_MAX_CHUNK_BYTES` if set, else the device's limit.
+    pub max_chunk_bytes: Option<u64>,
 }
 
 /// Limit for one submission to finish.
@@ -68,7 +72,25 @@ impl Gpu {
         let infos: Vec<DeviceInfo> = devices.iter().map(|(_, i)| i.clone()).collect();
         let chosen = device::select(&infos, opts.device.as_deref())?;
         let (physical, info) = devices.swap_remove(chosen);
-        let device = Device::new(instance, physical, info)?;
+        let range = info.max_storage_buffer_range as u64;
+        let asked = match opts.max_chunk_bytes {
+            Some(b) => Some(b),
+            None => match std::env::var("SIROH_MAX_CHUNK_BYTES") {
+                Ok(v) => Some(v.trim().parse::<u64>().map_err(|_| {
+                    Error::Invalid(format!("SIROH_MAX_CHUNK_BYTES={v:?} is not a byte count"))
+                })?),
+                Err(_) => None,
+            },
+        };
+        if let Some(b) = asked {
+            if b < 256 {
+                return Err(Error::Invalid(format!(
+                    "a chunk limit of {b} bytes is below the 256 bytes of one element of every array"
+                )));
+            }
+        }
+        let chunk_bytes = asked.map_or(range, |b| b.min(range));
+        let device = Device::new(instance, physical, info, chunk_bytes)?;
         let raw = device.raw();
         // SAFETY (this block): valid create infos; each handle is destroyed in Drop (or below on error).
         let pool = unsafe {

@@ -32,7 +32,28 @@ impl Kernel {
         buffers: u32,
         push_bytes: u32,
     ) -> Result<Self> {
+        Self::with_spec(device, kernel, variant, buffers, push_bytes, &[])
+    }
+
+    /// As [`Kernel::new`], with specialization constant `i` (`layout(constant_id = i)`) set to
+    /// `spec[i]` (the `_split` variants' chunk shifts). A kernel binding more storage buffers than
+    /// the device allows per stage is one error naming both.
+    pub fn with_spec(
+        device: &Arc<Device>,
+        kernel: &str,
+        variant: &str,
+        buffers: u32,
+        push_bytes: u32,
+        spec: &[u32],
+    ) -> Result<Self> {
         let name = format!("{kernel}/{variant}");
+        let allowed = device.info.max_per_stage_storage_buffers;
+        if allowed > 0 && buffers > allowed {
+            return Err(Error::Invalid(format!(
+                "kernel {name} binds {buffers} storage buffers; the device's \
+                 maxPerStageDescriptorStorageBuffers is {allowed}"
+            )));
+        }
         let bytes = crate::shaders::spirv(kernel, variant).ok_or_else(|| Error::NoKernel {
             kernel: kernel.into(),
             variant: variant.into(),
@@ -87,10 +108,25 @@ impl Kernel {
             raw.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&words), None)
         }
         .vk("vkCreateShaderModule", &name)?;
-        let stage = vk::PipelineShaderStageCreateInfo::default()
+        let entries: Vec<vk::SpecializationMapEntry> = (0..spec.len() as u32)
+            .map(|i| {
+                vk::SpecializationMapEntry::default()
+                    .constant_id(i)
+                    .offset(4 * i)
+                    .size(4)
+            })
+            .collect();
+        let data: &[u8] = bytemuck::cast_slice(spec);
+        let spec_info = vk::SpecializationInfo::default()
+            .map_entries(&entries)
+            .data(data);
+        let mut stage = vk::PipelineShaderStageCreateInfo::default()
             .stage(vk::ShaderStageFlags::COMPUTE)
             .module(module)
             .name(c"main");
+        if !spec.is_empty() {
+            stage = stage.specialization_info(&spec_info);
+        }
         let info = [vk::ComputePipelineCreateInfo::default()
             .stage(stage)
             .layout(this.layout)];

@@ -6,9 +6,11 @@
 use ash::vk;
 use gpu_allocator::MemoryLocation;
 
+use super::memory::{chunk_shift, ChunkPlan, Chunked};
 use super::scan::Scan;
 use super::trace::{workgroups, RayBatch};
 use super::{Bindings, Buffer, Error, Gpu, Kernel, Result};
+use crate::constants::MAX_CHUNKS;
 use crate::geom::Triangle;
 use crate::layout::GpuTriangle;
 use crate::rays::RayKind;
@@ -54,7 +56,8 @@ pub struct SpawnSpec {
 pub struct SecondaryRaygen {
     kernel: Kernel,
     scan: Scan,
-    scene_triangles: Buffer,
+    /// Split into chunks (and read by the `split` variant) where larger than a descriptor spans.
+    scene_triangles: Chunked,
     total: Buffer,
     pixels: u32,
 }
@@ -75,14 +78,30 @@ impl SecondaryRaygen {
                 "spawning secondary rays needs a scene with triangles".into(),
             ));
         }
+        let name = "scene triangles (scene order)";
+        let limit = gpu.device.chunk_bytes;
+        let elem = std::mem::size_of::<GpuTriangle>() as u64;
+        let split = tris.len() as u64 * elem > limit;
+        let plan = ChunkPlan::new(
+            name,
+            tris.len() as u64,
+            elem,
+            (limit, gpu.device.chunk_limit_name()),
+            split,
+        )?;
+        let push = std::mem::size_of::<SpawnPush>() as u32;
+        let kernel = if split {
+            // Chunks 1.. of the scene triangles at bindings 6.. (glsl/spawn.comp, siroh_split.glsl);
+            // specialization constant 1 is their chunk shift (0, the nodes', is unused).
+            let spec = [31, chunk_shift(elem, limit)?];
+            Kernel::with_spec(&gpu.device, "spawn", "split", 5 + MAX_CHUNKS, push, &spec)?
+        } else {
+            gpu.kernel("spawn", "base", 6, push)?
+        };
         Ok(Self {
-            kernel: gpu.kernel("spawn", "base", 6, std::mem::size_of::<SpawnPush>() as u32)?,
+            kernel,
             scan: Scan::new(gpu, pixels)?,
-            scene_triangles: gpu.upload(
-                "scene triangles (scene order)",
-                &tris,
-                vk::BufferUsageFlags::STORAGE_BUFFER,
-            )?,
+            scene_triangles: Chunked::upload(gpu, name, &tris, plan)?,
             total: gpu.buffer(
                 "spawn total",
                 16,
@@ -93,17 +112,27 @@ impl SecondaryRaygen {
         })
     }
 
+    /// The scene triangles on the device (split into chunks where larger than a descriptor spans).
+    pub fn scene_triangles(&self) -> &Chunked {
+        &self.scene_triangles
+    }
+
     /// Bind the primary batch (its rays and closest hits) and the output batch.
     pub fn bind(&self, primary: &RayBatch, out: &RayBatch) -> Result<SpawnBindings> {
         let counts = &self.scan.level_buffers()[0];
-        Ok(SpawnBindings(self.kernel.bind(&[
+        let tris = &self.scene_triangles;
+        let mut buffers = vec![
             &primary.rays,
             &primary.hits,
-            &self.scene_triangles,
+            tris.binding(0),
             counts,
             &out.rays,
             &self.total,
-        ])?))
+        ];
+        if tris.is_split() {
+            buffers.extend((1..MAX_CHUNKS as usize).map(|k| tris.binding(k)));
+        }
+        Ok(SpawnBindings(self.kernel.bind(&buffers)?))
     }
 
     /// Spawn `spec.kind` rays from the last closest-hit trace of `primary` into `out`; returns the

@@ -4,9 +4,12 @@
 use ash::vk;
 use gpu_allocator::MemoryLocation;
 
-use super::{Bindings, Buffer, Error, Gpu, Kernel, Result, Timestamps};
-use crate::constants::WORKGROUP_SIZE;
-use crate::layout::{FlatBvh, GpuHit, GpuRay};
+use std::sync::{Arc, OnceLock};
+
+use super::memory::{chunk_shift, ChunkPlan, Chunked};
+use super::{Bindings, Buffer, Device, Error, Gpu, Kernel, Result, Timestamps};
+use crate::constants::{MAX_CHUNKS, WORKGROUP_SIZE};
+use crate::layout::{FlatBvh, GpuHit, GpuNode, GpuRay, GpuTriangle};
 
 /// Which query a kernel answers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -253,15 +256,63 @@ impl std::str::FromStr for KernelChoice {
 
 /// Storage buffers of the trace kernel: nodes, triangles, rays, hits, counters, status.
 const TRACE_BUFFERS: u32 = 6;
+/// Storage buffers of a `_split` traversal kernel: the plain kernel's six (nodes and triangles as
+/// their chunk 0), then chunks 1.. of the nodes and chunks 1.. of the triangles (`glsl/split.glsl`).
+pub(super) const SPLIT_TRACE_BUFFERS: u32 = TRACE_BUFFERS + 2 * (MAX_CHUNKS - 1);
+
+/// The `_split` variant of kernel variant `name` (`base` → `split`).
+pub(super) fn split_variant_name(name: &str) -> String {
+    if name == "base" {
+        "split".into()
+    } else {
+        format!("{name}_split")
+    }
+}
+
+/// The chunk plans of a tree's nodes (`node_bytes` each) and triangles on `gpu`: both unsplit
+/// (the plain kernels) when each fits one descriptor, else both split at the device's chunk size
+/// (the `_split` kernels read both arrays by chunk). Errors (too many chunks) before any upload.
+pub(super) fn tree_plans(
+    gpu: &Gpu,
+    name: &str,
+    nodes: (u64, u64),
+    triangles: u64,
+) -> Result<(ChunkPlan, ChunkPlan)> {
+    let limit = (gpu.device.chunk_bytes, gpu.device.chunk_limit_name());
+    let tri_bytes = std::mem::size_of::<GpuTriangle>() as u64;
+    let split = nodes.0 * nodes.1 > limit.0 || triangles * tri_bytes > limit.0;
+    Ok((
+        ChunkPlan::new(&format!("{name} nodes"), nodes.0, nodes.1, limit, split)?,
+        ChunkPlan::new(
+            &format!("{name} triangles"),
+            triangles,
+            tri_bytes,
+            limit,
+            split,
+        )?,
+    ))
+}
+
+/// The specialization constants of a `_split` traversal kernel whose nodes are `node_bytes` each:
+/// the chunk shifts of its nodes and triangles on `device`.
+pub(super) fn split_spec(device: &Device, node_bytes: u64) -> Result<[u32; 2]> {
+    Ok([
+        chunk_shift(node_bytes, device.chunk_bytes)?,
+        chunk_shift(
+            std::mem::size_of::<GpuTriangle>() as u64,
+            device.chunk_bytes,
+        )?,
+    ])
+}
 /// Words of the status buffer: overflowed rays, first overflowed ray, invalid rays, (unused).
 pub(super) const STATUS_WORDS: usize = 4;
 
 /// A flattened tree on the device.
 pub struct DeviceTree {
-    /// `GpuNode`s.
-    pub nodes: Buffer,
-    /// `GpuTriangle`s in leaf order.
-    pub triangles: Buffer,
+    /// `GpuNode`s (split into chunks where larger than a descriptor can span).
+    pub nodes: Chunked,
+    /// `GpuTriangle`s in leaf order (split with the nodes).
+    pub triangles: Chunked,
     /// Node count.
     pub node_count: u32,
     /// Triangle count.
@@ -276,13 +327,40 @@ impl DeviceTree {
                 "tree {name:?} is empty: nothing to upload"
             )));
         }
-        let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        let node_bytes = std::mem::size_of::<GpuNode>() as u64;
+        let (np, tp) = tree_plans(
+            gpu,
+            name,
+            (tree.nodes.len() as u64, node_bytes),
+            tree.triangles.len() as u64,
+        )?;
         Ok(Self {
-            nodes: gpu.upload(&format!("{name} nodes"), &tree.nodes, usage)?,
-            triangles: gpu.upload(&format!("{name} triangles"), &tree.triangles, usage)?,
+            nodes: Chunked::upload(gpu, &format!("{name} nodes"), &tree.nodes, np)?,
+            triangles: Chunked::upload(gpu, &format!("{name} triangles"), &tree.triangles, tp)?,
             node_count: tree.nodes.len() as u32,
             triangle_count: tree.triangles.len() as u32,
         })
+    }
+}
+
+impl DeviceTree {
+    /// Whether the tree's arrays are split into chunks (traced by the `_split` kernels).
+    pub fn is_split(&self) -> bool {
+        self.nodes.is_split() || self.triangles.is_split()
+    }
+
+    /// Its device buffers: "nodes … , triangles …" (with chunks where split).
+    pub fn describe(&self) -> String {
+        format!(
+            "nodes {}, triangles {}{}",
+            self.nodes.describe(),
+            self.triangles.describe(),
+            if self.is_split() {
+                " (split kernels)"
+            } else {
+                ""
+            }
+        )
     }
 }
 
@@ -319,20 +397,35 @@ impl RayBatch {
     /// A traversal kernel's descriptor set over a tree's `nodes` and `triangles` and this batch's
     /// rays, hits, counters and status (the binding order of `glsl/trace.comp` and
     /// `glsl/trace_wide.comp`).
+    /// With `split` (a `_split` kernel), chunks 1.. of the nodes and of the triangles follow
+    /// (bindings past an array's last chunk get its chunk 0, never read).
     pub(super) fn bind(
         &self,
         kernel: &Kernel,
-        nodes: &Buffer,
-        triangles: &Buffer,
+        nodes: &Chunked,
+        triangles: &Chunked,
+        split: bool,
     ) -> Result<Bindings> {
-        kernel.bind(&[
-            nodes,
-            triangles,
+        if !split && (nodes.is_split() || triangles.is_split()) {
+            return Err(Error::Invalid(format!(
+                "kernel {} reads one chunk per array; the tree has {} node and {} triangle chunks",
+                kernel.name, nodes.plan.chunks, triangles.plan.chunks
+            )));
+        }
+        let mut buffers = vec![
+            nodes.binding(0),
+            triangles.binding(0),
             &self.rays,
             &self.hits,
             &self.counters,
             &self.status,
-        ])
+        ];
+        if split {
+            for array in [nodes, triangles] {
+                buffers.extend((1..MAX_CHUNKS as usize).map(|k| array.binding(k)));
+            }
+        }
+        kernel.bind(&buffers)
     }
 
     /// Buffers for up to `capacity` (> 0) rays.
@@ -503,9 +596,12 @@ impl PrimaryRaygen {
     }
 }
 
-/// The traversal kernels, created once; bindings per (tree, batch) pair.
+/// The traversal kernels, created once; bindings per (tree, batch) pair. The `_split` variants
+/// (for trees whose arrays are split into chunks) are made when the first such tree is bound.
 pub struct Tracer {
+    device: Arc<Device>,
     kernels: Vec<(Variant, Kernel)>,
+    split: OnceLock<Vec<(Variant, Kernel)>>,
     timestamps: Timestamps,
     fp64: bool,
 }
@@ -513,6 +609,20 @@ pub struct Tracer {
 /// Descriptor sets binding one tree and one batch to every kernel variant.
 pub struct TraceBindings {
     sets: Vec<(Variant, Bindings)>,
+    /// The sets bind the `_split` kernels.
+    split: bool,
+}
+
+/// `kernels`' `_split` variants, made once into `cell` by `make` when first asked for.
+pub(super) fn split_kernels<'a, V: Copy>(
+    cell: &'a OnceLock<Vec<(V, Kernel)>>,
+    make: impl FnOnce() -> Result<Vec<(V, Kernel)>>,
+) -> Result<&'a [(V, Kernel)]> {
+    if let Some(k) = cell.get() {
+        return Ok(k);
+    }
+    let made = make()?;
+    Ok(cell.get_or_init(|| made))
 }
 
 /// The kernel of `variant` among `kernels` and its descriptor set among `sets`.
@@ -544,15 +654,41 @@ pub(super) fn trace_kernels<V: Copy>(
     fp64: bool,
     name: impl Fn(&V) -> String,
 ) -> Result<Vec<(V, Kernel)>> {
-    if fp64 && !gpu.info().shader_float64 {
+    trace_kernels_on(&gpu.device, file, variants, fp64, name, None)
+}
+
+/// [`trace_kernels`] on `device`; with `split` the `_split` variants, specialized with those
+/// chunk shifts (nodes, triangles).
+pub(super) fn trace_kernels_on<V: Copy>(
+    device: &Arc<Device>,
+    file: &str,
+    variants: &[V],
+    fp64: bool,
+    name: impl Fn(&V) -> String,
+    split: Option<[u32; 2]>,
+) -> Result<Vec<(V, Kernel)>> {
+    if fp64 && !device.info.shader_float64 {
         return Err(Error::Invalid(format!(
             "the watertight-fp64 {file} kernel needs shaderFloat64, which {} lacks",
-            gpu.info().name
+            device.info.name
         )));
     }
     variants
         .iter()
-        .map(|v| Ok((*v, gpu.kernel(file, &name(v), TRACE_BUFFERS, 4)?)))
+        .map(|v| {
+            let k = match split {
+                None => Kernel::new(device, file, &name(v), TRACE_BUFFERS, 4)?,
+                Some(spec) => Kernel::with_spec(
+                    device,
+                    file,
+                    &split_variant_name(&name(v)),
+                    SPLIT_TRACE_BUFFERS,
+                    4,
+                    &spec,
+                )?,
+            };
+            Ok((*v, k))
+        })
         .collect()
 }
 
@@ -597,9 +733,28 @@ impl Tracer {
     pub fn with_fp64(gpu: &Gpu, variants: &[Variant], timestamps: u32, fp64: bool) -> Result<Self> {
         let kernels = trace_kernels(gpu, "trace", variants, fp64, |v| v.kernel_name(fp64))?;
         Ok(Self {
+            device: gpu.device.clone(),
             kernels,
+            split: OnceLock::new(),
             timestamps: gpu.timestamps(timestamps.max(2))?,
             fp64,
+        })
+    }
+
+    /// The `_split` pipelines of every prepared variant (made on first use).
+    fn split_kernels(&self) -> Result<&[(Variant, Kernel)]> {
+        split_kernels(&self.split, || {
+            let variants: Vec<Variant> = self.kernels.iter().map(|(v, _)| *v).collect();
+            let spec = split_spec(&self.device, std::mem::size_of::<GpuNode>() as u64)?;
+            let fp64 = self.fp64;
+            trace_kernels_on(
+                &self.device,
+                "trace",
+                &variants,
+                fp64,
+                |v| v.kernel_name(fp64),
+                Some(spec),
+            )
         })
     }
 
@@ -614,17 +769,28 @@ impl Tracer {
         bindings: &'a TraceBindings,
         variant: Variant,
     ) -> Result<(&'a Kernel, &'a Bindings)> {
-        find_bound(&self.kernels, &bindings.sets, variant)
+        let kernels = if bindings.split {
+            self.split_kernels()?
+        } else {
+            &self.kernels
+        };
+        find_bound(kernels, &bindings.sets, variant)
     }
 
-    /// Bind `tree` and `batch` to every prepared variant.
+    /// Bind `tree` and `batch` to every prepared variant (the `_split` variants when the tree's
+    /// arrays are split into chunks).
     pub fn bind(&self, tree: &DeviceTree, batch: &RayBatch) -> Result<TraceBindings> {
-        let sets = self
-            .kernels
+        let split = tree.nodes.is_split() || tree.triangles.is_split();
+        let kernels = if split {
+            self.split_kernels()?
+        } else {
+            &self.kernels
+        };
+        let sets = kernels
             .iter()
-            .map(|(v, k)| Ok((*v, batch.bind(k, &tree.nodes, &tree.triangles)?)))
+            .map(|(v, k)| Ok((*v, batch.bind(k, &tree.nodes, &tree.triangles, split)?)))
             .collect::<Result<Vec<_>>>()?;
-        Ok(TraceBindings { sets })
+        Ok(TraceBindings { sets, split })
     }
 
     /// Trace the batch's rays once with `variant`; returns the GPU time of the dispatch (ns) and the

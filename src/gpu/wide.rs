@@ -3,21 +3,26 @@
 //! tree uploaded once, traced over a [`RayBatch`] with the binary kernel's buffers (rays, hits,
 //! counters, status), closest or any hit, with or without counters.
 
+use std::sync::{Arc, OnceLock};
+
+use super::memory::Chunked;
 use super::trace::{
-    find_bound, trace_dispatch, trace_kernels, workgroups, Query, RayBatch, Repeated,
-    TraceBindings, TraceStatus, Tracer, Variant, STATUS_WORDS,
+    find_bound, split_kernels, split_spec, trace_dispatch, trace_kernels, trace_kernels_on,
+    tree_plans, workgroups, Query, RayBatch, Repeated, TraceBindings, TraceStatus, Tracer, Variant,
+    STATUS_WORDS,
 };
-use super::{Bindings, Buffer, Error, Gpu, Kernel, Result, Timestamps};
+use super::{Bindings, Device, Error, Gpu, Kernel, Result, Timestamps};
 use crate::cwbvh::CwBvh;
+use crate::layout::{GpuCwNode, GpuWideSlot};
 use crate::trace::wide::FlatWide;
-use ash::vk;
 
 /// A wide tree on the device.
 pub struct DeviceWideTree {
-    /// Nodes: `width` [`crate::layout::GpuWideSlot`]s each, or [`crate::layout::GpuCwNode`]s.
-    pub nodes: Buffer,
-    /// Triangles in leaf order.
-    pub triangles: Buffer,
+    /// Nodes: `width` [`crate::layout::GpuWideSlot`]s each, or [`crate::layout::GpuCwNode`]s
+    /// (split into chunks, of slots or of compressed nodes, where larger than a descriptor spans).
+    pub nodes: Chunked,
+    /// Triangles in leaf order (split with the nodes).
+    pub triangles: Chunked,
     /// Children per node.
     pub width: u32,
     /// Compressed 8-wide nodes (`glsl/trace_cwbvh.comp`).
@@ -38,10 +43,17 @@ impl DeviceWideTree {
                 tree.width
             )));
         }
-        let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        let slots = tree.gpu_slots();
+        let slot_bytes = std::mem::size_of::<GpuWideSlot>() as u64;
+        let (np, tp) = tree_plans(
+            gpu,
+            name,
+            (slots.len() as u64, slot_bytes),
+            tree.triangles.len() as u64,
+        )?;
         Ok(Self {
-            nodes: gpu.upload(&format!("{name} wide nodes"), &tree.gpu_slots(), usage)?,
-            triangles: gpu.upload(&format!("{name} triangles"), &tree.triangles, usage)?,
+            nodes: Chunked::upload(gpu, &format!("{name} wide nodes"), &slots, np)?,
+            triangles: Chunked::upload(gpu, &format!("{name} triangles"), &tree.triangles, tp)?,
             width: tree.width,
             compressed: false,
         })
@@ -54,13 +66,40 @@ impl DeviceWideTree {
                 "compressed tree {name:?} is empty: nothing to upload"
             )));
         }
-        let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        let node_bytes = std::mem::size_of::<GpuCwNode>() as u64;
+        let (np, tp) = tree_plans(
+            gpu,
+            name,
+            (tree.nodes.len() as u64, node_bytes),
+            tree.triangles.len() as u64,
+        )?;
         Ok(Self {
-            nodes: gpu.upload(&format!("{name} cw nodes"), &tree.nodes, usage)?,
-            triangles: gpu.upload(&format!("{name} triangles"), &tree.triangles, usage)?,
+            nodes: Chunked::upload(gpu, &format!("{name} cw nodes"), &tree.nodes, np)?,
+            triangles: Chunked::upload(gpu, &format!("{name} triangles"), &tree.triangles, tp)?,
             width: 8,
             compressed: true,
         })
+    }
+}
+
+impl DeviceWideTree {
+    /// Whether the tree's arrays are split into chunks (traced by the `_split` kernels).
+    pub fn is_split(&self) -> bool {
+        self.nodes.is_split() || self.triangles.is_split()
+    }
+
+    /// Its device buffers: "nodes … , triangles …" (with chunks where split).
+    pub fn describe(&self) -> String {
+        format!(
+            "nodes {}, triangles {}{}",
+            self.nodes.describe(),
+            self.triangles.describe(),
+            if self.is_split() {
+                " (split kernels)"
+            } else {
+                ""
+            }
+        )
     }
 }
 
@@ -100,7 +139,10 @@ impl WideVariant {
 
 /// The wide kernels, created once; bindings per (tree, batch) pair.
 pub struct WideTracer {
+    device: Arc<Device>,
     kernels: Vec<(WideVariant, Kernel)>,
+    /// The `_split` variants of `kernels`, made when the first split tree is bound.
+    split: OnceLock<Vec<(WideVariant, Kernel)>>,
     timestamps: Timestamps,
     fp64: bool,
 }
@@ -108,6 +150,8 @@ pub struct WideTracer {
 /// Descriptor sets binding one wide tree and one batch to every prepared variant of its width.
 pub struct WideBindings {
     sets: Vec<(WideVariant, Bindings)>,
+    /// The sets bind the `_split` kernels.
+    split: bool,
 }
 
 impl WideTracer {
@@ -141,9 +185,44 @@ impl WideTracer {
             v.kernel_name(fp64)
         })?);
         Ok(Self {
+            device: gpu.device.clone(),
             kernels,
+            split: OnceLock::new(),
             timestamps: gpu.timestamps(timestamps.max(2))?,
             fp64,
+        })
+    }
+
+    /// The `_split` pipelines of every prepared variant (made on first use), specialized with the
+    /// chunk shifts of their node layout (32-byte slots, 80-byte compressed nodes).
+    fn split_kernels(&self) -> Result<&[(WideVariant, Kernel)]> {
+        split_kernels(&self.split, || {
+            let fp64 = self.fp64;
+            let mut out = Vec::new();
+            for (compressed, file, bytes) in [
+                (false, "trace_wide", std::mem::size_of::<GpuWideSlot>()),
+                (true, "trace_cwbvh", std::mem::size_of::<GpuCwNode>()),
+            ] {
+                let variants: Vec<WideVariant> = self
+                    .kernels
+                    .iter()
+                    .map(|(v, _)| *v)
+                    .filter(|v| v.compressed == compressed)
+                    .collect();
+                if variants.is_empty() {
+                    continue;
+                }
+                let spec = split_spec(&self.device, bytes as u64)?;
+                out.extend(trace_kernels_on(
+                    &self.device,
+                    file,
+                    &variants,
+                    fp64,
+                    |v| v.kernel_name(fp64),
+                    Some(spec),
+                )?);
+            }
+            Ok(out)
         })
     }
 
@@ -153,14 +232,20 @@ impl WideTracer {
     }
 
     /// Bind `tree` and `batch` to every prepared variant of the tree's width and layout.
+    /// (The `_split` variants when the tree's arrays are split into chunks.)
     pub fn bind(&self, tree: &DeviceWideTree, batch: &RayBatch) -> Result<WideBindings> {
-        let sets = self
-            .kernels
+        let split = tree.nodes.is_split() || tree.triangles.is_split();
+        let kernels = if split {
+            self.split_kernels()?
+        } else {
+            &self.kernels
+        };
+        let sets = kernels
             .iter()
             .filter(|(v, _)| v.width == tree.width && v.compressed == tree.compressed)
-            .map(|(v, k)| Ok((*v, batch.bind(k, &tree.nodes, &tree.triangles)?)))
+            .map(|(v, k)| Ok((*v, batch.bind(k, &tree.nodes, &tree.triangles, split)?)))
             .collect::<Result<Vec<_>>>()?;
-        Ok(WideBindings { sets })
+        Ok(WideBindings { sets, split })
     }
 
     /// Trace the batch `repeats` times in one submission, a timestamp pair around each dispatch;
@@ -195,7 +280,12 @@ impl WideTracer {
         bindings: &'a WideBindings,
         variant: WideVariant,
     ) -> Result<(&'a Kernel, &'a Bindings)> {
-        find_bound(&self.kernels, &bindings.sets, variant)
+        let kernels = if bindings.split {
+            self.split_kernels()?
+        } else {
+            &self.kernels
+        };
+        find_bound(kernels, &bindings.sets, variant)
     }
 
     /// [`WideTracer::trace_repeated`] once.

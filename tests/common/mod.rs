@@ -11,6 +11,7 @@ pub fn options(gpu_assisted: bool) -> GpuOptions {
         validation: true,
         gpu_assisted,
         device: std::env::var("SIROH_DEVICE").ok(),
+        ..Default::default()
     }
 }
 
