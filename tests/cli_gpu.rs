@@ -762,3 +762,61 @@ fn validate_checks_wide_trees() {
         "--width 4, 8 or 8c",
     );
 }
+
+/// Issue 15 part 4 through the commands: with the test chunk limit at 8 KiB
+/// (`SIROH_MAX_CHUNK_BYTES`), `validate` traces the room's split binary and compressed 8-wide
+/// trees (GPU = CPU on every distribution, under validation) and `bench` times split trees with
+/// rays spawned from split scene triangles; a scene needing more chunks than the kernels bind is
+/// one error line naming the size, the chunks and the limit.
+#[test]
+fn split_arrays_through_validate_and_bench() {
+    let run = |args: &[&str]| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_siroh"));
+        c.args(args).env("SIROH_MAX_CHUNK_BYTES", "8192");
+        if std::env::var_os("SIROH_SCENE_DIR").is_none() {
+            let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes");
+            c.env("SIROH_SCENE_DIR", d);
+        }
+        c.output().expect("run siroh")
+    };
+    for width in ["2", "8c"] {
+        let out = ok(&run(&[
+            "validate",
+            "room",
+            "--validation",
+            "--size",
+            "32x32",
+            "--width",
+            width,
+        ]));
+        assert!(out.contains("all distributions agree"), "{out}");
+        let split = out
+            .lines()
+            .filter(|l| l.contains("(split kernels)"))
+            .count();
+        // Both heuristics' binary trees, and at 8c their compressed trees too.
+        let want = if width == "2" { 2 } else { 4 };
+        assert_eq!(split, want, "every tree split at width {width}:\n{out}");
+    }
+    let out = ok(&run(&[
+        "bench",
+        "room",
+        "--validation",
+        "--frames",
+        "2",
+        "--size",
+        "16x16",
+        "--budget-s",
+        "1",
+        "--rays",
+        "primary,shadow,diffuse",
+    ]));
+    assert!(out.contains("| room | diffuse | siroh |"), "{out}");
+    let out = run(&["validate", "forest:20k", "--validation", "--size", "8x8"]);
+    common::one_line_error(&out, "chunks");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("SIROH_MAX_CHUNK_BYTES") && err.contains("at most 12 chunks"),
+        "{err}"
+    );
+}

@@ -46,6 +46,10 @@ fn info_json_lists_devices_with_every_field() {
             "max_storage_buffer_range",
             "max_compute_work_group_invocations",
             "max_compute_shared_memory_size",
+            "max_per_stage_storage_buffers",
+            "max_memory_allocation_size",
+            "max_buffer_size",
+            "device_local_heap_bytes",
         ] {
             assert!(!d[f].is_null(), "device field {f} missing in {d}");
         }

@@ -160,6 +160,49 @@ fn bad_requests_are_errors_not_panics() {
         };
         let e = Gpu::new(&opts).err().expect("unknown device must fail");
         assert!(e.to_string().contains("matches no device"), "{e}");
+        // Past the device-local heap (or the largest allocation): one error naming size and limit,
+        // before any memory is taken; the heap's count is back where it was after the refusal.
+        let info = gpu.info().clone();
+        let huge = info
+            .device_local_heap_bytes
+            .max(info.max_memory_allocation_size)
+            + 16;
+        let e = gpu
+            .buffer(
+                "huge",
+                huge,
+                vk::BufferUsageFlags::TRANSFER_DST,
+                MemoryLocation::GpuOnly,
+            )
+            .err()
+            .expect("a buffer past the heap must fail");
+        let e = e.to_string();
+        assert!(e.contains(&format!("{huge} bytes")), "{e}");
+        assert!(
+            e.contains(&format!(
+                "device-local heap ({} bytes)",
+                info.device_local_heap_bytes
+            )) || e.contains("maxMemoryAllocationSize"),
+            "{e}"
+        );
+        let small = gpu
+            .buffer(
+                "small",
+                info.device_local_heap_bytes.min(1 << 20),
+                vk::BufferUsageFlags::TRANSFER_DST,
+                MemoryLocation::GpuOnly,
+            )
+            .expect("a small buffer still fits");
+        drop(small);
+        // A chunk limit below any element is refused when the device is opened.
+        let opts = siroh::gpu::GpuOptions {
+            max_chunk_bytes: Some(16),
+            ..Default::default()
+        };
+        let e = Gpu::new(&opts)
+            .err()
+            .expect("a 16-byte chunk limit must fail");
+        assert!(e.to_string().contains("16 bytes"), "{e}");
     });
 }
 

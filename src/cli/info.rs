@@ -67,14 +67,29 @@ pub fn run(args: &InfoArgs) -> CliResult {
         );
         println!(
             "      subgroup {}, timestamp period {} ns ({} valid bits), maxStorageBufferRange {} B, \
-             maxComputeWorkGroupInvocations {}, shared memory {} B{}",
+             maxComputeWorkGroupInvocations {}, shared memory {} B",
             d.subgroup_size,
             d.timestamp_period_ns,
             d.timestamp_valid_bits,
             d.max_storage_buffer_range,
             d.max_compute_work_group_invocations,
             d.max_compute_shared_memory_size,
-            d.unusable.as_ref().map(|u| format!(", UNUSABLE: {u}")).unwrap_or_default()
+        );
+        println!(
+            "      maxPerStageDescriptorStorageBuffers {}, maxMemoryAllocationSize {} B, \
+             maxBufferSize {}, device-local heap {} B{}",
+            d.max_per_stage_storage_buffers,
+            d.max_memory_allocation_size,
+            if d.max_buffer_size > 0 {
+                format!("{} B", d.max_buffer_size)
+            } else {
+                "not reported".into()
+            },
+            d.device_local_heap_bytes,
+            d.unusable
+                .as_ref()
+                .map(|u| format!(", UNUSABLE: {u}"))
+                .unwrap_or_default()
         );
     }
     println!("selected: [{selected}] {}", devices[selected].name);

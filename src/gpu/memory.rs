@@ -42,22 +42,10 @@ impl Buffer {
                 "buffer {name:?}: {size} bytes exceeds the device's maxStorageBufferRange ({limit})"
             )));
         }
-        let info = &device.info;
-        if info.max_memory_allocation_size > 0 && size > info.max_memory_allocation_size {
-            return Err(Error::Invalid(format!(
-                "buffer {name:?}: {size} bytes exceeds the device's maxMemoryAllocationSize ({})",
-                info.max_memory_allocation_size
-            )));
-        }
-        if info.max_buffer_size > 0 && size > info.max_buffer_size {
-            return Err(Error::Invalid(format!(
-                "buffer {name:?}: {size} bytes exceeds the device's maxBufferSize ({})",
-                info.max_buffer_size
-            )));
-        }
         // Device-local buffers are counted against the device-local heap: past it, one clear error
         // (what the allocator or the driver would do past the heap differs by device; lavapipe
         // would take host memory until the process is killed).
+        let info = &device.info;
         let counted = location == MemoryLocation::GpuOnly && info.device_local_heap_bytes > 0;
         if counted {
             use std::sync::atomic::Ordering;
@@ -65,9 +53,13 @@ impl Buffer {
             let before = device.device_local_in_use.fetch_add(size, Ordering::SeqCst);
             if before + size > heap {
                 device.device_local_in_use.fetch_sub(size, Ordering::SeqCst);
+                let with = if before > 0 {
+                    format!(" (with the {before} bytes of device-local buffers already allocated)")
+                } else {
+                    String::new()
+                };
                 return Err(Error::Invalid(format!(
-                    "buffer {name:?}: {size} bytes with the {before} bytes of device-local buffers \
-                     already allocated exceed the device-local heap ({heap} bytes)"
+                    "buffer {name:?}: {size} bytes{with} exceed the device-local heap ({heap} bytes)"
                 )));
             }
         }
@@ -78,6 +70,20 @@ impl Buffer {
                     .fetch_sub(size, std::sync::atomic::Ordering::SeqCst);
             }
         };
+        if info.max_memory_allocation_size > 0 && size > info.max_memory_allocation_size {
+            uncount();
+            return Err(Error::Invalid(format!(
+                "buffer {name:?}: {size} bytes exceeds the device's maxMemoryAllocationSize ({})",
+                info.max_memory_allocation_size
+            )));
+        }
+        if info.max_buffer_size > 0 && size > info.max_buffer_size {
+            uncount();
+            return Err(Error::Invalid(format!(
+                "buffer {name:?}: {size} bytes exceeds the device's maxBufferSize ({})",
+                info.max_buffer_size
+            )));
+        }
         let create = vk::BufferCreateInfo::default()
             .size(size)
             .usage(usage)

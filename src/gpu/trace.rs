@@ -614,10 +614,10 @@ pub struct TraceBindings {
 }
 
 /// `kernels`' `_split` variants, made once into `cell` by `make` when first asked for.
-pub(super) fn split_kernels<'a, V: Copy>(
-    cell: &'a OnceLock<Vec<(V, Kernel)>>,
+pub(super) fn split_kernels<V: Copy>(
+    cell: &OnceLock<Vec<(V, Kernel)>>,
     make: impl FnOnce() -> Result<Vec<(V, Kernel)>>,
-) -> Result<&'a [(V, Kernel)]> {
+) -> Result<&[(V, Kernel)]> {
     if let Some(k) = cell.get() {
         return Ok(k);
     }
