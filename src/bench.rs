@@ -559,6 +559,24 @@ pub fn run_scene(
         }
         (true, None) => return Err("--rays names a ray file, but no rays were read".into()),
     };
+    // Before building anything: the triangle arrays alone (48 B each, in every tree, the A/A copy
+    // and the spawn kernel's scene-order copy, all on the device at once) must fit the
+    // device-local heap; the nodes and ray batches come on top (each buffer is checked again).
+    let heap = gpu.info().device_local_heap_bytes;
+    let copies = cfg.heuristics.len() as u64 + 2;
+    let tri_bytes = std::mem::size_of::<crate::layout::GpuTriangle>() as u64;
+    let least = copies * scene.triangles.len() as u64 * tri_bytes;
+    if heap > 0 && least > heap {
+        return Err(format!(
+            "scene `{}`: {} triangles need at least {least} bytes of device-local memory ({copies} \
+             copies of {tri_bytes} B per triangle: {} trees, the A/A control and the spawn kernel's; \
+             nodes not counted), more than the device-local heap ({heap} bytes)",
+            scene.name,
+            scene.triangles.len(),
+            cfg.heuristics.len()
+        )
+        .into());
+    }
     let wall = Instant::now();
     // Build every tree `build_repeats` times (median), keep the last.
     let mut built = Vec::new();
