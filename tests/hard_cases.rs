@@ -1126,12 +1126,22 @@ fn hits_at_tmax_and_behind_the_origin() {
     });
 }
 
-/// A scene too large for the device: a buffer one byte over `maxStorageBufferRange`, and (where the
-/// limit is small enough to build on the host, as lavapipe's 128 MiB) a flattened tree whose node
-/// array is one node over it. Expected: both fail before anything is allocated on the device, with
-/// an error that names maxStorageBufferRange and the limit; no validation message.
+/// A scene too large for one descriptor (issue 15 part 4): a single buffer one byte over
+/// `maxStorageBufferRange` is refused with an error naming the limit; a flattened tree whose node
+/// array is one node over it (where the limit is small enough to build on the host, as lavapipe's
+/// 128 MiB) is uploaded split, nodes in 2 chunks; and a tree needing more chunks than the kernels
+/// bind (with a test chunk limit of 8 KiB) fails before anything is allocated, with one error
+/// naming the size, the chunk count and the limit. No validation message.
 #[test]
-fn scene_beyond_max_storage_buffer_range_is_a_clear_error() {
+fn scene_beyond_max_storage_buffer_range_is_split_or_a_clear_error() {
+    let node = GpuNode::new(
+        Aabb::EMPTY,
+        Child::Leaf { first: 0, count: 1 },
+        Aabb::EMPTY,
+        Child::Leaf { first: 0, count: 0 },
+    );
+    let tri = one_leaf(&[Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y)]).triangles;
+    let node_bytes = std::mem::size_of::<GpuNode>() as u64;
     common::validated(|gpu| {
         let limit = gpu.info().max_storage_buffer_range as u64;
         let err = gpu
@@ -1148,31 +1158,53 @@ fn scene_beyond_max_storage_buffer_range_is_a_clear_error() {
             msg.contains("maxStorageBufferRange") && msg.contains(&limit.to_string()),
             "{msg}"
         );
-        let node_bytes = std::mem::size_of::<GpuNode>() as u64;
         if limit <= 256 << 20 {
             let count = (limit / node_bytes + 1) as usize;
-            let node = GpuNode::new(
-                Aabb::EMPTY,
-                Child::Leaf { first: 0, count: 1 },
-                Aabb::EMPTY,
-                Child::Leaf { first: 0, count: 0 },
-            );
-            let tri = one_leaf(&[Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y)]).triangles;
             let big = FlatBvh {
                 nodes: vec![node; count],
-                triangles: tri,
+                triangles: tri.clone(),
             };
-            let err = DeviceTree::upload(gpu, "too big", &big)
-                .err()
-                .expect("uploaded");
-            let msg = err.to_string();
-            assert!(
-                msg.contains("maxStorageBufferRange") && msg.contains("too big nodes"),
-                "{msg}"
+            let dev = DeviceTree::upload(gpu, "too big", &big).expect("uploaded split");
+            assert!(dev.is_split(), "{}", dev.describe());
+            assert_eq!(
+                (dev.nodes.plan.chunks, dev.triangles.plan.chunks),
+                (2, 1),
+                "{}",
+                dev.describe()
             );
-            eprintln!("{count} nodes ({} bytes): {msg}", count as u64 * node_bytes);
+            eprintln!("{count} nodes: {}", dev.describe());
         } else {
             eprintln!("limit {limit} bytes: only the one-byte-over buffer is tried (no host tree)");
+        }
+    });
+    let mut opts = common::options(false);
+    opts.max_chunk_bytes = Some(8192);
+    common::validated_with(opts, |gpu| {
+        // 8 KiB chunks hold 128 nodes: 12 chunks fit, one node more needs 13.
+        let max = siroh::constants::MAX_CHUNKS as usize;
+        for (count, ok) in [(max * 128, true), (max * 128 + 1, false)] {
+            let big = FlatBvh {
+                nodes: vec![node; count],
+                triangles: tri.clone(),
+            };
+            match DeviceTree::upload(gpu, "too big", &big) {
+                Ok(dev) => {
+                    assert!(ok, "{count} nodes uploaded: {}", dev.describe());
+                    assert_eq!(dev.nodes.plan.chunks as usize, max);
+                }
+                Err(e) => {
+                    let msg = e.to_string();
+                    assert!(!ok, "{count} nodes: {msg}");
+                    assert!(
+                        msg.contains("too big nodes")
+                            && msg.contains(&format!("{} bytes", count as u64 * node_bytes))
+                            && msg.contains("13 chunks")
+                            && msg.contains("SIROH_MAX_CHUNK_BYTES")
+                            && msg.contains("8192"),
+                        "{msg}"
+                    );
+                }
+            }
         }
     });
 }
