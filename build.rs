@@ -205,7 +205,11 @@ fn main() {
             opts.set_target_spirv(shaderc::SpirvVersion::V1_5);
             opts.set_source_language(shaderc::SourceLanguage::GLSL);
             opts.set_optimization_level(shaderc::OptimizationLevel::Performance);
-            opts.set_generate_debug_info();
+            // No debug info (sources, line tables: about half of each module): every kernel is
+            // embedded in every binary (`siroh` and each GPU test executable), and with it the
+            // split variants pushed the packed GPU kit to 76 MiB, past its 60 (`make gpu-pack`).
+            // Debug instructions are non-semantic in SPIR-V: what a kernel computes does not
+            // depend on them (the GPU tests check every kernel against the CPU either way).
             opts.set_warnings_as_errors();
             for (k, v) in &defs {
                 opts.add_macro_definition(k, v.as_deref());
