@@ -360,6 +360,18 @@ impl Chunked {
     }
 }
 
+/// A tree's device arrays described for reports: "nodes …, triangles …", with the chunks where
+/// split and " (split kernels)" when either is.
+pub fn describe_tree(nodes: &Chunked, triangles: &Chunked) -> String {
+    let split = nodes.is_split() || triangles.is_split();
+    format!(
+        "nodes {}, triangles {}{}",
+        nodes.describe(),
+        triangles.describe(),
+        if split { " (split kernels)" } else { "" }
+    )
+}
+
 #[cfg(test)]
 mod chunk_tests {
     use super::*;

@@ -351,16 +351,7 @@ impl DeviceTree {
 
     /// Its device buffers: "nodes … , triangles …" (with chunks where split).
     pub fn describe(&self) -> String {
-        format!(
-            "nodes {}, triangles {}{}",
-            self.nodes.describe(),
-            self.triangles.describe(),
-            if self.is_split() {
-                " (split kernels)"
-            } else {
-                ""
-            }
-        )
+        super::memory::describe_tree(&self.nodes, &self.triangles)
     }
 }
 
