@@ -477,7 +477,7 @@ fn corner_terms(x: f64, y: f64, h: f64, mag: &mut f64) -> [f64; 3] {
 /// once: [`C3_EDGE`]; the second `∫ 6/|X|⁴ dy`) and `M₃₁, M₂₂, M₁₃ ≤ Σ_corners (2/r³ + 2/(r² + D²)^(3/2))`. A face of size `s` at distance `d ≥ s` from the slab's
 /// lateral edges, in a slab of width `W`, gets a relative bound of about `0.01·(s/d)⁴·d/W`: most
 /// nodes of a big tree qualify. The two faces share the lateral point and the `φ₀` terms.
-pub fn pair_expansion(n: &Box3, s: &Box3, ax: usize) -> Option<(f64, f64)> {
+pub(crate) fn pair_expansion(n: &Box3, s: &Box3, ax: usize) -> Option<(f64, f64)> {
     let p = Pair::new(n, s, ax)?;
     if p.faces == 0 || !(p.u[1] > p.u[0] && p.v[1] > p.v[0]) {
         return Some((0.0, 0.0));
@@ -509,7 +509,7 @@ const GRIDS: [(usize, usize); 15] = [
 /// [`pair_expansion`] with the faces cut into a grid of `k_u × k_v` equal sub-faces (each
 /// expanded about its own centre, the bounds summed), the first grid of [`GRIDS`] whose bound is
 /// at most `budget`; `None` when none gets there or a face reaches the slab's lateral boundary.
-pub fn pair_expansion_within(n: &Box3, s: &Box3, ax: usize, budget: f64) -> Option<(f64, f64)> {
+pub(crate) fn pair_expansion_within(n: &Box3, s: &Box3, ax: usize, budget: f64) -> Option<(f64, f64)> {
     let p = Pair::new(n, s, ax)?;
     if p.faces == 0 || !(p.u[1] > p.u[0] && p.v[1] > p.v[0]) {
         return Some((0.0, 0.0));
