@@ -1,7 +1,7 @@
 //! The exact interior metric's slab integrals `∫_{R'_i} Ω_i(x) dx / 4π` (SPEC §2), accurate for
 //! nodes of any size.
 //!
-//! Three evaluations of the same integral: [`interior_sum`] (what `p_exact` calls) takes each
+//! Three evaluations of the same integral: `interior_sum` (what `p_exact` calls) takes each
 //! axis's two faces from the **small-node expansion** (3, below) when its rigorous error bound
 //! allows, else each face from the closed form (1) or the face quadrature (2):
 //!
@@ -26,11 +26,11 @@
 //!    ends in a panel taken through the smoothstep substitution `s = 3t² − 2t³`, whose vanishing
 //!    derivative flattens the endpoint behaviour.
 //!
-//! 3. **Small-node expansion** ([`pair_expansion`]): the face quadrature's integrand expanded
+//! 3. **Small-node expansion** (`pair_expansion`): the face quadrature's integrand expanded
 //!    about the face centre (the corrected midpoint rule, exact for cubics) with a bound on the
 //!    remainder from bounds on the irradiance's fourth derivatives (edge and corner terms of the
 //!    slab), both faces of an axis at once; a face too large against its distance to the slab's
-//!    edges is cut into up to 16 sub-faces ([`pair_expansion_within`]). 36 corner terms per
+//!    edges is cut into up to 16 sub-faces (`pair_expansion_within`). 36 corner terms per
 //!    node (an `atan` and two `ln` each), against 200–400 of the other two: 4× faster over real
 //!    trees, and where the bound is met the result is within [`EXPANSION_MAX_REL_ERR`] of them.
 //!
@@ -411,8 +411,8 @@ pub(crate) fn closed_form_rel_bound(node: &Box3, slab: &Box3, ax: usize) -> f64 
     16.0 * EPS * mag / sum.abs()
 }
 
-/// Error budget of the small-node expansion ([`pair_expansion`]), relative to the node's whole
-/// interior integral `V(N) + Σ_i ∫_{R'_i} Ω_i/4π`: [`interior_sum`] takes an axis's two faces
+/// Error budget of the small-node expansion (`pair_expansion`), relative to the node's whole
+/// interior integral `V(N) + Σ_i ∫_{R'_i} Ω_i/4π`: `interior_sum` takes an axis's two faces
 /// from the expansion only when its remainder bound is below a third of this, so the expansion
 /// adds at most this much to the error of the paths above (closed form ≤ 1e-6, quadrature
 /// ~2e-6 per panel) — well inside the 1e-4 that SPEC §2 asks of the metric.
@@ -509,7 +509,12 @@ const GRIDS: [(usize, usize); 15] = [
 /// [`pair_expansion`] with the faces cut into a grid of `k_u × k_v` equal sub-faces (each
 /// expanded about its own centre, the bounds summed), the first grid of [`GRIDS`] whose bound is
 /// at most `budget`; `None` when none gets there or a face reaches the slab's lateral boundary.
-pub(crate) fn pair_expansion_within(n: &Box3, s: &Box3, ax: usize, budget: f64) -> Option<(f64, f64)> {
+pub(crate) fn pair_expansion_within(
+    n: &Box3,
+    s: &Box3,
+    ax: usize,
+    budget: f64,
+) -> Option<(f64, f64)> {
     let p = Pair::new(n, s, ax)?;
     if p.faces == 0 || !(p.u[1] > p.u[0] && p.v[1] > p.v[0]) {
         return Some((0.0, 0.0));
