@@ -14,9 +14,11 @@
 // 24 + (k ^ (7 ^ oct)), oct the ray's octant (bit 2: dir.x negative, bit 1: y, bit 0: z), so the
 // highest bit (findMSB) is slot oct, the child the slot assignment placed first for such rays; a leaf
 // hit sets its triangles' bits (unary count << offset, bits 0..23). The node's triangles are tested
-// at once, highest bit first; then the group's highest bit is taken, the rest pushed (when not
+// at once, highest bit first; then the node's inner child hit with the smallest entry t (the first
+// slot of equals; Ylitie et al. take the octant order here too) is taken, the rest pushed (when not
 // empty) onto a stack of CW_STACK_DEPTH groups (a push onto a full stack drops it and flags the ray),
-// and the child's node visited (child_base + bitCount(imask below its slot)). Step for step the CPU
+// and the child's node visited (child_base + bitCount(imask below its slot)); a group popped from
+// the stack gives its highest bit first. Step for step the CPU
 // reference src/trace/cwbvh.rs: hits and counters (nodes visited, triangles tested) match per ray.
 // Variants: _any (ANY_HIT), _fp64 (the watertight test's double fallback), _counters.
 //
@@ -81,13 +83,18 @@ void trace_ray(uint i) {
         uint sp = 0u;
         uvec2 group = uvec2(0u, 0x80000000u);  // the root: base 0, rank 0 whatever the slot
         bool done = false;
+        uint nearest = 0u;  // 24 + rank of the last node's nearest inner child hit; 0: none
         while (!done) {
-            if ((group.y & 0xFF000000u) == 0u) {
-                if (sp == 0u) break;
-                sp--;
-                group = stack[sp];
+            uint bit = nearest;
+            nearest = 0u;
+            if (bit == 0u) {
+                if ((group.y & 0xFF000000u) == 0u) {
+                    if (sp == 0u) break;
+                    sp--;
+                    group = stack[sp];
+                }
+                bit = uint(findMSB(group.y));
             }
-            uint bit = uint(findMSB(group.y));
             group.y &= ~(1u << bit);
             if ((group.y & 0xFF000000u) != 0u) {
                 if (sp < CW_STACK_DEPTH) {
@@ -125,16 +132,22 @@ void trace_ray(uint i) {
             // with oct_inv (bits 0..2) puts it at 24 + (slot ^ oct_inv). A leaf's is its unary count
             // << its offset, not xored.
             uint hit_bits = 0u;
+            float near_t = uintBitsToFloat(0x7F800000u);
             [[unroll]] for (uint k = 0u; k < 8u; ++k) {
                 uint m = byte8(w1.zw, k);  // 0 for an empty slot, whose hit adds no bit
                 vec3 qn = vec3(float(byte8(nx, k)), float(byte8(ny, k)), float(byte8(nz, k)));
                 vec3 qf = vec3(float(byte8(fx, k)), float(byte8(fy, k)), float(byte8(fz, k)));
                 precise vec3 pn = org + qn * scale;
                 precise vec3 pf = org + qf * scale;
-                uint shift = (m & 31u) ^ (((m & 0x18u) == 0x18u) ? oct_inv : 0u);
+                bool inner = (m & 0x18u) == 0x18u;
+                uint shift = (m & 31u) ^ (inner ? oct_inv : 0u);
                 uint bits = (m >> 5u) << shift;
                 float tn;
-                hit_bits |= slab_hit_planes(p, pn, pf, r.tmin, best_t, tn) ? bits : 0u;
+                bool hit = slab_hit_planes(p, pn, pf, r.tmin, best_t, tn);
+                hit_bits |= hit ? bits : 0u;
+                bool nearer = hit && inner && tn < near_t;
+                near_t = nearer ? tn : near_t;
+                nearest = nearer ? shift : nearest;
             }
             uint tri_bits = hit_bits & 0x00FFFFFFu;
             while (tri_bits != 0u) {

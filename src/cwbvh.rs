@@ -10,7 +10,9 @@
 //! a binary leaf bigger than that (the collapse keeps binary leaves whole) becomes an extra node:
 //! its triangles sorted by centroid along the longest axis of their centroids' box and cut into
 //! `min(8, ⌈n/3⌉)` runs of near-equal size, each a leaf of ≤ 3 or, past 24 triangles, a node again
-//! ([`CwStats::split_leaves`] counts them).
+//! ([`CwStats::split_leaves`] counts them). The command line collapses the tree with its leaves
+//! refined to one triangle each first ([`crate::bvh::refine_leaves`]), so there the programme
+//! chooses every leaf and none is split.
 //!
 //! **Slots.** Per node, child i's cost in slot s is `dot(c_i − c, d_s)`, c_i the child box centre,
 //! c the node box centre, `d_s = (±1, ±1, ±1)` the diagonal of octant s (bit 2: x negative, bit 1:

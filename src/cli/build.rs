@@ -580,6 +580,8 @@ mod tests {
             80.0 * c.nodes as f64 / r.triangles as f64
         );
         assert!(c.quantized_area_ratio >= 1.0);
+        // The collapse runs over the refined tree, so it chooses every leaf: none is split.
+        assert_eq!(c.split_leaves, 0);
         for set in &r.wide[1].ray_set {
             assert!(set.nodes_per_ray >= 1.0 && set.boxes_per_ray <= 8.0 * set.nodes_per_ray);
         }

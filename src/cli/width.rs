@@ -112,7 +112,9 @@ pub enum WideTree {
 
 impl WideTree {
     /// Collapse `tree` to `width` (not [`Width::Binary`]) under `cfg` and lay it out, both
-    /// validated; errors name the scene and tree.
+    /// validated; errors name the scene and tree. The collapse runs over `tree` with its leaves
+    /// refined to one primitive each ([`bvh::refine_leaves`]), so that the collapse chooses the
+    /// wide tree's leaves.
     pub fn build(
         what: &str,
         tree: &Bvh,
@@ -129,7 +131,8 @@ impl WideTree {
         if width == Width::Binary {
             return Err(format!("{what}: width 2 is the binary tree, not a wide one").into());
         }
-        let wide = bvh::collapse(tree, width.children(), &c)?;
+        let refined = bvh::refine_leaves(tree, boxes, &c);
+        let wide = bvh::collapse(&refined, width.children(), &c)?;
         wide.validate(boxes)
             .map_err(|e| format!("{what}: the {width}-wide tree is invalid: {e}"))?;
         Ok(if width.compressed() {

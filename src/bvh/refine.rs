@@ -1,0 +1,186 @@
+//! Leaf refinement before a collapse (issue 18): every binary leaf of more than one primitive
+//! replaced by a greedy subtree over its primitives, down to one primitive per leaf, so that the
+//! collapse's dynamic programme ([`super::collapse`]) chooses the wide tree's leaves itself —
+//! Ylitie, Karras & Laine collapse from a binary tree of one triangle per leaf for the same reason.
+//!
+//! The subtree of a leaf is the metric's sweep: per axis the primitives sorted by the centres of
+//! their boxes (ties by index), every boundary priced `p(L)·|L| + p(R)·|R|` under the tree's metric
+//! relative to the tree's scene box, the cheapest taken (ties: the lower axis, then the earlier
+//! boundary); the same recursion on both sides. The rest of the tree is kept node for node.
+//!
+//! What it buys: a collapse may keep a refined subtree whole as a leaf (same cost as the original
+//! leaf when it holds at most `max_leaf` primitives) or open it, so the collapse of the refined tree
+//! is never dearer under the metric than the collapse of the original wherever the original's
+//! leaves fit `max_leaf`; where they do not (the compressed format's 3 triangles per leaf), the
+//! programme splits them instead of [`crate::cwbvh`]'s fallback of cutting them into runs.
+
+use super::metric::Metric;
+use super::tree::{Bvh, BvhNode, NodeKind};
+use super::BuildConfig;
+use crate::geom::Aabb;
+
+/// `tree` with every leaf of more than one primitive replaced by its greedy subtree under
+/// `cfg`'s metric (module docs); `boxes[i]` is primitive i's box. Nodes in preorder; a tree whose
+/// leaves hold one primitive each is returned unchanged.
+pub fn refine_leaves(tree: &Bvh, boxes: &[Aabb], cfg: &BuildConfig) -> Bvh {
+    let leafy = tree
+        .nodes
+        .iter()
+        .any(|n| matches!(n.kind, NodeKind::Leaf { count, .. } if count > 1));
+    if !leafy {
+        return tree.clone();
+    }
+    let metric = Metric::for_config(cfg, &tree.scene);
+    let mut out = Refine {
+        tree,
+        boxes,
+        metric: &metric,
+        nodes: Vec::with_capacity(2 * tree.prim_order.len()),
+        order: Vec::with_capacity(tree.prim_order.len()),
+    };
+    out.node(0);
+    Bvh {
+        nodes: out.nodes,
+        prim_order: out.order,
+        scene: tree.scene,
+        config: tree.config,
+        build_ms: tree.build_ms,
+        optimize: Vec::new(),
+        exact_pricing: None,
+    }
+}
+
+struct Refine<'a> {
+    tree: &'a Bvh,
+    boxes: &'a [Aabb],
+    metric: &'a Metric,
+    nodes: Vec<BvhNode>,
+    order: Vec<u32>,
+}
+
+impl Refine<'_> {
+    /// Emits the original node `i` and its subtree; returns its new index.
+    fn node(&mut self, i: usize) -> u32 {
+        let n = self.tree.nodes[i];
+        match n.kind {
+            NodeKind::Inner { left, right } => {
+                let at = self.push(n.bounds, NodeKind::Inner { left: 0, right: 0 });
+                let l = self.node(left as usize);
+                let r = self.node(right as usize);
+                self.nodes[at as usize].kind = NodeKind::Inner { left: l, right: r };
+                at
+            }
+            NodeKind::Leaf { first, count } => {
+                let prims = self.tree.prim_order[first as usize..(first + count) as usize].to_vec();
+                self.subtree(n.bounds, prims)
+            }
+        }
+    }
+
+    fn push(&mut self, bounds: Aabb, kind: NodeKind) -> u32 {
+        self.nodes.push(BvhNode { bounds, kind });
+        (self.nodes.len() - 1) as u32
+    }
+
+    /// Emits the greedy subtree over `prims` (box `bounds`); returns its root's index.
+    fn subtree(&mut self, bounds: Aabb, prims: Vec<u32>) -> u32 {
+        if prims.len() == 1 {
+            let first = self.order.len() as u32;
+            self.order.push(prims[0]);
+            return self.push(bounds, NodeKind::Leaf { first, count: 1 });
+        }
+        let (left, right) = self.split(prims);
+        let at = self.push(bounds, NodeKind::Inner { left: 0, right: 0 });
+        let lb = self.bounds_of(&left);
+        let rb = self.bounds_of(&right);
+        let l = self.subtree(lb, left);
+        let r = self.subtree(rb, right);
+        self.nodes[at as usize].kind = NodeKind::Inner { left: l, right: r };
+        at
+    }
+
+    fn bounds_of(&self, prims: &[u32]) -> Aabb {
+        prims
+            .iter()
+            .fold(Aabb::EMPTY, |b, &p| b.union(self.boxes[p as usize]))
+    }
+
+    /// The cheapest sweep split of ≥ 2 primitives (module docs).
+    fn split(&self, mut prims: Vec<u32>) -> (Vec<u32>, Vec<u32>) {
+        let n = prims.len();
+        let sort = |prims: &mut [u32], axis: usize| {
+            let key = |p: u32| {
+                let b = &self.boxes[p as usize];
+                b.min[axis] + b.max[axis]
+            };
+            prims.sort_by(|&a, &b| key(a).total_cmp(&key(b)).then(a.cmp(&b)));
+        };
+        let mut best = (f64::INFINITY, 0, 1);
+        let mut right_p = vec![0.0; n];
+        for axis in 0..3 {
+            sort(&mut prims, axis);
+            let mut acc = Aabb::EMPTY;
+            for k in (1..n).rev() {
+                acc = acc.union(self.boxes[prims[k] as usize]);
+                right_p[k] = self.metric.visit_probability(&acc) * (n - k) as f64;
+            }
+            let mut acc = Aabb::EMPTY;
+            for k in 1..n {
+                acc = acc.union(self.boxes[prims[k - 1] as usize]);
+                let c = self.metric.visit_probability(&acc) * k as f64 + right_p[k];
+                if c < best.0 {
+                    best = (c, axis, k);
+                }
+            }
+        }
+        sort(&mut prims, best.1);
+        let right = prims.split_off(best.2);
+        (prims, right)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bvh::tests::test_scenes;
+    use crate::bvh::{build_triangles, collapse, Heuristic, SplitSearch};
+    use crate::geom::Triangle;
+
+    #[test]
+    fn refined_trees_are_valid_single_leaf_trees_and_collapse_no_dearer() {
+        for (name, tris) in test_scenes() {
+            let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
+            for h in [Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact] {
+                if h == Heuristic::Exact && tris.len() > 3000 {
+                    continue;
+                }
+                let cfg = BuildConfig {
+                    heuristic: h,
+                    split: SplitSearch::Sweep,
+                    ..BuildConfig::default()
+                };
+                let t = build_triangles(&tris, &cfg).unwrap();
+                let r = refine_leaves(&t, &boxes, &cfg);
+                r.validate(&boxes)
+                    .unwrap_or_else(|e| panic!("{name} {h}: refined tree invalid: {e}"));
+                assert!(r
+                    .nodes
+                    .iter()
+                    .all(|n| !matches!(n.kind, NodeKind::Leaf { count, .. } if count != 1)));
+                assert_eq!(r.nodes.len(), 2 * tris.len() - 1, "{name} {h}");
+                // Idempotent on a tree of single leaves.
+                let again = refine_leaves(&r, &boxes, &cfg);
+                assert_eq!(again.nodes, r.nodes);
+                assert_eq!(again.prim_order, r.prim_order);
+                for w in [4, 8] {
+                    let a = collapse(&t, w, &cfg).unwrap().cost(h, cfg.ct, cfg.ci);
+                    let b = collapse(&r, w, &cfg).unwrap().cost(h, cfg.ct, cfg.ci);
+                    assert!(
+                        b <= a * (1.0 + 1e-12),
+                        "{name} {h} width {w}: refined {b} > original {a}"
+                    );
+                }
+            }
+        }
+    }
+}
