@@ -5,8 +5,10 @@
 //!
 //! The subtree of a leaf is the metric's sweep: per axis the primitives sorted by the centres of
 //! their boxes (ties by index), every boundary priced `p(L)·|L| + p(R)·|R|` under the tree's metric
-//! relative to the tree's scene box, the cheapest taken (ties: the lower axis, then the earlier
-//! boundary); the same recursion on both sides. The rest of the tree is kept node for node.
+//! (SIROH for the exact metric) relative to the tree's scene box, the cheapest taken (ties: the lower axis, then the earlier
+//! boundary); the same recursion on both sides (a leaf of more than 32 primitives, which only a
+//! tree file can hold, is first halved at the median on the longest axis of the box centres). The
+//! rest of the tree is kept node for node.
 //!
 //! What it buys: a collapse may keep a refined subtree whole as a leaf (same cost as the original
 //! leaf when it holds at most `max_leaf` primitives) or open it, so the collapse of the refined tree
@@ -16,8 +18,13 @@
 
 use super::metric::Metric;
 use super::tree::{Bvh, BvhNode, NodeKind};
-use super::BuildConfig;
+use super::{BuildConfig, Heuristic};
 use crate::geom::Aabb;
+
+/// Leaves of more primitives than this (a tree file may hold any) are first halved at the median,
+/// so that the refinement's depth stays `log2(n / SWEEP_MAX) + SWEEP_MAX` at most: the sweep alone
+/// can peel one primitive per level (identical boxes tie on every boundary and take the first).
+const SWEEP_MAX: usize = 32;
 
 /// `tree` with every leaf of more than one primitive replaced by its greedy subtree under
 /// `cfg`'s metric (module docs); `boxes[i]` is primitive i's box. Nodes in preorder; a tree whose
@@ -30,7 +37,14 @@ pub fn refine_leaves(tree: &Bvh, boxes: &[Aabb], cfg: &BuildConfig) -> Bvh {
     if !leafy {
         return tree.clone();
     }
-    let metric = Metric::for_config(cfg, &tree.scene);
+    // The exact metric's subtrees are chosen under SIROH, its closed form (hundreds of times
+    // cheaper; a leaf's few small boxes rank the same way under both almost always): the
+    // collapse that follows prices every node exactly anyway.
+    let h = match cfg.heuristic {
+        Heuristic::Exact => Heuristic::Siroh,
+        h => h,
+    };
+    let metric = Metric::with_config(h, cfg, &tree.scene);
     let mut out = Refine {
         tree,
         boxes,
@@ -105,7 +119,8 @@ impl Refine<'_> {
             .fold(Aabb::EMPTY, |b, &p| b.union(self.boxes[p as usize]))
     }
 
-    /// The cheapest sweep split of ≥ 2 primitives (module docs).
+    /// The cheapest sweep split of ≥ 2 primitives (module docs); above [`SWEEP_MAX`] primitives
+    /// the median on the longest axis of the box centres.
     fn split(&self, mut prims: Vec<u32>) -> (Vec<u32>, Vec<u32>) {
         let n = prims.len();
         let sort = |prims: &mut [u32], axis: usize| {
@@ -115,6 +130,15 @@ impl Refine<'_> {
             };
             prims.sort_by(|&a, &b| key(a).total_cmp(&key(b)).then(a.cmp(&b)));
         };
+        if n > SWEEP_MAX {
+            let c = prims.iter().fold(Aabb::EMPTY, |b, &p| {
+                let x = &self.boxes[p as usize];
+                b.union(Aabb::new(x.min + x.max, x.min + x.max))
+            });
+            sort(&mut prims, c.longest_axis());
+            let right = prims.split_off(n / 2);
+            return (prims, right);
+        }
         let mut best = (f64::INFINITY, 0, 1);
         let mut right_p = vec![0.0; n];
         for axis in 0..3 {
@@ -143,7 +167,7 @@ impl Refine<'_> {
 mod tests {
     use super::*;
     use crate::bvh::tests::test_scenes;
-    use crate::bvh::{build_triangles, collapse, Heuristic, SplitSearch};
+    use crate::bvh::{build_triangles, collapse, SplitSearch};
     use crate::geom::Triangle;
 
     #[test]
@@ -182,5 +206,42 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A tree file may hold one leaf of any size: 20,000 identical triangles (every sweep boundary
+    /// ties) refine to a valid tree of bounded depth.
+    #[test]
+    fn a_huge_leaf_refines_to_a_shallow_tree() {
+        let n = 20_000;
+        let tris = vec![Triangle::new(glam::Vec3::ZERO, glam::Vec3::X, glam::Vec3::Y); n];
+        let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
+        let cfg = BuildConfig::default();
+        let tree = Bvh {
+            nodes: vec![BvhNode {
+                bounds: boxes[0],
+                kind: NodeKind::Leaf {
+                    first: 0,
+                    count: n as u32,
+                },
+            }],
+            prim_order: (0..n as u32).collect(),
+            scene: boxes[0],
+            config: cfg,
+            build_ms: 0.0,
+            optimize: Vec::new(),
+            exact_pricing: None,
+        };
+        let r = refine_leaves(&tree, &boxes, &cfg);
+        r.validate(&boxes).unwrap();
+        assert_eq!(r.nodes.len(), 2 * n - 1);
+        fn depth(t: &Bvh, i: u32) -> u32 {
+            match t.nodes[i as usize].kind {
+                NodeKind::Leaf { .. } => 0,
+                NodeKind::Inner { left, right } => 1 + depth(t, left).max(depth(t, right)),
+            }
+        }
+        let d = depth(&r, 0);
+        assert!(d <= 10 + SWEEP_MAX as u32, "depth {d}");
+        collapse(&r, 8, &cfg).unwrap();
     }
 }
