@@ -355,6 +355,10 @@ pub struct SceneResult {
     /// written before they were measured.
     #[serde(default)]
     pub measures: Vec<crate::measures::TreeMeasures>,
+    /// Whether the timed trees' arrays exceeded one storage buffer, so the `_split` variants of
+    /// the kernels ran (false in JSON written before they existed).
+    #[serde(default)]
+    pub split_kernels: bool,
 }
 
 /// Progress reporting (a bar on stderr in the CLI; nothing in tests).
@@ -479,7 +483,7 @@ struct WideRun {
     timestamps: Timestamps,
     width: Width,
     /// Kept alive for the bindings.
-    _trees: Vec<DeviceWideTree>,
+    trees: Vec<DeviceWideTree>,
     primary_sets: Vec<WideBindings>,
     sets: Vec<Vec<WideBindings>>,
 }
@@ -737,10 +741,16 @@ pub fn run_scene(
             timestamps: gpu.timestamps(2 * m as u32)?,
             tracer,
             width: cfg.tree_width,
-            _trees: trees,
+            trees,
             primary_sets,
             sets,
         })
+    };
+    // Whether the timed trees' arrays are split over several storage buffers (the `_split`
+    // kernel variants run).
+    let split_kernels = match &wide {
+        Some(w) => w.trees.iter().any(|t| t.is_split()),
+        None => device_trees.iter().any(|t| t.is_split()),
     };
     // The wide bindings of distribution `d`.
     let wide_of = |d: usize, primary: bool| {
@@ -995,6 +1005,7 @@ pub fn run_scene(
         warmup_stable,
         wall_s: 0.0,
         measures,
+        split_kernels,
     };
     recompute(&mut result, cfg.seed);
     result.wall_s = wall.elapsed().as_secs_f64();
@@ -1182,6 +1193,7 @@ mod tests {
             warmup_stable: true,
             wall_s: 1.0,
             measures: vec![],
+            split_kernels: false,
         };
         recompute(&mut r, 1);
         // SAH per frame per dispatch: (1 + 2) ms / 2 frames × {1, 1.1, 0.9}.
@@ -1205,5 +1217,22 @@ mod tests {
         recompute(&mut again, 1);
         assert_eq!(again.deltas[0].delta, r.deltas[0].delta);
         assert_eq!(again.rows[0].gpu_ms_median, r.rows[0].gpu_ms_median);
+        // The header names the kernels that ran: the `_split` variants where a scene's arrays
+        // were split over several storage buffers, with that scene's name.
+        use crate::cli::width::Width;
+        let names = |rs: &[SceneResult]| {
+            crate::cli::bench::kernel_names(KernelChoice::Watertight, Width::Binary, rs)
+        };
+        assert_eq!(names(std::slice::from_ref(&r)), "`base`/`any`");
+        let mut big = r.clone();
+        (big.scene, big.split_kernels) = ("forest:16M".into(), true);
+        let both = names(&[r.clone(), big.clone()]);
+        assert!(
+            both.starts_with("`base`/`any`; `split`/`any_split`"),
+            "{both}"
+        );
+        assert!(both.ends_with(" on forest:16M"), "{both}");
+        let wide = crate::cli::bench::kernel_names(KernelChoice::Watertight, Width::Cw8, &[big]);
+        assert!(wide.contains("`trace_cwbvh/cw8_split`"), "{wide}");
     }
 }

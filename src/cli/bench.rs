@@ -17,7 +17,7 @@ use super::width::Width;
 use super::CliResult;
 use crate::bench::{self, BenchConfig, BenchRow, DeltaRow, Progress, SceneResult, Timing};
 use crate::bvh::Heuristic;
-use crate::gpu::trace::{KernelChoice, Query};
+use crate::gpu::trace::{split_variant_name, KernelChoice, Query};
 use crate::rays::RayKind;
 use crate::report::plot::{forest, grouped_bars, ForestRow, Series};
 
@@ -210,25 +210,43 @@ fn pct(new: f64, base: f64) -> f64 {
     100.0 * (new - base) / base
 }
 
-/// The kernel's `// @variant` names for closest and any hit.
-fn kernel_names(k: KernelChoice, w: Width) -> String {
-    if w != Width::Binary {
+/// The kernel's `// @variant` names for closest and any hit, and their `_split` variants' names
+/// with the scenes that ran them (arrays over several storage buffers).
+pub(crate) fn kernel_names(k: KernelChoice, w: Width, results: &[SceneResult]) -> String {
+    let (file, closest, any) = if w != Width::Binary {
         let file = if w.compressed() {
-            "trace_cwbvh"
+            "trace_cwbvh/"
         } else {
-            "trace_wide"
+            "trace_wide/"
         };
-        return format!(
-            "`{file}/{}`/`{file}/{}`",
+        (
+            file,
             w.variant(Query::Closest, false).kernel_name(false),
-            w.variant(Query::Any, false).kernel_name(false)
+            w.variant(Query::Any, false).kernel_name(false),
+        )
+    } else {
+        (
+            "",
+            k.variant(Query::Closest, false).kernel_name(k.fp64()),
+            k.variant(Query::Any, false).kernel_name(k.fp64()),
+        )
+    };
+    let mut s = format!("`{file}{closest}`/`{file}{any}`");
+    let split: Vec<&str> = results
+        .iter()
+        .filter(|r| r.split_kernels)
+        .map(|r| r.scene.as_str())
+        .collect();
+    if !split.is_empty() {
+        let _ = write!(
+            s,
+            "; `{file}{}`/`{file}{}` (arrays split over several storage buffers) on {}",
+            split_variant_name(&closest),
+            split_variant_name(&any),
+            split.join(", ")
         );
     }
-    format!(
-        "`{}`/`{}`",
-        k.variant(Query::Closest, false).kernel_name(k.fp64()),
-        k.variant(Query::Any, false).kernel_name(k.fp64())
-    )
+    s
 }
 
 /// Per-dispatch GPU ms per frame of slot `e` of `t`: median, min and max over rounds.
@@ -277,7 +295,7 @@ pub fn markdown(
         s,
         "Device: {device}. Kernel: {} ({}). {}{}×{} frames, {} frames of each flight, seed {}. Paired design: per frame and distribution every tree and an A/A control (a second copy of the {} tree) in one command buffer, timestamps around each, order position-balanced; rounds until every Δ FPS 95 % interval is within ±{} % or {} s of timed rounds per scene (at least {} round(s)); warm-up until stable; build time median of {}.\n",
         cfg.kernel,
-        kernel_names(cfg.kernel, cfg.tree_width),
+        kernel_names(cfg.kernel, cfg.tree_width, results),
         if cfg.tree_width == Width::Binary {
             String::new()
         } else {

@@ -261,7 +261,7 @@ const TRACE_BUFFERS: u32 = 6;
 pub(super) const SPLIT_TRACE_BUFFERS: u32 = TRACE_BUFFERS + 2 * (MAX_CHUNKS - 1);
 
 /// The `_split` variant of kernel variant `name` (`base` → `split`).
-pub(super) fn split_variant_name(name: &str) -> String {
+pub(crate) fn split_variant_name(name: &str) -> String {
     if name == "base" {
         "split".into()
     } else {
