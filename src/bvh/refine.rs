@@ -16,6 +16,8 @@
 //! leaves fit `max_leaf`; where they do not (the compressed format's 3 triangles per leaf), the
 //! programme splits them instead of [`crate::cwbvh`]'s fallback of cutting them into runs.
 
+use std::borrow::Cow;
+
 use super::metric::Metric;
 use super::tree::{Bvh, BvhNode, NodeKind};
 use super::{BuildConfig, Heuristic};
@@ -28,14 +30,14 @@ const SWEEP_MAX: usize = 32;
 
 /// `tree` with every leaf of more than one primitive replaced by its greedy subtree under
 /// `cfg`'s metric (module docs); `boxes[i]` is primitive i's box. Nodes in preorder; a tree whose
-/// leaves hold one primitive each is returned unchanged.
-pub fn refine_leaves(tree: &Bvh, boxes: &[Aabb], cfg: &BuildConfig) -> Bvh {
+/// leaves hold one primitive each is returned as it is (borrowed).
+pub fn refine_leaves<'a>(tree: &'a Bvh, boxes: &[Aabb], cfg: &BuildConfig) -> Cow<'a, Bvh> {
     let leafy = tree
         .nodes
         .iter()
         .any(|n| matches!(n.kind, NodeKind::Leaf { count, .. } if count > 1));
     if !leafy {
-        return tree.clone();
+        return Cow::Borrowed(tree);
     }
     // The exact metric's subtrees are chosen under SIROH, its closed form (hundreds of times
     // cheaper; a leaf's few small boxes rank the same way under both almost always): the
@@ -53,7 +55,7 @@ pub fn refine_leaves(tree: &Bvh, boxes: &[Aabb], cfg: &BuildConfig) -> Bvh {
         order: Vec::with_capacity(tree.prim_order.len()),
     };
     out.node(0);
-    Bvh {
+    Cow::Owned(Bvh {
         nodes: out.nodes,
         prim_order: out.order,
         scene: tree.scene,
@@ -61,7 +63,7 @@ pub fn refine_leaves(tree: &Bvh, boxes: &[Aabb], cfg: &BuildConfig) -> Bvh {
         build_ms: tree.build_ms,
         optimize: Vec::new(),
         exact_pricing: None,
-    }
+    })
 }
 
 struct Refine<'a> {
@@ -193,9 +195,7 @@ mod tests {
                     .all(|n| !matches!(n.kind, NodeKind::Leaf { count, .. } if count != 1)));
                 assert_eq!(r.nodes.len(), 2 * tris.len() - 1, "{name} {h}");
                 // Idempotent on a tree of single leaves.
-                let again = refine_leaves(&r, &boxes, &cfg);
-                assert_eq!(again.nodes, r.nodes);
-                assert_eq!(again.prim_order, r.prim_order);
+                assert!(matches!(refine_leaves(&r, &boxes, &cfg), Cow::Borrowed(_)));
                 for w in [4, 8] {
                     let a = collapse(&t, w, &cfg).unwrap().cost(h, cfg.ct, cfg.ci);
                     let b = collapse(&r, w, &cfg).unwrap().cost(h, cfg.ct, cfg.ci);
