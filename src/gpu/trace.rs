@@ -269,27 +269,34 @@ pub(crate) fn split_variant_name(name: &str) -> String {
     }
 }
 
-/// The chunk plans of a tree's nodes (`node_bytes` each) and triangles on `gpu`: both unsplit
-/// (the plain kernels) when each fits one descriptor, else both split at the device's chunk size
-/// (the `_split` kernels read both arrays by chunk). Errors (too many chunks) before any upload.
-pub(super) fn tree_plans(
+/// A tree's node and triangle arrays uploaded, both unsplit (the plain kernels) when each fits
+/// one descriptor, else both split at the device's chunk size (the `_split` kernels read both
+/// arrays by chunk); `what` names the node array in messages ("nodes", "wide nodes", …). Errors
+/// (an empty array, too many chunks) before any upload.
+pub(super) fn upload_tree_arrays<N: bytemuck::Pod>(
     gpu: &Gpu,
     name: &str,
-    nodes: (u64, u64),
-    triangles: u64,
-) -> Result<(ChunkPlan, ChunkPlan)> {
+    what: &str,
+    nodes: &[N],
+    triangles: &[GpuTriangle],
+) -> Result<(Chunked, Chunked)> {
+    if nodes.is_empty() || triangles.is_empty() {
+        return Err(Error::Invalid(format!(
+            "tree {name:?} is empty: nothing to upload"
+        )));
+    }
     let limit = (gpu.device.chunk_bytes, gpu.device.chunk_limit_name());
-    let tri_bytes = std::mem::size_of::<GpuTriangle>() as u64;
-    let split = nodes.0 * nodes.1 > limit.0 || triangles * tri_bytes > limit.0;
+    let (node_bytes, tri_bytes) = (
+        std::mem::size_of::<N>() as u64,
+        std::mem::size_of::<GpuTriangle>() as u64,
+    );
+    let (n, t) = (nodes.len() as u64, triangles.len() as u64);
+    let split = n * node_bytes > limit.0 || t * tri_bytes > limit.0;
+    let np = ChunkPlan::new(&format!("{name} nodes"), n, node_bytes, limit, split)?;
+    let tp = ChunkPlan::new(&format!("{name} triangles"), t, tri_bytes, limit, split)?;
     Ok((
-        ChunkPlan::new(&format!("{name} nodes"), nodes.0, nodes.1, limit, split)?,
-        ChunkPlan::new(
-            &format!("{name} triangles"),
-            triangles,
-            tri_bytes,
-            limit,
-            split,
-        )?,
+        Chunked::upload(gpu, &format!("{name} {what}"), nodes, np)?,
+        Chunked::upload(gpu, &format!("{name} triangles"), triangles, tp)?,
     ))
 }
 
@@ -322,21 +329,11 @@ pub struct DeviceTree {
 impl DeviceTree {
     /// Upload `tree` (once per tree). Only positions and primitive ids travel: what the kernels read.
     pub fn upload(gpu: &Gpu, name: &str, tree: &FlatBvh) -> Result<Self> {
-        if tree.nodes.is_empty() || tree.triangles.is_empty() {
-            return Err(Error::Invalid(format!(
-                "tree {name:?} is empty: nothing to upload"
-            )));
-        }
-        let node_bytes = std::mem::size_of::<GpuNode>() as u64;
-        let (np, tp) = tree_plans(
-            gpu,
-            name,
-            (tree.nodes.len() as u64, node_bytes),
-            tree.triangles.len() as u64,
-        )?;
+        let (nodes, triangles) =
+            upload_tree_arrays(gpu, name, "nodes", &tree.nodes, &tree.triangles)?;
         Ok(Self {
-            nodes: Chunked::upload(gpu, &format!("{name} nodes"), &tree.nodes, np)?,
-            triangles: Chunked::upload(gpu, &format!("{name} triangles"), &tree.triangles, tp)?,
+            nodes,
+            triangles,
             node_count: tree.nodes.len() as u32,
             triangle_count: tree.triangles.len() as u32,
         })

@@ -8,8 +8,8 @@ use std::sync::{Arc, OnceLock};
 use super::memory::Chunked;
 use super::trace::{
     find_bound, split_kernels, split_spec, trace_dispatch, trace_kernels, trace_kernels_on,
-    tree_plans, workgroups, Query, RayBatch, Repeated, TraceBindings, TraceStatus, Tracer, Variant,
-    STATUS_WORDS,
+    upload_tree_arrays, workgroups, Query, RayBatch, Repeated, TraceBindings, TraceStatus, Tracer,
+    Variant, STATUS_WORDS,
 };
 use super::{Bindings, Device, Error, Gpu, Kernel, Result, Timestamps};
 use crate::cwbvh::CwBvh;
@@ -32,28 +32,17 @@ pub struct DeviceWideTree {
 impl DeviceWideTree {
     /// Upload `tree` (once per tree).
     pub fn upload(gpu: &Gpu, name: &str, tree: &FlatWide) -> Result<Self> {
-        if tree.nodes.is_empty() || tree.triangles.is_empty() {
-            return Err(Error::Invalid(format!(
-                "wide tree {name:?} is empty: nothing to upload"
-            )));
-        }
         if !matches!(tree.width, 4 | 8) {
             return Err(Error::Invalid(format!(
                 "wide tree {name:?}: the kernel traces widths 4 and 8, not {}",
                 tree.width
             )));
         }
-        let slots = tree.gpu_slots();
-        let slot_bytes = std::mem::size_of::<GpuWideSlot>() as u64;
-        let (np, tp) = tree_plans(
-            gpu,
-            name,
-            (slots.len() as u64, slot_bytes),
-            tree.triangles.len() as u64,
-        )?;
+        let (nodes, triangles) =
+            upload_tree_arrays(gpu, name, "wide nodes", &tree.gpu_slots(), &tree.triangles)?;
         Ok(Self {
-            nodes: Chunked::upload(gpu, &format!("{name} wide nodes"), &slots, np)?,
-            triangles: Chunked::upload(gpu, &format!("{name} triangles"), &tree.triangles, tp)?,
+            nodes,
+            triangles,
             width: tree.width,
             compressed: false,
         })
@@ -61,21 +50,11 @@ impl DeviceWideTree {
 
     /// Upload a compressed 8-wide tree (once per tree).
     pub fn upload_compressed(gpu: &Gpu, name: &str, tree: &CwBvh) -> Result<Self> {
-        if tree.nodes.is_empty() || tree.triangles.is_empty() {
-            return Err(Error::Invalid(format!(
-                "compressed tree {name:?} is empty: nothing to upload"
-            )));
-        }
-        let node_bytes = std::mem::size_of::<GpuCwNode>() as u64;
-        let (np, tp) = tree_plans(
-            gpu,
-            name,
-            (tree.nodes.len() as u64, node_bytes),
-            tree.triangles.len() as u64,
-        )?;
+        let (nodes, triangles) =
+            upload_tree_arrays(gpu, name, "cw nodes", &tree.nodes, &tree.triangles)?;
         Ok(Self {
-            nodes: Chunked::upload(gpu, &format!("{name} cw nodes"), &tree.nodes, np)?,
-            triangles: Chunked::upload(gpu, &format!("{name} triangles"), &tree.triangles, tp)?,
+            nodes,
+            triangles,
             width: 8,
             compressed: true,
         })
