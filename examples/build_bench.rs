@@ -162,7 +162,7 @@ fn run_scene(
     let tris = obj::load_obj(&path)?;
     // Zero-area triangles are kept (the builder handles them); the scene module will drop them.
     let boxes: Vec<Aabb> = tris.iter().map(|t| t.bounds()).collect();
-    let centroids: Vec<glam::Vec3> = tris.iter().map(|t| t.centroid()).collect();
+    let centroids: Vec<glam::Vec3> = tris.iter().map(|t| t.center()).collect();
     println!(
         "\n== {scene}: {} triangles ({})",
         tris.len(),

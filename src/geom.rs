@@ -122,9 +122,26 @@ impl Triangle {
         Aabb::from_points(&self.v)
     }
 
-    /// Centroid (mean of the vertices).
-    pub fn centroid(&self) -> Vec3 {
-        (self.v[0] + self.v[1] + self.v[2]) / 3.0
+    /// The point every builder sorts and bins the triangle by: the centre of its bounding box, as
+    /// Embree's builders use (`center2`), not the mean of the vertices. On scenes with large
+    /// triangles among small ones the two differ a lot, and box centres give greedy trees 4–16 %
+    /// cheaper under SAH (Conference binned 44.07 → 36.78; docs/RESULTS.md "Box centres").
+    /// `(min + max) / 2` falls back to `min / 2 + max / 2` when the sum overflows, and the result is
+    /// kept inside the box (so a build's primitive check never rejects it for rounding). A
+    /// non-finite vertex gives NaN (the box alone would hide a NaN vertex: min/max skip NaN), so
+    /// the builders' input check names the triangle.
+    pub fn center(&self) -> Vec3 {
+        if !self.v.iter().all(|p| p.is_finite()) {
+            return Vec3::NAN;
+        }
+        let b = self.bounds();
+        let c = (b.min + b.max) * 0.5;
+        let c = if c.is_finite() {
+            c
+        } else {
+            b.min * 0.5 + b.max * 0.5
+        };
+        c.max(b.min).min(b.max)
     }
 
     /// Area, computed in f64 so that needles and tiny triangles are not rounded to zero.

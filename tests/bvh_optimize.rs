@@ -23,7 +23,7 @@ struct Tree {
 
 fn trees_of(tris: &[Triangle], metrics: &[Heuristic]) -> (Vec<Aabb>, Vec<Tree>) {
     let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
-    let centroids: Vec<glam::Vec3> = tris.iter().map(Triangle::centroid).collect();
+    let centroids: Vec<glam::Vec3> = tris.iter().map(Triangle::center).collect();
     let mut cfgs = Vec::new();
     for &h in metrics {
         for (split, optimize) in [

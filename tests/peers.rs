@@ -33,7 +33,7 @@ mod with_peers {
     use siroh::geom::{Ray, Triangle};
     use siroh::layout::GpuHit;
     use siroh::peers::compare::{our_config, EMBREE_ABS_TOL_PER_DIAGONAL, EMBREE_REL_TOL};
-    use siroh::peers::{bvh_crate, embree, obvhs_peer};
+    use siroh::peers::{bvh_crate, embree, embree_builder, obvhs_peer};
     use siroh::rays;
     use siroh::scene::{self, LoadOptions, Scene};
     use siroh::trace::{brute_closest_f64, trace_closest_all, triangles_of};
@@ -76,7 +76,89 @@ mod with_peers {
                 bvh_crate::to_bvh(&t, &shapes, ms).expect("convert bvh"),
             ));
         }
+        let dev = embree::Device::new(Some(1)).expect("Embree device");
+        let input = embree_builder::input(&boxes);
+        for q in [
+            embree_builder::Quality::Low,
+            embree_builder::Quality::Medium,
+        ] {
+            let b =
+                embree_builder::build(&dev, &input, &Default::default(), q).expect("rtcBuildBVH");
+            out.push((
+                format!("embree builder {}", q.name()),
+                b.to_bvh().expect("convert embree"),
+            ));
+        }
         out
+    }
+
+    /// Embree's binned SAH builder, given our cost model, builds a tree of our kind: leaves within
+    /// our bounds, every primitive once, and a SAH cost within 10 % of our binned SAH tree's (the
+    /// same greedy criterion; bins, ties and the fallback for a node too big for a leaf differ:
+    /// Embree takes its best split where we split at the median, 5 % dearer at C_T = 8 on the room). A traversal cost of C_T = 8
+    /// makes fewer, larger leaves: the arguments reach the builder.
+    #[test]
+    fn embree_builder_uses_our_cost_model() {
+        let dev = embree::Device::new(Some(1)).expect("Embree device");
+        for name in ["room", "forest:20k"] {
+            let s = scene::load(name, None, LoadOptions::default()).unwrap();
+            let (boxes, centroids) = s.boxes_and_centroids();
+            let input = embree_builder::input(&boxes);
+            let mut leaves = Vec::new();
+            for ct in [1.0, 8.0] {
+                let cfg = bvh::BuildConfig {
+                    ct,
+                    ..Default::default()
+                };
+                let e = embree_builder::build(&dev, &input, &cfg, embree_builder::Quality::Medium)
+                    .unwrap()
+                    .to_bvh()
+                    .unwrap();
+                e.validate(&boxes)
+                    .unwrap_or_else(|err| panic!("{name}: {err}"));
+                let es = e.stats(&cfg);
+                assert!(
+                    es.leaf_size_histogram.len() <= cfg.max_leaf as usize + 1,
+                    "{name}"
+                );
+                assert!(es.max_depth <= cfg.max_depth, "{name}");
+                let ours = bvh::build(&boxes, &centroids, &cfg).unwrap().stats(&cfg);
+                let r = es.sah_cost / ours.sah_cost;
+                assert!(
+                    (0.9..1.1).contains(&r),
+                    "{name} C_T {ct}: Embree's SAH cost {} against ours {} ({r})",
+                    es.sah_cost,
+                    ours.sah_cost
+                );
+                leaves.push(es.leaves);
+            }
+            assert!(
+                leaves[1] < leaves[0],
+                "{name}: C_T = 8 should make fewer leaves: {leaves:?}"
+            );
+        }
+        // One primitive: a one-leaf tree.
+        let one = [siroh::geom::Aabb::new(glam::Vec3::ZERO, glam::Vec3::ONE)];
+        let t = embree_builder::build(
+            &dev,
+            &embree_builder::input(&one),
+            &Default::default(),
+            embree_builder::Quality::Medium,
+        )
+        .unwrap()
+        .to_bvh()
+        .unwrap();
+        t.validate(&one).unwrap();
+        assert_eq!(t.nodes.len(), 1);
+        let err = embree_builder::build(
+            &dev,
+            &embree_builder::input(&[]),
+            &Default::default(),
+            embree_builder::Quality::Medium,
+        )
+        .err()
+        .expect("no primitives is an error");
+        assert!(err.contains("0 primitives"), "{err}");
     }
 
     #[test]
@@ -238,10 +320,10 @@ mod with_peers {
         let sc = &v["scenes"][0];
         assert_eq!(sc["scene"], "room");
         // 8 ours (6 greedy — SAH, SIROH and the fitted metric, binned and sweep — on one thread
-        // and on all, 2 optimized on one) + 3 obvhs presets × 2 + bvh × 2 + Embree × 2 builders;
-        // 12 binary trees, all valid.
+        // and on all, 2 optimized on one) + 3 obvhs presets × 2 + bvh × 2 + Embree's scene × 2 +
+        // Embree's builder API × 2; 13 binary trees, all valid.
         let builds = sc["builds"].as_array().unwrap();
-        assert_eq!(builds.len(), 24);
+        assert_eq!(builds.len(), 26);
         let ours_all = builds
             .iter()
             .filter(|b| b["family"] == "ours" && b["threads"].as_u64().unwrap() > 1)
@@ -256,8 +338,14 @@ mod with_peers {
             "{builds:?}"
         );
         let trees = sc["trees"].as_array().unwrap();
-        assert_eq!(trees.len(), 12);
+        assert_eq!(trees.len(), 13);
         assert!(trees.iter().all(|t| t["validate"] == "ok"), "{trees:?}");
+        assert!(
+            trees
+                .iter()
+                .any(|t| t["tree"] == "embree builder binned SAH (binary, our costs)"),
+            "{trees:?}"
+        );
         // Each optimized tree is cheaper under its own metric than the greedy sweep tree.
         let cost = |name: &str, field: &str| {
             trees
@@ -281,11 +369,11 @@ mod with_peers {
             assert_eq!(m["ray_set"].as_array().unwrap().len(), 4);
             assert_eq!(m["ray_set"][0]["ray_count"], count);
         }
-        // 12 trees × 3 distributions and (`--width 4,8c`) our sweep SAH and SIROH trees at 4 and
+        // 13 trees × 3 distributions and (`--width 4,8c`) our sweep SAH and SIROH trees at 4 and
         // 8c wide, none with a hit differing from the reference tree's; the wide rows visit
         // fewer (wide) nodes than their binary trees.
         let q = sc["quality"].as_array().unwrap();
-        assert_eq!(q.len(), 36 + 2 * 2 * 3);
+        assert_eq!(q.len(), 39 + 2 * 2 * 3);
         assert!(q.iter().all(|r| r["vs_reference"]["mismatches"] == 0));
         for m in ["SAH", "SIROH"] {
             for w in ["4", "8c"] {

@@ -437,7 +437,7 @@ mod tests {
 
     fn tree(tris: &[Triangle], heuristic: Heuristic, split: SplitSearch, max_leaf: u32) -> Bvh {
         let boxes: Vec<Aabb> = tris.iter().map(|t| t.bounds()).collect();
-        let centroids: Vec<Vec3> = tris.iter().map(|t| t.centroid()).collect();
+        let centroids: Vec<Vec3> = tris.iter().map(|t| t.center()).collect();
         let cfg = BuildConfig {
             heuristic,
             split,
@@ -629,7 +629,7 @@ mod tests {
         // One leaf: the root is the leaf and holds everything.
         let one = random_scene(1, 3, 1.0);
         let boxes: Vec<Aabb> = one.iter().map(|t| t.bounds()).collect();
-        let centroids: Vec<Vec3> = one.iter().map(|t| t.centroid()).collect();
+        let centroids: Vec<Vec3> = one.iter().map(|t| t.center()).collect();
         let cfg = BuildConfig {
             min_leaf: 4,
             ..BuildConfig::default()

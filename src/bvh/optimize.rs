@@ -755,7 +755,7 @@ mod tests {
     fn boxes_of(tris: &[Triangle]) -> (Vec<Aabb>, Vec<Vec3>) {
         (
             tris.iter().map(Triangle::bounds).collect(),
-            tris.iter().map(Triangle::centroid).collect(),
+            tris.iter().map(Triangle::center).collect(),
         )
     }
 

@@ -341,7 +341,7 @@ pub(crate) fn all_configs() -> Vec<BuildConfig> {
 fn boxes_of(tris: &[Triangle]) -> (Vec<Aabb>, Vec<Vec3>) {
     (
         tris.iter().map(Triangle::bounds).collect(),
-        tris.iter().map(Triangle::centroid).collect(),
+        tris.iter().map(Triangle::center).collect(),
     )
 }
 
@@ -776,8 +776,8 @@ fn sweep_split_is_the_brute_force_best() {
             for ax in 0..3 {
                 let mut p = prims.clone();
                 p.sort_by(|&a, &c| {
-                    tris[a as usize].centroid()[ax]
-                        .total_cmp(&tris[c as usize].centroid()[ax])
+                    tris[a as usize].center()[ax]
+                        .total_cmp(&tris[c as usize].center()[ax])
                         .then(a.cmp(&c))
                 });
                 let n = p.len();
@@ -1215,7 +1215,7 @@ fn building_from_triangles_is_building_from_boxes() {
     let b = Aabb::new(Vec3::ZERO, Vec3::new(30.0, 5.0, 12.0));
     let tris = random_triangles(&mut rng, 5000, &b, 0.7);
     let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
-    let centroids: Vec<Vec3> = tris.iter().map(Triangle::centroid).collect();
+    let centroids: Vec<Vec3> = tris.iter().map(Triangle::center).collect();
     for h in Heuristic::ALL {
         for split in [SplitSearch::Sweep, SplitSearch::Binned { bins: 16 }] {
             let cfg = BuildConfig {
@@ -1235,7 +1235,7 @@ fn building_from_triangles_is_building_from_boxes() {
     let mut bad = tris.clone();
     bad[1234].v[1].y = f32::NAN;
     let boxes: Vec<Aabb> = bad.iter().map(Triangle::bounds).collect();
-    let centroids: Vec<Vec3> = bad.iter().map(Triangle::centroid).collect();
+    let centroids: Vec<Vec3> = bad.iter().map(Triangle::center).collect();
     let cfg = BuildConfig::default();
     let e = build_triangles(&bad, &cfg).unwrap_err();
     assert!(

@@ -91,25 +91,35 @@ pub fn build_with_progress(
     }
     // Iterated local search: the best tree, optimized under the other metric and then under the
     // metric again, leaves a local optimum the metric's own moves do not (measured on Sibenik:
-    // optimizing the SIROH tree under SAH lowered its SIROH cost); repeated while it gains.
-    for _ in 0..PERTURBATIONS {
-        let (c, t) = best.as_ref().expect("two starts");
-        let o = BuildConfig {
-            heuristic: other,
-            ..*cfg
-        };
-        let under = BuildConfig {
-            heuristic: own,
-            ..*cfg
-        };
-        let kicked = optimize(t, &o, &opt, on_pass)?.0;
-        let (t2, _) = optimize(&kicked, &under, &opt, on_pass)?;
-        let c2 = t2.cost(cfg.heuristic, cfg);
-        if c2 < *c {
-            best = Some((c2, t2));
-        } else {
-            break;
+    // optimizing the SIROH tree under SAH lowered its SIROH cost); repeated while it gains. SIROH
+    // (and the exact metric, which searches under SIROH) is also kicked under the exact metric
+    // where that is cheap (at most EXACT_KICK_PRIMS primitives): the exact metric's tree is the
+    // SIROH result refined under the exact metric, which can lower its SIROH cost too (the room,
+    // 0.06 %), and a search that ends because no kick gains is then never beaten under SIROH by it.
+    let mut kicks = vec![other];
+    if own == Heuristic::Siroh && boxes.len() <= EXACT_KICK_PRIMS {
+        kicks.push(Heuristic::Exact);
+    }
+    'rounds: for _ in 0..PERTURBATIONS {
+        for &k in &kicks {
+            let (c, t) = best.as_ref().expect("two starts");
+            let o = BuildConfig {
+                heuristic: k,
+                ..*cfg
+            };
+            let under = BuildConfig {
+                heuristic: own,
+                ..*cfg
+            };
+            let kicked = optimize(t, &o, &opt, on_pass)?.0;
+            let (t2, _) = optimize(&kicked, &under, &opt, on_pass)?;
+            let c2 = t2.cost(cfg.heuristic, cfg);
+            if c2 < *c {
+                best = Some((c2, t2));
+                continue 'rounds;
+            }
         }
+        break;
     }
     let (_, mut bvh) = best.expect("two starts");
     if own != cfg.heuristic {
@@ -164,6 +174,11 @@ fn check_config(n: usize, cfg: &BuildConfig) -> Result<(), BvhError> {
 
 /// Most rounds of the optimizer's iterated local search (see [`build_with_progress`]).
 const PERTURBATIONS: usize = 3;
+
+/// Largest input whose SIROH optimization is also kicked under the exact metric (its boxes are
+/// priced by solid-angle integrals, hundreds of times SIROH's cost; at this size a pass takes
+/// well under a second).
+const EXACT_KICK_PRIMS: usize = 5000;
 
 /// [`build`] of the greedy tree (`cfg.optimize` ignored) with every SIROH plane priced in f64,
 /// not through the binned search's f32 filter ([`super::filter`]): the reference the filtered
@@ -350,7 +365,7 @@ fn compact(slots: &mut [MaybeUninit<BvhNode>]) -> usize {
 pub fn build_triangles(tris: &[Triangle], cfg: &BuildConfig) -> Result<Bvh, BvhError> {
     if cfg.optimize {
         let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
-        let centroids: Vec<Vec3> = tris.iter().map(Triangle::centroid).collect();
+        let centroids: Vec<Vec3> = tris.iter().map(Triangle::center).collect();
         return build(&boxes, &centroids, cfg);
     }
     check_config(tris.len(), cfg)?;
@@ -359,14 +374,14 @@ pub fn build_triangles(tris: &[Triangle], cfg: &BuildConfig) -> Result<Bvh, BvhE
         .par_iter()
         .map(|t| Prim {
             b: Bx::from(&t.bounds()),
-            c: t.centroid().into(),
+            c: t.center().into(),
         })
         .collect();
     if let Some(i) = prims
         .iter()
         .position(|p| !prim_ok(&p.b.aabb(), Vec3::from(p.c)))
     {
-        let (b, c) = (tris[i].bounds(), tris[i].centroid());
+        let (b, c) = (tris[i].bounds(), tris[i].center());
         return Err(BvhError::BadPrimitive {
             index: i,
             bounds: format!("{:?}..{:?}", b.min, b.max),

@@ -494,7 +494,7 @@ mod tests {
     fn scene(n: usize, seed: u64) -> (Vec<Triangle>, Vec<Aabb>, Vec<Vec3>) {
         let b = Aabb::new(Vec3::splat(-1.0), Vec3::splat(1.0));
         let tris = random_triangles(&mut Rng::new(seed), n, &b, 0.2);
-        let (boxes, cents) = tris.iter().map(|t| (t.bounds(), t.centroid())).unzip();
+        let (boxes, cents) = tris.iter().map(|t| (t.bounds(), t.center())).unzip();
         (tris, boxes, cents)
     }
 

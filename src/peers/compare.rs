@@ -13,7 +13,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::embree::{self, Device};
-use super::{bvh_crate, obvhs_peer, with_threads};
+use super::{bvh_crate, embree_builder, obvhs_peer, with_threads};
 use crate::agreement::{compare, compare_abs, Agreement, DEFAULT_REL_TOL};
 use crate::bench::Spread;
 use crate::bvh::{self, BuildConfig, Bvh, Heuristic, SplitSearch, DEFAULT_BINS};
@@ -237,6 +237,8 @@ enum Builder {
     Obvhs(obvhs_peer::Preset, bool),
     BvhCrate(bool),
     Embree(bool),
+    /// Embree's builder API with our cost model (binary, converted).
+    EmbreeApi(bool),
 }
 
 impl Builder {
@@ -247,6 +249,12 @@ impl Builder {
             Builder::Obvhs(p, all) => ("obvhs", format!("PLOC {p}"), false, t(*all)),
             Builder::BvhCrate(all) => ("bvh", "binned SAH".into(), true, t(*all)),
             Builder::Embree(all) => ("embree", "BVH (medium quality)".into(), true, t(*all)),
+            Builder::EmbreeApi(all) => (
+                "embree",
+                "builder binned SAH (binary, our costs)".into(),
+                true,
+                t(*all),
+            ),
         }
     }
 }
@@ -342,6 +350,7 @@ pub fn run_scene(
     let dev_all = Device::new(None)?;
     let o_input = obvhs_peer::input(&boxes);
     let mut b_input = bvh_crate::input(&boxes);
+    let e_input = embree_builder::input(&boxes);
     // Ours on one thread and on all (the optimizer itself is one thread: its trees on one only).
     let mut builders: Vec<Builder> = Vec::new();
     for (i, o) in OURS.iter().enumerate() {
@@ -359,6 +368,8 @@ pub fn run_scene(
         Builder::BvhCrate(true),
         Builder::Embree(false),
         Builder::Embree(true),
+        Builder::EmbreeApi(false),
+        Builder::EmbreeApi(true),
     ]);
     let mut samples = vec![Vec::new(); builders.len()];
     // The last tree of each one-thread binary builder (the one priced and traced).
@@ -412,6 +423,18 @@ pub fn run_scene(
                         trees[i] = Some((tree_name(family, &name), b));
                     }
                     ms
+                }
+                Builder::EmbreeApi(all) => {
+                    let b = embree_builder::build(
+                        if *all { &dev_all } else { &dev1 },
+                        &e_input,
+                        &BuildConfig::default(),
+                        embree_builder::Quality::Medium,
+                    )?;
+                    if keep && !all {
+                        trees[i] = Some((tree_name(family, &name), b.to_bvh()?));
+                    }
+                    b.build_ms
                 }
                 Builder::Embree(all) => {
                     let s = embree::Scene::build(

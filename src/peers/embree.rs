@@ -214,7 +214,13 @@ impl Device {
         }
     }
 
-    fn check(&self, what: &str) -> Result<(), String> {
+    /// The raw handle, for the builder API ([`super::embree_builder`]).
+    pub(super) fn raw(&self) -> *mut c_void {
+        self.raw.as_ptr()
+    }
+
+    /// The device's last error as `Err("Embree: {what}: ...")`, if any.
+    pub(super) fn check(&self, what: &str) -> Result<(), String> {
         // SAFETY: the device handle is live for `self`'s lifetime.
         let code = unsafe { rtcGetDeviceError(self.raw.as_ptr()) };
         if code == 0 {

@@ -7,12 +7,15 @@
 //!   nodes and triangles per ray over its flattened layout. The peers' own traversals are not used.
 //! - [`embree`]: a thin FFI of our own to the system's `libembree3` (Debian `libembree-dev`,
 //!   3.13.5): device, scene, one triangle geometry over shared buffers, commit, `rtcIntersect1`
-//!   and `rtcIntersect8`. Embree's trees are its own (BVH4/BVH8 with SIMD leaves): only its build
-//!   time, its speed and its hits are compared.
+//!   and `rtcIntersect8`. The scene's trees are Embree's own (BVH4/BVH8 with SIMD leaves): only
+//!   their build time, speed and hits are compared.
+//! - [`embree_builder`]: Embree's builder API (`rtcBuildBVH`) run with our cost model and leaf
+//!   bounds, its binary tree converted to our [`Bvh`] like the crates' trees.
 
 pub mod bvh_crate;
 pub mod compare;
 pub mod embree;
+pub mod embree_builder;
 pub mod obvhs_peer;
 
 use crate::bvh::{BuildConfig, Bvh, BvhNode, NodeKind};

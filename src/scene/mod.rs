@@ -250,7 +250,7 @@ impl Scene {
     pub fn boxes_and_centroids(&self) -> (Vec<Aabb>, Vec<Vec3>) {
         self.triangles
             .iter()
-            .map(|t| (t.bounds(), t.centroid()))
+            .map(|t| (t.bounds(), t.center()))
             .unzip()
     }
 
