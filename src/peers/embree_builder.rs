@@ -13,7 +13,7 @@
 
 use std::ffi::{c_int, c_uint, c_void};
 use std::ptr::NonNull;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use super::embree::Device;
@@ -127,8 +127,6 @@ const TAG_LEAF: u32 = 1;
 struct Report {
     /// A callback met something it cannot store (a node of other than 2 children, no memory).
     failed: AtomicBool,
-    inner: AtomicUsize,
-    leaves: AtomicUsize,
 }
 
 unsafe extern "C" fn create_node(
@@ -152,8 +150,25 @@ unsafe extern "C" fn create_node(
         children: [std::ptr::null_mut(); 2],
         bounds: [[0.0; 6]; 2],
     });
-    report.inner.fetch_add(1, Ordering::Relaxed);
     p.cast()
+}
+
+/// The binary inner node `node` of a set-children or set-bounds callback, or `None` (and the build
+/// flagged as failed) when it is null or `count` is not 2.
+///
+/// # Safety
+/// `user` is the build's `Report`; a non-null `node` came from [`create_node`].
+unsafe fn binary_node<'a>(
+    node: *mut c_void,
+    count: c_uint,
+    user: *mut c_void,
+) -> Option<&'a mut Inner> {
+    let report = &*(user as *const Report);
+    if node.is_null() || count != 2 {
+        report.failed.store(true, Ordering::Relaxed);
+        return None;
+    }
+    Some(&mut *(node as *mut Inner))
 }
 
 unsafe extern "C" fn set_children(
@@ -162,14 +177,10 @@ unsafe extern "C" fn set_children(
     count: c_uint,
     user: *mut c_void,
 ) {
-    // SAFETY: `node` came from `create_node` (an `Inner`), `children` holds `count` pointers.
-    let report = &*(user as *const Report);
-    if node.is_null() || count != 2 {
-        report.failed.store(true, Ordering::Relaxed);
-        return;
+    // SAFETY: as `binary_node`; `children` holds `count` (= 2) pointers.
+    if let Some(n) = binary_node(node, count, user) {
+        n.children = [*children, *children.add(1)];
     }
-    let n = &mut *(node as *mut Inner);
-    n.children = [*children, *children.add(1)];
 }
 
 unsafe extern "C" fn set_bounds(
@@ -178,18 +189,14 @@ unsafe extern "C" fn set_bounds(
     count: c_uint,
     user: *mut c_void,
 ) {
-    // SAFETY: as `set_children`; `bounds` holds `count` pointers to boxes.
-    let report = &*(user as *const Report);
-    if node.is_null() || count != 2 {
-        report.failed.store(true, Ordering::Relaxed);
-        return;
-    }
-    let n = &mut *(node as *mut Inner);
-    for k in 0..2 {
-        let b = &**bounds.add(k);
-        n.bounds[k] = [
-            b.lower[0], b.lower[1], b.lower[2], b.upper[0], b.upper[1], b.upper[2],
-        ];
+    // SAFETY: as `binary_node`; `bounds` holds `count` (= 2) pointers to boxes.
+    if let Some(n) = binary_node(node, count, user) {
+        for k in 0..2 {
+            let b = &**bounds.add(k);
+            n.bounds[k] = [
+                b.lower[0], b.lower[1], b.lower[2], b.upper[0], b.upper[1], b.upper[2],
+            ];
+        }
     }
 }
 
@@ -215,7 +222,6 @@ unsafe extern "C" fn create_leaf(
     for k in 0..count {
         ids.add(k).write((*prims.add(k)).prim_id);
     }
-    report.leaves.fetch_add(1, Ordering::Relaxed);
     p.cast()
 }
 
