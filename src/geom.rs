@@ -182,3 +182,39 @@ impl Ray {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The builders' split point of a triangle is its box centre: inside the box (bit for bit at
+    /// the corners when the box is flat), finite for coordinates whose sum overflows, inside the
+    /// box for denormal coordinates, NaN for a non-finite vertex (so the builders' input check
+    /// rejects it; the box alone would hide it).
+    #[test]
+    fn triangle_center_is_the_box_centre_and_safe() {
+        let t = Triangle::new(
+            Vec3::ZERO,
+            Vec3::new(4.0, 0.0, 0.0),
+            Vec3::new(0.0, 2.0, 6.0),
+        );
+        assert_eq!(t.center(), Vec3::new(2.0, 1.0, 3.0));
+        let big = f32::MAX;
+        let t = Triangle::new(Vec3::splat(big), Vec3::splat(big * 0.75), Vec3::splat(-big));
+        let c = t.center();
+        assert!(c.is_finite(), "{c:?}");
+        let b = t.bounds();
+        assert!(
+            c.cmpge(b.min).all() && c.cmple(b.max).all(),
+            "{c:?} outside {b:?}"
+        );
+        assert_eq!(c, Vec3::splat(0.0));
+        let d = f32::from_bits(1); // the smallest denormal
+        let t = Triangle::new(Vec3::splat(d), Vec3::splat(d), Vec3::splat(d));
+        assert_eq!(t.center(), Vec3::splat(d));
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            let t = Triangle::new(Vec3::ZERO, Vec3::new(1.0, bad, 0.0), Vec3::Z);
+            assert!(t.center().is_nan(), "{bad}");
+        }
+    }
+}
