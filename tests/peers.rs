@@ -434,6 +434,7 @@ mod with_peers {
         let text = std::fs::read_to_string(&md).unwrap();
         assert!(text.contains("### Targets of issue 7"), "{text}");
         assert!(text.contains("### Targets of issue 15"), "{text}");
+        assert!(text.contains("Embree's builder API, 1 thread"), "{text}");
         assert!(text.contains("| EPO | ray-set cost |"), "{text}");
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -94,8 +94,10 @@ pub fn build_with_progress(
     // optimizing the SIROH tree under SAH lowered its SIROH cost); repeated while it gains. SIROH
     // (and the exact metric, which searches under SIROH) is also kicked under the exact metric
     // where that is cheap (at most EXACT_KICK_PRIMS primitives): the exact metric's tree is the
-    // SIROH result refined under the exact metric, which can lower its SIROH cost too (the room,
-    // 0.06 %), and a search that ends because no kick gains is then never beaten under SIROH by it.
+    // SIROH search's result refined under the exact metric, which can lower its SIROH cost too
+    // (the room, 0.06 %); SIROH then tries that move itself (tests/bvh_optimize.rs checks that no
+    // other metric's optimized tree is cheaper under SIROH; it is not a proof: the exact metric's
+    // own search accepts kicks by the exact cost, so its path can differ).
     let mut kicks = vec![other];
     if own == Heuristic::Siroh && boxes.len() <= EXACT_KICK_PRIMS {
         kicks.push(Heuristic::Exact);

@@ -375,8 +375,8 @@ mod with_peers {
         }
         let _ = writeln!(s, "\n### Targets of issue 15 (build speed), per scene\n");
         let _ = writeln!(s, "Paired over the interleaved build rounds: geometric mean of the per-round time ratio with its 95 % bootstrap interval (the bench's statistics, rounds as the resampled unit).\n");
-        let _ = writeln!(s, "| Scene | binned SAH 1 thread / Embree 1 thread (target ≤ 1.0) | binned SAH speed-up, all threads vs 1 (target ≥ 1.7 on 2) | binned SIROH / binned SAH, 1 thread (target ≤ 1.10) |");
-        let _ = writeln!(s, "|---|---|---|---|");
+        let _ = writeln!(s, "| Scene | binned SAH 1 thread / Embree 1 thread (target ≤ 1.0) | … / Embree's builder API, 1 thread (the same kind of tree) | binned SAH speed-up, all threads vs 1 (target ≥ 1.7 on 2) | binned SIROH / binned SAH, 1 thread (target ≤ 1.10) |");
+        let _ = writeln!(s, "|---|---|---|---|---|");
         for r in results {
             let samples = |fam: &str, name: &str, th: usize| {
                 r.builds
@@ -414,6 +414,12 @@ mod with_peers {
                 1.0,
                 true,
             );
+            let t1api = cell(
+                ours1,
+                samples("embree", "builder binned SAH (binary, our costs)", 1),
+                1.0,
+                true,
+            );
             // Speed-up = one-thread time / all-threads time.
             let t2 = if all > 1 {
                 format!(
@@ -425,7 +431,7 @@ mod with_peers {
                 "one thread only".to_string()
             };
             let t3 = cell(samples("ours", "binned SIROH", 1), ours1, 1.10, true);
-            let _ = writeln!(s, "| {} | {} | {} | {} |", r.scene, t1, t2, t3);
+            let _ = writeln!(s, "| {} | {} | {} | {} | {} |", r.scene, t1, t1api, t2, t3);
         }
         s
     }
