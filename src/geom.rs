@@ -124,8 +124,9 @@ impl Triangle {
 
     /// The point every builder sorts and bins the triangle by: the centre of its bounding box, as
     /// Embree's builders use (`center2`), not the mean of the vertices. On scenes with large
-    /// triangles among small ones the two differ a lot, and box centres give greedy trees 4–16 %
-    /// cheaper under SAH (Conference binned 44.07 → 36.78; docs/RESULTS.md "Box centres").
+    /// triangles among small ones the two differ a lot, and box centres give greedy SAH trees
+    /// 3.7–16.5 % cheaper under SAH (Conference binned 44.07 → 36.78; docs/RESULTS.md "Box
+    /// centres"; the greedy SIROH tree on Conference is the one that got dearer).
     /// `(min + max) / 2` falls back to `min / 2 + max / 2` when the sum overflows, and the result is
     /// kept inside the box (so a build's primitive check never rejects it for rounding). A
     /// non-finite vertex gives NaN (the box alone would hide a NaN vertex: min/max skip NaN), so
