@@ -137,6 +137,22 @@ mod with_peers {
                 "{name}: C_T = 8 should make fewer leaves: {leaves:?}"
             );
         }
+        // A depth cap the input cannot meet: Embree's error, one line, no tree.
+        let room = room();
+        let (boxes, _) = room.boxes_and_centroids();
+        let shallow = bvh::BuildConfig {
+            max_depth: 3,
+            ..Default::default()
+        };
+        let err = embree_builder::build(
+            &dev,
+            &embree_builder::input(&boxes),
+            &shallow,
+            embree_builder::Quality::Medium,
+        )
+        .err()
+        .expect("a depth cap of 3 over 1,200 triangles cannot hold");
+        assert!(err.starts_with("Embree") && !err.contains('\n'), "{err}");
         // One primitive: a one-leaf tree.
         let one = [siroh::geom::Aabb::new(glam::Vec3::ZERO, glam::Vec3::ONE)];
         let t = embree_builder::build(
