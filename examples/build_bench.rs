@@ -162,22 +162,20 @@ fn run_scene(
     let tris = obj::load_obj(&path)?;
     // Zero-area triangles are kept (the builder handles them); the scene module will drop them.
     let boxes: Vec<Aabb> = tris.iter().map(|t| t.bounds()).collect();
-    let centroids: Vec<glam::Vec3> = tris.iter().map(|t| t.center()).collect();
     println!(
         "\n== {scene}: {} triangles ({})",
         tris.len(),
         path.display()
     );
     if args.bins_table {
-        return bins_table(&boxes, &centroids, args, one);
+        return bins_table(&boxes, args, one);
     }
     if args.check_filter {
-        return check_filter(&boxes, &centroids, one);
+        return check_filter(&boxes, one);
     }
     if let Some(v) = &args.one {
         return build_one(
             &boxes,
-            &centroids,
             v,
             args.one_repeat,
             if args.threads.is_some() { all } else { one },
@@ -202,7 +200,7 @@ fn run_scene(
     let timed = |pool: &rayon::ThreadPool, c: &BuildConfig| {
         pool.install(|| {
             let t = Instant::now();
-            build(&boxes, &centroids, c).map(|b| (b, t.elapsed().as_secs_f64() * 1e3))
+            build(&boxes, c).map(|b| (b, t.elapsed().as_secs_f64() * 1e3))
         })
     };
     // Warm-up.
@@ -298,7 +296,7 @@ fn run_scene(
     for c in slow {
         let b = one.install(|| {
             let t = Instant::now();
-            build(&boxes, &centroids, &c).map(|b| (b, t.elapsed().as_secs_f64() * 1e3))
+            build(&boxes, &c).map(|b| (b, t.elapsed().as_secs_f64() * 1e3))
         });
         let (b, ms) = b.map_err(err)?;
         rows.push((c, (ms, ms, ms), b));
@@ -442,11 +440,7 @@ fn run_scene(
 }
 
 /// `--check-filter`: binned SIROH with and without its f32 filter, compared bit for bit.
-fn check_filter(
-    boxes: &[Aabb],
-    centroids: &[glam::Vec3],
-    pool: &rayon::ThreadPool,
-) -> Result<(), String> {
+fn check_filter(boxes: &[Aabb], pool: &rayon::ThreadPool) -> Result<(), String> {
     let bits = |t: &Bvh| {
         let mut v: Vec<u32> = Vec::with_capacity(t.nodes.len() * 9 + t.prim_order.len());
         for n in &t.nodes {
@@ -464,9 +458,9 @@ fn check_filter(
         let c = cfg(Heuristic::Siroh, SplitSearch::Binned { bins });
         let (fast, exact) = pool.install(|| {
             let t = Instant::now();
-            let fast = build(boxes, centroids, &c).map(|b| (b, t.elapsed().as_secs_f64() * 1e3));
+            let fast = build(boxes, &c).map(|b| (b, t.elapsed().as_secs_f64() * 1e3));
             let t = Instant::now();
-            let exact = siroh::bvh::build_unfiltered(boxes, centroids, &c)
+            let exact = siroh::bvh::build_unfiltered(boxes, &c)
                 .map(|b| (b, t.elapsed().as_secs_f64() * 1e3));
             (fast, exact)
         });
@@ -490,12 +484,7 @@ fn check_filter(
 }
 
 /// Bin count against build time (median of `--repeat`, one thread) and tree cost.
-fn bins_table(
-    boxes: &[Aabb],
-    centroids: &[glam::Vec3],
-    args: &Args,
-    one: &rayon::ThreadPool,
-) -> Result<(), String> {
+fn bins_table(boxes: &[Aabb], args: &Args, one: &rayon::ThreadPool) -> Result<(), String> {
     let def = BuildConfig::default();
     println!(
         "{:<7} {:<12} {:>10} {:>10} {:>10}",
@@ -512,7 +501,7 @@ fn bins_table(
             let mut tree = None;
             for _ in 0..args.repeat {
                 let b = one
-                    .install(|| build(boxes, centroids, &c))
+                    .install(|| build(boxes, &c))
                     .map_err(|e| e.to_string())?;
                 ms.push(b.build_ms);
                 tree = Some(b);
@@ -538,7 +527,6 @@ fn bins_table(
 /// `--one METRIC:SPLIT`: one build of one variant, its time and costs.
 fn build_one(
     boxes: &[Aabb],
-    centroids: &[glam::Vec3],
     variant: &str,
     repeat: usize,
     one: &rayon::ThreadPool,
@@ -557,14 +545,14 @@ fn build_one(
     };
     let c = cfg(h, split);
     let b = one
-        .install(|| build(boxes, centroids, &c))
+        .install(|| build(boxes, &c))
         .map_err(|e| e.to_string())?;
     if repeat > 0 {
         // The first build above is the warm-up.
         let mut t = Vec::with_capacity(repeat);
         for _ in 0..repeat {
             let b = one
-                .install(|| build(boxes, centroids, &c))
+                .install(|| build(boxes, &c))
                 .map_err(|e| e.to_string())?;
             t.push(b.build_ms);
         }

@@ -64,7 +64,7 @@ fn main() {
     for name in &scenes {
         let scene = siroh::scene::load(name, None, Default::default())
             .unwrap_or_else(|e| panic!("{name}: {e}"));
-        let (boxes, centroids) = scene.boxes_and_centroids();
+        let boxes = scene.boxes();
         let base = BuildConfig {
             split,
             optimize,
@@ -78,7 +78,7 @@ fn main() {
                 ..base
             };
             let t0 = Instant::now();
-            let t = bvh::build(&boxes, &centroids, &c).unwrap();
+            let t = bvh::build(&boxes, &c).unwrap();
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             let flat = t.flatten(&scene.triangles);
             let s = sample
@@ -109,7 +109,7 @@ fn main() {
                     ..base
                 };
                 let t0 = Instant::now();
-                let t = bvh::build(&boxes, &centroids, &c).unwrap();
+                let t = bvh::build(&boxes, &c).unwrap();
                 let ms = t0.elapsed().as_secs_f64() * 1e3;
                 let m = measure(&t.flatten(&scene.triangles), &sample, c.ct, c.ci);
                 println!(

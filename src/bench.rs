@@ -703,7 +703,7 @@ pub fn run_scene(
             "{}: collapsing the trees to width {}",
             scene.name, cfg.tree_width
         ));
-        let (boxes, _) = scene.boxes_and_centroids();
+        let boxes = scene.boxes();
         let mut trees = Vec::new();
         for (i, b) in built.iter().enumerate() {
             let what = format!("scene `{}`, {} tree", scene.name, b.cfg.heuristic);

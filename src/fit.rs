@@ -95,7 +95,7 @@ fn segment(ray: &Ray, r: &TraceResult, far: f64, w: f64) -> Segment {
 pub fn fit(scene: &Scene, cfg: &FitConfig) -> Result<RayField, String> {
     let start = Instant::now();
     cfg.check()?;
-    let (boxes, centroids) = scene.boxes_and_centroids();
+    let boxes = scene.boxes();
     let quick = BuildConfig {
         heuristic: Heuristic::Sah,
         split: SplitSearch::Binned {
@@ -103,7 +103,7 @@ pub fn fit(scene: &Scene, cfg: &FitConfig) -> Result<RayField, String> {
         },
         ..BuildConfig::default()
     };
-    let tree = bvh::build(&boxes, &centroids, &quick)
+    let tree = bvh::build(&boxes, &quick)
         .map_err(|e| format!("fitted metric: scene `{}`: {e}", scene.name))?;
     let flat = tree.flatten(&scene.triangles);
     let bounds = scene.bounds();
@@ -260,7 +260,7 @@ mod tests {
         assert!(a.info.segments > 3 * 24 * 16, "{}", a.info.sample);
         assert!((a.info.weight - 3.0).abs() < 1e-9 || a.info.weight <= 3.0);
         let field = a.leak();
-        let (boxes, centroids) = scene.boxes_and_centroids();
+        let boxes = scene.boxes();
         let mut trees = Vec::new();
         for h in [Heuristic::Sah, Heuristic::Siroh, Heuristic::Rays] {
             let c = BuildConfig {
@@ -269,7 +269,7 @@ mod tests {
                 rays: Some(field),
                 ..BuildConfig::default()
             };
-            let t = bvh::build(&boxes, &centroids, &c).unwrap();
+            let t = bvh::build(&boxes, &c).unwrap();
             t.validate(&boxes).unwrap();
             let cost = t.cost(Heuristic::Rays, &c);
             assert!(cost.is_finite() && cost > 0.0);
@@ -295,9 +295,7 @@ mod tests {
             heuristic: Heuristic::Rays,
             ..BuildConfig::default()
         };
-        let e = bvh::build(&boxes, &centroids, &none)
-            .unwrap_err()
-            .to_string();
+        let e = bvh::build(&boxes, &none).unwrap_err().to_string();
         assert!(e.contains("rays"), "{e}");
         // An empty sample is an error.
         assert!(fit(&scene, &FitConfig { frames: 0, ..cfg }).is_err());
@@ -311,7 +309,7 @@ mod tests {
         for name in ["room", "cornell"] {
             let scene = crate::scene::load(name, None, Default::default()).unwrap();
             let field = fitted(&scene, &FitConfig::default()).unwrap();
-            let (boxes, centroids) = scene.boxes_and_centroids();
+            let boxes = scene.boxes();
             let cfg = |h, split, optimize| BuildConfig {
                 heuristic: h,
                 split,
@@ -319,19 +317,14 @@ mod tests {
                 rays: Some(field),
                 ..BuildConfig::default()
             };
-            let ours = bvh::build(
-                &boxes,
-                &centroids,
-                &cfg(Heuristic::Rays, SplitSearch::Sweep, true),
-            )
-            .unwrap();
+            let ours = bvh::build(&boxes, &cfg(Heuristic::Rays, SplitSearch::Sweep, true)).unwrap();
             ours.validate(&boxes).unwrap();
             let price = cfg(Heuristic::Rays, SplitSearch::Sweep, false);
             let best = ours.cost(Heuristic::Rays, &price);
             for h in [Heuristic::Sah, Heuristic::Siroh, Heuristic::Rays] {
                 for split in [SplitSearch::Sweep, SplitSearch::Binned { bins: 16 }] {
                     for optimize in [false, h != Heuristic::Rays] {
-                        let t = bvh::build(&boxes, &centroids, &cfg(h, split, optimize)).unwrap();
+                        let t = bvh::build(&boxes, &cfg(h, split, optimize)).unwrap();
                         let c = t.cost(Heuristic::Rays, &price);
                         assert!(
                             best <= c * (1.0 + 1e-12),

@@ -122,27 +122,21 @@ impl Triangle {
         Aabb::from_points(&self.v)
     }
 
-    /// The point every builder sorts and bins the triangle by: the centre of its bounding box, as
-    /// Embree's builders use (`center2`), not the mean of the vertices. On scenes with large
-    /// triangles among small ones the two differ a lot, and box centres give greedy SAH trees
-    /// 3.7–16.5 % cheaper under SAH (Conference binned 44.07 → 36.78; docs/RESULTS.md "Box
-    /// centres"; the greedy SIROH tree on Conference is the one that got dearer).
-    /// `(min + max) / 2` falls back to `min / 2 + max / 2` when the sum overflows, and the result is
-    /// kept inside the box (so a build's primitive check never rejects it for rounding). A
-    /// non-finite vertex gives NaN (the box alone would hide a NaN vertex: min/max skip NaN), so
-    /// the builders' input check names the triangle.
+    /// The point every builder sorts and bins the triangle by: the centre of its bounding box,
+    /// `(min + max) / 2`, as Embree's builders use (`center2`), not the mean of the vertices. On
+    /// scenes with large triangles among small ones the two differ a lot, and box centres give
+    /// greedy SAH trees 3.7–16.5 % cheaper under SAH (Conference binned 44.07 → 36.78;
+    /// docs/RESULTS.md "Box centres"; the greedy SIROH tree on Conference is the one that got
+    /// dearer). The builders compute it from the box (their records hold only the box); this is
+    /// the same value, and NaN for a non-finite vertex (the box alone would hide a NaN vertex:
+    /// min/max skip NaN). Not finite when the sum overflows (coordinates near ±f32::MAX), which
+    /// the builders reject as a bad primitive. Inside the box otherwise (rounding is monotone).
     pub fn center(&self) -> Vec3 {
         if !self.v.iter().all(|p| p.is_finite()) {
             return Vec3::NAN;
         }
         let b = self.bounds();
-        let c = (b.min + b.max) * 0.5;
-        let c = if c.is_finite() {
-            c
-        } else {
-            b.min * 0.5 + b.max * 0.5
-        };
-        c.max(b.min).min(b.max)
+        (b.min + b.max) * 0.5
     }
 
     /// Area, computed in f64 so that needles and tiny triangles are not rounded to zero.
@@ -188,10 +182,10 @@ impl Ray {
 mod tests {
     use super::*;
 
-    /// The builders' split point of a triangle is its box centre: inside the box (bit for bit at
-    /// the corners when the box is flat), finite for coordinates whose sum overflows, inside the
-    /// box for denormal coordinates, NaN for a non-finite vertex (so the builders' input check
-    /// rejects it; the box alone would hide it).
+    /// The builders' split point of a triangle is its box centre: inside the box, not finite when
+    /// the coordinates' sum overflows (the builders reject it), inside the box for denormal
+    /// coordinates, NaN for a non-finite vertex (so the builders' input check rejects it; the
+    /// box alone would hide it).
     #[test]
     fn triangle_center_is_the_box_centre_and_safe() {
         let t = Triangle::new(
@@ -201,15 +195,15 @@ mod tests {
         );
         assert_eq!(t.center(), Vec3::new(2.0, 1.0, 3.0));
         let big = f32::MAX;
-        let t = Triangle::new(Vec3::splat(big), Vec3::splat(big * 0.75), Vec3::splat(-big));
-        let c = t.center();
-        assert!(c.is_finite(), "{c:?}");
-        let b = t.bounds();
-        assert!(
-            c.cmpge(b.min).all() && c.cmple(b.max).all(),
-            "{c:?} outside {b:?}"
+        let t = Triangle::new(
+            Vec3::splat(big),
+            Vec3::splat(big * 0.75),
+            Vec3::splat(big * 0.5),
         );
-        assert_eq!(c, Vec3::splat(0.0));
+        assert!(!t.center().is_finite());
+        let b = Triangle::new(Vec3::splat(-1e38), Vec3::splat(3e38), Vec3::ZERO);
+        let c = b.center();
+        assert!(c.is_finite() && c.cmpge(b.bounds().min).all() && c.cmple(b.bounds().max).all());
         let d = f32::from_bits(1); // the smallest denormal
         let t = Triangle::new(Vec3::splat(d), Vec3::splat(d), Vec3::splat(d));
         assert_eq!(t.center(), Vec3::splat(d));

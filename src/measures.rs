@@ -219,13 +219,13 @@ mod tests {
     use crate::trace::{trace_any, trace_closest};
 
     fn flat(scene: &Scene, heuristic: Heuristic, split: SplitSearch) -> FlatBvh {
-        let (boxes, centroids) = scene.boxes_and_centroids();
+        let boxes = scene.boxes();
         let cfg = BuildConfig {
             heuristic,
             split,
             ..BuildConfig::default()
         };
-        crate::bvh::build(&boxes, &centroids, &cfg)
+        crate::bvh::build(&boxes, &cfg)
             .unwrap()
             .flatten(&scene.triangles)
     }

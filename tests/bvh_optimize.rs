@@ -23,7 +23,6 @@ struct Tree {
 
 fn trees_of(tris: &[Triangle], metrics: &[Heuristic]) -> (Vec<Aabb>, Vec<Tree>) {
     let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
-    let centroids: Vec<glam::Vec3> = tris.iter().map(Triangle::center).collect();
     let mut cfgs = Vec::new();
     for &h in metrics {
         for (split, optimize) in [
@@ -42,7 +41,7 @@ fn trees_of(tris: &[Triangle], metrics: &[Heuristic]) -> (Vec<Aabb>, Vec<Tree>) 
     let trees = cfgs
         .par_iter()
         .map(|cfg| {
-            let bvh = build(&boxes, &centroids, cfg).unwrap_or_else(|e| panic!("{cfg:?}: {e}"));
+            let bvh = build(&boxes, cfg).unwrap_or_else(|e| panic!("{cfg:?}: {e}"));
             let name = format!(
                 "{} {}{}",
                 cfg.heuristic,

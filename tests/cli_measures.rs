@@ -43,14 +43,14 @@ fn build_prints_and_writes_epo_and_the_ray_set_cost() {
     let m = &v["measures"];
     // The EPO of the same tree computed by the library.
     let s = scene::load("cornell", None, LoadOptions::default()).unwrap();
-    let (boxes, centroids) = s.boxes_and_centroids();
+    let boxes = s.boxes();
     let cfg = BuildConfig {
         heuristic: Heuristic::Siroh,
         split: SplitSearch::Sweep,
         ct: 1.5,
         ..BuildConfig::default()
     };
-    let tree = bvh::build(&boxes, &centroids, &cfg).unwrap();
+    let tree = bvh::build(&boxes, &cfg).unwrap();
     let e = bvh::epo(&tree, &s.triangles, 1.5, 1.0);
     let got = m["epo"]["epo"].as_f64().unwrap();
     assert!((got - e.epo).abs() <= 1e-12 * e.epo, "{got} vs {}", e.epo);

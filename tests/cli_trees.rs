@@ -31,7 +31,7 @@ fn costs(out: &str) -> String {
 #[test]
 fn build_out_then_tree_reads_back_the_identical_tree() {
     let scene = scene::load("room", None, LoadOptions::default()).unwrap();
-    let (boxes, cents) = scene.boxes_and_centroids();
+    let boxes = scene.boxes();
     for (h, name) in [
         (Heuristic::Siroh, "room.bin"),
         (Heuristic::Sah, "room.json"),
@@ -53,7 +53,7 @@ fn build_out_then_tree_reads_back_the_identical_tree() {
             split: SplitSearch::Sweep,
             ..BuildConfig::default()
         };
-        let want = bvh::build(&boxes, &cents, &cfg).unwrap();
+        let want = bvh::build(&boxes, &cfg).unwrap();
         let got = treefile::read(&path).unwrap();
         assert_eq!(got.heuristic, h);
         assert_eq!(got.bvh.nodes, want.nodes, "{name}");

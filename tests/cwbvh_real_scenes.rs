@@ -22,14 +22,14 @@ use siroh::trace::{trace_any_all, trace_closest_all};
 fn check(name: &str) {
     let scene = scene::load(name, None, LoadOptions::default()).unwrap_or_else(|e| panic!("{e}"));
     let bounds = scene.bounds();
-    let (boxes, centroids) = scene.boxes_and_centroids();
+    let boxes = scene.boxes();
     for h in [Heuristic::Sah, Heuristic::Siroh] {
         let cfg = BuildConfig {
             heuristic: h,
             split: SplitSearch::Sweep,
             ..BuildConfig::default()
         };
-        let bin = siroh::bvh::build(&boxes, &centroids, &cfg).unwrap();
+        let bin = siroh::bvh::build(&boxes, &cfg).unwrap();
         let flat = bin.flatten(&scene.triangles);
         let wide = collapse(&bin, 8, &compressed_config(&cfg)).unwrap();
         wide.validate(&boxes).unwrap();

@@ -993,14 +993,6 @@ fn random_boxes_never_panic_hang_or_cost_non_finite() {
         let n = 1 + rng.below(size) as usize;
         let bad_rate = *rng.pick(&[0.0, 0.0, 0.0, 0.01, 0.2]);
         let boxes: Vec<Aabb> = (0..n).map(|_| random_box(&mut rng, bad_rate)).collect();
-        let centroids: Vec<Vec3> = boxes
-            .iter()
-            .map(|b| match rng.below(20) {
-                0 if rng.chance(bad_rate) => Vec3::new(f32::NAN, 0.0, 0.0),
-                1 => b.min,
-                _ => b.min * 0.5 + b.max * 0.5, // the centre without overflowing
-            })
-            .collect();
         let heuristic = *rng.pick(&Heuristic::ALL);
         let split = if rng.chance(0.5) {
             SplitSearch::Sweep
@@ -1022,10 +1014,12 @@ fn random_boxes_never_panic_hang_or_cost_non_finite() {
             optimize: rng.below(2) == 0,
             exact_everywhere: rng.below(4) == 0,
         };
-        let first_bad = boxes.iter().zip(&centroids).position(|(b, c)| {
+        // A box is split on its centre (min + max) / 2: a box whose sum overflows is bad too.
+        let first_bad = boxes.iter().position(|b| {
+            let c = (b.min + b.max) * 0.5;
             b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite()
         });
-        match (build(&boxes, &centroids, &cfg), first_bad) {
+        match (build(&boxes, &cfg), first_bad) {
             (Ok(bvh), None) => {
                 bvh.validate(&boxes)?;
                 costs_finite(&bvh, &cfg)?;
@@ -1045,7 +1039,6 @@ fn random_boxes_never_panic_hang_or_cost_non_finite() {
 #[test]
 fn out_of_range_build_configs_are_errors() {
     let boxes = [Aabb::new(Vec3::ZERO, Vec3::ONE); 3];
-    let cents = [Vec3::splat(0.5); 3];
     let ok = BuildConfig::default();
     let bad = [
         BuildConfig { ct: f64::NAN, ..ok },
@@ -1076,7 +1069,7 @@ fn out_of_range_build_configs_are_errors() {
         },
     ];
     for cfg in bad {
-        match build(&boxes, &cents, &cfg) {
+        match build(&boxes, &cfg) {
             Err(e @ BvhError::InvalidConfig { .. }) => {
                 assert!(e.to_string().contains("out of range"), "{e}")
             }

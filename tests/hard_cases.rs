@@ -775,9 +775,8 @@ fn flat_scene_and_point_and_line_boxes_have_finite_costs() {
             let boxes: Vec<Aabb> = (0..200u32)
                 .map(|i| shape(random_f32(10, i, 0) * 50.0))
                 .collect();
-            let cents: Vec<Vec3> = boxes.iter().map(Aabb::center).collect();
             for cfg in &configs {
-                let bvh = build(&boxes, &cents, cfg).unwrap();
+                let bvh = build(&boxes, cfg).unwrap();
                 bvh.validate(&boxes).unwrap();
                 let st = bvh.stats(cfg);
                 assert!(
@@ -977,7 +976,7 @@ fn empty_and_one_triangle_scenes() {
             ..Default::default()
         },
     ] {
-        assert_eq!(build(&[], &[], &cfg).err(), Some(BvhError::Empty));
+        assert_eq!(build(&[], &cfg).err(), Some(BvhError::Empty));
     }
     let empty = FlatBvh::default();
     let r = trace_closest(&empty, &Ray::new(Vec3::ZERO, Vec3::Z, 0.0, f32::INFINITY));

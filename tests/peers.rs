@@ -58,7 +58,7 @@ mod with_peers {
 
     /// Every peer tree over `s`, converted.
     fn peer_trees(s: &Scene) -> Vec<(String, Bvh)> {
-        let (boxes, _) = s.boxes_and_centroids();
+        let boxes = s.boxes();
         let mut out = Vec::new();
         let input = obvhs_peer::input(&boxes);
         for p in obvhs_peer::Preset::ALL {
@@ -102,7 +102,7 @@ mod with_peers {
         let dev = embree::Device::new(Some(1)).expect("Embree device");
         for name in ["room", "forest:20k"] {
             let s = scene::load(name, None, LoadOptions::default()).unwrap();
-            let (boxes, centroids) = s.boxes_and_centroids();
+            let boxes = s.boxes();
             let input = embree_builder::input(&boxes);
             let mut leaves = Vec::new();
             for ct in [1.0, 8.0] {
@@ -122,7 +122,7 @@ mod with_peers {
                     "{name}"
                 );
                 assert!(es.max_depth <= cfg.max_depth, "{name}");
-                let ours = bvh::build(&boxes, &centroids, &cfg).unwrap().stats(&cfg);
+                let ours = bvh::build(&boxes, &cfg).unwrap().stats(&cfg);
                 let r = es.sah_cost / ours.sah_cost;
                 assert!(
                     (0.9..1.1).contains(&r),
@@ -139,7 +139,7 @@ mod with_peers {
         }
         // A depth cap the input cannot meet: Embree's error, one line, no tree.
         let room = room();
-        let (boxes, _) = room.boxes_and_centroids();
+        let boxes = room.boxes();
         let shallow = bvh::BuildConfig {
             max_depth: 3,
             ..Default::default()
@@ -180,11 +180,10 @@ mod with_peers {
     #[test]
     fn converted_peer_trees_validate_and_trace_like_brute_force_and_ours() {
         let s = room();
-        let (boxes, centroids) = s.boxes_and_centroids();
+        let boxes = s.boxes();
         let rays = test_rays(&s);
         let ours = bvh::build(
             &boxes,
-            &centroids,
             &our_config(bvh::Heuristic::Sah, bvh::SplitSearch::Sweep, false),
         )
         .unwrap()
@@ -227,8 +226,8 @@ mod with_peers {
     fn embree_agrees_with_our_traversal() {
         let s = room();
         let rays = test_rays(&s);
-        let (boxes, centroids) = s.boxes_and_centroids();
-        let ours = bvh::build(&boxes, &centroids, &Default::default())
+        let boxes = s.boxes();
+        let ours = bvh::build(&boxes, &Default::default())
             .unwrap()
             .flatten(&s.triangles);
         let ours_hits = hits(&ours, &rays);

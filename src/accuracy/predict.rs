@@ -342,7 +342,7 @@ pub fn our_configs(triangles: usize, cfg: &PredictConfig) -> Vec<(String, BuildC
 #[cfg(feature = "peers")]
 fn peer_trees(scene: &Scene) -> Result<Vec<(String, Bvh)>> {
     use crate::peers::{bvh_crate, obvhs_peer};
-    let (boxes, _) = scene.boxes_and_centroids();
+    let boxes = scene.boxes();
     let mut out = Vec::new();
     let input = obvhs_peer::input(&boxes);
     for p in obvhs_peer::Preset::ALL {
@@ -408,7 +408,7 @@ pub fn run_scene(
 ) -> Result<ScenePredict> {
     cfg.check()?;
     let wall = Instant::now();
-    let (boxes, centroids) = scene.boxes_and_centroids();
+    let boxes = scene.boxes();
     // ---- Trees.
     let mut built: Vec<(String, Bvh)> = Vec::new();
     // Every tree is priced under the fitted metric too (one field per scene).
@@ -419,7 +419,7 @@ pub fn run_scene(
             rays: priced.rays,
             ..c
         };
-        built.push((name, bvh::build(&boxes, &centroids, &c)?));
+        built.push((name, bvh::build(&boxes, &c)?));
     }
     built.extend(peer_trees(scene)?);
     // Identical trees (e.g. SIROH and exact agreeing on a small scene) are kept once: a duplicate

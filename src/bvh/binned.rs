@@ -180,7 +180,7 @@ impl<P: Pricer> Binned<'_, P> {
             &base.prims[self.idx[first] as usize],
             &base.prims[self.idx[first + 1] as usize],
         );
-        let (l, r) = if a.c[axis] < b.c[axis] {
+        let (l, r) = if a.c()[axis] < b.c()[axis] {
             (a, b)
         } else {
             (b, a)
@@ -544,7 +544,7 @@ fn bin(
         // permuted since), so `p` is in bounds. Measured: the bounds check is 2 of the ~45
         // instructions per primitive of this loop and of the partition's.
         let pr = unsafe { prims.get_unchecked(p as usize) };
-        let f = ((pr.c - lo) * scale).min(last);
+        let f = ((pr.c() - lo) * scale).min(last);
         #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
         {
             let off = bin_offsets(f);
@@ -770,7 +770,7 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
         while i < j {
             debug_assert!((idx[i] as usize) < base.prims.len());
             // SAFETY: as in `find`'s binning loop, `idx` holds indices into `base.prims`.
-            let c = unsafe { base.prims.get_unchecked(idx[i] as usize) }.c;
+            let c = unsafe { base.prims.get_unchecked(idx[i] as usize) }.c();
             let f = ((c - lo) * scale).min(last);
             if f.cmplt(pos).bitmask() & lane != 0 {
                 left_cb = left_cb.grow(c);
@@ -793,8 +793,8 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
         let c = base.prims;
         let r = self.local(range.clone());
         self.idx[r].select_nth_unstable_by(pos, |&a, &b| {
-            c[a as usize].c[axis]
-                .total_cmp(&c[b as usize].c[axis])
+            c[a as usize].c()[axis]
+                .total_cmp(&c[b as usize].c()[axis])
                 .then(a.cmp(&b))
         });
         let mid = range.start + pos;

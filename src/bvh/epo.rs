@@ -437,14 +437,13 @@ mod tests {
 
     fn tree(tris: &[Triangle], heuristic: Heuristic, split: SplitSearch, max_leaf: u32) -> Bvh {
         let boxes: Vec<Aabb> = tris.iter().map(|t| t.bounds()).collect();
-        let centroids: Vec<Vec3> = tris.iter().map(|t| t.center()).collect();
         let cfg = BuildConfig {
             heuristic,
             split,
             max_leaf,
             ..BuildConfig::default()
         };
-        build(&boxes, &centroids, &cfg).unwrap()
+        build(&boxes, &cfg).unwrap()
     }
 
     #[test]
@@ -629,12 +628,11 @@ mod tests {
         // One leaf: the root is the leaf and holds everything.
         let one = random_scene(1, 3, 1.0);
         let boxes: Vec<Aabb> = one.iter().map(|t| t.bounds()).collect();
-        let centroids: Vec<Vec3> = one.iter().map(|t| t.center()).collect();
         let cfg = BuildConfig {
             min_leaf: 4,
             ..BuildConfig::default()
         };
-        let bvh = build(&boxes, &centroids, &cfg).unwrap();
+        let bvh = build(&boxes, &cfg).unwrap();
         assert_eq!(bvh.nodes.len(), 1);
         assert_eq!(epo(&bvh, &one, 1.0, 1.0).epo, 0.0);
         assert_eq!(epo_flat(&bvh.flatten(&one), 1.0, 1.0).epo, 0.0);

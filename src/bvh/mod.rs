@@ -1,7 +1,7 @@
 //! BVH construction: top-down split search (full sweep, binned) over interchangeable cost metrics
 //! (SAH, SIROH, exact interior), tree statistics, validation and flattening to [`crate::layout`].
 //!
-//! Builders see boxes and centroids only ([`build`]); the metric is a cost function
+//! Builders see boxes only ([`build`]; each primitive is split on its box centre); the metric is a cost function
 //! ([`Metric::visit_probability`]) that every split search calls, so every metric works with every
 //! split search.
 
@@ -234,19 +234,11 @@ pub enum BvhError {
     /// No primitives to build over.
     #[error("cannot build a BVH over an empty scene")]
     Empty,
-    /// `boxes` and `centroids` differ in length.
-    #[error("{boxes} boxes but {centroids} centroids")]
-    LengthMismatch {
-        /// Number of boxes.
-        boxes: usize,
-        /// Number of centroids.
-        centroids: usize,
-    },
     /// More primitives than a leaf link can address (31 bits).
     #[error("{0} primitives exceed the 2^31 - 1 a leaf link can address")]
     TooMany(usize),
-    /// A primitive's box or centroid is empty or not finite.
-    #[error("primitive {index}: box {bounds} or centroid {centroid} is empty or not finite")]
+    /// A primitive's box or its centre (the point it is split on) is empty or not finite.
+    #[error("primitive {index}: box {bounds} or its centre {centroid} is empty or not finite")]
     BadPrimitive {
         /// Primitive index.
         index: usize,

@@ -752,11 +752,8 @@ mod tests {
     use crate::geom::Triangle;
     use glam::Vec3;
 
-    fn boxes_of(tris: &[Triangle]) -> (Vec<Aabb>, Vec<Vec3>) {
-        (
-            tris.iter().map(Triangle::bounds).collect(),
-            tris.iter().map(Triangle::center).collect(),
-        )
+    fn boxes_of(tris: &[Triangle]) -> Vec<Aabb> {
+        tris.iter().map(Triangle::bounds).collect()
     }
 
     /// The least cost of any tree over the primitives in `s` (a bit set), every leaf of at most
@@ -803,7 +800,7 @@ mod tests {
                 &Aabb::new(Vec3::ZERO, Vec3::new(10.0, 4.0, 7.0)),
                 size,
             );
-            let (boxes, centroids) = boxes_of(&tris);
+            let boxes = boxes_of(&tris);
             for h in Heuristic::ALL {
                 for max_leaf in [1, 3] {
                     let cfg = BuildConfig {
@@ -812,8 +809,7 @@ mod tests {
                         max_leaf,
                         ..BuildConfig::default()
                     };
-                    let greedy =
-                        build(&boxes, &centroids, &BuildConfig { max_leaf: 1, ..cfg }).unwrap();
+                    let greedy = build(&boxes, &BuildConfig { max_leaf: 1, ..cfg }).unwrap();
                     let opt = OptimizeConfig {
                         treelets: true,
                         reinsertion: false,
@@ -843,14 +839,14 @@ mod tests {
         for (n, max_depth) in [(3000, 13), (3000, MAX_DEPTH_TEST), (500, 9)] {
             let tris =
                 random_triangles(&mut rng, n, &Aabb::new(Vec3::ZERO, Vec3::splat(50.0)), 2.0);
-            let (boxes, centroids) = boxes_of(&tris);
+            let boxes = boxes_of(&tris);
             for h in [Heuristic::Sah, Heuristic::Siroh] {
                 let cfg = BuildConfig {
                     heuristic: h,
                     max_depth,
                     ..BuildConfig::default()
                 };
-                let greedy = build(&boxes, &centroids, &cfg).unwrap();
+                let greedy = build(&boxes, &cfg).unwrap();
                 let mut costs = vec![greedy.cost(h, &cfg)];
                 let (t, rep) = optimize(&greedy, &cfg, &OptimizeConfig::default(), &mut |r| {
                     costs.push(r.cost)

@@ -31,7 +31,7 @@ impl<A: Copy + Send + Sync> SweepData<A> {
             let mut keys: Vec<u64> = prims
                 .par_iter()
                 .enumerate()
-                .map(|(i, p)| (u64::from(total_order_key(p.c[ax])) << 32) | i as u64)
+                .map(|(i, p)| (u64::from(total_order_key(p.c()[ax])) << 32) | i as u64)
                 .collect();
             keys.par_sort_unstable();
             keys.par_iter().map(|&k| k as u32).collect::<Vec<u32>>()
@@ -180,7 +180,7 @@ impl<P: Pricer> SplitSearcher for Sweep<'_, P> {
         // The orders are sorted, so the centroid bounds are their end points.
         let pos = range.len() / 2;
         let range = self.local(range);
-        let c = |ax: usize, i: usize| base.prims[self.order[ax][i] as usize].c[ax];
+        let c = |ax: usize, i: usize| base.prims[self.order[ax][i] as usize].c()[ax];
         let last = range.end - 1;
         let ext = Vec3::new(
             c(0, last) - c(0, range.start),

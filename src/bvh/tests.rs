@@ -338,11 +338,8 @@ pub(crate) fn all_configs() -> Vec<BuildConfig> {
     v
 }
 
-fn boxes_of(tris: &[Triangle]) -> (Vec<Aabb>, Vec<Vec3>) {
-    (
-        tris.iter().map(Triangle::bounds).collect(),
-        tris.iter().map(Triangle::center).collect(),
-    )
+fn boxes_of(tris: &[Triangle]) -> Vec<Aabb> {
+    tris.iter().map(Triangle::bounds).collect()
 }
 
 /// Named test scenes: random, one triangle, identical copies, flat, far from the origin.
@@ -373,9 +370,9 @@ pub(crate) fn test_scenes() -> Vec<(&'static str, Vec<Triangle>)> {
 #[test]
 fn every_builder_gives_valid_trees_on_every_scene() {
     for (name, tris) in test_scenes() {
-        let (boxes, centroids) = boxes_of(&tris);
+        let boxes = boxes_of(&tris);
         for cfg in all_configs() {
-            let bvh = build(&boxes, &centroids, &cfg).unwrap_or_else(|e| panic!("{name}: {e}"));
+            let bvh = build(&boxes, &cfg).unwrap_or_else(|e| panic!("{name}: {e}"));
             bvh.validate(&boxes)
                 .unwrap_or_else(|e| panic!("{name} {} {}: {e}", cfg.heuristic, cfg.split));
             let st = bvh.stats(&cfg);
@@ -449,7 +446,7 @@ pub(crate) fn check_flat(flat: &crate::layout::FlatBvh, n_tris: usize) {
 #[test]
 fn extreme_bin_counts_give_valid_trees() {
     for (name, tris) in test_scenes() {
-        let (boxes, centroids) = boxes_of(&tris);
+        let boxes = boxes_of(&tris);
         for heuristic in [Heuristic::Sah, Heuristic::Siroh] {
             for bins in [2, 3, 255, 256] {
                 let cfg = BuildConfig {
@@ -457,7 +454,7 @@ fn extreme_bin_counts_give_valid_trees() {
                     split: SplitSearch::Binned { bins },
                     ..BuildConfig::default()
                 };
-                let bvh = build(&boxes, &centroids, &cfg)
+                let bvh = build(&boxes, &cfg)
                     .unwrap_or_else(|e| panic!("{name} {heuristic} {bins}: {e}"));
                 bvh.validate(&boxes)
                     .unwrap_or_else(|e| panic!("{name} {heuristic} {bins} bins: {e}"));
@@ -492,12 +489,12 @@ fn depth_cap_holds_on_pathological_input() {
             Triangle::new(Vec3::ZERO, Vec3::new(x, 0.0, 0.0), Vec3::new(0.0, x, 0.0))
         })
         .collect();
-    let (boxes, centroids) = boxes_of(&tris);
+    let boxes = boxes_of(&tris);
     for mut cfg in all_configs() {
         cfg.max_leaf = 1;
-        let natural = build(&boxes, &centroids, &cfg).expect("build").stats(&cfg);
+        let natural = build(&boxes, &cfg).expect("build").stats(&cfg);
         cfg.max_depth = 12;
-        let bvh = build(&boxes, &centroids, &cfg).expect("build");
+        let bvh = build(&boxes, &cfg).expect("build");
         bvh.validate(&boxes).expect("valid");
         let st = bvh.stats(&cfg);
         let name = format!("{} {}", cfg.heuristic, cfg.split);
@@ -523,12 +520,12 @@ fn depth_cap_holds_on_pathological_input() {
 fn depth_cap_with_many_primitives_uses_median_splits() {
     let mut rng = Rng::new(5);
     let tris = random_triangles(&mut rng, 5000, &Aabb::new(Vec3::ZERO, Vec3::ONE), 0.02);
-    let (boxes, centroids) = boxes_of(&tris);
+    let boxes = boxes_of(&tris);
     let cfg = BuildConfig {
         max_depth: 10,
         ..BuildConfig::default()
     };
-    let bvh = build(&boxes, &centroids, &cfg).expect("build");
+    let bvh = build(&boxes, &cfg).expect("build");
     bvh.validate(&boxes).expect("valid");
     let st = bvh.stats(&cfg);
     assert!(st.max_depth <= 10);
@@ -538,9 +535,9 @@ fn depth_cap_with_many_primitives_uses_median_splits() {
 #[test]
 fn identical_centroids_terminate_with_small_leaves() {
     let tris = vec![Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y); 1000];
-    let (boxes, centroids) = boxes_of(&tris);
+    let boxes = boxes_of(&tris);
     for cfg in all_configs() {
-        let bvh = build(&boxes, &centroids, &cfg).expect("build");
+        let bvh = build(&boxes, &cfg).expect("build");
         bvh.validate(&boxes).expect("valid");
         let st = bvh.stats(&cfg);
         assert!(st.leaf_size_histogram.len() <= cfg.max_leaf as usize + 1);
@@ -555,25 +552,25 @@ fn identical_centroids_terminate_with_small_leaves() {
 #[test]
 fn bad_input_is_a_clear_error() {
     let cfg = BuildConfig::default();
-    assert_eq!(build(&[], &[], &cfg).unwrap_err(), BvhError::Empty);
+    assert_eq!(build(&[], &cfg).unwrap_err(), BvhError::Empty);
     let b = Aabb::new(Vec3::ZERO, Vec3::ONE);
-    assert!(matches!(
-        build(&[b, b], &[Vec3::ZERO], &cfg),
-        Err(BvhError::LengthMismatch {
-            boxes: 2,
-            centroids: 1
-        })
-    ));
     let nan = Aabb::new(Vec3::new(f32::NAN, 0.0, 0.0), Vec3::ONE);
-    let err = build(&[b, nan], &[Vec3::ZERO, Vec3::ZERO], &cfg).unwrap_err();
+    let err = build(&[b, nan], &cfg).unwrap_err();
     assert!(
         matches!(err, BvhError::BadPrimitive { index: 1, .. }),
         "{err}"
     );
     assert!(err.to_string().contains("primitive 1"));
+    // A box whose centre (min + max) / 2 overflows is a bad primitive too.
+    let huge = Aabb::new(Vec3::splat(3e38), Vec3::splat(f32::MAX));
+    let err = build(&[b, huge, b], &cfg).unwrap_err();
+    assert!(
+        matches!(err, BvhError::BadPrimitive { index: 1, .. }),
+        "{err}"
+    );
     let bad = BuildConfig { max_leaf: 0, ..cfg };
     assert!(matches!(
-        build(&[b], &[Vec3::ZERO], &bad),
+        build(&[b], &bad),
         Err(BvhError::InvalidConfig {
             field: "max_leaf",
             ..
@@ -601,14 +598,14 @@ fn each_tree_is_cheapest_under_its_own_metric_on_random_scene() {
     let mut rng = Rng::new(3);
     let scene = Aabb::new(Vec3::ZERO, Vec3::new(10.0, 1.0, 6.0));
     let tris = random_triangles(&mut rng, 3000, &scene, 0.2);
-    let (boxes, centroids) = boxes_of(&tris);
+    let boxes = boxes_of(&tris);
     let mk = |h| BuildConfig {
         heuristic: h,
         split: SplitSearch::Sweep,
         ..BuildConfig::default()
     };
-    let sah = build(&boxes, &centroids, &mk(Heuristic::Sah)).expect("sah");
-    let siroh = build(&boxes, &centroids, &mk(Heuristic::Siroh)).expect("siroh");
+    let sah = build(&boxes, &mk(Heuristic::Sah)).expect("sah");
+    let siroh = build(&boxes, &mk(Heuristic::Siroh)).expect("siroh");
     let cfg = BuildConfig::default();
     let (a, b) = (sah.stats(&cfg), siroh.stats(&cfg));
     assert!(
@@ -889,7 +886,7 @@ fn builds_are_the_same_on_any_number_of_threads() {
     for (name, tris, cfg) in cases {
         let one = build_on(1, tris, &cfg);
         assert!(is_preorder(&one), "{name} {cfg:?}: not in preorder");
-        one.validate(&boxes_of(tris).0)
+        one.validate(&boxes_of(tris))
             .unwrap_or_else(|e| panic!("{name} {cfg:?}: {e}"));
         for threads in [2, 3] {
             let t = build_on(threads, tris, &cfg);
@@ -1008,7 +1005,7 @@ fn filter_scenes() -> Vec<(&'static str, Vec<Triangle>, bool)> {
 #[test]
 fn filtered_siroh_builds_are_the_f64_builds() {
     for (name, tris, applies) in filter_scenes() {
-        let (boxes, centroids) = boxes_of(&tris);
+        let boxes = boxes_of(&tris);
         let scene = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
         let m = Metric::new(Heuristic::Siroh, &scene);
         assert_eq!(m.siroh32().is_some(), applies, "{name}: filter applies");
@@ -1021,8 +1018,8 @@ fn filtered_siroh_builds_are_the_f64_builds() {
                     ci,
                     ..BuildConfig::default()
                 };
-                let fast = build(&boxes, &centroids, &cfg).expect("build");
-                let f64_only = build_unfiltered(&boxes, &centroids, &cfg).expect("build");
+                let fast = build(&boxes, &cfg).expect("build");
+                let f64_only = build_unfiltered(&boxes, &cfg).expect("build");
                 assert!(
                     tree_bits(&fast) == tree_bits(&f64_only),
                     "{name}, {bins} bins, ct {ct} ci {ci}: the filtered tree differs"
@@ -1206,16 +1203,16 @@ fn exact_where_needed_is_within_half_a_percent_of_all_exact() {
     }
 }
 
-/// `build_triangles` makes the builder's records from the triangles directly (no box and centroid
-/// arrays): the same tree as `build` over the arrays, for every metric and split search, and the
-/// same error, naming the first bad triangle, for a non-finite vertex.
+/// `build_triangles` makes the builder's records from the triangles directly (no array of boxes):
+/// the same tree as `build` over their boxes, for every metric and split search, and an error
+/// naming the first triangle with a non-finite vertex (whose box, min/max skipping the NaN, could
+/// not show it; with the optimizer too).
 #[test]
 fn building_from_triangles_is_building_from_boxes() {
     let mut rng = Rng::new(5);
     let b = Aabb::new(Vec3::ZERO, Vec3::new(30.0, 5.0, 12.0));
     let tris = random_triangles(&mut rng, 5000, &b, 0.7);
     let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
-    let centroids: Vec<Vec3> = tris.iter().map(Triangle::center).collect();
     for h in Heuristic::ALL {
         for split in [SplitSearch::Sweep, SplitSearch::Binned { bins: 16 }] {
             let cfg = BuildConfig {
@@ -1224,7 +1221,7 @@ fn building_from_triangles_is_building_from_boxes() {
                 ..BuildConfig::default()
             };
             let (a, t) = (
-                build(&boxes, &centroids, &cfg).unwrap(),
+                build(&boxes, &cfg).unwrap(),
                 build_triangles(&tris, &cfg).unwrap(),
             );
             assert_eq!(a.nodes, t.nodes, "{h:?} {split:?}");
@@ -1234,14 +1231,14 @@ fn building_from_triangles_is_building_from_boxes() {
     }
     let mut bad = tris.clone();
     bad[1234].v[1].y = f32::NAN;
-    let boxes: Vec<Aabb> = bad.iter().map(Triangle::bounds).collect();
-    let centroids: Vec<Vec3> = bad.iter().map(Triangle::center).collect();
+    bad[2345].v[0].x = f32::INFINITY;
     let cfg = BuildConfig::default();
-    let e = build_triangles(&bad, &cfg).unwrap_err();
-    assert!(
-        matches!(e, BvhError::BadPrimitive { index: 1234, .. }),
-        "{e:?}"
-    );
-    assert_eq!(e, build(&boxes, &centroids, &cfg).unwrap_err());
+    for optimize in [false, true] {
+        let e = build_triangles(&bad, &BuildConfig { optimize, ..cfg }).unwrap_err();
+        assert!(
+            matches!(e, BvhError::BadPrimitive { index: 1234, .. }),
+            "{e:?}"
+        );
+    }
     assert_eq!(build_triangles(&[], &cfg).unwrap_err(), BvhError::Empty);
 }

@@ -23,24 +23,23 @@ use super::tree::{Bvh, BvhNode, NodeKind};
 use super::{BuildConfig, BvhError, Heuristic, SplitSearch};
 use crate::geom::{Aabb, Triangle};
 
-/// Builds a tree over primitives given by their boxes and centroids (SPEC §2).
+/// Builds a tree over primitives given by their boxes (SPEC §2); each is split on its box centre.
 ///
-/// Errors on an empty input, mismatched lengths, an empty or non-finite box or centroid, or a bad
+/// Errors on an empty input, an empty or non-finite box (or one whose centre overflows), or a bad
 /// configuration. In debug builds the result is checked with [`Bvh::validate`].
-pub fn build(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<Bvh, BvhError> {
-    build_with_progress(boxes, centroids, cfg, &mut |_| {})
+pub fn build(boxes: &[Aabb], cfg: &BuildConfig) -> Result<Bvh, BvhError> {
+    build_with_progress(boxes, cfg, &mut |_| {})
 }
 
 /// [`build`], calling `on_pass` after every pass of the optimizer (when `cfg.optimize` is set).
 pub fn build_with_progress(
     boxes: &[Aabb],
-    centroids: &[Vec3],
     cfg: &BuildConfig,
     on_pass: &mut dyn FnMut(&PassReport),
 ) -> Result<Bvh, BvhError> {
-    check_input(boxes, centroids, cfg)?;
+    check_input(boxes, cfg)?;
     if !cfg.optimize {
-        return Ok(greedy(boxes, centroids, cfg, true));
+        return Ok(greedy(boxes, cfg, true));
     }
     // The optimizer is a local search, so where it starts matters: it starts from the metric's
     // own greedy tree and from the other closed-form metric's tree (greedy, optimized under that
@@ -61,7 +60,6 @@ pub fn build_with_progress(
     for start in [own, other] {
         let g = greedy(
             boxes,
-            centroids,
             &BuildConfig {
                 heuristic: start,
                 optimize: false,
@@ -138,17 +136,11 @@ pub fn build_with_progress(
 }
 
 /// The input checks of [`build`].
-fn check_input(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig) -> Result<(), BvhError> {
-    if boxes.len() != centroids.len() {
-        cfg.check()?;
-        return Err(BvhError::LengthMismatch {
-            boxes: boxes.len(),
-            centroids: centroids.len(),
-        });
-    }
+fn check_input(boxes: &[Aabb], cfg: &BuildConfig) -> Result<(), BvhError> {
     check_config(boxes.len(), cfg)?;
-    for (i, (b, c)) in boxes.iter().zip(centroids).enumerate() {
-        if !prim_ok(b, *c) {
+    for (i, b) in boxes.iter().enumerate() {
+        let c = (b.min + b.max) * 0.5;
+        if !prim_ok(b, c) {
             return Err(BvhError::BadPrimitive {
                 index: i,
                 bounds: format!("{:?}..{:?}", b.min, b.max),
@@ -186,28 +178,17 @@ const EXACT_KICK_PRIMS: usize = 5000;
 /// not through the binned search's f32 filter ([`super::filter`]): the reference the filtered
 /// build must equal bit for bit (tests and `examples/build_bench --check-filter` compare them).
 #[doc(hidden)]
-pub fn build_unfiltered(
-    boxes: &[Aabb],
-    centroids: &[Vec3],
-    cfg: &BuildConfig,
-) -> Result<Bvh, BvhError> {
-    check_input(boxes, centroids, cfg)?;
-    Ok(greedy(boxes, centroids, cfg, false))
+pub fn build_unfiltered(boxes: &[Aabb], cfg: &BuildConfig) -> Result<Bvh, BvhError> {
+    check_input(boxes, cfg)?;
+    Ok(greedy(boxes, cfg, false))
 }
 
 /// The greedy top-down tree of `cfg` (the input already checked), built on the calling thread's
 /// rayon pool (see [`FORK_SIDE`]: the same tree for any number of threads); `filter`: whether
 /// SIROH's binned search uses its f32 filter (the same tree either way).
-fn greedy(boxes: &[Aabb], centroids: &[Vec3], cfg: &BuildConfig, filter: bool) -> Bvh {
+fn greedy(boxes: &[Aabb], cfg: &BuildConfig, filter: bool) -> Bvh {
     let start = Instant::now();
-    let prims: Vec<Prim> = boxes
-        .par_iter()
-        .zip(centroids)
-        .map(|(b, &c)| Prim {
-            b: Bx::from(b),
-            c: c.into(),
-        })
-        .collect();
+    let prims: Vec<Prim> = boxes.par_iter().map(|b| Prim { b: Bx::from(b) }).collect();
     greedy_prims(prims, cfg, filter, start)
 }
 
@@ -300,7 +281,7 @@ fn search<P: Pricer>(base: &TopDown, pr: P, scene: &Aabb) -> (Vec<BvhNode>, Vec<
             let cb = base
                 .prims
                 .par_iter()
-                .fold(|| Bx::EMPTY, |b, p| b.grow(p.c))
+                .fold(|| Bx::EMPTY, |b, p| b.grow(p.c()))
                 .reduce(|| Bx::EMPTY, Bx::union);
             let mut s = Binned::new(pr, &mut idx, 0, bins as usize);
             base.node(&mut s, slots, 0, 0..n, Bx::from(scene), cb, None, 0);
@@ -361,27 +342,34 @@ fn compact(slots: &mut [MaybeUninit<BvhNode>]) -> usize {
     next
 }
 
-/// [`build`] over triangles: their boxes and centroids, the same tree. Without the optimizer the
-/// builder's records are made from the triangles directly, with no arrays of boxes and centroids
-/// beside them (on millions of triangles that is 36 bytes per triangle less at the peak).
+/// [`build`] over the triangles' boxes, the same tree; a triangle with a non-finite vertex is an
+/// error (its box alone would hide a NaN vertex: min/max skip NaN). Without the optimizer the
+/// builder's records are made from the triangles directly, with no array of boxes beside them
+/// (on millions of triangles that is 24 bytes per triangle less at the peak).
 pub fn build_triangles(tris: &[Triangle], cfg: &BuildConfig) -> Result<Bvh, BvhError> {
+    check_config(tris.len(), cfg)?;
+    if let Some(i) = tris.iter().position(|t| !t.center().is_finite()) {
+        let (b, c) = (tris[i].bounds(), tris[i].center());
+        return Err(BvhError::BadPrimitive {
+            index: i,
+            bounds: format!("{:?}..{:?}", b.min, b.max),
+            centroid: format!("{c:?}"),
+        });
+    }
     if cfg.optimize {
         let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
-        let centroids: Vec<Vec3> = tris.iter().map(Triangle::center).collect();
-        return build(&boxes, &centroids, cfg);
+        return build(&boxes, cfg);
     }
-    check_config(tris.len(), cfg)?;
     let start = Instant::now();
     let prims: Vec<Prim> = tris
         .par_iter()
         .map(|t| Prim {
             b: Bx::from(&t.bounds()),
-            c: t.center().into(),
         })
         .collect();
     if let Some(i) = prims
         .iter()
-        .position(|p| !prim_ok(&p.b.aabb(), Vec3::from(p.c)))
+        .position(|p| !prim_ok(&p.b.aabb(), Vec3::from(p.c())))
     {
         let (b, c) = (tris[i].bounds(), tris[i].center());
         return Err(BvhError::BadPrimitive {
@@ -393,16 +381,25 @@ pub fn build_triangles(tris: &[Triangle], cfg: &BuildConfig) -> Result<Bvh, BvhE
     Ok(greedy_prims(prims, cfg, true, start))
 }
 
-/// Whether a primitive's box and centroid are usable: a non-empty, finite box, a finite centroid.
+/// Whether a primitive's box and centre are usable: a non-empty, finite box, a finite centre (the
+/// sum `min + max` does not overflow).
 fn prim_ok(b: &Aabb, c: Vec3) -> bool {
     !(b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite())
 }
 
-/// One primitive as the builder sees it: box and centroid, side by side.
+/// One primitive as the builder sees it: its box; the point it is split on is the box centre.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Prim {
     pub(super) b: Bx,
-    pub(super) c: Vec3A,
+}
+
+impl Prim {
+    /// The split point: the box centre, `(min + max) / 2` (the input check guarantees it finite,
+    /// hence inside the box).
+    #[inline(always)]
+    pub(super) fn c(&self) -> Vec3A {
+        (self.b.min + self.b.max) * 0.5
+    }
 }
 
 /// The builder's internal box: SIMD-friendly corners (glam's 16-byte `Vec3A`).
@@ -813,6 +810,6 @@ impl TopDown<'_> {
     }
 
     pub(super) fn centroid_bounds(&self, s: &impl SplitSearcher, range: Range<usize>) -> Bx {
-        range.fold(Bx::EMPTY, |a, i| a.grow(self.prims[s.prim(i) as usize].c))
+        range.fold(Bx::EMPTY, |a, i| a.grow(self.prims[s.prim(i) as usize].c()))
     }
 }

@@ -491,21 +491,21 @@ mod tests {
     use crate::bvh::{build, SplitSearch};
     use crate::geom::Triangle;
 
-    fn scene(n: usize, seed: u64) -> (Vec<Triangle>, Vec<Aabb>, Vec<Vec3>) {
+    fn scene(n: usize, seed: u64) -> (Vec<Triangle>, Vec<Aabb>) {
         let b = Aabb::new(Vec3::splat(-1.0), Vec3::splat(1.0));
         let tris = random_triangles(&mut Rng::new(seed), n, &b, 0.2);
-        let (boxes, cents) = tris.iter().map(|t| (t.bounds(), t.center())).unzip();
-        (tris, boxes, cents)
+        let boxes = tris.iter().map(Triangle::bounds).collect();
+        (tris, boxes)
     }
 
     fn tree(n: usize, h: Heuristic) -> (Vec<Triangle>, Vec<Aabb>, Bvh) {
-        let (tris, boxes, cents) = scene(n, 7);
+        let (tris, boxes) = scene(n, 7);
         let cfg = BuildConfig {
             heuristic: h,
             split: SplitSearch::Sweep,
             ..BuildConfig::default()
         };
-        let t = build(&boxes, &cents, &cfg).unwrap();
+        let t = build(&boxes, &cfg).unwrap();
         (tris, boxes, t)
     }
 
@@ -708,7 +708,7 @@ mod tests {
         let (_, _, t) = tree(40, Heuristic::Sah);
         let read = from_bytes(&to_binary(&t, Heuristic::Sah)).unwrap();
         let p = Path::new("their.bin");
-        let (_, other, _) = scene(41, 7);
+        let (_, other) = scene(41, 7);
         let e = check_for_scene(&read, p, "room", &other)
             .unwrap_err()
             .to_string();
@@ -716,7 +716,7 @@ mod tests {
             e.contains("their.bin") && e.contains("40 primitives, the scene 41"),
             "{e}"
         );
-        let (_, moved, _) = scene(40, 8);
+        let (_, moved) = scene(40, 8);
         let e = check_for_scene(&read, p, "room", &moved)
             .unwrap_err()
             .to_string();

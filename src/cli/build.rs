@@ -257,8 +257,8 @@ pub fn build_report(
             // and centroids beside its own records: less memory at the peak); the boxes for the
             // checks are made after.
             let tree = if cfg.optimize {
-                let (boxes, centroids) = scene.boxes_and_centroids();
-                super::common::build_bvh(&scene.name, &boxes, &centroids, &cfg)?
+                let boxes = scene.boxes();
+                super::common::build_bvh(&scene.name, &boxes, &cfg)?
             } else {
                 bvh::build_triangles(&scene.triangles, &cfg)
                     .map_err(|e| format!("scene `{}`: {e}", scene.name))?

@@ -142,8 +142,8 @@ pub struct BuiltTree {
 /// Build `scene`'s tree with `cfg` (validated before use).
 pub fn build_tree(scene: &Scene, cfg: &BuildConfig) -> Result<BuiltTree, BoxError> {
     let cfg = &crate::fit::with_field(scene, cfg)?;
-    let (boxes, centroids) = scene.boxes_and_centroids();
-    let tree = build_bvh(&scene.name, &boxes, &centroids, cfg)?;
+    let boxes = scene.boxes();
+    let tree = build_bvh(&scene.name, &boxes, cfg)?;
     tree.validate(&boxes).map_err(|e| {
         format!(
             "scene `{}`: the {} tree is invalid: {e}",
@@ -217,7 +217,7 @@ impl TreeArg {
     /// The file's tree as a [`BuiltTree`] of `scene`, after [`bvh::treefile::check_for_scene`];
     /// costs from `base`, its `build_ms` 0.
     pub fn built(&self, scene: &Scene, base: &BuildConfig) -> Result<BuiltTree, BoxError> {
-        let (boxes, _) = scene.boxes_and_centroids();
+        let boxes = scene.boxes();
         bvh::treefile::check_for_scene(&self.file, &self.path, &scene.name, &boxes)?;
         let cfg = BuildConfig {
             heuristic: self.file.heuristic,
@@ -250,11 +250,10 @@ pub fn tree_or_file(
 pub fn build_bvh(
     scene: &str,
     boxes: &[crate::geom::Aabb],
-    centroids: &[glam::Vec3],
     cfg: &BuildConfig,
 ) -> Result<bvh::Bvh, BoxError> {
     if !cfg.optimize {
-        return Ok(bvh::build(boxes, centroids, cfg)?);
+        return Ok(bvh::build(boxes, cfg)?);
     }
     let max = bvh::OptimizeConfig::default().max_passes;
     let bar = indicatif::ProgressBar::new(u64::from(max)).with_style(
@@ -264,7 +263,7 @@ pub fn build_bvh(
     );
     bar.set_prefix(format!("optimizing {scene}"));
     let mut prev: Option<(bvh::Heuristic, f64)> = None;
-    let tree = bvh::build_with_progress(boxes, centroids, cfg, &mut |r| {
+    let tree = bvh::build_with_progress(boxes, cfg, &mut |r| {
         let gain = match prev {
             Some((h, c)) if h == r.heuristic && r.pass > 1 => {
                 format!(" ({:+.3} %)", 100.0 * (r.cost - c) / c)

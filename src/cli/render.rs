@@ -193,7 +193,7 @@ fn primary_pass(
     let tree = match &kernels.wide {
         None => RenderTree::Binary(DeviceTree::upload(gpu, name, &built.flat)?),
         Some((_, w)) => {
-            let (boxes, _) = scene.boxes_and_centroids();
+            let boxes = scene.boxes();
             let what = format!("scene `{}`, {name} tree", scene.name);
             let wt = WideTree::build(&what, &built.tree, &built.cfg, &boxes, &scene.triangles, *w)?;
             RenderTree::Wide(wt.upload(gpu, &format!("{name} {w}-wide"))?)

@@ -293,7 +293,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         let tris = triangles_of(&built.flat);
         let wide = match &wtracer {
             Some(_) => {
-                let (boxes, _) = scene.boxes_and_centroids();
+                let boxes = scene.boxes();
                 let what = format!("scene `{}`, {h} tree", scene.name);
                 let wt = WideTree::build(
                     &what,

@@ -134,14 +134,14 @@ pub fn run(args: &WideArgs) -> CliResult {
     );
     let mut rows = Vec::new();
     for scene in &scenes {
-        let (boxes, centroids) = scene.boxes_and_centroids();
+        let boxes = scene.boxes();
         let mut entries: Vec<Entry> = Vec::new();
         // The first tree's binary layout: its primary hits spawn every distribution's rays.
         let mut reference = None;
         for &h in &heuristics {
             let cfg = args.tree.config(h)?;
             let cfg = crate::fit::with_field(scene, &cfg)?;
-            let tree = build_bvh(&scene.name, &boxes, &centroids, &cfg)?;
+            let tree = build_bvh(&scene.name, &boxes, &cfg)?;
             tree.validate(&boxes)
                 .map_err(|e| format!("scene `{}`: the {h} tree is invalid: {e}", scene.name))?;
             let flat = tree.flatten(&scene.triangles);

@@ -340,7 +340,7 @@ pub fn run_scene(
     }
     let wall = Instant::now();
     let load_start = load_average();
-    let (boxes, centroids) = scene.boxes_and_centroids();
+    let boxes = scene.boxes();
     let n = boxes.len();
     let diagonal = scene.bounds().extent().as_dvec3().length();
 
@@ -398,8 +398,7 @@ pub fn run_scene(
                     };
                     let (t, ms) = with_threads((!all).then_some(1), || {
                         let t0 = Instant::now();
-                        bvh::build(&boxes, &centroids, &c)
-                            .map(|t| (t, t0.elapsed().as_secs_f64() * 1e3))
+                        bvh::build(&boxes, &c).map(|t| (t, t0.elapsed().as_secs_f64() * 1e3))
                     })?
                     .map_err(|e| e.to_string())?;
                     if keep && !all {

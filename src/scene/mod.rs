@@ -246,12 +246,9 @@ impl Scene {
             .fold(Aabb::EMPTY, |b, t| b.union(t.bounds()))
     }
 
-    /// Per-triangle boxes and centroids, what the BVH builders take.
-    pub fn boxes_and_centroids(&self) -> (Vec<Aabb>, Vec<Vec3>) {
-        self.triangles
-            .iter()
-            .map(|t| (t.bounds(), t.center()))
-            .unzip()
+    /// Per-triangle boxes, what the BVH builders take (each triangle is split on its box centre).
+    pub fn boxes(&self) -> Vec<Aabb> {
+        self.triangles.iter().map(|t| t.bounds()).collect()
     }
 
     /// Camera of frame `k` of `n` over the flight.
