@@ -135,8 +135,7 @@ impl Triangle {
         if !self.v.iter().all(|p| p.is_finite()) {
             return Vec3::NAN;
         }
-        let b = self.bounds();
-        (b.min + b.max) * 0.5
+        self.bounds().center()
     }
 
     /// Area, computed in f64 so that needles and tiny triangles are not rounded to zero.

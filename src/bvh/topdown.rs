@@ -139,14 +139,7 @@ pub fn build_with_progress(
 fn check_input(boxes: &[Aabb], cfg: &BuildConfig) -> Result<(), BvhError> {
     check_config(boxes.len(), cfg)?;
     for (i, b) in boxes.iter().enumerate() {
-        let c = (b.min + b.max) * 0.5;
-        if !prim_ok(b, c) {
-            return Err(BvhError::BadPrimitive {
-                index: i,
-                bounds: format!("{:?}..{:?}", b.min, b.max),
-                centroid: format!("{c:?}"),
-            });
-        }
+        check_prim(i, b, b.center())?;
     }
     Ok(())
 }
@@ -348,13 +341,8 @@ fn compact(slots: &mut [MaybeUninit<BvhNode>]) -> usize {
 /// (on millions of triangles that is 24 bytes per triangle less at the peak).
 pub fn build_triangles(tris: &[Triangle], cfg: &BuildConfig) -> Result<Bvh, BvhError> {
     check_config(tris.len(), cfg)?;
-    if let Some(i) = tris.iter().position(|t| !t.center().is_finite()) {
-        let (b, c) = (tris[i].bounds(), tris[i].center());
-        return Err(BvhError::BadPrimitive {
-            index: i,
-            bounds: format!("{:?}..{:?}", b.min, b.max),
-            centroid: format!("{c:?}"),
-        });
+    for (i, t) in tris.iter().enumerate() {
+        check_prim(i, &t.bounds(), t.center())?;
     }
     if cfg.optimize {
         let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
@@ -367,24 +355,21 @@ pub fn build_triangles(tris: &[Triangle], cfg: &BuildConfig) -> Result<Bvh, BvhE
             b: Bx::from(&t.bounds()),
         })
         .collect();
-    if let Some(i) = prims
-        .iter()
-        .position(|p| !prim_ok(&p.b.aabb(), Vec3::from(p.c())))
-    {
-        let (b, c) = (tris[i].bounds(), tris[i].center());
+    Ok(greedy_prims(prims, cfg, true, start))
+}
+
+/// Primitive `index` is usable when its box is non-empty and finite and its centre `c` (the box's
+/// `(min + max) / 2`; NaN for a triangle with a non-finite vertex) is finite; else the error
+/// naming it.
+fn check_prim(index: usize, b: &Aabb, c: Vec3) -> Result<(), BvhError> {
+    if b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite() {
         return Err(BvhError::BadPrimitive {
-            index: i,
+            index,
             bounds: format!("{:?}..{:?}", b.min, b.max),
             centroid: format!("{c:?}"),
         });
     }
-    Ok(greedy_prims(prims, cfg, true, start))
-}
-
-/// Whether a primitive's box and centre are usable: a non-empty, finite box, a finite centre (the
-/// sum `min + max` does not overflow).
-fn prim_ok(b: &Aabb, c: Vec3) -> bool {
-    !(b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite())
+    Ok(())
 }
 
 /// One primitive as the builder sees it: its box; the point it is split on is the box centre.

@@ -21,7 +21,6 @@ use super::{convert, PeerNode};
 use crate::bvh::{BuildConfig, Bvh};
 use crate::geom::Aabb;
 
-#[allow(non_camel_case_types)]
 type RtcBvh = *mut c_void;
 #[allow(non_camel_case_types)]
 type RTCThreadLocalAllocator = *mut c_void;
