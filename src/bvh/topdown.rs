@@ -230,6 +230,13 @@ fn greedy_prims(prims: Vec<Prim>, cfg: &BuildConfig, filter: bool, start: Instan
             None => search(&base, any_pricer(metric), &scene),
         },
     };
+    // The records are not needed to compact the nodes: freed first, they are not resident
+    // beside the nodes' compaction, which touches slots the build left untouched (on 16 M
+    // triangles the end of the build was the process's peak).
+    #[cfg(debug_assertions)]
+    let boxes: Vec<Aabb> = prims.iter().map(|p| p.b.aabb()).collect();
+    drop(prims);
+    let nodes = nodes.finish();
     let build_ms = start.elapsed().as_secs_f64() * 1e3;
     let bvh = Bvh {
         nodes,
@@ -244,18 +251,33 @@ fn greedy_prims(prims: Vec<Prim>, cfg: &BuildConfig, filter: bool, start: Instan
             .then(|| tally.get()),
     };
     #[cfg(debug_assertions)]
-    {
-        let boxes: Vec<Aabb> = prims.iter().map(|p| p.b.aabb()).collect();
-        if let Err(e) = bvh.validate(&boxes) {
-            panic!("BVH builder produced an invalid tree: {e}");
-        }
+    if let Err(e) = bvh.validate(&boxes) {
+        panic!("BVH builder produced an invalid tree: {e}");
     }
     bvh
 }
 
-/// The split search of `base.cfg` with pricer `pr`, from the root; returns the nodes and the
-/// primitive order.
-fn search<P: Pricer>(base: &TopDown, pr: P, scene: &Aabb) -> (Vec<BvhNode>, Vec<u32>) {
+/// The node slots of a finished search: a subtree over m primitives was given 2m − 1 slots
+/// and wrote the first of them, in preorder (see [`TopDown::node`]); [`Slots::finish`] moves
+/// the nodes to the front.
+struct Slots(Vec<BvhNode>);
+
+impl Slots {
+    /// The nodes, compacted: root first, in preorder, the vector's spare capacity released.
+    fn finish(self) -> Vec<BvhNode> {
+        let mut nodes = self.0;
+        let cap = nodes.capacity();
+        let count = compact(&mut nodes.spare_capacity_mut()[..cap]);
+        // SAFETY: `compact` initialised the first `count` slots (count ≤ capacity).
+        unsafe { nodes.set_len(count) };
+        nodes.shrink_to_fit();
+        nodes
+    }
+}
+
+/// The split search of `base.cfg` with pricer `pr`, from the root; returns the node slots (to
+/// be compacted) and the primitive order.
+fn search<P: Pricer>(base: &TopDown, pr: P, scene: &Aabb) -> (Slots, Vec<u32>) {
     let n = base.prims.len();
     // A subtree over m primitives has at most 2m − 1 nodes: each gets that many slots (see
     // `TopDown::node`), reserved here but only written (and so only resident) where used.
@@ -281,11 +303,7 @@ fn search<P: Pricer>(base: &TopDown, pr: P, scene: &Aabb) -> (Vec<BvhNode>, Vec<
             idx
         }
     };
-    let count = compact(slots);
-    // SAFETY: `compact` initialised the first `count` slots (count ≤ 2n − 1, the capacity).
-    unsafe { nodes.set_len(count) };
-    nodes.shrink_to_fit();
-    (nodes, order)
+    (Slots(nodes), order)
 }
 
 /// Moves the nodes reachable from slot 0 to the front of `slots` in preorder (their slots are in
