@@ -195,7 +195,7 @@ fn render(scene: &Scene, grid: &Grid, k: usize, n: usize, size: u32) -> Vec<u8> 
                         0.0
                     };
                     // Tint by object id so that parts are told apart.
-                    let h = rays::rng::pcg_hash(scene.object_ids[i as usize]);
+                    let h = rays::rng::pcg_hash(scene.object_ids.get(i as usize).unwrap_or(0));
                     let tint = Vec3::new(
                         (h & 255) as f32,
                         ((h >> 8) & 255) as f32,
@@ -360,7 +360,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (u, t) in &hits {
         println!(
             "flight passes through triangle {t} (object {}) at u = {u:.4}",
-            scene.object_ids[*t as usize]
+            scene.object_ids.get(*t as usize).unwrap_or(0)
         );
     }
     if hits.is_empty() {

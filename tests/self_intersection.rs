@@ -117,7 +117,7 @@ fn barycentrics(seed: u32, j: u32) -> (f32, f32) {
 fn surface_hits(scene: &Scene, seed: u32) -> (HitBuffer, Vec<u32>) {
     let large: Vec<u32> = (0..scene.triangles.len() as u32)
         .filter(|&i| {
-            let id = scene.object_ids[i as usize];
+            let id = scene.object_ids.get(i as usize).unwrap();
             id == floor_room_part::FLOOR || id == floor_room_part::WALL
         })
         .collect();
@@ -127,7 +127,7 @@ fn surface_hits(scene: &Scene, seed: u32) -> (HitBuffer, Vec<u32>) {
         let prim =
             large[((random_f32(seed, j, 0) * large.len() as f32) as usize).min(large.len() - 1)];
         let (u, v) = barycentrics(seed, j);
-        let inward = if scene.object_ids[prim as usize] == floor_room_part::FLOOR {
+        let inward = if scene.object_ids.get(prim as usize) == Some(floor_room_part::FLOOR) {
             Vec3::NEG_Y
         } else {
             Vec3::NEG_X

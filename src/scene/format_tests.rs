@@ -76,7 +76,12 @@ fn the_same_scene_as_obj_gltf_glb_and_ply_loads_to_identical_triangles() {
     let tris = hard_triangles();
     let dir = temp_dir("same");
     let obj_path = dir.join("s.obj");
-    obj::write_obj(&obj_path, &tris, &vec![0; tris.len()]).unwrap();
+    obj::write_obj(
+        &obj_path,
+        &tris,
+        &std::iter::repeat_n(0, tris.len()).collect(),
+    )
+    .unwrap();
     let reference = load_mesh(&obj_path, false).unwrap();
     assert_eq!(reference.stats.triangles_read, tris.len());
     assert_eq!(reference.stats.zero_area_dropped, 2);
@@ -484,7 +489,7 @@ fn gltf_without_scenes_uses_every_root_node_and_reads_external_and_sparse_buffer
     assert_eq!(m.stats.triangles_read, 4);
     assert_eq!(m.stats.zero_area_dropped, 2);
     assert_eq!(m.stats.objects, 2);
-    assert_eq!(m.object_ids, vec![0, 1]);
+    assert_eq!(m.object_ids.to_vec(), vec![0, 1]);
     assert_eq!(m.triangles[1].v[0].z, 5.0, "the matrix node");
 }
 

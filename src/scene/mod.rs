@@ -225,7 +225,7 @@ pub struct Scene {
     /// Triangles (zero-area ones dropped); the index is the primitive id.
     pub triangles: Vec<Triangle>,
     /// Per triangle: object (OBJ group, glTF node, or procedural part) id.
-    pub object_ids: Vec<u32>,
+    pub object_ids: ObjectIds,
     /// Per triangle, per vertex normals, only when [`LoadOptions::normals`] asked for them.
     pub normals: Option<Vec<[Vec3; 3]>>,
     /// The point light.
@@ -265,13 +265,103 @@ pub struct LoadOptions {
     pub normals: bool,
 }
 
+/// The object id of every triangle, stored as runs: the triangles of an object are consecutive
+/// in every loader's output, so a scene holds a few bytes per object instead of four per triangle
+/// (on 16 M triangles, 64 MB of the build's peak). Any sequence is representable; one whose ids
+/// change at every triangle costs eight bytes per triangle.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ObjectIds {
+    /// First triangle of each run, increasing (the first is 0).
+    starts: Vec<u32>,
+    /// Id of each run (neighbours differ).
+    ids: Vec<u32>,
+    /// Number of triangles.
+    len: usize,
+}
+
+impl ObjectIds {
+    /// An empty sequence.
+    pub fn new() -> ObjectIds {
+        ObjectIds::default()
+    }
+
+    /// Appends the id of the next triangle.
+    pub fn push(&mut self, id: u32) {
+        if self.ids.last() != Some(&id) {
+            self.starts.push(self.len as u32);
+            self.ids.push(id);
+        }
+        self.len += 1;
+    }
+
+    /// Number of triangles.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Number of runs (consecutive triangles of one id).
+    pub fn runs(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// The id of triangle `i`, `None` past the end.
+    pub fn get(&self, i: usize) -> Option<u32> {
+        if i >= self.len {
+            return None;
+        }
+        let run = self.starts.partition_point(|&s| s as usize <= i) - 1;
+        Some(self.ids[run])
+    }
+
+    /// Removes every id.
+    pub fn clear(&mut self) {
+        self.starts.clear();
+        self.ids.clear();
+        self.len = 0;
+    }
+
+    /// The ids, one per triangle, in order.
+    pub fn iter(&self) -> impl Iterator<Item = u32> + '_ {
+        self.ids.iter().enumerate().flat_map(move |(r, &id)| {
+            let end = self.starts.get(r + 1).map_or(self.len, |&e| e as usize);
+            std::iter::repeat_n(id, end - self.starts[r] as usize)
+        })
+    }
+
+    /// Every id, one per triangle.
+    pub fn to_vec(&self) -> Vec<u32> {
+        self.iter().collect()
+    }
+}
+
+impl FromIterator<u32> for ObjectIds {
+    fn from_iter<I: IntoIterator<Item = u32>>(iter: I) -> ObjectIds {
+        let mut o = ObjectIds::new();
+        o.extend(iter);
+        o
+    }
+}
+
+impl Extend<u32> for ObjectIds {
+    fn extend<I: IntoIterator<Item = u32>>(&mut self, iter: I) {
+        for id in iter {
+            self.push(id);
+        }
+    }
+}
+
 /// Triangles read from one mesh file, zero-area ones already dropped.
 #[derive(Clone, Debug, Default)]
 pub struct Mesh {
     /// Triangles with non-zero area, in file order.
     pub triangles: Vec<Triangle>,
     /// Per triangle: index of the object it came from ([`LoadStats::objects`]).
-    pub object_ids: Vec<u32>,
+    pub object_ids: ObjectIds,
     /// Per triangle, per vertex: the file's vertex normal (OBJ), or the normalised geometric normal.
     /// `None` unless requested.
     pub normals: Option<Vec<[Vec3; 3]>>,

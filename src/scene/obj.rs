@@ -221,13 +221,17 @@ pub fn locate_problem(path: &Path) -> Result<Option<SceneError>, SceneError> {
 
 /// Write `triangles` as an OBJ file: three `v` lines (shortest round-trip decimal, so the file reads
 /// back bit-exact) and one `f` line per triangle, a `g part<id>` line where the object id changes.
-pub fn write_obj(path: &Path, triangles: &[Triangle], object_ids: &[u32]) -> std::io::Result<()> {
+pub fn write_obj(
+    path: &Path,
+    triangles: &[Triangle],
+    object_ids: &super::ObjectIds,
+) -> std::io::Result<()> {
     use std::io::Write;
     let mut w = std::io::BufWriter::new(File::create(path)?);
     writeln!(w, "# {} triangles, written by siroh", triangles.len())?;
     let mut group = None;
-    for (i, t) in triangles.iter().enumerate() {
-        let id = object_ids.get(i).copied().unwrap_or(0);
+    let ids = object_ids.iter().chain(std::iter::repeat(0));
+    for ((i, t), id) in triangles.iter().enumerate().zip(ids) {
         if group != Some(id) {
             writeln!(w, "g part{id}")?;
             group = Some(id);

@@ -62,7 +62,7 @@ pub fn build_sized(name: &str, opts: LoadOptions) -> Option<Result<Scene, String
                     .map(|tr| Triangle::new(tr.v[0] + off, tr.v[1] + off, tr.v[2] + off)),
             );
             s.object_ids
-                .extend(tile_ids[..take].iter().map(|&o| o + t as u32 * objects));
+                .extend(tile_ids.iter().take(take).map(|o| o + t as u32 * objects));
             if let (Some(v), Some(tn)) = (s.normals.as_mut(), tile_normals.as_ref()) {
                 v.extend_from_slice(&tn[..take]);
             }
@@ -138,7 +138,7 @@ pub fn build(name: &str, opts: LoadOptions) -> Option<Scene> {
 #[derive(Default)]
 struct Mesh {
     triangles: Vec<Triangle>,
-    object_ids: Vec<u32>,
+    object_ids: super::ObjectIds,
     next_object: u32,
     dropped: usize,
 }

@@ -118,8 +118,31 @@ fn obj_missing_mtl_is_fine() {
 fn obj_groups_become_object_ids() {
     let text = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\ng a\nf 1 2 3\ng b\nf 1 3 4\n";
     let mesh = obj::load_obj(&write_obj("groups", text), false).unwrap();
-    assert_eq!(mesh.object_ids, vec![0, 1]);
+    assert_eq!(mesh.object_ids.to_vec(), vec![0, 1]);
     assert_eq!(mesh.stats.objects, 2);
+}
+
+#[test]
+fn object_ids_are_runs_that_read_back_as_given() {
+    // Repeated, alternating and returning ids, and an empty sequence.
+    let given = [3u32, 3, 3, 0, 7, 7, 0, 3, 3, 3, 3, u32::MAX, u32::MAX];
+    let ids: ObjectIds = given.iter().copied().collect();
+    assert_eq!(ids.len(), given.len());
+    assert_eq!(ids.runs(), 6);
+    assert_eq!(ids.to_vec(), given);
+    for (i, &g) in given.iter().enumerate() {
+        assert_eq!(ids.get(i), Some(g), "triangle {i}");
+    }
+    assert_eq!(ids.get(given.len()), None);
+    let mut ids = ids;
+    ids.clear();
+    assert!(ids.is_empty() && ids.get(0).is_none() && ids.iter().next().is_none());
+    // One run for a whole object: storage per object, not per triangle.
+    let one: ObjectIds = std::iter::repeat_n(5, 100_000).collect();
+    assert_eq!(
+        (one.runs(), one.len(), one.get(99_999)),
+        (1, 100_000, Some(5))
+    );
 }
 
 #[test]
@@ -360,13 +383,13 @@ fn geometry_hash(scene: &Scene) -> u64 {
             h = (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3);
         }
     };
-    for (t, id) in scene.triangles.iter().zip(&scene.object_ids) {
+    for (t, id) in scene.triangles.iter().zip(scene.object_ids.iter()) {
         for v in t.v {
             feed(v.x.to_bits());
             feed(v.y.to_bits());
             feed(v.z.to_bits());
         }
-        feed(*id);
+        feed(id);
     }
     h
 }
