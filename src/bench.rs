@@ -190,6 +190,9 @@ pub struct TreeRow {
     /// Whether the tree was optimized after the top-down build (`--optimize`).
     #[serde(default)]
     pub optimize: bool,
+    /// Top levels built with lookahead (`--lookahead`; 0: none).
+    #[serde(default)]
+    pub lookahead: u32,
     /// Inner nodes plus leaves.
     pub nodes: usize,
     /// Leaves.
@@ -387,6 +390,7 @@ fn tree_row(scene: &Scene, b: &BuiltTree, builds: &[f64]) -> TreeRow {
         heuristic: b.cfg.heuristic,
         split: b.cfg.split.to_string(),
         optimize: b.cfg.optimize,
+        lookahead: b.cfg.lookahead,
         nodes: b.stats.nodes,
         leaves: b.stats.leaves,
         max_depth: b.stats.max_depth,
@@ -1124,6 +1128,7 @@ mod tests {
             heuristic: h,
             split: "sweep".into(),
             optimize: false,
+            lookahead: 0,
             nodes: 1,
             leaves: 1,
             max_depth: 0,

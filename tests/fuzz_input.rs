@@ -1002,6 +1002,14 @@ fn random_boxes_never_panic_hang_or_cost_non_finite() {
             }
         };
         let min_leaf = 1 + rng.below(4) as u32;
+        let max_depth = *rng.pick(&[1, 4, 16, MAX_DEPTH]);
+        // Lookahead applies to SAH and SIROH, at fewer levels than the depth cap.
+        let lookahead = if matches!(heuristic, Heuristic::Sah | Heuristic::Siroh) && rng.chance(0.3)
+        {
+            (*rng.pick(&[1, 3, 40])).min(max_depth - 1)
+        } else {
+            0
+        };
         let cfg = BuildConfig {
             rays: None,
             heuristic,
@@ -1010,9 +1018,10 @@ fn random_boxes_never_panic_hang_or_cost_non_finite() {
             ci: *rng.pick(&[1.0, 0.25, 10.0]),
             min_leaf,
             max_leaf: min_leaf + rng.below(12) as u32,
-            max_depth: *rng.pick(&[1, 4, 16, MAX_DEPTH]),
+            max_depth,
             optimize: rng.below(2) == 0,
             exact_everywhere: rng.below(4) == 0,
+            lookahead,
         };
         // A box is split on its centre (min + max) / 2: a box whose sum overflows is bad too.
         let first_bad = boxes.iter().position(|b| {
@@ -1055,6 +1064,15 @@ fn out_of_range_build_configs_are_errors() {
             ..ok
         },
         BuildConfig { max_depth: 0, ..ok },
+        BuildConfig {
+            lookahead: MAX_DEPTH,
+            ..ok
+        },
+        BuildConfig {
+            heuristic: Heuristic::Exact,
+            lookahead: 1,
+            ..ok
+        },
         BuildConfig {
             max_depth: MAX_DEPTH + 1,
             ..ok

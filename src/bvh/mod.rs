@@ -17,6 +17,7 @@ pub mod exact;
 mod filter;
 mod flatten;
 pub mod hybrid;
+mod lookahead;
 pub mod metric;
 mod optimize;
 mod pricer;
@@ -176,6 +177,12 @@ pub struct BuildConfig {
     /// always prices every plane exactly.
     #[serde(default)]
     pub exact_everywhere: bool,
+    /// Greedy build with lookahead at this many top levels (0: none): at each, the split the
+    /// metric's own proxy picks and the one the other closed-form metric's proxy picks are
+    /// compared by the metric's cost over the greedy subtrees they lead to (SAH and SIROH only;
+    /// see README "Commands").
+    #[serde(default)]
+    pub lookahead: u32,
 }
 
 /// Default and largest depth cap: the GPU's fixed traversal stack minus a margin of 8 entries.
@@ -195,6 +202,7 @@ impl Default for BuildConfig {
             optimize: false,
             rays: None,
             exact_everywhere: false,
+            lookahead: 0,
         }
     }
 }
@@ -223,6 +231,19 @@ impl BuildConfig {
             if !(2..=256).contains(&bins) {
                 return bad("bins", bins.to_string());
             }
+        }
+        if self.lookahead > 0 && !matches!(self.heuristic, Heuristic::Sah | Heuristic::Siroh) {
+            return bad(
+                "lookahead",
+                format!(
+                    "{} (sah and siroh only, not {})",
+                    self.lookahead,
+                    self.heuristic.name()
+                ),
+            );
+        }
+        if self.lookahead >= self.max_depth {
+            return bad("lookahead", self.lookahead.to_string());
         }
         Ok(())
     }

@@ -56,6 +56,13 @@ pub fn build_with_progress(
     };
     let t0 = Instant::now();
     let opt = OptimizeConfig::default();
+    // The greedy starts are built with `cfg.lookahead`; the optimizer's own configurations,
+    // which name the exact metric too, without.
+    let greedy_cfg = *cfg;
+    let cfg = &BuildConfig {
+        lookahead: 0,
+        ..*cfg
+    };
     let mut best: Option<(f64, Bvh)> = None;
     for start in [own, other] {
         let g = greedy(
@@ -63,7 +70,7 @@ pub fn build_with_progress(
             &BuildConfig {
                 heuristic: start,
                 optimize: false,
-                ..*cfg
+                ..greedy_cfg
             },
             true,
         );
@@ -125,7 +132,7 @@ pub fn build_with_progress(
     if own != cfg.heuristic {
         bvh = optimize(&bvh, cfg, &opt, on_pass)?.0;
     }
-    bvh.config = *cfg;
+    bvh.config = greedy_cfg;
     // Everything: both starts' greedy builds and optimizations.
     bvh.build_ms = t0.elapsed().as_secs_f64() * 1e3;
     #[cfg(debug_assertions)]
@@ -187,22 +194,61 @@ fn greedy(boxes: &[Aabb], cfg: &BuildConfig, filter: bool) -> Bvh {
 
 /// [`greedy`] over the primitive records (checked), the build having started at `start`.
 fn greedy_prims(prims: Vec<Prim>, cfg: &BuildConfig, filter: bool, start: Instant) -> Bvh {
-    let scene = prims
+    let scene = bounds_of(&prims);
+    if cfg.lookahead == 0 {
+        return greedy_in(prims, &scene, &scene, cfg, filter, start);
+    }
+    let (nodes, prim_order) = super::lookahead::build(&prims, &scene, cfg, cfg.lookahead, filter);
+    let bvh = Bvh {
+        nodes,
+        prim_order,
+        scene,
+        config: *cfg,
+        build_ms: start.elapsed().as_secs_f64() * 1e3,
+        optimize: Vec::new(),
+        exact_pricing: None,
+    };
+    #[cfg(debug_assertions)]
+    {
+        let boxes: Vec<Aabb> = prims.iter().map(|p| p.b.aabb()).collect();
+        if let Err(e) = bvh.validate(&boxes) {
+            panic!("the lookahead build produced an invalid tree: {e}");
+        }
+    }
+    bvh
+}
+
+/// The box of the records.
+pub(super) fn bounds_of(prims: &[Prim]) -> Aabb {
+    prims
         .par_iter()
         .fold(|| Bx::EMPTY, |a, p| a.union(p.b))
         .reduce(|| Bx::EMPTY, Bx::union)
-        .aabb();
+        .aabb()
+}
+
+/// The greedy tree over `prims` (checked; `root` their box), every visit probability relative to
+/// `scene` (which contains them: for a subset of a scene's primitives, the scene's box).
+pub(super) fn greedy_in(
+    prims: Vec<Prim>,
+    scene: &Aabb,
+    root: &Aabb,
+    cfg: &BuildConfig,
+    filter: bool,
+    start: Instant,
+) -> Bvh {
+    let (scene, root) = (*scene, *root);
     let metric = Metric::for_config(cfg, &scene);
     let base = TopDown { prims: &prims, cfg };
     let tally = ExactTally::default();
     let (nodes, prim_order) = match cfg.heuristic {
         // A scene of zero area gives every box p = 1 under SAH, which the general pricer does.
         Heuristic::Sah => match metric.sah_inv_area() {
-            Some(inv_area) => search(&base, SahPricer { metric, inv_area }, &scene),
-            None => search(&base, any_pricer(metric), &scene),
+            Some(inv_area) => search(&base, SahPricer { metric, inv_area }, &root),
+            None => search(&base, any_pricer(metric), &root),
         },
-        Heuristic::Siroh if filter => search(&base, SirohPricer::new(metric), &scene),
-        Heuristic::Siroh => search(&base, SirohPricer::without_filter(metric), &scene),
+        Heuristic::Siroh if filter => search(&base, SirohPricer::new(metric), &root),
+        Heuristic::Siroh => search(&base, SirohPricer::without_filter(metric), &root),
         Heuristic::Exact
             if matches!(cfg.split, SplitSearch::Binned { .. }) && !cfg.exact_everywhere =>
         {
@@ -216,9 +262,9 @@ fn greedy_prims(prims: Vec<Prim>, cfg: &BuildConfig, filter: bool, start: Instan
                 siroh: SirohPricer::without_filter(siroh),
                 hybrid,
             };
-            search(&base, pricer, &scene)
+            search(&base, pricer, &root)
         }
-        Heuristic::Exact => search(&base, any_pricer(metric), &scene),
+        Heuristic::Exact => search(&base, any_pricer(metric), &root),
         Heuristic::Rays => match metric.rays_field() {
             Some(f) => search(
                 &base,
@@ -227,7 +273,7 @@ fn greedy_prims(prims: Vec<Prim>, cfg: &BuildConfig, filter: bool, start: Instan
                 }),
                 &scene,
             ),
-            None => search(&base, any_pricer(metric), &scene),
+            None => search(&base, any_pricer(metric), &root),
         },
     };
     // The records are not needed to compact the nodes: freed first, they are not resident
@@ -250,9 +296,12 @@ fn greedy_prims(prims: Vec<Prim>, cfg: &BuildConfig, filter: bool, start: Instan
             && !cfg.exact_everywhere)
             .then(|| tally.get()),
     };
+    // (A subset's tree has a root box smaller than the scene box, which `validate` rejects.)
     #[cfg(debug_assertions)]
-    if let Err(e) = bvh.validate(&boxes) {
-        panic!("BVH builder produced an invalid tree: {e}");
+    if bvh.nodes[0].bounds == scene {
+        if let Err(e) = bvh.validate(&boxes) {
+            panic!("BVH builder produced an invalid tree: {e}");
+        }
     }
     bvh
 }
@@ -275,9 +324,9 @@ impl Slots {
     }
 }
 
-/// The split search of `base.cfg` with pricer `pr`, from the root; returns the node slots (to
-/// be compacted) and the primitive order.
-fn search<P: Pricer>(base: &TopDown, pr: P, scene: &Aabb) -> (Slots, Vec<u32>) {
+/// The split search of `base.cfg` with pricer `pr`, from the root (box `root`); returns the node
+/// slots (to be compacted) and the primitive order.
+fn search<P: Pricer>(base: &TopDown, pr: P, root: &Aabb) -> (Slots, Vec<u32>) {
     let n = base.prims.len();
     // A subtree over m primitives has at most 2m − 1 nodes: each gets that many slots (see
     // `TopDown::node`), reserved here but only written (and so only resident) where used.
@@ -287,7 +336,7 @@ fn search<P: Pricer>(base: &TopDown, pr: P, scene: &Aabb) -> (Slots, Vec<u32>) {
         SplitSearch::Sweep => {
             let mut data = SweepData::new(&pr, base.prims);
             let mut s = Sweep::over(pr, &mut data);
-            base.node(&mut s, slots, 0, 0..n, Bx::from(scene), Bx::EMPTY, None, 0);
+            base.node(&mut s, slots, 0, 0..n, Bx::from(root), Bx::EMPTY, None, 0);
             let [order, _, _] = data.order;
             order
         }
@@ -299,7 +348,7 @@ fn search<P: Pricer>(base: &TopDown, pr: P, scene: &Aabb) -> (Slots, Vec<u32>) {
                 .fold(|| Bx::EMPTY, |b, p| b.grow(p.c()))
                 .reduce(|| Bx::EMPTY, Bx::union);
             let mut s = Binned::new(pr, &mut idx, 0, bins as usize);
-            base.node(&mut s, slots, 0, 0..n, Bx::from(scene), cb, None, 0);
+            base.node(&mut s, slots, 0, 0..n, Bx::from(root), cb, None, 0);
             idx
         }
     };

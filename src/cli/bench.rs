@@ -317,8 +317,16 @@ pub fn markdown(
     if let Some(t) = results.first().and_then(|r| r.trees.first()) {
         let _ = writeln!(
             s,
-            "Trees: {} split search{}.\n",
+            "Trees: {} split search{}{}.\n",
             t.split,
+            if t.lookahead > 0 {
+                format!(
+                    ", lookahead at the top {} levels (`--lookahead`: each node split as the cheaper under the tree's metric of the SAH and SIROH greedy subtrees)",
+                    t.lookahead
+                )
+            } else {
+                String::new()
+            },
             if t.optimize {
                 ", optimized after the top-down build (`--optimize`: each tree the cheapest found under its own metric)"
             } else {
@@ -854,7 +862,11 @@ pub fn run(args: &BenchArgs) -> CliResult {
         info.driver,
         names.len(),
         cfg.heuristics.iter().map(|h| h.name()).collect::<Vec<_>>(),
-        if base.optimize { " (optimized)" } else { "" },
+        match (base.optimize, base.lookahead) {
+            (true, 0) => " (optimized)".to_string(),
+            (false, 0) => String::new(),
+            (o, l) => format!(" (lookahead {l}{})", if o { ", optimized" } else { "" }),
+        },
         cfg.rays.iter().map(|k| k.name()).collect::<Vec<_>>(),
         cfg.kernel,
         if cfg.tree_width == Width::Binary {

@@ -47,6 +47,12 @@ pub struct BuildArgs {
     /// counts the nodes priced exactly).
     #[arg(long)]
     pub exact_everywhere: bool,
+    /// Greedy build with lookahead at this many top levels: at each, the split the metric's own
+    /// proxy picks and the one the other closed-form metric's proxy picks (SAH for SIROH, SIROH
+    /// for SAH) are compared by the metric's cost over the greedy subtrees they lead to (sah and
+    /// siroh only; README "Commands").
+    #[arg(long, default_value_t = 0, conflicts_with = "tree")]
+    pub lookahead: u32,
     /// Do not price the tree under the exact metric (on millions of triangles that takes most of
     /// the time); `exact_cost` is then null.
     #[arg(long)]
@@ -104,6 +110,8 @@ pub struct BuildReport {
     pub build_ms: f64,
     /// Whether the optimizer ran.
     pub optimize: bool,
+    /// Top levels built with lookahead (`--lookahead`; 0: none).
+    pub lookahead: u32,
     /// What the optimizer did (cost per pass, time), one entry per stage (metric), when it ran.
     pub optimize_report: Vec<bvh::OptimizeReport>,
     /// Tree cost under SAH.
@@ -188,6 +196,7 @@ impl BuildReport {
             max_depth: stats.max_depth,
             build_ms: stats.build_ms,
             optimize: cfg.optimize,
+            lookahead: cfg.lookahead,
             optimize_report,
             sah_cost: stats.sah_cost,
             siroh_cost: stats.siroh_cost,
@@ -219,6 +228,7 @@ pub fn config(args: &BuildArgs) -> Result<BuildConfig, bvh::BvhError> {
         max_leaf: args.max_leaf.unwrap_or(defaults.max_leaf),
         optimize: args.optimize,
         exact_everywhere: args.exact_everywhere,
+        lookahead: args.lookahead,
         ..defaults
     };
     cfg.check()?;
@@ -380,7 +390,10 @@ pub fn summary(r: &BuildReport) -> String {
         r.load.load_ms,
         r.heuristic,
         r.split,
-        if r.optimize { " optimized" } else { "" },
+        match (r.lookahead, r.optimize) {
+            (0, o) => (if o { " optimized" } else { "" }).to_string(),
+            (l, o) => format!(" lookahead {l}{}", if o { " optimized" } else { "" }),
+        },
         r.ct,
         r.ci,
         r.nodes,

@@ -31,6 +31,11 @@ pub struct TreeOpts {
     /// (treelet restructuring with leaf collapse, and reinsertion; see README "Commands").
     #[arg(long)]
     pub optimize: bool,
+    /// Greedy build with lookahead at this many top levels: at each node there the split of the
+    /// cheaper, under the tree's metric, of the SAH and SIROH greedy subtrees (sah and siroh
+    /// trees only; README "Commands").
+    #[arg(long, default_value_t = 0)]
+    pub lookahead: u32,
     /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).
     #[arg(long)]
     pub scene_dir: Option<PathBuf>,
@@ -53,6 +58,7 @@ impl TreeOpts {
             ct: self.ct.unwrap_or(d.ct),
             ci: self.ci.unwrap_or(d.ci),
             optimize: self.optimize,
+            lookahead: self.lookahead,
             ..d
         };
         cfg.check()?;
