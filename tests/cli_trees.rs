@@ -200,3 +200,43 @@ fn a_tree_written_from_python_is_accepted() {
         "{out}"
     );
 }
+
+#[test]
+fn build_with_lookahead_writes_the_library_tree_and_rejects_the_exact_metric() {
+    // `siroh build --lookahead` builds what `BuildConfig::lookahead` builds, says so in the
+    // summary and the JSON; with a metric it does not apply to it is one clear error line.
+    let scene = scene::load("room", None, LoadOptions::default()).unwrap();
+    let boxes = scene.boxes();
+    let (path, json) = (tmp("lookahead.bin"), tmp("lookahead.json"));
+    let out = ok(&siroh(&[
+        "build",
+        "room",
+        "--heuristic",
+        "siroh",
+        "--split",
+        "sweep",
+        "--lookahead",
+        "6",
+        "--no-measures",
+        "--out",
+        path.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]));
+    assert!(out.contains("tree: siroh sweep lookahead 6,"), "{out}");
+    let cfg = BuildConfig {
+        heuristic: Heuristic::Siroh,
+        split: SplitSearch::Sweep,
+        lookahead: 6,
+        ..BuildConfig::default()
+    };
+    let want = bvh::build(&boxes, &cfg).unwrap();
+    let got = treefile::read(&path).unwrap();
+    assert_eq!(got.bvh.nodes, want.nodes);
+    assert_eq!(got.bvh.prim_order, want.prim_order);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["lookahead"], 6, "{report}");
+    let out = siroh(&["build", "room", "--heuristic", "exact", "--lookahead", "2"]);
+    common::one_line_error(&out, "lookahead = 2 (sah and siroh only, not exact)");
+}
