@@ -4,8 +4,9 @@
 //! the measuring sample, which is disjoint from the fitting sample).
 //!
 //!     SIROH_SCENE_DIR=../shared/scenes cargo run --release --example fit_tune -- \
-//!         [--split sweep|binned] [--cells N,N,..] [--prior B,B,..] [--frames N] [--size WxH] [--optimize] SCENE ...
+//!         [--split sweep|binned] [--cells N,N,..] [--prior B,B,..] [--frames N] [--size WxH] [--optimize] [--lookahead N] SCENE ...
 //!
+//! `--lookahead N` builds every tree (SAH, SIROH and fitted) with `BuildConfig::lookahead`.
 //! Prints one line per tree: build time, the ray-set cost per distribution and its mean, and the
 //! mean's ratio to the better of the SAH and SIROH trees (the target: ≤ 0.95).
 
@@ -40,6 +41,7 @@ fn main() {
     let mut frames = FitConfig::default().frames;
     let (mut width, mut height) = (FitConfig::default().width, FitConfig::default().height);
     let mut optimize = false;
+    let mut lookahead = 0;
     let mut scenes = Vec::new();
     let mut it = std::env::args().skip(1);
     while let Some(a) = it.next() {
@@ -49,6 +51,7 @@ fn main() {
             "--prior" => priors = list(&it.next().expect("--prior needs a list")),
             "--frames" => frames = it.next().expect("--frames needs N").parse().unwrap(),
             "--optimize" => optimize = true,
+            "--lookahead" => lookahead = it.next().expect("--lookahead needs N").parse().unwrap(),
             "--size" => {
                 let v = it.next().expect("--size needs WxH");
                 let (w, h) = v.split_once('x').expect("--size WxH");
@@ -68,6 +71,7 @@ fn main() {
         let base = BuildConfig {
             split,
             optimize,
+            lookahead,
             ..BuildConfig::default()
         };
         let mut sample = None;
@@ -87,7 +91,7 @@ fn main() {
             best = best.min(m.ray_set_cost);
             println!(
                 "{name} {h:5} {split}{}: build {ms:8.0} ms  mean {:.3}  {}",
-                if optimize { " opt" } else { "" },
+                tag(optimize, lookahead),
                 m.ray_set_cost,
                 line(&m)
             );
@@ -114,7 +118,7 @@ fn main() {
                 let m = measure(&t.flatten(&scene.triangles), &sample, c.ct, c.ci);
                 println!(
                     "{name} rays  {split}{} cells {cells} ({:?}) prior {prior}: build {ms:8.0} ms (fit {:.0} ms)  mean {:.3} ({:.4}× the better of SAH, SIROH)  {}",
-                    if optimize { " opt" } else { "" },
+                    tag(optimize, lookahead),
                     field.dims(),
                     field.info.ms,
                     m.ray_set_cost,
@@ -124,4 +128,16 @@ fn main() {
             }
         }
     }
+}
+
+/// The tree's variant in the printed lines.
+fn tag(optimize: bool, lookahead: u32) -> String {
+    let mut t = String::new();
+    if lookahead > 0 {
+        t += &format!(" la{lookahead}");
+    }
+    if optimize {
+        t += " opt";
+    }
+    t
 }

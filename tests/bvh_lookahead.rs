@@ -1,7 +1,8 @@
 //! The lookahead build (`BuildConfig::lookahead`, `--lookahead`): at each node of the top levels
-//! the cheaper, under the metric, of the two metrics' greedy subtrees gives the split. Checked on
-//! the procedural scenes with both split searches: the tree is valid, never dearer under its
-//! metric than either metric's greedy tree (nor than with fewer lookahead levels), the same for
+//! the cheapest, under the metric, of the proposals' greedy subtrees (the metric's own, SAH's,
+//! SIROH's) gives the split. Checked on the procedural scenes with both split searches: the tree
+//! is valid, never dearer under its metric than any proposal's greedy tree (nor than with fewer
+//! lookahead levels; the fitted metric's too), the same for
 //! one thread and two, and the cheaper greedy tree where no node is big enough to look ahead; a
 //! metric it does not apply to is one clear configuration error.
 
@@ -71,6 +72,35 @@ fn lookahead_never_costs_more_than_either_greedy_tree() {
     let floor = scene::procedural::floor_room(&scene::procedural::FloorRoom::default());
     check("floor room", &floor.triangles);
     check("forest:20k", &builtin("forest:20k"));
+}
+
+#[test]
+fn lookahead_under_the_fitted_metric_never_costs_more_than_any_greedy_tree() {
+    // The fitted metric `rays` takes three proposals: its own, SAH's and SIROH's.
+    let scene = scene::load("room", None, LoadOptions::default()).unwrap();
+    let boxes: Vec<Aabb> = scene.triangles.iter().map(Triangle::bounds).collect();
+    let field = siroh::fit::fit(&scene, &siroh::fit::FitConfig::default())
+        .unwrap()
+        .leak();
+    let cfg = |heuristic, lookahead| BuildConfig {
+        heuristic,
+        lookahead,
+        rays: Some(field),
+        ..BuildConfig::default()
+    };
+    let bound = [Heuristic::Sah, Heuristic::Siroh, Heuristic::Rays]
+        .map(|h| {
+            build(&boxes, &cfg(h, 0))
+                .unwrap()
+                .cost(Heuristic::Rays, &cfg(h, 0))
+        })
+        .into_iter()
+        .fold(f64::INFINITY, f64::min);
+    let t = build(&boxes, &cfg(Heuristic::Rays, 40)).unwrap();
+    t.validate(&boxes).unwrap();
+    let c = t.cost(Heuristic::Rays, &cfg(Heuristic::Rays, 40));
+    eprintln!("room rays: lookahead 40 {c:.6}, greedy best {bound:.6}");
+    assert!(c <= bound * (1.0 + SUM_SLACK), "{c} against {bound}");
 }
 
 #[test]

@@ -238,5 +238,5 @@ fn build_with_lookahead_writes_the_library_tree_and_rejects_the_exact_metric() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(report["lookahead"], 6, "{report}");
     let out = siroh(&["build", "room", "--heuristic", "exact", "--lookahead", "2"]);
-    common::one_line_error(&out, "lookahead = 2 (sah and siroh only, not exact)");
+    common::one_line_error(&out, "lookahead = 2 (sah, siroh and rays only, not exact)");
 }

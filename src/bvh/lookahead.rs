@@ -10,17 +10,18 @@
 //! by its own proxy (the first trial of this module) did not help (29.12 → 28.95 at 8 levels):
 //! the SIROH-proxy subtrees are dearer under SIROH at every level, not just at the top.
 //!
-//! So here, at each node of the top `levels` levels, two whole greedy subtrees are built over the
-//! node's primitives — by the metric's own proxy and by the other closed-form metric's (SAH for
-//! SIROH, SIROH for SAH: the same two proposals for both metrics) — and the node takes the root
-//! split of the one that costs less *under the metric* (its own on a tie); below the top levels,
-//! and at nodes of fewer than [`LOOK_MIN`] primitives, it keeps that cheaper subtree whole.
-//! A node's two greedy subtrees include the subtrees the parent's proposals hold for it, so the
-//! tree never costs more under the metric than either metric's greedy tree (the test
-//! `lookahead_never_costs_more_than_either_greedy_tree`). Each level costs about one greedy build
-//! over the level's primitives (the other proposal's subtrees come from the parent). Every
+//! So here, at each node of the top `levels` levels, whole greedy subtrees are built over the
+//! node's primitives by several proxies — the metric's own and the closed-form metrics' it is not
+//! (SAH and SIROH propose for each other; the fitted metric `rays` gets three proposals) — and
+//! the node takes the root split of the one that costs less *under the metric* (its own on a
+//! tie); below the top levels, and at nodes of fewer than [`LOOK_MIN`] primitives, it keeps that
+//! cheapest subtree whole. A node's proposals include the subtree the parent's choice holds for
+//! it, so the tree never costs more under the metric than any proposal's greedy tree (the tests
+//! in `tests/bvh_lookahead.rs`). Each level costs about one greedy build per other proposal over
+//! the level's primitives (the chosen proposal's subtrees come from the parent). Every
 //! probability is relative to the scene box; a node's choice depends on its primitives only, so
-//! any number of threads gives the same tree.
+//! any number of threads gives the same tree. The exact metric is not offered: pricing every
+//! proposal under it at every node is what its hybrid build avoids.
 
 use std::time::Instant;
 
@@ -49,7 +50,7 @@ pub(super) fn build(
         filter,
     };
     let ids: Vec<u32> = (0..prims.len() as u32).collect();
-    let sub = look.node(ids, [None, None], levels, 0);
+    let sub = look.node(ids, Vec::new(), levels, 0);
     (sub.nodes, sub.order)
 }
 
@@ -68,12 +69,16 @@ struct Look<'a> {
 }
 
 impl Look<'_> {
-    /// The metric's own and the other closed-form metric.
-    fn heuristics(&self) -> [Heuristic; 2] {
-        match self.cfg.heuristic {
-            Heuristic::Sah => [Heuristic::Sah, Heuristic::Siroh],
-            h => [h, Heuristic::Sah],
-        }
+    /// The proposals: the metric's own proxy first, then the closed-form metrics it is not.
+    fn heuristics(&self) -> Vec<Heuristic> {
+        let h = self.cfg.heuristic;
+        let mut hs = vec![h];
+        hs.extend(
+            [Heuristic::Sah, Heuristic::Siroh]
+                .into_iter()
+                .filter(|&o| o != h),
+        );
+        hs
     }
 
     /// The greedy tree of `heuristic` over the primitives `ids` (its `prim_order` indexes
@@ -92,25 +97,48 @@ impl Look<'_> {
     }
 
     /// The subtree over `ids` at `depth`, with lookahead at its top `levels` levels; `given`
-    /// the two metrics' greedy trees over `ids` (own, other) where the parent holds them.
-    fn node(&self, ids: Vec<u32>, given: [Option<Bvh>; 2], levels: u32, depth: u32) -> Sub {
+    /// the proposals' greedy trees over `ids` (in [`Look::heuristics`] order) where the parent
+    /// holds them.
+    fn node(&self, ids: Vec<u32>, given: Vec<Option<Bvh>>, levels: u32, depth: u32) -> Sub {
         let hs = self.heuristics();
-        let [own, other] = given;
         let small = ids.len() < LOOK_MIN;
-        if small && (own.is_some() || other.is_some()) {
-            // The parent's choice, kept whole.
-            let t = own.or(other).expect("one given");
-            return sub_of(t, &ids);
+        let mut given = given;
+        if small {
+            if let Some(t) = given.iter_mut().find_map(Option::take) {
+                // The parent's choice, kept whole.
+                return sub_of(t, &ids);
+            }
         }
-        let own = own.unwrap_or_else(|| self.greedy(&ids, hs[0], depth));
+        given.resize_with(hs.len(), || None);
+        let own = given[0]
+            .take()
+            .unwrap_or_else(|| self.greedy(&ids, hs[0], depth));
         if is_leaf(&own) {
             return sub_of(own, &ids);
         }
-        let other = other.unwrap_or_else(|| self.greedy(&ids, hs[1], depth));
+        let mut trees = vec![own];
+        for (i, &h) in hs.iter().enumerate().skip(1) {
+            trees.push(
+                given[i]
+                    .take()
+                    .unwrap_or_else(|| self.greedy(&ids, h, depth)),
+            );
+        }
+        // The cheapest inner-rooted proposal under the metric; the first of equals (the
+        // metric's own first).
         let h = self.cfg.heuristic;
-        let which =
-            usize::from(!is_leaf(&other) && other.cost(h, self.cfg) < own.cost(h, self.cfg));
-        let best = if which == 1 { other } else { own };
+        let mut which = 0;
+        let mut least = trees[0].cost(h, self.cfg);
+        for (i, t) in trees.iter().enumerate().skip(1) {
+            if !is_leaf(t) {
+                let c = t.cost(h, self.cfg);
+                if c < least {
+                    (which, least) = (i, c);
+                }
+            }
+        }
+        let best = trees.swap_remove(which);
+        drop(trees);
         if levels == 0 || small {
             return sub_of(best, &ids);
         }
@@ -119,7 +147,7 @@ impl Look<'_> {
         drop(ids);
         // Each side's greedy tree of the chosen proposal is a subtree of the chosen tree.
         let given = |t: Bvh| {
-            let mut g = [None, None];
+            let mut g: Vec<Option<Bvh>> = (0..hs.len()).map(|_| None).collect();
             g[which] = Some(t);
             g
         };

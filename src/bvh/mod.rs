@@ -177,10 +177,10 @@ pub struct BuildConfig {
     /// always prices every plane exactly.
     #[serde(default)]
     pub exact_everywhere: bool,
-    /// Greedy build with lookahead at this many top levels (0: none): at each, the split the
-    /// metric's own proxy picks and the one the other closed-form metric's proxy picks are
-    /// compared by the metric's cost over the greedy subtrees they lead to (SAH and SIROH only;
-    /// see README "Commands").
+    /// Greedy build with lookahead at this many top levels (0: none): at each node there, the
+    /// greedy subtrees of the metric's own proxy and of the closed-form metrics' (SAH, SIROH)
+    /// are built and the node takes the split of the cheapest under the metric (not for the
+    /// exact metric; see README "Commands" and `lookahead.rs`).
     #[serde(default)]
     pub lookahead: u32,
 }
@@ -232,14 +232,10 @@ impl BuildConfig {
                 return bad("bins", bins.to_string());
             }
         }
-        if self.lookahead > 0 && !matches!(self.heuristic, Heuristic::Sah | Heuristic::Siroh) {
+        if self.lookahead > 0 && self.heuristic == Heuristic::Exact {
             return bad(
                 "lookahead",
-                format!(
-                    "{} (sah and siroh only, not {})",
-                    self.lookahead,
-                    self.heuristic.name()
-                ),
+                format!("{} (sah, siroh and rays only, not exact)", self.lookahead),
             );
         }
         if self.lookahead >= self.max_depth {

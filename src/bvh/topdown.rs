@@ -271,7 +271,7 @@ pub(super) fn greedy_in(
                 BoxPricer(move |b: &Bx| {
                     f.p_inside(Vec3::from(b.min).as_dvec3(), Vec3::from(b.max).as_dvec3())
                 }),
-                &scene,
+                &root,
             ),
             None => search(&base, any_pricer(metric), &root),
         },

@@ -321,7 +321,7 @@ pub fn markdown(
             t.split,
             if t.lookahead > 0 {
                 format!(
-                    ", lookahead at the top {} levels (`--lookahead`: each node split as the cheaper under the tree's metric of the SAH and SIROH greedy subtrees)",
+                    ", lookahead at the top {} levels (`--lookahead`: each node split as the cheapest under the tree's metric of the proposals' greedy subtrees)",
                     t.lookahead
                 )
             } else {

@@ -47,10 +47,9 @@ pub struct BuildArgs {
     /// counts the nodes priced exactly).
     #[arg(long)]
     pub exact_everywhere: bool,
-    /// Greedy build with lookahead at this many top levels: at each, the split the metric's own
-    /// proxy picks and the one the other closed-form metric's proxy picks (SAH for SIROH, SIROH
-    /// for SAH) are compared by the metric's cost over the greedy subtrees they lead to (sah and
-    /// siroh only; README "Commands").
+    /// Greedy build with lookahead at this many top levels: at each node there the split of the
+    /// cheapest, under the tree's metric, of the greedy subtrees of its own proxy and of SAH's
+    /// and SIROH's (not for the exact metric; README "Commands").
     #[arg(long, default_value_t = 0, conflicts_with = "tree")]
     pub lookahead: u32,
     /// Do not price the tree under the exact metric (on millions of triangles that takes most of

@@ -32,8 +32,8 @@ pub struct TreeOpts {
     #[arg(long)]
     pub optimize: bool,
     /// Greedy build with lookahead at this many top levels: at each node there the split of the
-    /// cheaper, under the tree's metric, of the SAH and SIROH greedy subtrees (sah and siroh
-    /// trees only; README "Commands").
+    /// cheapest, under the tree's metric, of the greedy subtrees of its own proxy and of SAH's
+    /// and SIROH's (not for the exact metric; README "Commands").
     #[arg(long, default_value_t = 0)]
     pub lookahead: u32,
     /// Directory holding the real scenes' meshes (default: $SIROH_SCENE_DIR).
