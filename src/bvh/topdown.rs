@@ -296,13 +296,18 @@ pub(super) fn greedy_in(
             && !cfg.exact_everywhere)
             .then(|| tally.get()),
     };
-    // (A subset's tree has a root box smaller than the scene box, which `validate` rejects.)
+    // A subset's tree is checked as a tree of its own box (`validate` wants the root's box to be
+    // the scene's).
     #[cfg(debug_assertions)]
-    if bvh.nodes[0].bounds == scene {
+    let bvh = {
+        let mut bvh = bvh;
+        bvh.scene = root;
         if let Err(e) = bvh.validate(&boxes) {
             panic!("BVH builder produced an invalid tree: {e}");
         }
-    }
+        bvh.scene = scene;
+        bvh
+    };
     bvh
 }
 
