@@ -1,7 +1,8 @@
 //! The optimizer's property (issue 16 part 2): on every procedural scene and on Sibenik, each
 //! metric's optimized tree (`BuildConfig::optimize`, from the sweep build) has the lowest cost
 //! under that metric among every tree siroh builds — the greedy sweep and binned trees of every
-//! metric, and the optimized trees of the other metrics (a tie counts as lowest). Every tree also passes `validate()`, the
+//! metric, the lookahead trees of SAH and SIROH, and the optimized trees of the other metrics (a
+//! tie counts as lowest). Every tree also passes `validate()`, the
 //! optimized ones are deterministic, and each optimized tree's cost under its own metric is at
 //! most its greedy starting tree's.
 //!
@@ -37,15 +38,25 @@ fn trees_of(tris: &[Triangle], metrics: &[Heuristic]) -> (Vec<Aabb>, Vec<Tree>) 
                 ..BuildConfig::default()
             });
         }
+        // The lookahead build's trees (not for the exact metric).
+        if h != Heuristic::Exact {
+            cfgs.push(BuildConfig {
+                heuristic: h,
+                split: SplitSearch::Sweep,
+                lookahead: 40,
+                ..BuildConfig::default()
+            });
+        }
     }
     let trees = cfgs
         .par_iter()
         .map(|cfg| {
             let bvh = build(&boxes, cfg).unwrap_or_else(|e| panic!("{cfg:?}: {e}"));
             let name = format!(
-                "{} {}{}",
+                "{} {}{}{}",
                 cfg.heuristic,
                 cfg.split,
+                if cfg.lookahead > 0 { " lookahead" } else { "" },
                 if cfg.optimize { " optimized" } else { "" }
             );
             Tree {
@@ -95,7 +106,10 @@ fn check(scene: &str, tris: &[Triangle], metrics: &[Heuristic]) {
         let greedy = trees
             .iter()
             .position(|t| {
-                t.cfg.heuristic == start && t.cfg.split == SplitSearch::Sweep && !t.cfg.optimize
+                t.cfg.heuristic == start
+                    && t.cfg.split == SplitSearch::Sweep
+                    && !t.cfg.optimize
+                    && t.cfg.lookahead == 0
             })
             .expect("a greedy sweep tree");
         assert!(own <= costs[greedy].1, "{scene}: {h}: rose over its start");
