@@ -137,9 +137,15 @@ impl Look<'_> {
                 }
             }
         }
+        // Where every proposal built the same tree, each side's proposals are that tree's
+        // subtrees again (a greedy subtree is the greedy tree of its primitives), so the choice
+        // below is made: the tree is kept whole.
+        let agree = trees
+            .iter()
+            .all(|t| t.nodes == trees[which].nodes && t.prim_order == trees[which].prim_order);
         let best = trees.swap_remove(which);
         drop(trees);
-        if levels == 0 || small {
+        if levels == 0 || small || agree {
             return sub_of(best, &ids);
         }
         let bounds = best.nodes[0].bounds;
