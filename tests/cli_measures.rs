@@ -173,13 +173,13 @@ fn accuracy_predicts_time_from_every_predictor() {
     assert_eq!(sc["scene"], "cornell");
     let trees = sc["trees"].as_array().unwrap();
     let m = trees.len();
-    // 16 builds (SAH, SIROH, exact, the fitted metric × 2 splits × greedy/optimized), identical
-    // trees counted once.
+    // 22 builds (SAH, SIROH, exact, the fitted metric × 2 splits × greedy/optimized, and SAH,
+    // SIROH and the fitted metric × 2 splits with lookahead), identical trees counted once.
     let builds = m + trees
         .iter()
         .map(|t| t["same_as"].as_array().unwrap().len())
         .sum::<usize>();
-    assert_eq!(builds, 16);
+    assert_eq!(builds, 22);
     assert!(m >= 4, "{m} distinct trees");
     for t in trees {
         assert!(t["measures"]["epo"]["epo"].as_f64().unwrap() >= 0.0);

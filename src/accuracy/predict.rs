@@ -1,6 +1,7 @@
 //! Which metric predicts time (issue 17): across the trees siroh can build for a scene — SAH,
-//! SIROH and exact (where its build is quick enough) × sweep and binned × greedy and optimized, and
-//! the peers' trees in builds with the `peers` feature — the correlation of each predictor with
+//! SIROH and exact (where its build is quick enough) × sweep and binned × greedy and optimized, the
+//! SAH, SIROH and fitted trees built with lookahead, and the peers' trees in builds with the
+//! `peers` feature — the correlation of each predictor with
 //! the measured GPU time per distribution.
 //!
 //! Predictors, each a number per tree: its SAH, SIROH and exact cost; its EPO
@@ -329,6 +330,23 @@ pub fn our_configs(triangles: usize, cfg: &PredictConfig) -> Vec<(String, BuildC
                         heuristic: h,
                         split,
                         optimize,
+                        lookahead: 0,
+                        ..cfg.base
+                    },
+                ));
+            }
+            // The lookahead build's greedy tree (README "Commands"; not for the exact metric).
+            if h != Heuristic::Exact {
+                out.push((
+                    format!(
+                        "{h} {} lookahead",
+                        crate::accuracy::speed_error::split_label(split)
+                    ),
+                    BuildConfig {
+                        heuristic: h,
+                        split,
+                        optimize: false,
+                        lookahead: LOOKAHEAD_LEVELS,
                         ..cfg.base
                     },
                 ));
@@ -337,6 +355,10 @@ pub fn our_configs(triangles: usize, cfg: &PredictConfig) -> Vec<(String, BuildC
     }
     out
 }
+
+/// Levels of the lookahead trees among the study's trees (every node of ≥ 64 triangles on the
+/// bundled scenes).
+const LOOKAHEAD_LEVELS: u32 = 40;
 
 /// The peers' trees (obvhs PLOC presets, the bvh crate's binned SAH), converted to ours.
 #[cfg(feature = "peers")]
@@ -633,7 +655,7 @@ pub fn markdown(results: &[ScenePredict], cfg: &PredictConfig) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "Trees: SAH, SIROH, exact (scenes ≤ {} triangles) and the fitted metric `rays` × sweep, binned {} × greedy, optimized (scenes ≤ {} triangles){}. Time: {} frames of {}×{} per distribution, every tree in one command buffer per frame, position-balanced order, {} rounds after a warm-up; a tree's time is its geometric-mean paired ratio to the first tree's. Predictors: SAH, SIROH, exact and fitted-metric costs, EPO, SAH–EPO = (1 − α)·SAH/SAH₀ + α·EPO/EPO₀ (α = {}, fixed), ray-set cost of the distribution (4 frames × 32×32, CPU count). Correlation over the trees: Pearson r and Spearman ρ, 95 % bootstrap intervals ({} resamples of trees and frames).\n",
+        "Trees: SAH, SIROH, exact (scenes ≤ {} triangles) and the fitted metric `rays` × sweep, binned {} × greedy, optimized (scenes ≤ {} triangles), and the greedy trees with `--lookahead 40` (not exact){}. Time: {} frames of {}×{} per distribution, every tree in one command buffer per frame, position-balanced order, {} rounds after a warm-up; a tree's time is its geometric-mean paired ratio to the first tree's. Predictors: SAH, SIROH, exact and fitted-metric costs, EPO, SAH–EPO = (1 − α)·SAH/SAH₀ + α·EPO/EPO₀ (α = {}, fixed), ray-set cost of the distribution (4 frames × 32×32, CPU count). Correlation over the trees: Pearson r and Spearman ρ, 95 % bootstrap intervals ({} resamples of trees and frames).\n",
         cfg.exact_limit,
         DEFAULT_BINS,
         cfg.optimize_limit,
@@ -836,19 +858,24 @@ mod tests {
     #[test]
     fn tree_lists_respect_the_limits() {
         let cfg = PredictConfig::default();
-        // SAH, SIROH, exact and the fitted metric × sweep, binned × greedy, optimized.
-        assert_eq!(our_configs(1000, &cfg).len(), 16);
+        // SAH, SIROH, exact and the fitted metric × sweep, binned × greedy, optimized; and the
+        // lookahead trees of SAH, SIROH and the fitted metric × sweep, binned.
+        let small = our_configs(1000, &cfg);
+        assert_eq!(small.len(), 16 + 6);
+        assert!(small
+            .iter()
+            .all(|(_, c)| c.lookahead == 0 || (c.heuristic != Heuristic::Exact && !c.optimize)));
         let mid = our_configs(20_000, &cfg);
-        assert_eq!(mid.len(), 12);
+        assert_eq!(mid.len(), 12 + 6);
         assert!(mid.iter().all(|(_, c)| c.heuristic != Heuristic::Exact));
         assert_eq!(
             mid.iter()
                 .filter(|(_, c)| c.heuristic == Heuristic::Rays)
                 .count(),
-            4
+            4 + 2
         );
         let big = our_configs(1_000_000, &cfg);
-        assert_eq!(big.len(), 6);
+        assert_eq!(big.len(), 6 + 6);
         assert!(big.iter().all(|(_, c)| !c.optimize));
         assert!(PredictConfig {
             rays: vec![RayKind::Ao],
