@@ -30,8 +30,8 @@ use super::tree::{Bvh, BvhNode, NodeKind};
 use super::{BuildConfig, Heuristic};
 use crate::geom::Aabb;
 
-/// Nodes with fewer primitives keep the cheaper greedy subtree whole (a root this small is the
-/// cheaper of the two greedy trees).
+/// Nodes with fewer primitives keep the chosen greedy subtree whole (a root this small is the
+/// cheapest of the proposals' greedy trees).
 pub(super) const LOOK_MIN: usize = 64;
 
 /// The tree over `prims` (checked; `scene` their box) with lookahead at the top `levels` levels
@@ -110,33 +110,21 @@ impl Look<'_> {
             }
         }
         given.resize_with(hs.len(), || None);
-        let own = given[0]
-            .take()
-            .unwrap_or_else(|| self.greedy(&ids, hs[0], depth));
-        if is_leaf(&own) {
-            return sub_of(own, &ids);
-        }
-        let mut trees = vec![own];
-        for (i, &h) in hs.iter().enumerate().skip(1) {
-            trees.push(
-                given[i]
-                    .take()
-                    .unwrap_or_else(|| self.greedy(&ids, h, depth)),
-            );
-        }
-        // The cheapest inner-rooted proposal under the metric; the first of equals (the
-        // metric's own first).
+        let trees: Vec<Bvh> = hs
+            .iter()
+            .zip(given)
+            .map(|(&h, g)| g.unwrap_or_else(|| self.greedy(&ids, h, depth)))
+            .collect();
+        // The cheapest proposal under the metric; the first of equals (the metric's own first).
         let h = self.cfg.heuristic;
-        let mut which = 0;
-        let mut least = trees[0].cost(h, self.cfg);
-        for (i, t) in trees.iter().enumerate().skip(1) {
-            if !is_leaf(t) {
-                let c = t.cost(h, self.cfg);
-                if c < least {
-                    (which, least) = (i, c);
-                }
+        let (mut which, mut least) = (0, f64::INFINITY);
+        for (i, t) in trees.iter().enumerate() {
+            let c = t.cost(h, self.cfg);
+            if c < least {
+                (which, least) = (i, c);
             }
         }
+        let mut trees = trees;
         // Where every proposal built the same tree, each side's proposals are that tree's
         // subtrees again (a greedy subtree is the greedy tree of its primitives), so the choice
         // below is made: the tree is kept whole.
@@ -145,7 +133,7 @@ impl Look<'_> {
             .all(|t| t.nodes == trees[which].nodes && t.prim_order == trees[which].prim_order);
         let best = trees.swap_remove(which);
         drop(trees);
-        if levels == 0 || small || agree {
+        if levels == 0 || small || agree || is_leaf(&best) {
             return sub_of(best, &ids);
         }
         let bounds = best.nodes[0].bounds;
