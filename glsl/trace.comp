@@ -25,6 +25,14 @@
 //                 every hit right but other counters on 31 of 30,011 rays (nodes visited off by
 //                 1-11 either way, triangles by 0-1): the per-ray stack is apparently not kept
 //                 per invocation when invocations diverge over rays. Not kept either.
+//                 2026-12-23: the same single loop with a static schedule (an invocation loads its
+//                 next ray, i + grid, as soon as its ray is done) passes every per-ray check but is
+//                 no faster on lavapipe than this static loop (`siroh kernels sibenik conference
+//                 --rays diffuse`: +12.1 % against +12.1 %, +14.6 / +14.8, +16.0 / +16.2, +12.7 /
+//                 +14.6 over if-if); with the fetch an atomicAdd executed by every invocation of
+//                 the subgroup (adding 0 where the ray is live, a subgroupAll vote to leave the
+//                 loop) every hit is right but 20 of 30,011 rays visit fewer nodes than the CPU
+//                 (1-19 fewer, in clusters about 4,900 rays apart). Not kept.
 // If-if, while-while and persistent visit the same nodes in the same order (trace::Traversal::
 // Ordered); speculative is trace::Traversal::Speculative. One invocation per ray, except persistent.
 //
