@@ -174,7 +174,8 @@ impl<P: Pricer> Binned<'_, P> {
         bounds: &Bx,
         p_parent: NodeP,
     ) -> Option<Split> {
-        let axis = (0..3).find(|&ax| ext[ax] > 0.0)?;
+        // An axis binned (positive scale; see `find`), as `apply` partitions by the bins.
+        let axis = (0..3).find(|&ax| ext[ax] > 0.0 && self.cb_scale[ax] > 0.0)?;
         let first = first - self.offset;
         let (a, b) = (
             &base.prims[self.idx[first] as usize],
@@ -657,7 +658,14 @@ impl<P: Pricer> SplitSearcher for Binned<'_, P> {
         let nb = self.cur_bins;
         let k = nb as f32;
         let lo = cb.min;
-        let scale = Vec3A::select(ext.cmpgt(Vec3A::ZERO), Vec3A::splat(k) / ext, Vec3A::ZERO);
+        // An axis whose extent is so small (subnormal) that k / extent overflows is binned as
+        // flat (every centroid in bin 0: no plane there), as one of zero extent.
+        let s = Vec3A::splat(k) / ext;
+        let scale = Vec3A::select(
+            ext.cmpgt(Vec3A::ZERO) & s.cmplt(Vec3A::splat(f32::INFINITY)),
+            s,
+            Vec3A::ZERO,
+        );
         (self.cb_min, self.cb_scale) = (lo, scale);
         if n == 2 {
             return self.find_pair(base, range.start, ext, bounds, p_parent);

@@ -1242,3 +1242,71 @@ fn building_from_triangles_is_building_from_boxes() {
     }
     assert_eq!(build_triangles(&[], &cfg).unwrap_err(), BvhError::Empty);
 }
+
+/// Centroids that differ only by subnormal amounts along an axis (a node's bin scale k / extent
+/// overflows f32 there) in a scene of normal extent: every builder gives a valid tree (the binned
+/// search bins such an axis as flat), and so do the binned searches on a scene that is all
+/// subnormal (the loader refuses such a scene for tracing, `scene::MIN_EXTENT`, but the builder
+/// must not fail on it).
+#[test]
+fn subnormal_centroid_spreads_build_valid_trees() {
+    let tri_at = |x: f32, y: f32| {
+        Triangle::new(
+            Vec3::new(x, y, 0.0),
+            Vec3::new(x, y + 1.0, 0.0),
+            Vec3::new(x, y, 1.0),
+        )
+    };
+    let mut mixed: Vec<Triangle> = (0..40).map(|i| tri_at(i as f32 * 1e-42, 0.0)).collect();
+    mixed.extend((0..5).map(|i| tri_at(1.0 + i as f32, 3.0)));
+    let tiny: Vec<Triangle> = (0..12)
+        .map(|i| {
+            let x = i as f32 * 1e-41;
+            Triangle::new(
+                Vec3::new(x, 0.0, 0.0),
+                Vec3::new(x + 1e-39, 0.0, 0.0),
+                Vec3::new(x, 1e-39, 1e-39),
+            )
+        })
+        .collect();
+    // Two triangles (the pair search) 1e-38 apart: their centroid extent is subnormal.
+    let pair = vec![
+        Triangle::new(
+            Vec3::ZERO,
+            Vec3::new(1e-38, 0.0, 0.0),
+            Vec3::new(0.0, 1e-38, 0.0),
+        ),
+        Triangle::new(
+            Vec3::splat(1e-38),
+            Vec3::new(2e-38, 1e-38, 1e-38),
+            Vec3::new(1e-38, 2e-38, 1e-38),
+        ),
+    ];
+    let mut mixed_pair = pair.clone();
+    mixed_pair.push(tri_at(5.0, 5.0));
+    for (name, tris) in [
+        ("mixed", &mixed),
+        ("subnormal", &tiny),
+        ("pair", &pair),
+        ("mixed pair", &mixed_pair),
+    ] {
+        let boxes: Vec<Aabb> = tris.iter().map(|t| t.bounds()).collect();
+        for heuristic in [Heuristic::Sah, Heuristic::Siroh] {
+            for split in [
+                SplitSearch::Sweep,
+                SplitSearch::Binned { bins: 4 },
+                SplitSearch::Binned { bins: DEFAULT_BINS },
+            ] {
+                let cfg = BuildConfig {
+                    heuristic,
+                    split,
+                    ..BuildConfig::default()
+                };
+                let bvh = build_triangles(tris, &cfg)
+                    .unwrap_or_else(|e| panic!("{name} {heuristic} {split}: {e}"));
+                bvh.validate(&boxes)
+                    .unwrap_or_else(|e| panic!("{name} {heuristic} {split}: {e}"));
+            }
+        }
+    }
+}

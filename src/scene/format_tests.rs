@@ -114,10 +114,33 @@ fn the_same_scene_as_obj_gltf_glb_and_ply_loads_to_identical_triangles() {
             (m.stats.ignored_primitives, m.stats.ignored_elements),
             (0, 0)
         );
-        // As a SCENE argument too, with the bare-file defaults.
-        let s = load(p.to_str().unwrap(), None, LoadOptions::default()).unwrap();
-        assert_eq!(bits(&s.triangles), bits(&reference.triangles));
-        assert_eq!(s.source, SceneSource::File(p.clone()));
+        // As a SCENE argument the ±3e38 triangle is past the range the kernels certify: one
+        // error naming it, whatever the format (`scene::MAX_COORD`).
+        let e = load(p.to_str().unwrap(), None, LoadOptions::default()).unwrap_err();
+        assert!(
+            matches!(&e, SceneError::OutOfRange { what, .. } if what.contains("3e38")),
+            "{}: {e}",
+            p.display()
+        );
+        // Without it, the scene loads with the bare-file defaults.
+        let in_range: Vec<Triangle> = reference
+            .triangles
+            .iter()
+            .copied()
+            .filter(|t| t.v.iter().all(|v| v.abs().max_element() < 1e30))
+            .collect();
+        let q = p.with_file_name(format!(
+            "in-range-{}",
+            p.file_name().unwrap().to_string_lossy()
+        ));
+        match MeshFormat::of(p) {
+            MeshFormat::Obj => unreachable!("OBJ is the reference, not in `paths`"),
+            MeshFormat::Gltf => super::gltf::write_gltf(&q, &in_range).unwrap(),
+            MeshFormat::Ply => write_ply(&q, &in_range, PlyEncoding::BinaryBigEndian).unwrap(),
+        }
+        let s = load(q.to_str().unwrap(), None, LoadOptions::default()).unwrap();
+        assert_eq!(bits(&s.triangles), bits(&in_range));
+        assert_eq!(s.source, SceneSource::File(q.clone()));
     }
 }
 

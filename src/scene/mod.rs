@@ -30,6 +30,18 @@ pub use manifest::Manifest;
 
 use crate::geom::{Aabb, Triangle};
 
+/// Largest vertex coordinate magnitude a scene may have (2^36): the watertight test's certificate
+/// multiplies three coordinate differences (up to a few scene extents once ray origins outside
+/// the scene are counted), which stays far below f32's overflow (2^128) up to here and overflows
+/// near 1e13 (tried: 1e12 traced right, 1e13 gave GPU/CPU mismatches and misses).
+pub const MAX_COORD: f32 = (1u64 << 36) as f32;
+
+/// Least largest-axis extent a scene may have (2^-32): products of three coordinate differences
+/// times the certificate's γ constants (~2^-22) stay normal f32 numbers (≥ 2^-126) down to about
+/// here; below, they are subnormal (flushed to zero on some GPUs) and the binned builder's bin
+/// scale overflows.
+pub const MIN_EXTENT: f32 = 1.0 / (1u64 << 32) as f32;
+
 /// Environment variable naming the directory that holds the real scenes' meshes.
 pub const SCENE_DIR_ENV: &str = "SIROH_SCENE_DIR";
 
@@ -135,16 +147,14 @@ pub enum SceneError {
         /// The mesh path relative to the scene directory.
         mesh: PathBuf,
     },
-    /// A SCENE argument that is neither a built-in, a manifest, nor an existing file.
-    /// The scene's extent overflows f32 (its camera, light and ray distances could not be formed).
-    #[error("scene `{name}`: its bounding box {min:?}..{max:?} has an extent that overflows f32; rescale the mesh")]
-    TooLarge {
+    /// The scene lies outside the range the kernels' f32 arithmetic certifies ([`MAX_COORD`],
+    /// [`MIN_EXTENT`]): past it products overflow or underflow and hits go silently wrong.
+    #[error("scene `{name}`: {what}; siroh traces scenes whose coordinates lie within ±2^36 (6.9e10) and whose largest extent is at least 2^-32 (2.3e-10), where its f32 ray tests are certified: rescale the mesh (a manifest's `scale`)")]
+    OutOfRange {
         /// Scene name.
         name: String,
-        /// Box lower corner.
-        min: [f32; 3],
-        /// Box upper corner.
-        max: [f32; 3],
+        /// What is out of range, with the value.
+        what: String,
     },
     /// A sized built-in (`forest:N`) with a bad size.
     #[error("scene `{spec}`: {message}")]
@@ -154,6 +164,7 @@ pub enum SceneError {
         /// What is wrong.
         message: String,
     },
+    /// A SCENE argument that is neither a built-in, a manifest, nor an existing file.
     #[error("unknown scene `{spec}`: not a file; valid names: {valid}")]
     Unknown {
         /// The argument.
@@ -517,12 +528,10 @@ pub fn load(
             load_mesh_scene(path, opts)?
         }
     };
-    let b = scene.bounds();
-    if !scene.triangles.is_empty() && !(b.max - b.min).is_finite() {
-        return Err(SceneError::TooLarge {
+    if let Some(what) = out_of_range(&scene.triangles) {
+        return Err(SceneError::OutOfRange {
             name: scene.name,
-            min: b.min.to_array(),
-            max: b.max.to_array(),
+            what,
         });
     }
     if scene.triangles.is_empty() {
@@ -533,6 +542,24 @@ pub fn load(
         });
     }
     Ok(scene)
+}
+
+/// What puts `triangles` outside [`MAX_COORD`] and [`MIN_EXTENT`], if anything (an empty list is
+/// in range: it is refused as empty).
+pub fn out_of_range(triangles: &[Triangle]) -> Option<String> {
+    for (i, t) in triangles.iter().enumerate() {
+        for v in &t.v {
+            if let Some(c) = v.to_array().into_iter().find(|c| c.abs() > MAX_COORD) {
+                return Some(format!("vertex coordinate {c:e} of triangle {i}"));
+            }
+        }
+    }
+    let b = triangles
+        .iter()
+        .fold(Aabb::EMPTY, |b, t| b.union(t.bounds()));
+    let extent = (b.max - b.min).max_element();
+    (!triangles.is_empty() && extent < MIN_EXTENT)
+        .then(|| format!("its largest extent is {extent:e}"))
 }
 
 /// Load a manifest's mesh from `scene_dir` (or `$SIROH_SCENE_DIR`) and apply its scale.

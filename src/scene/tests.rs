@@ -493,16 +493,45 @@ fn camera_basis_is_orthonormal_even_when_degenerate() {
     }
 }
 
+/// Scenes past the range the kernels' f32 ray tests certify (coordinates beyond ±2^36, or a
+/// largest extent under 2^-32) are one error naming the value; scenes just inside load.
 #[test]
-fn scene_whose_extent_overflows_f32_is_rejected() {
-    let dir = std::env::temp_dir().join(format!("siroh-huge-{}", std::process::id()));
+fn scene_outside_the_certified_range_is_rejected() {
+    let dir = std::env::temp_dir().join(format!("siroh-range-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join("huge.obj");
-    std::fs::write(&p, "v -3e38 0 0\nv 3e38 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
-    let e = crate::scene::load(p.to_str().unwrap(), None, Default::default())
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("overflows f32"), "{e}");
+    let cases = [
+        ("v -3e38 0 0\nv 3e38 0 0\nv 0 1 0\nf 1 2 3\n", Some("-3e38")),
+        (
+            "v 1e13 0 0\nv 1e13 1 0\nv 1e13 0 1\nf 1 2 3\n",
+            Some("1e13"),
+        ),
+        ("v 0 0 0\nv 1e20 0 0\nv 0 1e20 0\nf 1 2 3\n", Some("1e20")),
+        (
+            "v 0 0 0\nv 1e-38 0 0\nv 0 1e-38 0\nf 1 2 3\n",
+            Some("largest extent is 1e-38"),
+        ),
+        ("v 5 5 5\nv 5 5 5.000001\nv 5 5.000001 5\nf 1 2 3\n", None),
+        ("v 6e10 0 0\nv 6e10 1 0\nv 6e10 0 1\nf 1 2 3\n", None),
+        ("v 0 0 0\nv 1e-9 0 0\nv 0 1e-9 0\nf 1 2 3\n", None),
+    ];
+    for (k, (obj, want)) in cases.iter().enumerate() {
+        let p = dir.join(format!("range{k}.obj"));
+        std::fs::write(&p, obj).unwrap();
+        let r = crate::scene::load(p.to_str().unwrap(), None, Default::default());
+        match want {
+            Some(value) => {
+                let e = r
+                    .err()
+                    .unwrap_or_else(|| panic!("{obj} loaded"))
+                    .to_string();
+                assert!(e.contains(value) && e.contains("rescale"), "{e}");
+                assert_eq!(e.lines().count(), 1, "{e}");
+            }
+            None => {
+                r.unwrap_or_else(|e| panic!("{obj}: {e}"));
+            }
+        }
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 
