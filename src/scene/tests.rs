@@ -37,6 +37,49 @@ fn obj_quad_is_fan_triangulated() {
         .all(|n| (*n - Vec3::Z).length() < 1e-6));
 }
 
+/// A UTF-8 byte-order mark is skipped (the first line is still read); comments and names that
+/// are not UTF-8 are read lossily; any other line that is not UTF-8 is an error naming it;
+/// polylines (`l`, of any length) and points (`p`) are skipped and counted, never triangulated,
+/// and the lines after them keep their numbers.
+#[test]
+fn obj_byte_order_mark_non_utf8_text_polylines_and_points() {
+    let dir = temp_dir("bytes");
+    let load = |name: &str, bytes: &[u8]| {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        obj::load_obj(&p, false)
+    };
+    let mut bom = b"\xEF\xBB\xBF".to_vec();
+    bom.extend_from_slice(QUAD.as_bytes());
+    let m = load("bom.obj", &bom).unwrap();
+    let plain = load("plain.obj", QUAD.as_bytes()).unwrap();
+    assert_eq!(
+        m.triangles, plain.triangles,
+        "BOM: the first vertex is kept"
+    );
+    let named = b"# caf\xE9\no gr\xFCn\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\ng \xFF\nf 1 2 3 4\n";
+    let m = load("latin1.obj", named).unwrap();
+    assert_eq!(m.triangles, plain.triangles);
+    let e = load("bad.obj", b"v 0 0 0\nv 1 0 0\nv 0 1\xE9 0\nf 1 2 3\n")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("bad.obj:3:") && e.contains("not UTF-8") && e.contains("0xE9"),
+        "{e}"
+    );
+    assert_eq!(e.lines().count(), 1, "{e}");
+    let lines = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 5 5 5\nl 1 2 3 4\nl 1 2\np 1 2 3\nf 1 2 3\nf 1 2 9\n";
+    let e = load("lines.obj", lines.as_bytes()).unwrap_err().to_string();
+    assert!(e.contains("lines.obj:9:") && e.contains("index 9"), "{e}");
+    let m = load("lines-ok.obj", lines.replace("f 1 2 9\n", "").as_bytes()).unwrap();
+    assert_eq!(m.triangles.len(), 1, "the face alone");
+    assert_eq!(
+        m.stats.ignored_primitives, 3,
+        "two polylines and a point element"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn obj_missing_file_names_the_file() {
     let path = temp_dir("missing").join("nope.obj");
