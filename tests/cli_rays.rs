@@ -243,3 +243,61 @@ fn bad_ray_files_and_lists_are_one_clear_line() {
         "unknown ray distribution `file:x.bin`",
     );
 }
+
+/// Values past what the machine can hold are one clear line before any work: `--ao-rays` outside
+/// 1..=64 (4294967295 once aborted on an allocation failure, 0 silently acted as 1), a frame of
+/// more AO rays than a batch holds, and `--threads` past 1024 (100000 once hung starting threads).
+#[test]
+fn bounded_counts_are_one_clear_line() {
+    for bad in ["0", "65", "4294967295"] {
+        for cmd in ["rays", "render", "bench"] {
+            let mut args = vec![cmd, "room", "--ao-rays", bad];
+            if cmd == "rays" {
+                args.extend(["--rays", "ao", "--out", "/tmp/unused.bin"]);
+            }
+            common::one_line_error(&siroh(&args), "expected a whole number 1..=64");
+        }
+    }
+    common::one_line_error(
+        &siroh(&[
+            "rays",
+            "room",
+            "--rays",
+            "ao",
+            "--size",
+            "8192x8192",
+            "--ao-rays",
+            "64",
+            "--out",
+            "/tmp/unused.bin",
+        ]),
+        "AO rays a frame, more than",
+    );
+    for bad in ["0", "1025", "100000"] {
+        common::one_line_error(
+            &siroh(&["build", "room", "--no-measures", "--threads", bad]),
+            "expected 1..=1024",
+        );
+    }
+    // In range, the same commands run.
+    let out = tmp("ao64.bin");
+    ok(&siroh(&[
+        "rays",
+        "room",
+        "--rays",
+        "ao",
+        "--size",
+        "8x8",
+        "--ao-rays",
+        "64",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    ok(&siroh(&[
+        "build",
+        "room",
+        "--no-measures",
+        "--threads",
+        "3",
+    ]));
+}

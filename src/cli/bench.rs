@@ -78,7 +78,7 @@ pub struct BenchArgs {
     #[arg(long, default_value = "512x512")]
     pub size: String,
     /// AO rays per primary hit (with --rays ao).
-    #[arg(long, default_value_t = crate::frame::DEFAULT_AO_RAYS)]
+    #[arg(long, default_value_t = crate::frame::DEFAULT_AO_RAYS, value_parser = crate::cli::common::parse_ao_rays)]
     pub ao_rays: u32,
     #[command(flatten)]
     pub tree: TreeOpts,
@@ -786,6 +786,9 @@ pub fn run(args: &BenchArgs) -> CliResult {
         return Err(format!("--budget-s {}: expected seconds ≥ 0", args.budget_s).into());
     }
     let (width, height) = parse_size(&args.size)?;
+    if rays.contains(&RayKind::Ao) {
+        crate::cli::common::check_ao_frame(width, height, args.ao_rays)?;
+    }
     let tree_width = Width::parse(&args.width)?;
     if tree_width != Width::Binary && args.kernel != KernelChoice::Watertight {
         return Err(format!(

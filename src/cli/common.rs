@@ -363,9 +363,49 @@ pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
     Ok((w, h))
 }
 
+/// Most AO rays per hit (`--ao-rays`).
+pub const MAX_AO_RAYS: u32 = 64;
+
+/// Most AO rays in one frame (2^27: 4 GiB of rays).
+pub const MAX_AO_FRAME_RAYS: u64 = 1 << 27;
+
+/// `--ao-rays`: 1..=[`MAX_AO_RAYS`].
+pub fn parse_ao_rays(s: &str) -> Result<u32, String> {
+    let bad = || format!("--ao-rays {s:?}: expected a whole number 1..={MAX_AO_RAYS}");
+    let k: u32 = s.trim().parse().map_err(|_| bad())?;
+    if !(1..=MAX_AO_RAYS).contains(&k) {
+        return Err(bad());
+    }
+    Ok(k)
+}
+
+/// Refuses a frame whose AO rays (one set per pixel at most) would pass [`MAX_AO_FRAME_RAYS`].
+pub fn check_ao_frame(width: u32, height: u32, ao_rays: u32) -> Result<(), String> {
+    let n = u64::from(width) * u64::from(height) * u64::from(ao_rays);
+    if n > MAX_AO_FRAME_RAYS {
+        return Err(format!(
+            "--size {width}x{height} with --ao-rays {ao_rays}: up to {n} AO rays a frame, more than {MAX_AO_FRAME_RAYS}; lower either"
+        ));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ao_rays_are_bounded() {
+        assert_eq!(parse_ao_rays("4"), Ok(4));
+        assert_eq!(parse_ao_rays("64"), Ok(64));
+        for bad in ["0", "65", "4294967295", "-1", "nan", ""] {
+            let e = parse_ao_rays(bad).unwrap_err();
+            assert!(e.contains("--ao-rays") && e.contains("1..=64"), "{e}");
+        }
+        assert!(check_ao_frame(1024, 1024, 64).is_ok());
+        let e = check_ao_frame(8192, 8192, 4).unwrap_err();
+        assert!(e.contains("8192x8192") && e.contains("--ao-rays 4"), "{e}");
+    }
 
     #[test]
     fn atomic_write_replaces_and_leaves_no_temporary() {

@@ -80,11 +80,19 @@ pub mod validate;
 pub mod wide;
 pub mod width;
 
+/// Most worker threads `--threads` takes (each is an OS thread with its own stack: 20,000 took
+/// 24 s to start and then failed).
+pub const MAX_THREADS: usize = 1024;
+
 /// Parse the process arguments and run the subcommand.
 pub fn run(cli: Cli) -> CliResult {
     if let Some(n) = cli.threads {
-        if n == 0 {
-            return Err("--threads must be at least 1".into());
+        if !(1..=MAX_THREADS).contains(&n) {
+            return Err(format!(
+                "--threads {n}: expected 1..={MAX_THREADS} (this machine has {} cores)",
+                std::thread::available_parallelism().map_or(1, |n| n.get())
+            )
+            .into());
         }
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)

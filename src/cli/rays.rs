@@ -42,7 +42,7 @@ pub struct RaysArgs {
     #[arg(long, default_value = "sah")]
     pub heuristic: Heuristic,
     /// AO rays per primary hit (with --rays ao).
-    #[arg(long, default_value_t = frame::DEFAULT_AO_RAYS)]
+    #[arg(long, default_value_t = frame::DEFAULT_AO_RAYS, value_parser = crate::cli::common::parse_ao_rays)]
     pub ao_rays: u32,
     #[command(flatten)]
     pub tree: TreeOpts,
@@ -79,6 +79,9 @@ pub fn run(args: &RaysArgs) -> CliResult {
         .into());
     };
     let (width, height) = parse_size(&args.size)?;
+    if kind == RayKind::Ao {
+        crate::cli::common::check_ao_frame(width, height, args.ao_rays)?;
+    }
     check_frame(args.frame, args.frames)?;
     let scene = args.tree.load(&args.scene)?;
     let rays = match &selection.file {

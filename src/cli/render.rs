@@ -54,7 +54,7 @@ pub struct RenderArgs {
     #[arg(long, default_value = "shadow")]
     pub rays: String,
     /// AO rays per pixel when "ao" is in --rays.
-    #[arg(long, default_value_t = frame::DEFAULT_AO_RAYS)]
+    #[arg(long, default_value_t = frame::DEFAULT_AO_RAYS, value_parser = crate::cli::common::parse_ao_rays)]
     pub ao_rays: u32,
     /// The EXR to write (channels R G B Z N.X N.Y N.Z prim_id nodes_visited tris_tested cost).
     #[arg(long)]
@@ -236,6 +236,9 @@ pub fn run(args: &RenderArgs) -> CliResult {
     let (width, height) = parse_size(&args.size)?;
     check_frame(args.frame, args.frames)?;
     let kinds = RayKind::parse_list(&args.rays)?;
+    if kinds.contains(&RayKind::Ao) {
+        crate::cli::common::check_ao_frame(width, height, args.ao_rays)?;
+    }
     if let Some(k) = kinds
         .iter()
         .find(|k| !matches!(k, RayKind::Shadow | RayKind::Ao))

@@ -599,6 +599,18 @@ fn gltf_errors_name_the_file_and_the_element() {
         "buffer 0: URI \"https://example.com/a.bin\" is not a relative file path",
     );
     gltf_error(
+        &with("absolute", &|d| {
+            d["buffers"] = json!([{ "byteLength": 60, "uri": "/etc/passwd" }])
+        }),
+        "buffer 0: URI \"/etc/passwd\" is an absolute path",
+    );
+    gltf_error(
+        &with("absolute-escaped", &|d| {
+            d["buffers"] = json!([{ "byteLength": 60, "uri": "%2Fetc%2Fpasswd" }])
+        }),
+        "is an absolute path",
+    );
+    gltf_error(
         &with("missing", &|d| {
             d["buffers"] = json!([{ "byteLength": 60, "uri": "gone.bin" }])
         }),

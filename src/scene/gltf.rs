@@ -140,6 +140,17 @@ impl<'a> Loader<'a> {
                 ),
             )
         })?;
+        // A relative reference only (RFC 3986): `join` would let an absolute path replace the
+        // glTF file's folder.
+        if decoded.starts_with(['/', '\\']) || Path::new(&decoded).has_root() {
+            return Err(self.err(
+                at,
+                format!(
+                    "URI {:?} is an absolute path, not a path relative to the glTF file",
+                    uri.chars().take(80).collect::<String>()
+                ),
+            ));
+        }
         let file = self
             .path
             .parent()
