@@ -598,6 +598,12 @@ fn gltf_errors_name_the_file_and_the_element() {
         ),
         "buffer 0: URI \"https://example.com/a.bin\" is not a relative file path",
     );
+    // `gltf_file` writes version 2.0: set it after.
+    let p = with("version", &|_| {});
+    let mut doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    doc["asset"]["version"] = json!("3.0");
+    std::fs::write(&p, serde_json::to_vec(&doc).unwrap()).unwrap();
+    gltf_error(&p, "asset.version: \"3.0\" is not a glTF 2.x version");
     gltf_error(
         &with("absolute", &|d| {
             d["buffers"] = json!([{ "byteLength": 60, "uri": "/etc/passwd" }])

@@ -485,6 +485,14 @@ pub fn load_gltf(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
     })?;
     let blob = unchecked.blob;
     let root = unchecked.document.into_json();
+    // glTF 2.x only: a major version that is not 2 may change what the fields mean.
+    let version = &root.asset.version;
+    if version.split('.').next() != Some("2") {
+        return Err(invalid(
+            "asset.version",
+            format!("{version:?} is not a glTF 2.x version"),
+        ));
+    }
     // gltf-json 1.4.1's validation indexes the accessors by each POSITION attribute unchecked
     // (a panic for an out-of-range index, found by tests/fuzz_input.rs): check those first.
     for (m, mesh) in root.meshes.iter().enumerate() {

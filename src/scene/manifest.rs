@@ -86,6 +86,12 @@ impl Manifest {
                         .map(|s| text[..s.start.min(text.len())].lines().count().max(1)),
                 })?;
         let r = Reader { origin };
+        // Every key is one the manifest has: a misspelt one (`scal = 100`) would be ignored.
+        r.known(
+            &table,
+            "",
+            &["mesh", "up", "scale", "light", "camera", "flight"],
+        )?;
         let mesh = PathBuf::from(r.string(&table, "mesh")?);
         let up = match r.string(&table, "up")?.as_str() {
             "x" => Vec3::X,
@@ -101,6 +107,7 @@ impl Manifest {
             return Err(r.bad("scale", format!("{scale} is not a positive finite number")));
         }
         let light_table = r.table(&table, "light")?;
+        r.known(light_table, "light.", &["position", "intensity"])?;
         let light = PointLight {
             position: r.vec3(light_table, "light.position")?,
             intensity: match light_table.get("intensity") {
@@ -109,6 +116,7 @@ impl Manifest {
             },
         };
         let camera = r.table(&table, "camera")?;
+        r.known(camera, "camera.", &["vfov_deg"])?;
         let vfov_deg = r.number(r.get(camera, "camera.vfov_deg")?, "camera.vfov_deg")?;
         if !(vfov_deg > 0.0 && vfov_deg < 180.0) {
             return Err(r.bad("camera.vfov_deg", format!("{vfov_deg} is not in (0, 180)")));
@@ -130,6 +138,7 @@ impl Manifest {
             let Value::Table(key) = key else {
                 return Err(r.bad(&format!("flight[{i}]"), "is not a table".into()));
             };
+            r.known(key, &format!("flight[{i}]."), &["position", "look_at"])?;
             frames.push(Keyframe {
                 position: r.vec3(key, &format!("flight[{i}].position"))?,
                 look_at: r.vec3(key, &format!("flight[{i}].look_at"))?,
@@ -158,6 +167,17 @@ impl Reader<'_> {
             path: self.origin.to_path_buf(),
             key: key.to_string(),
             message,
+        }
+    }
+
+    /// An error naming the first key of `table` not in `keys` (`prefix` dots it).
+    fn known(&self, table: &Table, prefix: &str, keys: &[&str]) -> Result<(), SceneError> {
+        match table.keys().find(|k| !keys.contains(&k.as_str())) {
+            Some(k) => Err(self.bad(
+                &format!("{prefix}{k}"),
+                format!("unknown key (expected one of {})", keys.join(", ")),
+            )),
+            None => Ok(()),
         }
     }
 

@@ -277,7 +277,14 @@ fn manifest_errors_name_file_and_key() {
     let good = manifest::BUNDLED[0].1;
     let origin = Path::new("scenes/test.toml");
     let cases = [
-        (good.replace("mesh =", "meshh ="), "mesh"),
+        // A misspelt key is named as unknown (not ignored, and not reported as the one missing).
+        (good.replace("mesh =", "meshh ="), "meshh"),
+        (good.replace("scale =", "scal ="), "scal"),
+        (
+            good.replacen("look_at =", "look_att =", 1),
+            "flight[0].look_att",
+        ),
+        (good.replace("vfov_deg =", "fov ="), "camera.fov"),
         (good.replace("up = \"y\"", "up = \"w\""), "up"),
         (
             good.replace("vfov_deg = 60.0", "vfov_deg = \"wide\""),
@@ -289,7 +296,12 @@ fn manifest_errors_name_file_and_key() {
         ),
         (
             good.replace("[light]\nposition", "[light]\nplace"),
-            "light.position",
+            "light.place",
+        ),
+        (
+            good.replace("[light]\nposition", "[light]\nintensity = 2.0\nposition")
+                .replacen("intensity = 2.0", "intensityy = 2.0", 1),
+            "light.intensityy",
         ),
     ];
     for (text, key) in cases {
