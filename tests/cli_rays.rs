@@ -279,6 +279,24 @@ fn bounded_counts_are_one_clear_line() {
             "expected 1..=1024",
         );
     }
+    // Tree options are checked where no tree is built too.
+    for (flag, value) in [("--bins", "0"), ("--ct", "nan"), ("--ci", "0")] {
+        common::one_line_error(
+            &siroh(&[
+                "rays",
+                "room",
+                "--rays",
+                "primary",
+                "--split",
+                "binned",
+                flag,
+                value,
+                "--out",
+                "/tmp/unused.bin",
+            ]),
+            "",
+        );
+    }
     // In range, the same commands run.
     let out = tmp("ao64.bin");
     ok(&siroh(&[

@@ -77,7 +77,7 @@ pub struct BenchArgs {
     /// Image size.
     #[arg(long, default_value = "512x512")]
     pub size: String,
-    /// AO rays per primary hit (with --rays ao).
+    /// AO rays per primary hit (with --rays ao) (1..=64).
     #[arg(long, default_value_t = crate::frame::DEFAULT_AO_RAYS, value_parser = crate::cli::common::parse_ao_rays)]
     pub ao_rays: u32,
     #[command(flatten)]

@@ -11,7 +11,7 @@ pub type CliResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
 #[command(name = "siroh", version, about)]
 pub struct Cli {
     /// Worker threads for the CPU work: BVH builds (subtrees and large nodes in parallel; the
-    /// same tree for any count), pricing, the CPU reference. Default: every core.
+    /// same tree for any count), pricing, the CPU reference; 1..=1024. Default: every core.
     #[arg(long, global = true, value_name = "N")]
     pub threads: Option<usize>,
     /// The fitted metric (`--heuristic rays`, README "The fitted metric"): about how many grid

@@ -41,7 +41,7 @@ pub struct RaysArgs {
     /// The tree whose primary hits the secondary distributions spawn from.
     #[arg(long, default_value = "sah")]
     pub heuristic: Heuristic,
-    /// AO rays per primary hit (with --rays ao).
+    /// AO rays per primary hit (with --rays ao) (1..=64).
     #[arg(long, default_value_t = frame::DEFAULT_AO_RAYS, value_parser = crate::cli::common::parse_ao_rays)]
     pub ao_rays: u32,
     #[command(flatten)]
@@ -83,6 +83,9 @@ pub fn run(args: &RaysArgs) -> CliResult {
         crate::cli::common::check_ao_frame(width, height, args.ao_rays)?;
     }
     check_frame(args.frame, args.frames)?;
+    // The tree options are checked even where no tree is built (primary, interior, exterior
+    // rays): a bad value is an error, not ignored.
+    let cfg = args.tree.config(args.heuristic)?;
     let scene = args.tree.load(&args.scene)?;
     let rays = match &selection.file {
         Some(path) => read_rays(path)?.rays,
@@ -95,7 +98,7 @@ pub fn run(args: &RaysArgs) -> CliResult {
             };
             let primary = frame::primary(&scene, &spec);
             let primary_hits: Vec<GpuHit> = if kind.secondary() {
-                let built = build_tree(&scene, &args.tree.config(args.heuristic)?)?;
+                let built = build_tree(&scene, &cfg)?;
                 trace_closest_all(&built.flat, &primary)
                     .iter()
                     .map(|r| r.hit)

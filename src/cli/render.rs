@@ -53,7 +53,7 @@ pub struct RenderArgs {
     /// Secondary rays shaded with: "shadow" (always) and optionally "ao" (comma-separated).
     #[arg(long, default_value = "shadow")]
     pub rays: String,
-    /// AO rays per pixel when "ao" is in --rays.
+    /// AO rays per pixel when "ao" is in --rays (1..=64).
     #[arg(long, default_value_t = frame::DEFAULT_AO_RAYS, value_parser = crate::cli::common::parse_ao_rays)]
     pub ao_rays: u32,
     /// The EXR to write (channels R G B Z N.X N.Y N.Z prim_id nodes_visited tris_tested cost).
