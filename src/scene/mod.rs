@@ -198,7 +198,8 @@ pub struct LoadStats {
     /// Objects read: OBJ `o`/`g` groups, glTF node instances of a mesh, 1 for a PLY file.
     pub objects: usize,
     /// Primitives or faces skipped because they are not triangles: glTF primitives of mode points
-    /// or lines (strips and fans are triangulated), PLY faces with fewer than three vertices.
+    /// or lines (strips and fans are triangulated), PLY faces with fewer than three vertices, OBJ
+    /// polylines (`l`) and points (`p`).
     #[serde(default)]
     pub ignored_primitives: usize,
     /// Other elements skipped: glTF materials, textures, images, samplers, cameras, skins,
@@ -547,16 +548,19 @@ pub fn load(
 /// What puts `triangles` outside [`MAX_COORD`] and [`MIN_EXTENT`], if anything (an empty list is
 /// in range: it is refused as empty).
 pub fn out_of_range(triangles: &[Triangle]) -> Option<String> {
-    for (i, t) in triangles.iter().enumerate() {
-        for v in &t.v {
-            if let Some(c) = v.to_array().into_iter().find(|c| c.abs() > MAX_COORD) {
-                return Some(format!("vertex coordinate {c:e} of triangle {i}"));
-            }
-        }
-    }
     let b = triangles
         .iter()
         .fold(Aabb::EMPTY, |b, t| b.union(t.bounds()));
+    if b.min.abs().max(b.max.abs()).max_element() > MAX_COORD {
+        // The first vertex past it, for the message.
+        for (i, t) in triangles.iter().enumerate() {
+            for v in &t.v {
+                if let Some(c) = v.to_array().into_iter().find(|c| c.abs() > MAX_COORD) {
+                    return Some(format!("vertex coordinate {c:e} of triangle {i}"));
+                }
+            }
+        }
+    }
     let extent = (b.max - b.min).max_element();
     (!triangles.is_empty() && extent < MIN_EXTENT)
         .then(|| format!("its largest extent is {extent:e}"))
