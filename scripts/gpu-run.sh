@@ -298,7 +298,10 @@ for t in $TESTS; do
 done
 
 # ---------------------------------------------------------------- validate
-RESERVE=$((T_BENCH + T_REPORT + T_KERNELS + T_WIDE + T_RENDER))
+# The issue's steps (tests, validate, bench and its report, render) hold time back for each other;
+# `kernels` and `wide` are extras that take what is left and hold none back (their budgets, 120 s
+# each in the dry preset where they need seconds, once pushed validate out of a dry run).
+RESERVE=$((T_BENCH + T_REPORT + T_RENDER))
 step validate "$T_VALIDATE" "$S" validate sibenik --validation "${DEV[@]}" "${VALIDATE_ARGS[@]}" --json "$WORK/validate.json"
 
 # ---------------------------------------------------------------- bench
@@ -312,18 +315,18 @@ if grep -q -- '--budget-s' <<<"$BHELP"; then BENCH+=(--budget-s "$KIT_BENCH_BUDG
 # shellcheck disable=SC2206
 [ -n "${KIT_BENCH_EXTRA:-}" ] && BENCH+=($KIT_BENCH_EXTRA)
 mkdir -p "$WORK/svg"
-RESERVE=$((T_REPORT + T_KERNELS + T_WIDE + T_RENDER))
+RESERVE=$((T_REPORT + T_RENDER))
 step bench "$T_BENCH" "${BENCH[@]}"
 # A JSON the bench wrote (whole, or per scene so far where the bench writes it as it goes) gets its
 # tables recomputed by `siroh bench-report` when this siroh has that command.
 if [ -s "$WORK/bench.json" ] && "$S" --help 2>/dev/null | grep -q 'bench-report'; then
-  RESERVE=$((T_KERNELS + T_WIDE + T_RENDER))
+  RESERVE=$T_RENDER
   step bench-report "$T_REPORT" "$S" bench-report "$WORK/bench.json" --md "$WORK/bench-report.md"
 fi
 
 # ---------------------------------------------------------------- kernels
 if [ "$T_KERNELS" -gt 0 ]; then
-  RESERVE=$((T_WIDE + T_RENDER))
+  RESERVE=$T_RENDER
   step kernels "$T_KERNELS" "$S" kernels sibenik conference --validation "${DEV[@]}" "${KERNELS_ARGS[@]}" \
     --json "$WORK/kernels.json" --md "$WORK/kernels.md"
 fi
