@@ -43,17 +43,13 @@ pub fn load_obj(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
     }
     // Materials are never loaded: a missing or broken `.mtl` cannot matter.
     let load_mtl = |_: &Path| Err(tobj::LoadError::OpenFileFailed);
+    let file = File::open(path).map_err(|source| SceneError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let loaded = if scan.clean {
-        let file = File::open(path).map_err(|source| SceneError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
         tobj::load_obj_buf(&mut BufReader::new(file), &options, load_mtl)
     } else {
-        let file = File::open(path).map_err(|source| SceneError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
         let mut text = String::new();
         scan_lines(path, BufReader::new(file), Some(&mut text))?;
         tobj::load_obj_buf(&mut text.as_bytes(), &options, load_mtl)
@@ -161,8 +157,9 @@ fn scan_lines(
         clean: true,
         skipped: 0,
     };
-    let mut counts = [0usize; 3]; // v, vt, vn defined so far
-                                  // One line buffer for the whole file: every load runs this scan first.
+    // v, vt, vn defined so far.
+    let mut counts = [0usize; 3];
+    // One line buffer for the whole file: every load runs this scan first.
     let mut bytes = Vec::new();
     let mut lossy;
     let mut line_no = 0;
