@@ -1,9 +1,9 @@
 //! The exact interior metric's slab integrals `∫_{R'_i} Ω_i(x) dx / 4π` (SPEC §2), accurate for
 //! nodes of any size.
 //!
-//! Three evaluations of the same integral: `interior_sum` (what `p_exact` calls) takes each
-//! axis's two faces from the **small-node expansion** (3, below) when its rigorous error bound
-//! allows, else each face from the closed form (1) or the face quadrature (2):
+//! Four evaluations of the same integral: `interior_sum` (what `p_exact` calls) takes each
+//! axis's two faces from the **small-node expansion** (4, below) when its rigorous error bound
+//! allows, else each face from the first of 1–3 that is accurate ([`face_integrals`]):
 //!
 //! 1. **Closed form**: the signed sum of the triple antiderivative `G(x, y, h)` over the 32 corner
 //!    combinations (face corners × slab lateral bounds × {0, depth}). Exact, but for a face much
@@ -11,27 +11,34 @@
 //!    `(L/ℓ)²` in relative precision. Each term's parts are summed in absolute value alongside, which
 //!    bounds the rounding error of the sum; the closed form is used only when that bound is below
 //!    [`CLOSED_FORM_MAX_REL_ERR`] of the result.
-//! 2. **Face quadrature** otherwise: by reciprocity the slab integral equals
+//! 2. **Split by depth**: the same sum taken as its `h = depth` part minus its `h = 0` part. The
+//!    `h = 0` part's terms scale with the lateral distances only, so it stays exact where a deep
+//!    slab (L = the depth) ruins the whole; the depth part is analytic at distance ≥ depth from the
+//!    face's corner lines and takes a few quadrature points when its own closed form is not
+//!    accurate. Used when both parts' error estimates stay below [`SPLIT_MAX_REL_ERR`] of the
+//!    result (issue D9: the faces of a flat or long scene's nodes, `ℓ × t` against slabs thousands
+//!    of `t` deep, took tens of thousands of quadrature points each).
+//! 3. **Face quadrature** otherwise: by reciprocity the slab integral equals
 //!    `∫∫_face f(a, b) da db / 4π` with `f(p) = ∫_slab h/|x − p|³ dx`, the "irradiance" of the slab
 //!    at the face point `p`. `f` is an 8-term signed sum of `M(x, y, h) = ∂x∂y G` at the slab's
-//!    corners relative to `p` — each term ~L and their sum ~L, so no catastrophic cancellation — and
-//!    it is analytic over the face except at the slab's lateral bounds (a weak `δ·ln δ` behaviour
-//!    where the face reaches them: a node touching the scene box) and at complex points at the
-//!    depth's or the other lateral bounds' distance from them. The face integral is a tensor
-//!    product of per-axis Gauss–Legendre rules whose panels are graded toward the slab's lateral
-//!    bounds ([`axis_rule`]): the integrand varies on the scale of a face point's distance to the
-//!    slab boundary, so that distance — not the face's size against the slab — sets the points
-//!    (issue 12: a face small against a long scene's largest dimension, or spanning a thin or
-//!    flat scene's thickness, varies on the smallest scale). A half-face touching the boundary
-//!    ends in a panel taken through the smoothstep substitution `s = 3t² − 2t³`, whose vanishing
-//!    derivative flattens the endpoint behaviour.
+//!    corners relative to `p` — each term ~L and their sum ~L, so no catastrophic cancellation.
+//!    Each corner's term is analytic over the face except on that corner's lateral lines (a weak
+//!    `δ·ln δ` behaviour where the face reaches them: a node touching the scene box) and at
+//!    complex points at the depth's or the corner's other lateral line's distance from them; so
+//!    each is integrated on its own, by a tensor product of per-axis Gauss–Legendre rules whose
+//!    panels are graded toward its own lines ([`corner_rule`]): the integrand varies on the scale
+//!    of a face point's distance to them, so that distance — not the face's size against the
+//!    slab — sets the points (issue 12: a face small against a long scene's largest dimension, or
+//!    spanning a thin or flat scene's thickness, varies on the smallest scale). A face touching a
+//!    line starts with a panel taken through the smoothstep substitution `s = 3t² − 2t³`, whose
+//!    vanishing derivative flattens the endpoint behaviour.
 //!
-//! 3. **Small-node expansion** (`pair_expansion`): the face quadrature's integrand expanded
+//! 4. **Small-node expansion** (`pair_expansion`): the face quadrature's integrand expanded
 //!    about the face centre (the corrected midpoint rule, exact for cubics) with a bound on the
 //!    remainder from bounds on the irradiance's fourth derivatives (edge and corner terms of the
 //!    slab), both faces of an axis at once; a face too large against its distance to the slab's
 //!    edges is cut into up to 16 sub-faces (`pair_expansion_within`). 36 corner terms per
-//!    node (an `atan` and two `ln` each), against 200–400 of the other two: 4× faster over real
+//!    node (an `atan` and two `ln` each), against 200–400 of the closed form or quadrature: 4× faster over real
 //!    trees, and where the bound is met the result is within [`EXPANSION_MAX_REL_ERR`] of them.
 //!
 //! Elementary functions are written in forms that stay accurate at the limits: `atanh(x/r)` is
@@ -44,7 +51,7 @@ use std::sync::OnceLock;
 use super::box3::Box3;
 
 /// Largest tolerated rounding-error bound of the 32-term closed form, relative to its value; above
-/// it the face quadrature is used.
+/// it the split by depth or the face quadrature is used.
 pub const CLOSED_FORM_MAX_REL_ERR: f64 = 1e-6;
 
 /// Faces smaller than this fraction of their slab's scale skip the closed form.
@@ -135,6 +142,7 @@ impl SlabFrame {
         }
     }
 
+    #[cfg(test)]
     fn closed_form(&self) -> (f64, f64) {
         let mut sum = 0.0;
         let mut mag = 0.0;
@@ -154,10 +162,13 @@ impl SlabFrame {
         (sum, mag)
     }
 
-    /// [`SlabFrame::closed_form`] at two depths `d` (the slabs beyond a node's two faces on one
-    /// axis share the face and lateral bounds: only the depth differs), the `h = 0` terms
-    /// computed once: per depth `(sum, mag)`; a depth ≤ 0 gives `(0, 0)`.
-    fn closed_form_pair(&self, d: [f64; 2]) -> [(f64, f64); 2] {
+    /// [`SlabFrame::closed_form`] split by depth, at two depths `d` (the slabs beyond a node's two
+    /// faces on one axis share the face and lateral bounds: only the depth differs): the `h = 0`
+    /// part `(Σ ±G(·,·,0), Σ |parts|)`, shared, and per depth the `h = d` part (a depth ≤ 0 gives
+    /// `(0, 0)`). A depth's closed form is its part minus the `h = 0` part, their magnitudes
+    /// summed.
+    fn closed_form_parts(&self, d: [f64; 2]) -> ((f64, f64), [(f64, f64); 2]) {
+        let mut zero = (0.0, 0.0);
         let mut out = [(0.0, 0.0); 2];
         for (a, sa) in [(self.a[1], 1.0), (self.a[0], -1.0)] {
             for (b, sb) in [(self.b[1], 1.0), (self.b[0], -1.0)] {
@@ -165,46 +176,84 @@ impl SlabFrame {
                     for (y, sy) in [(b - self.v[0], 1.0), (b - self.v[1], -1.0)] {
                         let (g_0, m_0) = g_term(x, y, 0.0);
                         let s: f64 = sa * sb * sx * sy;
+                        zero.0 += s * g_0;
+                        zero.1 += m_0;
                         for (o, &dk) in out.iter_mut().zip(&d) {
                             if dk > 0.0 {
                                 let (g_d, m_d) = g_term(x, y, dk);
-                                o.0 += s * (g_d - g_0);
-                                o.1 += m_d + m_0;
+                                o.0 += s * g_d;
+                                o.1 += m_d;
                             }
                         }
                     }
                 }
             }
         }
-        out
+        (zero, out)
     }
 
-    /// `f(a, b) = ∫_slab h/|x − p|³ dx` at face point `(a, b)`.
-    #[inline]
-    fn irradiance(&self, a: f64, b: f64) -> f64 {
-        let mut f = 0.0;
-        for (x, sx) in [(a - self.u[0], 1.0), (a - self.u[1], -1.0)] {
-            for (y, sy) in [(b - self.v[0], 1.0), (b - self.v[1], -1.0)] {
-                f += sx * sy * (m_term(x, y, self.d) - m_term(x, y, 0.0));
-            }
-        }
-        f
-    }
-
+    /// The face integral of the irradiance `f(a, b) = ∫_slab h/|x − p|³ dx = Σ ±(M(a − u_i, b − v_j,
+    /// d) − M(a − u_i, b − v_j, 0))` (module docs), one corner term at a time: the term of
+    /// slab corner `(u_i, v_j)` is singular only on the lines `a = u_i` and `b = v_j` (and at
+    /// complex points at distance `|b − v_j|` or the depth from the first, `|a − u_i|` or the depth
+    /// from the second), so each term gets its own tensor rule graded toward its own corner lines
+    /// only ([`corner_rule`]), not toward both lateral bounds of each axis: a face touching its
+    /// slab's lateral bounds on both axes (a node spanning a flat scene's thickness, or a long
+    /// scene's width) takes a quarter of the evaluations of one rule graded toward all four.
     fn quadrature(&self) -> f64 {
-        let gap = |f: [f64; 2], l: [f64; 2]| (f[0] - l[0]).min(l[1] - f[1]).max(0.0);
-        let qa = axis_rule(self.a, self.u, self.d.min(gap(self.b, self.v)));
-        let qb = axis_rule(self.b, self.v, self.d.min(gap(self.a, self.u)));
         let mut sum = 0.0;
-        for &(a, wa) in &qa {
-            let mut row = 0.0;
-            for &(b, wb) in &qb {
-                row += wb * self.irradiance(a, b);
+        for (ui, sx) in [(self.u[0], 1.0), (self.u[1], -1.0)] {
+            for (vj, sy) in [(self.v[0], 1.0), (self.v[1], -1.0)] {
+                let qa = corner_rule(self.a, ui, self.d.min(gap(self.b, vj)), 0.0);
+                let qb = corner_rule(self.b, vj, self.d.min(gap(self.a, ui)), 0.0);
+                let mut term = 0.0;
+                for &(a, wa) in &qa {
+                    let x = a - ui;
+                    let mut row = 0.0;
+                    for &(b, wb) in &qb {
+                        let y = b - vj;
+                        row += wb * (m_term(x, y, self.d) - m_term(x, y, 0.0));
+                    }
+                    term += wa * row;
+                }
+                sum += sx * sy * term;
             }
-            sum += wa * row;
         }
         sum
     }
+
+    /// One depth's part of the face integral alone: `Σ ±∫∫_face M(a − u_i, b − v_j, h)` at the
+    /// depth `h` (`h > 0`), by per-corner rules. `M(·,·,h)` is analytic on the real plane; its
+    /// singularities lie at distance ≥ `h` from a corner's lines, so the rules' panels are graded
+    /// by `hypot(distance, h)` ([`corner_rule`]'s `lift`): a slab deep against the face takes a
+    /// few points. Returns the sum and the sum of the corner terms' magnitudes (what bounds its
+    /// quadrature error).
+    fn depth_part_quadrature(&self, h: f64) -> (f64, f64) {
+        let (mut sum, mut mag) = (0.0, 0.0);
+        for (ui, sx) in [(self.u[0], 1.0), (self.u[1], -1.0)] {
+            for (vj, sy) in [(self.v[0], 1.0), (self.v[1], -1.0)] {
+                let qa = corner_rule(self.a, ui, h, h);
+                let qb = corner_rule(self.b, vj, h, h);
+                let mut term = 0.0;
+                for &(a, wa) in &qa {
+                    let x = a - ui;
+                    let mut row = 0.0;
+                    for &(b, wb) in &qb {
+                        row += wb * m_term(x, b - vj, h);
+                    }
+                    term += wa * row;
+                }
+                sum += sx * sy * term;
+                mag += term.abs();
+            }
+        }
+        (sum, mag)
+    }
+}
+
+/// Distance from the interval `f` to `bound` (0 when it lies inside).
+fn gap(f: [f64; 2], bound: f64) -> f64 {
+    (f[0] - bound).max(bound - f[1]).max(0.0)
 }
 
 /// `ln(1 / tolerance)` of one Gauss–Legendre panel: the point count is chosen so that the
@@ -219,8 +268,9 @@ const TOUCH_REL: f64 = 1.0 / 64.0;
 /// Largest panel length of the graded rule relative to the panel's distance to the boundary.
 const GRADE: f64 = 1.0;
 
-/// Points of the smoothstep panel at a (nearly) touching end.
-const SMOOTH_POINTS: usize = 8;
+/// Points of the smoothstep panel at a (nearly) touching end (8 left the per-corner rules of a
+/// long face touching its bound up to 9e-6 off; 12 keep them within 1.3e-6 of a 3×-finer rule).
+const SMOOTH_POINTS: usize = 12;
 
 /// Gauss–Legendre points for a panel of length `len` whose nearest singularity of the integrand
 /// lies at distance `dist` beyond its end: the Bernstein ellipse through it has
@@ -234,38 +284,56 @@ fn panel_points(len: f64, dist: f64) -> usize {
     ((PANEL_LN_TOL / (2.0 * rho.ln())).ceil() as usize).clamp(1, 16)
 }
 
-/// Quadrature points and weights over the face interval `face` inside the slab's lateral interval
-/// `lat`; `c` is the smallest distance, across the face, to the other singular lines (the depth
-/// and the other axis's lateral bounds).
+/// Quadrature points and weights over the face interval `face` for one corner term of the
+/// irradiance: `bound` is the corner's lateral bound on this axis (outside the face or at its
+/// end), `c` the smallest distance, across the face, to the term's other singular lines (the depth
+/// and the corner's bound on the other axis).
 ///
-/// Along one face axis the irradiance is analytic except at the slab's lateral bounds `lat[0]`,
-/// `lat[1]` (`x·ln x` behaviour there) and at complex points `bound ± i·c'` with `c'` the depth
-/// or the distance to the other axis's bounds (`r = 0`, the `atan`'s poles): every singularity
-/// lies at least as far from a face point as the nearer bound, and near a touching bound the
-/// integrand also varies on the scale `c`. So the point count must come from the face's width
-/// against its distance to the slab's lateral boundary (and `c`), not against the slab's size (a
-/// face spanning a thin scene's whole thickness, or one near a side of a long scene, varies across
-/// its whole width). The face is split at the point equidistant from both bounds; each half is
-/// integrated by panels graded geometrically toward its bound (each no longer than `GRADE` × its
-/// distance to the bound, points from [`panel_points`]); a half touching its bound, or within
-/// [`TOUCH_REL`] of its length, ends in a smoothstep panel (`s = 3t² − 2t³`, whose vanishing
-/// derivative flattens the endpoint behaviour) of length `c` (at least `TOUCH_REL` of the half).
-fn axis_rule(face: [f64; 2], lat: [f64; 2], c: f64) -> Vec<(f64, f64)> {
+/// Along one face axis a corner term is analytic except at `bound` (`x·ln x` behaviour there)
+/// and at complex points `bound ± i·c'` with `c'` the depth or the distance to the other axis's
+/// bound (`r = 0`, the `atan`'s poles): every singularity lies at least as far from a face point
+/// as `bound`, and near a touching bound the term also varies on the scale `c`. So the point count
+/// comes from the face's width against its distance to `bound` (and `c`), not against the slab's
+/// size (a face spanning a thin scene's whole thickness, or one near a side of a long scene,
+/// varies across its whole width). The face is integrated by panels graded geometrically toward
+/// `bound` (each no longer than `GRADE` × its distance to it, points from [`panel_points`]); a
+/// face touching it, or within [`TOUCH_REL`] of its length, starts with a smoothstep panel
+/// (`s = 3t² − 2t³`, whose vanishing derivative flattens the endpoint behaviour) of length `c`
+/// (at least `TOUCH_REL` of the face). With `lift > 0` (one depth's part alone, analytic on the
+/// real line) every distance is taken as `hypot(distance, lift)`.
+fn corner_rule(face: [f64; 2], bound: f64, c: f64, lift: f64) -> Vec<(f64, f64)> {
     let w = face[1] - face[0];
-    if w.is_nan() || w <= 0.0 {
-        return Vec::new();
-    }
-    let mid = (0.5 * (lat[0] + lat[1])).clamp(face[0], face[1]);
     let mut out = Vec::new();
-    let gaps = [(face[0] - lat[0]).max(0.0), (lat[1] - face[1]).max(0.0)];
-    graded_half(&mut out, face[0], mid - face[0], gaps[0], c, 1.0);
-    graded_half(&mut out, face[1], face[1] - mid, gaps[1], c, -1.0);
+    if w.is_nan() || w <= 0.0 {
+        return out;
+    }
+    if bound <= face[0] {
+        graded_half(&mut out, face[0], w, face[0] - bound, c, 1.0, lift);
+    } else {
+        graded_half(
+            &mut out,
+            face[1],
+            w,
+            (bound - face[1]).max(0.0),
+            c,
+            -1.0,
+            lift,
+        );
+    }
     out
 }
 
 /// Points over `edge + dir·[0, len]`, the integrand's real singularity at `edge − dir·gap` and
 /// complex ones at distance `c` from it.
-fn graded_half(out: &mut Vec<(f64, f64)>, edge: f64, len: f64, gap: f64, c: f64, dir: f64) {
+fn graded_half(
+    out: &mut Vec<(f64, f64)>,
+    edge: f64,
+    len: f64,
+    gap: f64,
+    c: f64,
+    dir: f64,
+    lift: f64,
+) {
     if len.is_nan() || len <= 0.0 {
         return;
     }
@@ -281,13 +349,13 @@ fn graded_half(out: &mut Vec<(f64, f64)>, edge: f64, len: f64, gap: f64, c: f64,
         }
     };
     let mut s0 = 0.0;
-    if gap < TOUCH_REL * len {
+    if gap.hypot(lift) < TOUCH_REL * len {
         let e = c.max(TOUCH_REL * len).min(len);
         push(0.0, e, SMOOTH_POINTS, true);
         s0 = e;
     }
     while s0 < len {
-        let dist = gap + s0;
+        let dist = (gap + s0).hypot(lift);
         let s1 = (s0 + GRADE * dist).min(len);
         push(s0, s1, panel_points(s1 - s0, dist), false);
         s0 = s1;
@@ -330,68 +398,118 @@ fn gl_rule(n: usize) -> Vec<(f64, f64)> {
     out
 }
 
-/// [`slab_integral`] of both faces of `node` (inside `s`) perpendicular to axis `ax`, summed:
-/// the same choices per face, the closed forms' `h = 0` terms shared
-/// ([`SlabFrame::closed_form_pair`]).
+/// Largest estimated error, relative to the result, of a slab integral taken as its depth part
+/// minus its `h = 0` part ([`face_integrals`]); above it the whole-irradiance quadrature is used.
+const SPLIT_MAX_REL_ERR: f64 = 2e-6;
+
+/// Error of [`SlabFrame::depth_part_quadrature`] relative to the sum of its corner terms'
+/// magnitudes, as [`face_integrals`] estimates it: 4× the worst difference from the closed form
+/// measured for the per-panel tolerance `e^(−PANEL_LN_TOL)` (tests).
+const QUADRATURE_REL_ERR: f64 = 1e-5;
+
+/// The face integrals (`4π ×` the slab integrals) of `frame`'s face at the depths `d` (the two
+/// slabs beyond a node's faces on one axis share the face and the lateral bounds; a depth ≤ 0
+/// gives 0). Each depth takes the first of:
+///
+/// 1. the **closed form**, when its rounding bound is below [`CLOSED_FORM_MAX_REL_ERR`];
+/// 2. the **split by depth**: the integral is `P(d) − P(0)`, `P(h) = Σ ±∫∫_face M(·,·,h)`. The
+///    closed form's cancellation comes from its largest scale cubed: `P(0)` has only the lateral
+///    scale (not the depth), so it is often exact where the whole is not, and `P(d)` is analytic
+///    at distance ≥ d from the face's corner lines, so a slab at least as deep as the face is
+///    wide takes it from a few quadrature points ([`SlabFrame::depth_part_quadrature`]) when its
+///    own closed form is not accurate. `P(0)` is shared by both depths. Used when the two parts'
+///    error estimates stay below [`SPLIT_MAX_REL_ERR`] of the result (they cancel when the slab
+///    is shallow against the face);
+/// 3. the **face quadrature** of the whole irradiance ([`SlabFrame::quadrature`]).
+///
+/// A node spanning a flat scene's thickness has faces `ℓ × t` touching the slab's lateral bounds
+/// on both axes, in slabs thousands of `t` deep: 2 beats 3 there by two orders of magnitude.
+fn face_integrals(frame: &SlabFrame, d: [f64; 2]) -> [f64; 2] {
+    let mut out = [0.0; 2];
+    if frame.a[1] <= frame.a[0] || frame.b[1] <= frame.b[0] || (d[0] <= 0.0 && d[1] <= 0.0) {
+        return out;
+    }
+    let w = (frame.a[1] - frame.a[0]).max(frame.b[1] - frame.b[0]);
+    let lat = (frame.u[1] - frame.u[0]).max(frame.v[1] - frame.v[0]);
+    // A face below QUADRATURE_ONLY_REL of a part's scale would fail that part's error bound
+    // anyway (it loses ~(L/ℓ)² in precision): its closed form is not evaluated.
+    let parts = (w >= QUADRATURE_ONLY_REL * lat).then(|| frame.closed_form_parts(d));
+    for (k, &dk) in d.iter().enumerate() {
+        if dk <= 0.0 {
+            continue;
+        }
+        let f = SlabFrame { d: dk, ..*frame };
+        let closed_d = w >= QUADRATURE_ONLY_REL * lat.max(dk);
+        out[k] = parts
+            .and_then(|(zero, depth)| {
+                let (sum, mag) = (depth[k].0 - zero.0, depth[k].1 + zero.1);
+                if closed_d && 16.0 * EPS * mag <= CLOSED_FORM_MAX_REL_ERR * sum.abs() {
+                    return Some(sum);
+                }
+                split_by_depth(&f, zero, closed_d.then_some(depth[k]), w)
+            })
+            .unwrap_or_else(|| f.quadrature());
+    }
+    out
+}
+
+/// Step 2 of [`face_integrals`] for `f` (its depth `f.d`): `P(d) − P(0)` from the `h = 0` part's
+/// closed form `zero` (sum, magnitudes) and the depth part's closed form `depth` (when evaluated)
+/// or quadrature (when the slab is at least as deep as the face's width `w`); `None` when the
+/// error estimates exceed [`SPLIT_MAX_REL_ERR`] of the result.
+fn split_by_depth(
+    f: &SlabFrame,
+    zero: (f64, f64),
+    depth: Option<(f64, f64)>,
+    w: f64,
+) -> Option<f64> {
+    let e0 = 16.0 * EPS * zero.1;
+    let accept = |p: f64, e: f64| {
+        let total = p - zero.0;
+        (e0 + e <= SPLIT_MAX_REL_ERR * total.abs()).then_some(total)
+    };
+    if let Some(v) = depth.and_then(|(p, m)| accept(p, 16.0 * EPS * m)) {
+        return Some(v);
+    }
+    // (NaN-safe: a NaN estimate is not accurate.)
+    let zero_accurate = e0 <= SPLIT_MAX_REL_ERR * zero.0.abs();
+    if f.d < w || !zero_accurate {
+        return None;
+    }
+    let (p, m) = f.depth_part_quadrature(f.d);
+    accept(p, QUADRATURE_REL_ERR * m)
+}
+
+/// [`split_by_depth`] for the face of `node` facing `slab` (the parts' closed forms evaluated
+/// whatever the face's size), and the whole-irradiance quadrature it replaces.
+#[cfg(test)]
+pub(crate) fn split_and_quadrature(node: &Box3, slab: &Box3, ax: usize) -> (Option<f64>, f64) {
+    let f = SlabFrame::new(node, slab, ax);
+    let w = (f.a[1] - f.a[0]).max(f.b[1] - f.b[0]);
+    let (zero, depth) = f.closed_form_parts([f.d, 0.0]);
+    (
+        split_by_depth(&f, zero, Some(depth[0]), w).map(|v| v / (4.0 * PI)),
+        f.quadrature() / (4.0 * PI),
+    )
+}
+
+/// [`slab_integral`] of both faces of `node` (inside `s`) perpendicular to axis `ax`, summed
+/// ([`face_integrals`] at both depths).
 fn slab_integral_pair(node: &Box3, s: &Box3, ax: usize) -> f64 {
     let mut slab = *s;
     slab.hi[ax] = node.lo[ax];
     let frame = SlabFrame::new(node, &slab, ax);
     let d = [node.lo[ax] - s.lo[ax], s.hi[ax] - node.hi[ax]];
-    if frame.a[1] <= frame.a[0] || frame.b[1] <= frame.b[0] || (d[0] <= 0.0 && d[1] <= 0.0) {
-        return 0.0;
-    }
-    let w = (frame.a[1] - frame.a[0]).max(frame.b[1] - frame.b[0]);
-    let lat = (frame.u[1] - frame.u[0]).max(frame.v[1] - frame.v[0]);
-    let closed = if w < QUADRATURE_ONLY_REL * lat.max(d[0]).max(d[1]) {
-        None
-    } else {
-        Some(frame.closed_form_pair(d))
-    };
-    let mut total = 0.0;
-    for (k, &dk) in d.iter().enumerate() {
-        if dk <= 0.0 {
-            continue;
-        }
-        let f = SlabFrame { d: dk, ..frame };
-        let scale = lat.max(dk);
-        let value = match closed {
-            Some(c)
-                if w >= QUADRATURE_ONLY_REL * scale
-                    && 16.0 * EPS * c[k].1 <= CLOSED_FORM_MAX_REL_ERR * c[k].0.abs() =>
-            {
-                c[k].0
-            }
-            _ => f.quadrature(),
-        };
-        total += (value / (4.0 * PI)).max(0.0);
-    }
-    total
+    face_integrals(&frame, d)
+        .iter()
+        .map(|v| (v / (4.0 * PI)).max(0.0))
+        .sum()
 }
 
 /// `∫_{slab} Ω(x)/4π dx` for the face of `node` perpendicular to axis `ax` that faces `slab`.
 pub(crate) fn slab_integral(node: &Box3, slab: &Box3, ax: usize) -> f64 {
     let frame = SlabFrame::new(node, slab, ax);
-    if frame.a[1] <= frame.a[0] || frame.b[1] <= frame.b[0] || frame.d <= 0.0 {
-        return 0.0;
-    }
-    // A face below QUADRATURE_ONLY_REL of the slab's scale would fail the closed form's error
-    // bound anyway (it loses ~(L/ℓ)² in precision): go straight to the quadrature.
-    let w = (frame.a[1] - frame.a[0]).max(frame.b[1] - frame.b[0]);
-    let scale = (frame.u[1] - frame.u[0])
-        .max(frame.v[1] - frame.v[0])
-        .max(frame.d);
-    let value = if w < QUADRATURE_ONLY_REL * scale {
-        frame.quadrature()
-    } else {
-        let (sum, mag) = frame.closed_form();
-        if 16.0 * EPS * mag <= CLOSED_FORM_MAX_REL_ERR * sum.abs() {
-            sum
-        } else {
-            frame.quadrature()
-        }
-    };
-    (value / (4.0 * PI)).max(0.0)
+    (face_integrals(&frame, [frame.d, 0.0])[0] / (4.0 * PI)).max(0.0)
 }
 
 #[cfg(test)]

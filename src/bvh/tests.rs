@@ -201,6 +201,74 @@ fn quadrature_matches_closed_form_on_random_anisotropic_boxes() {
     assert!(compared >= 700, "only {compared} slabs compared");
 }
 
+/// The split by depth (`exact::face_integrals` step 2: the depth part minus the `h = 0` part)
+/// against the whole-irradiance face quadrature, on the scenes it exists for — flat (one edge
+/// 1e-6 … 1e-3 of the others), long (one edge 1e2 … 1e4 times the others) and random — with nodes
+/// spanning the thin axes, touching the boundary, or anywhere: wherever it is accepted it agrees
+/// to 1e-5 (measured: 1.3e-6 at worst), and it is accepted on at least a third of the slabs (2,215
+/// of 3,172).
+#[test]
+fn split_by_depth_matches_the_face_quadrature() {
+    let mut rng = Rng::new(4242);
+    let (mut compared, mut worst, mut slabs) = (0usize, 0.0f64, 0usize);
+    for case in 0..900 {
+        let kind = case % 3;
+        let mut ext = DVec3::splat(1.0);
+        let thin = (rng.f64() * 3.0) as usize % 3;
+        for k in 0..3 {
+            ext[k] = 10f64.powf(2.0 * rng.f64() - 1.0);
+        }
+        match kind {
+            0 => ext[thin] *= 10f64.powf(-3.0 - 3.0 * rng.f64()),
+            1 => ext[thin] *= 10f64.powf(2.0 + 2.0 * rng.f64()),
+            _ => {}
+        }
+        let s = Box3::new(DVec3::ZERO, ext);
+        let (mut lo, mut hi) = (DVec3::ZERO, DVec3::ZERO);
+        for k in 0..3 {
+            let e = ext[k];
+            let size = e * 10f64.powf(-3.0 * rng.f64());
+            let mode = rng.f64();
+            let a = if (kind == 0 && k == thin) || mode < 0.1 {
+                lo[k] = 0.0;
+                hi[k] = e;
+                continue;
+            } else if mode < 0.35 {
+                0.0
+            } else if mode < 0.6 {
+                e - size
+            } else {
+                rng.f64() * (e - size)
+            };
+            lo[k] = a.clamp(0.0, e - size);
+            hi[k] = (lo[k] + size).min(e);
+        }
+        let n = Box3::new(lo, hi);
+        for (ax, slab) in metric::slabs(&n, &s) {
+            if slab.volume() <= 0.0 {
+                continue;
+            }
+            slabs += 1;
+            let (split, quad) = exact::split_and_quadrature(&n, &slab, ax);
+            let Some(v) = split else { continue };
+            let e = rel(v, quad);
+            worst = worst.max(e);
+            compared += 1;
+            assert!(
+                e <= 1e-5,
+                "scene {ext:?} node {n:?} axis {ax}: split {v} quadrature {quad} (rel {e:.1e})"
+            );
+        }
+    }
+    eprintln!(
+        "split accepted on {compared} of {slabs} slabs, worst relative difference {worst:.1e}"
+    );
+    assert!(
+        compared * 3 >= slabs,
+        "split accepted on only {compared} of {slabs} slabs"
+    );
+}
+
 #[test]
 fn exact_metric_matches_monte_carlo() {
     // Origins uniform in S, directions uniform; a one-sided infinite ray visits N when it meets it
