@@ -17,6 +17,14 @@
 //! depends on the input tree alone (one fixed order, no threads, ties to the first candidate).
 //! Passes repeat until one lowers the cost by less than [`OptimizeConfig::min_gain`] (relative) or
 //! [`OptimizeConfig::max_passes`] have run.
+//!
+//! **Incremental passes.** After the first pass a treelet is formed again only at a node whose
+//! subtree changed since it was last examined (`stale`): the treelet and its optimum depend on the
+//! subtree alone, so skipping the others changes nothing. Reinsertion, whose search reads the whole
+//! tree, tries only the nodes near the last pass's changes (`dirty`: a node changed, or its parent
+//! or sibling did) — a heuristic, so a pass of that kind gaining less than the minimum is followed
+//! by one that tries every node, and only such a pass can stop the optimizer. Measured on Sibenik
+//! and Conference (docs/RESULTS.md, 2026-12-23): the same or lower costs in 0.55–0.6× the time.
 
 use std::time::Instant;
 
@@ -43,6 +51,15 @@ pub struct OptimizeConfig {
     pub max_passes: u32,
     /// Stop when a pass lowers the cost by less than this fraction of it.
     pub min_gain: f64,
+    /// Incremental passes (module docs): treelets only over changed subtrees, reinsertion only
+    /// near changes with a confirming pass over every node. Off: every pass visits every node
+    /// (the reference the tests compare with).
+    #[serde(default = "yes")]
+    pub incremental: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for OptimizeConfig {
@@ -51,8 +68,9 @@ impl Default for OptimizeConfig {
             treelets: true,
             treelet_leaves: 7,
             reinsertion: true,
-            max_passes: 8,
+            max_passes: 16,
             min_gain: 1e-4,
+            incremental: true,
         }
     }
 }
@@ -207,6 +225,9 @@ pub fn optimize(
     let mut cost = initial_cost;
     for pass in 1..=opt.max_passes {
         let t = Instant::now();
+        // Whether this pass's reinsertion tries every node (the first, and the confirming pass
+        // below) or only those near the last pass's changes.
+        let full = o.dirty.is_none();
         let (treelets, rewritten) = if opt.treelets { o.pass() } else { (0, 0) };
         let treelet_ms = t.elapsed().as_secs_f64() * 1e3;
         let (tried, moved) = if opt.reinsertion {
@@ -234,6 +255,12 @@ pub fn optimize(
         // NaN-safe: a NaN gain stops too.
         let gained = gain > opt.min_gain * cost.abs();
         if !gained {
+            // A pass that tried only the nodes near changes is confirmed by one that tries all:
+            // the search stops where no node anywhere moves for the minimum gain.
+            if opt.reinsertion && !full && gain.is_finite() {
+                o.dirty = None;
+                continue;
+            }
             break;
         }
     }
@@ -264,6 +291,16 @@ struct Optimizer<'a> {
     h: Vec<u32>,
     /// Best left subset of each subset, or 0 for "collapse to a leaf".
     choice: Vec<u32>,
+    /// Nodes a treelet rewrite or a reinsertion changed since the last reinsertion pass (`None`:
+    /// every node, before the first).
+    dirty: Option<Vec<bool>>,
+    /// Whether a node's subtree may have changed since its treelet was last examined (upward
+    /// closed: a stale node's parent is stale). A treelet over an unchanged subtree is the same
+    /// treelet with the same optimum, so the treelet pass skips it; one rejected only by the
+    /// depth cap stays stale (its depth can shrink).
+    stale: Vec<bool>,
+    /// [`OptimizeConfig::incremental`].
+    incremental: bool,
 }
 
 impl<'a> Optimizer<'a> {
@@ -299,6 +336,7 @@ impl<'a> Optimizer<'a> {
             }
         }
         let m = 1usize << k;
+        let n_nodes = nodes.len();
         let mut o = Self {
             nodes,
             root: 0,
@@ -311,6 +349,9 @@ impl<'a> Optimizer<'a> {
             c: vec![0.0; m],
             h: vec![0; m],
             choice: vec![0; m],
+            dirty: None,
+            stale: vec![true; n_nodes],
+            incremental: opt.incremental,
         };
         o.resum();
         o
@@ -342,6 +383,9 @@ impl<'a> Optimizer<'a> {
         }
         let (mut treelets, mut rewritten) = (0u64, 0u64);
         for &r in &post {
+            if !self.stale[r as usize] {
+                continue;
+            }
             treelets += 1;
             if self.restructure(r, depth[r as usize]) {
                 rewritten += 1;
@@ -431,7 +475,11 @@ impl<'a> Optimizer<'a> {
         let fu = full as usize;
         let old = root_node.cost;
         let cheaper = self.c[fu] < old - 1e-12 * old.abs();
-        if !cheaper || depth + self.h[fu] > self.cfg.max_depth {
+        if !cheaper {
+            self.stale[root as usize] = !self.incremental;
+            return false;
+        }
+        if depth + self.h[fu] > self.cfg.max_depth {
             return false;
         }
         // Rewrite: the root keeps its index, the other opened nodes are reused in order.
@@ -477,7 +525,35 @@ impl<'a> Optimizer<'a> {
         for &(idx, _) in post.iter().rev() {
             self.sum(idx);
         }
+        for &i in inner.iter().chain(&leaves) {
+            self.mark(i);
+        }
+        // Its subtree changed: the root and every ancestor are examined again (the ancestors
+        // later in this pass, the root's rewritten treelet in the next).
+        for &i in &inner {
+            self.stale[i as usize] = true;
+        }
+        self.make_stale_up(root);
         true
+    }
+
+    /// Marks `i` and its ancestors stale, up to the first that already is.
+    fn make_stale_up(&mut self, mut i: u32) {
+        while i != NONE {
+            self.stale[i as usize] = true;
+            let par = self.nodes[i as usize].parent;
+            if par == NONE || self.stale[par as usize] {
+                break;
+            }
+            i = par;
+        }
+    }
+
+    /// Records that node `i` changed (see [`Self::dirty`]).
+    fn mark(&mut self, i: u32) {
+        if let Some(d) = &mut self.dirty {
+            d[i as usize] = true;
+        }
     }
 
     /// Subtree sums (primitive count, cost, height) of every traversed node, children first.
@@ -524,9 +600,25 @@ impl<'a> Optimizer<'a> {
     fn reinsertion_pass(&mut self) -> (u64, u64) {
         let mut cand = Vec::with_capacity(self.nodes.len());
         let mut stack = vec![(self.root, 0u32)];
+        // After the first pass only nodes near a change are tried: a node changed since the last
+        // reinsertion pass, or whose parent or sibling did.
+        let dirty = if self.incremental {
+            self.dirty.replace(vec![false; self.nodes.len()])
+        } else {
+            None
+        };
+        let near = |i: u32, nodes: &[Node]| {
+            let Some(d) = &dirty else { return true };
+            let par = nodes[i as usize].parent;
+            d[i as usize]
+                || (par != NONE
+                    && (d[par as usize]
+                        || d[nodes[par as usize].left as usize]
+                        || d[nodes[par as usize].right as usize]))
+        };
         while let Some((i, d)) = stack.pop() {
             let nd = self.nodes[i as usize];
-            if d >= 2 {
+            if d >= 2 && near(i, &self.nodes) {
                 cand.push(i);
             }
             if !nd.leaf {
@@ -676,6 +768,17 @@ impl<'a> Optimizer<'a> {
         self.nodes[n as usize].parent = par;
         self.nodes[x as usize].parent = par;
         self.refit_up(par);
+        if moved {
+            for i in [n, par, sib, x, g, xp] {
+                if i != NONE {
+                    self.mark(i);
+                }
+            }
+            // Both places' subtrees changed (the new node `par` over `x` and `n`, and `g`, which
+            // lost it).
+            self.make_stale_up(par);
+            self.make_stale_up(g);
+        }
         moved
     }
 
@@ -867,6 +970,47 @@ mod tests {
                     optimize(&greedy, &cfg, &OptimizeConfig::default(), &mut |_| {}).unwrap();
                 assert_eq!(t.nodes, again.nodes);
                 assert_eq!(t.prim_order, again.prim_order);
+            }
+        }
+    }
+
+    /// Skipping the treelets over unchanged subtrees changes nothing: treelet-only passes give
+    /// the same tree, pass by pass, with incremental passes as without, under SAH and SIROH and
+    /// with a tight depth cap (whose rejected treelets stay stale), while examining fewer treelets.
+    #[test]
+    fn incremental_treelet_passes_are_exact() {
+        let mut rng = Rng::new(18);
+        for (n, max_depth) in [(4000, MAX_DEPTH_TEST), (2000, 12)] {
+            let tris =
+                random_triangles(&mut rng, n, &Aabb::new(Vec3::ZERO, Vec3::splat(40.0)), 3.0);
+            let boxes = boxes_of(&tris);
+            for h in [Heuristic::Sah, Heuristic::Siroh] {
+                let cfg = BuildConfig {
+                    heuristic: h,
+                    max_depth,
+                    ..BuildConfig::default()
+                };
+                let greedy = build(&boxes, &cfg).unwrap();
+                let run = |incremental: bool| {
+                    let opt = OptimizeConfig {
+                        reinsertion: false,
+                        min_gain: 0.0,
+                        incremental,
+                        ..OptimizeConfig::default()
+                    };
+                    let mut passes = Vec::new();
+                    let (t, _) = optimize(&greedy, &cfg, &opt, &mut |r| passes.push(*r)).unwrap();
+                    (t, passes)
+                };
+                let (a, pa) = run(true);
+                let (b, pb) = run(false);
+                assert_eq!(a.nodes, b.nodes, "{h} n {n}");
+                assert_eq!(a.prim_order, b.prim_order);
+                let costs = |p: &[PassReport]| p.iter().map(|r| r.cost).collect::<Vec<_>>();
+                assert_eq!(costs(&pa), costs(&pb));
+                assert!(pa.len() >= 2, "{h}: {} passes", pa.len());
+                let examined = |p: &[PassReport]| p.iter().map(|r| r.treelets).sum::<u64>();
+                assert!(examined(&pa) < examined(&pb), "{h}: no treelet skipped");
             }
         }
     }

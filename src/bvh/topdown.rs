@@ -122,8 +122,13 @@ pub fn build_with_progress(
             let (t2, _) = optimize(&kicked, &under, &opt, on_pass)?;
             let c2 = t2.cost(cfg.heuristic, cfg);
             if c2 < *c {
+                // Kept however small the gain; a new round only after a gain of at least the
+                // optimizer's minimum per pass (else the round's remaining kicks are tried).
+                let again = *c - c2 > opt.min_gain * c2.abs();
                 best = Some((c2, t2));
-                continue 'rounds;
+                if again {
+                    continue 'rounds;
+                }
             }
         }
         break;

@@ -37,7 +37,7 @@ pub struct BuildArgs {
     pub max_leaf: Option<u32>,
     /// Optimize the tree after the top-down build, under the same metric: treelet restructuring
     /// (Karras & Aila 2013, 7-leaf treelets, optimal by dynamic programming) with leaf collapse,
-    /// then reinsertion (Bittner et al. 2013), passes until one gains < 0.01 %, from two starts
+    /// then reinsertion (Bittner et al. 2013), passes until one over every node gains < 0.01 %, from two starts
     /// with an iterated local search (README "Commands"). Prints the cost after each pass.
     #[arg(long)]
     pub optimize: bool,
