@@ -34,7 +34,6 @@
 
 use std::collections::VecDeque;
 
-use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::bvh::{BuildConfig, Heuristic, Metric, WideBvh, WideKind};
@@ -568,7 +567,7 @@ impl CwBvh {
             c
         };
         let children: f64 = if h == Heuristic::Exact {
-            self.nodes.par_iter().map(per_node).sum()
+            crate::stats::det_par_sum(&self.nodes, per_node)
         } else {
             self.nodes.iter().map(per_node).sum()
         };

@@ -307,9 +307,46 @@ pub fn is_stable(values: &[f64], window: usize, tolerance: f64) -> bool {
     lo > 0.0 && hi.is_finite() && hi / lo - 1.0 <= tolerance
 }
 
+/// Items per chunk of [`det_par_sum`].
+const DET_SUM_CHUNK: usize = 4096;
+
+/// `Σ f(item)` over `items` on the rayon pool, the same value for any thread count and schedule:
+/// each fixed chunk of [`DET_SUM_CHUNK`] items is summed in order, then the chunk sums in order.
+/// (Rayon's own `sum` associates by how the work was split and stolen, so two runs can differ in
+/// the last bits, and a choice between two nearly equal costs then flips from run to run.)
+pub fn det_par_sum<T: Sync>(items: &[T], f: impl Fn(&T) -> f64 + Sync) -> f64 {
+    use rayon::prelude::*;
+    let parts: Vec<f64> = items
+        .par_chunks(DET_SUM_CHUNK)
+        .map(|c| c.iter().map(&f).sum::<f64>())
+        .collect();
+    parts.iter().sum()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The same sum, bit for bit, on pools of 1, 2, 3 and 8 threads, for values whose order
+    /// matters in f64 (magnitudes 1e-8 … 1e8).
+    #[test]
+    fn det_par_sum_is_the_same_for_any_pool() {
+        let mut rng = SplitMix64(5);
+        let v: Vec<f64> = (0..100_003)
+            .map(|_| (rng.unit() - 0.5) * 10f64.powf(16.0 * rng.unit() - 8.0))
+            .collect();
+        let sums: Vec<u64> = [1, 2, 3, 8]
+            .iter()
+            .map(|&t| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(t)
+                    .build()
+                    .unwrap();
+                pool.install(|| det_par_sum(&v, |&x| x)).to_bits()
+            })
+            .collect();
+        assert!(sums.windows(2).all(|w| w[0] == w[1]), "{sums:?}");
+    }
 
     /// One paired sample (one frame, one round) has a zero-width interval: never "resolved", and
     /// its verdict says so; two samples of the same ratio are resolved.

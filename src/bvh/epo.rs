@@ -274,6 +274,9 @@ fn triangle_area(t: &[DVec3; 3]) -> f64 {
 /// Per-triangle sums: (inner area, leaf area, leaf area × count).
 type Sums = (f64, f64, f64);
 
+/// Triangles per chunk of the EPO sum.
+const EPO_CHUNK: usize = 1024;
+
 fn add(a: Sums, b: Sums) -> Sums {
     (a.0 + b.0, a.1 + b.1, a.2 + b.2)
 }
@@ -335,13 +338,21 @@ impl View {
             (0.0, 0.0, 0.0)
         } else {
             let depths = self.nodes.iter().map(|n| n.depth).max().unwrap_or(0) as usize + 1;
-            (0..self.tris.len())
+            // Fixed chunks summed in order, then the chunk sums in order: the same value for
+            // any thread count and schedule (a rayon `reduce` associates as the work was stolen).
+            let n = self.tris.len();
+            let parts: Vec<Sums> = (0..n.div_ceil(EPO_CHUNK))
                 .into_par_iter()
                 .map_init(
                     || (vec![u32::MAX; depths], Vec::with_capacity(2 * depths)),
-                    |(path, stack), k| self.foreign_area(k, path, stack),
+                    |(path, stack), c| {
+                        (c * EPO_CHUNK..((c + 1) * EPO_CHUNK).min(n))
+                            .map(|k| self.foreign_area(k, path, stack))
+                            .fold((0.0, 0.0, 0.0), add)
+                    },
                 )
-                .reduce(|| (0.0, 0.0, 0.0), add)
+                .collect();
+            parts.into_iter().fold((0.0, 0.0, 0.0), add)
         };
         let norm = |x: f64| {
             if total_area > 0.0 {

@@ -1,6 +1,5 @@
 //! Tree statistics: shape, and the tree's cost under every metric (SPEC §6 field names).
 
-use rayon::prelude::*;
 use serde::Serialize;
 
 use super::metric::Metric;
@@ -46,7 +45,7 @@ impl Bvh {
             }
         };
         if heuristic == Heuristic::Exact {
-            self.nodes.par_iter().map(per_node).sum()
+            crate::stats::det_par_sum(&self.nodes, per_node)
         } else {
             self.nodes.iter().map(per_node).sum()
         }

@@ -350,7 +350,7 @@ impl WideBvh {
             c
         };
         if h == Heuristic::Exact {
-            self.nodes.par_iter().map(per_node).sum()
+            crate::stats::det_par_sum(&self.nodes, per_node)
         } else {
             self.nodes.iter().map(per_node).sum()
         }

@@ -42,6 +42,9 @@ pub const MAX_COORD: f32 = (1u64 << 36) as f32;
 /// scale overflows.
 pub const MIN_EXTENT: f32 = 1.0 / (1u64 << 32) as f32;
 
+// `SceneError::OutOfRange`'s message states both limits in words: it must change with them.
+const _: () = assert!(MAX_COORD == 68_719_476_736.0 && MIN_EXTENT == 2.328_306_4e-10);
+
 /// Environment variable naming the directory that holds the real scenes' meshes.
 pub const SCENE_DIR_ENV: &str = "SIROH_SCENE_DIR";
 
