@@ -269,6 +269,69 @@ fn split_by_depth_matches_the_face_quadrature() {
     );
 }
 
+/// Nodes of flat and long scenes (the faces the split by depth exists for: a row of quads in
+/// z = 0 at its widened thickness, a row of cubes, a flat grid) against the closed form in 80-digit
+/// arithmetic by the independent oracle (`../shared/reference/metrics.py`, `p_exact_closed`,
+/// evaluated 2026-12-23 for these boxes): within 1e-6 relative, with and without the expansion.
+#[test]
+fn exact_metric_on_flat_and_long_scenes_matches_the_oracle() {
+    let b = |lo: [f64; 3], hi: [f64; 3]| Box3::new(DVec3::from(lo), DVec3::from(hi));
+    let t = 1.25e-3;
+    let row = b([0.0, 0.0, -t], [2500.0, 1.0, t]);
+    let bar = b([0.0; 3], [1998.9, 1.0, 1.0]);
+    let grid = b([0.0, 0.0, -5e-5], [100.0, 100.0, 5e-5]);
+    let cases = [
+        (row, b([0.0, 0.0, -t], [1.0, 1.0, t]), 0.0004011435672146013),
+        (
+            row,
+            b([1200.0, 0.0, -t], [1201.0, 1.0, t]),
+            0.0004022870705415381,
+        ),
+        (
+            row,
+            b([600.0, 0.0, -t], [1900.0, 1.0, t]),
+            0.5200022869328584,
+        ),
+        (
+            row,
+            b([10.0, 0.0, -t], [11.0, 1.0, t]),
+            0.0004022792150095272,
+        ),
+        (
+            bar,
+            b([1000.0, 0.0, 0.0], [1000.9, 1.0, 1.0]),
+            0.0006868986392610629,
+        ),
+        (
+            bar,
+            b([1000.0, 0.2, 0.0], [1000.9, 0.7, 1.0]),
+            0.0004374671814837668,
+        ),
+        (
+            grid,
+            b([40.0, 60.0, -5e-5], [41.0, 61.0, 5e-5]),
+            0.0001000916211890626,
+        ),
+        (
+            grid,
+            b([0.0, 0.0, -5e-5], [1.0, 100.0, 5e-5]),
+            0.010002313686378557,
+        ),
+    ];
+    for (s, n, want) in cases {
+        for (how, got) in [
+            ("p_exact", metric::p_exact(&n, &s)),
+            ("unexpanded", metric::p_exact_unexpanded(&n, &s)),
+        ] {
+            assert!(
+                rel(got, want) <= 1e-6,
+                "{how}: scene {s:?} node {n:?}: {got} against the oracle's {want} (rel {:.1e})",
+                rel(got, want)
+            );
+        }
+    }
+}
+
 #[test]
 fn exact_metric_matches_monte_carlo() {
     // Origins uniform in S, directions uniform; a one-sided infinite ray visits N when it meets it
