@@ -201,25 +201,13 @@ impl SlabFrame {
     /// slab's lateral bounds on both axes (a node spanning a flat scene's thickness, or a long
     /// scene's width) takes a quarter of the evaluations of one rule graded toward all four.
     fn quadrature(&self) -> f64 {
-        let mut sum = 0.0;
-        for (ui, sx) in [(self.u[0], 1.0), (self.u[1], -1.0)] {
-            for (vj, sy) in [(self.v[0], 1.0), (self.v[1], -1.0)] {
-                let qa = corner_rule(self.a, ui, self.d.min(gap(self.b, vj)), 0.0);
-                let qb = corner_rule(self.b, vj, self.d.min(gap(self.a, ui)), 0.0);
-                let mut term = 0.0;
-                for &(a, wa) in &qa {
-                    let x = a - ui;
-                    let mut row = 0.0;
-                    for &(b, wb) in &qb {
-                        let y = b - vj;
-                        row += wb * (m_term(x, y, self.d) - m_term(x, y, 0.0));
-                    }
-                    term += wa * row;
-                }
-                sum += sx * sy * term;
-            }
-        }
-        sum
+        let d = self.d;
+        self.per_corner(
+            |ui, vj| (d.min(gap(self.b, vj)), d.min(gap(self.a, ui))),
+            0.0,
+            |x, y| m_term(x, y, d) - m_term(x, y, 0.0),
+        )
+        .0
     }
 
     /// One depth's part of the face integral alone: `Σ ±∫∫_face M(a − u_i, b − v_j, h)` at the
@@ -229,22 +217,36 @@ impl SlabFrame {
     /// few points. Returns the sum and the sum of the corner terms' magnitudes (what bounds its
     /// quadrature error).
     fn depth_part_quadrature(&self, h: f64) -> (f64, f64) {
+        self.per_corner(|_, _| (h, h), h, |x, y| m_term(x, y, h))
+    }
+
+    /// `Σ_ij ±∫∫_face term(a − u_i, b − v_j)` over the slab's four lateral corners `(u_i, v_j)`,
+    /// each by the tensor product of [`corner_rule`]s toward its own lines with the distances
+    /// `c(u_i, v_j)` (for the `a` rule, the `b` rule) and `lift`; and the sum of the corner
+    /// integrals' magnitudes.
+    fn per_corner(
+        &self,
+        c: impl Fn(f64, f64) -> (f64, f64),
+        lift: f64,
+        term: impl Fn(f64, f64) -> f64,
+    ) -> (f64, f64) {
         let (mut sum, mut mag) = (0.0, 0.0);
         for (ui, sx) in [(self.u[0], 1.0), (self.u[1], -1.0)] {
             for (vj, sy) in [(self.v[0], 1.0), (self.v[1], -1.0)] {
-                let qa = corner_rule(self.a, ui, h, h);
-                let qb = corner_rule(self.b, vj, h, h);
-                let mut term = 0.0;
+                let (ca, cb) = c(ui, vj);
+                let qa = corner_rule(self.a, ui, ca, lift);
+                let qb = corner_rule(self.b, vj, cb, lift);
+                let mut corner = 0.0;
                 for &(a, wa) in &qa {
                     let x = a - ui;
                     let mut row = 0.0;
                     for &(b, wb) in &qb {
-                        row += wb * m_term(x, b - vj, h);
+                        row += wb * term(x, b - vj);
                     }
-                    term += wa * row;
+                    corner += wa * row;
                 }
-                sum += sx * sy * term;
-                mag += term.abs();
+                sum += sx * sy * corner;
+                mag += corner.abs();
             }
         }
         (sum, mag)

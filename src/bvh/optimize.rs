@@ -934,22 +934,39 @@ mod tests {
         }
     }
 
+    /// `n` random triangles of about `size` in a cube of edge `edge`, and their greedy SAH and
+    /// SIROH trees under the depth cap `max_depth` (with each tree's metric and configuration).
+    fn greedy_starts(
+        rng: &mut Rng,
+        n: usize,
+        edge: f32,
+        size: f32,
+        max_depth: u32,
+    ) -> (Vec<Aabb>, Vec<(Heuristic, BuildConfig, Bvh)>) {
+        let tris = random_triangles(rng, n, &Aabb::new(Vec3::ZERO, Vec3::splat(edge)), size);
+        let boxes = boxes_of(&tris);
+        let starts = [Heuristic::Sah, Heuristic::Siroh]
+            .into_iter()
+            .map(|h| {
+                let cfg = BuildConfig {
+                    heuristic: h,
+                    max_depth,
+                    ..BuildConfig::default()
+                };
+                (h, cfg, build(&boxes, &cfg).unwrap())
+            })
+            .collect();
+        (boxes, starts)
+    }
+
     /// Every pass lowers the cost or stops; the result validates, keeps leaves within
     /// `max_leaf`, respects a tight depth cap, and its cost is the reported one.
     #[test]
     fn passes_never_raise_the_cost_and_the_depth_cap_holds() {
         let mut rng = Rng::new(17);
         for (n, max_depth) in [(3000, 13), (3000, MAX_DEPTH_TEST), (500, 9)] {
-            let tris =
-                random_triangles(&mut rng, n, &Aabb::new(Vec3::ZERO, Vec3::splat(50.0)), 2.0);
-            let boxes = boxes_of(&tris);
-            for h in [Heuristic::Sah, Heuristic::Siroh] {
-                let cfg = BuildConfig {
-                    heuristic: h,
-                    max_depth,
-                    ..BuildConfig::default()
-                };
-                let greedy = build(&boxes, &cfg).unwrap();
+            let (boxes, starts) = greedy_starts(&mut rng, n, 50.0, 2.0, max_depth);
+            for (h, cfg, greedy) in starts {
                 let mut costs = vec![greedy.cost(h, &cfg)];
                 let (t, rep) = optimize(&greedy, &cfg, &OptimizeConfig::default(), &mut |r| {
                     costs.push(r.cost)
@@ -981,16 +998,8 @@ mod tests {
     fn incremental_treelet_passes_are_exact() {
         let mut rng = Rng::new(18);
         for (n, max_depth) in [(4000, MAX_DEPTH_TEST), (2000, 12)] {
-            let tris =
-                random_triangles(&mut rng, n, &Aabb::new(Vec3::ZERO, Vec3::splat(40.0)), 3.0);
-            let boxes = boxes_of(&tris);
-            for h in [Heuristic::Sah, Heuristic::Siroh] {
-                let cfg = BuildConfig {
-                    heuristic: h,
-                    max_depth,
-                    ..BuildConfig::default()
-                };
-                let greedy = build(&boxes, &cfg).unwrap();
+            let (_, starts) = greedy_starts(&mut rng, n, 40.0, 3.0, max_depth);
+            for (h, cfg, greedy) in starts {
                 let run = |incremental: bool| {
                     let opt = OptimizeConfig {
                         reinsertion: false,

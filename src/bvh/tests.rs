@@ -149,6 +149,45 @@ fn closed_form_and_quadrature_agree_on_moderate_nodes() {
     }
 }
 
+/// Asserts `got` within 1e-5 of `want` (relative; `what` names the case), keeping the worst
+/// difference and the count compared.
+fn within_1e5(
+    got: f64,
+    want: f64,
+    worst: &mut f64,
+    compared: &mut usize,
+    what: impl FnOnce(f64) -> String,
+) {
+    let e = rel(got, want);
+    *worst = worst.max(e);
+    *compared += 1;
+    assert!(e <= 1e-5, "{}", what(e));
+}
+
+/// A node inside the scene box `[0, ext]`: on each axis an edge of 1e-3 … 1 of the scene's, placed
+/// where `place(rng, axis, mode, edge, size)` says (`mode` uniform in [0, 1)): `Some(start)`,
+/// clamped into the scene, or `None` for the whole axis.
+fn node_toward_boundary(
+    rng: &mut Rng,
+    ext: DVec3,
+    place: impl Fn(&mut Rng, usize, f64, f64, f64) -> Option<f64>,
+) -> Box3 {
+    let (mut lo, mut hi) = (DVec3::ZERO, DVec3::ZERO);
+    for k in 0..3 {
+        let e = ext[k];
+        let size = e * 10f64.powf(-3.0 * rng.f64());
+        let mode = rng.f64();
+        match place(rng, k, mode, e, size) {
+            None => (lo[k], hi[k]) = (0.0, e),
+            Some(a) => {
+                lo[k] = a.clamp(0.0, e - size);
+                hi[k] = (lo[k] + size).min(e);
+            }
+        }
+    }
+    Box3::new(lo, hi)
+}
+
 /// Random anisotropic scenes (edges 1e-3 … 1e3) and nodes drawn toward the boundary (touching,
 /// near, anywhere; sizes 1e-3 … 1 of each edge): wherever the closed form's rounding bound is
 /// below 1e-9, the face quadrature agrees with it to 1e-5 (its design accuracy, 10× inside SPEC's
@@ -164,12 +203,8 @@ fn quadrature_matches_closed_form_on_random_anisotropic_boxes() {
             10f64.powf(6.0 * rng.f64() - 3.0),
         );
         let s = Box3::new(DVec3::ZERO, ext);
-        let (mut lo, mut hi) = (DVec3::ZERO, DVec3::ZERO);
-        for k in 0..3 {
-            let e = ext[k];
-            let size = e * 10f64.powf(-3.0 * rng.f64());
-            let mode = rng.f64();
-            let a = if mode < 0.25 {
+        let n = node_toward_boundary(&mut rng, ext, |rng, _, mode, e, size| {
+            Some(if mode < 0.25 {
                 0.0
             } else if mode < 0.5 {
                 e - size
@@ -177,24 +212,19 @@ fn quadrature_matches_closed_form_on_random_anisotropic_boxes() {
                 size * 10f64.powf(4.0 * rng.f64() - 3.0)
             } else {
                 rng.f64() * (e - size)
-            };
-            lo[k] = a.clamp(0.0, e - size);
-            hi[k] = (lo[k] + size).min(e);
-        }
-        let n = Box3::new(lo, hi);
+            })
+        });
         for (ax, slab) in metric::slabs(&n, &s) {
             let bound = exact::closed_form_rel_bound(&n, &slab, ax);
             if slab.volume() <= 0.0 || bound.is_nan() || bound > 1e-9 {
                 continue;
             }
             let (closed, quad) = exact::slab_integral_both(&n, &slab, ax);
-            let e = rel(quad, closed);
-            worst = worst.max(e);
-            compared += 1;
-            assert!(
-                e <= 1e-5,
-                "scene {ext:?} node {n:?} axis {ax}: closed {closed} quad {quad} (rel {e:.1e})"
-            );
+            within_1e5(quad, closed, &mut worst, &mut compared, |e| {
+                format!(
+                    "scene {ext:?} node {n:?} axis {ax}: closed {closed} quad {quad} (rel {e:.1e})"
+                )
+            });
         }
     }
     eprintln!("{compared} slabs compared, worst relative difference {worst:.1e}");
@@ -224,26 +254,17 @@ fn split_by_depth_matches_the_face_quadrature() {
             _ => {}
         }
         let s = Box3::new(DVec3::ZERO, ext);
-        let (mut lo, mut hi) = (DVec3::ZERO, DVec3::ZERO);
-        for k in 0..3 {
-            let e = ext[k];
-            let size = e * 10f64.powf(-3.0 * rng.f64());
-            let mode = rng.f64();
-            let a = if (kind == 0 && k == thin) || mode < 0.1 {
-                lo[k] = 0.0;
-                hi[k] = e;
-                continue;
+        let n = node_toward_boundary(&mut rng, ext, |rng, k, mode, e, size| {
+            if (kind == 0 && k == thin) || mode < 0.1 {
+                None
             } else if mode < 0.35 {
-                0.0
+                Some(0.0)
             } else if mode < 0.6 {
-                e - size
+                Some(e - size)
             } else {
-                rng.f64() * (e - size)
-            };
-            lo[k] = a.clamp(0.0, e - size);
-            hi[k] = (lo[k] + size).min(e);
-        }
-        let n = Box3::new(lo, hi);
+                Some(rng.f64() * (e - size))
+            }
+        });
         for (ax, slab) in metric::slabs(&n, &s) {
             if slab.volume() <= 0.0 {
                 continue;
@@ -251,13 +272,11 @@ fn split_by_depth_matches_the_face_quadrature() {
             slabs += 1;
             let (split, quad) = exact::split_and_quadrature(&n, &slab, ax);
             let Some(v) = split else { continue };
-            let e = rel(v, quad);
-            worst = worst.max(e);
-            compared += 1;
-            assert!(
-                e <= 1e-5,
-                "scene {ext:?} node {n:?} axis {ax}: split {v} quadrature {quad} (rel {e:.1e})"
-            );
+            within_1e5(v, quad, &mut worst, &mut compared, |e| {
+                format!(
+                    "scene {ext:?} node {n:?} axis {ax}: split {v} quadrature {quad} (rel {e:.1e})"
+                )
+            });
         }
     }
     eprintln!(
