@@ -24,7 +24,7 @@
 //! tree, tries only the nodes near the last pass's changes (`dirty`: a node changed, or its parent
 //! or sibling did) — a heuristic, so a pass of that kind gaining less than the minimum is followed
 //! by one that tries every node, and only such a pass can stop the optimizer. Measured on Sibenik
-//! and Conference (docs/RESULTS.md, 2026-12-23): about the same costs in 0.5–0.65× the time.
+//! and Conference (docs/RESULTS.md, 2026-12-23): about the same costs in 0.5–0.75× the time.
 
 use std::time::Instant;
 
