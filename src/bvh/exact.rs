@@ -14,10 +14,10 @@
 //! 2. **Split by depth**: the same sum taken as its `h = depth` part minus its `h = 0` part. The
 //!    `h = 0` part's terms scale with the lateral distances only, so it stays exact where a deep
 //!    slab (L = the depth) ruins the whole; the depth part is analytic at distance ≥ depth from the
-//!    face's corner lines and takes a few quadrature points when its own closed form is not
-//!    accurate. Used when both parts' error estimates stay below [`SPLIT_MAX_REL_ERR`] of the
-//!    result (issue D9: the faces of a flat or long scene's nodes, `ℓ × t` against slabs thousands
-//!    of `t` deep, took tens of thousands of quadrature points each).
+//!    face's corner lines and takes a few quadrature points. Used when both parts' error
+//!    estimates stay below [`SPLIT_MAX_REL_ERR`] of the result (issue D9: the faces of a flat or
+//!    long scene's nodes, `ℓ × t` against slabs thousands of `t` deep, took tens of thousands of
+//!    quadrature points each).
 //! 3. **Face quadrature** otherwise: by reciprocity the slab integral equals
 //!    `∫∫_face f(a, b) da db / 4π` with `f(p) = ∫_slab h/|x − p|³ dx`, the "irradiance" of the slab
 //!    at the face point `p`. `f` is an 8-term signed sum of `M(x, y, h) = ∂x∂y G` at the slab's
@@ -142,27 +142,16 @@ impl SlabFrame {
         }
     }
 
+    /// The 32-term closed form at the frame's depth and the sum of its parts' magnitudes (what
+    /// bounds its rounding error): the depth part minus the `h = 0` part of
+    /// [`SlabFrame::closed_form_parts`].
     #[cfg(test)]
     fn closed_form(&self) -> (f64, f64) {
-        let mut sum = 0.0;
-        let mut mag = 0.0;
-        for (a, sa) in [(self.a[1], 1.0), (self.a[0], -1.0)] {
-            for (b, sb) in [(self.b[1], 1.0), (self.b[0], -1.0)] {
-                for (x, sx) in [(a - self.u[0], 1.0), (a - self.u[1], -1.0)] {
-                    for (y, sy) in [(b - self.v[0], 1.0), (b - self.v[1], -1.0)] {
-                        let (g_d, m_d) = g_term(x, y, self.d);
-                        let (g_0, m_0) = g_term(x, y, 0.0);
-                        let s: f64 = sa * sb * sx * sy;
-                        sum += s * (g_d - g_0);
-                        mag += m_d + m_0;
-                    }
-                }
-            }
-        }
-        (sum, mag)
+        let (zero, depth) = self.closed_form_parts([self.d, 0.0]);
+        (depth[0].0 - zero.0, depth[0].1 + zero.1)
     }
 
-    /// [`SlabFrame::closed_form`] split by depth, at two depths `d` (the slabs beyond a node's two
+    /// The closed form split by depth, at two depths `d` (the slabs beyond a node's two
     /// faces on one axis share the face and lateral bounds: only the depth differs): the `h = 0`
     /// part `(Σ ±G(·,·,0), Σ |parts|)`, shared, and per depth the `h = d` part (a depth ≤ 0 gives
     /// `(0, 0)`). A depth's closed form is its part minus the `h = 0` part, their magnitudes
@@ -418,8 +407,8 @@ const QUADRATURE_REL_ERR: f64 = 1e-5;
 ///    closed form's cancellation comes from its largest scale cubed: `P(0)` has only the lateral
 ///    scale (not the depth), so it is often exact where the whole is not, and `P(d)` is analytic
 ///    at distance ≥ d from the face's corner lines, so a slab at least as deep as the face is
-///    wide takes it from a few quadrature points ([`SlabFrame::depth_part_quadrature`]) when its
-///    own closed form is not accurate. `P(0)` is shared by both depths. Used when the two parts'
+///    wide takes it from a few quadrature points ([`SlabFrame::depth_part_quadrature`]). `P(0)`
+///    is shared by both depths. Used when the two parts'
 ///    error estimates stay below [`SPLIT_MAX_REL_ERR`] of the result (they cancel when the slab
 ///    is shallow against the face);
 /// 3. the **face quadrature** of the whole irradiance ([`SlabFrame::quadrature`]).
@@ -448,7 +437,7 @@ fn face_integrals(frame: &SlabFrame, d: [f64; 2]) -> [f64; 2] {
                 if closed_d && 16.0 * EPS * mag <= CLOSED_FORM_MAX_REL_ERR * sum.abs() {
                     return Some(sum);
                 }
-                split_by_depth(&f, zero, closed_d.then_some(depth[k]), w)
+                split_by_depth(&f, zero, w)
             })
             .unwrap_or_else(|| f.quadrature());
     }
@@ -456,30 +445,20 @@ fn face_integrals(frame: &SlabFrame, d: [f64; 2]) -> [f64; 2] {
 }
 
 /// Step 2 of [`face_integrals`] for `f` (its depth `f.d`): `P(d) − P(0)` from the `h = 0` part's
-/// closed form `zero` (sum, magnitudes) and the depth part's closed form `depth` (when evaluated)
-/// or quadrature (when the slab is at least as deep as the face's width `w`); `None` when the
-/// error estimates exceed [`SPLIT_MAX_REL_ERR`] of the result.
-fn split_by_depth(
-    f: &SlabFrame,
-    zero: (f64, f64),
-    depth: Option<(f64, f64)>,
-    w: f64,
-) -> Option<f64> {
+/// closed form `zero` (sum, magnitudes) and the depth part's quadrature, when the slab is at least
+/// as deep as the face's width `w` (where the depth part's own closed form would do, the whole
+/// closed form of step 1 already has); `None` when the error estimates exceed
+/// [`SPLIT_MAX_REL_ERR`] of the result.
+fn split_by_depth(f: &SlabFrame, zero: (f64, f64), w: f64) -> Option<f64> {
     let e0 = 16.0 * EPS * zero.1;
-    let accept = |p: f64, e: f64| {
-        let total = p - zero.0;
-        (e0 + e <= SPLIT_MAX_REL_ERR * total.abs()).then_some(total)
-    };
-    if let Some(v) = depth.and_then(|(p, m)| accept(p, 16.0 * EPS * m)) {
-        return Some(v);
-    }
     // (NaN-safe: a NaN estimate is not accurate.)
     let zero_accurate = e0 <= SPLIT_MAX_REL_ERR * zero.0.abs();
     if f.d < w || !zero_accurate {
         return None;
     }
     let (p, m) = f.depth_part_quadrature(f.d);
-    accept(p, QUADRATURE_REL_ERR * m)
+    let total = p - zero.0;
+    (e0 + QUADRATURE_REL_ERR * m <= SPLIT_MAX_REL_ERR * total.abs()).then_some(total)
 }
 
 /// [`split_by_depth`] for the face of `node` facing `slab` (the parts' closed forms evaluated
@@ -488,9 +467,9 @@ fn split_by_depth(
 pub(crate) fn split_and_quadrature(node: &Box3, slab: &Box3, ax: usize) -> (Option<f64>, f64) {
     let f = SlabFrame::new(node, slab, ax);
     let w = (f.a[1] - f.a[0]).max(f.b[1] - f.b[0]);
-    let (zero, depth) = f.closed_form_parts([f.d, 0.0]);
+    let (zero, _) = f.closed_form_parts([f.d, 0.0]);
     (
-        split_by_depth(&f, zero, Some(depth[0]), w).map(|v| v / (4.0 * PI)),
+        split_by_depth(&f, zero, w).map(|v| v / (4.0 * PI)),
         f.quadrature() / (4.0 * PI),
     )
 }

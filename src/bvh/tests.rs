@@ -234,13 +234,16 @@ fn quadrature_matches_closed_form_on_random_anisotropic_boxes() {
 /// The split by depth (`exact::face_integrals` step 2: the depth part minus the `h = 0` part)
 /// against the whole-irradiance face quadrature, on the scenes it exists for — flat (one edge
 /// 1e-6 … 1e-3 of the others), long (one edge 1e2 … 1e4 times the others) and random — with nodes
-/// spanning the thin axes, touching the boundary, or anywhere: wherever it is accepted it agrees
-/// to 1e-5 (measured: 1.3e-6 at worst), and it is accepted on at least a third of the slabs (2,215
-/// of 3,172).
+/// spanning the thin axes, touching the boundary, or anywhere, on the slabs the closed form
+/// (step 1) rejects: wherever the split is accepted it agrees to 1e-5 (measured: 5.2e-7 at
+/// worst), and it is accepted on 91 of 597 such slabs of flat scenes and 305 of 804 of long ones
+/// (its faces must be at least 1e-4 of the slab's lateral extent and the slab at least as deep
+/// as the face is wide).
 #[test]
 fn split_by_depth_matches_the_face_quadrature() {
     let mut rng = Rng::new(4242);
     let (mut compared, mut worst, mut slabs) = (0usize, 0.0f64, 0usize);
+    let mut per_kind = [[0usize; 2]; 3];
     for case in 0..900 {
         let kind = case % 3;
         let mut ext = DVec3::splat(1.0);
@@ -269,9 +272,16 @@ fn split_by_depth_matches_the_face_quadrature() {
             if slab.volume() <= 0.0 {
                 continue;
             }
+            // The slabs the closed form (step 1) leaves to the other steps.
+            let bound = exact::closed_form_rel_bound(&n, &slab, ax);
+            if bound <= exact::CLOSED_FORM_MAX_REL_ERR {
+                continue;
+            }
             slabs += 1;
+            per_kind[kind][0] += 1;
             let (split, quad) = exact::split_and_quadrature(&n, &slab, ax);
             let Some(v) = split else { continue };
+            per_kind[kind][1] += 1;
             within_1e5(v, quad, &mut worst, &mut compared, |e| {
                 format!(
                     "scene {ext:?} node {n:?} axis {ax}: split {v} quadrature {quad} (rel {e:.1e})"
@@ -279,12 +289,13 @@ fn split_by_depth_matches_the_face_quadrature() {
             });
         }
     }
+    eprintln!("closed form rejected / split accepted, flat, long, other scenes: {per_kind:?}");
     eprintln!(
-        "split accepted on {compared} of {slabs} slabs, worst relative difference {worst:.1e}"
+        "split accepted on {compared} of {slabs} slabs the closed form rejects, worst relative difference {worst:.1e}"
     );
     assert!(
-        compared * 3 >= slabs,
-        "split accepted on only {compared} of {slabs} slabs"
+        per_kind[0][1] >= 60 && per_kind[1][1] >= 200,
+        "split accepted on too few slabs the closed form rejects: {per_kind:?}"
     );
 }
 
