@@ -6,6 +6,28 @@
 //! metrics, [`rays`] generates the ray distributions, [`trace`] is the CPU reference traversal,
 //! [`gpu`] is the Vulkan runtime the kernels in `glsl/` run on, and [`cli`] is the command line.
 
+// `println!` and `eprintln!` everywhere in this crate (textual scope: every module below) are
+// [`out`]'s, which never panic on a closed or full standard output (see its docs). Unit tests
+// keep `std`'s, whose output the test harness captures.
+#[cfg(not(test))]
+macro_rules! println {
+    () => {
+        $crate::out::line(format_args!(""))
+    };
+    ($($arg:tt)*) => {
+        $crate::out::line(format_args!($($arg)*))
+    };
+}
+#[cfg(not(test))]
+macro_rules! eprintln {
+    () => {
+        $crate::out::eline(format_args!(""))
+    };
+    ($($arg:tt)*) => {
+        $crate::out::eline(format_args!($($arg)*))
+    };
+}
+
 pub mod accuracy;
 pub mod agreement;
 pub mod bench;
@@ -19,6 +41,7 @@ pub mod geom;
 pub mod gpu;
 pub mod layout;
 pub mod measures;
+pub mod out;
 #[cfg(feature = "peers")]
 pub mod peers;
 pub mod rays;

@@ -19,12 +19,20 @@ fn main() {
                 .lines()
                 .find(|l| !l.trim().is_empty())
                 .unwrap_or("error: bad arguments");
-            eprintln!("{line}");
+            siroh::out::eline(format_args!("{line}"));
             std::process::exit(2);
         }
     };
-    if let Err(e) = siroh::cli::run(cli) {
-        eprintln!("error: {e}");
+    let result = siroh::cli::run(cli);
+    // Standard output may have failed along the way (siroh::out): a broken pipe is the reader
+    // having gone, so exit quietly; any other failure is an error of its own.
+    siroh::out::flush();
+    if let Err(e) = result {
+        siroh::out::eline(format_args!("error: {e}"));
+        std::process::exit(1);
+    }
+    if let Some(e) = siroh::out::stdout_failure() {
+        siroh::out::eline(format_args!("error: writing to standard output: {e}"));
         std::process::exit(1);
     }
 }
