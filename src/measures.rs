@@ -112,12 +112,48 @@ pub struct RaySetCost {
     pub rays: RayKind,
     /// Rays traced.
     pub ray_count: usize,
-    /// Inner nodes visited per ray.
+    /// Inner nodes visited per ray (NaN, `null` in JSON, when the set has no ray: a flat
+    /// scene's shadow and diffuse sets can be empty).
+    #[serde(with = "nan_as_null")]
     pub nodes_per_ray: f64,
-    /// Triangles tested per ray.
+    /// Triangles tested per ray (NaN when the set has no ray).
+    #[serde(with = "nan_as_null")]
     pub tris_per_ray: f64,
-    /// `C_T·nodes_per_ray + C_I·tris_per_ray`.
+    /// `C_T·nodes_per_ray + C_I·tris_per_ray` (NaN when the set has no ray).
+    #[serde(with = "nan_as_null")]
     pub cost: f64,
+}
+
+/// The mean of `values`, NaN when there is none (not the `-0.0` an empty sum of `f64` gives).
+pub(crate) fn mean_or_nan(values: impl IntoIterator<Item = f64>) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for v in values {
+        sum += v;
+        n += 1;
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        sum / n as f64
+    }
+}
+
+/// Serde for an `f64` that is NaN when undefined: written as `null`, and `null` read back as NaN
+/// (serde_json writes every non-finite float as `null` but cannot read one into an `f64`).
+pub(crate) mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_finite() {
+            s.serialize_f64(*x)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
 }
 
 /// The measures of one tree beside its metric costs.
@@ -129,16 +165,21 @@ pub struct TreeMeasures {
     pub ray_sample: RaySampleConfig,
     /// The ray-set cost per distribution of [`SAMPLE_KINDS`].
     pub ray_set: Vec<RaySetCost>,
-    /// Mean of `cost` over [`SCENE_KINDS`] (NaN when none of them has a ray).
+    /// Mean of `cost` over the sets of [`SCENE_KINDS`] that have rays (NaN, `null` in JSON, when
+    /// none has).
+    #[serde(with = "nan_as_null")]
     pub ray_set_cost: f64,
     /// Time to trace the sample in this tree, ms.
     pub ray_set_ms: f64,
 }
 
 impl TreeMeasures {
-    /// The ray-set cost of distribution `kind`, if the sample holds it.
+    /// The ray-set cost of distribution `kind`, if the sample holds rays of it.
     pub fn cost_of(&self, kind: RayKind) -> Option<f64> {
-        self.ray_set.iter().find(|r| r.rays == kind).map(|r| r.cost)
+        self.ray_set
+            .iter()
+            .find(|r| r.rays == kind && r.ray_count > 0)
+            .map(|r| r.cost)
     }
 
     /// One line: EPO, then the ray-set cost per distribution.
@@ -147,22 +188,38 @@ impl TreeMeasures {
             .ray_set
             .iter()
             .map(|r| {
-                format!(
-                    "{} {:.2} ({:.1} nodes + {:.1} tris)",
-                    r.rays, r.cost, r.nodes_per_ray, r.tris_per_ray
-                )
+                if r.ray_count == 0 {
+                    format!("{} n/a (0 rays)", r.rays)
+                } else {
+                    format!(
+                        "{} {:.2} ({:.1} nodes + {:.1} tris)",
+                        r.rays, r.cost, r.nodes_per_ray, r.tris_per_ray
+                    )
+                }
             })
             .collect();
+        // The distributions the mean is over: those of SCENE_KINDS with rays.
+        let over: Vec<String> = self
+            .ray_set
+            .iter()
+            .filter(|r| SCENE_KINDS.contains(&r.rays) && r.ray_count > 0)
+            .map(|r| r.rays.to_string())
+            .collect();
+        let mean = if over.is_empty() {
+            "n/a (no primary, shadow or diffuse ray".to_string()
+        } else {
+            format!("{:.3} (mean of {}", self.ray_set_cost, over.join(", "))
+        };
         let c = self.ray_sample;
         format!(
             "epo {:.4} (inner nodes {:.4}, leaves {:.4} per triangle {:.4}; {:.0} ms)\n\
-             ray-set cost {:.3} (mean of primary, shadow, diffuse; {} frames × {}×{}, CPU count, {:.0} ms): {}",
+             ray-set cost {}; {} frames × {}×{}, CPU count, {:.0} ms): {}",
             self.epo.epo,
             self.epo.inner,
             self.epo.leaf,
             self.epo.leaf_tris,
             self.epo.ms,
-            self.ray_set_cost,
+            mean,
             c.frames,
             c.width,
             c.height,
@@ -181,9 +238,8 @@ pub fn measure(flat: &FlatBvh, sample: &RaySample, ct: f64, ci: f64) -> TreeMeas
         .iter()
         .map(|(kind, rays)| {
             let results = trace_all_with(flat, rays, kind.any_hit(), Traversal::Ordered);
-            let n = rays.len().max(1) as f64;
-            let nodes = results.iter().map(|r| r.nodes_visited as f64).sum::<f64>() / n;
-            let tris = results.iter().map(|r| r.tris_tested as f64).sum::<f64>() / n;
+            let nodes = mean_or_nan(results.iter().map(|r| r.nodes_visited as f64));
+            let tris = mean_or_nan(results.iter().map(|r| r.tris_tested as f64));
             RaySetCost {
                 rays: *kind,
                 ray_count: rays.len(),
@@ -193,16 +249,12 @@ pub fn measure(flat: &FlatBvh, sample: &RaySample, ct: f64, ci: f64) -> TreeMeas
             }
         })
         .collect();
-    let scene: Vec<f64> = ray_set
-        .iter()
-        .filter(|r| SCENE_KINDS.contains(&r.rays) && r.ray_count > 0)
-        .map(|r| r.cost)
-        .collect();
-    let ray_set_cost = if scene.is_empty() {
-        f64::NAN
-    } else {
-        scene.iter().sum::<f64>() / scene.len() as f64
-    };
+    let ray_set_cost = mean_or_nan(
+        ray_set
+            .iter()
+            .filter(|r| SCENE_KINDS.contains(&r.rays) && r.ray_count > 0)
+            .map(|r| r.cost),
+    );
     TreeMeasures {
         epo,
         ray_sample: sample.config,
@@ -284,5 +336,75 @@ mod tests {
             assert!(m.epo.epo >= 0.0 && m.epo.total_area > 0.0);
             assert!(m.summary().contains("ray-set cost"));
         }
+    }
+
+    /// A distribution without rays (a flat scene's shadow and diffuse sets, all primaries
+    /// missing) has no per-ray figures: NaN, `null` in JSON (read back as NaN), "n/a (0 rays)" in
+    /// the text, left out of the mean and out of `cost_of` — never the `-0.0` an empty sum gives.
+    #[test]
+    fn an_empty_ray_set_is_null_not_minus_zero() {
+        let scene = crate::scene::load("room", None, Default::default()).unwrap();
+        let tree = flat(&scene, Heuristic::Sah, SplitSearch::Sweep);
+        let cfg = RaySampleConfig {
+            frames: 1,
+            width: 8,
+            height: 6,
+        };
+        let mut sample = RaySample::new(&scene, &tree, cfg);
+        for (k, rays) in sample.sets.iter_mut() {
+            if matches!(k, RayKind::Shadow | RayKind::Diffuse) {
+                rays.clear();
+            }
+        }
+        let m = measure(&tree, &sample, 1.0, 1.0);
+        let shadow = m
+            .ray_set
+            .iter()
+            .find(|r| r.rays == RayKind::Shadow)
+            .unwrap();
+        assert_eq!(shadow.ray_count, 0);
+        assert!(
+            shadow.nodes_per_ray.is_nan() && shadow.tris_per_ray.is_nan() && shadow.cost.is_nan()
+        );
+        assert_eq!(m.cost_of(RayKind::Shadow), None);
+        let primary = m.cost_of(RayKind::Primary).unwrap();
+        assert!(primary > 0.0);
+        assert_eq!(m.ray_set_cost, primary);
+        let text = m.summary();
+        assert!(!text.contains("-0.0") && !text.contains("NaN"), "{text}");
+        assert!(
+            text.contains("shadow n/a (0 rays)") && text.contains("(mean of primary;"),
+            "{text}"
+        );
+        let json = serde_json::to_string(&m).unwrap();
+        assert!(!json.contains("-0.0"), "{json}");
+        let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+        let sets = v["ray_set"].as_array().unwrap();
+        let sh = sets.iter().find(|r| r["rays"] == "shadow").unwrap();
+        assert!(
+            sh["cost"].is_null() && sh["nodes_per_ray"].is_null(),
+            "{sh}"
+        );
+        let back: TreeMeasures = serde_json::from_str(&json).unwrap();
+        assert!(back
+            .ray_set
+            .iter()
+            .find(|r| r.rays == RayKind::Shadow)
+            .unwrap()
+            .cost
+            .is_nan());
+        assert_eq!(back.ray_set_cost, m.ray_set_cost);
+        // None of the scene's distributions has a ray: the mean is NaN too, and says so.
+        for (k, rays) in sample.sets.iter_mut() {
+            if *k == RayKind::Primary {
+                rays.clear();
+            }
+        }
+        let m = measure(&tree, &sample, 1.0, 1.0);
+        assert!(m.ray_set_cost.is_nan());
+        assert!(m.summary().contains("ray-set cost n/a"), "{}", m.summary());
+        assert!(serde_json::to_string(&m)
+            .unwrap()
+            .contains("\"ray_set_cost\":null"));
     }
 }

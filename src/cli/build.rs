@@ -323,9 +323,9 @@ pub fn build_report(
                 .iter()
                 .map(|(kind, rays)| {
                     let res = wt.trace_all(rays, kind.any_hit());
-                    let n = rays.len().max(1) as f64;
+                    // NaN (`null` in JSON) for a set without rays.
                     let mean = |f: &dyn Fn(&crate::trace::wide::WideTrace) -> u32| {
-                        res.iter().map(|r| f64::from(f(r))).sum::<f64>() / n
+                        crate::measures::mean_or_nan(res.iter().map(|r| f64::from(f(r))))
                     };
                     WideRaySet {
                         rays: *kind,
@@ -425,10 +425,14 @@ pub fn wide_summary(w: &WideReport) -> String {
         .ray_set
         .iter()
         .map(|r| {
-            format!(
-                "{} {:.1} nodes {:.1} boxes {:.1} tris",
-                r.rays, r.nodes_per_ray, r.boxes_per_ray, r.tris_per_ray
-            )
+            if r.ray_count == 0 {
+                format!("{} n/a (0 rays)", r.rays)
+            } else {
+                format!(
+                    "{} {:.1} nodes {:.1} boxes {:.1} tris",
+                    r.rays, r.nodes_per_ray, r.boxes_per_ray, r.tris_per_ray
+                )
+            }
         })
         .collect();
     let compressed = w.compressed.as_ref().map_or(String::new(), |c| {
