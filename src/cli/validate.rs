@@ -286,6 +286,8 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     }
     let mut rows = Vec::new();
     let mut failed = Vec::new();
+    // Distributions traced, and those without a ray (no primary hits to spawn from).
+    let (mut checked, mut unchecked) = (0usize, Vec::<String>::new());
     for &h in &heuristics {
         let built = tree_or_file(&scene, &args.tree.config(h)?, tree_file.as_ref())?;
         let tree = DeviceTree::upload(&gpu, h.name(), &built.flat)?;
@@ -337,8 +339,10 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             };
             if ray_set.is_empty() {
                 println!("  {h:>5} {kind:<8} no rays (no primary hits)");
+                unchecked.push(format!("{h} {kind}"));
                 continue;
             }
+            checked += 1;
             let mut batch = RayBatch::new(&gpu, ray_set.len() as u32)?;
             batch.upload(&gpu, &rays::to_gpu(ray_set))?;
             let pick = usize::from(kind.any_hit());
@@ -497,6 +501,20 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     if !failed.is_empty() {
         return Err(format!("validation failed: {}", failed.join("; ")).into());
     }
-    println!("all distributions agree");
+    if checked == 0 {
+        return Err(format!(
+            "nothing validated: no distribution had a ray ({})",
+            unchecked.join(", ")
+        )
+        .into());
+    }
+    if unchecked.is_empty() {
+        println!("all distributions agree");
+    } else {
+        println!(
+            "all distributions with rays agree; none to check in {} (no primary hits)",
+            unchecked.join(", ")
+        );
+    }
     Ok(())
 }

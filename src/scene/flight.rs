@@ -136,3 +136,87 @@ impl Flight {
         self.at((k % n) as f64 / n as f64)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::bvh::{build_triangles, BuildConfig};
+    use crate::constants::NO_HIT;
+    use crate::frame::{self, FrameSpec};
+    use crate::geom::Aabb;
+    use crate::scene::{flat_axis, load_mesh_scene, LoadOptions};
+    use crate::trace::trace_closest_all;
+
+    /// An OBJ of a grid of `n`×`n` quads spanning [0, 10]² on the two axes other than `thin`,
+    /// with coordinate `relief·sin(…)` on `thin`.
+    fn grid_obj(tag: &str, thin: usize, relief: f32) -> std::path::PathBuf {
+        let n = 20;
+        let mut text = String::new();
+        for i in 0..=n {
+            for j in 0..=n {
+                let (u, v) = (i as f32 * 10.0 / n as f32, j as f32 * 10.0 / n as f32);
+                let mut p = [0.0f32; 3];
+                p[(thin + 1) % 3] = u;
+                p[(thin + 2) % 3] = v;
+                p[thin] = relief * (u * 1.3).sin() * (v * 0.7).cos();
+                text += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                let a = i * (n + 1) + j + 1;
+                text += &format!("f {} {} {} {}\n", a, a + n + 1, a + n + 2, a + 1);
+            }
+        }
+        let dir = std::env::temp_dir().join(format!("siroh-flight-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("{tag}.obj"));
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    /// A flat scene without a manifest — a floor (thin on Y, the up axis), a wall (thin on Z),
+    /// a terrain of 0.5 % relief — is seen from outside its plane: every frame of the default
+    /// flight hits it with most primary rays (in its plane the flight saw nothing, or half a
+    /// frame of horizon), and the light is off the plane. A box that is not flat keeps the
+    /// interior flight.
+    #[test]
+    fn a_flat_scene_is_seen_from_outside_its_plane() {
+        for (tag, thin, relief) in [("floor", 1, 0.0), ("wall", 2, 0.0), ("terrain", 1, 0.05)] {
+            let scene = load_mesh_scene(&grid_obj(tag, thin, relief), LoadOptions::default())
+                .unwrap_or_else(|e| panic!("{tag}: {e}"));
+            let bounds: Aabb = scene.bounds();
+            assert_eq!(flat_axis(&bounds), Some(thin), "{tag}");
+            assert!(
+                scene.light.position[thin] > bounds.max[thin] + 1.0,
+                "{tag}: light {:?} in the plane",
+                scene.light.position
+            );
+            let tree = build_triangles(&scene.triangles, &BuildConfig::default())
+                .unwrap()
+                .flatten(&scene.triangles);
+            for f in 0..16 {
+                let spec = FrameSpec {
+                    frame: f,
+                    frames: 16,
+                    width: 16,
+                    height: 16,
+                };
+                let rays = frame::primary(&scene, &spec);
+                let hits = trace_closest_all(&tree, &rays)
+                    .iter()
+                    .filter(|r| r.hit.prim_id != NO_HIT)
+                    .count();
+                assert!(
+                    hits * 2 >= rays.len(),
+                    "{tag} frame {f}: {hits} of {} primary rays hit",
+                    rays.len()
+                );
+            }
+        }
+        // Relief of 20 %: not flat, the interior flight and light.
+        let scene = load_mesh_scene(&grid_obj("hills", 1, 2.0), LoadOptions::default()).unwrap();
+        assert_eq!(flat_axis(&scene.bounds()), None);
+        let b = scene.bounds();
+        assert!(scene.light.position.y <= b.max.y && scene.light.position.y >= b.min.y);
+    }
+}

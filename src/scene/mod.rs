@@ -629,7 +629,26 @@ pub fn load_mesh_scene(path: &Path, opts: LoadOptions) -> Result<Scene, SceneErr
     })
 }
 
-/// Light for a scene without a manifest: at the box centre, raised to 90% of its height along `up`.
+/// A box at most this thin on an axis, relative to its largest extent, is a *flat* scene for the
+/// default light and flight ([`flat_axis`]): a floor, a wall, a terrain of little relief.
+pub const FLAT_SCENE_REL: f32 = 0.01;
+
+/// The thinnest axis of `bounds` when it is flat ([`FLAT_SCENE_REL`]), else `None` (also for an
+/// empty box).
+pub fn flat_axis(bounds: &Aabb) -> Option<usize> {
+    if bounds.is_empty() {
+        return None;
+    }
+    let e = bounds.extent();
+    let k = (0..3)
+        .min_by(|&i, &j| e[i].total_cmp(&e[j]))
+        .expect("three axes");
+    (e[k] <= FLAT_SCENE_REL * e.max_element() && e.max_element() > 0.0).then_some(k)
+}
+
+/// Light for a scene without a manifest: at the box centre, raised to 90% of its height along `up`;
+/// for a flat scene ([`flat_axis`]) above its plane on the positive side of the thin axis, at 0.4
+/// of the largest extent (inside a flat box it would lie in the plane, every shadow ray grazing).
 pub fn default_light(bounds: &Aabb, up: Vec3) -> PointLight {
     if bounds.is_empty() {
         return PointLight {
@@ -638,6 +657,14 @@ pub fn default_light(bounds: &Aabb, up: Vec3) -> PointLight {
         };
     }
     let c = bounds.center();
+    if let Some(k) = flat_axis(bounds) {
+        let n = Vec3::AXES[k];
+        let e = bounds.extent();
+        return PointLight {
+            position: c + n * (0.5 * e[k] + 0.4 * e.max_element()),
+            intensity: 1.0,
+        };
+    }
     let h = bounds.extent().dot(up.abs());
     PointLight {
         position: c + up * (0.4 * h),
@@ -647,12 +674,34 @@ pub fn default_light(bounds: &Aabb, up: Vec3) -> PointLight {
 
 /// Flight for a scene without a manifest: an ellipse of half the box's horizontal half-extents around
 /// its centre, looking at the centre, at a 60° vertical field of view (Y up assumed by the caller).
+/// A flat scene ([`flat_axis`]) is seen from outside its plane instead (an ellipse in its plane
+/// would look along it and see nothing): the same ellipse over the two other axes, lifted to
+/// 0.6 of the largest extent on the positive side of the thin axis, each camera looking at the
+/// plane's point opposite it (half its offset across the centre), at most 32° off the normal.
 pub fn default_flight(bounds: &Aabb, up: Vec3) -> Flight {
     let (c, e) = if bounds.is_empty() {
         (Vec3::ZERO, Vec3::ONE)
     } else {
         (bounds.center(), bounds.extent().max(Vec3::splat(1e-3)))
     };
+    if let Some(k) = flat_axis(bounds) {
+        let n = Vec3::AXES[k];
+        let (a, b) = (Vec3::AXES[(k + 1) % 3], Vec3::AXES[(k + 2) % 3]);
+        let ext = bounds.extent();
+        let lift = n * (0.5 * ext[k] + 0.6 * ext.max_element());
+        let keys = (0..6)
+            .map(|i| {
+                let phi = i as f32 / 6.0 * std::f32::consts::TAU;
+                let offset =
+                    a * (0.25 * ext.dot(a) * phi.cos()) + b * (0.25 * ext.dot(b) * phi.sin());
+                Keyframe {
+                    position: c + offset + lift,
+                    look_at: c - offset * 0.5,
+                }
+            })
+            .collect();
+        return Flight::new(keys, up, 60.0);
+    }
     let (a, b) = (up.any_orthonormal_pair().0, up.any_orthonormal_pair().1);
     let keys = (0..6)
         .map(|i| {
