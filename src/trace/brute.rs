@@ -5,8 +5,12 @@
 //!
 //! The f32 test reports a hit only when its t is certified beyond `tmin`
 //! ([`super::intersect::t_beyond_tmin_certified`]), so it may miss an exact hit that lies within
-//! its error bound of `tmin` — a surface touching the ray's origin. Such rays are flagged
-//! `ambiguous` here: the f32 answer may differ from the f64 one there without either being wrong.
+//! its error bound of `tmin` — a surface touching the ray's origin. And its edge functions carry
+//! rounding errors, so a ray through a triangle's edge (within their bound, e.g. a floor's outer
+//! edge at 1e7 from the origin, where the bound is a few hundredths of a unit) may be a hit in f32
+//! and a miss in f64, or the reverse. Such rays are flagged `ambiguous` here when that triangle is
+//! at or before the f64 answer: the f32 answer may differ from the f64 one there without either
+//! being wrong.
 
 use glam::DVec3;
 
@@ -84,18 +88,28 @@ fn prep(ray: &Ray) -> Option<Prep64> {
     })
 }
 
+/// The bound `δe` on the f32 test's edge functions' rounding errors (see
+/// [`super::intersect::t_beyond_tmin_certified`]), evaluated on the f64 values (the f32 values
+/// are within one bound of them).
+fn f32_edge_bound(s: &super::intersect::Sheared<f64>) -> f64 {
+    use crate::constants::{GAMMA2_BITS, GAMMA5_BITS};
+    let g = |bits: u32| f32::from_bits(bits) as f64;
+    let max_abs = |v: [f64; 3]| v[0].abs().max(v[1].abs()).max(v[2].abs());
+    let (max_x, max_y) = (max_abs(s.x), max_abs(s.y));
+    let dx = g(GAMMA5_BITS) * (max_x + s.shear[0].abs() * s.max_kz);
+    let dy = g(GAMMA5_BITS) * (max_y + s.shear[1].abs() * s.max_kz);
+    2.0 * (g(GAMMA2_BITS) * max_x * max_y + dy * max_x + dx * max_y)
+}
+
 /// The width past `tmin` within which the f32 test may reject this exact hit: 0 when condition (a)
 /// of [`super::intersect::t_beyond_tmin_certified`] holds with a margin of two bounds, else twice
 /// its bound (b); the f32 bounds evaluated on the f64 values (the f32 values are within one bound).
-fn f32_rejection_band(s: &super::intersect::Sheared<f64>, tmin: f64) -> f64 {
-    use crate::constants::{GAMMA2_BITS, GAMMA3_BITS, GAMMA5_BITS};
+fn f32_rejection_band(s: &super::intersect::Sheared<f64>, tmin: f64, de: f64) -> f64 {
+    use crate::constants::GAMMA3_BITS;
     let g = |bits: u32| f32::from_bits(bits) as f64;
     let max_abs = |v: [f64; 3]| v[0].abs().max(v[1].abs()).max(v[2].abs());
-    let (max_x, max_y, max_z) = (max_abs(s.x), max_abs(s.y), max_abs(s.z));
+    let max_z = max_abs(s.z);
     let dz = g(GAMMA3_BITS) * max_z;
-    let dx = g(GAMMA5_BITS) * (max_x + s.shear[0].abs() * s.max_kz);
-    let dy = g(GAMMA5_BITS) * (max_y + s.shear[1].abs() * s.max_kz);
-    let de = 2.0 * (g(GAMMA2_BITS) * max_x * max_y + dy * max_x + dx * max_y);
     let min_e = s.e[0].abs().min(s.e[1].abs()).min(s.e[2].abs());
     if min_e > 2.0 * de && s.z[0].min(s.z[1]).min(s.z[2]) > tmin + 2.0 * dz {
         return 0.0;
@@ -105,8 +119,24 @@ fn f32_rejection_band(s: &super::intersect::Sheared<f64>, tmin: f64) -> f64 {
     2.0 * dt
 }
 
-/// An exact hit: t, the weights of v1 and v2, and whether it lies in the f32 rejection band.
-fn hit64(p: &Prep64, tri: &Triangle) -> Option<(f64, f64, f64, bool)> {
+/// One triangle against the ray in f64.
+struct Hit64 {
+    /// Distance (from the triangle's plane: also for a near miss).
+    t: f64,
+    /// Weights of v1 and v2 (of a hit).
+    u: f64,
+    v: f64,
+    /// An exact hit (else a near miss).
+    hit: bool,
+    /// The f32 test may decide otherwise: a hit in its rejection band past `tmin` or within its
+    /// edge functions' error bound of an edge, or a miss within that bound of every edge it is
+    /// outside.
+    ambiguous: bool,
+}
+
+/// The triangle hit exactly with t in `(tmin, tmax]`, or missed within the f32 test's edge error
+/// bound (a near miss, `hit: false`); `None` otherwise.
+fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
     let [kx, ky, kz] = p.k;
     let a = tri.v[0].as_dvec3() - p.o;
     let b = tri.v[1].as_dvec3() - p.o;
@@ -117,68 +147,91 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<(f64, f64, f64, bool)> {
     let u = cx * by - cy * bx;
     let v = ax * cy - ay * cx;
     let w = bx * ay - by * ax;
-    if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
-        return None;
-    }
-    let det = u + v + w;
-    if det == 0.0 {
-        return None;
-    }
     let (az, bz, cz) = (p.s.z * a[kz], p.s.z * b[kz], p.s.z * c[kz]);
-    // t from the plane equation, t = (v0 − o)·n / (d·n): its error is relative to the origin's
-    // distance from the plane (exact for an axis-aligned plane), where the watertight sum
-    // Σ e_i·z_i errs by ~1e-16 of the scene — which matters for an origin spawned 1 ULP off a floor.
-    let n = (tri.v[1].as_dvec3() - tri.v[0].as_dvec3())
-        .cross(tri.v[2].as_dvec3() - tri.v[0].as_dvec3());
-    let dn = p.d.dot(n);
-    let t = if dn != 0.0 {
-        a.dot(n) / dn
-    } else {
-        (u * az + v * bz + w * cz) / det
-    };
-    if !(t > p.tmin && t <= p.tmax) {
-        return None;
-    }
-    let sheared = super::intersect::Sheared {
+    let mut sheared = super::intersect::Sheared {
         x: [ax, bx, cx],
         y: [ay, by, cy],
         z: [az, bz, cz],
         max_kz: a[kz].abs().max(b[kz].abs()).max(c[kz].abs()),
         shear: [p.s.x, p.s.y],
         e: [u, v, w],
-        rcp: 1.0 / det,
+        rcp: 0.0,
     };
-    let band = f32_rejection_band(&sheared, p.tmin);
-    let ambiguous = t <= p.tmin + band;
-    Some((t, v / det, w / det, ambiguous))
+    let e = [u, v, w];
+    let outside = (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0);
+    let det = u + v + w;
+    // t from the plane equation, t = (v0 − o)·n / (d·n): its error is relative to the origin's
+    // distance from the plane (exact for an axis-aligned plane), where the watertight sum
+    // Σ e_i·z_i errs by ~1e-16 of the scene — which matters for an origin spawned 1 ULP off a floor.
+    let n = (tri.v[1].as_dvec3() - tri.v[0].as_dvec3())
+        .cross(tri.v[2].as_dvec3() - tri.v[0].as_dvec3());
+    let dn = p.d.dot(n);
+    let plane_t = (dn != 0.0).then(|| a.dot(n) / dn);
+    if outside {
+        // A near miss: every edge function of one sign within twice the bound of zero, so the
+        // f32 test may see them all of the other sign (or zero) and hit.
+        let de2 = 2.0 * f32_edge_bound(&sheared);
+        let near = e.iter().all(|&x| x >= -de2) || e.iter().all(|&x| x <= de2);
+        let t = plane_t?;
+        return (near && t > p.tmin && t <= p.tmax).then_some(Hit64 {
+            t,
+            u: 0.0,
+            v: 0.0,
+            hit: false,
+            ambiguous: true,
+        });
+    }
+    if det == 0.0 {
+        return None;
+    }
+    let t = plane_t.unwrap_or((u * az + v * bz + w * cz) / det);
+    if !(t > p.tmin && t <= p.tmax) {
+        return None;
+    }
+    sheared.rcp = 1.0 / det;
+    let de = f32_edge_bound(&sheared);
+    let band = f32_rejection_band(&sheared, p.tmin, de);
+    let min_e = u.abs().min(v.abs()).min(w.abs());
+    Some(Hit64 {
+        t,
+        u: v / det,
+        v: w / det,
+        hit: true,
+        ambiguous: t <= p.tmin + band || min_e <= 2.0 * de,
+    })
 }
 
-/// Closest hit over all `(prim_id, triangle)` pairs, ties at equal t to the lowest prim id.
+/// Closest hit over all `(prim_id, triangle)` pairs, ties at equal t to the lowest prim id;
+/// `ambiguous` when a hit or near miss the f32 test may decide otherwise lies at or before it.
 pub fn brute_closest_f64(tris: &[(u32, Triangle)], ray: &Ray) -> BruteHit {
     let Some(p) = prep(ray) else {
         return BruteHit::MISS;
     };
     let mut best = BruteHit::MISS;
-    let mut ambiguous = false;
+    // The least t of a triangle the f32 test may decide otherwise.
+    let mut ambiguous_t = f64::INFINITY;
     for &(id, ref tri) in tris {
-        if let Some((t, u, v, near)) = hit64(&p, tri) {
-            ambiguous |= near;
-            if t < best.t || (t == best.t && id < best.prim_id) {
+        if let Some(h) = hit64(&p, tri) {
+            if h.ambiguous {
+                ambiguous_t = ambiguous_t.min(h.t);
+            }
+            if h.hit && (h.t < best.t || (h.t == best.t && id < best.prim_id)) {
                 best = BruteHit {
-                    t,
+                    t: h.t,
                     prim_id: id,
-                    u,
-                    v,
+                    u: h.u,
+                    v: h.v,
                     ambiguous: false,
                 };
             }
         }
     }
-    best.ambiguous = ambiguous;
+    best.ambiguous = ambiguous_t <= best.t;
     best
 }
 
-/// Any hit with t in `(tmin, tmax]`, and whether every such hit is in the f32 rejection band.
+/// Any hit with t in `(tmin, tmax]`; `ambiguous` when the f32 test may answer otherwise: every
+/// such hit is one it may reject, or there is none but a near miss it may accept.
 pub fn brute_any_f64_checked(tris: &[(u32, Triangle)], ray: &Ray) -> BruteAny {
     let mut out = BruteAny {
         hit: false,
@@ -188,12 +241,14 @@ pub fn brute_any_f64_checked(tris: &[(u32, Triangle)], ray: &Ray) -> BruteAny {
         return out;
     };
     for (_, tri) in tris {
-        if let Some((_, _, _, near)) = hit64(&p, tri) {
-            out.hit = true;
-            if !near {
-                out.ambiguous = false;
-                return out;
+        if let Some(h) = hit64(&p, tri) {
+            if h.hit && !h.ambiguous {
+                return BruteAny {
+                    hit: true,
+                    ambiguous: false,
+                };
             }
+            out.hit |= h.hit;
             out.ambiguous = true;
         }
     }

@@ -73,7 +73,7 @@ fn compare(tris: &[Triangle], flat: &FlatBvh, rays: &[Ray], what: &str) -> (usiz
                 false
             } else if b.ambiguous {
                 eprintln!(
-                    "{what} ray {k}: ambiguous near the origin: BVH {:?} vs f64 {b:?}",
+                    "{what} ray {k}: ambiguous (near the origin or an edge): BVH {:?} vs f64 {b:?}",
                     r.hit
                 );
                 true
@@ -480,6 +480,79 @@ fn far_from_origin_shared_edges_do_not_leak() {
             let r = trace_closest(&flat, &Ray::new(eye, t - eye, 0.0, f32::INFINITY));
             assert!(r.is_hit(), "offset {offset}: ray at {t} leaked");
         }
+    }
+}
+
+/// A floor's *outer* edges far from the origin, where no neighbour catches a ray: rays from
+/// integer origins aimed exactly at points on the edges and corners (as a quantized camera at 1e7
+/// does). The f32 test's edge functions err by up to a few hundredths of a unit there, so it may
+/// call such a ray a hit where f64 calls it a miss or the reverse; the f64 reference flags those
+/// rays ambiguous (hits or near misses within the edge bound), and every other ray must agree.
+/// `compare` checks the BVH against the f32 brute force bit for bit and against f64 with only
+/// ties and ambiguous rays excused. Before the edge bound, 3 of 512 exterior rays of such a scene
+/// failed `siroh validate`.
+#[test]
+fn outer_edges_far_from_origin_are_ambiguous_not_mismatches() {
+    let mut rng = Rng::new(0x0ed9e);
+    for offset in [0.0f32, 1.5e5, 1.0e7, 3.0e7] {
+        let c = Vec3::splat(offset);
+        let h = 100.0;
+        let v = |x: f32, z: f32| c + Vec3::new(x, 0.0, z);
+        let tris = vec![
+            Triangle::new(v(-h, -h), v(h, -h), v(h, h)),
+            Triangle::new(v(-h, -h), v(h, h), v(-h, h)),
+        ];
+        let flat = flat_of(&tris, &BuildConfig::default());
+        let mut rays = Vec::new();
+        for i in 0..2000 {
+            let o = c + Vec3::new(
+                (rng.f32() * 300.0 - 150.0).round(),
+                (rng.f32() * 100.0 + 10.0).round(),
+                (rng.f32() * 300.0 - 150.0).round(),
+            );
+            let k = (rng.f32() * 2.0 * h - h).round();
+            let target = match i % 5 {
+                0 => v(h, k),
+                1 => v(-h, k),
+                2 => v(k, h),
+                3 => v(k, -h),
+                _ => v(
+                    if k > 0.0 { h } else { -h },
+                    if i % 2 == 0 { h } else { -h },
+                ),
+            };
+            rays.push(Ray::new(o, target - o, 0.0, f32::INFINITY));
+        }
+        compare(&tris, &flat, &rays, &format!("floor edges at {offset}"));
+        let indexed: Vec<(u32, Triangle)> = tris
+            .iter()
+            .copied()
+            .enumerate()
+            .map(|(i, t)| (i as u32, t))
+            .collect();
+        let ambiguous = rays
+            .iter()
+            .filter(|r| brute_closest_f64(&indexed, r).ambiguous)
+            .count();
+        // Rays exactly on an edge are within any bound: the case is exercised at every offset.
+        assert!(ambiguous > 0, "offset {offset}: no ray flagged");
+        // Rays at the floor's inside, a unit or more from every edge (the shared diagonal x = z
+        // included), are never ambiguous.
+        let inside = (0..500)
+            .filter(|_| {
+                let o = c + Vec3::new(0.0, 50.0, 0.0);
+                let (x, mut z) = (rng.f32() * 180.0 - 90.0, rng.f32() * 180.0 - 90.0);
+                if (x - z).abs() < 2.0 {
+                    z = if x > 0.0 { x - 10.0 } else { x + 10.0 };
+                }
+                let t = v(x, z);
+                brute_closest_f64(&indexed, &Ray::new(o, t - o, 0.0, f32::INFINITY)).ambiguous
+            })
+            .count();
+        assert_eq!(
+            inside, 0,
+            "offset {offset}: rays inside the floor flagged ambiguous"
+        );
     }
 }
 
