@@ -23,6 +23,11 @@
 //! `valgrind --tool=callgrind --toggle-collect='siroh::bvh::build::build*'` for instruction counts.
 //! With `--repeat N` as well it then builds N more times and prints their median, min and max (the
 //! first build is the warm-up).
+//! `--optimize-speed` times, instead, the fast optimizer (`--optimize=fast`, issue 16 part 4) on
+//! one thread: binned SAH and SIROH greedy builds and their fast-optimized trees, interleaved
+//! `--repeat` times; each time over the binned SAH build's (the issue's target: ≤ 5×) as a paired
+//! ratio with its 95 % interval, and every tree's cost; with `--full` also one full-effort
+//! optimization of each (`--optimize`), for the share of its gain the fast one reaches.
 
 #[path = "../tests/bvh_support/obj.rs"]
 mod obj;
@@ -40,6 +45,8 @@ struct Args {
     exact_sweep: bool,
     bins_table: bool,
     check_filter: bool,
+    optimize_speed: bool,
+    full: bool,
     one: Option<String>,
     /// Threads of the "all threads" pool (default: every core).
     threads: Option<usize>,
@@ -56,6 +63,8 @@ fn parse_args() -> Result<Args, String> {
         exact_sweep: false,
         bins_table: false,
         check_filter: false,
+        optimize_speed: false,
+        full: false,
         one: None,
         threads: None,
         one_repeat: 0,
@@ -88,6 +97,8 @@ fn parse_args() -> Result<Args, String> {
             "--exact-sweep" => a.exact_sweep = true,
             "--bins-table" => a.bins_table = true,
             "--check-filter" => a.check_filter = true,
+            "--optimize-speed" => a.optimize_speed = true,
+            "--full" => a.full = true,
             "--one" => a.one = Some(it.next().ok_or("--one needs METRIC:SPLIT")?),
             _ if s.starts_with("--") => return Err(format!("unknown option {s}")),
             _ => a.scenes.push(s),
@@ -172,6 +183,9 @@ fn run_scene(
     }
     if args.check_filter {
         return check_filter(&boxes, one);
+    }
+    if args.optimize_speed {
+        return optimize_speed(&boxes, args, one);
     }
     if let Some(v) = &args.one {
         return build_one(
@@ -573,5 +587,89 @@ fn build_one(
         b.cost(Heuristic::Sah, &def),
         b.cost(Heuristic::Siroh, &def)
     );
+    Ok(())
+}
+
+/// `--optimize-speed`: the fast optimizer's time against the binned SAH build (see the module
+/// docs).
+fn optimize_speed(boxes: &[Aabb], args: &Args, one: &rayon::ThreadPool) -> Result<(), String> {
+    use siroh::bvh::Effort;
+    let binned = SplitSearch::Binned { bins: 32 };
+    let opt = |h: Heuristic, effort: Effort| BuildConfig {
+        optimize: true,
+        optimize_effort: effort,
+        ..cfg(h, binned)
+    };
+    let variants = [
+        ("sah binned", cfg(Heuristic::Sah, binned)),
+        ("siroh binned", cfg(Heuristic::Siroh, binned)),
+        ("sah fast-optimized", opt(Heuristic::Sah, Effort::Fast)),
+        ("siroh fast-optimized", opt(Heuristic::Siroh, Effort::Fast)),
+    ];
+    let timed = |c: &BuildConfig| {
+        one.install(|| {
+            let t = Instant::now();
+            build(boxes, c).map(|b| (b, t.elapsed().as_secs_f64() * 1e3))
+        })
+    };
+    let err = |e: siroh::bvh::BvhError| e.to_string();
+    timed(&variants[0].1).map_err(err)?;
+    let mut times = vec![Vec::new(); variants.len()];
+    let mut costs = vec![0.0; variants.len()];
+    for r in 0..args.repeat {
+        for j in 0..variants.len() {
+            let k = if r % 2 == 0 {
+                j
+            } else {
+                variants.len() - 1 - j
+            };
+            let (b, ms) = timed(&variants[k].1).map_err(err)?;
+            times[k].push(ms);
+            costs[k] = b.cost(variants[k].1.heuristic, &variants[k].1);
+        }
+    }
+    let ratio = |num: &[f64], den: &[f64]| {
+        let lr: Vec<f64> = num.iter().zip(den).map(|(a, b)| (a / b).ln()).collect();
+        siroh::stats::paired_delta(&[lr], 4000, 1).map_or("-".to_string(), |d| {
+            format!(
+                "{:.2} [{:.2}, {:.2}]",
+                d.log_ratio.exp(),
+                d.log_lo.exp(),
+                d.log_hi.exp()
+            )
+        })
+    };
+    println!(
+        "one thread, {} interleaved repeats; time / binned SAH build time: paired geometric mean with 95 % CI",
+        args.repeat
+    );
+    for (k, (name, c)) in variants.iter().enumerate() {
+        let (med, lo, hi) = stats_ms(&mut times[k].clone());
+        println!(
+            "  {name:<21} {med:>9.1} ms ({lo:.1}–{hi:.1}), / sah binned {}, {} cost {:.4}",
+            ratio(&times[k], &times[0]),
+            c.heuristic.name(),
+            costs[k]
+        );
+    }
+    for h in [0usize, 1] {
+        let (greedy, fast) = (costs[h], costs[h + 2]);
+        let name = variants[h].1.heuristic.name();
+        if args.full {
+            let (b, ms) = timed(&opt(variants[h].1.heuristic, Effort::Full)).map_err(err)?;
+            let full = b.cost(variants[h].1.heuristic, &variants[h].1);
+            println!(
+                "  {name}: greedy {greedy:.4}, fast {fast:.4} ({:+.3} %), full {full:.4} ({:+.3} %, one build: {ms:.0} ms); the fast one reaches {:.1} % of the full one's gain",
+                (fast / greedy - 1.0) * 100.0,
+                (full / greedy - 1.0) * 100.0,
+                (greedy - fast) / (greedy - full) * 100.0
+            );
+        } else {
+            println!(
+                "  {name}: greedy {greedy:.4}, fast {fast:.4} ({:+.3} %)",
+                (fast / greedy - 1.0) * 100.0
+            );
+        }
+    }
     Ok(())
 }

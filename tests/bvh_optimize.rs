@@ -164,3 +164,84 @@ fn optimized_trees_are_cheapest_on_sibenik() {
         .unwrap_or_else(|e| panic!("sibenik (set SIROH_SCENE_DIR): {e}"));
     check("sibenik", &s.triangles, &[Heuristic::Sah, Heuristic::Siroh]);
 }
+
+/// `--optimize=fast` (`Effort::Fast`): a valid tree, the same for the same input, from the
+/// metric's own greedy tree by one stage of `OptimizeConfig::fast` (the exact metric: under
+/// SIROH, then under the exact metric), never dearer under its metric than that greedy tree, and
+/// within 10 % of the full effort's cost on the small scenes.
+#[test]
+fn fast_optimized_trees_are_valid_deterministic_and_cheaper_than_greedy() {
+    use siroh::bvh::{Effort, OptimizeConfig};
+    for (scene, tris, metrics) in [
+        (
+            "room",
+            builtin("room"),
+            vec![Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact],
+        ),
+        (
+            "cornell",
+            builtin("cornell"),
+            vec![Heuristic::Sah, Heuristic::Siroh, Heuristic::Exact],
+        ),
+        (
+            "forest",
+            builtin("forest"),
+            vec![Heuristic::Sah, Heuristic::Siroh],
+        ),
+    ] {
+        let boxes: Vec<Aabb> = tris.iter().map(Triangle::bounds).collect();
+        for h in metrics {
+            let greedy_cfg = BuildConfig {
+                heuristic: h,
+                split: SplitSearch::Binned { bins: DEFAULT_BINS },
+                ..BuildConfig::default()
+            };
+            let fast_cfg = BuildConfig {
+                optimize: true,
+                optimize_effort: Effort::Fast,
+                ..greedy_cfg
+            };
+            let full_cfg = BuildConfig {
+                optimize_effort: Effort::Full,
+                ..fast_cfg
+            };
+            let start_cfg = BuildConfig {
+                heuristic: if h == Heuristic::Exact {
+                    Heuristic::Siroh
+                } else {
+                    h
+                },
+                ..greedy_cfg
+            };
+            let greedy = build(&boxes, &start_cfg).unwrap();
+            let fast = build(&boxes, &fast_cfg).unwrap();
+            let again = build(&boxes, &fast_cfg).unwrap();
+            // The full effort on the small scenes only (on the forest it takes ~10 s a metric).
+            let full = (scene != "forest").then(|| build(&boxes, &full_cfg).unwrap());
+            fast.validate(&boxes)
+                .unwrap_or_else(|e| panic!("{scene} {h:?}: {e}"));
+            assert_eq!(fast.nodes, again.nodes, "{scene} {h:?}: not deterministic");
+            assert_eq!(fast.prim_order, again.prim_order, "{scene} {h:?}");
+            assert_eq!(fast.config, fast_cfg, "{scene} {h:?}");
+            let stages = if h == Heuristic::Exact { 2 } else { 1 };
+            assert_eq!(fast.optimize.len(), stages, "{scene} {h:?}");
+            for st in &fast.optimize {
+                assert_eq!(st.config, Some(OptimizeConfig::fast()), "{scene} {h:?}");
+                assert!(st.passes.len() <= 3, "{scene} {h:?}");
+            }
+            let cost = |b: &Bvh| b.cost(h, &greedy_cfg);
+            let (g, f) = (cost(&greedy), cost(&fast));
+            assert!(
+                f < g,
+                "{scene} {h:?}: fast {f} not below its greedy start {g}"
+            );
+            if let Some(full) = &full {
+                let u = cost(full);
+                assert!(
+                    f <= u * 1.10,
+                    "{scene} {h:?}: fast {f} more than 10 % above the full effort's {u}"
+                );
+            }
+        }
+    }
+}

@@ -240,3 +240,56 @@ fn build_with_lookahead_writes_the_library_tree_and_rejects_the_exact_metric() {
     let out = siroh(&["build", "room", "--heuristic", "exact", "--lookahead", "2"]);
     common::one_line_error(&out, "lookahead = 2 (sah, siroh and rays only, not exact)");
 }
+
+#[test]
+fn build_with_optimize_fast_writes_the_library_tree_and_names_the_effort() {
+    // `--optimize=fast` builds what `BuildConfig { optimize_effort: Fast }` builds and says so;
+    // `--optimize SCENE` still takes SCENE as the scene (the effort needs `=`); a bad effort is
+    // one clear error line.
+    let scene = scene::load("room", None, LoadOptions::default()).unwrap();
+    let boxes = scene.boxes();
+    let (path, json) = (tmp("fast.bin"), tmp("fast.json"));
+    let out = ok(&siroh(&[
+        "build",
+        "room",
+        "--optimize=fast",
+        "--no-measures",
+        "--out",
+        path.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]));
+    assert!(
+        out.contains("tree: sah binned (32 bins) optimized (fast),"),
+        "{out}"
+    );
+    let cfg = BuildConfig {
+        optimize: true,
+        optimize_effort: bvh::Effort::Fast,
+        ..BuildConfig::default()
+    };
+    let want = bvh::build(&boxes, &cfg).unwrap();
+    let got = treefile::read(&path).unwrap();
+    assert_eq!(got.bvh.nodes, want.nodes);
+    assert_eq!(got.bvh.prim_order, want.prim_order);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["optimize_effort"], "fast", "{report}");
+    assert_eq!(
+        report["optimize_report"][0]["config"]["reinsert_fraction"],
+        0.1
+    );
+    let out = ok(&siroh(&[
+        "build",
+        "--optimize",
+        "room",
+        "--no-measures",
+        "--no-exact",
+    ]));
+    assert!(
+        out.contains("tree: sah binned (32 bins) optimized,"),
+        "{out}"
+    );
+    let out = siroh(&["build", "room", "--optimize=slow"]);
+    common::one_line_error(&out, "unknown optimizer effort `slow` (full or fast)");
+}

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use glam::Vec3;
 use siroh::bvh::{
-    build, build_triangles, BuildConfig, BvhError, Heuristic, SplitSearch, MAX_DEPTH,
+    build, build_triangles, BuildConfig, BvhError, Effort, Heuristic, SplitSearch, MAX_DEPTH,
 };
 use siroh::geom::Aabb;
 use siroh::scene::{self, LoadOptions, SceneError};
@@ -1020,6 +1020,7 @@ fn random_boxes_never_panic_hang_or_cost_non_finite() {
             max_leaf: min_leaf + rng.below(12) as u32,
             max_depth,
             optimize: rng.below(2) == 0,
+            optimize_effort: *rng.pick(&[Effort::Full, Effort::Fast]),
             exact_everywhere: rng.below(4) == 0,
             lookahead,
         };

@@ -40,7 +40,9 @@ pub use box3::Box3;
 pub use epo::{epo, epo_flat, Epo};
 pub use hybrid::ExactPricing;
 pub use metric::{p_exact, p_exact_unexpanded, p_sah, p_siroh, Metric};
-pub use optimize::{optimize, OptimizeConfig, OptimizeReport, PassReport, MAX_TREELET_LEAVES};
+pub use optimize::{
+    optimize, Effort, OptimizeConfig, OptimizeReport, PassReport, MAX_TREELET_LEAVES,
+};
 pub use rayfield::{FieldConfig, FieldInfo, RayField, Segment};
 pub use refine::refine_leaves;
 pub use stats::TreeStats;
@@ -163,10 +165,13 @@ pub struct BuildConfig {
     /// Deepest allowed node (root = depth 0). Near the cap the builder switches to median splits so
     /// that no node exceeds it; must stay below [`crate::constants::STACK_DEPTH`].
     pub max_depth: u32,
-    /// Run the optimizer ([`optimize()`], default settings) on the top-down tree, under the same
-    /// metric: treelet restructuring with leaf collapse.
+    /// Run the optimizer ([`optimize()`]) on the top-down tree, under the same metric:
+    /// treelet restructuring with leaf collapse, and reinsertion.
     #[serde(default)]
     pub optimize: bool,
+    /// How hard the optimizer works when `optimize` is set ([`Effort`]).
+    #[serde(default)]
+    pub optimize_effort: Effort,
     /// The fitted metric's field, required when `heuristic` is [`Heuristic::Rays`] (ignored by
     /// the other metrics). Not serialized: reports write its [`RayField::info`].
     #[serde(skip)]
@@ -200,6 +205,7 @@ impl Default for BuildConfig {
             max_leaf: 8,
             max_depth: MAX_DEPTH,
             optimize: false,
+            optimize_effort: Effort::Full,
             rays: None,
             exact_everywhere: false,
             lookahead: 0,

@@ -38,6 +38,47 @@ use crate::geom::Aabb;
 /// Largest treelet the programme handles (its tables have 2^n entries).
 pub const MAX_TREELET_LEAVES: usize = 10;
 
+/// How hard `--optimize` works ([`super::BuildConfig::optimize_effort`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Effort {
+    /// Two starts (the metric's own greedy tree and the other closed-form metric's, optimized
+    /// under it), each optimized until a pass gains < 0.01 %, then an iterated local search
+    /// ([`super::build_with_progress`]): the cheapest trees, in 25–130× the greedy build's time.
+    #[default]
+    Full,
+    /// One start (the metric's own greedy tree) and [`OptimizeConfig::fast`]: on Conference
+    /// 96–98 % of the full effort's gain in about 2.5–4× the greedy build's time.
+    Fast,
+}
+
+impl Effort {
+    /// The name on the command line and in JSON ("full", "fast").
+    pub fn name(self) -> &'static str {
+        match self {
+            Effort::Full => "full",
+            Effort::Fast => "fast",
+        }
+    }
+}
+
+impl std::fmt::Display for Effort {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Effort {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "full" => Ok(Effort::Full),
+            "fast" => Ok(Effort::Fast),
+            _ => Err(format!("unknown optimizer effort `{s}` (full or fast)")),
+        }
+    }
+}
+
 /// Settings of [`optimize`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OptimizeConfig {
@@ -56,10 +97,19 @@ pub struct OptimizeConfig {
     /// (the reference the tests compare with).
     #[serde(default = "yes")]
     pub incremental: bool,
+    /// The fraction of a reinsertion pass's candidates tried, those of largest visit probability
+    /// first (1: every candidate). Measured on Conference: the tenth of largest p gives about
+    /// the whole pass's gain in a fifth of its time (module docs).
+    #[serde(default = "one")]
+    pub reinsert_fraction: f64,
 }
 
 fn yes() -> bool {
     true
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 impl Default for OptimizeConfig {
@@ -71,11 +121,26 @@ impl Default for OptimizeConfig {
             max_passes: 16,
             min_gain: 1e-4,
             incremental: true,
+            reinsert_fraction: 1.0,
         }
     }
 }
 
 impl OptimizeConfig {
+    /// The settings of [`Effort::Fast`]: 5-leaf treelets, at most 3 passes, reinsertion of the
+    /// tenth of the nodes of largest p. Measured on Conference (docs/RESULTS.md, "The fast
+    /// optimizer"): 5-leaf treelets take about a third of 7-leaf ones' time for 0.1–0.4 % more
+    /// cost, the tenth of largest p about the whole reinsertion's gain, and the passes after the
+    /// third gain < 0.5 %.
+    pub fn fast() -> Self {
+        Self {
+            treelet_leaves: 5,
+            max_passes: 3,
+            reinsert_fraction: 0.1,
+            ..Self::default()
+        }
+    }
+
     /// Checks every field, naming the first bad one.
     pub fn check(&self) -> Result<(), super::BvhError> {
         let bad = |field: &'static str, value: String| {
@@ -89,6 +154,9 @@ impl OptimizeConfig {
         }
         if !(self.min_gain.is_finite() && self.min_gain >= 0.0) {
             return bad("min_gain", self.min_gain.to_string());
+        }
+        if !(self.reinsert_fraction > 0.0 && self.reinsert_fraction <= 1.0) {
+            return bad("reinsert_fraction", self.reinsert_fraction.to_string());
         }
         Ok(())
     }
@@ -301,6 +369,8 @@ struct Optimizer<'a> {
     stale: Vec<bool>,
     /// [`OptimizeConfig::incremental`].
     incremental: bool,
+    /// [`OptimizeConfig::reinsert_fraction`].
+    reinsert_fraction: f64,
 }
 
 impl<'a> Optimizer<'a> {
@@ -352,6 +422,7 @@ impl<'a> Optimizer<'a> {
             dirty: None,
             stale: vec![true; n_nodes],
             incremental: opt.incremental,
+            reinsert_fraction: opt.reinsert_fraction,
         };
         o.resum();
         o
@@ -628,6 +699,10 @@ impl<'a> Optimizer<'a> {
         }
         let p_of = |i: &u32| self.nodes[*i as usize].p;
         cand.sort_by(|a, b| p_of(b).total_cmp(&p_of(a)).then(a.cmp(b)));
+        if self.reinsert_fraction < 1.0 {
+            let keep = (cand.len() as f64 * self.reinsert_fraction).ceil() as usize;
+            cand.truncate(keep);
+        }
         let tol = 1e-12 * self.nodes[self.root as usize].cost.abs();
         let (mut tried, mut moved) = (0u64, 0u64);
         let mut heap = std::collections::BinaryHeap::new();
@@ -1042,5 +1117,44 @@ mod tests {
             ..OptimizeConfig::default()
         };
         assert!(bad.check().unwrap_err().to_string().contains("min_gain"));
+        for f in [0.0, -0.1, 1.5, f64::NAN] {
+            let bad = OptimizeConfig {
+                reinsert_fraction: f,
+                ..OptimizeConfig::default()
+            };
+            assert!(
+                bad.check()
+                    .unwrap_err()
+                    .to_string()
+                    .contains("reinsert_fraction"),
+                "{f}"
+            );
+        }
+    }
+
+    /// `reinsert_fraction` < 1: a reinsertion pass tries that share of its candidates, rounded
+    /// up (those of largest p), and the tree stays valid and no dearer than its start.
+    #[test]
+    fn reinsertion_tries_the_fraction_of_largest_p() {
+        let mut rng = Rng::new(27);
+        let (boxes, starts) = greedy_starts(&mut rng, 3000, 40.0, 3.0, MAX_DEPTH_TEST);
+        for (h, cfg, greedy) in starts {
+            let first = |frac: f64| {
+                let opt = OptimizeConfig {
+                    treelets: false,
+                    max_passes: 1,
+                    reinsert_fraction: frac,
+                    ..OptimizeConfig::default()
+                };
+                let mut passes = Vec::new();
+                let (t, _) = optimize(&greedy, &cfg, &opt, &mut |r| passes.push(*r)).unwrap();
+                t.validate(&boxes).unwrap();
+                assert!(t.cost(cfg.heuristic, &cfg) <= greedy.cost(cfg.heuristic, &cfg));
+                passes[0].tried
+            };
+            let all = first(1.0);
+            assert!(all > 100, "{h}: {all} candidates");
+            assert_eq!(first(0.1), (all as f64 * 0.1).ceil() as u64, "{h}");
+        }
     }
 }

@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use super::binned::Binned;
 use super::hybrid::{ExactTally, Hybrid, HybridPricer};
 use super::metric::Metric;
-use super::optimize::{optimize, OptimizeConfig, PassReport};
+use super::optimize::{optimize, Effort, OptimizeConfig, PassReport};
 use super::pricer::{any_pricer, BoxPricer, Pricer, SahPricer, SirohPricer};
 use super::sweep::{Sweep, SweepData};
 use super::tree::{Bvh, BvhNode, NodeKind};
@@ -40,6 +40,9 @@ pub fn build_with_progress(
     check_input(boxes, cfg)?;
     if !cfg.optimize {
         return Ok(greedy(boxes, cfg, true));
+    }
+    if cfg.optimize_effort == Effort::Fast {
+        return fast_optimized(boxes, cfg, on_pass);
     }
     // The optimizer is a local search, so where it starts matters: it starts from the metric's
     // own greedy tree and from the other closed-form metric's tree (greedy, optimized under that
@@ -139,6 +142,50 @@ pub fn build_with_progress(
     }
     bvh.config = greedy_cfg;
     // Everything: both starts' greedy builds and optimizations.
+    bvh.build_ms = t0.elapsed().as_secs_f64() * 1e3;
+    #[cfg(debug_assertions)]
+    if let Err(e) = bvh.validate(boxes) {
+        panic!("the optimizer produced an invalid tree: {e}");
+    }
+    Ok(bvh)
+}
+
+/// [`Effort::Fast`]: the metric's own greedy tree optimized once with [`OptimizeConfig::fast`]
+/// (the exact metric: under SIROH, then under the exact metric itself).
+fn fast_optimized(
+    boxes: &[Aabb],
+    cfg: &BuildConfig,
+    on_pass: &mut dyn FnMut(&PassReport),
+) -> Result<Bvh, BvhError> {
+    let t0 = Instant::now();
+    let own = match cfg.heuristic {
+        Heuristic::Exact => Heuristic::Siroh,
+        h => h,
+    };
+    let opt = OptimizeConfig::fast();
+    let g = greedy(
+        boxes,
+        &BuildConfig {
+            heuristic: own,
+            optimize: false,
+            ..*cfg
+        },
+        true,
+    );
+    let under = BuildConfig {
+        heuristic: own,
+        lookahead: 0,
+        ..*cfg
+    };
+    let mut bvh = optimize(&g, &under, &opt, on_pass)?.0;
+    if own != cfg.heuristic {
+        let exact = BuildConfig {
+            lookahead: 0,
+            ..*cfg
+        };
+        bvh = optimize(&bvh, &exact, &opt, on_pass)?.0;
+    }
+    bvh.config = *cfg;
     bvh.build_ms = t0.elapsed().as_secs_f64() * 1e3;
     #[cfg(debug_assertions)]
     if let Err(e) = bvh.validate(boxes) {

@@ -866,9 +866,16 @@ pub fn run(args: &BenchArgs) -> CliResult {
         names.len(),
         cfg.heuristics.iter().map(|h| h.name()).collect::<Vec<_>>(),
         match (base.optimize, base.lookahead) {
-            (true, 0) => " (optimized)".to_string(),
+            (true, 0) => format!(" (optimized, {} effort)", base.optimize_effort),
             (false, 0) => String::new(),
-            (o, l) => format!(" (lookahead {l}{})", if o { ", optimized" } else { "" }),
+            (o, l) => format!(
+                " (lookahead {l}{})",
+                if o {
+                    format!(", optimized, {} effort", base.optimize_effort)
+                } else {
+                    String::new()
+                }
+            ),
         },
         cfg.rays.iter().map(|k| k.name()).collect::<Vec<_>>(),
         cfg.kernel,

@@ -36,11 +36,14 @@ pub struct BuildArgs {
     #[arg(long)]
     pub max_leaf: Option<u32>,
     /// Optimize the tree after the top-down build, under the same metric: treelet restructuring
-    /// (Karras & Aila 2013, 7-leaf treelets, optimal by dynamic programming) with leaf collapse,
-    /// then reinsertion (Bittner et al. 2013), passes until one over every node gains < 0.01 %, from two starts
-    /// with an iterated local search (README "Commands"). Prints the cost after each pass.
-    #[arg(long)]
-    pub optimize: bool,
+    /// (Karras & Aila 2013, optimal by dynamic programming) with leaf collapse, then reinsertion
+    /// (Bittner et al. 2013). `--optimize` (= `--optimize=full`): 7-leaf treelets, passes until one
+    /// over every node gains < 0.01 %, from two starts with an iterated local search;
+    /// `--optimize=fast`: the metric's own start, 5-leaf treelets, 3 passes, reinsertion of the
+    /// tenth of the nodes of largest visit probability (on Conference 96–98 % of the full gain in
+    /// 3.4–4.4× the binned SAH build's time). README "Commands". Prints the cost after each pass.
+    #[arg(long, value_name = "EFFORT", num_args = 0..=1, require_equals = true, default_missing_value = "full")]
+    pub optimize: Option<bvh::Effort>,
     /// With `--heuristic exact --split binned`: price every plane of every node under the exact
     /// metric, not only where SIROH and the exact metric could rank the best planes differently
     /// (the default, README "The exact metric where it matters"; the report's `exact_pricing`
@@ -109,6 +112,8 @@ pub struct BuildReport {
     pub build_ms: f64,
     /// Whether the optimizer ran.
     pub optimize: bool,
+    /// How hard it worked ("full" or "fast"; null when it did not run).
+    pub optimize_effort: Option<bvh::Effort>,
     /// Top levels built with lookahead (`--lookahead`; 0: none).
     pub lookahead: u32,
     /// What the optimizer did (cost per pass, time), one entry per stage (metric), when it ran.
@@ -195,6 +200,7 @@ impl BuildReport {
             max_depth: stats.max_depth,
             build_ms: stats.build_ms,
             optimize: cfg.optimize,
+            optimize_effort: cfg.optimize.then_some(cfg.optimize_effort),
             lookahead: cfg.lookahead,
             optimize_report,
             sah_cost: stats.sah_cost,
@@ -225,7 +231,8 @@ pub fn config(args: &BuildArgs) -> Result<BuildConfig, bvh::BvhError> {
         ct: args.ct.unwrap_or(defaults.ct),
         ci: args.ci.unwrap_or(defaults.ci),
         max_leaf: args.max_leaf.unwrap_or(defaults.max_leaf),
-        optimize: args.optimize,
+        optimize: args.optimize.is_some(),
+        optimize_effort: args.optimize.unwrap_or_default(),
         exact_everywhere: args.exact_everywhere,
         lookahead: args.lookahead,
         ..defaults
@@ -389,9 +396,16 @@ pub fn summary(r: &BuildReport) -> String {
         r.load.load_ms,
         r.heuristic,
         r.split,
-        match (r.lookahead, r.optimize) {
-            (0, o) => (if o { " optimized" } else { "" }).to_string(),
-            (l, o) => format!(" lookahead {l}{}", if o { " optimized" } else { "" }),
+        {
+            let o = match r.optimize_effort {
+                Some(bvh::Effort::Fast) => " optimized (fast)",
+                Some(bvh::Effort::Full) => " optimized",
+                None => "",
+            };
+            match r.lookahead {
+                0 => o.to_string(),
+                l => format!(" lookahead {l}{o}"),
+            }
         },
         r.ct,
         r.ci,

@@ -28,9 +28,11 @@ pub struct TreeOpts {
     #[arg(long)]
     pub ci: Option<f64>,
     /// Optimize every tree after the top-down build, under the metric it was built with
-    /// (treelet restructuring with leaf collapse, and reinsertion; see README "Commands").
-    #[arg(long)]
-    pub optimize: bool,
+    /// (treelet restructuring with leaf collapse, and reinsertion; see README "Commands"):
+    /// `--optimize` (= `--optimize=full`) the cheapest trees, `--optimize=fast` most of the gain
+    /// in a few times the greedy build's time.
+    #[arg(long, value_name = "EFFORT", num_args = 0..=1, require_equals = true, default_missing_value = "full")]
+    pub optimize: Option<bvh::Effort>,
     /// Greedy build with lookahead at this many top levels: at each node there the split of the
     /// cheapest, under the tree's metric, of the greedy subtrees of its own proxy and of SAH's
     /// and SIROH's (not for the exact metric; README "Commands").
@@ -57,7 +59,8 @@ impl TreeOpts {
             split,
             ct: self.ct.unwrap_or(d.ct),
             ci: self.ci.unwrap_or(d.ci),
-            optimize: self.optimize,
+            optimize: self.optimize.is_some(),
+            optimize_effort: self.optimize.unwrap_or_default(),
             lookahead: self.lookahead,
             ..d
         };
