@@ -184,7 +184,7 @@ mod with_peers {
         let rays = test_rays(&s);
         let ours = bvh::build(
             &boxes,
-            &our_config(bvh::Heuristic::Sah, bvh::SplitSearch::Sweep, false),
+            &our_config(bvh::Heuristic::Sah, bvh::SplitSearch::Sweep, None),
         )
         .unwrap()
         .flatten(&s.triangles);

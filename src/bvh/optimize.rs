@@ -44,11 +44,13 @@ pub const MAX_TREELET_LEAVES: usize = 10;
 pub enum Effort {
     /// Two starts (the metric's own greedy tree and the other closed-form metric's, optimized
     /// under it), each optimized until a pass gains < 0.01 %, then an iterated local search
-    /// ([`super::build_with_progress`]): the cheapest trees, in 25–130× the greedy build's time.
+    /// ([`super::build_with_progress`]): the cheapest trees, in 100–160× the binned SAH build's
+    /// time (Conference, Sibenik, Sponza; docs/RESULTS.md "The fast optimizer").
     #[default]
     Full,
     /// One start (the metric's own greedy tree) and [`OptimizeConfig::fast`]: on Conference
-    /// 96–98 % of the full effort's gain in about 2.5–4× the greedy build's time.
+    /// 96–98 % of the full effort's gain in 3.25–3.9× the binned SAH build's time, greedy tree
+    /// included (71–88 % on Sibenik and Sponza).
     Fast,
 }
 

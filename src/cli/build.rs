@@ -41,7 +41,7 @@ pub struct BuildArgs {
     /// over every node gains < 0.01 %, from two starts with an iterated local search;
     /// `--optimize=fast`: the metric's own start, 5-leaf treelets, 3 passes, reinsertion of the
     /// tenth of the nodes of largest visit probability (on Conference 96–98 % of the full gain in
-    /// 3.4–4.4× the binned SAH build's time). README "Commands". Prints the cost after each pass.
+    /// 3.3–3.9× the binned SAH build's time). README "Commands". Prints the cost after each pass.
     #[arg(long, value_name = "EFFORT", num_args = 0..=1, require_equals = true, default_missing_value = "full")]
     pub optimize: Option<bvh::Effort>,
     /// With `--heuristic exact --split binned`: price every plane of every node under the exact

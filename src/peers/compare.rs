@@ -16,7 +16,7 @@ use super::embree::{self, Device};
 use super::{bvh_crate, embree_builder, obvhs_peer, with_threads};
 use crate::agreement::{compare, compare_abs, Agreement, DEFAULT_REL_TOL};
 use crate::bench::Spread;
-use crate::bvh::{self, BuildConfig, Bvh, Heuristic, SplitSearch, DEFAULT_BINS};
+use crate::bvh::{self, BuildConfig, Bvh, Effort, Heuristic, SplitSearch, DEFAULT_BINS};
 use crate::cli::width::{WideTree, Width};
 use crate::constants::FLAG_STACK_OVERFLOW;
 use crate::frame::{self, FrameSpec};
@@ -179,54 +179,72 @@ pub fn load_average() -> String {
         .unwrap_or_else(|_| "unknown".into())
 }
 
-/// Our builder settings for `heuristic` and `split`, else defaults (C_T = C_I = 1, leaves ≤ 8).
-pub fn our_config(heuristic: Heuristic, split: SplitSearch, optimize: bool) -> BuildConfig {
+/// Our builder settings for `heuristic` and `split`, optimized with `optimize`'s effort when
+/// given, else defaults (C_T = C_I = 1, leaves ≤ 8).
+pub fn our_config(
+    heuristic: Heuristic,
+    split: SplitSearch,
+    optimize: Option<Effort>,
+) -> BuildConfig {
     BuildConfig {
         heuristic,
         split,
-        optimize,
+        optimize: optimize.is_some(),
+        optimize_effort: optimize.unwrap_or_default(),
         ..BuildConfig::default()
     }
 }
 
-/// Our builders in the comparison: metric, split search, optimized, name.
-const OURS: [(Heuristic, SplitSearch, bool, &str); 8] = [
+/// Our builders in the comparison: metric, split search, optimizer effort (none: greedy), name.
+const OURS: [(Heuristic, SplitSearch, Option<Effort>, &str); 10] = [
     (
         Heuristic::Sah,
         SplitSearch::Binned { bins: DEFAULT_BINS },
-        false,
+        None,
         "binned SAH",
     ),
     (
         Heuristic::Siroh,
         SplitSearch::Binned { bins: DEFAULT_BINS },
-        false,
+        None,
         "binned SIROH",
     ),
-    (Heuristic::Sah, SplitSearch::Sweep, false, "sweep SAH"),
-    (Heuristic::Siroh, SplitSearch::Sweep, false, "sweep SIROH"),
+    (Heuristic::Sah, SplitSearch::Sweep, None, "sweep SAH"),
+    (Heuristic::Siroh, SplitSearch::Sweep, None, "sweep SIROH"),
     (
         Heuristic::Sah,
         SplitSearch::Sweep,
-        true,
+        Some(Effort::Full),
         "sweep SAH optimized",
     ),
     (
         Heuristic::Siroh,
         SplitSearch::Sweep,
-        true,
+        Some(Effort::Full),
         "sweep SIROH optimized",
+    ),
+    (
+        Heuristic::Sah,
+        SplitSearch::Sweep,
+        Some(Effort::Fast),
+        "sweep SAH optimized (fast)",
+    ),
+    (
+        Heuristic::Siroh,
+        SplitSearch::Sweep,
+        Some(Effort::Fast),
+        "sweep SIROH optimized (fast)",
     ),
     (
         Heuristic::Rays,
         SplitSearch::Binned { bins: DEFAULT_BINS },
-        false,
+        None,
         "binned rays (fitted)",
     ),
     (
         Heuristic::Rays,
         SplitSearch::Sweep,
-        false,
+        None,
         "sweep rays (fitted)",
     ),
 ];
@@ -355,7 +373,7 @@ pub fn run_scene(
     let mut builders: Vec<Builder> = Vec::new();
     for (i, o) in OURS.iter().enumerate() {
         builders.push(Builder::Ours(i, false));
-        if !o.2 {
+        if o.2.is_none() {
             builders.push(Builder::Ours(i, true));
         }
     }
