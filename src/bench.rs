@@ -297,6 +297,180 @@ impl Timing {
     }
 }
 
+/// Longest timed interval a bench JSON may hold, ns (10^15 ns, 11.6 days: no command buffer is
+/// timed that long; past it the figures recomputed from the file are meaningless).
+pub const MAX_INTERVAL_NS: f64 = 1e15;
+
+impl Timing {
+    /// Checks the raw intervals against the format `siroh bench` writes, given the scene's timed
+    /// `rounds`: at least two entries (the trees, then the A/A control), `1 <= k <=` [`MAX_K`], one
+    /// `rays_per_frame`, `gpu_ns` and `position` list per frame; a frame without rays has no
+    /// samples and one with rays one per round; each sample one value per entry, every value
+    /// finite, positive and at most [`MAX_INTERVAL_NS`], each `position` a permutation of the
+    /// entries' places. The error names the first bad field under `at` (e.g.
+    /// `scenes[0].timings[1]`).
+    pub fn check(&self, at: &str, rounds: usize) -> Result<(), String> {
+        let m = self.entries.len();
+        if m < 2 {
+            return Err(format!(
+                "{at}.entries has {m} name(s); a timing has at least 2 (the trees, then the A/A control)"
+            ));
+        }
+        if !(1..=MAX_K).contains(&self.k) {
+            return Err(format!("{at}.k = {} is out of range (1..={MAX_K})", self.k));
+        }
+        if !(self.k_probe_ns.is_finite() && self.k_probe_ns >= 0.0) {
+            return Err(format!(
+                "{at}.k_probe_ns = {} is not a finite non-negative time",
+                self.k_probe_ns
+            ));
+        }
+        let frames = self.rays_per_frame.len();
+        for (name, len) in [
+            ("gpu_ns", self.gpu_ns.len()),
+            ("position", self.position.len()),
+        ] {
+            if len != frames {
+                return Err(format!(
+                    "{at}.{name} has {len} frame(s), rays_per_frame has {frames}"
+                ));
+            }
+        }
+        let plural = |n: usize, one: &str| {
+            if n == 1 {
+                format!("1 {one}")
+            } else {
+                format!("{n} {one}s")
+            }
+        };
+        for (f, ((&rays, ns), pos)) in self
+            .rays_per_frame
+            .iter()
+            .zip(&self.gpu_ns)
+            .zip(&self.position)
+            .enumerate()
+        {
+            if rays == 0 && !ns.is_empty() {
+                return Err(format!(
+                    "{at}.rays_per_frame[{f}] is 0 but gpu_ns[{f}] has {} (a frame without rays is not timed)",
+                    plural(ns.len(), "round")
+                ));
+            }
+            if rays > 0 && ns.len() != rounds {
+                return Err(format!(
+                    "{at}.gpu_ns[{f}] has {}, the scene has {} (rounds)",
+                    plural(ns.len(), "round"),
+                    plural(rounds, "round")
+                ));
+            }
+            if pos.len() != ns.len() {
+                return Err(format!(
+                    "{at}.position[{f}] has {}, gpu_ns[{f}] has {}",
+                    plural(pos.len(), "round"),
+                    ns.len()
+                ));
+            }
+            for (j, (sample, place)) in ns.iter().zip(pos).enumerate() {
+                if sample.len() != m {
+                    return Err(format!(
+                        "{at}.gpu_ns[{f}][{j}] has {}, entries has {m}",
+                        plural(sample.len(), "value")
+                    ));
+                }
+                if let Some(e) = sample
+                    .iter()
+                    .position(|&x| !(x.is_finite() && x > 0.0 && x <= MAX_INTERVAL_NS))
+                {
+                    return Err(format!(
+                        "{at}.gpu_ns[{f}][{j}][{e}] = {} is out of range (a GPU interval in ns: > 0 and at most {MAX_INTERVAL_NS:e})",
+                        crate::text::compact(sample[e])
+                    ));
+                }
+                let mut seen = vec![false; m];
+                let permutation = place.len() == m
+                    && place.iter().all(|&p| {
+                        (p as usize) < m && !std::mem::replace(&mut seen[p as usize], true)
+                    });
+                if !permutation {
+                    return Err(format!(
+                        "{at}.position[{f}][{j}] = {place:?} is not a permutation of 0..{m} (each entry's place in the command buffer)"
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl SceneResult {
+    /// Checks what [`recompute`] reads: at least one timed round, every timing
+    /// ([`Timing::check`]), one timing per distribution, and every row backed by a timing of its
+    /// distribution that names its tree, with that timing's frames and ray count. The error names
+    /// the first bad field under `at` (e.g. `scenes[0]`).
+    pub fn check(&self, at: &str) -> Result<(), String> {
+        if self.rounds == 0 {
+            return Err(format!(
+                "{at}.rounds is 0 (a finished scene has at least one timed round)"
+            ));
+        }
+        if self.timings.is_empty() {
+            return Err(format!("{at}.timings is empty (one per ray distribution)"));
+        }
+        for (d, t) in self.timings.iter().enumerate() {
+            t.check(&format!("{at}.timings[{d}]"), self.rounds)?;
+            if let Some(e) = self.timings[..d].iter().position(|x| x.rays == t.rays) {
+                return Err(format!(
+                    "{at}.timings[{d}] times {} again (timings[{e}] did)",
+                    t.rays
+                ));
+            }
+        }
+        for (i, row) in self.rows.iter().enumerate() {
+            let name = row.tree.heuristic.name();
+            let Some(t) = self.timings.iter().find(|t| t.rays == row.rays) else {
+                return Err(format!(
+                    "{at}.rows[{i}] ({name}, {}) has no timing of its distribution",
+                    row.rays
+                ));
+            };
+            if !t.entries[..t.entries.len() - 1].iter().any(|x| x == name) {
+                return Err(format!(
+                    "{at}.rows[{i}] ({name}, {}): its timing's entries {:?} do not name the tree",
+                    row.rays, t.entries
+                ));
+            }
+            if row.frames != t.rays_per_frame.len() {
+                return Err(format!(
+                    "{at}.rows[{i}].frames = {}, its timing has {} frame(s)",
+                    row.frames,
+                    t.rays_per_frame.len()
+                ));
+            }
+            let rays: u64 = t.rays_per_frame.iter().map(|&x| x as u64).sum();
+            if row.ray_count != rays {
+                return Err(format!(
+                    "{at}.rows[{i}].ray_count = {}, its timing's rays_per_frame sum to {rays}",
+                    row.ray_count
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Checks the scenes of a bench JSON file before [`recompute`]: at least one, each
+/// [`SceneResult::check`]. The error names the first bad field (e.g.
+/// `scenes[0].timings[0].gpu_ns[0][0] has 1 value, entries has 3`).
+pub fn check_scenes(scenes: &[SceneResult]) -> Result<(), String> {
+    if scenes.is_empty() {
+        return Err("scenes is empty (no finished scene to report)".into());
+    }
+    for (i, r) in scenes.iter().enumerate() {
+        r.check(&format!("scenes[{i}]"))?;
+    }
+    Ok(())
+}
+
 /// One paired difference: a tree (or the A/A control) against the baseline, one distribution.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct DeltaRow {
@@ -948,10 +1122,7 @@ pub fn run_scene(
         if rounds < cfg.repeats {
             continue;
         }
-        widest = all_deltas(&timings, cfg.seed)
-            .iter()
-            .map(|x| x.half_width_pct)
-            .fold(0.0, f64::max);
+        widest = widest_half_width(&all_deltas(&timings, cfg.seed));
         if widest <= cfg.target_ci_pct {
             stopped = "target";
             break;
@@ -1047,6 +1218,22 @@ pub fn all_deltas(timings: &[Timing], seed: u32) -> Vec<DeltaRow> {
     out
 }
 
+/// The widest half-width of `deltas`' Δ FPS intervals, per cent, as the rounds' stopping rule
+/// compares it with the target: a Δ from a single paired sample has no measured noise (its
+/// interval's zero width means nothing), so it counts as infinitely wide and never meets a target.
+pub fn widest_half_width(deltas: &[DeltaRow]) -> f64 {
+    deltas
+        .iter()
+        .map(|x| {
+            if x.delta.samples < 2 {
+                f64::INFINITY
+            } else {
+                x.half_width_pct
+            }
+        })
+        .fold(0.0, f64::max)
+}
+
 /// Per-dispatch GPU ms per frame of slot `e` of `t`, one value per round: the sum over frames of
 /// the slot's interval / k, divided by the number of frames.
 pub fn entry_round_ms(t: &Timing, e: usize) -> Vec<f64> {
@@ -1104,7 +1291,7 @@ pub fn recompute(r: &mut SceneResult, seed: u32) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     #[test]
@@ -1167,10 +1354,9 @@ mod tests {
         }
     }
 
-    /// From raw intervals: per-dispatch ms (k = 2 halves each interval), the median over rounds,
-    /// and a SIROH tree 10 % slower on every sample is "slower" with Δ FPS = 1/1.1 − 1.
-    #[test]
-    fn recompute_from_raw_intervals() {
+    /// A scene of two trees (SAH, SIROH) and the A/A control, one distribution of 2 frames × 3
+    /// rounds with k = 2: SIROH 10 % slower on every sample, the control as fast as SAH.
+    pub(crate) fn sample_result() -> SceneResult {
         let ns = |sah: f64, f: f64| vec![sah * f, sah * f * 1.1, sah * f];
         let timing = Timing {
             rays: RayKind::Primary,
@@ -1184,7 +1370,7 @@ mod tests {
             ],
             position: vec![vec![vec![0, 1, 2]; 3]; 2],
         };
-        let mut r = SceneResult {
+        SceneResult {
             scene: "s".into(),
             trees: vec![tree(Heuristic::Sah), tree(Heuristic::Siroh)],
             rows: vec![row(Heuristic::Sah), row(Heuristic::Siroh)],
@@ -1199,7 +1385,14 @@ mod tests {
             wall_s: 1.0,
             measures: vec![],
             split_kernels: false,
-        };
+        }
+    }
+
+    /// From raw intervals: per-dispatch ms (k = 2 halves each interval), the median over rounds,
+    /// and a SIROH tree 10 % slower on every sample is "slower" with Δ FPS = 1/1.1 − 1.
+    #[test]
+    fn recompute_from_raw_intervals() {
+        let mut r = sample_result();
         recompute(&mut r, 1);
         // SAH per frame per dispatch: (1 + 2) ms / 2 frames × {1, 1.1, 0.9}.
         assert!((r.rows[0].gpu_ms_median - 1.5).abs() < 1e-12);
@@ -1239,5 +1432,138 @@ mod tests {
         assert!(both.ends_with(" on forest:16M"), "{both}");
         let wide = crate::cli::bench::kernel_names(KernelChoice::Watertight, Width::Cw8, &[big]);
         assert!(wide.contains("`trace_cwbvh/cw8_split`"), "{wide}");
+    }
+
+    /// A file `siroh bench` could have written passes; each impossible field is one error naming
+    /// it and its value, before anything is recomputed (no panic, no inf or negative figures).
+    #[test]
+    fn check_names_the_first_bad_field() {
+        let good = sample_result();
+        assert_eq!(check_scenes(std::slice::from_ref(&good)), Ok(()));
+        assert_eq!(
+            check_scenes(&[]).unwrap_err(),
+            "scenes is empty (no finished scene to report)"
+        );
+        let bad = |f: &dyn Fn(&mut SceneResult)| {
+            let mut r = good.clone();
+            f(&mut r);
+            let e = check_scenes(&[good.clone(), r]).unwrap_err();
+            // Whatever was wrong, the figures are never recomputed from it.
+            assert!(e.starts_with("scenes[1]."), "{e}");
+            e
+        };
+        fn t(r: &mut SceneResult) -> &mut Timing {
+            &mut r.timings[0]
+        }
+        assert_eq!(
+            bad(&|r| t(r).gpu_ns[0][1] = vec![2e6]),
+            "scenes[1].timings[0].gpu_ns[0][1] has 1 value, entries has 3"
+        );
+        assert_eq!(
+            bad(&|r| t(r).gpu_ns[1][2].push(1.0)),
+            "scenes[1].timings[0].gpu_ns[1][2] has 4 values, entries has 3"
+        );
+        for (x, shown) in [
+            (0.0, "0"),
+            (-5.0, "-5"),
+            (1e308, "1e308"),
+            (f64::NAN, "NaN"),
+        ] {
+            assert_eq!(
+                bad(&|r| t(r).gpu_ns[1][0][2] = x),
+                format!("scenes[1].timings[0].gpu_ns[1][0][2] = {shown} is out of range (a GPU interval in ns: > 0 and at most 1e15)")
+            );
+        }
+        assert_eq!(
+            bad(&|r| t(r).k = 0),
+            "scenes[1].timings[0].k = 0 is out of range (1..=256)"
+        );
+        assert_eq!(
+            bad(&|r| t(r).position[0][0] = vec![5, 9, 9]),
+            "scenes[1].timings[0].position[0][0] = [5, 9, 9] is not a permutation of 0..3 (each entry's place in the command buffer)"
+        );
+        assert!(
+            bad(&|r| t(r).position[1][1] = vec![0, 0, 1]).contains("position[1][1] = [0, 0, 1]")
+        );
+        assert!(bad(&|r| t(r).position[1][1] = vec![0, 1]).contains("not a permutation of 0..3"));
+        assert_eq!(
+            bad(&|r| {
+                t(r).position[1].pop();
+            }),
+            "scenes[1].timings[0].position[1] has 2 rounds, gpu_ns[1] has 3"
+        );
+        assert_eq!(
+            bad(&|r| t(r).entries.clear()),
+            "scenes[1].timings[0].entries has 0 name(s); a timing has at least 2 (the trees, then the A/A control)"
+        );
+        assert_eq!(
+            bad(&|r| t(r).gpu_ns.clear()),
+            "scenes[1].timings[0].gpu_ns has 0 frame(s), rays_per_frame has 2"
+        );
+        assert_eq!(
+            bad(&|r| t(r).gpu_ns[1].clear()),
+            "scenes[1].timings[0].gpu_ns[1] has 0 rounds, the scene has 3 rounds (rounds)"
+        );
+        assert_eq!(
+            bad(&|r| t(r).rays_per_frame[0] = 0),
+            "scenes[1].timings[0].rays_per_frame[0] is 0 but gpu_ns[0] has 3 rounds (a frame without rays is not timed)"
+        );
+        assert_eq!(
+            bad(&|r| r.rows[1].ray_count = 7),
+            "scenes[1].rows[1].ray_count = 7, its timing's rays_per_frame sum to 200"
+        );
+        assert_eq!(
+            bad(&|r| r.rows[0].frames = 1),
+            "scenes[1].rows[0].frames = 1, its timing has 2 frame(s)"
+        );
+        assert_eq!(
+            bad(&|r| r.rows[1].rays = RayKind::Shadow),
+            "scenes[1].rows[1] (siroh, shadow) has no timing of its distribution"
+        );
+        assert!(bad(&|r| t(r).entries[1] = "exact".into()).contains("do not name the tree"));
+        assert_eq!(
+            bad(&|r| r.rounds = 0),
+            "scenes[1].rounds is 0 (a finished scene has at least one timed round)"
+        );
+        assert!(bad(&|r| r.timings.clear()).contains("timings is empty"));
+        // A frame without rays and without samples (shadow rays of a frame whose primary rays
+        // all missed) is what the bench writes: accepted, and recomputed from the other frame.
+        let mut r = good.clone();
+        t(&mut r).rays_per_frame[0] = 0;
+        t(&mut r).gpu_ns[0].clear();
+        t(&mut r).position[0].clear();
+        for row in &mut r.rows {
+            row.ray_count = 100;
+        }
+        assert_eq!(check_scenes(std::slice::from_ref(&r)), Ok(()));
+        recompute(&mut r, 1);
+        assert!(r
+            .rows
+            .iter()
+            .all(|x| x.gpu_ms_median.is_finite() && x.gpu_ms_median > 0.0));
+    }
+
+    /// One frame of one round gives each Δ a single paired sample: its zero-width interval does
+    /// not meet the target (the rounds go on), and its verdict says the noise was not measured.
+    #[test]
+    fn a_single_paired_sample_is_not_a_measured_interval() {
+        let mut r = sample_result();
+        let t = &mut r.timings[0];
+        t.rays_per_frame.truncate(1);
+        t.gpu_ns = vec![vec![t.gpu_ns[0][0].clone()]];
+        t.position = vec![vec![t.position[0][0].clone()]];
+        let one = all_deltas(&r.timings, 1);
+        assert!(one
+            .iter()
+            .all(|d| d.delta.samples == 1 && d.half_width_pct == 0.0));
+        assert_eq!(widest_half_width(&one), f64::INFINITY);
+        assert!(one
+            .iter()
+            .all(|d| d.verdict == "one paired sample: noise not measured"));
+        // Six samples of the same ratios: a measured (zero) width, which meets any target.
+        let many = all_deltas(&sample_result().timings, 1);
+        assert!(many.iter().all(|d| d.delta.samples == 6));
+        assert_eq!(widest_half_width(&many), 0.0);
+        assert_eq!(widest_half_width(&[]), 0.0);
     }
 }

@@ -49,4 +49,5 @@ pub mod report;
 pub mod scene;
 pub mod shaders;
 pub mod stats;
+pub mod text;
 pub mod trace;

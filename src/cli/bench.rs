@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use super::common::{
-    check_validation, parse_size, write_file_atomic as write, GpuOpts, TreeArg, TreeOpts,
+    check_validation, parse_size, write_file_atomic as write, BoxError, GpuOpts, TreeArg, TreeOpts,
 };
 use super::width::Width;
 use super::CliResult;
@@ -254,8 +254,13 @@ fn entry_spread(t: &Timing, e: usize) -> bench::Spread {
     bench::Spread::of(&bench::entry_round_ms(t, e))
 }
 
+/// The verdict column: "faster", "slower", "no difference resolved (±x %)", or, from a single
+/// paired sample (whose interval has zero width), [`crate::stats::Delta::verdict`]'s "one paired
+/// sample: noise not measured", as `siroh kernels` and `siroh wide` say.
 fn short_verdict(d: &DeltaRow) -> String {
-    if !d.delta.resolved() {
+    if d.delta.samples < 2 {
+        d.delta.verdict()
+    } else if !d.delta.resolved() {
         format!("no difference resolved (±{:.2} %)", d.half_width_pct)
     } else if d.delta.log_hi < 0.0 {
         "faster".into()
@@ -991,19 +996,40 @@ pub fn run(args: &BenchArgs) -> CliResult {
     Ok(())
 }
 
-/// Run `siroh bench-report`: every timing figure and Δ recomputed from the raw intervals of a
-/// `siroh bench --json` file, printed as the bench prints them.
-pub fn report(args: &BenchReportArgs) -> CliResult {
-    let text =
-        std::fs::read_to_string(&args.json).map_err(|e| format!("{}: {e}", args.json.display()))?;
-    let mut file: BenchJson = serde_json::from_str(&text)
-        .map_err(|e| format!("{}: not a siroh bench JSON file: {e}", args.json.display()))?;
+/// Read a `siroh bench --json` file, check what the tables are recomputed from (a heuristic, and
+/// every scene's raw intervals: [`bench::check_scenes`]) and recompute every timing figure and Δ
+/// from them. A bad file is one error naming it and the first bad field.
+pub fn read_bench_json(path: &Path) -> Result<BenchJson, BoxError> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut file: BenchJson = serde_json::from_slice(&bytes)
+        .map_err(|e| format!("{}: not a siroh bench JSON file: {e}", path.display()))?;
     if file.config.heuristics.is_empty() {
-        return Err(format!("{}: config names no heuristic", args.json.display()).into());
+        return Err(format!("{}: config names no heuristic", path.display()).into());
     }
+    if file.scenes.is_empty() && !file.failed.is_empty() {
+        return Err(format!(
+            "{}: no finished scene to report ({} failed: {})",
+            path.display(),
+            file.failed.len(),
+            file.failed
+                .iter()
+                .map(|f| f.scene.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+        .into());
+    }
+    bench::check_scenes(&file.scenes).map_err(|e| format!("{}: {e}", path.display()))?;
     for r in &mut file.scenes {
         bench::recompute(r, file.config.seed);
     }
+    Ok(file)
+}
+
+/// Run `siroh bench-report`: every timing figure and Δ recomputed from the raw intervals of a
+/// `siroh bench --json` file, printed as the bench prints them.
+pub fn report(args: &BenchReportArgs) -> CliResult {
+    let mut file = read_bench_json(&args.json)?;
     file.results = file
         .scenes
         .iter()
@@ -1049,6 +1075,143 @@ fn today() -> String {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    /// A bench JSON of one scene ([`crate::bench::tests::sample_result`]).
+    fn sample_file() -> BenchJson {
+        BenchJson {
+            device: DeviceJson {
+                name: "test device".into(),
+                device_type: "cpu".into(),
+                driver: "test driver".into(),
+                api_version: "1.3.0".into(),
+                timestamp_period_ns: 1.0,
+                subgroup_size: 8,
+                shader_float64: false,
+            },
+            config: BenchConfig {
+                heuristics: vec![Heuristic::Sah, Heuristic::Siroh],
+                rays: vec![crate::rays::RayKind::Primary],
+                frames: 2,
+                repeats: 3,
+                build_repeats: 1,
+                width: 10,
+                height: 10,
+                ao_rays: 1,
+                kernel: KernelChoice::Watertight,
+                seed: 1,
+                target_ci_pct: 0.5,
+                budget_s: 1.0,
+                max_rounds: 3,
+                ray_file: None,
+                tree_file: None,
+                tree_width: Width::Binary,
+            },
+            split: "sweep".into(),
+            optimize: false,
+            date: "2025-01-01".into(),
+            results: vec![],
+            scenes: vec![crate::bench::tests::sample_result()],
+            failed: vec![],
+            requested: vec!["s".into()],
+            complete: true,
+            command: None,
+        }
+    }
+
+    /// `bench-report` (and `report --bench`) read a file through [`read_bench_json`]: a good file
+    /// is recomputed; a row shorter than `entries`, an impossible interval, `k = 0`, positions
+    /// that are no permutation and a file without a finished scene are each one error line
+    /// naming the file and the field, never a panic.
+    #[test]
+    fn bench_report_rejects_impossible_files_in_one_line() {
+        let dir = std::env::temp_dir().join(format!("siroh-bench-report-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = serde_json::to_value(sample_file()).unwrap();
+        let path = dir.join("b.json");
+        let write = |v: &serde_json::Value| std::fs::write(&path, v.to_string()).unwrap();
+        write(&good);
+        let file = read_bench_json(&path).unwrap();
+        assert!((file.scenes[0].rows[0].gpu_ms_median - 1.5).abs() < 1e-12);
+        assert_eq!(file.scenes[0].deltas.len(), 2);
+        let args = BenchReportArgs {
+            json: path.clone(),
+            md: Some(dir.join("b.md")),
+            csv: None,
+            svg_dir: None,
+        };
+        report(&args).unwrap();
+        assert!(std::fs::read_to_string(dir.join("b.md"))
+            .unwrap()
+            .contains("| s | primary | siroh |"));
+        let p = path.display().to_string();
+        type Change<'a> = &'a dyn Fn(&mut serde_json::Value);
+        let cases: [(Change, String); 6] = [
+            (
+                &|v| v["scenes"][0]["timings"][0]["gpu_ns"][0][0] = serde_json::json!([2e6]),
+                format!("{p}: scenes[0].timings[0].gpu_ns[0][0] has 1 value, entries has 3"),
+            ),
+            (
+                &|v| v["scenes"][0]["timings"][0]["gpu_ns"][0][0] = serde_json::json!([-5, 2e6, 2e6]),
+                format!("{p}: scenes[0].timings[0].gpu_ns[0][0][0] = -5 is out of range (a GPU interval in ns: > 0 and at most 1e15)"),
+            ),
+            (
+                &|v| v["scenes"][0]["timings"][0]["k"] = serde_json::json!(0),
+                format!("{p}: scenes[0].timings[0].k = 0 is out of range (1..=256)"),
+            ),
+            (
+                &|v| v["scenes"][0]["timings"][0]["position"][1][2] = serde_json::json!([2, 2, 0]),
+                format!("{p}: scenes[0].timings[0].position[1][2] = [2, 2, 0] is not a permutation of 0..3 (each entry's place in the command buffer)"),
+            ),
+            (
+                &|v| v["scenes"] = serde_json::json!([]),
+                format!("{p}: scenes is empty (no finished scene to report)"),
+            ),
+            (
+                &|v| {
+                    v["scenes"] = serde_json::json!([]);
+                    v["failed"] = serde_json::json!([{"scene": "a.obj", "error": "x"}]);
+                },
+                format!("{p}: no finished scene to report (1 failed: a.obj)"),
+            ),
+        ];
+        for (change, expect) in cases {
+            let mut v = good.clone();
+            change(&mut v);
+            write(&v);
+            let e = report(&args).unwrap_err().to_string();
+            assert_eq!(e, expect);
+            assert!(!e.contains('\n'));
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// The bench's tables say what `siroh kernels` says of a Δ from one paired sample (one frame,
+    /// one round), not "no difference resolved (±0.00 %)".
+    #[test]
+    fn one_paired_sample_is_named_in_the_tables() {
+        let mut file = sample_file();
+        let r = &mut file.scenes[0];
+        let t = &mut r.timings[0];
+        t.rays_per_frame.truncate(1);
+        t.gpu_ns = vec![vec![t.gpu_ns[0][0].clone()]];
+        t.position = vec![vec![t.position[0][0].clone()]];
+        r.rounds = 1;
+        for row in &mut r.rows {
+            (row.frames, row.ray_count) = (1, 100);
+        }
+        bench::recompute(r, 1);
+        let md = markdown(&file.scenes, &[], &file.config, "test device");
+        assert!(!md.contains("±0.00 %"), "{md}");
+        // The paper's table (SIROH and the control) and the per-distribution table (both again).
+        assert_eq!(
+            md.matches("| one paired sample: noise not measured |")
+                .count(),
+            4,
+            "{md}"
+        );
+    }
+
     #[test]
     fn today_is_a_date() {
         let t = super::today();

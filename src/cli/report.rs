@@ -125,15 +125,7 @@ pub fn run(args: &ReportArgs) -> CliResult {
         escape(&command_line())
     );
     if let Some(p) = &args.bench {
-        let mut json: BenchJson = serde_json::from_slice(&read(p)?)
-            .map_err(|e| format!("{}: not a siroh bench JSON file: {e}", p.display()))?;
-        if json.config.heuristics.is_empty() {
-            return Err(format!("{}: config names no heuristic", p.display()).into());
-        }
-        for r in &mut json.scenes {
-            crate::bench::recompute(r, json.config.seed);
-        }
-        body += &bench_section(&json);
+        body += &bench_section(&super::bench::read_bench_json(p)?);
     }
     if !args.image.is_empty() {
         body += "<h2>Images</h2>\n";

@@ -1,0 +1,69 @@
+//! Text shared by messages and tables: numbers in a compact form, and input quoted with its
+//! control characters escaped, so that one error line stays one short, printable line.
+
+/// `x` in at most about a dozen characters: Rust's shortest round-trip form where that is short
+/// (0, and magnitudes in [1e-4, 1e6)), else scientific (`1e300`, `1.5e-320`, `-2.5e7`);
+/// `NaN`, `inf` and `-inf` as Rust writes them.
+pub fn compact(x: f64) -> String {
+    let a = x.abs();
+    if !x.is_finite() || a == 0.0 || (1e-4..1e6).contains(&a) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
+/// `s` with every control character (C0, DEL, C1) written as an escape (`\0`, `\t`, `\r`, `\n`,
+/// else `\x1b` or `\u{85}`), so quoted input cannot break or garble the line it is quoted in.
+pub fn escape_control(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '\0' => out.push_str("\\0"),
+            '\t' => out.push_str("\\t"),
+            '\r' => out.push_str("\\r"),
+            '\n' => out.push_str("\\n"),
+            c if (c as u32) < 0x80 && c.is_control() => {
+                out.push_str(&format!("\\x{:02x}", c as u32))
+            }
+            c if c.is_control() => out.push_str(&format!("\\u{{{:x}}}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn compact_numbers_stay_short() {
+        assert_eq!(compact(1.0), "1");
+        assert_eq!(compact(1.5), "1.5");
+        assert_eq!(compact(0.0), "0");
+        assert_eq!(compact(-0.25), "-0.25");
+        assert_eq!(compact(123456.5), "123456.5");
+        assert_eq!(compact(1e6), "1e6");
+        assert_eq!(compact(1e300), "1e300");
+        assert_eq!(compact(-2.5e7), "-2.5e7");
+        assert_eq!(compact(1e-320), "1e-320");
+        assert_eq!(compact(5e-5), "5e-5");
+        assert_eq!(compact(f64::INFINITY), "inf");
+        assert_eq!(compact(f64::NAN), "NaN");
+        for x in [1e308, -1e-300, 3.0e-7, 7.25e12] {
+            assert!(compact(x).len() <= 12, "{}", compact(x));
+            assert_eq!(compact(x).parse::<f64>().unwrap(), x);
+        }
+    }
+
+    #[test]
+    fn control_characters_are_escaped() {
+        assert_eq!(escape_control("0\0"), "0\\0");
+        assert_eq!(escape_control("a\tb\r\n"), "a\\tb\\r\\n");
+        assert_eq!(escape_control("\x1b[31m"), "\\x1b[31m");
+        assert_eq!(escape_control("x\u{7f}"), "x\\x7f");
+        assert_eq!(escape_control("\u{85}"), "\\u{85}");
+        assert_eq!(escape_control("plain é text"), "plain é text");
+    }
+}
