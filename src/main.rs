@@ -1,7 +1,5 @@
-use clap::Parser;
-
 fn main() {
-    let cli = match siroh::cli::Cli::try_parse() {
+    let cli = match siroh::cli::Cli::parse_args(std::env::args_os()) {
         Ok(cli) => cli,
         Err(e) => {
             use clap::error::ErrorKind;

@@ -279,6 +279,34 @@ fn bounded_counts_are_one_clear_line() {
             "expected 1..=1024",
         );
     }
+    // A negative value after a space is the option's value, as after `=`: the same range error
+    // naming the flag or field, not clap's "unexpected argument '-1'".
+    for (flag, value, expect) in [
+        ("--ct", "-1", "ct = -1"),
+        ("--ci", "-1", "ci = -1"),
+        ("--threads", "-1", "'--threads <N>'"),
+        ("--fit-prior", "-0.1", "prior = -0.1"),
+        ("--bins", "-3", "'--bins <BINS>'"),
+    ] {
+        let spaced = siroh(&["build", "room", "--no-measures", flag, value]);
+        common::one_line_error(&spaced, expect);
+        let joined = siroh(&["build", "room", "--no-measures", &format!("{flag}={value}")]);
+        assert_eq!(spaced.stderr, joined.stderr);
+        assert_eq!(spaced.status.code(), joined.status.code());
+    }
+    common::one_line_error(
+        &siroh(&[
+            "rays",
+            "room",
+            "--rays",
+            "primary",
+            "--size",
+            "-16x16",
+            "--out",
+            "/tmp/unused.bin",
+        ]),
+        "--size \"-16x16\"",
+    );
     // Tree options are checked where no tree is built too.
     for (flag, value) in [("--bins", "0"), ("--ct", "nan"), ("--ci", "0")] {
         common::one_line_error(

@@ -1053,7 +1053,11 @@ fn out_of_range_build_configs_are_errors() {
     let bad = [
         BuildConfig { ct: f64::NAN, ..ok },
         BuildConfig { ct: -1.0, ..ok },
+        BuildConfig { ct: 1e300, ..ok },
+        BuildConfig { ct: 1e-320, ..ok },
         BuildConfig { ci: 0.0, ..ok },
+        BuildConfig { ci: 1e308, ..ok },
+        BuildConfig { ci: 1e-300, ..ok },
         BuildConfig {
             ci: f64::INFINITY,
             ..ok

@@ -190,6 +190,11 @@ pub struct BuildConfig {
     pub lookahead: u32,
 }
 
+/// The range of the costs C_T (`ct`, which may also be 0) and C_I (`ci`): only their ratio
+/// shapes a tree, and within it every cost and count times a cost stays a short finite number
+/// (1e308 overflowed the costs to inf; 1e-320 printed as 320 characters).
+pub const COST_RANGE: std::ops::RangeInclusive<f64> = 1e-6..=1e6;
+
 /// Default and largest depth cap: the GPU's fixed traversal stack minus a margin of 8 entries.
 pub const MAX_DEPTH: u32 = crate::constants::STACK_DEPTH - 8;
 const _: () = assert!(MAX_DEPTH >= 16 && MAX_DEPTH + 8 <= crate::constants::STACK_DEPTH);
@@ -218,11 +223,24 @@ impl BuildConfig {
     pub fn check(&self) -> Result<(), BvhError> {
         let bad =
             |field: &'static str, value: String| Err(BvhError::InvalidConfig { field, value });
-        if !(self.ct.is_finite() && self.ct >= 0.0) {
-            return bad("ct", self.ct.to_string());
+        let (lo, hi) = (COST_RANGE.start(), COST_RANGE.end());
+        if !(self.ct.to_bits() == 0 || COST_RANGE.contains(&self.ct)) {
+            return bad(
+                "ct",
+                format!(
+                    "{} (C_T is 0 or in [{lo:e}, {hi:e}])",
+                    crate::text::compact(self.ct)
+                ),
+            );
         }
-        if !(self.ci.is_finite() && self.ci > 0.0) {
-            return bad("ci", self.ci.to_string());
+        if !COST_RANGE.contains(&self.ci) {
+            return bad(
+                "ci",
+                format!(
+                    "{} (C_I is in [{lo:e}, {hi:e}])",
+                    crate::text::compact(self.ci)
+                ),
+            );
         }
         if self.min_leaf == 0 {
             return bad("min_leaf", self.min_leaf.to_string());

@@ -75,7 +75,7 @@ pub struct AccuracyArgs {
     #[arg(long, default_value_t = 8)]
     pub predict_frames: usize,
     /// Image size of those frames.
-    #[arg(long, default_value = "128x128")]
+    #[arg(long, allow_hyphen_values = true, default_value = "128x128")]
     pub predict_size: String,
     /// Timed rounds over the frames (after a warm-up).
     #[arg(long, default_value_t = 5)]

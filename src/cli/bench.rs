@@ -75,7 +75,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 3)]
     pub build_repeat: usize,
     /// Image size.
-    #[arg(long, default_value = "512x512")]
+    #[arg(long, allow_hyphen_values = true, default_value = "512x512")]
     pub size: String,
     /// AO rays per primary hit (with --rays ao) (1..=64).
     #[arg(long, default_value_t = crate::frame::DEFAULT_AO_RAYS, value_parser = crate::cli::common::parse_ao_rays)]

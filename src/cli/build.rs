@@ -26,10 +26,10 @@ pub struct BuildArgs {
     /// Bins per axis for the binned split search (2..=256).
     #[arg(long)]
     pub bins: Option<u32>,
-    /// Traversal cost C_T of an inner node.
+    /// Traversal cost C_T of an inner node: 0 or in [1e-6, 1e6] (default 1).
     #[arg(long)]
     pub ct: Option<f64>,
-    /// Intersection cost C_I of one triangle.
+    /// Intersection cost C_I of one triangle, in [1e-6, 1e6] (default 1).
     #[arg(long)]
     pub ci: Option<f64>,
     /// Largest leaf: nodes with more triangles are always split.
@@ -407,8 +407,8 @@ pub fn summary(r: &BuildReport) -> String {
                 l => format!(" lookahead {l}{o}"),
             }
         },
-        r.ct,
-        r.ci,
+        crate::text::compact(r.ct),
+        crate::text::compact(r.ci),
         r.nodes,
         r.leaves,
         r.max_depth,
@@ -663,6 +663,71 @@ mod tests {
         assert_eq!(v["bins"], 16);
         assert_eq!(v["ct"], 2.0);
         assert_eq!(v["triangles"], crate::scene::procedural::ROOM_TRIANGLES);
+    }
+
+    /// C_T and C_I are checked against [`bvh::COST_RANGE`] (C_T may also be 0) in one line naming
+    /// the value and the range, and printed compactly: 1e300 once overflowed every cost to inf or
+    /// printed 300 digits, 1e-320 320 characters.
+    #[test]
+    fn costs_out_of_range_are_one_line_and_printed_compactly() {
+        for (flag, value, msg) in [
+            (
+                "--ct",
+                "1e300",
+                "build config: ct = 1e300 (C_T is 0 or in [1e-6, 1e6]) is out of range",
+            ),
+            (
+                "--ct",
+                "1e-320",
+                "build config: ct = 1e-320 (C_T is 0 or in [1e-6, 1e6]) is out of range",
+            ),
+            (
+                "--ct",
+                "-1",
+                "build config: ct = -1 (C_T is 0 or in [1e-6, 1e6]) is out of range",
+            ),
+            (
+                "--ci",
+                "1e308",
+                "build config: ci = 1e308 (C_I is in [1e-6, 1e6]) is out of range",
+            ),
+            (
+                "--ci",
+                "1e-300",
+                "build config: ci = 1e-300 (C_I is in [1e-6, 1e6]) is out of range",
+            ),
+            (
+                "--ci",
+                "0",
+                "build config: ci = 0 (C_I is in [1e-6, 1e6]) is out of range",
+            ),
+            (
+                "--ci",
+                "nan",
+                "build config: ci = NaN (C_I is in [1e-6, 1e6]) is out of range",
+            ),
+        ] {
+            let arg = format!("{flag}={value}");
+            let args = parse(&["cornell", "--no-measures", &arg]).unwrap();
+            let e = build_report(&args).unwrap_err().to_string();
+            assert_eq!(e, msg);
+        }
+        let args = parse(&[
+            "cornell",
+            "--no-measures",
+            "--no-exact",
+            "--ct",
+            "1e-6",
+            "--ci",
+            "1e6",
+        ])
+        .unwrap();
+        let r = build_report(&args).unwrap();
+        let s = summary(&r);
+        assert!(s.contains(", ct 1e-6 ci 1e6: "), "{s}");
+        assert!(r.sah_cost.is_finite() && r.sah_cost > 0.0);
+        let zero = parse(&["cornell", "--no-measures", "--no-exact", "--ct", "0"]).unwrap();
+        assert!(summary(&build_report(&zero).unwrap()).contains(", ct 0 ci 1: "));
     }
 
     #[test]

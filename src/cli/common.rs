@@ -21,10 +21,10 @@ pub struct TreeOpts {
     /// Bins per axis for --split binned.
     #[arg(long)]
     pub bins: Option<u32>,
-    /// Traversal cost C_T of an inner node.
+    /// Traversal cost C_T of an inner node: 0 or in [1e-6, 1e6] (default 1).
     #[arg(long)]
     pub ct: Option<f64>,
-    /// Intersection cost C_I of one triangle.
+    /// Intersection cost C_I of one triangle, in [1e-6, 1e6] (default 1).
     #[arg(long)]
     pub ci: Option<f64>,
     /// Optimize every tree after the top-down build, under the metric it was built with
@@ -452,7 +452,7 @@ pub struct PairedOpts {
     #[arg(long, default_value_t = 3)]
     pub rounds: usize,
     /// Image size of a frame.
-    #[arg(long, default_value = "256x256")]
+    #[arg(long, allow_hyphen_values = true, default_value = "256x256")]
     pub size: String,
     /// Seed of the dispatch orders and the bootstrap (the ray sets are the bench's defaults).
     #[arg(long, default_value_t = crate::frame::DEFAULT_SEED)]

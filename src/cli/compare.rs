@@ -50,7 +50,7 @@ mod with_peers {
         #[arg(long, default_value_t = 4)]
         pub frames: usize,
         /// Image size of the primary rays (interior rays: one per pixel).
-        #[arg(long, default_value = "512x512")]
+        #[arg(long, allow_hyphen_values = true, default_value = "512x512")]
         pub size: String,
         /// Timed rounds of the traversal runs, variants interleaved.
         #[arg(long, default_value_t = 5)]

@@ -25,7 +25,7 @@ pub struct Cli {
     #[arg(long, global = true, value_name = "N")]
     pub fit_frames: Option<usize>,
     /// … and primary rays per position, WxH [default: 64x48].
-    #[arg(long, global = true, value_name = "WxH")]
+    #[arg(long, global = true, value_name = "WxH", allow_hyphen_values = true)]
     pub fit_size: Option<String>,
     #[command(subcommand)]
     pub command: Command,
@@ -84,6 +84,37 @@ pub mod width;
 /// 24 s to start and then failed).
 pub const MAX_THREADS: usize = 1024;
 
+impl Cli {
+    /// The command line as siroh parses it: clap's, with every option that takes a value
+    /// accepting a negative number as that value, so that `--ct -1`, `--threads -1` or
+    /// `--fit-prior -0.1` reach the same range check as `--ct=-1` (clap would otherwise read `-1`
+    /// as an unknown flag); the `WxH` sizes also take any value starting with `-`.
+    pub fn command_line() -> clap::Command {
+        fn negatives(cmd: clap::Command) -> clap::Command {
+            cmd.mut_args(|a| {
+                if a.get_action().takes_values() {
+                    a.allow_negative_numbers(true)
+                } else {
+                    a
+                }
+            })
+            .mut_subcommands(negatives)
+        }
+        negatives(<Cli as clap::CommandFactory>::command())
+    }
+
+    /// Parse `args` (the program name first) with [`Cli::command_line`].
+    pub fn parse_args<I, T>(args: I) -> Result<Cli, clap::Error>
+    where
+        I: IntoIterator<Item = T>,
+        T: Into<std::ffi::OsString> + Clone,
+    {
+        let mut m = Self::command_line().try_get_matches_from(args)?;
+        <Cli as clap::FromArgMatches>::from_arg_matches_mut(&mut m)
+            .map_err(|e| e.format(&mut Self::command_line()))
+    }
+}
+
 /// Parse the process arguments and run the subcommand.
 pub fn run(cli: Cli) -> CliResult {
     if let Some(n) = cli.threads {
@@ -134,5 +165,56 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Accuracy(a) => accuracy::run(&a),
         Command::Compare(a) => compare::run(&a),
         Command::Report(a) => report::run(&a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(args: &[&str]) -> Result<Cli, clap::Error> {
+        Cli::parse_args(std::iter::once("siroh").chain(args.iter().copied()))
+    }
+
+    /// A negative number after an option is its value, as after `=`: it reaches the option's own
+    /// check (which names the flag) instead of clap's "unexpected argument '-1'"; so does a size
+    /// starting with `-`. Flags are still flags.
+    #[test]
+    fn negative_values_reach_the_range_checks() {
+        let cli = parse(&["build", "cornell", "--ct", "-1", "--ci", "-2.5e3"]).unwrap();
+        let Command::Build(b) = cli.command else {
+            panic!("not build")
+        };
+        assert_eq!((b.ct, b.ci), (Some(-1.0), Some(-2.5e3)));
+        let cli = parse(&["build", "cornell", "--fit-prior", "-0.1"]).unwrap();
+        assert_eq!(cli.fit_prior, Some(-0.1));
+        let rays = [
+            "rays", "cornell", "--rays", "primary", "--size", "-16x16", "--out", "x.bin",
+        ];
+        let cli = parse(&rays).unwrap();
+        let Command::Rays(r) = cli.command else {
+            panic!("not rays")
+        };
+        assert_eq!(r.size, "-16x16");
+        for args in [
+            &["build", "cornell", "--threads", "-1"][..],
+            &["build", "cornell", "--threads=-1"][..],
+        ] {
+            let e = parse(args).unwrap_err().to_string();
+            assert!(
+                e.starts_with("error: invalid value '-1' for '--threads <N>'"),
+                "{e}"
+            );
+        }
+        let e = parse(&["build", "cornell", "--bins", "-3"])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("'--bins <BINS>'"), "{e}");
+        // Not a number: still an unknown argument.
+        let e = parse(&["build", "cornell", "--heuristic", "-x"])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("unexpected argument '-x'"), "{e}");
+        assert!(parse(&["build", "cornell", "--optimize", "--no-exact"]).is_ok());
     }
 }

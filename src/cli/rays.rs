@@ -30,7 +30,7 @@ pub struct RaysArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Image size of the frame (interior and exterior sets have one ray per pixel).
-    #[arg(long, default_value = "512x512")]
+    #[arg(long, allow_hyphen_values = true, default_value = "512x512")]
     pub size: String,
     /// Frame of the flight.
     #[arg(long, default_value_t = 0)]

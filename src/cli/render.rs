@@ -48,7 +48,7 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = 16)]
     pub frames: usize,
     /// Image size WIDTHxHEIGHT.
-    #[arg(long, default_value = "512x512")]
+    #[arg(long, allow_hyphen_values = true, default_value = "512x512")]
     pub size: String,
     /// Secondary rays shaded with: "shadow" (always) and optionally "ao" (comma-separated).
     #[arg(long, default_value = "shadow")]

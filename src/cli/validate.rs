@@ -61,7 +61,7 @@ pub struct ValidateArgs {
     pub tree_file: Option<PathBuf>,
     /// Image size of the frame whose primary rays are checked (secondaries follow from its hits;
     /// interior/exterior sets have one ray per pixel).
-    #[arg(long, default_value = "128x128")]
+    #[arg(long, allow_hyphen_values = true, default_value = "128x128")]
     pub size: String,
     /// Frame of the flight.
     #[arg(long, default_value_t = 0)]
