@@ -279,6 +279,25 @@ fn bounded_counts_are_one_clear_line() {
             "expected 1..=1024",
         );
     }
+    // `--out` into a missing directory fails as every other single-file writer does, and creates
+    // nothing.
+    let missing = tmp("no-such-dir");
+    let _ = std::fs::remove_dir_all(&missing);
+    let out = missing.join("x.bin");
+    common::one_line_error(
+        &siroh(&[
+            "rays",
+            "room",
+            "--rays",
+            "primary",
+            "--size",
+            "8x8",
+            "--out",
+            out.to_str().unwrap(),
+        ]),
+        &format!("{}: No such file or directory", out.display()),
+    );
+    assert!(!missing.exists());
     // A negative value after a space is the option's value, as after `=`: the same range error
     // naming the flag or field, not clap's "unexpected argument '-1'".
     for (flag, value, expect) in [

@@ -477,19 +477,16 @@ pub fn encode_npy(rays: &[Ray]) -> Vec<u8> {
     out
 }
 
-/// Write `rays` to `path` in the format its name asks for ([`RayFileFormat::for_path`]).
+/// Write `rays` to `path` in the format its name asks for ([`RayFileFormat::for_path`]); its
+/// directory must exist (else the error names the path).
 pub fn write_rays(path: &Path, rays: &[Ray]) -> Result<RayFileFormat, RayFileError> {
     let format = RayFileFormat::for_path(path);
     let bytes = match format {
         RayFileFormat::Binary => encode_binary(rays),
         RayFileFormat::Npy => encode_npy(rays),
     };
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| RayFileError::Io {
-            path: dir.to_path_buf(),
-            source,
-        })?;
-    }
+    // The directory must exist, as for every other file siroh writes on its own (a typo in a path
+    // is an error, not a new directory).
     std::fs::write(path, bytes).map_err(|source| RayFileError::Io {
         path: path.to_path_buf(),
         source,
@@ -547,6 +544,21 @@ mod tests {
         let npy = encode_npy(&rays);
         assert_eq!((npy.len() - 32 * rays.len()) % 64, 0, "data aligned to 64");
         assert_eq!(decode(p, &encode_binary(&[])).unwrap().1.len(), 0);
+    }
+
+    /// A missing directory is an error naming the file, and is not created.
+    #[test]
+    fn writing_into_a_missing_directory_fails_without_creating_it() {
+        let dir = std::env::temp_dir().join(format!("siroh-rays-nodir-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let path = dir.join("sub").join("x.bin");
+        let e = write_rays(&path, &sample()).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!("{}: ", path.display()))
+                && e.contains("No such file or directory"),
+            "{e}"
+        );
+        assert!(!dir.exists());
     }
 
     #[test]
