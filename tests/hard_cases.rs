@@ -804,7 +804,7 @@ fn temp_obj(tag: &str, text: &str) -> std::path::PathBuf {
 /// good triangle beside them is still hit, GPU = CPU.
 #[test]
 fn nan_and_inf_vertices_are_rejected_and_never_hit() {
-    for (k, value) in ["nan", "NaN", "inf", "-inf", "1e39"].iter().enumerate() {
+    for (k, value) in ["nan", "NaN", "inf", "-inf"].iter().enumerate() {
         let text = format!("v 0 0 0\nv 1 0 0\nv 0 {value} 0\nf 1 2 3\n");
         let path = temp_obj(&format!("nonfinite{k}"), &text);
         let err = scene::load(path.to_str().unwrap(), None, LoadOptions::default())
@@ -818,6 +818,18 @@ fn nan_and_inf_vertices_are_rejected_and_never_hit() {
         assert!(msg.contains(&format!("{}:3", path.display())), "{msg}");
         assert!(msg.contains("non-finite"), "{msg}");
     }
+    // 1e39 is finite as written: named as written, beyond f32's range (not "non-finite inf").
+    let path = temp_obj("beyond", "v 0 0 0\nv 1 0 0\nv 0 1e39 0\nf 1 2 3\n");
+    let err =
+        scene::load(path.to_str().unwrap(), None, LoadOptions::default()).expect_err("1e39 loaded");
+    assert!(
+        matches!(err, SceneError::BadValue { line: 3, .. }),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string().contains("`1e39` is beyond f32's range"),
+        "{err}"
+    );
     let good = Triangle::new(
         Vec3::new(-1.0, -1.0, 1.0),
         Vec3::new(1.0, -1.0, 1.0),

@@ -134,6 +134,10 @@ pub struct BuildReport {
     pub exact_pricing: Option<bvh::ExactPricing>,
     /// What loading read and dropped.
     pub load: LoadStats,
+    /// What loading skipped besides zero-area triangles, and why triangles may have collapsed, as
+    /// the summary line says it ([`LoadStats::notes`]).
+    #[serde(skip)]
+    pub load_notes: String,
     /// End-point overlap and ray-set cost (`crate::measures`; None with `--no-measures`).
     pub measures: Option<crate::measures::TreeMeasures>,
     /// Tree cost under the fitted metric (heuristic `rays` only).
@@ -210,6 +214,7 @@ impl BuildReport {
             stats_ms,
             exact_pricing: None,
             load,
+            load_notes: String::new(),
             measures: None,
             rays_cost: stats.rays_cost,
             fitted: cfg.rays.map(|f| f.info.clone()),
@@ -301,6 +306,7 @@ pub fn build_report(
         tree.optimize.clone(),
     );
     report.exact_pricing = tree.exact_pricing;
+    report.load_notes = scene.stats.notes(&scene.bounds());
     if args.tree.is_some() {
         report.split = split;
         report.bins = None;
@@ -354,24 +360,6 @@ pub fn build_report(
     Ok(report)
 }
 
-/// What loading skipped, for the summary line: empty when nothing was.
-fn ignored(load: &LoadStats) -> String {
-    let mut s = String::new();
-    if load.ignored_primitives > 0 {
-        s += &format!(
-            ", {} non-triangle primitives ignored",
-            load.ignored_primitives
-        );
-    }
-    if load.ignored_elements > 0 {
-        s += &format!(
-            ", {} other elements ignored (materials, cameras, unused meshes, ...)",
-            load.ignored_elements
-        );
-    }
-    s
-}
-
 /// Human-readable summary of a report.
 pub fn summary(r: &BuildReport) -> String {
     let bins = r.bins.map(|b| format!(" ({b} bins)")).unwrap_or_default();
@@ -392,7 +380,7 @@ pub fn summary(r: &BuildReport) -> String {
         r.load.triangles_read,
         r.load.zero_area_dropped,
         r.load.objects,
-        ignored(&r.load),
+        r.load_notes,
         r.load.load_ms,
         r.heuristic,
         r.split,

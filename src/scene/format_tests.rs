@@ -341,10 +341,34 @@ fn ply_errors_name_the_file_and_the_line_or_element() {
         q.replace("1 1 0 7", "1 nan 0 7").as_bytes(),
         "vertex 2: non-finite vertex coordinate y = NaN",
     );
+    // Finite as written but beyond f32: named with the number written, not as "inf" (ASCII
+    // float and double properties, a binary double).
     ply_error(
         "overflow",
         q.replace("1 1 0 7", "1e300 1 0 7").as_bytes(),
-        "vertex 2: non-finite vertex coordinate x = inf",
+        "vertex 2 property `x`: vertex coordinate `1e300` is beyond f32's range (±3.4e38)",
+    );
+    ply_error(
+        "overflow32",
+        q.replace("1 1 0 7", "1 1e39 0 7").as_bytes(),
+        "vertex 2 property `y`: vertex coordinate `1e39` is beyond f32's range (±3.4e38)",
+    );
+    ply_error(
+        "inf",
+        q.replace("1 1 0 7", "1 -inf 0 7").as_bytes(),
+        "vertex 2: non-finite vertex coordinate y = -inf",
+    );
+    let mut doubles =
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty double x\n\
+property double y\nproperty double z\nend_header\n"
+            .to_vec();
+    for x in [0.0f64, -1e39, 0.0] {
+        doubles.extend_from_slice(&x.to_le_bytes());
+    }
+    ply_error(
+        "overflow64",
+        &doubles,
+        "vertex 0 property `y`: vertex coordinate `-1e39` is beyond f32's range",
     );
     ply_error(
         "fewer",
@@ -356,16 +380,32 @@ fn ply_errors_name_the_file_and_the_line_or_element() {
         format!("{q}5 5\r\n").as_bytes(),
         "data after the last element",
     );
+    // Binary offsets name the byte of the file, then of the data after the header.
+    let header_len = |b: &[u8]| b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
     let mut truncated = binary_quad(false, &[&[0, 1, 2, 3]], 4);
+    let header = header_len(&truncated);
     truncated.truncate(truncated.len() - 2);
     ply_error(
         "truncated",
         &truncated,
-        "face 0 property `vertex_indices`: the file ends at byte",
+        &format!(
+            "face 0 property `vertex_indices`: the file ends at byte {} (data byte {}) inside this record",
+            truncated.len(),
+            truncated.len() - header
+        ),
     );
     let mut trailing = binary_quad(true, &[&[0, 1, 2, 3]], 4);
+    let header = header_len(&trailing);
     trailing.push(0);
-    ply_error("trailing", &trailing, "1 bytes after the last element");
+    ply_error(
+        "trailing",
+        &trailing,
+        &format!(
+            "data: 1 bytes after the last element, from byte {} (data byte {}):",
+            trailing.len() - 1,
+            trailing.len() - 1 - header
+        ),
+    );
     ply_error(
         "bigcount",
         &binary_quad(false, &[&[0, 1, 2]], 1 << 40),

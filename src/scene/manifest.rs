@@ -207,8 +207,8 @@ impl Reader<'_> {
 
     fn number(&self, value: &Value, key: &str) -> Result<f32, SceneError> {
         let x = match value {
-            Value::Float(x) => *x as f32,
-            Value::Integer(i) => *i as f32,
+            Value::Float(x) => *x,
+            Value::Integer(i) => *i as f64,
             other => {
                 return Err(self.bad(
                     key,
@@ -216,10 +216,19 @@ impl Reader<'_> {
                 ))
             }
         };
-        if x.is_finite() {
-            Ok(x)
-        } else {
+        if !x.is_finite() {
             Err(self.bad(key, format!("{x} is not finite")))
+        } else if x.abs() > f32::MAX as f64 {
+            // Written finite, but f32 would make it infinite: name the number written.
+            Err(self.bad(
+                key,
+                format!(
+                    "{} is beyond f32's range (±3.4e38)",
+                    crate::text::compact(x)
+                ),
+            ))
+        } else {
+            Ok(x as f32)
         }
     }
 

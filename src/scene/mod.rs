@@ -83,6 +83,17 @@ pub enum SceneError {
         /// How many of them the file had defined before that line.
         defined: usize,
     },
+    /// A value of an OBJ line is well-formed but unusable (a vertex coordinate beyond f32's range,
+    /// a weight that makes one infinite).
+    #[error("{}:{line}: {message}", path.display())]
+    BadValue {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number (the first line of a continued one).
+        line: usize,
+        /// What is wrong, with the value as written.
+        message: String,
+    },
     /// A vertex coordinate is NaN or infinite.
     #[error("{}{}: non-finite vertex coordinate {value}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
     NonFinite {
@@ -113,7 +124,7 @@ pub enum SceneError {
         message: String,
     },
     /// No triangle is left (after zero-area ones were dropped).
-    #[error("scene `{name}` has no triangles ({read} read, {dropped} zero-area dropped)")]
+    #[error("scene `{name}` has no triangles ({read} read, {dropped} zero-area dropped{note})")]
     Empty {
         /// Scene name or path.
         name: String,
@@ -121,6 +132,9 @@ pub enum SceneError {
         read: usize,
         /// Zero-area triangles dropped.
         dropped: usize,
+        /// What else loading skipped, and why the triangles may have collapsed
+        /// ([`LoadStats::notes`]), each after "; " (empty when nothing was).
+        note: String,
     },
     /// A manifest is not valid TOML.
     #[error("{}{}: invalid TOML: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
@@ -201,17 +215,116 @@ pub struct LoadStats {
     /// Objects read: OBJ `o`/`g` groups, glTF node instances of a mesh, 1 for a PLY file.
     pub objects: usize,
     /// Primitives or faces skipped because they are not triangles: glTF primitives of mode points
-    /// or lines (strips and fans are triangulated), PLY faces with fewer than three vertices, OBJ
-    /// polylines (`l`) and points (`p`).
+    /// or lines (strips and fans are triangulated), PLY and OBJ faces with fewer than three
+    /// vertices, OBJ polylines (`l`), points (`p`) and free-form curves and surfaces (`curv`,
+    /// `curv2`, `surf`).
     #[serde(default)]
     pub ignored_primitives: usize,
     /// Other elements skipped: glTF materials, textures, images, samplers, cameras, skins,
     /// animations, morph targets, primitives without positions and meshes no node of the scene
-    /// instances; PLY records of elements other than `vertex` and `face`.
+    /// instances; PLY records of elements other than `vertex` and `face`; the other OBJ statements
+    /// siroh does not read (free-form parameters such as `vp`, `cstype`, `parm`, display and
+    /// rendering attributes, `call`, `csh`), not names, groups and material references.
     #[serde(default)]
     pub ignored_elements: usize,
+    /// OBJ lines whose keyword is no OBJ statement (a typo such as `vv`, another program's
+    /// extension): skipped and counted, the first's line in `first_unknown_line`.
+    #[serde(default)]
+    pub unknown_statements: usize,
+    /// The line of the first of `unknown_statements`.
+    #[serde(default)]
+    pub first_unknown_line: Option<usize>,
+    /// The box of the zero-area triangles dropped (empty when none), for
+    /// [`LoadStats::precision_note`].
+    #[serde(skip)]
+    pub dropped_bounds: Aabb,
     /// Wall time to read and triangulate, milliseconds.
     pub load_ms: f64,
+}
+
+/// Where f32 rounding, not the file, makes triangles collapse: when the dropped triangles'
+/// coordinates reach more than this many times the scene's extent (their f32 spacing is then more
+/// than 2^-16 of it; centred scenes are near 2^-24).
+const FAR_FROM_ORIGIN: f32 = 128.0;
+
+impl LoadStats {
+    /// Count triangle `t`, of zero area, as read and dropped ([`LoadStats::zero_area_dropped`]).
+    pub fn drop_zero_area(&mut self, t: &Triangle) {
+        self.zero_area_dropped += 1;
+        self.dropped_bounds = self.dropped_bounds.union(t.bounds());
+    }
+
+    /// Why the zero-area triangles may have collapsed, when the cause is likely f32 rounding far
+    /// from the origin rather than the file: the dropped triangles lie up to M from the origin,
+    /// more than [`FAR_FROM_ORIGIN`] times the extent of everything read (`kept`: the box of the
+    /// triangles kept), where f32 coordinates are spaced 2^(⌊log2 M⌋ − 23) apart.
+    pub fn precision_note(&self, kept: &Aabb) -> Option<String> {
+        let b = self.dropped_bounds;
+        if self.zero_area_dropped == 0 || b.is_empty() {
+            return None;
+        }
+        let m = b.min.abs().max(b.max.abs()).max_element();
+        let all = b.union(*kept);
+        let extent = (all.max - all.min).max_element();
+        if !(m.is_finite() && m > FAR_FROM_ORIGIN * extent) {
+            return None;
+        }
+        let spacing = 2f64.powi(m.log2().floor() as i32 - 23);
+        let spacing = if spacing >= 1.0 {
+            format!("{spacing}")
+        } else {
+            format!("{spacing:.2e}")
+        };
+        Some(format!(
+            "f32 rounding: the dropped triangles lie up to {m:.2e} from the origin, where f32 coordinates are {spacing} apart, so triangles smaller than that collapse; move the mesh nearer the origin"
+        ))
+    }
+
+    /// What loading skipped besides zero-area triangles, and [`LoadStats::precision_note`], each
+    /// after ", " (empty when there is nothing to say): for the build summary and
+    /// [`SceneError::Empty`].
+    pub fn notes(&self, kept: &Aabb) -> String {
+        let mut s = String::new();
+        if self.ignored_primitives > 0 {
+            s += &format!(
+                ", {} non-triangle primitives ignored",
+                self.ignored_primitives
+            );
+        }
+        if self.ignored_elements > 0 {
+            s += &format!(
+                ", {} other elements ignored (materials, cameras, unused meshes, ...)",
+                self.ignored_elements
+            );
+        }
+        if self.unknown_statements > 0 {
+            s += &format!(", {} unknown statement(s) skipped", self.unknown_statements);
+            if let Some(line) = self.first_unknown_line {
+                s += &format!(" (the first on line {line})");
+            }
+        }
+        if let Some(n) = self.precision_note(kept) {
+            s += ", ";
+            s += &n;
+        }
+        s
+    }
+}
+
+/// Whether `word` spells an infinity or a NaN (`inf`, `infinity`, `nan`, any case, a sign
+/// allowed) rather than a finite number too large for f32 (`1e39`), which parses to infinity too.
+pub fn spells_non_finite(word: &str) -> bool {
+    let w = word.trim_start_matches(['+', '-']).to_ascii_lowercase();
+    matches!(w.as_str(), "inf" | "infinity" | "nan")
+}
+
+/// The message for a vertex coordinate written as `written`: a finite number, beyond f32's
+/// range (±3.4e38).
+pub fn beyond_f32(written: &str) -> String {
+    format!(
+        "vertex coordinate `{}` is beyond f32's range (±3.4e38); siroh traces coordinates within ±2^36 (6.9e10): rescale the mesh",
+        crate::text::escape_control(written)
+    )
 }
 
 /// Where a scene came from.
@@ -399,7 +512,7 @@ impl Mesh {
     pub fn push(&mut self, t: Triangle, object: u32) {
         self.stats.triangles_read += 1;
         if t.area() == 0.0 {
-            self.stats.zero_area_dropped += 1;
+            self.stats.drop_zero_area(&t);
             return;
         }
         self.triangles.push(t);
@@ -539,10 +652,12 @@ pub fn load(
         });
     }
     if scene.triangles.is_empty() {
+        let note = scene.stats.notes(&Aabb::EMPTY).replacen(", ", "; ", 1);
         return Err(SceneError::Empty {
             name: scene.name,
             read: scene.stats.triangles_read,
             dropped: scene.stats.zero_area_dropped,
+            note,
         });
     }
     Ok(scene)
@@ -582,10 +697,29 @@ pub fn load_manifest(
     let mesh_path = dir.join(&m.mesh);
     let mut mesh = load_mesh(&mesh_path, opts.normals)?;
     if m.scale != 1.0 {
-        for t in &mut mesh.triangles {
+        for (i, t) in mesh.triangles.iter_mut().enumerate() {
             for v in &mut t.v {
+                // In f64: a product beyond f32 is named with the numbers the user wrote.
+                for c in v.to_array() {
+                    let scaled = c as f64 * m.scale as f64;
+                    if scaled.abs() > MAX_COORD as f64 {
+                        return Err(SceneError::OutOfRange {
+                            name: m.name.clone(),
+                            what: format!(
+                                "vertex coordinate {} of triangle {i} times the manifest's scale {} is {}",
+                                crate::text::compact(c as f64),
+                                crate::text::compact(m.scale as f64),
+                                crate::text::compact(scaled)
+                            ),
+                        });
+                    }
+                }
                 *v *= m.scale;
             }
+        }
+        let d = &mut mesh.stats.dropped_bounds;
+        if !d.is_empty() {
+            (d.min, d.max) = (d.min * m.scale, d.max * m.scale);
         }
     }
     Ok(Scene {

@@ -6,7 +6,11 @@
 //! `mtllib`) that is not UTF-8 is read with its bad bytes replaced, any other line that is not
 //! UTF-8 is an error naming it, and `l` (polyline) and `p` (point) elements are skipped and counted
 //! ([`super::LoadStats::ignored_primitives`]; `tobj` would triangulate a polyline of three or more
-//! vertices). Where any of that applies, `tobj` reads the cleaned text, else the file itself.
+//! vertices), as are faces of one or two vertices, the other OBJ statements siroh does not read
+//! and lines whose keyword is no OBJ statement ([`super::LoadStats::unknown_statements`]; an
+//! upper-case keyword is an error). Lines may end at a lone CR, continue after a `\`, and carry a
+//! comment after their values ([`scan_lines`]). Where any of that applies, `tobj` reads the
+//! cleaned text, else the file itself.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader};
@@ -69,6 +73,9 @@ pub fn load_obj(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
         ..Mesh::default()
     };
     mesh.stats.ignored_primitives = scan.skipped;
+    mesh.stats.ignored_elements = scan.elements;
+    mesh.stats.unknown_statements = scan.unknown;
+    mesh.stats.first_unknown_line = scan.first_unknown;
     for (object, model) in models.iter().enumerate() {
         let m = &model.mesh;
         let position = |i: u32| -> Vec3 {
@@ -92,7 +99,7 @@ pub fn load_obj(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
             // Zero area: the cross product of the f32 vertices, computed in f64, is exactly 0
             // (see `LoadStats::zero_area_dropped`); the manifest's scale comes later.
             if t.area() == 0.0 {
-                mesh.stats.zero_area_dropped += 1;
+                mesh.stats.drop_zero_area(&t);
                 continue;
             }
             mesh.triangles.push(t);
@@ -132,21 +139,69 @@ pub fn locate_problem(path: &Path) -> Result<Option<SceneError>, SceneError> {
 struct Scan {
     /// The first line at fault, if any (the scan stops there).
     problem: Option<SceneError>,
-    /// No byte-order mark, no non-UTF-8 comment or name, no `l` or `p` element: `tobj` may read
-    /// the file itself.
+    /// No byte-order mark, no non-UTF-8 comment or name, no `l` or `p` element, no lone CR line
+    /// end, no continued line and no comment after a statement: `tobj` may read the file itself.
     clean: bool,
-    /// `l` and `p` elements skipped.
+    /// `l` and `p` elements, faces of one or two vertices, and free-form curves and surfaces
+    /// (`curv`, `curv2`, `surf`) skipped ([`super::LoadStats::ignored_primitives`]).
     skipped: usize,
+    /// Other OBJ statements siroh does not read, skipped ([`super::LoadStats::ignored_elements`]).
+    elements: usize,
+    /// Lines whose keyword is no OBJ statement ([`super::LoadStats::unknown_statements`]).
+    unknown: usize,
+    /// The first of them.
+    first_unknown: Option<usize>,
 }
 
-/// The keywords whose rest of line is a comment or a name: read lossily when not UTF-8.
+/// The keywords whose rest of line is a comment or a name: read lossily when not UTF-8, and a `#`
+/// in them is part of the name.
 fn is_text_line(keyword: &[u8]) -> bool {
     keyword.first() == Some(&b'#') || matches!(keyword, b"o" | b"g" | b"s" | b"usemtl" | b"mtllib")
 }
 
+/// OBJ statements that are neither triangle geometry nor names (Wavefront's OBJ specification,
+/// version 3.0): free-form geometry and its parameters, merging groups, display and rendering
+/// attributes, and the commands `call` and `csh`. Skipped and counted; `curv`, `curv2` and `surf`
+/// as primitives, the rest as elements.
+const OTHER_STATEMENTS: &[&str] = &[
+    "vp",
+    "cstype",
+    "deg",
+    "bmat",
+    "step",
+    "curv",
+    "curv2",
+    "surf",
+    "parm",
+    "trim",
+    "hole",
+    "scrv",
+    "sp",
+    "end",
+    "con",
+    "mg",
+    "bevel",
+    "c_interp",
+    "d_interp",
+    "lod",
+    "maplib",
+    "usemap",
+    "shadow_obj",
+    "trace_obj",
+    "ctech",
+    "stech",
+    "call",
+    "csh",
+];
+
 /// The scan of [`locate_problem`] over `reader`; with `out`, the cleaned text `tobj` reads (every
 /// line kept in place, so line numbers stay those of the file: a skipped element becomes an empty
-/// line).
+/// line, a continued line one joined line and an empty line per continuation).
+///
+/// Lines end at LF, CRLF or a lone CR (classic Mac OS files). A line whose last character other
+/// than white space is `\` continues on the next (OBJ's line continuation), except a comment or
+/// a name (`o`, `g`, `s`, `usemtl`, `mtllib`: a path may end in `\`). A `#` starts a comment, at
+/// the start of a line or after a statement's values (not in a name).
 fn scan_lines(
     path: &Path,
     mut reader: impl BufRead,
@@ -156,17 +211,23 @@ fn scan_lines(
         problem: None,
         clean: true,
         skipped: 0,
+        elements: 0,
+        unknown: 0,
+        first_unknown: None,
     };
     // v, vt, vn defined so far.
     let mut counts = [0usize; 3];
-    // One line buffer for the whole file: every load runs this scan first.
-    let mut bytes = Vec::new();
-    let mut lossy;
+    // One buffer of read bytes and one of the logical line for the whole file: every load runs
+    // this scan first.
+    let mut chunk = Vec::new();
+    let mut logical: Vec<u8> = Vec::new();
+    // First line and number of continuations of `logical`.
+    let (mut first, mut continued) = (0, 0);
     let mut line_no = 0;
     loop {
-        bytes.clear();
+        chunk.clear();
         let read = reader
-            .read_until(b'\n', &mut bytes)
+            .read_until(b'\n', &mut chunk)
             .map_err(|source| SceneError::Io {
                 path: path.to_path_buf(),
                 source,
@@ -174,74 +235,218 @@ fn scan_lines(
         if read == 0 {
             break;
         }
-        line_no += 1;
-        let mut raw: &[u8] = &bytes;
-        if line_no == 1 {
-            if let Some(rest) = raw.strip_prefix(b"\xEF\xBB\xBF") {
-                raw = rest;
-                scan.clean = false;
-            }
+        let mut body: &[u8] = &chunk;
+        body = body.strip_suffix(b"\n").unwrap_or(body);
+        body = body.strip_suffix(b"\r").unwrap_or(body);
+        if body.contains(&b'\r') {
+            // Lone CRs end lines too: tobj splits at LF only.
+            scan.clean = false;
         }
-        let keyword = raw
-            .split(|b| b.is_ascii_whitespace())
-            .find(|w| !w.is_empty())
-            .unwrap_or_default();
-        let line: &str = match std::str::from_utf8(raw) {
-            Ok(line) => line,
-            Err(_) if is_text_line(keyword) => {
-                scan.clean = false;
-                lossy = String::from_utf8_lossy(raw).into_owned();
-                &lossy
+        for mut physical in body.split(|&b| b == b'\r') {
+            line_no += 1;
+            if line_no == 1 {
+                if let Some(rest) = physical.strip_prefix(b"\xEF\xBB\xBF") {
+                    physical = rest;
+                    scan.clean = false;
+                }
             }
-            Err(e) => {
-                scan.problem = Some(SceneError::Malformed {
-                    path: path.to_path_buf(),
-                    line: line_no,
-                    message: format!(
-                        "not UTF-8 text (byte 0x{:02X} at column {})",
-                        raw[e.valid_up_to()],
-                        e.valid_up_to() + 1
-                    ),
-                });
+            if logical.is_empty() && continued == 0 {
+                first = line_no;
+            } else {
+                logical.push(b' ');
+            }
+            logical.extend_from_slice(physical);
+            let trimmed = logical.trim_ascii_end();
+            if !is_text_line(keyword_of(&logical)) && trimmed.ends_with(b"\\") {
+                let keep = trimmed.len() - 1;
+                logical.truncate(keep);
+                continued += 1;
+                scan.clean = false;
+                continue;
+            }
+            let line = std::mem::take(&mut logical);
+            let done = scan_line(
+                path,
+                first,
+                &line,
+                &mut scan,
+                &mut counts,
+                out.as_deref_mut(),
+            );
+            logical = line;
+            logical.clear();
+            if let Some(out) = out.as_deref_mut() {
+                out.extend(std::iter::repeat_n('\n', continued));
+            }
+            continued = 0;
+            if !done {
                 return Ok(scan);
             }
-        };
-        if matches!(keyword, b"l" | b"p") {
-            scan.clean = false;
-            scan.skipped += 1;
-            if let Some(out) = out.as_deref_mut() {
-                out.push('\n');
-            }
-            continue;
         }
-        if let Some(out) = out.as_deref_mut() {
-            out.push_str(line);
-            if !line.ends_with('\n') {
-                out.push('\n');
+    }
+    if continued > 0 {
+        // The last line continued into the end of the file.
+        let line = std::mem::take(&mut logical);
+        if scan_line(
+            path,
+            first,
+            &line,
+            &mut scan,
+            &mut counts,
+            out.as_deref_mut(),
+        ) {
+            if let Some(out) = out {
+                out.extend(std::iter::repeat_n('\n', continued));
             }
-        }
-        if let Some(problem) = check_line(path, line_no, line, &mut counts) {
-            scan.problem = Some(problem);
-            return Ok(scan);
         }
     }
     Ok(scan)
 }
 
-/// One line of [`scan_lines`]: the problem with it, if any; counts the `v`/`vt`/`vn` it defines.
+/// The first word of `raw` (split at ASCII white space), empty for a blank line.
+fn keyword_of(raw: &[u8]) -> &[u8] {
+    raw.split(|b| b.is_ascii_whitespace())
+        .find(|w| !w.is_empty())
+        .unwrap_or_default()
+}
+
+/// One logical line of [`scan_lines`] (`line_no`: its first line): counts what it skips, writes
+/// what `tobj` reads to `out` (one line) and checks it; false when it is at fault (the problem is
+/// in `scan`).
+fn scan_line(
+    path: &Path,
+    line_no: usize,
+    raw: &[u8],
+    scan: &mut Scan,
+    counts: &mut [usize; 3],
+    out: Option<&mut String>,
+) -> bool {
+    let fail = |scan: &mut Scan, message: String| {
+        scan.problem = Some(SceneError::Malformed {
+            path: path.to_path_buf(),
+            line: line_no,
+            message,
+        });
+        false
+    };
+    let keyword = keyword_of(raw);
+    if keyword.starts_with(b"\xEF\xBB\xBF") {
+        return fail(
+            scan,
+            "a byte-order mark (U+FEFF) where only the file's first bytes may hold one".into(),
+        );
+    }
+    let lossy;
+    let mut line: &str = match std::str::from_utf8(raw) {
+        Ok(line) => line,
+        Err(_) if is_text_line(keyword) => {
+            scan.clean = false;
+            lossy = String::from_utf8_lossy(raw).into_owned();
+            &lossy
+        }
+        Err(e) => {
+            return fail(
+                scan,
+                format!(
+                    "not UTF-8 text (byte 0x{:02X} at column {})",
+                    raw[e.valid_up_to()],
+                    e.valid_up_to() + 1
+                ),
+            )
+        }
+    };
+    if !is_text_line(keyword) {
+        if let Some(hash) = line.find('#') {
+            // A comment after a statement's values.
+            line = &line[..hash];
+            scan.clean = false;
+        }
+    }
+    let keyword = line.split_whitespace().next().unwrap_or_default();
+    let write = |text: &str| {
+        if let Some(out) = out {
+            out.push_str(text);
+            out.push('\n');
+        }
+    };
+    match keyword {
+        "l" | "p" => {
+            scan.clean = false;
+            scan.skipped += 1;
+            write("");
+            return true;
+        }
+        "v" | "vt" | "vn" | "f" => {}
+        "" | "o" | "g" | "s" | "usemtl" | "mtllib" => {
+            write(line);
+            return true;
+        }
+        k if k.starts_with('#') => {
+            write(line);
+            return true;
+        }
+        k if OTHER_STATEMENTS.contains(&k) => {
+            if matches!(k, "curv" | "curv2" | "surf") {
+                scan.skipped += 1;
+            } else {
+                scan.elements += 1;
+            }
+            write(line);
+            return true;
+        }
+        k if matches!(
+            k.to_ascii_lowercase().as_str(),
+            "v" | "vt" | "vn" | "f" | "l" | "p" | "o" | "g" | "s"
+        ) =>
+        {
+            return fail(
+                scan,
+                format!(
+                    "`{}` is not an OBJ statement: keywords are lower case (`{}`)",
+                    k,
+                    k.to_ascii_lowercase()
+                ),
+            );
+        }
+        _ => {
+            scan.unknown += 1;
+            scan.first_unknown.get_or_insert(line_no);
+            write(line);
+            return true;
+        }
+    }
+    write(line);
+    match check_line(path, line_no, line, counts) {
+        Err(problem) => {
+            scan.problem = Some(problem);
+            false
+        }
+        Ok(Some(corners)) if corners < 3 => {
+            // A face of one or two vertices: tobj drops it (a point or a line).
+            scan.skipped += 1;
+            true
+        }
+        Ok(_) => true,
+    }
+}
+
+/// One `v`, `vt`, `vn` or `f` line of [`scan_lines`] (comments removed): the problem with it, if
+/// any; counts the `v`/`vt`/`vn` it defines. `Ok(Some(n))`: a face of `n` vertices.
 fn check_line(
     path: &Path,
     line_no: usize,
     line: &str,
     counts: &mut [usize; 3],
-) -> Option<SceneError> {
+) -> Result<Option<usize>, SceneError> {
     let malformed = |message: String| {
-        Some(SceneError::Malformed {
+        Err(SceneError::Malformed {
             path: path.to_path_buf(),
             line: line_no,
             message,
         })
     };
+    // Input quoted in a message, control characters escaped.
+    let q = crate::text::escape_control;
     let mut words = line.split_whitespace();
     let keyword = words.next();
     let (slot, needed) = match keyword {
@@ -253,19 +458,27 @@ fn check_line(
             if corners.peek().is_none() {
                 return malformed("face without vertices".into());
             }
+            let mut n = 0;
             for corner in corners {
+                n += 1;
                 for (k, field) in corner.split('/').enumerate() {
                     if k > 2 {
-                        return malformed(format!("face vertex `{corner}` has too many fields"));
+                        return malformed(format!(
+                            "face vertex `{}` has too many fields",
+                            q(corner)
+                        ));
                     }
                     if field.is_empty() {
                         if k == 0 {
-                            return malformed(format!("face vertex `{corner}` has no position"));
+                            return malformed(format!(
+                                "face vertex `{}` has no position",
+                                q(corner)
+                            ));
                         }
                         continue;
                     }
                     let Ok(index) = field.parse::<i64>() else {
-                        return malformed(format!("face index `{field}` is not an integer"));
+                        return malformed(format!("face index `{}` is not an integer", q(field)));
                     };
                     let defined = counts[k] as i64;
                     // `unsigned_abs`: `-i64::MIN` overflows.
@@ -273,7 +486,7 @@ fn check_line(
                         || (index < 0 && index.unsigned_abs() <= defined as u64);
                     if !ok {
                         let what = ["vertex", "texture coordinate", "normal"][k];
-                        return Some(SceneError::IndexOutOfRange {
+                        return Err(SceneError::IndexOutOfRange {
                             path: path.to_path_buf(),
                             line: line_no,
                             index,
@@ -283,15 +496,19 @@ fn check_line(
                     }
                 }
             }
-            return None;
+            return Ok(Some(n));
         }
-        _ => return None,
+        _ => return Ok(None),
     };
     let mut values = Vec::with_capacity(needed);
+    let mut written = Vec::with_capacity(needed);
     for word in words.by_ref().take(needed) {
         match word.parse::<f32>() {
-            Ok(x) => values.push(x),
-            Err(_) => return malformed(format!("`{word}` is not a number")),
+            Ok(x) => {
+                values.push(x);
+                written.push(word);
+            }
+            Err(_) => return malformed(format!("`{}` is not a number", q(word))),
         }
     }
     if values.len() < needed {
@@ -302,26 +519,46 @@ fn check_line(
         ));
     }
     if slot == 0 {
-        if let Some(bad) = values.iter().find(|x| !x.is_finite()) {
-            return Some(SceneError::NonFinite {
+        if let Some(k) = values.iter().position(|x| !x.is_finite()) {
+            if !super::spells_non_finite(written[k]) {
+                // A finite number that f32 cannot hold.
+                return Err(SceneError::BadValue {
+                    path: path.to_path_buf(),
+                    line: line_no,
+                    message: super::beyond_f32(written[k]),
+                });
+            }
+            return Err(SceneError::NonFinite {
                 path: path.to_path_buf(),
                 line: Some(line_no),
-                value: bad.to_string(),
+                value: values[k].to_string(),
             });
         }
         // An optional w (or three colour values) may follow; w = 0 is malformed.
         let rest: Vec<&str> = words.collect();
         if rest.len() == 1 {
             match rest[0].parse::<f32>() {
-                Ok(w) if w != 0.0 && w.is_finite() => {}
-                _ => return malformed(format!("bad vertex weight `{}`", rest[0])),
+                Ok(w) if w != 0.0 && w.is_finite() => {
+                    // tobj divides the coordinates by w.
+                    if let Some(x) = values.iter().find(|x| !(*x / w).is_finite()) {
+                        return Err(SceneError::BadValue {
+                            path: path.to_path_buf(),
+                            line: line_no,
+                            message: format!(
+                                "vertex weight `{}` makes coordinate {x} beyond f32's range (±3.4e38)",
+                                q(rest[0])
+                            ),
+                        });
+                    }
+                }
+                _ => return malformed(format!("bad vertex weight `{}`", q(rest[0]))),
             }
         } else if rest.len() == 2 || rest.len() > 3 {
             return malformed(format!("vertex has {} trailing values", rest.len()));
         }
     }
     counts[slot] += 1;
-    None
+    Ok(None)
 }
 
 /// Write `triangles` as an OBJ file: three `v` lines (shortest round-trip decimal, so the file reads

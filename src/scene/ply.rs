@@ -439,13 +439,28 @@ trait Source {
     fn start_record(&mut self, what: &dyn Fn() -> String) -> Result<(), SceneError>;
     /// Called after the last element: nothing may follow.
     fn finish(&mut self) -> Result<(), SceneError>;
+    /// The last value as the file writes it, where it is text (ASCII), for messages.
+    fn written(&self) -> Option<&str> {
+        None
+    }
 }
 
 struct Binary<'a> {
     path: &'a Path,
+    /// The data (after the header).
     bytes: &'a [u8],
+    /// Where the data starts in the file (the header's length), for messages.
+    offset: usize,
+    /// The next byte of `bytes`.
     at: usize,
     big_endian: bool,
+}
+
+impl Binary<'_> {
+    /// Byte `at` of the data as messages name it: its place in the file, then in the data.
+    fn byte(&self, at: usize) -> String {
+        format!("byte {} (data byte {at})", self.offset + at)
+    }
 }
 
 impl Source for Binary<'_> {
@@ -456,8 +471,8 @@ impl Source for Binary<'_> {
                 self.path,
                 what(),
                 format!(
-                    "the file ends at byte {} inside this record: the header's element counts need more data",
-                    self.bytes.len()
+                    "the file ends at {} inside this record: the header's element counts need more data",
+                    self.byte(self.bytes.len())
                 ),
             ));
         };
@@ -494,8 +509,8 @@ impl Source for Binary<'_> {
                 self.path,
                 "data".into(),
                 format!(
-                    "{left} bytes after the last element (at byte {}): the header's element counts do not describe the file",
-                    self.at
+                    "{left} bytes after the last element, from {}: the header's element counts do not describe the file",
+                    self.byte(self.at)
                 ),
             ));
         }
@@ -600,6 +615,13 @@ impl Source for Ascii<'_> {
         Ok(())
     }
 
+    fn written(&self) -> Option<&str> {
+        self.next_word
+            .checked_sub(1)
+            .and_then(|i| self.words.get(i))
+            .copied()
+    }
+
     fn finish(&mut self) -> Result<(), SceneError> {
         if self.next_line()?.is_some() {
             return Err(malformed(
@@ -640,6 +662,7 @@ pub fn load_ply(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
             let mut src = Binary {
                 path,
                 bytes: data,
+                offset: header.data_start,
                 at: 0,
                 big_endian: encoding == PlyEncoding::BinaryBigEndian,
             };
@@ -680,6 +703,9 @@ fn read_body(
             let record = || format!("{} {r}", element.name);
             src.start_record(&record)?;
             let mut xyz = [0.0f32; 3];
+            // The first coordinate f32 cannot hold (axis, and the value as written, when that is
+            // a finite number: an ASCII `1e39`, a binary double 1e39).
+            let mut beyond: Option<(usize, String)> = None;
             for (p, property) in element.properties.iter().enumerate() {
                 let what = || format!("{} {r} property `{}`", element.name, property.name());
                 match *property {
@@ -689,6 +715,18 @@ fn read_body(
                             if let Some((_, axes)) = roles.vertex {
                                 if let Some(k) = axes.iter().position(|&a| a == p) {
                                     xyz[k] = v.to_f32();
+                                    if xyz[k].is_infinite() && beyond.is_none() {
+                                        let written = match (src.written(), v) {
+                                            (Some(w), _) if !super::spells_non_finite(w) => {
+                                                Some(w.to_string())
+                                            }
+                                            (None, Value::F64(x)) if x.is_finite() => {
+                                                Some(crate::text::compact(x))
+                                            }
+                                            _ => None,
+                                        };
+                                        beyond = written.map(|w| (k, w));
+                                    }
                                 }
                             }
                         }
@@ -741,6 +779,13 @@ fn read_body(
             }
             src.end_record(&record)?;
             if is_vertex {
+                if let Some((k, written)) = beyond {
+                    return Err(invalid(
+                        path,
+                        format!("{} property `{}`", record(), ["x", "y", "z"][k]),
+                        super::beyond_f32(&written),
+                    ));
+                }
                 if let Some(k) = xyz.iter().position(|x| !x.is_finite()) {
                     return Err(invalid(
                         path,

@@ -67,11 +67,20 @@ pub fn build_sized(name: &str, opts: LoadOptions) -> Option<Result<Scene, String
                 v.extend_from_slice(&tn[..take]);
             }
         }
+        // Objects that contribute a triangle: every object of each full tile, those of the cut
+        // one's first triangles (forest:1 has one object, not the tile's).
+        let distinct = |take: usize| {
+            let mut ids: Vec<u32> = tile_ids.iter().take(take).collect();
+            ids.sort_unstable();
+            ids.dedup();
+            ids.len()
+        };
+        let last = n - (tiles - 1) * tile_tris.len();
         s.name = name.to_string();
         s.stats = LoadStats {
             triangles_read: s.triangles.len(),
             zero_area_dropped: 0,
-            objects: tiles * objects as usize,
+            objects: (tiles - 1) * distinct(tile_tris.len()) + distinct(last),
             load_ms: start.elapsed().as_secs_f64() * 1e3,
             ..s.stats
         };

@@ -80,6 +80,165 @@ fn obj_byte_order_mark_non_utf8_text_polylines_and_points() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// What is not triangle geometry is skipped and counted, never silently: faces of one or two
+/// vertices (as PLY's), free-form statements, and lines whose keyword is no OBJ statement (a typo
+/// such as `vv`: counted with its line, since it shifts every later index). Upper-case keywords
+/// and a byte-order mark after the file's start are one clear error naming the line.
+#[test]
+fn obj_short_faces_and_unknown_statements_are_counted() {
+    let dir = temp_dir("counted");
+    let load = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        obj::load_obj(&p, false)
+    };
+    let m = load(
+        "f2c.obj",
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2\nfoo bar\nvv 1 2 3\nf 3\n",
+    )
+    .unwrap();
+    assert_eq!(m.triangles.len(), 1);
+    assert_eq!(m.stats.ignored_primitives, 2, "f 1 2 and f 3");
+    assert_eq!(m.stats.unknown_statements, 2, "foo and vv");
+    assert_eq!(m.stats.first_unknown_line, Some(6));
+    let m = load(
+        "freeform.obj",
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nvp 0.5\ncstype bspline\ndeg 3\ncurv 0 1 1 2 3\nparm u 0 1\nend\nf 1 2 3\n",
+    )
+    .unwrap();
+    assert_eq!(m.triangles.len(), 1);
+    assert_eq!(m.stats.ignored_primitives, 1, "curv");
+    assert_eq!(m.stats.ignored_elements, 5, "vp, cstype, deg, parm, end");
+    assert_eq!(m.stats.unknown_statements, 0);
+    // Nothing but a two-vertex face: "no triangles" says what was skipped.
+    let p = dir.join("f2only.obj");
+    std::fs::write(&p, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\nvv 0 0 0\n").unwrap();
+    let e = super::load(p.to_str().unwrap(), None, LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        "scene `f2only` has no triangles (0 read, 0 zero-area dropped; 1 non-triangle primitives ignored, 1 unknown statement(s) skipped (the first on line 5))"
+    );
+    for (name, text, expect) in [
+        (
+            "upper.obj",
+            "V 0 0 0\nV 1 0 0\nV 0 1 0\nF 1 2 3\n",
+            "upper.obj:1: malformed line: `V` is not an OBJ statement: keywords are lower case (`v`)",
+        ),
+        (
+            "upperf.obj",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nFace 1 2 3\nF 1 2 3\n",
+            "upperf.obj:5: malformed line: `F` is not an OBJ statement",
+        ),
+        (
+            "doublebom.obj",
+            "\u{feff}\u{feff}v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+            "doublebom.obj:1: malformed line: a byte-order mark (U+FEFF) where only the file's first bytes may hold one",
+        ),
+        (
+            "laterbom.obj",
+            "v 0 0 0\n\u{feff}v 1 0 0\nv 0 1 0\nf 1 2 3\n",
+            "laterbom.obj:2: malformed line: a byte-order mark",
+        ),
+    ] {
+        let e = load(name, text).unwrap_err().to_string();
+        assert!(e.starts_with(&dir.join(name).display().to_string()), "{e}");
+        assert!(e.contains(expect), "{e}");
+        assert!(!e.contains('\n'), "{e}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// OBJ as the format allows it reads as the plain file does: comments after a statement's values,
+/// `\` line continuations, and lines ended by a lone CR (classic Mac OS) or CRLF; line numbers in
+/// errors stay those of the file. Names and comments do not continue (a path may end in `\`).
+#[test]
+fn obj_inline_comments_continuations_and_cr_line_ends() {
+    let dir = temp_dir("variants");
+    let load = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        obj::load_obj(&p, false)
+    };
+    let plain = load("plain.obj", QUAD).unwrap();
+    for (name, text) in [
+        (
+            "inline.obj",
+            "v 0 0 0 # origin\nv 1 0 0#x\nv 1 1 0\t# corner\nv 0 1 0\nf 1 2 3 4 # the quad\n",
+        ),
+        (
+            "continued.obj",
+            "v 0 0 \\\n0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 \\\n 2 \\  \n3 4\n",
+        ),
+        ("cr.obj", "v 0 0 0\rv 1 0 0\rv 1 1 0\rv 0 1 0\rf 1 2 3 4\r"),
+        (
+            "crlf.obj",
+            "v 0 0 0\r\nv 1 0 0\r\nv 1 1 0\r\nv 0 1 0\r\nf 1 2 3 4\r\n",
+        ),
+        (
+            "named.obj",
+            &format!("o part#1 \\\nmtllib C:\\models\\\n{QUAD}"),
+        ),
+        ("comment.obj", &format!("# a comment ends with \\\n{QUAD}")),
+    ] {
+        let m = load(name, text).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(m.triangles, plain.triangles, "{name}");
+        assert_eq!(m.stats.unknown_statements, 0, "{name}");
+    }
+    // Line numbers after continued lines and lone CRs are the file's.
+    for (name, text, line) in [
+        ("cont-err.obj", "v 0 0 \\\n0\nv 1 0 0\nv 1 x 0\n", 4),
+        ("cr-err.obj", "v 0 0 0\rv 1 0 0\rv 1 1 0\rf 1 2 7\r", 4),
+        (
+            "mixed-err.obj",
+            "v 0 0 0\r\nv 1 0 0\rv 1 1 0\nf 1 2 \\\r\n9\n",
+            4,
+        ),
+    ] {
+        let e = load(name, text).unwrap_err().to_string();
+        assert!(e.contains(&format!("{name}:{line}:")), "{e}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Input quoted in an error has its control characters escaped (a NUL byte once went to the
+/// terminal raw).
+#[test]
+fn obj_errors_escape_control_characters() {
+    let path = write_obj("nul", "v 0 0 0\nv 1 0 0\0\nv 0 1 0\nf 1 2 3\n");
+    let e = obj::load_obj(&path, false).unwrap_err().to_string();
+    assert!(
+        e.ends_with("nul.obj:2: malformed line: `0\\0` is not a number"),
+        "{e}"
+    );
+    assert!(!e.chars().any(|c| c.is_control()), "{e:?}");
+    let path = write_obj("esc", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 \x1b[31m3\n");
+    let e = obj::load_obj(&path, false).unwrap_err().to_string();
+    assert!(e.contains("`\\x1b[31m3` is not an integer"), "{e}");
+}
+
+/// A finite coordinate beyond f32's range is named as written, with the reason, not as "inf";
+/// NaN and infinities written as such stay "non-finite".
+#[test]
+fn obj_coordinates_beyond_f32_are_named_as_written() {
+    let path = write_obj("big39", "v 0 0 0\nv 1e39 0 0\nv 0 1 0\nf 1 2 3\n");
+    let e = obj::load_obj(&path, false).unwrap_err().to_string();
+    assert!(
+        e.ends_with("big39.obj:2: vertex coordinate `1e39` is beyond f32's range (±3.4e38); siroh traces coordinates within ±2^36 (6.9e10): rescale the mesh"),
+        "{e}"
+    );
+    let path = write_obj("weight", "v 0 0 0\nv 1 0 0 1e-39\nv 0 1 0\nf 1 2 3\n");
+    let e = obj::load_obj(&path, false).unwrap_err().to_string();
+    assert!(e.contains("weight.obj:2: vertex weight `1e-39`"), "{e}");
+    let path = write_obj("infinity", "v 0 0 0\nv 1 -Infinity 0\nv 0 1 0\nf 1 2 3\n");
+    let e = obj::load_obj(&path, false).unwrap_err().to_string();
+    assert!(
+        e.ends_with("infinity.obj:2: non-finite vertex coordinate -inf"),
+        "{e}"
+    );
+}
+
 #[test]
 fn obj_missing_file_names_the_file() {
     let path = temp_dir("missing").join("nope.obj");
@@ -196,6 +355,57 @@ fn obj_zero_area_triangles_are_dropped_and_counted() {
     assert_eq!(mesh.triangles.len(), 1);
     assert_eq!(mesh.stats.triangles_read, 3);
     assert_eq!(mesh.stats.zero_area_dropped, 2);
+}
+
+/// Triangles that collapse because f32 cannot resolve them far from the origin are reported with
+/// the cause (their magnitude and f32's spacing there); triangles degenerate in the file are not.
+#[test]
+fn zero_area_from_f32_rounding_far_from_the_origin_is_named() {
+    let scene = |tag: &str, offset: f64| {
+        // A 200 × 200 floor and ten 0.3-wide triangles on it, all moved by `offset`.
+        let mut text = String::new();
+        let mut v = |x: f64, y: f64, z: f64| {
+            text += &format!("v {} {} {}\n", x + offset, y + offset, z + offset)
+        };
+        v(-100.0, 0.0, -100.0);
+        v(100.0, 0.0, -100.0);
+        v(100.0, 0.0, 100.0);
+        for i in 0..10 {
+            let x = i as f64 * 7.0 - 30.0;
+            v(x, 1.0, 0.0);
+            v(x + 0.3, 1.0, 0.0);
+            v(x, 1.3, 0.1);
+        }
+        let mut faces = String::from("f 1 2 3\n");
+        for i in 0..10 {
+            let k = 4 + 3 * i;
+            faces += &format!("f {k} {} {}\n", k + 1, k + 2);
+        }
+        write_obj(tag, &(text + &faces))
+    };
+    let load = |p: &Path| super::load(p.to_str().unwrap(), None, LoadOptions::default());
+    let near = load(&scene("near", 0.0)).unwrap();
+    assert_eq!(near.stats.zero_area_dropped, 0);
+    let far = load(&scene("far", 1e7)).unwrap();
+    assert_eq!(far.stats.zero_area_dropped, 10, "the small ones collapse");
+    let note = far.stats.notes(&far.bounds());
+    assert!(
+        note.contains("f32 rounding: the dropped triangles lie up to 1.00e7 from the origin, where f32 coordinates are 1 apart"),
+        "{note}"
+    );
+    let e = load(&scene("farther", 3e9)).unwrap_err().to_string();
+    assert!(
+        e.starts_with("scene `farther` has no triangles (11 read, 11 zero-area dropped; f32 rounding: the dropped triangles lie up to 3.00e9 from the origin, where f32 coordinates are 256 apart"),
+        "{e}"
+    );
+    // Degenerate in the file (collinear, near the origin): no such note.
+    let flat = write_obj(
+        "collinear",
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 2 0 0\nf 1 2 3\nf 1 2 4\n",
+    );
+    let s = load(&flat).unwrap();
+    assert_eq!(s.stats.zero_area_dropped, 1);
+    assert_eq!(s.stats.notes(&s.bounds()), "");
 }
 
 #[test]
@@ -316,6 +526,25 @@ fn manifest_errors_name_file_and_key() {
             "{msg}"
         );
     }
+    // A scale beyond f32 is named as written (not "inf is not finite").
+    let huge: Vec<&str> = good
+        .lines()
+        .map(|l| {
+            if l.starts_with("scale =") {
+                "scale = 1e40"
+            } else {
+                l
+            }
+        })
+        .collect();
+    assert!(huge.contains(&"scale = 1e40"));
+    let err = Manifest::parse("test", origin, &huge.join("\n"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.ends_with("key `scale`: 1e40 is beyond f32's range (±3.4e38)"),
+        "{err}"
+    );
     let err = Manifest::parse("test", origin, "mesh = \n").unwrap_err();
     assert!(
         matches!(err, SceneError::ManifestSyntax { line: Some(1), .. }),
@@ -604,6 +833,24 @@ fn sized_forest_has_exactly_n_triangles() {
     assert_eq!(
         t.v[0],
         base.triangles[0].v[0] + glam::Vec3::new(40.0, 0.0, 0.0)
+    );
+    // Objects are those that contribute a triangle: forest:1 has one (it once said 322).
+    let distinct = |s: &Scene| {
+        let mut ids = s.object_ids.to_vec();
+        ids.sort_unstable();
+        ids.dedup();
+        ids.len()
+    };
+    for spec in ["forest:1".to_string(), format!("forest:{n}")] {
+        let s = super::load(&spec, None, LoadOptions::default()).unwrap();
+        assert_eq!(s.stats.objects, distinct(&s), "{spec}");
+    }
+    assert_eq!(
+        super::load("forest:1", None, LoadOptions::default())
+            .unwrap()
+            .stats
+            .objects,
+        1
     );
     let a = super::load("forest:200k", None, LoadOptions::default()).unwrap();
     let b = super::load("forest:200000", None, LoadOptions::default()).unwrap();
