@@ -17,7 +17,7 @@ fn main() {
                 .lines()
                 .find(|l| !l.trim().is_empty())
                 .unwrap_or("error: bad arguments");
-            siroh::out::eline(format_args!("{line}"));
+            siroh::out::eline(format_args!("{}", siroh::text::escape_control(line)));
             std::process::exit(2);
         }
     };
@@ -26,7 +26,11 @@ fn main() {
     // having gone, so exit quietly; any other failure is an error of its own.
     siroh::out::flush();
     if let Err(e) = result {
-        siroh::out::eline(format_args!("error: {e}"));
+        // One printable line whatever the message quotes (control characters escaped).
+        siroh::out::eline(format_args!(
+            "error: {}",
+            siroh::text::escape_control(&e.to_string())
+        ));
         std::process::exit(1);
     }
     if let Some(e) = siroh::out::stdout_failure() {

@@ -366,3 +366,29 @@ fn bounded_counts_are_one_clear_line() {
         "3",
     ]));
 }
+
+/// An error line quoting input stays one printable line: control characters in a scene name, a
+/// mesh line or an argument are escaped (a NUL once reached the terminal raw).
+#[test]
+fn control_characters_in_quoted_input_are_escaped() {
+    let obj = tmp("nul.obj");
+    std::fs::write(&obj, "v 0 0 0\nv 1 0 0\0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    for (args, expect) in [
+        (
+            vec!["build".to_string(), obj.to_str().unwrap().to_string()],
+            "nul.obj:2: malformed line: `0\\0` is not a number".to_string(),
+        ),
+        (
+            vec!["build".to_string(), "no\u{1b}[2Jsuch\nscene".to_string()],
+            "unknown scene `no\\x1b[2Jsuch\\nscene`".to_string(),
+        ),
+    ] {
+        let out = siroh(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        common::one_line_error(&out, &expect);
+        let stderr = String::from_utf8(out.stderr).unwrap();
+        assert!(
+            !stderr.trim_end().chars().any(|c| c.is_control()),
+            "{stderr:?}"
+        );
+    }
+}

@@ -97,7 +97,15 @@ impl Manifest {
             "x" => Vec3::X,
             "y" => Vec3::Y,
             "z" => Vec3::Z,
-            other => return Err(r.bad("up", format!("`{other}` is not one of x, y, z"))),
+            other => {
+                return Err(r.bad(
+                    "up",
+                    format!(
+                        "`{}` is not one of x, y, z",
+                        crate::text::escape_control(other)
+                    ),
+                ))
+            }
         };
         let scale = match table.get("scale") {
             None => 1.0,

@@ -526,6 +526,18 @@ fn manifest_errors_name_file_and_key() {
             "{msg}"
         );
     }
+    // A quoted value has its control characters escaped.
+    let err = Manifest::parse(
+        "test",
+        origin,
+        &good.replace("up = \"y\"", "up = \"y\\u0000\""),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.ends_with("key `up`: `y\\0` is not one of x, y, z"),
+        "{err}"
+    );
     // A scale beyond f32 is named as written (not "inf is not finite").
     let huge: Vec<&str> = good
         .lines()
