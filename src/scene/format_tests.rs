@@ -618,6 +618,33 @@ fn gltf_errors_name_the_file_and_the_element() {
         &with("quat", &|d| d["nodes"][1]["rotation"] = json!([0, 0, 0, 0])),
         "node 1 \"child\": rotation [0.0, 0.0, 0.0, 0.0] is not a usable quaternion",
     );
+    // Node transforms glTF forbids: a matrix that is not affine, a matrix beside TRS.
+    gltf_error(
+        &with("projective", &|d| {
+            d["nodes"][1] = json!({ "name": "child", "mesh": 0,
+                "matrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0] })
+        }),
+        "node 1 \"child\": matrix is not affine: its bottom row is [0.0, 0.0, 0.0, 0.0], not [0, 0, 0, 1]",
+    );
+    gltf_error(
+        &with("perspective", &|d| {
+            d["nodes"][0] = json!({ "children": [1],
+                "matrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, -1, 0, 0, 0, 1] })
+        }),
+        "matrix is not affine: its bottom row is [0.0, 0.0, -1.0, 1.0]",
+    );
+    gltf_error(
+        &with("both", &|d| {
+            d["nodes"][1]["matrix"] = json!([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 5, 1]);
+        }),
+        "node 1 \"child\": has both `matrix` and `rotation`, `scale`: a glTF node has a matrix or translation/rotation/scale, not both",
+    );
+    gltf_error(
+        &with("both-t", &|d| {
+            d["nodes"][0]["matrix"] = json!([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 5, 1]);
+        }),
+        "node 0: has both `matrix` and `translation`",
+    );
     gltf_error(
         &with("huge", &|d| {
             d["nodes"][0]["scale"] = json!([1e38, 1e38, 1e38]);

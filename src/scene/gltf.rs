@@ -422,15 +422,54 @@ fn percent_decode(s: &str) -> Option<String> {
     String::from_utf8(out).ok()
 }
 
-/// The local transform of `node` in f64; errors for non-finite values or a zero quaternion.
-fn local_transform(node: &Node<'_>, at: &str, path: &Path) -> Result<DMat4, SceneError> {
+/// Largest deviation of a node matrix's bottom row from (0, 0, 0, 1) that is taken as rounding in
+/// the file: glTF node matrices are affine (decomposable to translation, rotation and scale).
+const AFFINE_TOLERANCE: f32 = 1e-6;
+
+/// The local transform of `node` in f64; errors for non-finite values, a zero quaternion, a
+/// `matrix` beside translation, rotation or scale (glTF 2.0 allows one or the other) and a
+/// `matrix` that is not affine (its bottom row is not (0, 0, 0, 1)).
+fn local_transform(
+    doc: &Document,
+    node: &Node<'_>,
+    at: &str,
+    path: &Path,
+) -> Result<DMat4, SceneError> {
     let bad = |message: String| SceneError::Invalid {
         path: path.to_path_buf(),
         at: at.to_string(),
         message,
     };
+    let json = &doc.as_json().nodes[node.index()];
+    if json.matrix.is_some() {
+        let trs: Vec<&str> = [
+            ("translation", json.translation.is_some()),
+            ("rotation", json.rotation.is_some()),
+            ("scale", json.scale.is_some()),
+        ]
+        .into_iter()
+        .filter_map(|(name, set)| set.then_some(name))
+        .collect();
+        if !trs.is_empty() {
+            return Err(bad(format!(
+                "has both `matrix` and `{}`: a glTF node has a matrix or translation/rotation/scale, not both",
+                trs.join("`, `")
+            )));
+        }
+    }
     let m = match node.transform() {
         Transform::Matrix { matrix } => {
+            // Column-major: the bottom row is the last element of each column.
+            let row = [matrix[0][3], matrix[1][3], matrix[2][3], matrix[3][3]];
+            let affine = row
+                .iter()
+                .zip([0.0, 0.0, 0.0, 1.0])
+                .all(|(&x, want)| (x - want).abs() <= AFFINE_TOLERANCE);
+            if !affine {
+                return Err(bad(format!(
+                    "matrix is not affine: its bottom row is {row:?}, not [0, 0, 0, 1] (a glTF node matrix is translation, rotation and scale)"
+                )));
+            }
             let cols: Vec<f64> = matrix.iter().flatten().map(|&x| x as f64).collect();
             let mut a = [0.0; 16];
             a.copy_from_slice(&cols);
@@ -591,7 +630,7 @@ pub fn load_gltf(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
             ));
         }
         visited[node.index()] = true;
-        let world = parent * local_transform(&node, &node_at, path)?;
+        let world = parent * local_transform(&document, &node, &node_at, path)?;
         if !world.is_finite() {
             return Err(invalid(
                 &node_at,
