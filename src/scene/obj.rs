@@ -238,11 +238,21 @@ fn scan_lines(
         let mut body: &[u8] = &chunk;
         body = body.strip_suffix(b"\n").unwrap_or(body);
         body = body.strip_suffix(b"\r").unwrap_or(body);
-        if body.contains(&b'\r') {
-            // Lone CRs end lines too: tobj splits at LF only.
+        // Lone CRs end lines too (tobj splits at LF only). `contains` is a memchr: most lines
+        // have none, and are not split.
+        let has_cr = body.contains(&b'\r');
+        if has_cr {
             scan.clean = false;
         }
-        for mut physical in body.split(|&b| b == b'\r') {
+        let mut rest = Some(body);
+        while let Some(r) = rest {
+            let mut physical = r;
+            rest = None;
+            if has_cr {
+                if let Some(i) = r.iter().position(|&b| b == b'\r') {
+                    (physical, rest) = (&r[..i], Some(&r[i + 1..]));
+                }
+            }
             line_no += 1;
             if line_no == 1 {
                 if let Some(rest) = physical.strip_prefix(b"\xEF\xBB\xBF") {
@@ -250,35 +260,41 @@ fn scan_lines(
                     scan.clean = false;
                 }
             }
-            if logical.is_empty() && continued == 0 {
-                first = line_no;
-            } else {
+            let joining = continued > 0;
+            if joining {
                 logical.push(b' ');
+                logical.extend_from_slice(physical);
+            } else {
+                first = line_no;
             }
-            logical.extend_from_slice(physical);
-            let trimmed = logical.trim_ascii_end();
-            if !is_text_line(keyword_of(&logical)) && trimmed.ends_with(b"\\") {
+            // The line so far: the physical line itself unless it continues an earlier one (the
+            // common case copies nothing).
+            let line: &[u8] = if joining { &logical } else { physical };
+            let trimmed = line.trim_ascii_end();
+            if trimmed.ends_with(b"\\") && !is_text_line(keyword_of(line)) {
                 let keep = trimmed.len() - 1;
+                if !joining {
+                    logical.clear();
+                    logical.extend_from_slice(physical);
+                }
                 logical.truncate(keep);
                 continued += 1;
                 scan.clean = false;
                 continue;
             }
-            let line = std::mem::take(&mut logical);
             let done = scan_line(
                 path,
                 first,
-                &line,
+                line,
                 &mut scan,
                 &mut counts,
                 out.as_deref_mut(),
             );
-            logical = line;
-            logical.clear();
             if let Some(out) = out.as_deref_mut() {
                 out.extend(std::iter::repeat_n('\n', continued));
             }
             continued = 0;
+            logical.clear();
             if !done {
                 return Ok(scan);
             }
@@ -305,9 +321,16 @@ fn scan_lines(
 
 /// The first word of `raw` (split at ASCII white space), empty for a blank line.
 fn keyword_of(raw: &[u8]) -> &[u8] {
-    raw.split(|b| b.is_ascii_whitespace())
-        .find(|w| !w.is_empty())
-        .unwrap_or_default()
+    let start = raw
+        .iter()
+        .position(|b| !b.is_ascii_whitespace())
+        .unwrap_or(raw.len());
+    let word = &raw[start..];
+    let end = word
+        .iter()
+        .position(u8::is_ascii_whitespace)
+        .unwrap_or(word.len());
+    &word[..end]
 }
 
 /// One logical line of [`scan_lines`] (`line_no`: its first line): counts what it skips, writes
@@ -355,14 +378,21 @@ fn scan_line(
             )
         }
     };
-    if !is_text_line(keyword) {
+    // The keyword as tobj splits it (at Unicode white space): the ASCII split's, unless that holds
+    // other bytes (a no-break space, say, which may separate it).
+    let mut keyword: &str = match std::str::from_utf8(keyword) {
+        Ok(k) if k.is_ascii() => k,
+        _ => line.split_whitespace().next().unwrap_or_default(),
+    };
+    // `contains` is a memchr: most lines have no `#`.
+    if !is_text_line(keyword.as_bytes()) && raw.contains(&b'#') {
         if let Some(hash) = line.find('#') {
             // A comment after a statement's values.
             line = &line[..hash];
             scan.clean = false;
+            keyword = line.split_whitespace().next().unwrap_or_default();
         }
     }
-    let keyword = line.split_whitespace().next().unwrap_or_default();
     let write = |text: &str| {
         if let Some(out) = out {
             out.push_str(text);
@@ -500,24 +530,24 @@ fn check_line(
         }
         _ => return Ok(None),
     };
-    let mut values = Vec::with_capacity(needed);
-    let mut written = Vec::with_capacity(needed);
+    // The values as parsed and as written (no allocation: every `v` line comes here).
+    let (mut values, mut written, mut found) = ([0f32; 3], [""; 3], 0);
     for word in words.by_ref().take(needed) {
         match word.parse::<f32>() {
             Ok(x) => {
-                values.push(x);
-                written.push(word);
+                (values[found], written[found]) = (x, word);
+                found += 1;
             }
             Err(_) => return malformed(format!("`{}` is not a number", q(word))),
         }
     }
-    if values.len() < needed {
+    if found < needed {
         return malformed(format!(
-            "`{}` needs {needed} numbers, found {}",
+            "`{}` needs {needed} numbers, found {found}",
             keyword.unwrap_or_default(),
-            values.len()
         ));
     }
+    let values = &values[..needed];
     if slot == 0 {
         if let Some(k) = values.iter().position(|x| !x.is_finite()) {
             if !super::spells_non_finite(written[k]) {
@@ -535,8 +565,15 @@ fn check_line(
             });
         }
         // An optional w (or three colour values) may follow; w = 0 is malformed.
-        let rest: Vec<&str> = words.collect();
-        if rest.len() == 1 {
+        let mut rest = [""; 4];
+        let mut n = 0;
+        for w in words {
+            if n < 4 {
+                rest[n] = w;
+            }
+            n += 1;
+        }
+        if n == 1 {
             match rest[0].parse::<f32>() {
                 Ok(w) if w != 0.0 && w.is_finite() => {
                     // tobj divides the coordinates by w.
@@ -553,8 +590,8 @@ fn check_line(
                 }
                 _ => return malformed(format!("bad vertex weight `{}`", q(rest[0]))),
             }
-        } else if rest.len() == 2 || rest.len() > 3 {
-            return malformed(format!("vertex has {} trailing values", rest.len()));
+        } else if n == 2 || n > 3 {
+            return malformed(format!("vertex has {n} trailing values"));
         }
     }
     counts[slot] += 1;

@@ -181,6 +181,8 @@ fn obj_inline_comments_continuations_and_cr_line_ends() {
             &format!("o part#1 \\\nmtllib C:\\models\\\n{QUAD}"),
         ),
         ("comment.obj", &format!("# a comment ends with \\\n{QUAD}")),
+        // A no-break space separates words as tobj reads them (Unicode white space).
+        ("nbsp.obj", &QUAD.replacen("v 0", "v\u{a0}0", 1)),
     ] {
         let m = load(name, text).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(m.triangles, plain.triangles, "{name}");
