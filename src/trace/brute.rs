@@ -159,21 +159,24 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
     };
     let e = [u, v, w];
     let outside = (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0);
-    let det = u + v + w;
     // t from the plane equation, t = (v0 − o)·n / (d·n): its error is relative to the origin's
     // distance from the plane (exact for an axis-aligned plane), where the watertight sum
     // Σ e_i·z_i errs by ~1e-16 of the scene — which matters for an origin spawned 1 ULP off a floor.
-    let n = (tri.v[1].as_dvec3() - tri.v[0].as_dvec3())
-        .cross(tri.v[2].as_dvec3() - tri.v[0].as_dvec3());
-    let dn = p.d.dot(n);
-    let plane_t = (dn != 0.0).then(|| a.dot(n) / dn);
+    let plane_t = || {
+        let n = (tri.v[1].as_dvec3() - tri.v[0].as_dvec3())
+            .cross(tri.v[2].as_dvec3() - tri.v[0].as_dvec3());
+        let dn = p.d.dot(n);
+        (dn != 0.0).then(|| a.dot(n) / dn)
+    };
     if outside {
         // A near miss: every edge function of one sign within twice the bound of zero, so the
         // f32 test may see them all of the other sign (or zero) and hit.
         let de2 = 2.0 * f32_edge_bound(&sheared);
-        let near = e.iter().all(|&x| x >= -de2) || e.iter().all(|&x| x <= de2);
-        let t = plane_t?;
-        return (near && t > p.tmin && t <= p.tmax).then_some(Hit64 {
+        if !(e.iter().all(|&x| x >= -de2) || e.iter().all(|&x| x <= de2)) {
+            return None;
+        }
+        let t = plane_t()?;
+        return (t > p.tmin && t <= p.tmax).then_some(Hit64 {
             t,
             u: 0.0,
             v: 0.0,
@@ -181,10 +184,11 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
             ambiguous: true,
         });
     }
+    let det = u + v + w;
     if det == 0.0 {
         return None;
     }
-    let t = plane_t.unwrap_or((u * az + v * bz + w * cz) / det);
+    let t = plane_t().unwrap_or((u * az + v * bz + w * cz) / det);
     if !(t > p.tmin && t <= p.tmax) {
         return None;
     }
