@@ -190,6 +190,9 @@ pub struct TreeRow {
     /// Whether the tree was optimized after the top-down build (`--optimize`).
     #[serde(default)]
     pub optimize: bool,
+    /// How hard ("full" or "fast"; absent in files of before the fast effort: full).
+    #[serde(default)]
+    pub optimize_effort: crate::bvh::Effort,
     /// Top levels built with lookahead (`--lookahead`; 0: none).
     #[serde(default)]
     pub lookahead: u32,
@@ -564,6 +567,7 @@ fn tree_row(scene: &Scene, b: &BuiltTree, builds: &[f64]) -> TreeRow {
         heuristic: b.cfg.heuristic,
         split: b.cfg.split.to_string(),
         optimize: b.cfg.optimize,
+        optimize_effort: b.cfg.optimize_effort,
         lookahead: b.cfg.lookahead,
         nodes: b.stats.nodes,
         leaves: b.stats.leaves,
@@ -1315,6 +1319,7 @@ pub(crate) mod tests {
             heuristic: h,
             split: "sweep".into(),
             optimize: false,
+            optimize_effort: crate::bvh::Effort::Full,
             lookahead: 0,
             nodes: 1,
             leaves: 1,

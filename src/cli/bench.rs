@@ -332,7 +332,9 @@ pub fn markdown(
             } else {
                 String::new()
             },
-            if t.optimize {
+            if t.optimize && t.optimize_effort == crate::bvh::Effort::Fast {
+                ", optimized after the top-down build (`--optimize=fast`: one stage from the metric's own greedy tree, most of the full effort's gain)"
+            } else if t.optimize {
                 ", optimized after the top-down build (`--optimize`: each tree the cheapest found under its own metric)"
             } else {
                 ", greedy top-down (not optimized)"
