@@ -301,6 +301,62 @@ mod tests {
         assert!(fit(&scene, &FitConfig { frames: 0, ..cfg }).is_err());
     }
 
+    /// A flat scene (a floor, a wall: zero thickness, so the field's grid is thickened): the
+    /// fitted tree's cost under the field alone predicts the ray-set cost counted on the separate
+    /// sample within 15 %. Shadow and diffuse rays leave the plane and cost only the root's test;
+    /// the field charged every box under their origins before, 3× the measured cost.
+    #[test]
+    fn a_flat_scene_fitted_cost_predicts_its_ray_set_cost() {
+        let dir = std::env::temp_dir().join(format!("siroh-fit-flat-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (tag, thin) in [("floor", 1usize), ("wall", 2)] {
+            let n = 24;
+            let mut text = String::new();
+            for i in 0..=n {
+                for j in 0..=n {
+                    // In-plane jitter: triangles of unequal sizes.
+                    let jit = |k: usize| ((k * 7919 % 97) as f32 / 97.0 - 0.5) * 0.3;
+                    let u = i as f32 + if i % n == 0 { 0.0 } else { jit(i * 31 + j) };
+                    let v = j as f32 + if j % n == 0 { 0.0 } else { jit(j * 17 + i) };
+                    let mut p = [0.0f32; 3];
+                    p[(thin + 1) % 3] = u;
+                    p[(thin + 2) % 3] = v;
+                    text += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+                }
+            }
+            for i in 0..n {
+                for j in 0..n {
+                    let a = i * (n + 1) + j + 1;
+                    text += &format!("f {} {} {} {}\n", a, a + n + 1, a + n + 2, a + 1);
+                }
+            }
+            let path = dir.join(format!("{tag}.obj"));
+            std::fs::write(&path, text).unwrap();
+            let scene = crate::scene::load_mesh_scene(&path, Default::default()).unwrap();
+            let mut fc = FitConfig::default();
+            fc.field.prior = 0.0;
+            let field = fitted(&scene, &fc).unwrap();
+            let boxes = scene.boxes();
+            let c = BuildConfig {
+                heuristic: Heuristic::Rays,
+                rays: Some(field),
+                ..BuildConfig::default()
+            };
+            let t = bvh::build(&boxes, &c).unwrap();
+            t.validate(&boxes).unwrap();
+            let predicted = t.cost(Heuristic::Rays, &c);
+            let flat = t.flatten(&scene.triangles);
+            let sample = RaySample::new(&scene, &flat, RaySampleConfig::default());
+            let m = measure(&flat, &sample, 1.0, 1.0);
+            let measured = m.ray_set_cost;
+            assert!(
+                (predicted / measured - 1.0).abs() < 0.15,
+                "{tag}: fitted cost {predicted}, measured ray-set cost {measured}"
+            );
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
     /// The issue-16 property for the fitted metric: its optimized tree is the cheapest under it
     /// among the greedy sweep and binned trees of SAH, SIROH and itself and the optimized SAH and
     /// SIROH trees, on a room and on the Cornell box.

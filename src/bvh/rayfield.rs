@@ -30,7 +30,14 @@
 //! thickness across it; near a surface where rays end the crossing density jumps, and a face there
 //! gets the cell's mean. (3) The sample stands for the rays the scene casts. (4) A prior blend
 //! `p = (1 − β)·p_field + β·p_SAH` keeps a box that no sample ray met from being free; with no
-//! segment in the scene box at all, p = p_SAH.
+//! segment in the scene box at all, p = p_SAH. (5) In a flat scene (an axis thinner than
+//! [`super::box3::MIN_SCENE_THICKNESS_REL`] of its size, thickened for the grid as for SIROH), a
+//! segment meets a box only where it reaches the geometry's own thickness on that axis: segments
+//! are clipped to it, an end inside the thickened grid (a hit, off the plane only by rounding) is
+//! moved onto it, and a segment that meets the grid but not the plane — a secondary leaving the
+//! surface, whose origin lies strictly on its normal's side — is charged to the root alone (to a
+//! box covering the whole grid), whose test it costs. Without this, every box under such an
+//! origin was charged for it, and a flat scene's fitted cost was 3× its measured ray-set cost.
 
 use std::fmt;
 
@@ -131,6 +138,10 @@ pub struct RayField {
     ends_prefix: Vec<f64>,
     /// 1 / (2W), or 0 when no segment met the scene box.
     inv_two_w: f64,
+    /// In a flat scene, twice the weight of the segments that met the grid but not the
+    /// geometry's plane (a secondary leaving the surface): charged to a box covering the whole
+    /// grid, the root, whose test they cost; 0 elsewhere.
+    root_only: f64,
     /// 1 / A(scene), or 0 when the scene has no area (the prior is then 1).
     inv_area: f64,
     prior: f64,
@@ -220,12 +231,20 @@ impl RayField {
             ));
         }
         let (grid, widened) = scene.thickened_axes();
+        // Where a flat scene's boxes are: the grid on the other axes, the scene's own thickness
+        // (often zero) on the widened ones (module docs, assumption 5).
+        let mask = glam::BVec3::from(widened);
+        let flat = widened.contains(&true);
+        let slab = Box3::new(
+            DVec3::select(mask, scene.lo, grid.lo),
+            DVec3::select(mask, scene.hi, grid.hi),
+        );
         let dims = grid_dims(grid.extent(), widened, cfg.cells);
         let n = dims[0] * dims[1] * dims[2];
         let inv_cell = DVec3::new(dims[0] as f64, dims[1] as f64, dims[2] as f64) / grid.extent();
         let mut cross = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
         let mut ends = vec![0.0; n];
-        let (mut weight, mut count) = (0.0, 0usize);
+        let (mut weight, mut count, mut root_only) = (0.0, 0usize, 0.0);
         let nd = DVec3::new(dims[0] as f64, dims[1] as f64, dims[2] as f64);
         let cell_of = |g: DVec3| -> [usize; 3] {
             let mut c = [0usize; 3];
@@ -243,14 +262,32 @@ impl RayField {
                     s.a, s.b, s.w
                 ));
             }
-            let d = s.b - s.a;
-            let Some((s0, s1)) = clip_segment(s.a, d, &grid) else {
+            let mut d = s.b - s.a;
+            let Some((mut s0, mut s1)) = clip_segment(s.a, d, &grid) else {
                 continue;
             };
             count += 1;
             weight += s.w;
             if s.w == 0.0 {
                 continue;
+            }
+            if flat {
+                // An end inside the thickened grid is a hit on the geometry, off its plane only
+                // by rounding: moved onto it. Origins stay where they are (a secondary leaves
+                // the surface strictly on its normal's side).
+                let mut b = s.b;
+                if b.cmpge(grid.lo).all() && b.cmple(grid.hi).all() {
+                    b = b.clamp(slab.lo, slab.hi);
+                }
+                d = b - s.a;
+                match clip_segment(s.a, d, &slab) {
+                    Some((t0, t1)) => (s0, s1) = (t0, t1),
+                    None => {
+                        // Met the grid, not the geometry's plane: only the root is tested.
+                        root_only += s.w;
+                        continue;
+                    }
+                }
             }
             // In grid units (cells), clamped onto the grid against rounding.
             let to_grid = |p: DVec3| ((p - grid.lo) * inv_cell).clamp(DVec3::ZERO, nd);
@@ -357,6 +394,7 @@ impl RayField {
             face_prefix,
             ends_prefix,
             inv_two_w: if weight > 0.0 { 0.5 / weight } else { 0.0 },
+            root_only: 2.0 * root_only,
             inv_area: {
                 let a = scene.area();
                 if a > 0.0 && a.is_finite() {
@@ -612,6 +650,13 @@ impl RayField {
     /// inside the grid, `inv_two_w > 0`.
     #[inline(always)]
     fn p_grid(&self, lo: DVec3, hi: DVec3) -> f64 {
+        let root =
+            if self.root_only > 0.0 && lo.cmple(self.grid.lo).all() && hi.cmpge(self.grid.hi).all()
+            {
+                self.root_only
+            } else {
+                0.0
+            };
         let nd = DVec3::new(
             self.dims[0] as f64,
             self.dims[1] as f64,
@@ -625,7 +670,7 @@ impl RayField {
         } else {
             self.general(lo, hi, nd)
         };
-        let p = total * self.inv_two_w;
+        let p = (total + root) * self.inv_two_w;
         if p.is_finite() {
             p.clamp(0.0, 1.0)
         } else {
@@ -1027,6 +1072,89 @@ mod tests {
         for b in bad {
             let e = b.unwrap_err();
             assert!(e.starts_with("fitted metric:"), "{e}");
+        }
+    }
+
+    /// A flat scene (zero thickness in z, so its grid is thickened): a ray leaving a point of
+    /// the plane (a secondary, whose origin lies strictly on its normal's side) meets no box but
+    /// the root, whose test it costs; a ray ending on the plane (its hit off it only by rounding,
+    /// either side) meets the boxes holding its end; one passing through the plane meets the
+    /// boxes holding the crossing. The field equals that count exactly on cell-aligned boxes
+    /// (before, every box under a secondary's origin was charged for it).
+    #[test]
+    fn a_flat_scene_charges_rays_leaving_its_plane_to_the_root_alone() {
+        let scene = Box3::new(DVec3::ZERO, DVec3::new(4.0, 2.0, 0.0));
+        let mut r = Rng::new(17);
+        let xy = |r: &mut Rng| (4.0 * r.f64(), 2.0 * r.f64());
+        // (segment, where it meets the plane if it does)
+        let mut segs: Vec<(Segment, Option<(f64, f64)>)> = Vec::new();
+        for i in 0..300 {
+            let (x, y) = xy(&mut r);
+            let (ax, ay) = xy(&mut r);
+            let off = if i % 2 == 0 { 1e-12 } else { -1e-12 };
+            let s = Segment {
+                a: DVec3::new(ax, ay, 3.0),
+                b: DVec3::new(x, y, off),
+                w: 1.0,
+            };
+            segs.push((s, Some((x, y))));
+        }
+        let above = f64::from(f32::from_bits(1));
+        for _ in 0..300 {
+            let (x, y) = xy(&mut r);
+            let (bx, by) = xy(&mut r);
+            let s = Segment {
+                a: DVec3::new(x, y, above),
+                b: DVec3::new(bx, by, 2.0),
+                w: 1.0,
+            };
+            segs.push((s, None));
+        }
+        for _ in 0..200 {
+            let (x, y) = xy(&mut r);
+            let (dx, dy) = (r.f64() - 0.5, r.f64() - 0.5);
+            let s = Segment {
+                a: DVec3::new(x - dx, y - dy, 1.0),
+                b: DVec3::new(x + dx, y + dy, -1.0),
+                w: 1.0,
+            };
+            // Crosses z = 0 at its middle: (x, y), if that is over the scene.
+            let inside = (0.0..=4.0).contains(&x) && (0.0..=2.0).contains(&y);
+            segs.push((s, inside.then_some((x, y))));
+        }
+        let only: Vec<Segment> = segs.iter().map(|s| s.0).collect();
+        let f = RayField::new(
+            &scene,
+            &only,
+            &FieldConfig {
+                cells: 32,
+                prior: 0.0,
+            },
+        )
+        .unwrap();
+        assert_eq!(f.dims(), [8, 4, 1]);
+        assert_eq!(f.info.segments, 800);
+        assert_eq!(f.p_field(&scene), Some(1.0));
+        assert_eq!(f.p(&scene), 1.0);
+        for (lo, hi) in [
+            ((0.0, 0.0), (2.0, 1.0)),
+            ((0.5, 0.5), (1.0, 2.0)),
+            ((1.5, 0.0), (4.0, 1.5)),
+            ((0.0, 0.0), (4.0, 1.0)),
+            ((3.5, 1.5), (4.0, 2.0)),
+        ] {
+            let b = Box3::new(DVec3::new(lo.0, lo.1, 0.0), DVec3::new(hi.0, hi.1, 0.0));
+            let truth = segs
+                .iter()
+                .filter(|(_, m)| {
+                    m.is_some_and(|(x, y)| x >= lo.0 && x <= hi.0 && y >= lo.1 && y <= hi.1)
+                })
+                .count() as f64
+                / 800.0;
+            let p = f.p_field(&b).unwrap();
+            assert!((p - truth).abs() < 1e-9, "{b:?}: field {p}, truth {truth}");
+            // The builders' path gives the same.
+            assert!((f.p_inside(b.lo, b.hi) - p).abs() < 1e-12);
         }
     }
 
