@@ -149,11 +149,16 @@ mod tests {
     /// An OBJ of a grid of `n`×`n` quads spanning [0, 10]² on the two axes other than `thin`,
     /// with coordinate `relief·sin(…)` on `thin`.
     fn grid_obj(tag: &str, thin: usize, relief: f32) -> std::path::PathBuf {
+        grid_obj_sized(tag, thin, relief, [10.0, 10.0])
+    }
+
+    /// [`grid_obj`] spanning `size[0]` on axis `thin + 1` and `size[1]` on `thin + 2`.
+    fn grid_obj_sized(tag: &str, thin: usize, relief: f32, size: [f32; 2]) -> std::path::PathBuf {
         let n = 20;
         let mut text = String::new();
         for i in 0..=n {
             for j in 0..=n {
-                let (u, v) = (i as f32 * 10.0 / n as f32, j as f32 * 10.0 / n as f32);
+                let (u, v) = (i as f32 * size[0] / n as f32, j as f32 * size[1] / n as f32);
                 let mut p = [0.0f32; 3];
                 p[(thin + 1) % 3] = u;
                 p[(thin + 2) % 3] = v;
@@ -181,9 +186,23 @@ mod tests {
     /// interior flight.
     #[test]
     fn a_flat_scene_is_seen_from_outside_its_plane() {
-        for (tag, thin, relief) in [("floor", 1, 0.0), ("wall", 2, 0.0), ("terrain", 1, 0.05)] {
-            let scene = load_mesh_scene(&grid_obj(tag, thin, relief), LoadOptions::default())
-                .unwrap_or_else(|e| panic!("{tag}: {e}"));
+        for (tag, thin, relief, size) in [
+            ("floor", 1, 0.0, [10.0, 10.0]),
+            ("wall", 2, 0.0, [10.0, 10.0]),
+            ("terrain", 1, 0.05, [10.0, 10.0]),
+            // Strips (flown along): a road 10,000 long and 1 wide, either way round, and a
+            // rectangle just past the aspect limit.
+            ("road", 2, 0.0, [10_000.0, 1.0]),
+            ("road-y", 2, 0.0, [1.0, 10_000.0]),
+            ("runway", 1, 0.0, [10.0, 45.0]),
+            // Thin on two axes: a line of thin quads 1,000 long, 0.5 wide, 0.2 thick.
+            ("line", 2, 0.1, [1_000.0, 0.5]),
+        ] {
+            let scene = load_mesh_scene(
+                &grid_obj_sized(tag, thin, relief, size),
+                LoadOptions::default(),
+            )
+            .unwrap_or_else(|e| panic!("{tag}: {e}"));
             let bounds: Aabb = scene.bounds();
             assert_eq!(flat_axis(&bounds), Some(thin), "{tag}");
             assert!(
@@ -213,6 +232,22 @@ mod tests {
                 );
             }
         }
+        // The strip's flight covers its length: cameras from −0.4 to +0.4 of it.
+        let scene = load_mesh_scene(
+            &grid_obj_sized("road", 2, 0.0, [10_000.0, 1.0]),
+            LoadOptions::default(),
+        )
+        .unwrap();
+        let xs: Vec<f32> = (0..16)
+            .map(|f| scene.flight.frame(f, 16).position.x)
+            .collect();
+        let (lo, hi) = xs
+            .iter()
+            .fold((f32::MAX, f32::MIN), |m, &x| (m.0.min(x), m.1.max(x)));
+        assert!(
+            lo < 1_500.0 && hi > 8_500.0,
+            "cameras along x from {lo} to {hi}"
+        );
         // Relief of 20 %: not flat, the interior flight and light.
         let scene = load_mesh_scene(&grid_obj("hills", 1, 2.0), LoadOptions::default()).unwrap();
         assert_eq!(flat_axis(&scene.bounds()), None);

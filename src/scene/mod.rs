@@ -767,6 +767,10 @@ pub fn load_mesh_scene(path: &Path, opts: LoadOptions) -> Result<Scene, SceneErr
 /// default light and flight ([`flat_axis`]): a floor, a wall, a terrain of little relief.
 pub const FLAT_SCENE_REL: f32 = 0.01;
 
+/// A flat scene longer than this many times its width in its plane is flown along
+/// ([`default_flight`]).
+pub const STRIP_ASPECT: f32 = 4.0;
+
 /// The thinnest axis of `bounds` when it is flat ([`FLAT_SCENE_REL`]), else `None` (also for an
 /// empty box).
 pub fn flat_axis(bounds: &Aabb) -> Option<usize> {
@@ -811,7 +815,11 @@ pub fn default_light(bounds: &Aabb, up: Vec3) -> PointLight {
 /// A flat scene ([`flat_axis`]) is seen from outside its plane instead (an ellipse in its plane
 /// would look along it and see nothing): the same ellipse over the two other axes, lifted to
 /// 0.6 of the largest extent on the positive side of the thin axis, each camera looking at the
-/// plane's point opposite it (half its offset across the centre), at most 32° off the normal.
+/// plane's point opposite it (half its offset across the centre), at most 32° off the normal. A
+/// flat scene more than [`STRIP_ASPECT`] times longer than wide in its plane (a road, a strip, a
+/// line of objects) would be a sub-pixel sliver from that height: it is flown along instead, at
+/// 0.6 of its width above its centre line, out and back along it (from −0.4 to +0.4 of its
+/// length), each camera looking 30° ahead of straight down.
 pub fn default_flight(bounds: &Aabb, up: Vec3) -> Flight {
     let (c, e) = if bounds.is_empty() {
         (Vec3::ZERO, Vec3::ONE)
@@ -822,6 +830,39 @@ pub fn default_flight(bounds: &Aabb, up: Vec3) -> Flight {
         let n = Vec3::AXES[k];
         let (a, b) = (Vec3::AXES[(k + 1) % 3], Vec3::AXES[(k + 2) % 3]);
         let ext = bounds.extent();
+        let (long, wide) = if ext.dot(a) >= ext.dot(b) {
+            (a, b)
+        } else {
+            (b, a)
+        };
+        let (length, width) = (ext.dot(long), ext.dot(wide));
+        if length > STRIP_ASPECT * width {
+            let lift = n * (0.5 * ext[k] + 0.6 * width);
+            // Out along +long and back along the same line: every key, and so every point of
+            // the spline between them, lies on the centre line (keys off it by a fraction of the
+            // width would swing the spline sideways by more than the width at the turns, the
+            // segments being thousands of widths long). The turns are between keys 5 % of the
+            // length apart: repeated keys make the spline's knot spacing vanish, and its f32
+            // evaluation lost hundreds of units there.
+            let keys = [
+                (-0.4f32, 1.0f32),
+                (0.0, 1.0),
+                (0.4, 1.0),
+                (0.35, -1.0),
+                (0.0, -1.0),
+                (-0.35, -1.0),
+            ]
+            .into_iter()
+            .map(|(s, way)| {
+                let along = long * (s * length);
+                Keyframe {
+                    position: c + along + lift,
+                    look_at: c + along + long * (way * 0.35 * width),
+                }
+            })
+            .collect();
+            return Flight::new(keys, up, 60.0);
+        }
         let lift = n * (0.5 * ext[k] + 0.6 * ext.max_element());
         let keys = (0..6)
             .map(|i| {
