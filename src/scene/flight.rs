@@ -3,7 +3,7 @@
 //! segment), with each segment's share of the loop proportional to its chord length so that the
 //! camera moves at a roughly even speed.
 
-use glam::Vec3;
+use glam::{DVec3, Vec3};
 use serde::{Deserialize, Serialize};
 
 /// A pinhole camera.
@@ -63,24 +63,27 @@ pub struct Flight {
 const ALPHA: f32 = 0.5;
 
 /// Point on the centripetal Catmull–Rom segment from `p1` to `p2` at `s` in [0, 1]
-/// (Barry–Goldman pyramidal evaluation).
+/// (Barry–Goldman pyramidal evaluation), in f64, each interpolation written `a + (b − a)·w`: the
+/// pyramid extrapolates (its weights leave [0, 1]), by up to the ratio of neighbouring knot
+/// spacings, and `a·(1 − w) + b·w` in f32 lost hundreds of units of a flight thousands of units
+/// long next to a repeated keyframe (a spacing of 1e-4 against 60); `a + (b − a)·w` is exact
+/// when `a = b` and its error scales with `|b − a|`, not with the coordinates.
 fn catmull_rom(p0: Vec3, p1: Vec3, p2: Vec3, p3: Vec3, s: f32) -> Vec3 {
+    let (p0, p1, p2, p3) = (p0.as_dvec3(), p1.as_dvec3(), p2.as_dvec3(), p3.as_dvec3());
     // Knot spacing |Δp|^alpha, floored so that repeated keyframes do not divide by zero.
-    let knot = |a: Vec3, b: Vec3| a.distance(b).powf(ALPHA).max(1e-4);
+    let knot = |a: DVec3, b: DVec3| a.distance(b).powf(f64::from(ALPHA)).max(1e-4);
     let t0 = 0.0;
     let t1 = t0 + knot(p0, p1);
     let t2 = t1 + knot(p1, p2);
     let t3 = t2 + knot(p2, p3);
-    let t = t1 + (t2 - t1) * s;
-    let lerp = |a: Vec3, b: Vec3, ta: f32, tb: f32| {
-        a * ((tb - t) / (tb - ta)) + b * ((t - ta) / (tb - ta))
-    };
+    let t = t1 + (t2 - t1) * f64::from(s);
+    let lerp = |a: DVec3, b: DVec3, ta: f64, tb: f64| a + (b - a) * ((t - ta) / (tb - ta));
     let a1 = lerp(p0, p1, t0, t1);
     let a2 = lerp(p1, p2, t1, t2);
     let a3 = lerp(p2, p3, t2, t3);
     let b1 = lerp(a1, a2, t0, t2);
     let b2 = lerp(a2, a3, t1, t3);
-    lerp(b1, b2, t1, t2)
+    lerp(b1, b2, t1, t2).as_vec3()
 }
 
 impl Flight {
@@ -177,6 +180,48 @@ mod tests {
         let path = dir.join(format!("{tag}.obj"));
         std::fs::write(&path, text).unwrap();
         path
+    }
+
+    /// A flight thousands of units long with a repeated keyframe (a camera that pauses): every
+    /// camera stays on the keys' line, at their height, looking 0.35 ahead and 0.6 down (the f32
+    /// spline swung the look-at 100 units off and the height by 1 %).
+    #[test]
+    fn long_flights_with_repeated_keys_stay_on_course() {
+        use super::{Flight, Keyframe};
+        use glam::Vec3;
+        let k = |x: f32| Keyframe {
+            position: Vec3::new(x, 0.5, 0.6),
+            look_at: Vec3::new(x + 0.35, 0.5, 0.0),
+        };
+        let f = Flight::new(
+            vec![
+                k(1000.0),
+                k(5000.0),
+                k(9000.0),
+                k(9000.0),
+                k(5000.0),
+                k(1000.0),
+            ],
+            Vec3::Y,
+            60.0,
+        );
+        for i in 0..64 {
+            let c = f.at(f64::from(i) / 64.0);
+            let d = c.look_at - c.position;
+            assert!(
+                (c.position.y - 0.5).abs() < 1e-4
+                    && (c.position.z - 0.6).abs() < 1e-4
+                    && (d.x - 0.35).abs() < 0.01
+                    && (d.z + 0.6).abs() < 1e-4,
+                "camera {i}: at {:?}, looking {d:?}",
+                c.position
+            );
+            assert!(
+                (999.0..=9001.0).contains(&c.position.x),
+                "camera {i}: {:?}",
+                c.position
+            );
+        }
     }
 
     /// A flat scene without a manifest — a floor (thin on Y, the up axis), a wall (thin on Z),
