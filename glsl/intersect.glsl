@@ -56,7 +56,7 @@ bool ray_valid(Ray r) {
 
 // Conservative slab test over [tmin, tmax] (Ize 2013, as in pbrt-v3) of the box whose near and far
 // planes per axis (chosen by the direction's sign bit) are pnear and pfar: each axis's far distance is
-// multiplied by SLAB_PAD, and the running [tnear, tfar] is narrowed by compare-and-select, so a NaN
+// multiplied by SLAB_PAD (by 2 - SLAB_PAD where it is negative: padded up either way), and the running [tnear, tfar] is narrowed by compare-and-select, so a NaN
 // from 0 * inf (the origin on a slab plane with a zero direction component, i.e. inside the closed
 // slab) never replaces a bound. Returns the entry distance in tnear. Same as trace::RayPrep::slab.
 bool slab_hit_planes(RayPre p, vec3 pnear, vec3 pfar, float tmin, float tmax, out float tnear) {
@@ -64,7 +64,9 @@ bool slab_hit_planes(RayPre p, vec3 pnear, vec3 pfar, float tmin, float tmax, ou
     float tf = tmax;
     for (int a = 0; a < 3; ++a) {
         precise float t0 = (pnear[a] - p.org[a]) * p.inv[a];
-        precise float t1 = ((pfar[a] - p.org[a]) * p.inv[a]) * SLAB_PAD;
+        precise float t1 = (pfar[a] - p.org[a]) * p.inv[a];
+        // Padded up for a negative t too (a box behind the origin, tmin < 0): x (2 - pad) there.
+        t1 = t1 * (t1 > 0.0 ? SLAB_PAD : 2.0 - SLAB_PAD);
         if (t0 > tn) tn = t0;
         if (t1 < tf) tf = t1;
     }

@@ -29,13 +29,11 @@ fn rays(rng: &mut Lcg, n: usize, b: &Aabb) -> Vec<Ray> {
     (0..n)
         .map(|i| {
             if i % 2 == 0 {
-                // interior: origin in the box, any direction
-                Ray::new(
-                    b.min + (b.max - b.min) * rng.v(),
-                    rng.dir(),
-                    0.0,
-                    f32::INFINITY,
-                )
+                // interior: origin in the box, any direction; every other one reaching behind
+                // its origin (tmin < 0: boxes behind it are entered, README "Ray files")
+                let o = b.min + (b.max - b.min) * rng.v();
+                let tmin = if i % 4 == 2 { -8.0 * rng.v().x } else { 0.0 };
+                Ray::new(o, rng.dir(), tmin, f32::INFINITY)
             } else {
                 // exterior: origin on the bounding sphere, aimed at a point in the box
                 let o = c + rng.dir() * r;

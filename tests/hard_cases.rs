@@ -1042,7 +1042,9 @@ fn empty_and_one_triangle_scenes() {
 /// below 1 misses; tmin one ULP above 1 skips to the z = 2 layer; tmin = tmax = 1 misses (open at
 /// tmin); tmin = 1 skips the layer at t = 1; from z = 1 (on a layer) the layer under the origin
 /// (t = 0 going +z, t = −0 going −z) is not hit; from z = 3 the layers behind the origin are never
-/// hit (the ray going +z hits z = 4 at t = 1, the ray going −z hits z = 2 at t = 1).
+/// hit (the ray going +z hits z = 4 at t = 1, the ray going −z hits z = 2 at t = 1); with
+/// `tmin < 0` they are, the closest being the one of smallest t (the slab test padded a negative far
+/// t towards zero and so culled every flat box behind the origin: the Cornell box's walls).
 #[test]
 fn hits_at_tmax_and_behind_the_origin() {
     let mut tris = Vec::new();
@@ -1062,7 +1064,7 @@ fn hits_at_tmax_and_behind_the_origin() {
     let above = f32::from_bits(1.0f32.to_bits() + 1);
     let inf = f32::INFINITY;
     // (origin z, dir z, tmin, tmax, expected layer z or None).
-    let cases: [(f32, f32, f32, f32, Option<f32>); 10] = [
+    let cases: [(f32, f32, f32, f32, Option<f32>); 14] = [
         (0.0, 1.0, 0.0, 1.0, Some(1.0)),
         (0.0, 1.0, 0.0, below, None),
         (0.0, 1.0, above, inf, Some(2.0)),
@@ -1073,6 +1075,12 @@ fn hits_at_tmax_and_behind_the_origin() {
         (0.0, -1.0, 0.0, inf, None),
         (3.0, 1.0, 0.0, inf, Some(4.0)),
         (3.0, -1.0, 0.0, inf, Some(2.0)),
+        // tmin < 0: the interval reaches behind the origin, and the closest hit is the one of
+        // smallest t there (from z = 3 going +z: z = 1 at t = −2 before z = 2 at t = −1).
+        (3.0, 1.0, -2.5, inf, Some(1.0)),
+        (3.0, 1.0, -1.5, inf, Some(2.0)),
+        (3.0, -1.0, -1.5, inf, Some(4.0)),
+        (3.0, -1.0, -6.0, 0.5, Some(8.0)),
     ];
     let mut rays = Vec::new();
     let mut expect = Vec::new();
@@ -1101,7 +1109,11 @@ fn hits_at_tmax_and_behind_the_origin() {
                 Some((t, z)) => {
                     assert_ne!(h.prim_id, NO_HIT, "{what} ray {i} {:?}: miss", rays[i]);
                     assert_eq!(tris[h.prim_id as usize].v[0].z, *z, "{what} ray {i}: {h:?}");
-                    assert_eq!(h.t, *t, "{what} ray {i}: {h:?}");
+                    // Within 2 ULP (the watertight test's t is a ratio of two rounded sums).
+                    assert!(
+                        (h.t - *t).abs() <= 2.0 * f32::EPSILON * t.abs(),
+                        "{what} ray {i}: {h:?}, expected t {t}"
+                    );
                 }
                 None => assert_eq!(h.prim_id, NO_HIT, "{what} ray {i} {:?}: {h:?}", rays[i]),
             }

@@ -100,7 +100,12 @@ impl RayPrep {
                 (lo[ax], hi[ax])
             };
             let t0 = (near_plane - self.origin[ax]) * self.inv_dir[ax];
-            let t1 = (far_plane - self.origin[ax]) * self.inv_dir[ax] * pad;
+            // Padded away from the interval's inside, which is up for a negative t too (a box
+            // behind the origin, reached by a ray with tmin < 0): × (2 − pad) there. Multiplying
+            // a negative t by pad shrank every flat box behind the origin to nothing. For rays
+            // with tmin ≥ 0 nothing changes (a negative far t misses either way).
+            let t1 = (far_plane - self.origin[ax]) * self.inv_dir[ax];
+            let t1 = t1 * if t1 > 0.0 { pad } else { 2.0 - pad };
             // Compare-and-select: a NaN t never replaces the running bound.
             if t0 > t_near {
                 t_near = t0;

@@ -29,7 +29,8 @@
 //! - Slab test after Ize 2013 ("Robust BVH Ray Traversal", JCGT 2(2)) as in pbrt-v3: per axis the
 //!   near/far planes are chosen by the sign bit of the direction, `t = (plane − o)·(1/d)` with
 //!   `1/±0 = ±inf`; the far t of each axis is multiplied by `1 + 2·γ(3)` (γ(n) = nε/(1 − nε), ε =
-//!   2⁻²⁴) so rounding never culls a box the ray meets; the running `[tnear, tfar]` is narrowed by
+//!   2⁻²⁴), or by `1 − 2·γ(3)` where it is negative (a box behind the origin, reached when
+//!   `tmin < 0`), so rounding never culls a box the ray meets; the running `[tnear, tfar]` is narrowed by
 //!   compare-and-select (`if t > tnear { tnear = t }`), so a NaN from `0·inf` (origin on a slab plane
 //!   with a zero direction component) is ignored (conservatively treated as inside that slab).
 //! - Ray/triangle: the watertight test of Woop, Benthin & Wald 2013 ("Watertight Ray/Triangle

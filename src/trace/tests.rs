@@ -632,7 +632,69 @@ fn slab_padding_is_conservative() {
             p.slab(&lo.to_array(), &hi.to_array(), 0.0, f32::INFINITY).0,
             "{ray:?} {lo} {hi}"
         );
+        // The same box behind the origin (tmin < 0), and flat: the far t is negative and must
+        // be padded up, not down.
+        let back = Ray::new(o, o - target, f32::NEG_INFINITY, 0.0);
+        let p = RayPrep::new(&back);
+        for (lo, hi) in [
+            (lo, hi),
+            (
+                Vec3::new(target.x, lo.y, lo.z),
+                Vec3::new(target.x, hi.y, hi.z),
+            ),
+        ] {
+            assert!(
+                p.slab(&lo.to_array(), &hi.to_array(), back.tmin, back.tmax)
+                    .0,
+                "{back:?} {lo} {hi}"
+            );
+        }
     }
+}
+
+/// Rays with `tmin < 0` (`(tmin, tmax]` reaches behind the origin; README "Ray files") in a
+/// scene of random triangles and axis-aligned walls (flat boxes): the BVH returns the f32 brute
+/// force's hit, the one of smallest t, and agrees with the f64 reference. Before, the slab test
+/// padded a negative far t towards zero, culling every flat box behind the origin.
+#[test]
+fn rays_reaching_behind_the_origin_equal_brute_force() {
+    let mut rng = Rng::new(41);
+    let mut tris = Vec::new();
+    for _ in 0..400 {
+        let c = Vec3::new(rng.f32(), rng.f32(), rng.f32()) * 20.0;
+        let e = |r: &mut Rng| Vec3::new(r.f32() - 0.5, r.f32() - 0.5, r.f32() - 0.5) * 3.0;
+        tris.push(Triangle::new(c, c + e(&mut rng), c + e(&mut rng)));
+    }
+    for ax in 0..3 {
+        for k in 0..4 {
+            let (u, v) = ((ax + 1) % 3, (ax + 2) % 3);
+            let p = |a: f32, b: f32| {
+                let mut q = Vec3::ZERO;
+                q[ax] = k as f32 * 20.0 / 3.0;
+                q[u] = a;
+                q[v] = b;
+                q
+            };
+            tris.push(Triangle::new(p(0.0, 0.0), p(20.0, 0.0), p(20.0, 20.0)));
+            tris.push(Triangle::new(p(0.0, 0.0), p(20.0, 20.0), p(0.0, 20.0)));
+        }
+    }
+    let flat = flat_of(&tris, &BuildConfig::default());
+    let mut rays = Vec::new();
+    for i in 0..4000 {
+        let o = Vec3::new(rng.f32(), rng.f32(), rng.f32()) * 20.0;
+        let d = Vec3::new(rng.f32() - 0.5, rng.f32() - 0.5, rng.f32() - 0.5);
+        let tmin = [-0.05, -1.0, -1e3, f32::NEG_INFINITY][i % 4];
+        let tmax = if i % 8 < 4 { f32::INFINITY } else { 0.5 };
+        rays.push(Ray::new(o, d, tmin, tmax));
+    }
+    let (hits, _) = compare(&tris, &flat, &rays, "tmin < 0");
+    assert!(hits > 2500, "{hits} hits");
+    // At least one closest hit lies behind the origin on a wall.
+    let results = trace_closest_all(&flat, &rays);
+    assert!(results
+        .iter()
+        .any(|r| r.is_hit() && r.hit.t < -1.0 && r.hit.prim_id as usize >= 400));
 }
 
 #[test]
