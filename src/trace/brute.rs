@@ -10,7 +10,8 @@
 //! edge at 1e7 from the origin, where the bound is a few hundredths of a unit) may be a hit in f32
 //! and a miss in f64, or the reverse. Such rays are flagged `ambiguous` here when that triangle is
 //! at or before the f64 answer: the f32 answer may differ from the f64 one there without either
-//! being wrong.
+//! being wrong. Likewise its t: an exact hit within its error bound of `tmax` may fall on either
+//! side of `tmax` in f32 (a visibility ray whose `tmax` is the f32 distance to a surface point).
 
 use glam::DVec3;
 
@@ -114,9 +115,19 @@ fn f32_rejection_band(s: &super::intersect::Sheared<f64>, tmin: f64, de: f64) ->
     if min_e > 2.0 * de && s.z[0].min(s.z[1]).min(s.z[2]) > tmin + 2.0 * dz {
         return 0.0;
     }
+    2.0 * f32_t_bound(s, de)
+}
+
+/// The bound `δt` on the f32 test's t (bound (b) of
+/// [`super::intersect::t_beyond_tmin_certified`]), evaluated on the f64 values; `s.rcp` set.
+fn f32_t_bound(s: &super::intersect::Sheared<f64>, de: f64) -> f64 {
+    use crate::constants::GAMMA3_BITS;
+    let g = |bits: u32| f32::from_bits(bits) as f64;
+    let max_abs = |v: [f64; 3]| v[0].abs().max(v[1].abs()).max(v[2].abs());
+    let max_z = max_abs(s.z);
+    let dz = g(GAMMA3_BITS) * max_z;
     let max_e = max_abs(s.e);
-    let dt = 3.0 * (g(GAMMA3_BITS) * max_e * max_z + 2.0 * de * max_z + dz * max_e) * s.rcp.abs();
-    2.0 * dt
+    3.0 * (g(GAMMA3_BITS) * max_e * max_z + 2.0 * de * max_z + dz * max_e) * s.rcp.abs()
 }
 
 /// One triangle against the ray in f64.
@@ -168,15 +179,21 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
         let dn = p.d.dot(n);
         (dn != 0.0).then(|| a.dot(n) / dn)
     };
+    let det = u + v + w;
+    if det != 0.0 {
+        sheared.rcp = 1.0 / det;
+    }
     if outside {
         // A near miss: every edge function of one sign within twice the bound of zero, so the
         // f32 test may see them all of the other sign (or zero) and hit.
-        let de2 = 2.0 * f32_edge_bound(&sheared);
+        let de = f32_edge_bound(&sheared);
+        let de2 = 2.0 * de;
         if !(e.iter().all(|&x| x >= -de2) || e.iter().all(|&x| x <= de2)) {
             return None;
         }
         let t = plane_t()?;
-        return (t > p.tmin && t <= p.tmax).then_some(Hit64 {
+        let past_tmax = 2.0 * f32_t_bound(&sheared, de);
+        return (t > p.tmin && t <= p.tmax + past_tmax).then_some(Hit64 {
             t,
             u: 0.0,
             v: 0.0,
@@ -184,16 +201,27 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
             ambiguous: true,
         });
     }
-    let det = u + v + w;
     if det == 0.0 {
         return None;
     }
     let t = plane_t().unwrap_or((u * az + v * bz + w * cz) / det);
-    if !(t > p.tmin && t <= p.tmax) {
+    if !(t > p.tmin) {
         return None;
     }
-    sheared.rcp = 1.0 / det;
     let de = f32_edge_bound(&sheared);
+    // The f32 t may lie on the other side of tmax than the exact one: a hit just past tmax the
+    // f32 test may accept (kept as ambiguous, not a hit), one just before it the f32 test may
+    // reject (a hit, ambiguous).
+    let near_tmax = 2.0 * f32_t_bound(&sheared, de);
+    if t > p.tmax {
+        return (t <= p.tmax + near_tmax).then_some(Hit64 {
+            t,
+            u: 0.0,
+            v: 0.0,
+            hit: false,
+            ambiguous: true,
+        });
+    }
     let band = f32_rejection_band(&sheared, p.tmin, de);
     let min_e = u.abs().min(v.abs()).min(w.abs());
     Some(Hit64 {
@@ -201,7 +229,7 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
         u: v / det,
         v: w / det,
         hit: true,
-        ambiguous: t <= p.tmin + band || min_e <= 2.0 * de,
+        ambiguous: t <= p.tmin + band || min_e <= 2.0 * de || t > p.tmax - near_tmax,
     })
 }
 

@@ -652,6 +652,43 @@ fn slab_padding_is_conservative() {
     }
 }
 
+/// Rays whose `tmax` is their own f32 hit distance, one ULP below it or one above (visibility
+/// rays to a surface point): the f32 t may lie on the other side of `tmax` than the exact t, so
+/// the f64 reference flags such rays ambiguous instead of counting a mismatch (it counted 57 of
+/// 512 primary rays of the room at one ULP below); every ray still equals the f32 brute force.
+#[test]
+fn hits_at_tmax_within_rounding_are_ambiguous_not_mismatches() {
+    let mut rng = Rng::new(43);
+    let tris: Vec<Triangle> = (0..3000)
+        .map(|_| {
+            let c = Vec3::new(rng.f32(), rng.f32(), rng.f32()) * 50.0;
+            let e = |r: &mut Rng| Vec3::new(r.f32() - 0.5, r.f32() - 0.5, r.f32() - 0.5) * 12.0;
+            Triangle::new(c, c + e(&mut rng), c + e(&mut rng))
+        })
+        .collect();
+    let flat = flat_of(&tris, &BuildConfig::default());
+    let base: Vec<Ray> = (0..3000)
+        .map(|_| {
+            let o = Vec3::new(rng.f32(), rng.f32(), rng.f32()) * 50.0;
+            let d = Vec3::new(rng.f32() - 0.5, rng.f32() - 0.5, rng.f32() - 0.5);
+            Ray::new(o, d, 0.0, f32::INFINITY)
+        })
+        .collect();
+    let first = trace_closest_all(&flat, &base);
+    let mut rays = Vec::new();
+    for (r, h) in base.iter().zip(&first) {
+        if h.is_hit() {
+            let t = h.hit.t;
+            for tmax in [crate::rays::next_down(t), t, crate::rays::next_up(t)] {
+                rays.push(Ray::new(r.origin, r.dir, 0.0, tmax));
+            }
+        }
+    }
+    assert!(rays.len() > 6000, "{} rays", rays.len());
+    let (hits, _) = compare(&tris, &flat, &rays, "tmax at the hit");
+    assert!(hits * 3 >= rays.len() * 2 - 100, "{hits} of {}", rays.len());
+}
+
 /// Rays with `tmin < 0` (`(tmin, tmax]` reaches behind the origin; README "Ray files") in a
 /// scene of random triangles and axis-aligned walls (flat boxes): the BVH returns the f32 brute
 /// force's hit, the one of smallest t, and agrees with the f64 reference. Before, the slab test
