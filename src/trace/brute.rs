@@ -205,7 +205,7 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
         return None;
     }
     let t = plane_t().unwrap_or((u * az + v * bz + w * cz) / det);
-    if !(t > p.tmin) {
+    if t.is_nan() || t <= p.tmin {
         return None;
     }
     let de = f32_edge_bound(&sheared);
