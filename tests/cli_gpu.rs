@@ -394,6 +394,7 @@ fn u32s<'a>(ch: &'a [(String, FlatSamples)], name: &str) -> &'a [u32] {
 fn cornell_render_has_every_channel_and_sane_statistics() {
     let exr = tmp("cornell.exr");
     let png = tmp("cornell.png");
+    let json = tmp("cornell-render.json");
     let out = ok(&siroh(&[
         "render",
         "cornell",
@@ -405,6 +406,8 @@ fn cornell_render_has_every_channel_and_sane_statistics() {
         exr.to_str().unwrap(),
         "--png",
         png.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
         "--validation",
     ]));
     assert!(out.contains("wrote"), "{out}");
@@ -466,6 +469,23 @@ fn cornell_render_has_every_channel_and_sane_statistics() {
     assert!(ao.iter().all(|&a| (0.0..=1.0).contains(&a)));
     assert!(std::fs::metadata(&png).unwrap().len() > 100);
     assert!(std::fs::metadata(tmp("cornell.cost.png")).unwrap().len() > 100);
+    // The JSON summary holds what the text says and the EXR shows.
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(j["width"], 96);
+    assert_eq!(j["height"], 64);
+    assert_eq!(j["kernel"], "watertight");
+    let p = &j["primary"][0];
+    assert_eq!(p["heuristic"], "sah");
+    assert_eq!(p["pixels"], n);
+    assert_eq!(p["hit_pixels"], hits);
+    let mean_cost = cost.iter().map(|&c| c as f64).sum::<f64>() / n as f64;
+    assert!((p["mean_cost"].as_f64().unwrap() - mean_cost).abs() < 1e-9);
+    assert!(out.contains(&format!("mean cost {mean_cost:.2}")), "{out}");
+    assert_eq!(j["shadow_rays"], hits);
+    assert_eq!(j["ao_rays"], hits * 4);
+    assert!(j["binary_tree"]["nodes"].as_u64().unwrap() > 1);
+    assert_eq!(j["written"].as_array().unwrap().len(), 3);
 }
 
 #[test]

@@ -17,7 +17,7 @@ pub struct BuildArgs {
     /// A mesh file (.obj, .gltf, .glb, .ply), a manifest name from `scenes/` or a .toml manifest, or a
     /// built-in scene (room, forest, cornell).
     pub scene: String,
-    /// Cost metric the builder minimises: sah, siroh or exact.
+    /// Cost metric the builder minimises: sah, siroh, exact or rays (the fitted metric, README "The fitted metric").
     #[arg(long, default_value = "sah")]
     pub heuristic: Heuristic,
     /// Split search: sweep (every centroid boundary) or binned.

@@ -83,6 +83,34 @@ pub struct RenderArgs {
     pub tree: TreeOpts,
     #[command(flatten)]
     pub gpu: GpuOpts,
+    /// Write a summary as JSON: the frame, device, kernel, tree, per-ray means of the primary
+    /// pass, the shadow (and AO) rays, and the files written.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// Per-ray means of one tree's primary pass (JSON).
+#[derive(serde::Serialize)]
+struct PassSummary {
+    heuristic: Heuristic,
+    pixels: usize,
+    hit_pixels: usize,
+    mean_cost: f64,
+    nodes_per_ray: f64,
+    tris_per_ray: f64,
+}
+
+impl PassSummary {
+    fn new(heuristic: Heuristic, p: &Primary) -> Self {
+        Self {
+            heuristic,
+            pixels: p.hits.len(),
+            hit_pixels: p.hits.iter().filter(|h| h.prim_id != NO_HIT).count(),
+            mean_cost: mean(&p.cost),
+            nodes_per_ray: mean(&p.nodes.iter().map(|&x| x as f32).collect::<Vec<_>>()),
+            tris_per_ray: mean(&p.tris.iter().map(|&x| x as f32).collect::<Vec<_>>()),
+        }
+    }
 }
 
 /// The primary pass of one tree: hits and per-pixel counters and cost.
@@ -321,11 +349,16 @@ pub fn run(args: &RenderArgs) -> CliResult {
         mean(&pass.tris.iter().map(|&x| x as f32).collect::<Vec<_>>()),
     );
 
+    let mut passes = vec![PassSummary::new(first, &pass)];
+    let mut written: Vec<String> = Vec::new();
+    let tree_stats = built.tree.stats_with(&built.cfg, false);
+
     // The other tree for --diff-heuristics.
     let cost_diff = match diff {
         Some((a, b)) => {
             let other = tree_or_file(&scene, &args.tree.config(b)?, tree_file.as_ref())?;
             let (_, pb) = primary_pass(&gpu, &kernels, &other, &scene, b.name(), &primary)?;
+            passes.push(PassSummary::new(b, &pb));
             let d: Vec<f32> = pb.cost.iter().zip(&pass.cost).map(|(y, x)| y - x).collect();
             let (ma, mb) = (mean(&pass.cost), mean(&pb.cost));
             let cheaper = d.iter().filter(|&&x| x < 0.0).count();
@@ -348,6 +381,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
                     "wrote {} (blue: {b} cheaper, red: {b} dearer)",
                     png.display()
                 );
+                written.push(png.display().to_string());
             }
             Some(d)
         }
@@ -367,13 +401,16 @@ pub fn run(args: &RenderArgs) -> CliResult {
         &pass.hits,
         1,
     );
+    let mut lit_pixels = 0usize;
     if !shadow_rays.rays.is_empty() {
         let (occ, _) = trace(&gpu, &kernels, &tree, &shadow_rays.rays, Query::Any)?;
+        lit_pixels = occ.iter().filter(|h| h.prim_id == NO_HIT).count();
         for (h, &src) in occ.iter().zip(&shadow_rays.source) {
             visible[src as usize] = if h.prim_id == NO_HIT { 1.0 } else { 0.0 };
         }
     }
     let mut ambient = vec![1.0f32; n];
+    let mut ao_count = 0usize;
     if want_ao {
         let ao = frame::generate(
             RayKind::Ao,
@@ -384,6 +421,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
             &pass.hits,
             args.ao_rays,
         );
+        ao_count = ao.rays.len();
         if !ao.rays.is_empty() {
             let (occ, _) = trace(&gpu, &kernels, &tree, &ao.rays, Query::Any)?;
             let mut open = vec![0u32; n];
@@ -457,6 +495,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
         }
         write_exr(out, width, height, channels)?;
         println!("wrote {}", out.display());
+        written.push(out.display().to_string());
     }
     if let (Some(png), None) = (&args.png, &cost_diff) {
         let bytes: Vec<u8> = rgb.iter().flat_map(|c| c.map(tonemap_srgb8)).collect();
@@ -471,8 +510,56 @@ pub fn run(args: &RenderArgs) -> CliResult {
             "COST",
         )?;
         println!("wrote {} and {}", png.display(), cost_png.display());
+        written.push(png.display().to_string());
+        written.push(cost_png.display().to_string());
     }
     drop(tree);
     check_validation(&gpu)?;
+    if let Some(path) = &args.json {
+        #[derive(serde::Serialize)]
+        struct Report<'a> {
+            scene: &'a str,
+            triangles: usize,
+            device: &'a crate::gpu::DeviceInfo,
+            frame: usize,
+            frames: usize,
+            width: u32,
+            height: u32,
+            kernel: KernelChoice,
+            layout: Width,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            tree_file: Option<String>,
+            binary_tree: &'a crate::bvh::TreeStats,
+            ct: f64,
+            ci: f64,
+            primary: &'a [PassSummary],
+            shadow_rays: usize,
+            lit_pixels: usize,
+            ao_rays: usize,
+            written: &'a [String],
+        }
+        let text = serde_json::to_string_pretty(&Report {
+            scene: &scene.name,
+            triangles: scene.triangles.len(),
+            device: gpu.info(),
+            frame: args.frame,
+            frames: args.frames,
+            width,
+            height,
+            kernel: args.kernel,
+            layout,
+            tree_file: tree_file.as_ref().map(|t| t.path.display().to_string()),
+            binary_tree: &tree_stats,
+            ct: built.cfg.ct,
+            ci: built.cfg.ci,
+            primary: &passes,
+            shadow_rays: shadow_rays.rays.len(),
+            lit_pixels,
+            ao_rays: ao_count,
+            written: &written,
+        })?;
+        std::fs::write(path, text + "\n")
+            .map_err(|e| -> BoxError { format!("{}: {e}", path.display()).into() })?;
+    }
     Ok(())
 }
