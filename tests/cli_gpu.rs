@@ -583,6 +583,16 @@ fn accuracy_report_on_a_small_run() {
     }
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("accuracy.json")).unwrap()).unwrap();
+    // How it was run: the whole command line, and the settings.
+    let cmd = v["command"].as_str().unwrap();
+    assert!(
+        cmd.contains("--leak-rays 20000") && cmd.contains("--visit-rays 4000"),
+        "{cmd}"
+    );
+    assert_eq!(v["settings"]["leak_rays"], 20000);
+    assert_eq!(v["settings"]["frames"], 1);
+    let md = std::fs::read_to_string(dir.join("accuracy.md")).unwrap();
+    assert!(md.contains("--graze-rays 4096"), "{md}");
     let se = v["speed_error"].as_array().unwrap();
     // Three meshes × (2 triangle tests + 4 paddings) + three flat-box placements × 4 paddings
     // + 3 metrics + 5 split searches on room.

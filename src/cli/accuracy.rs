@@ -203,6 +203,10 @@ struct CostModelRow {
 #[derive(Serialize)]
 struct Report<'a> {
     device: &'a str,
+    /// The command line, as run.
+    command: String,
+    /// The settings the Markdown's "Settings" line names.
+    settings: serde_json::Value,
     speed_error: &'a [SpeedError],
     cost_model: &'a [CostModelRow],
     visits: &'a VisitReport,
@@ -559,13 +563,14 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
         ),
     ];
     let mut md = format!(
-        "# Accuracy report\n\nDevice: {device}. Command: `siroh accuracy {}`.\n\n\
+        "# Accuracy report\n\nDevice: {device}. Command: `{}` (scenes: {}).\n\n\
          Settings: {} rays from inside each closed mesh ({} of them against the f64 brute force); \
          {} rays per placement of the grazed flat boxes; \
          {} interior rays per tree; {} builds per tree ({} per exact-metric tree); metric study split: \
          sweep up to {} triangles, binned {} above (all three metrics alike, named in each row); \
          split-search study: SAH; cost-model and visit-frequency trees: {}; {} rays per visit \
          distribution; {} frames of 256×256 per cost-model flight.\n\n## Speed against error\n",
+        super::report::command_line(),
         if args.scenes.is_empty() {
             // The defaults: catalogue scenes, so each name is what the command line takes.
             scenes.iter().map(|s| s.name.clone()).collect::<Vec<_>>()
@@ -592,8 +597,10 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
     md.push_str(&approximation.markdown());
     md.push_str("\n## Cost model: predicted against measured cost per ray\n\n");
     md.push_str("Measured costs count the work of real (closest- or any-hit) traversal, which stops at hits; \
-        the metrics price rays that miss everything, so the prediction is an upper bound whose error \
-        the table shows.\n\n");
+        the metrics price rays that miss everything. For the rays a metric assumes (SAH: from outside \
+        the scene; SIROH and exact: from inside it) that makes its prediction an upper bound; for \
+        other rays it need not be one (SIROH's and the exact metric's predictions for primary rays \
+        from a camera can lie below the measured cost). The table shows the error.\n\n");
     md.push_str(&cost_model_markdown(&cost));
     md.push_str("\nPlots: ");
     md.push_str(
@@ -613,6 +620,20 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
     write(&args.out.join("accuracy.md"), &md)?;
     let json = serde_json::to_string_pretty(&Report {
         device: &device,
+        command: super::report::command_line(),
+        settings: serde_json::json!({
+            "leak_rays": args.leak_rays,
+            "brute_rays": args.brute,
+            "graze_rays": args.graze_rays,
+            "interior_rays": args.interior_rays,
+            "builds": args.builds,
+            "exact_builds": args.exact_builds,
+            "sweep_limit": args.sweep_limit,
+            "bins": crate::bvh::DEFAULT_BINS,
+            "split": split_label(base.split),
+            "visit_rays": args.visit_rays,
+            "frames": args.frames,
+        }),
         speed_error: &se,
         cost_model: &cost,
         visits: &visits,
