@@ -138,37 +138,104 @@ pub fn write_heatmap(
         Scale::Sequential { .. } => format!("{}+", fmt_num(hi)),
         Scale::Diverging { .. } => format!("+{}", fmt_num(hi)),
     };
-    draw_text(&mut img, width, 2, ty, &lo_s, 2, white);
-    let hw = text_width(&hi_s, 2);
-    draw_text(
-        &mut img,
-        width,
-        width.saturating_sub(hw + 2),
-        ty,
-        &hi_s,
-        2,
-        white,
-    );
-    let lw = text_width(label, 2);
-    if lw + text_width(&lo_s, 2) + hw + 16 <= width {
-        draw_text(&mut img, width, (width - lw) / 2, ty, label, 2, white);
-    } else {
-        draw_text(
-            &mut img,
-            width,
-            (width.saturating_sub(text_width(label, 1))) / 2,
-            ty + 4,
-            label,
-            1,
-            white,
-        );
+    let legend = legend_layout(width, &lo_s, &hi_s, label);
+    for (x, scale, text) in [
+        (legend.lo.map(|p| p.0), legend.lo.map(|p| p.1), lo_s.as_str()),
+        (legend.hi.map(|p| p.0), legend.hi.map(|p| p.1), hi_s.as_str()),
+        (legend.label.map(|p| p.0), legend.label.map(|p| p.1), label),
+    ] {
+        if let (Some(x), Some(scale)) = (x, scale) {
+            // Scale-1 text sits lower, centred on the scale-2 line.
+            let y = if scale == 1 { ty + 4 } else { ty };
+            draw_text(&mut img, width, x, y, text, scale, white);
+        }
     }
     write_rgb8(path, width, total_h, &img)
+}
+
+/// Where the legend's texts go: `(x, scale)` of the low end, the high end and the label, each
+/// `None` when it does not fit. The largest layout that keeps the three apart and inside the
+/// image: all at scale 2; the label at scale 1; all at scale 1; the ends alone at 2, then at 1;
+/// nothing (a 16-pixel map has only its colour bar). At 64–128 pixels the scale-2 ends overlapped
+/// the label before.
+#[derive(Debug, PartialEq)]
+struct Legend {
+    lo: Option<(u32, u32)>,
+    hi: Option<(u32, u32)>,
+    label: Option<(u32, u32)>,
+}
+
+fn legend_layout(width: u32, lo: &str, hi: &str, label: &str) -> Legend {
+    const MARGIN: u32 = 2;
+    const GAP: u32 = 6;
+    for (ends, lab) in [
+        (2, Some(2)),
+        (2, Some(1)),
+        (1, Some(1)),
+        (2, None),
+        (1, None),
+    ] {
+        let (lw, hw) = (text_width(lo, ends), text_width(hi, ends));
+        let hi_x = width.saturating_sub(hw + MARGIN);
+        if MARGIN + lw + GAP > hi_x || hw + MARGIN > width {
+            continue;
+        }
+        let label_at = match lab {
+            None => None,
+            Some(ls) => {
+                let w = text_width(label, ls);
+                let x = width.saturating_sub(w) / 2;
+                if x < MARGIN + lw + GAP || x + w + GAP > hi_x {
+                    continue;
+                }
+                Some((x, ls))
+            }
+        };
+        return Legend {
+            lo: Some((MARGIN, ends)),
+            hi: Some((hi_x, ends)),
+            label: label_at,
+        };
+    }
+    Legend {
+        lo: None,
+        hi: None,
+        label: None,
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// At every width from 8 to 400 pixels the legend's texts lie inside the image and apart
+    /// (at least 6 pixels between them), and wide maps get everything at scale 2.
+    #[test]
+    fn legend_texts_never_overlap() {
+        for label in ["COST", "COST siroh-sah", "COST rays-siroh"] {
+            for (lo, hi) in [("0", "42.00+"), ("-1234.5", "+1234.5"), ("0", "7+")] {
+                for width in 8..=400u32 {
+                    let l = legend_layout(width, lo, hi, label);
+                    let mut spans = Vec::new();
+                    for (p, t) in [(l.lo, lo), (l.hi, hi), (l.label, label)] {
+                        if let Some((x, scale)) = p {
+                            spans.push((x, x + text_width(t, scale)));
+                        }
+                    }
+                    spans.sort();
+                    for s in &spans {
+                        assert!(s.1 <= width, "{width}: {l:?}");
+                    }
+                    for w in spans.windows(2) {
+                        assert!(w[0].1 + 6 <= w[1].0, "{width} {label} {lo} {hi}: {l:?}");
+                    }
+                    if width >= 300 && label == "COST" {
+                        assert_eq!(l.label.map(|p| p.1), Some(2), "{width}: {l:?}");
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn heatmap_writes_a_png_with_legend() {
