@@ -121,16 +121,65 @@ impl FloorBoundary for str {
     }
 }
 
-/// Every array of objects in a JSON document, as one table each (columns: the keys of its first
-/// object whose values are not arrays), headed by its path. Used for the JSON of `siroh accuracy`
-/// and `siroh compare`, whose own structure the page does not need to know.
+/// Every array of objects in a JSON document, as one table each, headed by its path. Columns:
+/// every key of any row whose value is a scalar; an object of scalars becomes one column per
+/// field (`key.field`), an array of `[name, scalar]` pairs one column per name (`key.name`, as
+/// the accuracy JSON's `extra`). An array of objects inside a row is a table of its own after
+/// the row's table, headed `path[ROW].key` (ROW: the row's `scene`, `name` or `label`, else its
+/// index; one level deep): the accuracy JSON's per-scene correlations and trees. Used for the JSON of `siroh
+/// accuracy` and `siroh compare`, whose own structure the page does not need to know.
 pub fn json_tables(v: &serde_json::Value) -> String {
     let mut out = String::new();
-    walk(v, "", &mut out);
+    walk(v, "", 0, &mut out);
     out
 }
 
-fn walk(v: &serde_json::Value, path: &str, out: &mut String) {
+/// `[[name, scalar], …]` with string names.
+fn named_pairs(v: &serde_json::Value) -> Option<Vec<(&str, &serde_json::Value)>> {
+    let a = v.as_array()?;
+    if a.is_empty() {
+        return None;
+    }
+    a.iter()
+        .map(|p| match p.as_array().map(Vec::as_slice) {
+            Some([serde_json::Value::String(n), x]) if !x.is_array() && !x.is_object() => {
+                Some((n.as_str(), x))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// The table columns of one row: `(column name, value)`.
+fn row_cells(
+    row: &serde_json::Map<String, serde_json::Value>,
+) -> Vec<(String, &serde_json::Value)> {
+    let mut cells = Vec::new();
+    for (k, x) in row {
+        match x {
+            serde_json::Value::Object(o) => {
+                for (f, y) in o {
+                    if !y.is_array() && !y.is_object() {
+                        cells.push((format!("{k}.{f}"), y));
+                    }
+                }
+            }
+            serde_json::Value::Array(_) => {
+                if let Some(pairs) = named_pairs(x) {
+                    for (n, y) in pairs {
+                        cells.push((format!("{k}.{n}"), y));
+                    }
+                }
+            }
+            _ => cells.push((k.clone(), x)),
+        }
+    }
+    cells
+}
+
+/// `nested`: how many row-nested tables deep `v` is (only one level is expanded: deeper arrays,
+/// such as each tree's per-distribution ray-set rows, would be a table per row).
+fn walk(v: &serde_json::Value, path: &str, nested: usize, out: &mut String) {
     match v {
         serde_json::Value::Object(m) => {
             for (k, x) in m {
@@ -139,38 +188,63 @@ fn walk(v: &serde_json::Value, path: &str, out: &mut String) {
                 } else {
                     format!("{path}.{k}")
                 };
-                walk(x, &p, out);
+                walk(x, &p, nested, out);
             }
         }
         serde_json::Value::Array(a) if a.first().is_some_and(|x| x.is_object()) => {
-            let cols: Vec<&String> = a[0]
-                .as_object()
-                .map(|o| {
-                    o.iter()
-                        .filter(|(_, x)| !x.is_array())
-                        .map(|(k, _)| k)
-                        .collect()
-                })
-                .unwrap_or_default();
-            if cols.is_empty() {
-                return;
+            let rows: Vec<Vec<(String, &serde_json::Value)>> = a
+                .iter()
+                .map(|r| r.as_object().map(row_cells).unwrap_or_default())
+                .collect();
+            let mut cols: Vec<&str> = Vec::new();
+            for r in &rows {
+                for (c, _) in r {
+                    if !cols.contains(&c.as_str()) {
+                        cols.push(c);
+                    }
+                }
             }
-            *out += &format!("<h3>{}</h3>\n<table>\n<tr>", escape(path));
-            for c in &cols {
-                *out += &format!("<th>{}</th>", escape(c));
-            }
-            *out += "</tr>\n";
-            for row in a {
-                *out += "<tr>";
+            if !cols.is_empty() {
+                *out += &format!("<h3>{}</h3>\n<table>\n<tr>", escape(path));
                 for c in &cols {
-                    *out += &format!(
-                        "<td>{}</td>",
-                        row.get(c.as_str()).map(cell).unwrap_or_default()
-                    );
+                    *out += &format!("<th>{}</th>", escape(c));
                 }
                 *out += "</tr>\n";
+                for r in &rows {
+                    *out += "<tr>";
+                    for c in &cols {
+                        let v = r.iter().find(|(k, _)| k == c).map(|(_, v)| cell(v));
+                        *out += &format!("<td>{}</td>", v.unwrap_or_default());
+                    }
+                    *out += "</tr>\n";
+                }
+                *out += "</table>\n";
             }
-            *out += "</table>\n";
+            // Arrays of objects inside the rows: their own tables (one level).
+            if nested > 0 {
+                return;
+            }
+            let name = |row: &serde_json::Value| {
+                ["scene", "name", "label"]
+                    .iter()
+                    .find_map(|k| row.get(*k).and_then(|x| x.as_str()))
+            };
+            for (i, row) in a.iter().enumerate() {
+                let Some(o) = row.as_object() else { continue };
+                // The row's name, with its index where another row has the same name.
+                let id = match name(row) {
+                    Some(n) if a.iter().filter(|r| name(r) == Some(n)).count() == 1 => {
+                        n.to_string()
+                    }
+                    Some(n) => format!("{n} #{i}"),
+                    None => i.to_string(),
+                };
+                for (k, x) in o {
+                    if x.is_array() || x.is_object() {
+                        walk(x, &format!("{path}[{id}].{k}"), nested + 1, out);
+                    }
+                }
+            }
         }
         _ => {}
     }
@@ -254,5 +328,31 @@ mod tests {
             h.contains("<td>a</td><td>1.5000</td>") && h.contains("<td>b</td><td>2</td>"),
             "{h}"
         );
+    }
+
+    /// The accuracy JSON's shapes: `extra` as `[name, value]` pairs, a nested object, and arrays
+    /// of objects inside rows (per-scene correlations) all reach the page (the correlations and
+    /// the paired Δ were dropped before).
+    #[test]
+    fn nested_rows_pairs_and_objects_reach_the_page() {
+        let v: serde_json::Value = serde_json::from_str(
+            r#"{"speed_error":[{"variant":"mt","extra":[["paired_delta_mrays_pct",-3.5],["rays",8192.0]],"ci":{"lo":-4.0,"hi":-3.0}}],
+                "predictors":[{"scene":"room","triangles":1200,
+                  "correlations":[{"predictor":"sah","pearson":0.91,"spearman":0.88}],
+                  "trees":[{"name":"t1","cost":3.0}]}]}"#,
+        )
+        .unwrap();
+        let h = json_tables(&v);
+        for want in [
+            "<th>extra.paired_delta_mrays_pct</th>",
+            "<td>-3.5000</td>",
+            "<th>ci.lo</th>",
+            "<h3>predictors[room].correlations</h3>",
+            "<th>pearson</th>",
+            "<td>0.9100</td>",
+            "<h3>predictors[room].trees</h3>",
+        ] {
+            assert!(h.contains(want), "{want} missing: {h}");
+        }
     }
 }
