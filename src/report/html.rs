@@ -224,11 +224,11 @@ fn walk(v: &serde_json::Value, path: &str, nested: usize, out: &mut String) {
             if nested > 0 {
                 return;
             }
-            let name = |row: &serde_json::Value| {
+            fn name(row: &serde_json::Value) -> Option<&str> {
                 ["scene", "name", "label"]
                     .iter()
                     .find_map(|k| row.get(*k).and_then(|x| x.as_str()))
-            };
+            }
             for (i, row) in a.iter().enumerate() {
                 let Some(o) = row.as_object() else { continue };
                 // The row's name, with its index where another row has the same name.
