@@ -78,7 +78,32 @@ pub fn generate(
     primary_hits: &[GpuHit],
     ao_rays: u32,
 ) -> FrameRays {
-    let seed = seed(kind, spec.frame);
+    generate_seeded(
+        DEFAULT_SEED,
+        kind,
+        scene,
+        bounds,
+        spec,
+        primary_rays,
+        primary_hits,
+        ao_rays,
+    )
+}
+
+/// [`generate`] with the generated sets (interior, exterior, diffuse, AO) seeded from the base
+/// seed `base` ([`seed_with`]), as `siroh bench --seed` seeds them.
+#[allow(clippy::too_many_arguments)]
+pub fn generate_seeded(
+    base: u32,
+    kind: RayKind,
+    scene: &Scene,
+    bounds: &Aabb,
+    spec: &FrameSpec,
+    primary_rays: &[Ray],
+    primary_hits: &[GpuHit],
+    ao_rays: u32,
+) -> FrameRays {
+    let seed = seed_with(base, kind, spec.frame);
     let spawn = || HitBuffer::from_hits(primary_rays, primary_hits, &scene.triangles);
     let (rays, source) = match kind {
         RayKind::Primary => (primary_rays.to_vec(), Vec::new()),

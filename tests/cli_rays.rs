@@ -66,6 +66,59 @@ fn expected(kind: RayKind) -> Vec<Ray> {
     .rays
 }
 
+/// `--seed` seeds the generated sets as `siroh bench --seed` does (`frame::seed_with`): the
+/// interior rays of seed 7 are `frame::generate_seeded(7, …)`'s and differ from the default's;
+/// the JSON names the frame, size and seed.
+#[test]
+fn seed_makes_the_generated_sets_of_bench_seed() {
+    let scene = scene::load("room", None, LoadOptions::default()).unwrap();
+    let spec = FrameSpec {
+        frame: 3,
+        frames: 16,
+        width: 24,
+        height: 16,
+    };
+    let primary = frame::primary(&scene, &spec);
+    let want = frame::generate_seeded(
+        7,
+        RayKind::Interior,
+        &scene,
+        &scene.bounds(),
+        &spec,
+        &primary,
+        &[],
+        1,
+    )
+    .rays;
+    let path = tmp("interior-seed7.bin");
+    let json = tmp("interior-seed7.json");
+    ok(&siroh(&[
+        "rays",
+        "room",
+        "--rays",
+        "interior",
+        "--size",
+        "24x16",
+        "--frame",
+        "3",
+        "--seed",
+        "7",
+        "--out",
+        path.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]));
+    let got = read_rays(&path).unwrap().rays;
+    assert_eq!(bits(&got), bits(&want));
+    assert_ne!(bits(&got), bits(&expected(RayKind::Interior)));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(j["seed"], 7);
+    assert_eq!(j["frame"], 3);
+    assert_eq!(j["size"], "24x16");
+    assert!(j["spawned_from"].is_null());
+}
+
 #[test]
 fn every_distribution_round_trips_through_both_formats_bit_exact() {
     for kind in RayKind::ALL {

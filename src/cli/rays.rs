@@ -44,6 +44,9 @@ pub struct RaysArgs {
     /// AO rays per primary hit (with --rays ao) (1..=64).
     #[arg(long, default_value_t = frame::DEFAULT_AO_RAYS, value_parser = crate::cli::common::parse_ao_rays)]
     pub ao_rays: u32,
+    /// Base seed of the generated sets (interior, exterior, diffuse, AO), as `siroh bench --seed`.
+    #[arg(long, default_value_t = frame::DEFAULT_SEED)]
+    pub seed: u32,
     #[command(flatten)]
     pub tree: TreeOpts,
     /// Write a summary as JSON.
@@ -66,6 +69,13 @@ pub struct RaysReport {
     pub ray_count: usize,
     /// Rays the kernels reject.
     pub invalid: InvalidRays,
+    /// The frame, frames, image size and base seed the rays were made with (null for a
+    /// conversion), and the tree the secondaries spawn from (null for the others).
+    pub frame: Option<usize>,
+    pub frames: Option<usize>,
+    pub size: Option<String>,
+    pub seed: Option<u32>,
+    pub spawned_from: Option<Heuristic>,
 }
 
 /// Run `siroh rays`.
@@ -106,7 +116,8 @@ pub fn run(args: &RaysArgs) -> CliResult {
             } else {
                 Vec::new()
             };
-            frame::generate(
+            frame::generate_seeded(
+                args.seed,
                 kind,
                 &scene,
                 &scene.bounds(),
@@ -138,6 +149,7 @@ pub fn run(args: &RaysArgs) -> CliResult {
         args.out.display(),
         invalid.describe()
     );
+    let made = selection.file.is_none();
     if let Some(path) = &args.json {
         let report = RaysReport {
             scene: scene.name.clone(),
@@ -146,6 +158,11 @@ pub fn run(args: &RaysArgs) -> CliResult {
             format,
             ray_count: rays.len(),
             invalid,
+            frame: made.then_some(args.frame),
+            frames: made.then_some(args.frames),
+            size: made.then(|| format!("{width}x{height}")),
+            seed: made.then_some(args.seed),
+            spawned_from: (made && kind.secondary()).then_some(args.heuristic),
         };
         let text = serde_json::to_string_pretty(&report)?;
         std::fs::write(path, text + "\n")

@@ -140,8 +140,16 @@ pub fn write_heatmap(
     };
     let legend = legend_layout(width, &lo_s, &hi_s, label);
     for (x, scale, text) in [
-        (legend.lo.map(|p| p.0), legend.lo.map(|p| p.1), lo_s.as_str()),
-        (legend.hi.map(|p| p.0), legend.hi.map(|p| p.1), hi_s.as_str()),
+        (
+            legend.lo.map(|p| p.0),
+            legend.lo.map(|p| p.1),
+            lo_s.as_str(),
+        ),
+        (
+            legend.hi.map(|p| p.0),
+            legend.hi.map(|p| p.1),
+            hi_s.as_str(),
+        ),
         (legend.label.map(|p| p.0), legend.label.map(|p| p.1), label),
     ] {
         if let (Some(x), Some(scale)) = (x, scale) {
