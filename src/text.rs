@@ -33,9 +33,69 @@ pub fn escape_control(s: &str) -> String {
     out
 }
 
+/// `x` with `decimals` decimals, or "–" where it is undefined (NaN or infinite: a figure of a
+/// distribution that traced no ray, the build time of a tree read from a file), for tables.
+pub fn fixed_or_dash(x: f64, decimals: usize) -> String {
+    if x.is_finite() {
+        format!("{x:.decimals$}")
+    } else {
+        "–".to_string()
+    }
+}
+
+/// One CSV field (RFC 4180): as it is, unless it holds a comma, a double quote, CR or LF; then in
+/// double quotes, each double quote doubled (`a,b` → `"a,b"`, `say "hi"` → `"say ""hi"""`).
+pub fn csv_field(s: &str) -> std::borrow::Cow<'_, str> {
+    if s.contains([',', '"', '\r', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\"")).into()
+    } else {
+        s.into()
+    }
+}
+
+/// Text for a Markdown table cell or line: the characters that would end a cell or start inline
+/// markup (backslash, `|`, backtick, `*`, `<`, `>`) backslash-escaped, as CommonMark allows for
+/// any ASCII punctuation, and line breaks as spaces, so that `p|q<i>` stays one cell that reads
+/// `p|q<i>`. [`crate::report::html::markdown_to_html`] reads the escapes back.
+pub fn md_cell(s: &str) -> std::borrow::Cow<'_, str> {
+    const SPECIAL: [char; 8] = ['\\', '|', '`', '*', '<', '>', '\r', '\n'];
+    if !s.contains(SPECIAL) {
+        return s.into();
+    }
+    let mut out = String::with_capacity(s.len() + 8);
+    for c in s.chars() {
+        match c {
+            '\r' | '\n' => out.push(' '),
+            c if SPECIAL.contains(&c) => {
+                out.push('\\');
+                out.push(c);
+            }
+            c => out.push(c),
+        }
+    }
+    out.into()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Fields and cells that hold the separators are quoted or escaped; plain ones are untouched.
+    #[test]
+    fn csv_fields_and_markdown_cells() {
+        assert_eq!(csv_field("room"), "room");
+        assert_eq!(csv_field("a,b"), "\"a,b\"");
+        assert_eq!(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
+        assert_eq!(csv_field("two\nlines"), "\"two\nlines\"");
+        assert_eq!(md_cell("forest:20k"), "forest:20k");
+        assert_eq!(md_cell("my_scene"), "my_scene");
+        assert_eq!(md_cell("p|q<i>&"), "p\\|q\\<i\\>&");
+        assert_eq!(md_cell("a\\|b"), "a\\\\\\|b");
+        assert_eq!(md_cell("`x` **y**"), "\\`x\\` \\*\\*y\\*\\*");
+        assert_eq!(md_cell("one\ntwo"), "one two");
+        assert_eq!(fixed_or_dash(1.234, 2), "1.23");
+        assert_eq!(fixed_or_dash(f64::NAN, 2), "–");
+    }
 
     #[test]
     fn compact_numbers_stay_short() {

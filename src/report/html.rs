@@ -24,23 +24,63 @@ pub fn escape(s: &str) -> String {
     o
 }
 
-/// Inline Markdown of one line: `code` and **bold**, the rest escaped.
+/// Inline Markdown of one line: `code` and **bold**, backslash escapes of ASCII punctuation
+/// (`\|`, `\*`, `` \` ``, `\<`: [`crate::text::md_cell`]) as the literal character, the rest
+/// escaped.
 fn inline(s: &str) -> String {
     let mut out = String::new();
-    for (i, part) in s.split('`').enumerate() {
-        if i % 2 == 1 {
-            out += &format!("<code>{}</code>", escape(part));
-        } else {
-            for (j, p) in escape(part).split("**").enumerate() {
-                if j % 2 == 1 {
-                    out += &format!("<b>{p}</b>");
-                } else {
-                    out += p;
-                }
+    let mut chars = s.chars().peekable();
+    let mut bold = false;
+    let mut buf = [0u8; 4];
+    while let Some(c) = chars.next() {
+        match c {
+            '\\' if chars.peek().is_some_and(|n| n.is_ascii_punctuation()) => {
+                let n = chars.next().unwrap_or('\\');
+                out += &escape(n.encode_utf8(&mut buf));
             }
+            '`' => {
+                // A code span runs to the next backtick (no escapes inside, as in CommonMark).
+                let code: String = chars.by_ref().take_while(|&x| x != '`').collect();
+                out += &format!("<code>{}</code>", escape(&code));
+            }
+            '*' if chars.peek() == Some(&'*') => {
+                chars.next();
+                out += if bold { "</b>" } else { "<b>" };
+                bold = !bold;
+            }
+            c => out += &escape(c.encode_utf8(&mut buf)),
         }
     }
+    if bold {
+        out += "</b>";
+    }
     out
+}
+
+/// The cells of a pipe-table row, split at every `|` that no backslash escapes (the escapes are
+/// left for [`inline`]), the empty text before the leading and after the trailing pipe dropped.
+fn table_cells(row: &str) -> Vec<&str> {
+    let mut cells = Vec::new();
+    let (mut start, mut escaped) = (0, false);
+    for (i, c) in row.char_indices() {
+        match c {
+            _ if escaped => escaped = false,
+            '\\' => escaped = true,
+            '|' => {
+                cells.push(row[start..i].trim());
+                start = i + 1;
+            }
+            _ => {}
+        }
+    }
+    cells.push(row[start..].trim());
+    if cells.first() == Some(&"") {
+        cells.remove(0);
+    }
+    if cells.len() > 1 && cells.last() == Some(&"") {
+        cells.pop();
+    }
+    cells
 }
 
 /// The Markdown siroh writes (headings, paragraphs, pipe tables) as HTML.
@@ -58,7 +98,7 @@ pub fn markdown_to_html(md: &str) -> String {
             }
             out += "<table>\n";
             for (k, r) in rows.iter().enumerate() {
-                let cells: Vec<&str> = r.trim_matches('|').split('|').map(str::trim).collect();
+                let cells = table_cells(r);
                 if cells
                     .iter()
                     .all(|c| !c.is_empty() && c.chars().all(|x| "-: ".contains(x)))
@@ -237,6 +277,22 @@ mod tests {
             h.contains("<tr><th>a</th><th>b</th></tr>\n<tr><td>1</td><td>&lt;2&gt;</td></tr>"),
             "{h}"
         );
+    }
+
+    /// A cell written through `text::md_cell` stays one cell and reads as written.
+    #[test]
+    fn escaped_pipes_stay_in_their_cell() {
+        let name = "p|q<i>&`*\\";
+        let md = format!(
+            "| scene | n |\n|---|---|\n| {} | 2 |\n",
+            crate::text::md_cell(name)
+        );
+        let h = markdown_to_html(&md);
+        assert!(
+            h.contains("<tr><td>p|q&lt;i&gt;&amp;`*\\</td><td>2</td></tr>"),
+            "{h}"
+        );
+        assert_eq!(table_cells("| a \\| b | | c |"), ["a \\| b", "", "c"]);
     }
 
     #[test]
