@@ -190,9 +190,11 @@ pub struct TreeRow {
     /// Whether the tree was optimized after the top-down build (`--optimize`).
     #[serde(default)]
     pub optimize: bool,
-    /// How hard ("full" or "fast"; absent in files of before the fast effort: full).
+    /// How hard ("full" or "fast"), `null` when the tree was not optimized (as `siroh build`
+    /// writes it). Files written before said "full" for every tree, and before the fast effort
+    /// had no such field (full); [`recompute`] reads "full" of a tree not optimized as `null`.
     #[serde(default)]
-    pub optimize_effort: crate::bvh::Effort,
+    pub optimize_effort: Option<crate::bvh::Effort>,
     /// Top levels built with lookahead (`--lookahead`; 0: none).
     #[serde(default)]
     pub lookahead: u32,
@@ -202,11 +204,15 @@ pub struct TreeRow {
     pub leaves: usize,
     /// Deepest node.
     pub max_depth: u32,
-    /// Median build time over `build_repeats` builds, ms.
+    /// Median build time over `build_repeats` builds, ms (NaN, `null` in JSON, for a tree read
+    /// from a file: split "file", not built here).
+    #[serde(with = "crate::measures::nan_as_null")]
     pub build_ms: f64,
-    /// Fastest build, ms.
+    /// Fastest build, ms (NaN for a tree from a file).
+    #[serde(with = "crate::measures::nan_as_null")]
     pub build_ms_min: f64,
-    /// Slowest build, ms.
+    /// Slowest build, ms (NaN for a tree from a file).
+    #[serde(with = "crate::measures::nan_as_null")]
     pub build_ms_max: f64,
     /// Predicted cost under SAH.
     pub sah_cost: f64,
@@ -224,7 +230,9 @@ pub struct TreeRow {
 }
 
 /// One tree, one distribution: SPEC §6 ROW fields. The timing fields are recomputed from the raw
-/// intervals of [`Timing`] by [`recompute`].
+/// intervals of [`Timing`] by [`recompute`]. A distribution that traced no ray (`ray_count` 0: a
+/// flat scene's shadow rays when every primary ray missed) has no time, speed or count per ray:
+/// those fields are NaN, `null` in JSON.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BenchRow {
     /// The tree.
@@ -242,21 +250,29 @@ pub struct BenchRow {
     pub kernel: KernelChoice,
     /// Median over rounds of the mean GPU time per frame, ms (per dispatch: an interval of k
     /// dispatches counts 1/k of its time).
+    #[serde(with = "crate::measures::nan_as_null")]
     pub gpu_ms_median: f64,
     /// Fastest round's mean GPU time per frame, ms.
+    #[serde(with = "crate::measures::nan_as_null")]
     pub gpu_ms_min: f64,
     /// Slowest round's mean GPU time per frame, ms.
+    #[serde(with = "crate::measures::nan_as_null")]
     pub gpu_ms_max: f64,
     /// Rays per second at the median, millions.
+    #[serde(with = "crate::measures::nan_as_null")]
     pub mrays_per_s: f64,
     /// Frames per second of this distribution's frame at the median (for `primary`: the SPEC's
     /// frames per second of the primary-ray frame).
+    #[serde(with = "crate::measures::nan_as_null")]
     pub fps: f64,
     /// Inner nodes visited per ray (counting pass).
+    #[serde(with = "crate::measures::nan_as_null")]
     pub nodes_per_ray: f64,
     /// Triangles tested per ray (counting pass).
+    #[serde(with = "crate::measures::nan_as_null")]
     pub tris_per_ray: f64,
     /// C_T·nodes_per_ray + C_I·tris_per_ray.
+    #[serde(with = "crate::measures::nan_as_null")]
     pub measured_cost: f64,
     /// Rays that overflowed the stack in any pass (must be 0).
     pub overflowed: u64,
@@ -492,13 +508,15 @@ pub struct DeltaRow {
     pub delta: Delta,
     /// Δ FPS, per cent.
     pub delta_fps_pct: f64,
-    /// 95 % interval of Δ FPS, per cent.
-    pub ci_lo_pct: f64,
+    /// 95 % interval of Δ FPS, per cent (`null` for a single paired sample, which has none).
+    pub ci_lo_pct: Option<f64>,
     /// High end.
-    pub ci_hi_pct: f64,
-    /// Half-width of the interval, per cent.
-    pub half_width_pct: f64,
-    /// "faster (…)", "slower (…)" or "no difference resolved (±x %)".
+    pub ci_hi_pct: Option<f64>,
+    /// Half-width of the interval, per cent (`null` for a single paired sample).
+    pub half_width_pct: Option<f64>,
+    /// "faster (…)", "slower (…)", "no difference resolved (±x %)", or why there is no 95 %
+    /// interval: "one paired sample: noise not measured", "too few frames for a 95 % interval
+    /// (n = 3; ≥ 6 needed)" ([`stats::MIN_INTERVAL_UNITS`]).
     pub verdict: String,
 }
 
@@ -559,15 +577,24 @@ impl Progress for Quiet {
     fn start(&self, _: u64, _: &str) {}
 }
 
+/// The tree's row; `builds` are its build times, ms (none for a tree read from a file: NaN).
 fn tree_row(scene: &Scene, b: &BuiltTree, builds: &[f64]) -> TreeRow {
-    let s = Spread::of(builds);
+    let s = if builds.is_empty() {
+        Spread {
+            median: f64::NAN,
+            min: f64::NAN,
+            max: f64::NAN,
+        }
+    } else {
+        Spread::of(builds)
+    };
     TreeRow {
         scene: scene.name.clone(),
         triangles: scene.triangles.len(),
         heuristic: b.cfg.heuristic,
         split: b.cfg.split.to_string(),
         optimize: b.cfg.optimize,
-        optimize_effort: b.cfg.optimize_effort,
+        optimize_effort: b.cfg.optimize.then_some(b.cfg.optimize_effort),
         lookahead: b.cfg.lookahead,
         nodes: b.stats.nodes,
         leaves: b.stats.leaves,
@@ -776,7 +803,8 @@ pub fn run_scene(
                     ..*base
                 },
             )?;
-            let mut row = tree_row(scene, &b, &[0.0]);
+            // Not built here: no build time.
+            let mut row = tree_row(scene, &b, &[]);
             row.split = "file".into();
             trees.push(row);
             built.push(b);
@@ -1146,8 +1174,13 @@ pub fn run_scene(
     for (d, &kind) in cfg.rays.iter().enumerate() {
         for t in 0..nt {
             let a = &counts[t][d];
-            let n = a.rays.max(1) as f64;
-            let (nodes, tris) = (a.nodes as f64 / n, a.tris as f64 / n);
+            // No ray traced: no count per ray (NaN, null in JSON).
+            let n = a.rays as f64;
+            let (nodes, tris) = if a.rays == 0 {
+                (f64::NAN, f64::NAN)
+            } else {
+                (a.nodes as f64 / n, a.tris as f64 / n)
+            };
             rows.push(BenchRow {
                 tree: trees[t].clone(),
                 rays: kind,
@@ -1155,11 +1188,12 @@ pub fn run_scene(
                 frames: cfg.frames,
                 repeats: rounds,
                 kernel: cfg.kernel,
-                gpu_ms_median: 0.0,
-                gpu_ms_min: 0.0,
-                gpu_ms_max: 0.0,
-                mrays_per_s: 0.0,
-                fps: 0.0,
+                // Set by `recompute` from the raw intervals.
+                gpu_ms_median: f64::NAN,
+                gpu_ms_min: f64::NAN,
+                gpu_ms_max: f64::NAN,
+                mrays_per_s: f64::NAN,
+                fps: f64::NAN,
                 nodes_per_ray: nodes,
                 tris_per_ray: tris,
                 measured_cost: built[t].cfg.ct * nodes + built[t].cfg.ci * tris,
@@ -1203,7 +1237,7 @@ pub fn all_deltas(timings: &[Timing], seed: u32) -> Vec<DeltaRow> {
             else {
                 continue;
             };
-            let (lo, hi) = delta.fps_ci_pct();
+            let ci = delta.ci_pct();
             out.push(DeltaRow {
                 rays: t.rays,
                 tree: t.entries[e].clone(),
@@ -1212,9 +1246,9 @@ pub fn all_deltas(timings: &[Timing], seed: u32) -> Vec<DeltaRow> {
                 k: t.k,
                 delta,
                 delta_fps_pct: delta.fps_pct(),
-                ci_lo_pct: lo,
-                ci_hi_pct: hi,
-                half_width_pct: delta.half_width_pct(),
+                ci_lo_pct: ci.map(|c| c.0),
+                ci_hi_pct: ci.map(|c| c.1),
+                half_width_pct: ci.map(|_| delta.half_width_pct()),
                 verdict: delta.verdict(),
             });
         }
@@ -1224,16 +1258,16 @@ pub fn all_deltas(timings: &[Timing], seed: u32) -> Vec<DeltaRow> {
 
 /// The widest half-width of `deltas`' Δ FPS intervals, per cent, as the rounds' stopping rule
 /// compares it with the target: a Δ from a single paired sample has no measured noise (its
-/// interval's zero width means nothing), so it counts as infinitely wide and never meets a target.
+/// interval's zero width means nothing), and one from fewer than [`stats::MIN_INTERVAL_UNITS`]
+/// frames (or rounds of one frame) is not a 95 % interval, so each counts as infinitely wide and
+/// never meets a target (with 2 to 5 frames more rounds add no frame: the rounds then go on to
+/// `--budget-s` or `--max-rounds`).
 pub fn widest_half_width(deltas: &[DeltaRow]) -> f64 {
     deltas
         .iter()
-        .map(|x| {
-            if x.delta.samples < 2 {
-                f64::INFINITY
-            } else {
-                x.half_width_pct
-            }
+        .map(|x| match x.half_width_pct {
+            Some(w) if x.delta.valid_interval() => w,
+            _ => f64::INFINITY,
         })
         .fold(0.0, f64::max)
 }
@@ -1256,13 +1290,36 @@ pub fn entry_round_ms(t: &Timing, e: usize) -> Vec<f64> {
         .collect()
 }
 
+/// What files of older versions wrote differently, as this version writes it: a tree read from a
+/// file (split "file") has no build time (0 before), a tree not optimized no `optimize_effort`
+/// ("full" before), an optimized one without the field (before the fast effort) the full effort;
+/// and (in [`recompute`]) a distribution without rays no counts per ray (0 before).
+fn normalize(t: &mut TreeRow) {
+    if t.split == "file" {
+        (t.build_ms, t.build_ms_min, t.build_ms_max) = (f64::NAN, f64::NAN, f64::NAN);
+    }
+    if !t.optimize {
+        t.optimize_effort = None;
+    } else if t.optimize_effort.is_none() {
+        t.optimize_effort = Some(crate::bvh::Effort::Full);
+    }
+}
+
 /// Recompute every timing figure of `r` from its raw intervals alone: each row's GPU ms per frame
 /// (median, min, max over rounds of the mean over the flight), Mrays/s and FPS, and every paired
-/// Δ with its interval (bootstrap seeded by `seed`). What the bench does at the end of a scene and
-/// what `siroh bench-report` does with a JSON file.
+/// Δ with its interval (bootstrap seeded by `seed`); a row without rays gets NaN (`null`) for
+/// every figure per ray or per frame. What the bench does at the end of a scene and what `siroh
+/// bench-report` does with a JSON file (older files' conventions read as this version's).
 pub fn recompute(r: &mut SceneResult, seed: u32) {
     r.deltas = all_deltas(&r.timings, seed);
+    r.trees.iter_mut().for_each(normalize);
     for row in &mut r.rows {
+        normalize(&mut row.tree);
+        if row.ray_count == 0 {
+            row.nodes_per_ray = f64::NAN;
+            row.tris_per_ray = f64::NAN;
+            row.measured_cost = f64::NAN;
+        }
         let Some(t) = r.timings.iter().find(|t| t.rays == row.rays) else {
             continue;
         };
@@ -1275,22 +1332,21 @@ pub fn recompute(r: &mut SceneResult, seed: u32) {
         };
         let s = Spread::of(&entry_round_ms(t, e));
         let rays_per_frame = row.ray_count as f64 / row.frames.max(1) as f64;
-        row.gpu_ms_median = s.median;
-        row.gpu_ms_min = s.min;
-        row.gpu_ms_max = s.max;
-        row.mrays_per_s = if s.median > 0.0 {
-            rays_per_frame / (s.median * 1e-3) / 1e6
-        } else {
-            0.0
-        };
-        row.fps = if s.median > 0.0 { 1e3 / s.median } else { 0.0 };
+        // Nothing traced (or timed): no time, no speed.
+        let timed = row.ray_count > 0 && s.median > 0.0;
+        let or_nan = |x: f64| if timed { x } else { f64::NAN };
+        row.gpu_ms_median = or_nan(s.median);
+        row.gpu_ms_min = or_nan(s.min);
+        row.gpu_ms_max = or_nan(s.max);
+        row.mrays_per_s = or_nan(rays_per_frame / (s.median * 1e-3) / 1e6);
+        row.fps = or_nan(1e3 / s.median);
         let d = r
             .deltas
             .iter()
             .find(|x| x.rays == row.rays && x.tree == row.tree.heuristic.name() && !x.control);
         row.delta_fps_pct = d.map(|x| x.delta_fps_pct);
-        row.delta_ci_lo_pct = d.map(|x| x.ci_lo_pct);
-        row.delta_ci_hi_pct = d.map(|x| x.ci_hi_pct);
+        row.delta_ci_lo_pct = d.and_then(|x| x.ci_lo_pct);
+        row.delta_ci_hi_pct = d.and_then(|x| x.ci_hi_pct);
     }
 }
 
@@ -1319,7 +1375,7 @@ pub(crate) mod tests {
             heuristic: h,
             split: "sweep".into(),
             optimize: false,
-            optimize_effort: crate::bvh::Effort::Full,
+            optimize_effort: None,
             lookahead: 0,
             nodes: 1,
             leaves: 1,
@@ -1362,18 +1418,31 @@ pub(crate) mod tests {
     /// A scene of two trees (SAH, SIROH) and the A/A control, one distribution of 2 frames × 3
     /// rounds with k = 2: SIROH 10 % slower on every sample, the control as fast as SAH.
     pub(crate) fn sample_result() -> SceneResult {
+        sample_with_frames(2)
+    }
+
+    /// [`sample_result`] with `frames` frames (frame f's SAH interval (f + 1) · 2 ms), 100 rays
+    /// each.
+    pub(crate) fn sample_with_frames(frames: usize) -> SceneResult {
         let ns = |sah: f64, f: f64| vec![sah * f, sah * f * 1.1, sah * f];
         let timing = Timing {
             rays: RayKind::Primary,
             entries: vec!["sah".into(), "siroh".into(), "sah (A/A copy)".into()],
             k: 2,
             k_probe_ns: 1.0,
-            rays_per_frame: vec![100, 100],
-            gpu_ns: vec![
-                vec![ns(2e6, 1.0), ns(2e6, 1.1), ns(2e6, 0.9)],
-                vec![ns(4e6, 1.0), ns(4e6, 1.1), ns(4e6, 0.9)],
-            ],
-            position: vec![vec![vec![0, 1, 2]; 3]; 2],
+            rays_per_frame: vec![100; frames],
+            gpu_ns: (0..frames)
+                .map(|f| {
+                    let sah = 2e6 * (f + 1) as f64;
+                    vec![ns(sah, 1.0), ns(sah, 1.1), ns(sah, 0.9)]
+                })
+                .collect(),
+            position: vec![vec![vec![0, 1, 2]; 3]; frames],
+        };
+        let row = |h| BenchRow {
+            frames,
+            ray_count: 100 * frames as u64,
+            ..row(h)
         };
         SceneResult {
             scene: "s".into(),
@@ -1394,7 +1463,8 @@ pub(crate) mod tests {
     }
 
     /// From raw intervals: per-dispatch ms (k = 2 halves each interval), the median over rounds,
-    /// and a SIROH tree 10 % slower on every sample is "slower" with Δ FPS = 1/1.1 − 1.
+    /// and a SIROH tree 10 % slower on every sample has Δ FPS = 1/1.1 − 1: over 2 frames too few
+    /// for a verdict, over 6 "slower".
     #[test]
     fn recompute_from_raw_intervals() {
         let mut r = sample_result();
@@ -1408,12 +1478,23 @@ pub(crate) mod tests {
         let siroh = &r.deltas[0];
         assert!(!siroh.control && siroh.tree == "siroh");
         assert!((siroh.delta_fps_pct - 100.0 * (1.0 / 1.1 - 1.0)).abs() < 1e-9);
-        assert!(siroh.verdict.starts_with("slower"), "{}", siroh.verdict);
+        assert_eq!(
+            siroh.verdict,
+            "too few frames for a 95 % interval (n = 2; ≥ 6 needed)"
+        );
         assert_eq!(r.rows[1].delta_fps_pct, Some(siroh.delta_fps_pct));
         assert_eq!(r.rows[0].delta_fps_pct, None);
         let control = &r.deltas[1];
         assert!(control.control && control.delta_fps_pct.abs() < 1e-12);
-        assert!(control.verdict.starts_with("no difference resolved"));
+        assert!(control.verdict.starts_with("too few frames"));
+        let mut six = sample_with_frames(6);
+        recompute(&mut six, 1);
+        assert!(
+            six.deltas[0].verdict.starts_with("slower"),
+            "{}",
+            six.deltas[0].verdict
+        );
+        assert!(six.deltas[1].verdict.starts_with("no difference resolved"));
         // The JSON round trip gives the same figures.
         let back: SceneResult = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
         let mut again = back.clone();
@@ -1558,17 +1639,130 @@ pub(crate) mod tests {
         t.gpu_ns = vec![vec![t.gpu_ns[0][0].clone()]];
         t.position = vec![vec![t.position[0][0].clone()]];
         let one = all_deltas(&r.timings, 1);
-        assert!(one
-            .iter()
-            .all(|d| d.delta.samples == 1 && d.half_width_pct == 0.0));
+        // No interval: null bounds and half-width in JSON, not a zero-width interval.
+        assert!(one.iter().all(|d| d.delta.samples == 1
+            && d.half_width_pct.is_none()
+            && d.ci_lo_pct.is_none()
+            && d.ci_hi_pct.is_none()));
+        let v = serde_json::to_value(&one[0]).unwrap();
+        for f in [
+            "ci_lo_pct",
+            "ci_hi_pct",
+            "half_width_pct",
+            "log_lo",
+            "log_hi",
+        ] {
+            assert!(v[f].is_null(), "{f}: {v}");
+        }
+        assert!(
+            v["delta_fps_pct"].is_f64() && v["log_ratio"].is_f64(),
+            "{v}"
+        );
         assert_eq!(widest_half_width(&one), f64::INFINITY);
         assert!(one
             .iter()
             .all(|d| d.verdict == "one paired sample: noise not measured"));
-        // Six samples of the same ratios: a measured (zero) width, which meets any target.
-        let many = all_deltas(&sample_result().timings, 1);
-        assert!(many.iter().all(|d| d.delta.samples == 6));
-        assert_eq!(widest_half_width(&many), 0.0);
+        recompute(&mut r, 1);
+        assert_eq!(
+            (r.rows[1].delta_ci_lo_pct, r.rows[1].delta_ci_hi_pct),
+            (None, None)
+        );
+        assert!(r.rows[1].delta_fps_pct.is_some());
+        // Two frames of three rounds: an interval, but not a 95 % one: it does not meet the
+        // target either (more rounds add no frame).
+        let two = all_deltas(&sample_result().timings, 1);
+        assert!(two
+            .iter()
+            .all(|d| d.delta.samples == 6 && d.ci_lo_pct.is_some()));
+        assert_eq!(widest_half_width(&two), f64::INFINITY);
+        // Six frames of the same ratios: a measured (zero) width, which meets any target.
+        let many = all_deltas(&sample_with_frames(6).timings, 1);
+        assert!(many.iter().all(|d| d.delta.frames == 6));
+        assert!(widest_half_width(&many) < 1e-9);
         assert_eq!(widest_half_width(&[]), 0.0);
+    }
+
+    /// A distribution that traced no ray (every primary ray of a flat scene missed, so no shadow
+    /// ray was spawned) has no time, speed or count per ray: NaN, `null` in JSON; files that
+    /// wrote zeros read the same way.
+    #[test]
+    fn a_distribution_without_rays_has_no_figures() {
+        let mut r = sample_result();
+        let mut t = r.timings[0].clone();
+        t.rays = RayKind::Shadow;
+        t.rays_per_frame = vec![0, 0];
+        t.gpu_ns = vec![vec![], vec![]];
+        t.position = vec![vec![], vec![]];
+        r.timings.push(t);
+        for h in [Heuristic::Sah, Heuristic::Siroh] {
+            r.rows.push(BenchRow {
+                rays: RayKind::Shadow,
+                ray_count: 0,
+                ..row(h)
+            });
+        }
+        assert_eq!(check_scenes(std::slice::from_ref(&r)), Ok(()));
+        recompute(&mut r, 1);
+        let empty: Vec<&BenchRow> = r.rows.iter().filter(|x| x.ray_count == 0).collect();
+        assert_eq!(empty.len(), 2);
+        for x in &empty {
+            let v = serde_json::to_value(x).unwrap();
+            for f in [
+                "gpu_ms_median",
+                "gpu_ms_min",
+                "gpu_ms_max",
+                "mrays_per_s",
+                "fps",
+                "nodes_per_ray",
+                "tris_per_ray",
+                "measured_cost",
+            ] {
+                assert!(v[f].is_null(), "{f}: {v}");
+            }
+            assert_eq!(v["ray_count"], 0);
+            let back: BenchRow = serde_json::from_value(v).unwrap();
+            assert!(back.fps.is_nan() && back.nodes_per_ray.is_nan());
+        }
+        // No Δ for it, and the rows with rays keep their figures.
+        assert!(r.deltas.iter().all(|d| d.rays == RayKind::Primary));
+        assert!(r.rows[0].fps.is_finite() && r.rows[0].fps > 0.0);
+    }
+
+    /// A tree read from a file (split "file") has no build time, and a tree not optimized no
+    /// optimize effort: `null` in JSON. Files written before (0 ms, "full") read the same way.
+    #[test]
+    fn tree_file_rows_have_no_build_time_and_no_effort() {
+        let mut t = tree(Heuristic::Sah);
+        (t.split, t.build_ms, t.build_ms_min, t.build_ms_max) = ("file".into(), 0.0, 0.0, 0.0);
+        t.optimize_effort = Some(crate::bvh::Effort::Full);
+        let mut r = sample_result();
+        r.trees[0] = t.clone();
+        r.rows[0].tree = t;
+        recompute(&mut r, 1);
+        for t in [&r.trees[0], &r.rows[0].tree] {
+            let v = serde_json::to_value(t).unwrap();
+            for f in [
+                "build_ms",
+                "build_ms_min",
+                "build_ms_max",
+                "optimize_effort",
+            ] {
+                assert!(v[f].is_null(), "{f}: {v}");
+            }
+            let back: TreeRow = serde_json::from_value(v).unwrap();
+            assert!(back.build_ms.is_nan() && back.optimize_effort.is_none());
+        }
+        // Built trees keep theirs; an optimized tree keeps its effort; a file without the field
+        // (before the fast effort) still reads.
+        assert_eq!(r.trees[1].build_ms, 0.0);
+        let mut v = serde_json::to_value(&r.trees[1]).unwrap();
+        v["optimize"] = true.into();
+        v["optimize_effort"] = "fast".into();
+        let t: TreeRow = serde_json::from_value(v.clone()).unwrap();
+        assert_eq!(t.optimize_effort, Some(crate::bvh::Effort::Fast));
+        v.as_object_mut().unwrap().remove("optimize_effort");
+        let mut t: TreeRow = serde_json::from_value(v).unwrap();
+        normalize(&mut t);
+        assert_eq!(t.optimize_effort, Some(crate::bvh::Effort::Full));
     }
 }

@@ -96,20 +96,53 @@ pub fn expanded_tail(n: usize) -> f64 {
     normal_cdf(-(nf / (nf - 1.0)).sqrt() * t975(n - 1))
 }
 
+/// The fewest resampled units (frames; with one frame, its rounds) for which [`paired_delta`]'s
+/// interval is taken as a 95 % interval and a difference may be called. With n units a resample
+/// mean equals the smallest unit mean with probability n^−n, and the expanded percentiles
+/// ([`expanded_tail`]) are at 0 % for 2 units, 7e-6 % for 3, 0.012 % for 4 and 0.095 % for 5:
+/// below the first one or two atoms of the bootstrap distribution (4^−4 = 0.39 %; at 5, 5^−5 +
+/// 5·5^−5 = 0.19 %), so the "interval" is the range of the unit means, which with no difference
+/// excludes 0 with probability 2·0.5ⁿ (50 % for 2 units, 12.5 % for 4). From 6 on the percentile
+/// (0.25 %) lies well inside the distribution (6^−6 + 6·6^−6 = 0.015 %), and 2·0.5ⁿ < 5 % first
+/// there. On synthetic A/A samples (one round of n normal frames, 4000 resamples, 6000 trials:
+/// `tests::few_units_coverage_probe`) the interval excluded 0 in 50 %, 24 %, 12 %, 7.9 % of
+/// trials for 2 to 5 frames, 6.6 % and 6.8 % for 6 and 7, 5.5–5.8 % from 8 to 12.
+pub const MIN_INTERVAL_UNITS: usize = 6;
+
 /// A paired difference: `log_ratio` = mean over frames of the mean over rounds of
 /// ln(time_tree / time_baseline), with its 95 % bootstrap interval in the same units.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+///
+/// In JSON, the bounds of a single paired sample (which has no interval) are `null`, read back as
+/// NaN; files that hold numbers there read as before.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize)]
 pub struct Delta {
     /// Mean log time ratio (negative: the tree is faster than the baseline).
     pub log_ratio: f64,
     /// 2.5th percentile of the bootstrap distribution of `log_ratio`.
+    #[serde(deserialize_with = "crate::measures::nan_as_null::deserialize")]
     pub log_lo: f64,
     /// 97.5th percentile.
+    #[serde(deserialize_with = "crate::measures::nan_as_null::deserialize")]
     pub log_hi: f64,
     /// Frames that contributed.
     pub frames: usize,
     /// Paired samples (frames × rounds) that contributed.
     pub samples: usize,
+}
+
+impl serde::Serialize for Delta {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        // A single paired sample has no interval: its bounds are written as null.
+        let bound = |x: f64| (self.has_interval() && x.is_finite()).then_some(x);
+        let mut st = s.serialize_struct("Delta", 5)?;
+        st.serialize_field("log_ratio", &self.log_ratio)?;
+        st.serialize_field("log_lo", &bound(self.log_lo))?;
+        st.serialize_field("log_hi", &bound(self.log_hi))?;
+        st.serialize_field("frames", &self.frames)?;
+        st.serialize_field("samples", &self.samples)?;
+        st.end()
+    }
 }
 
 impl Delta {
@@ -118,12 +151,19 @@ impl Delta {
         100.0 * ((-self.log_ratio).exp() - 1.0)
     }
 
-    /// The 95 % interval of Δ FPS in per cent, (low, high).
+    /// The bootstrap interval of Δ FPS in per cent, (low, high), as computed (zero width at the
+    /// point for a single paired sample; see [`Delta::ci_pct`]).
     pub fn fps_ci_pct(&self) -> (f64, f64) {
         (
             100.0 * ((-self.log_hi).exp() - 1.0),
             100.0 * ((-self.log_lo).exp() - 1.0),
         )
+    }
+
+    /// The interval of Δ FPS in per cent, `None` for a single paired sample (no measured noise:
+    /// no interval, not a zero-width one).
+    pub fn ci_pct(&self) -> Option<(f64, f64)> {
+        self.has_interval().then(|| self.fps_ci_pct())
     }
 
     /// Half the width of the Δ FPS interval, in per cent (what `--target-ci` is compared with).
@@ -132,17 +172,61 @@ impl Delta {
         0.5 * (hi - lo)
     }
 
-    /// Whether the interval excludes 0 (a resolved difference). A single paired sample has no
-    /// interval to speak of (its resampled copies all agree): never resolved.
-    pub fn resolved(&self) -> bool {
-        self.samples >= 2 && (self.log_lo > 0.0 || self.log_hi < 0.0)
+    /// Whether there is an interval at all: two or more paired samples.
+    pub fn has_interval(&self) -> bool {
+        self.samples >= 2
     }
 
-    /// "faster (+x % FPS, 95 % CI a … b)", "slower (…)" or "no difference resolved (±x %)".
+    /// The resampled units behind the interval: the frames, or with one frame its rounds.
+    pub fn units(&self) -> usize {
+        if self.frames >= 2 {
+            self.frames
+        } else {
+            self.samples
+        }
+    }
+
+    /// Whether the interval is a 95 % interval: at least [`MIN_INTERVAL_UNITS`] units.
+    pub fn valid_interval(&self) -> bool {
+        self.has_interval() && self.units() >= MIN_INTERVAL_UNITS
+    }
+
+    /// Whether the interval excludes 0 (a resolved difference). A single paired sample has no
+    /// interval to speak of (its resampled copies all agree), and fewer than
+    /// [`MIN_INTERVAL_UNITS`] units give the range of their means, not a 95 % interval: never
+    /// resolved.
+    pub fn resolved(&self) -> bool {
+        self.valid_interval() && (self.log_lo > 0.0 || self.log_hi < 0.0)
+    }
+
+    /// The verdict where there is no 95 % interval: "one paired sample: noise not measured", or
+    /// "too few frames for a 95 % interval (n = 3; ≥ 6 needed)" (with one frame: "too few rounds
+    /// of one frame …").
+    fn no_interval(&self) -> Option<String> {
+        if !self.has_interval() {
+            Some("one paired sample: noise not measured".to_string())
+        } else if !self.valid_interval() {
+            Some(format!(
+                "too few {} for a 95 % interval (n = {}; ≥ {MIN_INTERVAL_UNITS} needed)",
+                if self.frames >= 2 {
+                    "frames"
+                } else {
+                    "rounds of one frame"
+                },
+                self.units()
+            ))
+        } else {
+            None
+        }
+    }
+
+    /// "faster (+x % FPS, 95 % CI a … b)", "slower (…)", "no difference resolved (±x %)", or
+    /// where there is no 95 % interval, why ("one paired sample: noise not measured", "too few
+    /// frames for a 95 % interval (n = 3; ≥ 6 needed)").
     pub fn verdict(&self) -> String {
         let (lo, hi) = self.fps_ci_pct();
-        if self.samples < 2 {
-            "one paired sample: noise not measured".to_string()
+        if let Some(v) = self.no_interval() {
+            v
         } else if !self.resolved() {
             format!("no difference resolved (±{:.2} %)", self.half_width_pct())
         } else if self.log_hi < 0.0 {
@@ -152,10 +236,27 @@ impl Delta {
         }
     }
 
-    /// "+1.23 % [+0.80, +1.66]": Δ FPS with its interval, for tables.
+    /// [`Delta::verdict`] for a table that shows the interval beside it: "faster", "slower",
+    /// "no difference resolved (±x %)", or why there is no 95 % interval.
+    pub fn short_verdict(&self) -> String {
+        if let Some(v) = self.no_interval() {
+            v
+        } else if !self.resolved() {
+            format!("no difference resolved (±{:.2} %)", self.half_width_pct())
+        } else if self.log_hi < 0.0 {
+            "faster".into()
+        } else {
+            "slower".into()
+        }
+    }
+
+    /// "+1.23 % [+0.80, +1.66]": Δ FPS with its interval, for tables; "+1.23 % [–]" for a
+    /// single paired sample, which has no interval.
     pub fn cell(&self) -> String {
-        let (lo, hi) = self.fps_ci_pct();
-        format!("{:+.2} % [{:+.2}, {:+.2}]", self.fps_pct(), lo, hi)
+        match self.ci_pct() {
+            Some((lo, hi)) => format!("{:+.2} % [{:+.2}, {:+.2}]", self.fps_pct(), lo, hi),
+            None => format!("{:+.2} % [–]", self.fps_pct()),
+        }
     }
 }
 
@@ -348,17 +449,115 @@ mod tests {
         assert!(sums.windows(2).all(|w| w[0] == w[1]), "{sums:?}");
     }
 
-    /// One paired sample (one frame, one round) has a zero-width interval: never "resolved", and
-    /// its verdict says so; two samples of the same ratio are resolved.
+    /// One paired sample (one frame, one round) has a zero-width interval: never "resolved", its
+    /// verdict says so, it shows no interval (`[–]`) and its bounds are null in JSON (and read
+    /// back); six frames of nearly the same ratio are resolved.
     #[test]
     fn one_sample_is_not_a_resolved_difference() {
         let d = paired_delta(&[vec![0.2]], 100, 1).unwrap();
         assert_eq!(d.samples, 1);
         assert!(!d.resolved());
         assert_eq!(d.verdict(), "one paired sample: noise not measured");
-        let d = paired_delta(&[vec![0.2], vec![0.21]], 100, 1).unwrap();
+        assert_eq!(d.short_verdict(), d.verdict());
+        assert_eq!(d.ci_pct(), None);
+        assert_eq!(d.cell(), "-18.13 % [–]");
+        let v = serde_json::to_value(d).unwrap();
+        assert!(v["log_lo"].is_null() && v["log_hi"].is_null(), "{v}");
+        assert_eq!(v["log_ratio"], 0.2);
+        let back: Delta = serde_json::from_value(v).unwrap();
+        assert!(back.log_lo.is_nan() && back.log_hi.is_nan() && back.samples == 1);
+        // Files written before hold the point as both bounds: still read.
+        let old: Delta = serde_json::from_str(
+            r#"{"log_ratio": 0.2, "log_lo": 0.2, "log_hi": 0.2, "frames": 1, "samples": 1}"#,
+        )
+        .unwrap();
+        assert_eq!(old.log_lo, 0.2);
+        let six: Vec<Vec<f64>> = (0..6).map(|i| vec![0.2 + 0.01 * i as f64]).collect();
+        let d = paired_delta(&six, 100, 1).unwrap();
         assert!(d.resolved(), "{d:?}");
         assert!(d.verdict().starts_with("slower"), "{}", d.verdict());
+        assert_eq!(d.short_verdict(), "slower");
+        let v = serde_json::to_value(d).unwrap();
+        assert_eq!(v["log_lo"].as_f64(), Some(d.log_lo));
+    }
+
+    /// Fewer than [`MIN_INTERVAL_UNITS`] frames (or rounds of one frame) give the range of their
+    /// means, not a 95 % interval: with no difference it excludes 0 in 2·0.5ⁿ of runs (25 % for 3
+    /// frames). No verdict is given below the threshold, whatever the data; at it, A/A samples
+    /// are called a difference at about the nominal rate.
+    #[test]
+    fn too_few_frames_give_no_verdict() {
+        let mut rng = SplitMix64(31);
+        for n in 2..MIN_INTERVAL_UNITS {
+            let mut excluded = 0;
+            for trial in 0..200 {
+                // One round of n frames, and one frame of n rounds.
+                for lr in [
+                    synthetic(&mut rng, n, 1, 0.0, 0.0, 0.02),
+                    synthetic(&mut rng, 1, n, 0.0, 0.0, 0.02),
+                ] {
+                    let d = paired_delta(&lr, 1000, trial).unwrap();
+                    assert_eq!(d.units(), n);
+                    assert!(!d.valid_interval() && !d.resolved(), "{d:?}");
+                    excluded += (d.log_lo > 0.0 || d.log_hi < 0.0) as usize;
+                    let what = if lr.len() > 1 {
+                        "frames"
+                    } else {
+                        "rounds of one frame"
+                    };
+                    let want = format!(
+                        "too few {what} for a 95 % interval (n = {n}; ≥ {MIN_INTERVAL_UNITS} needed)"
+                    );
+                    assert_eq!(d.verdict(), want);
+                    assert_eq!(d.short_verdict(), want);
+                    // The interval is still shown (it is the spread of the frames).
+                    assert!(d.ci_pct().is_some());
+                }
+            }
+            // What the old verdicts called: about 2·0.5ⁿ of the 400 runs (at least half that).
+            if n <= 4 {
+                assert!(excluded << n >= 400, "n {n}: {excluded} of 400");
+            }
+        }
+        // Even a large, consistent difference over 5 frames: no verdict.
+        let five: Vec<Vec<f64>> = (0..5).map(|i| vec![0.3 + 0.01 * i as f64]).collect();
+        assert!(!paired_delta(&five, 1000, 1).unwrap().resolved());
+        // At the threshold: A/A false calls near 5 % (2000 trials; 6.6 % in the probe).
+        let trials = 2000;
+        let mut false_calls = 0;
+        for trial in 0..trials {
+            let lr = synthetic(&mut rng, MIN_INTERVAL_UNITS, 1, 0.0, 0.0, 0.02);
+            let d = paired_delta(&lr, 1000, 7000 + trial).unwrap();
+            assert!(d.valid_interval());
+            false_calls += d.resolved() as usize;
+        }
+        assert!(
+            false_calls * 100 <= 8 * trials as usize,
+            "CI excluded 0 in {false_calls} of {trials} trials"
+        );
+    }
+
+    /// False-call rates at 2 to 12 frames of one round (synthetic A/A samples, 4000 resamples,
+    /// 6000 trials): `cargo test --release --lib few_units_coverage_probe -- --ignored
+    /// --nocapture`.
+    #[test]
+    #[ignore]
+    fn few_units_coverage_probe() {
+        for n in 2..=12 {
+            let mut rng = SplitMix64(41);
+            let trials = 6000;
+            let mut excluded = 0;
+            for trial in 0..trials {
+                let lr = synthetic(&mut rng, n, 1, 0.0, 0.0, 0.02);
+                let d = paired_delta(&lr, BOOTSTRAP_RESAMPLES, 9000 + trial).unwrap();
+                excluded += (d.log_lo > 0.0 || d.log_hi < 0.0) as usize;
+            }
+            println!(
+                "{n} frames: interval excludes 0 in {:.2} % (2·0.5^n = {:.2} %)",
+                100.0 * excluded as f64 / trials as f64,
+                200.0 * 0.5f64.powi(n as i32)
+            );
+        }
     }
 
     /// Synthetic paired log ratios: a fixed `effect`, a per-frame effect of spread `frame_sd` and
@@ -448,9 +647,10 @@ mod tests {
         assert!(a.log_lo <= a.log_ratio && a.log_ratio <= a.log_hi);
         assert!(paired_delta(&[], 10, 0).is_none());
         assert!(paired_delta(&[vec![f64::NAN]], 10, 0).is_none());
-        // One sample: a zero-width interval at the point.
+        // One sample: a zero-width interval at the point (shown as none: `Delta::ci_pct`).
         let one = paired_delta(&[vec![0.5]], 10, 0).unwrap();
         assert_eq!((one.log_lo, one.log_hi), (0.5, 0.5));
+        assert_eq!(one.ci_pct(), None);
     }
 
     #[test]

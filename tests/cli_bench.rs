@@ -467,3 +467,332 @@ fn an_interrupt_leaves_valid_files_with_the_finished_scenes() {
     assert_eq!(v["scenes"][0]["scene"], "cornell");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Figures that do not exist are not printed as numbers: a distribution that traced no ray (a
+/// flat scene whose primary rays all miss spawns no shadow ray) has null time, speed and counts in
+/// the JSON, empty CSV fields and "–" in the tables; a tree read from a file has no build time
+/// (null, "–", no "Δ build −100 %"); trees not optimized have no optimize effort (null). A scene
+/// named with a comma and a pipe stays one CSV field and one Markdown cell, in the bench's files
+/// and in those `bench-report` recomputes.
+#[test]
+fn missing_figures_and_odd_names() {
+    let dir = std::env::temp_dir().join(format!("siroh-bench-missing-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = dir.join("s,k|y.obj");
+    // Two unit triangles at opposite corners of a 10-unit box: every primary ray misses.
+    std::fs::write(
+        &scene,
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 10 10 10\nv 11 10 10\nv 10 11 10\nf 1 2 3\nf 4 5 6\n",
+    )
+    .unwrap();
+    let tree = dir.join("t.bin");
+    let s = scene.to_str().unwrap();
+    let out = siroh(&[
+        "build",
+        s,
+        "--heuristic",
+        "siroh",
+        "--out",
+        tree.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (json, csv, md) = (dir.join("b.json"), dir.join("b.csv"), dir.join("b.md"));
+    let out = siroh(&[
+        "bench",
+        s,
+        "--tree",
+        tree.to_str().unwrap(),
+        "--frames",
+        "1",
+        "--max-rounds",
+        "1",
+        "--build-repeat",
+        "1",
+        "--size",
+        "4x4",
+        "--rays",
+        "primary,shadow",
+        "--quiet",
+        "--json",
+        json.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+        "--md",
+        md.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = v["results"].as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    for r in rows {
+        assert_eq!(r["scene"], "s,k|y");
+        assert!(r["optimize_effort"].is_null(), "{r}");
+        let shadow = r["rays"] == "shadow";
+        assert_eq!(r["ray_count"] == 0, shadow, "{r}");
+        for f in [
+            "gpu_ms_median",
+            "gpu_ms_min",
+            "gpu_ms_max",
+            "mrays_per_s",
+            "fps",
+            "nodes_per_ray",
+            "tris_per_ray",
+            "measured_cost",
+        ] {
+            assert_eq!(r[f].is_null(), shadow, "{f}: {r}");
+        }
+        let file = r["heuristic"] == "siroh";
+        assert_eq!(r["split"] == "file", file, "{r}");
+        for f in ["build_ms", "build_ms_min", "build_ms_max"] {
+            assert_eq!(r[f].is_null(), file, "{f}: {r}");
+        }
+    }
+    for t in v["scenes"][0]["trees"].as_array().unwrap() {
+        assert!(t["optimize_effort"].is_null(), "{t}");
+    }
+    // Markdown: the scene's cells escaped, every row as many cells as its header, no fabricated
+    // zeros for the shadow rays and no Δ build for the tree from the file.
+    let text = std::fs::read_to_string(&md).unwrap();
+    assert!(
+        stdout.contains(&text),
+        "the printed tables are the Markdown"
+    );
+    let cells = |l: &str| {
+        let (mut n, mut esc) = (0, false);
+        for c in l.chars() {
+            match c {
+                _ if esc => esc = false,
+                '\\' => esc = true,
+                '|' => n += 1,
+                _ => {}
+            }
+        }
+        n
+    };
+    let paper = text
+        .lines()
+        .find(|l| l.starts_with("| s,k\\|y | 2 |"))
+        .unwrap_or_else(|| panic!("{text}"));
+    let head = text
+        .lines()
+        .find(|l| l.starts_with("| Scene | tris |"))
+        .unwrap();
+    assert_eq!(cells(paper), cells(head), "{paper}");
+    assert!(
+        paper.ends_with(" | – |"),
+        "Δ build of the tree file: {paper}"
+    );
+    assert!(!paper.contains("-100"), "{paper}");
+    let shadow: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("| s,k\\|y | shadow |"))
+        .collect();
+    assert_eq!(shadow.len(), 2, "{text}");
+    for l in shadow {
+        assert!(l.contains("| 0 | – | – | – | – | – | – | – |"), "{l}");
+    }
+    // CSV: as many fields in every row as in the header (RFC 4180 quoting), undefined empty.
+    let table = std::fs::read_to_string(&csv).unwrap();
+    let fields = |l: &str| {
+        let (mut n, mut quoted) = (1, false);
+        for c in l.chars() {
+            match c {
+                '"' => quoted = !quoted,
+                ',' if !quoted => n += 1,
+                _ => {}
+            }
+        }
+        n
+    };
+    let mut lines = table.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    for l in lines {
+        assert_eq!(fields(l), header.len(), "{l}");
+        assert!(l.starts_with("\"s,k|y\","), "{l}");
+        // Past the quoted scene, the plain fields split at every comma.
+        let rest: Vec<&str> = l["\"s,k|y\",".len()..].split(',').collect();
+        let at = |name: &str| rest[col(name) - 1];
+        assert_eq!(at("build_ms").is_empty(), at("split") == "file", "{l}");
+        assert_eq!(at("fps").is_empty(), at("rays") == "shadow", "{l}");
+        assert_eq!(
+            at("nodes_per_ray").is_empty(),
+            at("rays") == "shadow",
+            "{l}"
+        );
+    }
+    // bench-report writes the same files from the JSON alone.
+    let (md2, csv2) = (dir.join("again.md"), dir.join("again.csv"));
+    let out = siroh(&[
+        "bench-report",
+        json.to_str().unwrap(),
+        "--md",
+        md2.to_str().unwrap(),
+        "--csv",
+        csv2.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(std::fs::read_to_string(&md2).unwrap(), text);
+    assert_eq!(std::fs::read_to_string(&csv2).unwrap(), table);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Too few frames for a 95 % interval give no verdict, in the text and the JSON of bench,
+/// kernels and wide, with a warning; a single paired sample shows no interval ("[–]") and null
+/// bounds, and `wide` prints its verdicts.
+#[test]
+fn few_frames_and_single_samples_give_no_verdict() {
+    let dir = std::env::temp_dir().join(format!("siroh-bench-few-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("b.json");
+    let common = [
+        "--size",
+        "16x16",
+        "--rays",
+        "primary,shadow",
+        "--quiet",
+        "--json",
+        json.to_str().unwrap(),
+    ];
+    let bench = |frames: &str, rounds: &str| {
+        let mut args = vec![
+            "bench",
+            "cornell",
+            "--frames",
+            frames,
+            "--repeat",
+            rounds,
+            "--max-rounds",
+            rounds,
+            "--build-repeat",
+            "1",
+        ];
+        args.extend(common);
+        let out = siroh(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        (
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+            v,
+        )
+    };
+    let few = "too few frames for a 95 % interval (n = 3; ≥ 6 needed)";
+    let (stdout, stderr, v) = bench("3", "2");
+    assert!(
+        stderr.contains("warning: --frames 3: too few frames"),
+        "{stderr}"
+    );
+    assert!(
+        !stdout.contains("| faster |") && !stdout.contains("| slower |"),
+        "{stdout}"
+    );
+    assert_eq!(stdout.matches(&format!("| {few} |")).count(), 6, "{stdout}");
+    let deltas = v["scenes"][0]["deltas"].as_array().unwrap();
+    assert_eq!(deltas.len(), 4);
+    for d in deltas {
+        assert_eq!(d["verdict"], few, "{d}");
+        assert!(d["ci_lo_pct"].is_f64() && d["ci_hi_pct"].is_f64(), "{d}");
+    }
+    // Two rounds of three frames never meet the target (not 95 % intervals): max-rounds.
+    assert_eq!(v["scenes"][0]["stopped"], "max-rounds");
+    let (stdout, _, v) = bench("1", "1");
+    assert!(
+        stdout.contains(" % [–] | one paired sample: noise not measured |"),
+        "{stdout}"
+    );
+    assert!(
+        !stdout.contains(", -") && !stdout.contains(", +"),
+        "no interval: {stdout}"
+    );
+    for d in v["scenes"][0]["deltas"].as_array().unwrap() {
+        assert_eq!(d["verdict"], "one paired sample: noise not measured");
+        for f in [
+            "ci_lo_pct",
+            "ci_hi_pct",
+            "half_width_pct",
+            "log_lo",
+            "log_hi",
+        ] {
+            assert!(d[f].is_null(), "{f}: {d}");
+        }
+        assert!(d["delta_fps_pct"].is_f64());
+    }
+    for r in v["results"].as_array().unwrap() {
+        assert!(
+            r["delta_ci_lo_pct"].is_null() && r["delta_ci_hi_pct"].is_null(),
+            "{r}"
+        );
+    }
+    // kernels and wide: one frame of one round, and three frames.
+    for (frames, verdict) in [("1", "one paired sample: noise not measured"), ("3", few)] {
+        for cmd in ["kernels", "wide"] {
+            let mut args = vec![cmd, "cornell", "--frames", frames, "--rounds", "1"];
+            if cmd == "kernels" {
+                args.extend(["--kernels", "watertight,watertight", "--heuristic", "sah"]);
+            } else {
+                args.extend(["--width", "2,4", "--heuristic", "sah,siroh"]);
+            }
+            args.extend(common.iter().filter(|a| **a != "--quiet"));
+            let out = siroh(&args);
+            let (stdout, stderr) = (
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr),
+            );
+            assert!(out.status.success(), "{cmd}: {stderr}");
+            assert!(stderr.contains("warning: --frames"), "{cmd}: {stderr}");
+            assert!(
+                !stdout.contains("faster") && !stdout.contains("slower"),
+                "{stdout}"
+            );
+            assert!(stdout.contains(verdict), "{cmd} {frames}: {stdout}");
+            if frames == "1" {
+                assert!(stdout.contains(" % [–] "), "{cmd}: {stdout}");
+            }
+            let v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+            let mut n = 0;
+            for r in v["rows"].as_array().unwrap() {
+                let cells: Vec<(&serde_json::Value, &serde_json::Value)> = if cmd == "kernels" {
+                    if r["verdict"] == "baseline" {
+                        assert!(r["delta_ci_pct"].is_null(), "{r}");
+                        continue;
+                    }
+                    vec![(&r["verdict"], &r["delta_ci_pct"])]
+                } else {
+                    ["vs_binary", "vs_first_tree"]
+                        .iter()
+                        .filter(|k| !r[**k].is_null())
+                        .map(|k| (&r[*k]["verdict"], &r[*k]["ci_pct"]))
+                        .collect()
+                };
+                for (verd, ci) in cells {
+                    n += 1;
+                    assert_eq!(verd, verdict, "{cmd}: {r}");
+                    assert_eq!(ci.is_null(), frames == "1", "{cmd}: {r}");
+                }
+            }
+            assert!(n >= 2, "{cmd}: {v}");
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -418,7 +418,7 @@ impl ApproxReport {
         for e in &self.errors {
             s.push_str(&format!(
                 "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1}% |\n",
-                e.scenes,
+                crate::text::md_cell(&e.scenes),
                 e.family.name(),
                 e.metric,
                 e.error.nodes,

@@ -694,8 +694,9 @@ pub fn markdown(results: &[ScenePredict], cfg: &PredictConfig) -> String {
             };
             let _ = write!(
                 s,
-                "| {}{same} | {:.3} | {:.3} | {:.3} | {:.3} | {:.4} | {:.3} |",
-                t.name,
+                "| {}{} | {:.3} | {:.3} | {:.3} | {:.3} | {:.4} | {:.3} |",
+                crate::text::md_cell(&t.name),
+                crate::text::md_cell(&same),
                 t.sah_cost,
                 t.siroh_cost,
                 t.exact_cost,
@@ -748,7 +749,7 @@ pub fn markdown(results: &[ScenePredict], cfg: &PredictConfig) -> String {
                 let _ = writeln!(
                     s,
                     "| {} | {} | {} | {} | {} |",
-                    r.scene,
+                    crate::text::md_cell(&r.scene),
                     c.rays,
                     c.predictor,
                     cell(c.spearman, c.spearman_lo, c.spearman_hi),

@@ -544,7 +544,7 @@ impl VisitReport {
                     };
                     s.push_str(&format!(
                         "| {} | {} | {} | {} / {} | {} | {:.0} | {:.0} | {} | {} | {} | {} | {} | {} | {:.4} |\n",
-                        t.scene,
+                        crate::text::md_cell(&t.scene),
                         t.built_with,
                         d.distribution,
                         d.judged,

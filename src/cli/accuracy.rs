@@ -242,7 +242,7 @@ fn cost_model_markdown(rows: &[CostModelRow]) -> String {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-            r.scene,
+            crate::text::md_cell(&r.scene),
             r.rays,
             r.heuristic,
             r.measured_cost,
@@ -287,7 +287,8 @@ fn cost_model_markdown(rows: &[CostModelRow]) -> String {
         };
         let _ = writeln!(
             s,
-            "| {scene} | {kind} | {measured} | {faster} | {} | {} | {} |",
+            "| {} | {kind} | {measured} | {faster} | {} | {} | {} |",
+            crate::text::md_cell(&scene),
             mark(lower(&|r| r.sah_cost)),
             mark(lower(&|r| r.siroh_cost)),
             mark(lower(&|r| r.exact_cost))
@@ -321,8 +322,8 @@ fn speed_error_markdown(v: &[SpeedError]) -> String {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {:.3} ({:.3}–{:.3}) | {:.4} | {} |",
-            p.variant,
-            p.on,
+            crate::text::md_cell(&p.variant),
+            crate::text::md_cell(&p.on),
             p.split.as_deref().unwrap_or("—"),
             p.mrays_per_s,
             p.mrays_range.0,

@@ -254,18 +254,40 @@ fn entry_spread(t: &Timing, e: usize) -> bench::Spread {
     bench::Spread::of(&bench::entry_round_ms(t, e))
 }
 
-/// The verdict column: "faster", "slower", "no difference resolved (±x %)", or, from a single
-/// paired sample (whose interval has zero width), [`crate::stats::Delta::verdict`]'s "one paired
-/// sample: noise not measured", as `siroh kernels` and `siroh wide` say.
+/// The verdict column: "faster", "slower", "no difference resolved (±x %)", or where there is no
+/// 95 % interval (a single paired sample, fewer than [`crate::stats::MIN_INTERVAL_UNITS`]
+/// frames) why: [`crate::stats::Delta::short_verdict`], as `siroh kernels` and `siroh wide` say.
 fn short_verdict(d: &DeltaRow) -> String {
-    if d.delta.samples < 2 {
-        d.delta.verdict()
-    } else if !d.delta.resolved() {
-        format!("no difference resolved (±{:.2} %)", d.half_width_pct)
-    } else if d.delta.log_hi < 0.0 {
-        "faster".into()
+    d.delta.short_verdict()
+}
+
+/// Text in a Markdown table or line, escaped ([`crate::text::md_cell`]: a scene named `p|q`
+/// stays one cell).
+fn md(s: &str) -> std::borrow::Cow<'_, str> {
+    crate::text::md_cell(s)
+}
+
+/// A figure of the tables, "–" where it is undefined (NaN: no rays, no build).
+fn num(x: f64, decimals: usize) -> String {
+    crate::text::fixed_or_dash(x, decimals)
+}
+
+/// "median (min–max)" with `decimals` decimals, "–" where the median is undefined.
+fn spread_cell(median: f64, min: f64, max: f64, decimals: usize) -> String {
+    if median.is_finite() {
+        format!("{median:.decimals$} ({min:.decimals$}–{max:.decimals$})")
     } else {
-        "slower".into()
+        "–".into()
+    }
+}
+
+/// Δ build of `t` against `base`, "+x.x%", or "–" where either has no build time (a tree file).
+fn delta_build(t: f64, base: f64) -> String {
+    let d = pct(t, base);
+    if d.is_finite() {
+        format!("{d:+.1}%")
+    } else {
+        "–".into()
     }
 }
 
@@ -332,7 +354,7 @@ pub fn markdown(
             } else {
                 String::new()
             },
-            if t.optimize && t.optimize_effort == crate::bvh::Effort::Fast {
+            if t.optimize && t.optimize_effort == Some(crate::bvh::Effort::Fast) {
                 ", optimized after the top-down build (`--optimize=fast`: one stage from the metric's own greedy tree, most of the full effort's gain)"
             } else if t.optimize {
                 ", optimized after the top-down build (`--optimize`: each tree the cheapest found under its own metric)"
@@ -345,7 +367,7 @@ pub fn markdown(
         let _ = writeln!(
             s,
             "Rays `file`: {} ({} rays, traced closest-hit, the whole file in every frame; {} invalid, traced as clean misses; {} with tmin < 0).\n",
-            f.path, f.rays, f.invalid, f.negative_tmin
+            md(&f.path), f.rays, f.invalid, f.negative_tmin
         );
     }
     if let Some(t) = &cfg.tree_file {
@@ -356,7 +378,8 @@ pub fn markdown(
             .map_or("?", |x| x.heuristic.name());
         let _ = writeln!(
             s,
-            "Tree from `{t}` in place of the {h} tree (its rows: split `file`, no build time).\n"
+            "Tree from {} in place of the {h} tree (its rows: split `file`, no build time).\n",
+            md(t)
         );
     }
     let others: Vec<Heuristic> = cfg.heuristics[1..].to_vec();
@@ -394,39 +417,39 @@ pub fn markdown(
         };
         let _ = write!(
             s,
-            "| {} | {} | {:.2} ({:.2}–{:.2}) |",
-            r.scene,
+            "| {} | {} | {} |",
+            md(&r.scene),
             p0.tree.triangles,
-            p0.fps,
-            1e3 / p0.gpu_ms_max,
-            1e3 / p0.gpu_ms_min
+            spread_cell(p0.fps, 1e3 / p0.gpu_ms_max, 1e3 / p0.gpu_ms_min, 2)
         );
         for &h in &others {
             match (row(h, RayKind::Primary), delta(h.name(), false)) {
                 (Some(p), Some(d)) => {
                     let _ = write!(
                         s,
-                        " {:.2} | {} | {} |",
-                        p.fps,
+                        " {} | {} | {} |",
+                        num(p.fps, 2),
                         d.delta.cell(),
                         short_verdict(d)
                     );
                 }
                 (Some(p), None) => {
-                    let _ = write!(s, " {:.2} | – | – |", p.fps);
+                    let _ = write!(s, " {} | – | – |", num(p.fps, 2));
                 }
                 _ => s.push_str(" – | – | – |"),
             }
         }
         let _ = write!(
             s,
-            " {} ({}) | {:.1} |",
-            r.rounds, r.stopped, p0.tree.build_ms
+            " {} ({}) | {} |",
+            r.rounds,
+            r.stopped,
+            num(p0.tree.build_ms, 1)
         );
         for &h in &others {
             match r.trees.iter().find(|t| t.heuristic == h) {
                 Some(t) => {
-                    let _ = write!(s, " {:+.1}% |", pct(t.build_ms, p0.tree.build_ms));
+                    let _ = write!(s, " {} |", delta_build(t.build_ms, p0.tree.build_ms));
                 }
                 None => s.push_str(" – |"),
             }
@@ -441,15 +464,15 @@ pub fn markdown(
             let fps = if sp.median > 0.0 {
                 1e3 / sp.median
             } else {
-                0.0
+                f64::NAN
             };
-            let _ = write!(s, "| ↳ {} A/A control | | |", r.scene);
+            let _ = write!(s, "| ↳ {} A/A control | | |", md(&r.scene));
             for (i, _) in others.iter().enumerate() {
                 if i == 0 {
                     let _ = write!(
                         s,
-                        " {:.2} | {} | {} |",
-                        fps,
+                        " {} | {} | {} |",
+                        num(fps, 2),
                         d.delta.cell(),
                         short_verdict(d)
                     );
@@ -461,7 +484,7 @@ pub fn markdown(
                 let _ = write!(
                     s,
                     " {}: {} ({}) |",
-                    d.tree,
+                    md(&d.tree),
                     d.delta.cell(),
                     short_verdict(d)
                 );
@@ -473,16 +496,16 @@ pub fn markdown(
             s.push('\n');
         }
     }
-    let _ = writeln!(s, "\nΔ FPS = exp(−mean over frames and rounds of ln(t_tree / t_{0})) − 1, paired per frame; 95 % interval: the expanded percentile interval of {1} bootstrap resamples of the frames (each frame's mean over its rounds; rounds resampled too when there is one frame); \"faster\"/\"slower\" only when the interval excludes 0. FPS (min–max) = 1000 / GPU ms per frame, median (range) over rounds. The A/A row times the {0} tree against a second upload of itself: its interval shows what \"no difference\" looks like on this device.", base.name(), crate::stats::BOOTSTRAP_RESAMPLES);
+    let _ = writeln!(s, "\nΔ FPS = exp(−mean over frames and rounds of ln(t_tree / t_{0})) − 1, paired per frame; 95 % interval: the expanded percentile interval of {1} bootstrap resamples of the frames (each frame's mean over its rounds; rounds resampled too when there is one frame); \"faster\"/\"slower\" only when the interval excludes 0, and no verdict from fewer than {2} frames (with one frame, its rounds), whose interval is not a 95 % interval. FPS (min–max) = 1000 / GPU ms per frame, median (range) over rounds. The A/A row times the {0} tree against a second upload of itself: its interval shows what \"no difference\" looks like on this device.", base.name(), crate::stats::BOOTSTRAP_RESAMPLES, crate::stats::MIN_INTERVAL_UNITS);
     let warnings = control_warnings(results);
     if !warnings.is_empty() {
         s.push('\n');
         for w in &warnings {
-            let _ = writeln!(s, "**{w}**\n");
+            let _ = writeln!(s, "**{}**\n", md(w));
         }
     }
     for f in failed {
-        let _ = writeln!(s, "\n**Failed: {}**: {}", f.scene, f.error);
+        let _ = writeln!(s, "\n**Failed: {}**: {}", md(&f.scene), md(&f.error));
     }
     let _ = writeln!(s, "\nPer distribution (GPU ms per frame: median over rounds of the mean over the flight, min–max over rounds, per dispatch; k = dispatches per timed interval; nodes and triangles per ray from the counting pass; measured cost = C_T·nodes + C_I·tris; predicted costs from each metric):\n");
     let _ = writeln!(s, "| Scene | rays | tree | k | rays/frame | GPU ms/frame (min–max) | Mrays/s | Δ FPS vs {} [95 % CI] | verdict | nodes/ray | tris/ray | measured cost | pred. SAH | pred. SIROH | pred. exact |", base.name());
@@ -505,21 +528,19 @@ pub fn markdown(
                 };
                 let _ = writeln!(
                     s,
-                    "| {} | {} | {} | {} | {} | {:.2} ({:.2}–{:.2}) | {:.2} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-                    r.scene,
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} |",
+                    md(&r.scene),
                     k,
                     x.tree.heuristic,
                     kk,
                     x.ray_count / x.frames.max(1) as u64,
-                    x.gpu_ms_median,
-                    x.gpu_ms_min,
-                    x.gpu_ms_max,
-                    x.mrays_per_s,
+                    spread_cell(x.gpu_ms_median, x.gpu_ms_min, x.gpu_ms_max, 2),
+                    num(x.mrays_per_s, 2),
                     delta,
                     verdict,
-                    x.nodes_per_ray,
-                    x.tris_per_ray,
-                    x.measured_cost,
+                    num(x.nodes_per_ray, 2),
+                    num(x.tris_per_ray, 2),
+                    num(x.measured_cost, 2),
                     x.tree.sah_cost,
                     x.tree.siroh_cost,
                     x.tree.exact_cost
@@ -530,14 +551,12 @@ pub fn markdown(
                 let sp = entry_spread(t, t.entries.len() - 1);
                 let _ = writeln!(
                     s,
-                    "| {} | {} | {} | {} | | {:.2} ({:.2}–{:.2}) | | {} | {} | | | | | | |",
-                    r.scene,
+                    "| {} | {} | {} | {} | | {} | | {} | {} | | | | | | |",
+                    md(&r.scene),
                     k,
-                    d.tree,
+                    md(&d.tree),
                     t.k,
-                    sp.median,
-                    sp.min,
-                    sp.max,
+                    spread_cell(sp.median, sp.min, sp.max, 2),
                     d.delta.cell(),
                     short_verdict(d)
                 );
@@ -552,7 +571,7 @@ pub fn markdown(
             .iter()
             .map(|r| format!(
                 "{} {} ({}, {:.0} s timed, warm-up {} passes{})",
-                r.scene,
+                md(&r.scene),
                 r.rounds,
                 r.stopped,
                 r.timed_s,
@@ -585,7 +604,11 @@ fn measures_table(s: &mut String, results: &[SceneResult]) {
             let _ = write!(
                 s,
                 "| {} | {} | {:.4} | {:.4} | {:.4} |",
-                r.scene, t.heuristic, m.epo.epo, m.epo.inner, m.epo.leaf_tris
+                md(&r.scene),
+                t.heuristic,
+                m.epo.epo,
+                m.epo.inner,
+                m.epo.leaf_tris
             );
             for k in SAMPLE_KINDS {
                 match m.cost_of(k) {
@@ -595,7 +618,7 @@ fn measures_table(s: &mut String, results: &[SceneResult]) {
                     None => s.push_str(" – |"),
                 }
             }
-            let _ = writeln!(s, " {:.3} |", m.ray_set_cost);
+            let _ = writeln!(s, " {} |", num(m.ray_set_cost, 3));
         }
     }
 }
@@ -604,15 +627,25 @@ fn csv(rows: &[&BenchRow]) -> String {
     let mut s = String::from(
         "scene,triangles,heuristic,split,nodes,leaves,max_depth,build_ms,build_ms_min,build_ms_max,sah_cost,siroh_cost,exact_cost,ct,ci,rays,ray_count,frames,repeats,gpu_ms_median,gpu_ms_min,gpu_ms_max,mrays_per_s,fps,nodes_per_ray,tris_per_ray,measured_cost,kernel,delta_fps_pct,delta_ci_lo_pct,delta_ci_hi_pct\n",
     );
+    // Undefined figures (NaN: no rays, no build time; None: no Δ) are empty fields; text fields
+    // are quoted where they hold a comma or a quote (RFC 4180).
     let opt = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.4}"));
+    let f = |x: f64, decimals: usize| {
+        if x.is_finite() {
+            format!("{x:.decimals$}")
+        } else {
+            String::new()
+        }
+    };
+    use crate::text::csv_field as q;
     for r in rows {
         let t = &r.tree;
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{:.6},{:.6},{:.6},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{}",
-            t.scene, t.triangles, t.heuristic, t.split, t.nodes, t.leaves, t.max_depth, t.build_ms, t.build_ms_min, t.build_ms_max,
-            t.sah_cost, t.siroh_cost, t.exact_cost, t.ct, t.ci, r.rays, r.ray_count, r.frames, r.repeats, r.gpu_ms_median, r.gpu_ms_min,
-            r.gpu_ms_max, r.mrays_per_s, r.fps, r.nodes_per_ray, r.tris_per_ray, r.measured_cost, r.kernel,
+            "{},{},{},{},{},{},{},{},{},{},{:.6},{:.6},{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            q(&t.scene), t.triangles, t.heuristic, q(&t.split), t.nodes, t.leaves, t.max_depth, f(t.build_ms, 3), f(t.build_ms_min, 3), f(t.build_ms_max, 3),
+            t.sah_cost, t.siroh_cost, t.exact_cost, t.ct, t.ci, r.rays, r.ray_count, r.frames, r.repeats, f(r.gpu_ms_median, 4), f(r.gpu_ms_min, 4),
+            f(r.gpu_ms_max, 4), f(r.mrays_per_s, 4), f(r.fps, 4), f(r.nodes_per_ray, 4), f(r.tris_per_ray, 4), f(r.measured_cost, 4), r.kernel,
             opt(r.delta_fps_pct), opt(r.delta_ci_lo_pct), opt(r.delta_ci_hi_pct)
         );
     }
@@ -636,10 +669,16 @@ pub(crate) fn charts(results: &[SceneResult], cfg: &BenchConfig) -> [(&'static s
                 .collect();
             Series {
                 name: h.name().to_uppercase(),
-                values: rows.iter().map(|r| r.map(|x| x.fps)).collect(),
+                values: rows
+                    .iter()
+                    .map(|r| r.map(|x| x.fps).filter(|x| x.is_finite()))
+                    .collect(),
                 range: rows
                     .iter()
-                    .map(|r| r.map(|x| (1e3 / x.gpu_ms_max, 1e3 / x.gpu_ms_min)))
+                    .map(|r| {
+                        r.filter(|x| x.fps.is_finite())
+                            .map(|x| (1e3 / x.gpu_ms_max, 1e3 / x.gpu_ms_min))
+                    })
                     .collect(),
             }
         })
@@ -661,6 +700,7 @@ pub(crate) fn charts(results: &[SceneResult], cfg: &BenchConfig) -> [(&'static s
                             .iter()
                             .find(|x| x.tree.heuristic == h && x.rays == k)
                             .map(|x| x.measured_cost)
+                            .filter(|x| x.is_finite())
                     })
                 })
                 .collect(),
@@ -677,7 +717,11 @@ pub(crate) fn charts(results: &[SceneResult], cfg: &BenchConfig) -> [(&'static s
                     format!("{} {} {} vs {}", r.scene, d.rays, d.tree, d.baseline)
                 },
                 value: d.delta_fps_pct,
-                ci: (d.ci_lo_pct, d.ci_hi_pct),
+                ci: (
+                    d.ci_lo_pct.unwrap_or(f64::NAN),
+                    d.ci_hi_pct.unwrap_or(f64::NAN),
+                ),
+                resolved: d.delta.resolved(),
                 control: d.control,
             })
         })
@@ -791,6 +835,9 @@ pub fn run(args: &BenchArgs) -> CliResult {
     }
     if !(args.budget_s >= 0.0 && args.budget_s.is_finite()) {
         return Err(format!("--budget-s {}: expected seconds ≥ 0", args.budget_s).into());
+    }
+    if let Some(w) = few_frames_warning(args.frames, args.max_rounds) {
+        eprintln!("{w}");
     }
     let (width, height) = parse_size(&args.size)?;
     if rays.contains(&RayKind::Ao) {
@@ -996,6 +1043,24 @@ pub fn run(args: &BenchArgs) -> CliResult {
         .into());
     }
     Ok(())
+}
+
+/// The warning for a run whose Δ intervals cannot be 95 % intervals: fewer than
+/// [`crate::stats::MIN_INTERVAL_UNITS`] frames (more rounds add none, so the rounds go on to the
+/// budget), or one frame with fewer rounds than that allowed.
+pub(crate) fn few_frames_warning(frames: usize, max_rounds: usize) -> Option<String> {
+    let need = crate::stats::MIN_INTERVAL_UNITS;
+    if (2..need).contains(&frames) {
+        Some(format!(
+            "warning: --frames {frames}: too few frames for a 95 % interval (≥ {need} needed): no Δ gets a faster/slower verdict, and no interval meets --target-ci (more rounds add no frame), so the rounds go on to --budget-s or --max-rounds"
+        ))
+    } else if frames == 1 && max_rounds < need {
+        Some(format!(
+            "warning: --frames 1 --max-rounds {max_rounds}: the intervals of one frame resample its rounds, and fewer than {need} are too few for a 95 % interval: no Δ gets a faster/slower verdict"
+        ))
+    } else {
+        None
+    }
 }
 
 /// Read a `siroh bench --json` file, check what the tables are recomputed from (a heuristic, and
@@ -1219,5 +1284,117 @@ mod tests {
         let t = super::today();
         assert_eq!(t.len(), 10);
         assert!(t.starts_with("20"));
+    }
+
+    /// Two frames give no verdict in any table (their "interval" is the range of two frame
+    /// means), and the run warns; six frames do get one.
+    #[test]
+    fn too_few_frames_give_no_verdict_in_the_tables() {
+        let file = sample_file();
+        let mut r = file.scenes[0].clone();
+        bench::recompute(&mut r, 1);
+        let md = markdown(&[r], &[], &file.config, "test device");
+        assert!(
+            !md.contains("| slower |") && !md.contains("| faster |"),
+            "{md}"
+        );
+        assert_eq!(
+            md.matches("| too few frames for a 95 % interval (n = 2; ≥ 6 needed) |")
+                .count(),
+            4,
+            "{md}"
+        );
+        let mut six = crate::bench::tests::sample_with_frames(6);
+        bench::recompute(&mut six, 1);
+        let md = markdown(&[six], &[], &file.config, "test device");
+        assert_eq!(md.matches("| slower |").count(), 2, "{md}");
+        assert!(few_frames_warning(2, 1000).unwrap().contains("≥ 6 needed"));
+        assert!(few_frames_warning(1, 3).is_some());
+        assert!(few_frames_warning(1, 1000).is_none() && few_frames_warning(6, 1).is_none());
+    }
+
+    /// A distribution without rays prints "–" for its time, speed and counts (not 0.00), empty
+    /// CSV fields; a tree from a file "–" for its build time and Δ build; a scene name with a
+    /// comma or a pipe stays one CSV field and one Markdown cell.
+    #[test]
+    fn undefined_figures_and_odd_names_in_the_tables() {
+        let mut file = sample_file();
+        let r = &mut file.scenes[0];
+        r.scene = "a,b|c".into();
+        let mut t = r.timings[0].clone();
+        t.rays = RayKind::Shadow;
+        t.rays_per_frame = vec![0, 0];
+        t.gpu_ns = vec![vec![], vec![]];
+        t.position = vec![vec![], vec![]];
+        r.timings.push(t);
+        let rows: Vec<BenchRow> = r
+            .rows
+            .iter()
+            .map(|x| BenchRow {
+                rays: RayKind::Shadow,
+                ray_count: 0,
+                ..x.clone()
+            })
+            .collect();
+        r.rows.extend(rows);
+        for row in &mut r.rows {
+            row.tree.scene = "a,b|c".into();
+        }
+        r.trees[0].split = "file".into();
+        r.rows[0].tree.split = "file".into();
+        r.rows[2].tree.split = "file".into();
+        bench::recompute(r, 1);
+        file.config.rays.push(RayKind::Shadow);
+        let md = markdown(&file.scenes, &[], &file.config, "test device");
+        // The per-distribution rows of the shadow rays: nothing measured.
+        let shadow: Vec<&str> = md.lines().filter(|l| l.contains("| shadow |")).collect();
+        assert_eq!(shadow.len(), 2, "{md}");
+        for l in &shadow {
+            assert!(l.contains("| 0 | – | – | – | – | – | – | – |"), "{l}");
+            assert!(l.starts_with("| a,b\\|c | shadow |"), "{l}");
+        }
+        // The paper table: the SAH tree from a file has no build time and no Δ build.
+        let paper = md
+            .lines()
+            .find(|l| l.starts_with("| a,b\\|c | 1 |"))
+            .unwrap_or_else(|| panic!("{md}"));
+        assert!(paper.ends_with("| 3 (budget) | – | – |"), "{paper}");
+        assert!(!paper.contains("-100"), "{paper}");
+        let cells = |l: &str| {
+            crate::report::html::markdown_to_html(l)
+                .matches("<th>")
+                .count()
+        };
+        let head = md
+            .lines()
+            .find(|l| l.starts_with("| Scene | tris |"))
+            .unwrap();
+        assert_eq!(cells(paper), cells(head), "{paper}");
+        // CSV: as many fields in every row as in the header, the name quoted, undefined empty.
+        let rows: Vec<&BenchRow> = file.scenes[0].rows.iter().collect();
+        let text = csv(&rows);
+        let fields = |l: &str| {
+            let (mut n, mut quoted) = (1, false);
+            for c in l.chars() {
+                match c {
+                    '"' => quoted = !quoted,
+                    ',' if !quoted => n += 1,
+                    _ => {}
+                }
+            }
+            n
+        };
+        let mut lines = text.lines();
+        let header = fields(lines.next().unwrap());
+        for l in lines {
+            assert_eq!(fields(l), header, "{l}");
+            assert!(l.starts_with("\"a,b|c\","), "{l}");
+            if l.contains(",shadow,0,") {
+                assert!(l.contains(",shadow,0,2,3,,,,,,,,,watertight,"), "{l}");
+            }
+            if l.contains(",file,") {
+                assert!(l.contains(",file,1,1,0,,,,"), "{l}");
+            }
+        }
     }
 }

@@ -500,6 +500,26 @@ impl PairedOpts {
         Ok(())
     }
 
+    /// The warning for a run whose Δ intervals cannot be 95 % intervals: fewer than
+    /// [`crate::stats::MIN_INTERVAL_UNITS`] frames, or one frame of fewer rounds (its rounds are
+    /// then the resampled units). Such Δs get no faster/slower verdict.
+    pub fn few_units_warning(&self) -> Option<String> {
+        let need = crate::stats::MIN_INTERVAL_UNITS;
+        if (2..need).contains(&self.frames) {
+            Some(format!(
+                "warning: --frames {}: too few frames for a 95 % interval (≥ {need} needed): no Δ gets a faster/slower verdict",
+                self.frames
+            ))
+        } else if self.frames == 1 && self.rounds < need {
+            Some(format!(
+                "warning: --frames 1 --rounds {}: the intervals of one frame resample its rounds, too few for a 95 % interval (≥ {need} needed): no Δ gets a faster/slower verdict",
+                self.rounds
+            ))
+        } else {
+            None
+        }
+    }
+
     /// The distributions, the heuristics and the frame size, checked (frames and rounds ≥ 1).
     pub fn parse(&self) -> Result<PairedRun, BoxError> {
         let kinds = RayKind::parse_list(&self.rays)?;

@@ -164,7 +164,7 @@ mod with_peers {
                 let _ = writeln!(
                     s,
                     "| {} | {} | {} {} | {} | {} | {:.1} ({:.1}–{:.1}) | {} |",
-                    r.scene,
+                    crate::text::md_cell(&r.scene),
                     r.triangles,
                     b.family,
                     b.builder,
@@ -186,7 +186,7 @@ mod with_peers {
                 let _ = writeln!(
                     s,
                     "| {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {} | {} | {} |",
-                    r.scene,
+                    crate::text::md_cell(&r.scene),
                     t.tree,
                     t.nodes,
                     t.leaves,
@@ -229,7 +229,7 @@ mod with_peers {
                     let _ = writeln!(
                         s,
                         "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {} | {} | {} |",
-                        r.scene,
+                        crate::text::md_cell(&r.scene),
                         k,
                         q.ray_count,
                         q.tree,
@@ -264,7 +264,7 @@ mod with_peers {
                     let _ = writeln!(
                         s,
                         "| {} | {} | {} | {} | {:.1} ({:.1}–{:.1}) | {:.2} | {} | {} | {:.4}% | {} | {} |",
-                        r.scene,
+                        crate::text::md_cell(&r.scene),
                         k,
                         x.ray_count,
                         x.variant,
@@ -370,7 +370,12 @@ mod with_peers {
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {} | {} | {} |",
-                r.scene, t1, t1b, t2, t3, t4
+                crate::text::md_cell(&r.scene),
+                t1,
+                t1b,
+                t2,
+                t3,
+                t4
             );
         }
         let _ = writeln!(s, "\n### Targets of issue 15 (build speed), per scene\n");
@@ -431,7 +436,15 @@ mod with_peers {
                 "one thread only".to_string()
             };
             let t3 = cell(samples("ours", "binned SIROH", 1), ours1, 1.10, true);
-            let _ = writeln!(s, "| {} | {} | {} | {} | {} |", r.scene, t1, t1api, t2, t3);
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} |",
+                crate::text::md_cell(&r.scene),
+                t1,
+                t1api,
+                t2,
+                t3
+            );
         }
         s
     }

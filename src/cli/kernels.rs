@@ -52,9 +52,12 @@ pub struct KernelRow {
     pub tris_per_ray: f64,
     /// Speed against the first kernel: Δ % (positive = faster) and its 95 % CI.
     pub delta_pct: f64,
-    /// Lower and upper CI bounds of `delta_pct`.
-    pub delta_ci_pct: (f64, f64),
-    /// The verdict ("faster", "slower", or "no difference resolved (±x %)").
+    /// Lower and upper CI bounds of `delta_pct` (`null` for the baseline and for a single paired
+    /// sample, which have no interval).
+    pub delta_ci_pct: Option<(f64, f64)>,
+    /// The verdict ("faster", "slower", "no difference resolved (±x %)", "baseline", or why there
+    /// is no 95 % interval: "one paired sample: noise not measured", "too few frames for a 95 %
+    /// interval (n = 3; ≥ 6 needed)").
     pub verdict: String,
     /// GPU ns of every interval: [frame][round].
     pub gpu_ns: Vec<Vec<f64>>,
@@ -93,6 +96,9 @@ pub fn run(args: &KernelsArgs) -> CliResult {
         args.paired.frames,
         args.paired.rounds
     );
+    if let Some(w) = args.paired.few_units_warning() {
+        eprintln!("{w}");
+    }
     let mut rows = Vec::new();
     for scene in &scenes {
         for &h in &heuristics {
@@ -183,8 +189,8 @@ pub fn run(args: &KernelsArgs) -> CliResult {
                         )
                     };
                     let (delta_pct, delta_ci_pct, verdict) = match &d {
-                        Some(d) => (d.fps_pct(), d.fps_ci_pct(), d.verdict()),
-                        None => (0.0, (0.0, 0.0), "baseline".to_string()),
+                        Some(d) => (d.fps_pct(), d.ci_pct(), d.verdict()),
+                        None => (0.0, None, "baseline".to_string()),
                     };
                     let n = ray_count.max(1) as f64;
                     rows.push(KernelRow {
@@ -208,9 +214,9 @@ pub fn run(args: &KernelsArgs) -> CliResult {
                     });
                     let r = rows.last().ok_or("no row")?;
                     println!(
-                        "  {:<12} {:>5} {:<8} {:<16} {:>8.3} ms {:>8.2} Mrays/s  nodes {:>6.2} tris {:>6.2}  Δ {:+.2} % [{:+.2}, {:+.2}] {}",
+                        "  {:<12} {:>5} {:<8} {:<16} {:>8.3} ms {:>8.2} Mrays/s  nodes {:>6.2} tris {:>6.2}  Δ {} {}",
                         r.scene, h.name(), kind.name(), r.kernel.name(), r.gpu_ms_median, r.mrays_per_s,
-                        r.nodes_per_ray, r.tris_per_ray, r.delta_pct, r.delta_ci_pct.0, r.delta_ci_pct.1, r.verdict
+                        r.nodes_per_ray, r.tris_per_ray, delta_cell(r), r.verdict
                     );
                 }
             }
@@ -224,9 +230,17 @@ pub fn run(args: &KernelsArgs) -> CliResult {
         );
         for r in &rows {
             md += &format!(
-                "| {} | {} | {} | {} | {:.3} | {:.2} | {:.2} | {:.2} | {:+.2} % [{:+.2}, {:+.2}] | {} |\n",
-                r.scene, r.heuristic.name(), r.rays.name(), r.kernel.name(), r.gpu_ms_median, r.mrays_per_s,
-                r.nodes_per_ray, r.tris_per_ray, r.delta_pct, r.delta_ci_pct.0, r.delta_ci_pct.1, r.verdict
+                "| {} | {} | {} | {} | {:.3} | {:.2} | {:.2} | {:.2} | {} | {} |\n",
+                crate::text::md_cell(&r.scene),
+                r.heuristic.name(),
+                r.rays.name(),
+                r.kernel.name(),
+                r.gpu_ms_median,
+                r.mrays_per_s,
+                r.nodes_per_ray,
+                r.tris_per_ray,
+                delta_cell(r),
+                crate::text::md_cell(&r.verdict)
             );
         }
         std::fs::write(path, md)
@@ -234,6 +248,16 @@ pub fn run(args: &KernelsArgs) -> CliResult {
     }
     super::common::check_validation(&gpu)?;
     Ok(())
+}
+
+/// "+1.23 % [+0.80, +1.66]"; "+1.23 % [–]" without an interval (a single paired sample); "–"
+/// for the baseline.
+fn delta_cell(r: &KernelRow) -> String {
+    match (r.verdict.as_str(), r.delta_ci_pct) {
+        ("baseline", _) => "–".into(),
+        (_, Some((lo, hi))) => format!("{:+.2} % [{lo:+.2}, {hi:+.2}]", r.delta_pct),
+        (_, None) => format!("{:+.2} % [–]", r.delta_pct),
+    }
 }
 
 /// Median of `v` (sorted in place), the accuracy module's interpolating quantile at 0.5.

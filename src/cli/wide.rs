@@ -43,24 +43,37 @@ pub struct WideArgs {
 pub struct DeltaCell {
     /// Δ speed in per cent (positive: faster).
     pub pct: f64,
-    /// Its 95 % interval.
-    pub ci_pct: (f64, f64),
-    /// "faster …", "slower …" or "no difference resolved (±x %)".
+    /// Its 95 % interval (`null` for a single paired sample, which has none).
+    pub ci_pct: Option<(f64, f64)>,
+    /// "faster …", "slower …", "no difference resolved (±x %)", or why there is no 95 %
+    /// interval ("one paired sample: noise not measured", "too few frames for a 95 % interval
+    /// (n = 3; ≥ 6 needed)").
     pub verdict: String,
+    /// The verdict as the tables print it beside the interval ("faster", "slower", …).
+    #[serde(skip)]
+    pub short_verdict: String,
 }
 
 impl DeltaCell {
     fn of(d: &stats::Delta) -> Self {
         Self {
             pct: d.fps_pct(),
-            ci_pct: d.fps_ci_pct(),
+            ci_pct: d.ci_pct(),
             verdict: d.verdict(),
+            short_verdict: d.short_verdict(),
         }
     }
 
+    /// "+1.23 % [+0.80, +1.66] faster", "+1.23 % [–] one paired sample: noise not measured", or
+    /// "–" where there is no such Δ.
     fn cell(this: &Option<Self>) -> String {
         match this {
-            Some(d) => format!("{:+.2} % [{:+.2}, {:+.2}]", d.pct, d.ci_pct.0, d.ci_pct.1),
+            Some(d) => match d.ci_pct {
+                Some((lo, hi)) => {
+                    format!("{:+.2} % [{lo:+.2}, {hi:+.2}] {}", d.pct, d.short_verdict)
+                }
+                None => format!("{:+.2} % [–] {}", d.pct, d.short_verdict),
+            },
             None => "–".into(),
         }
     }
@@ -115,6 +128,9 @@ struct Entry {
 /// Run `siroh wide`.
 pub fn run(args: &WideArgs) -> CliResult {
     let widths = Width::parse_list(&args.width)?;
+    if let Some(w) = args.paired.few_units_warning() {
+        eprintln!("{w}");
+    }
     if widths.is_empty() {
         return Err("--width: name at least one width".into());
     }
@@ -351,7 +367,7 @@ pub fn run(args: &WideArgs) -> CliResult {
         for r in &rows {
             md += &format!(
                 "| {} | {} | {} | {} | {:.3} | {:.2} | {:.2} | {:.2} | {:.1} | {:.3} | {} | {} |\n",
-                r.scene,
+                crate::text::md_cell(&r.scene),
                 r.heuristic.name(),
                 if r.compressed {
                     "8c".to_string()
@@ -365,8 +381,8 @@ pub fn run(args: &WideArgs) -> CliResult {
                 r.tris_per_ray,
                 r.node_bytes_per_triangle,
                 r.cost,
-                DeltaCell::cell(&r.vs_binary),
-                DeltaCell::cell(&r.vs_first_tree)
+                crate::text::md_cell(&DeltaCell::cell(&r.vs_binary)),
+                crate::text::md_cell(&DeltaCell::cell(&r.vs_first_tree))
             );
         }
         std::fs::write(path, md)

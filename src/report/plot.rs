@@ -126,8 +126,9 @@ pub fn grouped_bars(title: &str, y_label: &str, groups: &[String], series: &[Ser
 }
 
 /// A forest plot: one row per estimate, a dot at the value and a line over its interval, a dashed
-/// line at 0, x in `x_label` units. A row whose interval excludes 0 is drawn in the first colour
-/// (resolved), otherwise grey; a control row's dot is hollow.
+/// line at 0, x in `x_label` units. A resolved row (a 95 % interval that excludes 0) is drawn in
+/// the first colour, otherwise grey; a row without an interval (NaN) has no line; a control
+/// row's dot is hollow.
 pub fn forest(title: &str, x_label: &str, rows: &[ForestRow]) -> String {
     let n = rows.len().max(1);
     let (mut lo, mut hi) = (0.0f64, 0.0f64);
@@ -179,11 +180,7 @@ pub fn forest(title: &str, x_label: &str, rows: &[ForestRow]) -> String {
         let grey = RGBColor(150, 150, 150);
         for (i, r) in rows.iter().enumerate() {
             let y = n as f64 - i as f64 - 0.5;
-            let c = if r.ci.0 > 0.0 || r.ci.1 < 0.0 {
-                resolved
-            } else {
-                grey
-            };
+            let c = if r.resolved { resolved } else { grey };
             if r.ci.0.is_finite() && r.ci.1.is_finite() {
                 chart
                     .draw_series(std::iter::once(PathElement::new(
@@ -384,18 +381,21 @@ mod tests {
                 label: "sibenik primary siroh".into(),
                 value: 3.0,
                 ci: (1.0, 5.0),
+                resolved: true,
                 control: false,
             },
             ForestRow {
                 label: "sibenik primary A/A".into(),
                 value: 0.1,
                 ci: (-1.0, 1.2),
+                resolved: false,
                 control: true,
             },
             ForestRow {
                 label: "nan row".into(),
                 value: f64::NAN,
                 ci: (f64::NAN, f64::NAN),
+                resolved: false,
                 control: false,
             },
         ];

@@ -20,8 +20,10 @@ pub struct ForestRow {
     pub label: String,
     /// Point estimate.
     pub value: f64,
-    /// Interval (low, high).
+    /// Interval (low, high); NaN where there is none (a single paired sample).
     pub ci: (f64, f64),
+    /// Whether the difference is resolved (a 95 % interval that excludes 0): drawn in colour.
+    pub resolved: bool,
     /// A control row (drawn hollow and grey): what "no difference" looks like.
     pub control: bool,
 }
