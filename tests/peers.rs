@@ -434,12 +434,14 @@ mod with_peers {
             assert!(!r["samples_ms"].as_array().unwrap().is_empty(), "{r}");
             if r["variant"] != "Embree rtcIntersect1" {
                 let d = &r["vs_embree1"];
-                let (lo, m, hi) = (
-                    d["log_lo"].as_f64().unwrap(),
-                    d["log_ratio"].as_f64().unwrap(),
-                    d["log_hi"].as_f64().unwrap(),
-                );
-                assert!(lo <= m && m <= hi, "{r}");
+                let m = d["log_ratio"].as_f64().unwrap();
+                if d["samples"] == 1 {
+                    // One paired sample (`--repeat 1`, one frame) has no interval: null bounds.
+                    assert!(d["log_lo"].is_null() && d["log_hi"].is_null(), "{r}");
+                } else {
+                    let (lo, hi) = (d["log_lo"].as_f64().unwrap(), d["log_hi"].as_f64().unwrap());
+                    assert!(lo <= m && m <= hi, "{r}");
+                }
             }
             let a = &r["vs_reference"];
             let (n, bad) = (
