@@ -482,6 +482,7 @@ fn cornell_render_has_every_channel_and_sane_statistics() {
     let mean_cost = cost.iter().map(|&c| c as f64).sum::<f64>() / n as f64;
     assert!((p["mean_cost"].as_f64().unwrap() - mean_cost).abs() < 1e-9);
     assert!(out.contains(&format!("mean cost {mean_cost:.2}")), "{out}");
+    assert!(out.contains("sah tree, kernel watertight,"), "{out}");
     assert_eq!(j["shadow_rays"], hits);
     assert_eq!(j["ao_rays"], hits * 4);
     assert!(j["binary_tree"]["nodes"].as_u64().unwrap() > 1);

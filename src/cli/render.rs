@@ -339,7 +339,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
         gpu.info().name,
         first,
         if layout == Width::Binary {
-            String::new()
+            format!(", kernel {}", args.kernel)
         } else {
             format!(" collapsed to width {layout}")
         },
