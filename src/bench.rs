@@ -538,7 +538,8 @@ pub struct SceneResult {
     /// Timed rounds over the flight.
     pub rounds: usize,
     /// Why the rounds stopped: "target" (every interval within `target_ci_pct`), "budget" (another
-    /// round would pass `budget_s`) or "max-rounds".
+    /// round would pass `budget_s`), "max-rounds", or "too-few-frames" (2 to 5 frames: no number
+    /// of rounds gives a 95 % interval, so the fewest rounds, `--repeat`, are run).
     pub stopped: String,
     /// Seconds spent in the timed rounds (ray generation and paired dispatches; the counting pass
     /// of the first round excluded).
@@ -1159,6 +1160,12 @@ pub fn run_scene(
             stopped = "target";
             break;
         }
+        if (2..stats::MIN_INTERVAL_UNITS).contains(&cfg.frames) {
+            // No number of rounds makes an interval over 2 to 5 frames a 95 % one: stop at the
+            // fewest rounds asked for rather than spend the budget.
+            stopped = "too-few-frames";
+            break;
+        }
         if rounds >= cfg.max_rounds {
             stopped = "max-rounds";
             break;
@@ -1260,8 +1267,8 @@ pub fn all_deltas(timings: &[Timing], seed: u32) -> Vec<DeltaRow> {
 /// compares it with the target: a Δ from a single paired sample has no measured noise (its
 /// interval's zero width means nothing), and one from fewer than [`stats::MIN_INTERVAL_UNITS`]
 /// frames (or rounds of one frame) is not a 95 % interval, so each counts as infinitely wide and
-/// never meets a target (with 2 to 5 frames more rounds add no frame: the rounds then go on to
-/// `--budget-s` or `--max-rounds`).
+/// never meets a target (with 2 to 5 frames more rounds add no frame: the rounds then stop after
+/// `--repeat`, "too-few-frames").
 pub fn widest_half_width(deltas: &[DeltaRow]) -> f64 {
     deltas
         .iter()

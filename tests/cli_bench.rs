@@ -713,8 +713,10 @@ fn few_frames_and_single_samples_give_no_verdict() {
         assert_eq!(d["verdict"], few, "{d}");
         assert!(d["ci_lo_pct"].is_f64() && d["ci_hi_pct"].is_f64(), "{d}");
     }
-    // Two rounds of three frames never meet the target (not 95 % intervals): max-rounds.
-    assert_eq!(v["scenes"][0]["stopped"], "max-rounds");
+    // Three frames never give a 95 % interval, however many rounds: the bench stops at the
+    // fewest rounds asked for (`--repeat 2`), not at the budget.
+    assert_eq!(v["scenes"][0]["stopped"], "too-few-frames");
+    assert_eq!(v["scenes"][0]["rounds"], 2);
     let (stdout, _, v) = bench("1", "1");
     assert!(
         stdout.contains(" % [–] | one paired sample: noise not measured |"),

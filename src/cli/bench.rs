@@ -1052,7 +1052,7 @@ pub(crate) fn few_frames_warning(frames: usize, max_rounds: usize) -> Option<Str
     let need = crate::stats::MIN_INTERVAL_UNITS;
     if (2..need).contains(&frames) {
         Some(format!(
-            "warning: --frames {frames}: too few frames for a 95 % interval (≥ {need} needed): no Δ gets a faster/slower verdict, and no interval meets --target-ci (more rounds add no frame), so the rounds go on to --budget-s or --max-rounds"
+            "warning: --frames {frames}: too few frames for a 95 % interval (≥ {need} needed): no Δ gets a faster/slower verdict, and no interval meets --target-ci (more rounds add no frame), so the rounds stop after --repeat"
         ))
     } else if frames == 1 && max_rounds < need {
         Some(format!(
