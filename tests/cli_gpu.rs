@@ -134,6 +134,7 @@ fn rays_from_a_file_in_validate_and_bench() {
     let path = tmp("planted.npy");
     write_rays(&path, &rays).unwrap();
     let list = format!("primary,file:{}", path.display());
+    let json = tmp("planted-validate.json");
     let out = ok(&siroh(&[
         "validate",
         "room",
@@ -144,8 +145,18 @@ fn rays_from_a_file_in_validate_and_bench() {
         "--brute",
         "256",
         "--validation",
+        "--json",
+        json.to_str().unwrap(),
     ]));
     assert!(out.contains("all distributions agree"), "{out}");
+    // The JSON says how it was run and that it passed.
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["size"], "48x32");
+    assert_eq!(v["frame"], 0);
+    assert_eq!(v["brute_rays"], 256);
+    assert_eq!(v["kernel"], "watertight");
+    assert_eq!(v["passed"], true);
     assert!(
         out.contains(&format!(
             "{n} rays, 3 invalid (1 non-finite, 1 zero direction, 1 NaN bound"

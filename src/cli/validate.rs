@@ -476,10 +476,22 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             #[serde(skip_serializing_if = "Option::is_none")]
             ray_file: Option<crate::bench::RayFileInfo>,
             device: &'a crate::gpu::DeviceInfo,
+            /// The frame whose rays were checked, and the image size.
+            frame: usize,
+            frames: usize,
+            size: String,
+            /// The binary kernel checked and whether it had the f64 fallback.
+            kernel: KernelChoice,
+            fp64: bool,
+            /// Rays per distribution checked against the f64 brute force.
+            brute_rays: usize,
             width: u32,
             layout: Width,
             division: crate::gpu::rounding::DivisionProbe,
             exact_counters: bool,
+            /// Whether every ray check passed (the validation layer is checked after the JSON is
+            /// written: the exit status says both).
+            passed: bool,
             rows: &'a [ValidateRow],
         }
         let text = serde_json::to_string_pretty(&Report {
@@ -488,10 +500,17 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                 .as_ref()
                 .map(|f| crate::bench::RayFileInfo::new(&f.path, &f.rays)),
             device: gpu.info(),
+            frame: args.frame,
+            frames: args.frames,
+            size: format!("{width}x{height}"),
+            kernel,
+            fp64,
+            brute_rays: args.brute,
             width: layout.children(),
             layout,
             division,
             exact_counters,
+            passed: failed.is_empty() && checked > 0,
             rows: &rows,
         })?;
         std::fs::write(path, text + "\n")
