@@ -37,6 +37,11 @@ fn bits(r: &[Ray]) -> Vec<[u32; 8]> {
 /// The rays of `kind` for frame 3 of 16 at 24×16 of the room, as `siroh validate` makes them
 /// (secondaries from the SAH tree's CPU primary hits).
 fn expected(kind: RayKind) -> Vec<Ray> {
+    expected_seeded(kind, frame::DEFAULT_SEED)
+}
+
+/// [`expected`] with the generated sets seeded from `seed` (`frame::generate_seeded`).
+fn expected_seeded(kind: RayKind, seed: u32) -> Vec<Ray> {
     let scene = scene::load("room", None, LoadOptions::default()).unwrap();
     let spec = FrameSpec {
         frame: 3,
@@ -54,7 +59,8 @@ fn expected(kind: RayKind) -> Vec<Ray> {
         .iter()
         .map(|r| r.hit)
         .collect();
-    frame::generate(
+    frame::generate_seeded(
+        seed,
         kind,
         &scene,
         &scene.bounds(),
@@ -71,25 +77,7 @@ fn expected(kind: RayKind) -> Vec<Ray> {
 /// the JSON names the frame, size and seed.
 #[test]
 fn seed_makes_the_generated_sets_of_bench_seed() {
-    let scene = scene::load("room", None, LoadOptions::default()).unwrap();
-    let spec = FrameSpec {
-        frame: 3,
-        frames: 16,
-        width: 24,
-        height: 16,
-    };
-    let primary = frame::primary(&scene, &spec);
-    let want = frame::generate_seeded(
-        7,
-        RayKind::Interior,
-        &scene,
-        &scene.bounds(),
-        &spec,
-        &primary,
-        &[],
-        1,
-    )
-    .rays;
+    let want = expected_seeded(RayKind::Interior, 7);
     let path = tmp("interior-seed7.bin");
     let json = tmp("interior-seed7.json");
     ok(&siroh(&[
