@@ -227,6 +227,60 @@ pub struct TreeRow {
     pub ct: f64,
     /// C_I.
     pub ci: f64,
+    /// With `--width 4|8|8c`: the wide tree collapsed from this one, which is what was timed and
+    /// counted (the fields above describe the binary tree it was collapsed from). Absent for
+    /// binary runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wide: Option<WideTreeRow>,
+}
+
+/// The wide tree a `--width` run timed: its shape and its costs as the kernel traces it
+/// ([`WideTree::cost`]: for `8c` the decoded boxes and the split leaves' extra nodes), C_T per wide
+/// node and C_I per triangle, so that they compare with the rows' measured costs (which count wide
+/// nodes).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct WideTreeRow {
+    /// The layout: "4", "8" or "8c".
+    pub layout: Width,
+    /// Wide nodes (compressed nodes for `8c`, the split leaves' extra nodes included).
+    pub nodes: usize,
+    /// Leaves.
+    pub leaves: usize,
+    /// Depth of the deepest leaf (root = 0).
+    pub max_depth: u32,
+    /// Cost under SAH of the layout traced.
+    pub sah_cost: f64,
+    /// Cost under SIROH.
+    pub siroh_cost: f64,
+    /// Cost under the exact interior metric (`null` where the binary tree's was not priced).
+    #[serde(with = "crate::measures::nan_as_null")]
+    pub exact_cost: f64,
+}
+
+impl WideTreeRow {
+    /// The row of `w`, its exact cost priced only when `exact`.
+    pub fn of(w: &WideTree, ct: f64, ci: f64, exact: bool) -> Self {
+        let (nodes, leaves, max_depth) = match w.compressed_stats() {
+            Some(c) => (c.nodes, c.leaves, c.max_depth),
+            None => {
+                let s = w.wide().stats(false);
+                (s.nodes, s.leaves, s.max_depth)
+            }
+        };
+        Self {
+            layout: w.width(),
+            nodes,
+            leaves,
+            max_depth,
+            sah_cost: w.cost(Heuristic::Sah, ct, ci),
+            siroh_cost: w.cost(Heuristic::Siroh, ct, ci),
+            exact_cost: if exact {
+                w.cost(Heuristic::Exact, ct, ci)
+            } else {
+                f64::NAN
+            },
+        }
+    }
 }
 
 /// One tree, one distribution: SPEC §6 ROW fields. The timing fields are recomputed from the raw
@@ -609,6 +663,7 @@ fn tree_row(scene: &Scene, b: &BuiltTree, builds: &[f64]) -> TreeRow {
         rays_cost: b.stats.rays_cost,
         ct: b.cfg.ct,
         ci: b.cfg.ci,
+        wide: None,
     }
 }
 
@@ -794,7 +849,7 @@ pub fn run_scene(
     let wall = Instant::now();
     // Build every tree `build_repeats` times (median), keep the last.
     let mut built = Vec::new();
-    let mut trees = Vec::new();
+    let mut tree_rows = Vec::new();
     for &h in &cfg.heuristics {
         if let Some(t) = tree_file.filter(|t| t.file.heuristic == h) {
             let b = t.built(
@@ -807,7 +862,7 @@ pub fn run_scene(
             // Not built here: no build time.
             let mut row = tree_row(scene, &b, &[]);
             row.split = "file".into();
-            trees.push(row);
+            tree_rows.push(row);
             built.push(b);
             continue;
         }
@@ -828,7 +883,7 @@ pub fn run_scene(
             progress.tick();
         }
         let b = last.ok_or("no build")?;
-        trees.push(tree_row(scene, &b, &times));
+        tree_rows.push(tree_row(scene, &b, &times));
         built.push(b);
     }
     let nt = built.len();
@@ -926,6 +981,12 @@ pub fn run_scene(
                 &scene.triangles,
                 cfg.tree_width,
             )?;
+            tree_rows[i].wide = Some(WideTreeRow::of(
+                &wt,
+                b.cfg.ct,
+                b.cfg.ci,
+                b.stats.exact_cost.is_finite(),
+            ));
             trees.push(wt.upload(gpu, &entries[i])?);
             if i == 0 {
                 // The control: the baseline's wide tree again, in buffers of its own.
@@ -1189,7 +1250,7 @@ pub fn run_scene(
                 (a.nodes as f64 / n, a.tris as f64 / n)
             };
             rows.push(BenchRow {
-                tree: trees[t].clone(),
+                tree: tree_rows[t].clone(),
                 rays: kind,
                 ray_count: a.rays,
                 frames: cfg.frames,
@@ -1213,7 +1274,7 @@ pub fn run_scene(
     }
     let mut result = SceneResult {
         scene: scene.name.clone(),
-        trees,
+        trees: tree_rows,
         rows,
         deltas: Vec::new(),
         timings,
@@ -1346,7 +1407,12 @@ pub fn recompute(r: &mut SceneResult, seed: u32) {
         row.gpu_ms_min = or_nan(s.min);
         row.gpu_ms_max = or_nan(s.max);
         row.mrays_per_s = or_nan(rays_per_frame / (s.median * 1e-3) / 1e6);
-        row.fps = or_nan(1e3 / s.median);
+        // SPEC §6: frames per second of the primary-ray frame; other distributions have none.
+        row.fps = if row.rays == RayKind::Primary {
+            or_nan(1e3 / s.median)
+        } else {
+            f64::NAN
+        };
         let d = r
             .deltas
             .iter()
@@ -1396,6 +1462,7 @@ pub(crate) mod tests {
             rays_cost: None,
             ct: 1.0,
             ci: 1.0,
+            wide: None,
         }
     }
 

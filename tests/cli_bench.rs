@@ -146,7 +146,6 @@ fn short_bench_writes_every_field() {
         "gpu_ms_min",
         "gpu_ms_max",
         "mrays_per_s",
-        "fps",
         "nodes_per_ray",
         "tris_per_ray",
     ];
@@ -159,7 +158,6 @@ fn short_bench_writes_every_field() {
             "gpu_ms_min",
             "gpu_ms_max",
             "mrays_per_s",
-            "fps",
             "nodes_per_ray",
             "build_ms",
             "sah_cost",
@@ -177,6 +175,14 @@ fn short_bench_writes_every_field() {
         assert!(lo <= med && med <= hi);
         assert_eq!(r["frames"], 2);
         assert_eq!(r["repeats"], 2);
+        // SPEC §6: FPS of the primary-ray frame only; no binary run has a wide tree.
+        match r["rays"].as_str().unwrap() {
+            "primary" => {
+                assert!((r["fps"].as_f64().unwrap() - 1e3 / med).abs() < 1e-6 * (1e3 / med))
+            }
+            _ => assert!(r["fps"].is_null(), "{r}"),
+        }
+        assert!(r.get("wide").is_none(), "{r}");
     }
     // The same rays for both trees.
     for kind in ["primary", "shadow", "ao", "diffuse", "interior", "exterior"] {
@@ -368,7 +374,37 @@ fn bench_times_wide_trees() {
                 "width {w}: {r}\n{b}"
             );
             assert_eq!(r["overflowed"], 0);
+            // The tree fields stay the binary tree's; `wide` describes the tree timed, and the
+            // Markdown's predicted costs are its costs.
+            assert_eq!((&r["nodes"], &r["sah_cost"]), (&b["nodes"], &b["sah_cost"]));
+            let wide = &r["wide"];
+            assert_eq!(wide["layout"], w, "{r}");
+            assert!(wide["nodes"].as_u64().unwrap() < r["nodes"].as_u64().unwrap() / 2);
+            for c in ["sah_cost", "siroh_cost", "exact_cost"] {
+                let (x, y) = (wide[c].as_f64().unwrap(), r[c].as_f64().unwrap());
+                assert!(x > 0.0 && x < y, "{c}: wide {x} against binary {y}");
+            }
+            let row = md
+                .lines()
+                .find(|l| {
+                    l.starts_with(&format!(
+                        "| room | {} | {} |",
+                        r["rays"].as_str().unwrap(),
+                        r["heuristic"].as_str().unwrap()
+                    ))
+                })
+                .unwrap();
+            assert!(
+                row.ends_with(&format!(
+                    "| {:.2} | {:.2} | {:.2} |",
+                    wide["sah_cost"].as_f64().unwrap(),
+                    wide["siroh_cost"].as_f64().unwrap(),
+                    wide["exact_cost"].as_f64().unwrap()
+                )),
+                "{row}"
+            );
         }
+        assert!(md.contains("The trees timed"), "{md}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

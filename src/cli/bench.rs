@@ -507,7 +507,7 @@ pub fn markdown(
     for f in failed {
         let _ = writeln!(s, "\n**Failed: {}**: {}", md(&f.scene), md(&f.error));
     }
-    let _ = writeln!(s, "\nPer distribution (GPU ms per frame: median over rounds of the mean over the flight, min–max over rounds, per dispatch; k = dispatches per timed interval; nodes and triangles per ray from the counting pass; measured cost = C_T·nodes + C_I·tris; predicted costs from each metric):\n");
+    let _ = writeln!(s, "\nPer distribution (GPU ms per frame: median over rounds of the mean over the flight, min–max over rounds, per dispatch; k = dispatches per timed interval; nodes and triangles per ray from the counting pass; measured cost = C_T·nodes + C_I·tris; predicted costs from each metric, of the tree timed (with `--width`: the wide tree, C_T per wide node)):\n");
     let _ = writeln!(s, "| Scene | rays | tree | k | rays/frame | GPU ms/frame (min–max) | Mrays/s | Δ FPS vs {} [95 % CI] | verdict | nodes/ray | tris/ray | measured cost | pred. SAH | pred. SIROH | pred. exact |", base.name());
     let _ = writeln!(
         s,
@@ -526,6 +526,11 @@ pub fn markdown(
                     Some(d) => (d.delta.cell(), short_verdict(d)),
                     None => ("–".into(), "–".into()),
                 };
+                // The costs of the tree timed: with `--width`, the wide tree's.
+                let pred = match &x.tree.wide {
+                    Some(w) => (w.sah_cost, w.siroh_cost, w.exact_cost),
+                    None => (x.tree.sah_cost, x.tree.siroh_cost, x.tree.exact_cost),
+                };
                 let _ = writeln!(
                     s,
                     "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} |",
@@ -541,9 +546,9 @@ pub fn markdown(
                     num(x.nodes_per_ray, 2),
                     num(x.tris_per_ray, 2),
                     num(x.measured_cost, 2),
-                    x.tree.sah_cost,
-                    x.tree.siroh_cost,
-                    x.tree.exact_cost
+                    pred.0,
+                    pred.1,
+                    pred.2
                 );
             }
             if let (Some(t), Some(d)) = (timing, r.deltas.iter().find(|d| d.rays == k && d.control))
@@ -563,6 +568,7 @@ pub fn markdown(
             }
         }
     }
+    wide_table(&mut s, results);
     measures_table(&mut s, results);
     let _ = writeln!(
         s,
@@ -582,6 +588,40 @@ pub fn markdown(
             .join("; ")
     );
     s
+}
+
+/// With `--width`: the wide trees timed beside the binary trees they were collapsed from
+/// (nothing for a binary run).
+fn wide_table(s: &mut String, results: &[SceneResult]) {
+    let rows: Vec<_> = results
+        .iter()
+        .flat_map(|r| r.trees.iter())
+        .filter_map(|t| t.wide.as_ref().map(|w| (t, w)))
+        .collect();
+    if rows.is_empty() {
+        return;
+    }
+    let _ = writeln!(s, "\nThe trees timed: each binary tree collapsed to the wide layout (costs with C_T per wide node and C_I per triangle, as the kernel traces the layout: for 8c the decoded boxes and the split leaves' extra nodes; the per-distribution table's predicted costs are these):\n");
+    let _ = writeln!(s, "| Scene | tree | layout | nodes | leaves | max depth | SAH cost | SIROH cost | exact cost | binary nodes | binary SAH cost | binary SIROH cost |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for (t, w) in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} | {} | {:.3} | {:.3} |",
+            md(&t.scene),
+            t.heuristic,
+            w.layout,
+            w.nodes,
+            w.leaves,
+            w.max_depth,
+            w.sah_cost,
+            w.siroh_cost,
+            num(w.exact_cost, 3),
+            t.nodes,
+            t.sah_cost,
+            t.siroh_cost
+        );
+    }
 }
 
 /// The EPO and ray-set cost of every tree (nothing when no scene has them: JSON from before).
@@ -625,7 +665,7 @@ fn measures_table(s: &mut String, results: &[SceneResult]) {
 
 fn csv(rows: &[&BenchRow]) -> String {
     let mut s = String::from(
-        "scene,triangles,heuristic,split,nodes,leaves,max_depth,build_ms,build_ms_min,build_ms_max,sah_cost,siroh_cost,exact_cost,ct,ci,rays,ray_count,frames,repeats,gpu_ms_median,gpu_ms_min,gpu_ms_max,mrays_per_s,fps,nodes_per_ray,tris_per_ray,measured_cost,kernel,delta_fps_pct,delta_ci_lo_pct,delta_ci_hi_pct\n",
+        "scene,triangles,heuristic,split,nodes,leaves,max_depth,build_ms,build_ms_min,build_ms_max,sah_cost,siroh_cost,exact_cost,ct,ci,rays,ray_count,frames,repeats,gpu_ms_median,gpu_ms_min,gpu_ms_max,mrays_per_s,fps,nodes_per_ray,tris_per_ray,measured_cost,kernel,delta_fps_pct,delta_ci_lo_pct,delta_ci_hi_pct,width,wide_nodes,wide_leaves,wide_max_depth,wide_sah_cost,wide_siroh_cost,wide_exact_cost\n",
     );
     // Undefined figures (NaN: no rays, no build time; None: no Δ) are empty fields; text fields
     // are quoted where they hold a comma or a quote (RFC 4180).
@@ -640,9 +680,23 @@ fn csv(rows: &[&BenchRow]) -> String {
     use crate::text::csv_field as q;
     for r in rows {
         let t = &r.tree;
+        // The wide tree timed (`--width`); a binary run: width 2 and the rest empty.
+        let wide = match &t.wide {
+            Some(w) => format!(
+                "{},{},{},{},{:.6},{:.6},{}",
+                w.layout,
+                w.nodes,
+                w.leaves,
+                w.max_depth,
+                w.sah_cost,
+                w.siroh_cost,
+                f(w.exact_cost, 6)
+            ),
+            None => "2,,,,,,".into(),
+        };
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{:.6},{:.6},{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{:.6},{:.6},{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{wide}",
             q(&t.scene), t.triangles, t.heuristic, q(&t.split), t.nodes, t.leaves, t.max_depth, f(t.build_ms, 3), f(t.build_ms_min, 3), f(t.build_ms_max, 3),
             t.sah_cost, t.siroh_cost, t.exact_cost, t.ct, t.ci, r.rays, r.ray_count, r.frames, r.repeats, f(r.gpu_ms_median, 4), f(r.gpu_ms_min, 4),
             f(r.gpu_ms_max, 4), f(r.mrays_per_s, 4), f(r.fps, 4), f(r.nodes_per_ray, 4), f(r.tris_per_ray, 4), f(r.measured_cost, 4), r.kernel,
