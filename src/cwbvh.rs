@@ -389,8 +389,13 @@ impl CwBvh {
             let nb = src.bounds[s];
             let slots = assign_slots(nb, kids);
             let boxes: Vec<Aabb> = kids.iter().map(|k| k.0).collect();
-            let (exp, q) = quantize(nb, &boxes)
-                .ok_or_else(|| format!("a node box {nb:?} cannot be quantized (not finite)"))?;
+            let (exp, q) = quantize(nb, &boxes).ok_or_else(|| {
+                format!(
+                    "a node box {}..{} cannot be quantized (not finite)",
+                    crate::text::point(nb.min.to_array()),
+                    crate::text::point(nb.max.to_array())
+                )
+            })?;
             let mut node = GpuCwNode::zeroed();
             node.origin = nb.min.to_array();
             node.exp = exp;

@@ -13,6 +13,21 @@ pub fn compact(x: f64) -> String {
     }
 }
 
+/// A point or box corner as `(x, y, z)`, each coordinate in the f32's own shortest round-trip
+/// form (`0.1`, not `0.10000000149011612`; scientific outside [1e-4, 1e6); `NaN`, `inf`), for
+/// messages that quote geometry (not Rust's `Vec3(…)` debug form).
+pub fn point(v: [f32; 3]) -> String {
+    let c = |x: f32| {
+        let a = x.abs();
+        if !x.is_finite() || a == 0.0 || (1e-4..1e6).contains(&a) {
+            format!("{x}")
+        } else {
+            format!("{x:e}")
+        }
+    };
+    format!("({}, {}, {})", c(v[0]), c(v[1]), c(v[2]))
+}
+
 /// `s` with every control character (C0, DEL, C1) written as an escape (`\0`, `\t`, `\r`, `\n`,
 /// else `\x1b` or `\u{85}`), so quoted input cannot break or garble the line it is quoted in.
 pub fn escape_control(s: &str) -> String {
@@ -78,6 +93,17 @@ pub fn md_cell(s: &str) -> std::borrow::Cow<'_, str> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn points_are_short_and_exact() {
+        assert_eq!(super::point([0.0, 2.5, -3.0]), "(0, 2.5, -3)");
+        assert_eq!(super::point([0.1, 1e-7, 3e9]), "(0.1, 1e-7, 3e9)");
+        assert_eq!(
+            super::point([f32::NAN, f32::INFINITY, -f32::INFINITY]),
+            "(NaN, inf, -inf)"
+        );
+        assert_eq!(super::point([-0.0, 1e6, 0.0001]), "(-0, 1e6, 0.0001)");
+    }
+
     use super::*;
 
     /// Fields and cells that hold the separators are quoted or escaped; plain ones are untouched.

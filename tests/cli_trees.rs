@@ -60,6 +60,26 @@ fn build_out_then_tree_reads_back_the_identical_tree() {
         assert_eq!(got.bvh.prim_order, want.prim_order, "{name}");
         let read = ok(&siroh(&["build", "room", "--tree", p]));
         assert!(read.contains(&format!("tree: {h} file")), "{read}");
+        // Not built here: no build time, in the text or the JSON.
+        assert!(
+            read.contains("read from a tree file (not built here)"),
+            "{read}"
+        );
+        assert!(!read.contains("built in"), "{read}");
+        let json = tmp(&format!("{name}.report.json"));
+        ok(&siroh(&[
+            "build",
+            "room",
+            "--tree",
+            p,
+            "--no-measures",
+            "--json",
+            json.to_str().unwrap(),
+        ]));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert!(v["build_ms"].is_null(), "{v}");
+        assert_eq!(v["split"], "file");
         assert_eq!(costs(&read), costs(&built), "{name}");
         // --tree with --out converts; the content is unchanged.
         let other = tmp(&format!(

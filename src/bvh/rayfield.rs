@@ -47,6 +47,12 @@ use serde::{Deserialize, Serialize};
 use super::box3::Box3;
 use super::metric::p_sah;
 
+/// `(x, y, z)` in [`crate::text::compact`] form, for messages.
+fn point64(v: DVec3) -> String {
+    use crate::text::compact;
+    format!("({}, {}, {})", compact(v.x), compact(v.y), compact(v.z))
+}
+
 /// A ray's segment: from `a` to `b`, with weight `w` (≥ 0, finite).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Segment {
@@ -226,8 +232,9 @@ impl RayField {
         cfg.check()?;
         if !scene.is_finite() || scene.is_empty() {
             return Err(format!(
-                "fitted metric: the scene box {:?}..{:?} is empty or not finite",
-                scene.lo, scene.hi
+                "fitted metric: the scene box {}..{} is empty or not finite",
+                point64(scene.lo),
+                point64(scene.hi)
             ));
         }
         let (grid, widened) = scene.thickened_axes();
@@ -258,8 +265,10 @@ impl RayField {
         for (i, s) in segments.iter().enumerate() {
             if !(s.a.is_finite() && s.b.is_finite() && s.w.is_finite() && s.w >= 0.0) {
                 return Err(format!(
-                    "fitted metric: segment {i} ({:?} -> {:?}, weight {}) is not finite",
-                    s.a, s.b, s.w
+                    "fitted metric: segment {i} ({} -> {}, weight {}) is not finite",
+                    point64(s.a),
+                    point64(s.b),
+                    crate::text::compact(s.w)
                 ));
             }
             let mut d = s.b - s.a;

@@ -489,8 +489,12 @@ fn check_prim(index: usize, b: &Aabb, c: Vec3) -> Result<(), BvhError> {
     if b.is_empty() || !b.min.is_finite() || !b.max.is_finite() || !c.is_finite() {
         return Err(BvhError::BadPrimitive {
             index,
-            bounds: format!("{:?}..{:?}", b.min, b.max),
-            centroid: format!("{c:?}"),
+            bounds: format!(
+                "{}..{}",
+                crate::text::point(b.min.to_array()),
+                crate::text::point(b.max.to_array())
+            ),
+            centroid: crate::text::point(c.to_array()),
         });
     }
     Ok(())

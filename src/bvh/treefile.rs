@@ -408,9 +408,9 @@ fn check_structure(nodes: &[BvhNode], n_prims: usize) -> Result<(), String> {
         let finite = b.min.is_finite() && b.max.is_finite();
         if !finite || b.min.cmpgt(b.max).any() {
             return Err(format!(
-                "node {i}: box min {:?} max {:?} is not finite or has min > max",
-                b.min.to_array(),
-                b.max.to_array()
+                "node {i}: box min {} max {} is not finite or has min > max",
+                crate::text::point(b.min.to_array()),
+                crate::text::point(b.max.to_array())
             ));
         }
         match node.kind {

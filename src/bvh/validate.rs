@@ -73,9 +73,13 @@ impl Bvh {
                 }
             };
             if union != node.bounds {
+                use crate::text::point;
                 return Err(format!(
-                    "node {i}: box {:?}..{:?} is not tight (union {:?}..{:?})",
-                    node.bounds.min, node.bounds.max, union.min, union.max
+                    "node {i}: box {}..{} is not tight (the union of its contents is {}..{})",
+                    point(node.bounds.min.to_array()),
+                    point(node.bounds.max.to_array()),
+                    point(union.min.to_array()),
+                    point(union.max.to_array())
                 ));
             }
         }

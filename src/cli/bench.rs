@@ -967,12 +967,16 @@ pub fn run(args: &BenchArgs) -> CliResult {
         .into());
     }
     println!(
-        "bench on {} ({}, driver {}): {} scene(s), trees {:?}{}, rays {:?}, kernel {}{}",
+        "bench on {} ({}, driver {}): {} scene(s), trees {}{}, rays {}, kernel {}{}",
         info.name,
         info.device_type,
         info.driver,
         names.len(),
-        cfg.heuristics.iter().map(|h| h.name()).collect::<Vec<_>>(),
+        cfg.heuristics
+            .iter()
+            .map(|h| h.name())
+            .collect::<Vec<_>>()
+            .join(", "),
         match (base.optimize, base.lookahead) {
             (true, 0) => format!(" (optimized, {} effort)", base.optimize_effort),
             (false, 0) => String::new(),
@@ -985,7 +989,11 @@ pub fn run(args: &BenchArgs) -> CliResult {
                 }
             ),
         },
-        cfg.rays.iter().map(|k| k.name()).collect::<Vec<_>>(),
+        cfg.rays
+            .iter()
+            .map(|k| k.name())
+            .collect::<Vec<_>>()
+            .join(", "),
         cfg.kernel,
         if cfg.tree_width == Width::Binary {
             String::new()

@@ -108,7 +108,9 @@ pub struct BuildReport {
     pub leaves: usize,
     /// Deepest node (root = 0).
     pub max_depth: u32,
-    /// Build time, milliseconds (the builder alone, optimizer included; not loading, not pricing).
+    /// Build time, milliseconds (the builder alone, optimizer included; not loading, not pricing);
+    /// NaN, `null` in JSON, for a tree read from a file (`--tree`: not built here).
+    #[serde(with = "crate::measures::nan_as_null")]
     pub build_ms: f64,
     /// Whether the optimizer ran.
     pub optimize: bool,
@@ -310,6 +312,7 @@ pub fn build_report(
     if args.tree.is_some() {
         report.split = split;
         report.bins = None;
+        report.build_ms = f64::NAN;
     }
     let widths = Width::parse_list(&args.width)?;
     if !args.no_measures || !widths.is_empty() {
@@ -372,7 +375,7 @@ pub fn summary(r: &BuildReport) -> String {
         .collect();
     format!(
         "scene {}: {} triangles ({} read, {} zero-area dropped, {} objects{}), loaded in {:.1} ms\n\
-         tree: {} {}{bins}{}, ct {} ci {}: {} nodes, {} leaves, max depth {}, built in {:.1} ms\n\
+         tree: {} {}{bins}{}, ct {} ci {}: {} nodes, {} leaves, max depth {}, {}\n\
          cost: sah {:.4}  siroh {:.4}  exact {}{}  (priced in {:.1} ms)\n\
          leaf sizes (size:count): {}{}{}",
         r.scene,
@@ -400,7 +403,11 @@ pub fn summary(r: &BuildReport) -> String {
         r.nodes,
         r.leaves,
         r.max_depth,
-        r.build_ms,
+        if r.build_ms.is_finite() {
+            format!("built in {:.1} ms", r.build_ms)
+        } else {
+            "read from a tree file (not built here)".to_string()
+        },
         r.sah_cost,
         r.siroh_cost,
         r.exact_cost
