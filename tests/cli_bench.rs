@@ -684,6 +684,81 @@ fn missing_figures_and_odd_names() {
     );
     assert_eq!(std::fs::read_to_string(&md2).unwrap(), text);
     assert_eq!(std::fs::read_to_string(&csv2).unwrap(), table);
+    // kernels and wide: the shadow rows traced nothing, so they have no time, speed, counts or
+    // Δ (null, "–"), and the primary rows keep theirs.
+    for cmd in ["kernels", "wide"] {
+        let (json, md) = (
+            dir.join(format!("{cmd}.json")),
+            dir.join(format!("{cmd}.md")),
+        );
+        let mut args = vec![
+            cmd,
+            s,
+            "--frames",
+            "1",
+            "--rounds",
+            "1",
+            "--size",
+            "4x4",
+            "--rays",
+            "primary,shadow",
+            "--heuristic",
+            "sah",
+            "--json",
+            json.to_str().unwrap(),
+            "--md",
+            md.to_str().unwrap(),
+        ];
+        if cmd == "kernels" {
+            args.extend(["--kernels", "watertight,while-while"]);
+        } else {
+            args.extend(["--width", "2,4"]);
+        }
+        let out = siroh(&args);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{cmd}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let rows = v["rows"].as_array().unwrap();
+        assert_eq!(rows.len(), 4, "{cmd}: {v}");
+        for r in rows {
+            let shadow = r["rays"] == "shadow";
+            assert_eq!(r["ray_count"] == 0, shadow, "{cmd}: {r}");
+            for f in [
+                "gpu_ms_median",
+                "mrays_per_s",
+                "nodes_per_ray",
+                "tris_per_ray",
+            ] {
+                assert_eq!(r[f].is_null(), shadow, "{cmd} {f}: {r}");
+            }
+            if cmd == "kernels" && shadow {
+                assert_eq!(r["verdict"], "no rays traced", "{r}");
+                assert!(
+                    r["delta_ci_pct"].is_null() && r["delta_pct"].is_null(),
+                    "{r}"
+                );
+            }
+            if cmd == "wide" && shadow {
+                assert!(
+                    r["vs_binary"].is_null() && r["vs_first_tree"].is_null(),
+                    "{r}"
+                );
+            }
+        }
+        let md = std::fs::read_to_string(&md).unwrap();
+        for table in [md.as_str(), &stdout] {
+            let lines: Vec<&str> = table.lines().filter(|l| l.contains("shadow")).collect();
+            assert_eq!(lines.len(), 2, "{cmd}: {table}");
+            for l in lines {
+                assert!(!l.contains("0.00") && l.contains('–'), "{cmd}: {l}");
+            }
+        }
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -146,7 +146,11 @@ impl FromStr for SplitSearch {
 
 /// Builder settings. Defaults: SAH, binned with [`DEFAULT_BINS`] bins, `ct = 1`, `ci = 1`,
 /// `min_leaf = 1`, `max_leaf = 8`, `max_depth =` [`MAX_DEPTH`].
+///
+/// In JSON `optimize_effort` is `null` when `optimize` is not set (no effort applies), as every
+/// report writes it; `null` or a missing field reads as the default.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(into = "BuildConfigJson")]
 pub struct BuildConfig {
     /// Cost metric.
     pub heuristic: Heuristic,
@@ -170,7 +174,7 @@ pub struct BuildConfig {
     #[serde(default)]
     pub optimize: bool,
     /// How hard the optimizer works when `optimize` is set ([`Effort`]).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "effort_or_null")]
     pub optimize_effort: Effort,
     /// The fitted metric's field, required when `heuristic` is [`Heuristic::Rays`] (ignored by
     /// the other metrics). Not serialized: reports write its [`RayField::info`].
@@ -188,6 +192,44 @@ pub struct BuildConfig {
     /// exact metric; see README "Commands" and `lookahead.rs`).
     #[serde(default)]
     pub lookahead: u32,
+}
+
+/// [`BuildConfig`] as written: the effort `null` when the optimizer does not run.
+#[derive(Serialize)]
+struct BuildConfigJson {
+    heuristic: Heuristic,
+    split: SplitSearch,
+    ct: f64,
+    ci: f64,
+    min_leaf: u32,
+    max_leaf: u32,
+    max_depth: u32,
+    optimize: bool,
+    optimize_effort: Option<Effort>,
+    exact_everywhere: bool,
+    lookahead: u32,
+}
+
+impl From<BuildConfig> for BuildConfigJson {
+    fn from(c: BuildConfig) -> Self {
+        Self {
+            heuristic: c.heuristic,
+            split: c.split,
+            ct: c.ct,
+            ci: c.ci,
+            min_leaf: c.min_leaf,
+            max_leaf: c.max_leaf,
+            max_depth: c.max_depth,
+            optimize: c.optimize,
+            optimize_effort: c.optimize.then_some(c.optimize_effort),
+            exact_everywhere: c.exact_everywhere,
+            lookahead: c.lookahead,
+        }
+    }
+}
+
+fn effort_or_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Effort, D::Error> {
+    Ok(Option::<Effort>::deserialize(d)?.unwrap_or_default())
 }
 
 /// The range of the costs C_T (`ct`, which may also be 0) and C_I (`ci`): only their ratio

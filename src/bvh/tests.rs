@@ -1471,3 +1471,25 @@ fn subnormal_centroid_spreads_build_valid_trees() {
         }
     }
 }
+
+/// A configuration's JSON names an optimizer effort only when the optimizer runs (`null`
+/// otherwise, as every report writes it), and reads back the same, `null` or missing as default.
+#[test]
+fn build_config_json_names_an_effort_only_when_optimizing() {
+    let plain = BuildConfig::default();
+    let v = serde_json::to_value(plain).unwrap();
+    assert!(v["optimize_effort"].is_null(), "{v}");
+    assert_eq!(v["optimize"], false);
+    assert_eq!(serde_json::from_value::<BuildConfig>(v).unwrap(), plain);
+    let fast = BuildConfig {
+        optimize: true,
+        optimize_effort: Effort::Fast,
+        ..plain
+    };
+    let v = serde_json::to_value(fast).unwrap();
+    assert_eq!(v["optimize_effort"], "fast");
+    assert_eq!(serde_json::from_value::<BuildConfig>(v).unwrap(), fast);
+    let mut v = serde_json::to_value(plain).unwrap();
+    v.as_object_mut().unwrap().remove("optimize_effort");
+    assert_eq!(serde_json::from_value::<BuildConfig>(v).unwrap(), plain);
+}

@@ -42,15 +42,23 @@ pub struct KernelRow {
     pub kernel: KernelChoice,
     /// Rays per frame, summed over frames.
     pub ray_count: u64,
-    /// Median GPU ms per frame.
+    /// Median GPU ms per frame. A distribution that traced no ray (`ray_count` 0: shadow rays
+    /// when every primary ray missed) has no time, speed, counts per ray or Δ: NaN, `null` in
+    /// JSON, "–" in the tables, verdict "no rays traced".
+    #[serde(with = "crate::measures::nan_as_null")]
     pub gpu_ms_median: f64,
     /// Rays per second at the median, millions.
+    #[serde(with = "crate::measures::nan_as_null")]
     pub mrays_per_s: f64,
     /// Nodes visited and triangles tested per ray by this kernel's loop.
+    #[serde(with = "crate::measures::nan_as_null")]
     pub nodes_per_ray: f64,
     /// Triangles tested per ray.
+    #[serde(with = "crate::measures::nan_as_null")]
     pub tris_per_ray: f64,
-    /// Speed against the first kernel: Δ % (positive = faster) and its 95 % CI.
+    /// Speed against the first kernel: Δ % (positive = faster) and its 95 % CI (0 for the
+    /// baseline).
+    #[serde(with = "crate::measures::nan_as_null")]
     pub delta_pct: f64,
     /// Lower and upper CI bounds of `delta_pct` (`null` for the baseline and for a single paired
     /// sample, which have no interval).
@@ -189,9 +197,12 @@ pub fn run(args: &KernelsArgs) -> CliResult {
                         )
                     };
                     let (delta_pct, delta_ci_pct, verdict) = match &d {
+                        _ if ray_count == 0 => (f64::NAN, None, NO_RAYS.to_string()),
                         Some(d) => (d.fps_pct(), d.ci_pct(), d.verdict()),
                         None => (0.0, None, "baseline".to_string()),
                     };
+                    // Nothing traced: no time, speed or count per ray.
+                    let or_nan = |x: f64| if ray_count > 0 { x } else { f64::NAN };
                     let n = ray_count.max(1) as f64;
                     rows.push(KernelRow {
                         scene: scene.name.clone(),
@@ -199,14 +210,14 @@ pub fn run(args: &KernelsArgs) -> CliResult {
                         rays: kind,
                         kernel: kernels[e],
                         ray_count,
-                        gpu_ms_median: med_ms,
-                        mrays_per_s: if med_ms > 0.0 {
+                        gpu_ms_median: or_nan(med_ms),
+                        mrays_per_s: or_nan(if med_ms > 0.0 {
                             rays_per_frame / (med_ms * 1e3)
                         } else {
-                            0.0
-                        },
-                        nodes_per_ray: counts[e].0 as f64 / n,
-                        tris_per_ray: counts[e].1 as f64 / n,
+                            f64::NAN
+                        }),
+                        nodes_per_ray: or_nan(counts[e].0 as f64 / n),
+                        tris_per_ray: or_nan(counts[e].1 as f64 / n),
                         delta_pct,
                         delta_ci_pct,
                         verdict,
@@ -214,9 +225,9 @@ pub fn run(args: &KernelsArgs) -> CliResult {
                     });
                     let r = rows.last().ok_or("no row")?;
                     println!(
-                        "  {:<12} {:>5} {:<8} {:<16} {:>8.3} ms {:>8.2} Mrays/s  nodes {:>6.2} tris {:>6.2}  Δ {} {}",
-                        r.scene, h.name(), kind.name(), r.kernel.name(), r.gpu_ms_median, r.mrays_per_s,
-                        r.nodes_per_ray, r.tris_per_ray, delta_cell(r), r.verdict
+                        "  {:<12} {:>5} {:<8} {:<16} {:>8} ms {:>8} Mrays/s  nodes {:>6} tris {:>6}  Δ {} {}",
+                        r.scene, h.name(), kind.name(), r.kernel.name(), num(r.gpu_ms_median, 3), num(r.mrays_per_s, 2),
+                        num(r.nodes_per_ray, 2), num(r.tris_per_ray, 2), delta_cell(r), r.verdict
                     );
                 }
             }
@@ -230,15 +241,15 @@ pub fn run(args: &KernelsArgs) -> CliResult {
         );
         for r in &rows {
             md += &format!(
-                "| {} | {} | {} | {} | {:.3} | {:.2} | {:.2} | {:.2} | {} | {} |\n",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                 crate::text::md_cell(&r.scene),
                 r.heuristic.name(),
                 r.rays.name(),
                 r.kernel.name(),
-                r.gpu_ms_median,
-                r.mrays_per_s,
-                r.nodes_per_ray,
-                r.tris_per_ray,
+                num(r.gpu_ms_median, 3),
+                num(r.mrays_per_s, 2),
+                num(r.nodes_per_ray, 2),
+                num(r.tris_per_ray, 2),
                 delta_cell(r),
                 crate::text::md_cell(&r.verdict)
             );
@@ -254,10 +265,18 @@ pub fn run(args: &KernelsArgs) -> CliResult {
 /// for the baseline.
 fn delta_cell(r: &KernelRow) -> String {
     match (r.verdict.as_str(), r.delta_ci_pct) {
-        ("baseline", _) => "–".into(),
+        ("baseline", _) | (NO_RAYS, _) => "–".into(),
         (_, Some((lo, hi))) => format!("{:+.2} % [{lo:+.2}, {hi:+.2}]", r.delta_pct),
         (_, None) => format!("{:+.2} % [–]", r.delta_pct),
     }
+}
+
+/// The verdict of a distribution that traced no ray.
+pub(crate) const NO_RAYS: &str = "no rays traced";
+
+/// `x` to `decimals`, "–" when it is not finite (nothing measured).
+fn num(x: f64, decimals: usize) -> String {
+    crate::text::fixed_or_dash(x, decimals)
 }
 
 /// Median of `v` (sorted in place), the accuracy module's interpolating quantile at 0.5.

@@ -94,13 +94,18 @@ pub struct WideRow {
     pub rays: RayKind,
     /// Rays over all frames.
     pub ray_count: u64,
-    /// Median GPU ms per frame.
+    /// Median GPU ms per frame. A distribution that traced no ray (`ray_count` 0) has no time,
+    /// speed, counts per ray or Δ: NaN, `null` in JSON, "–" in the tables.
+    #[serde(with = "crate::measures::nan_as_null")]
     pub gpu_ms_median: f64,
     /// Rays per second at the median, millions.
+    #[serde(with = "crate::measures::nan_as_null")]
     pub mrays_per_s: f64,
     /// Nodes (wide nodes at width 4, 8) visited per ray, from the kernel's counting variant.
+    #[serde(with = "crate::measures::nan_as_null")]
     pub nodes_per_ray: f64,
     /// Triangles tested per ray.
+    #[serde(with = "crate::measures::nan_as_null")]
     pub tris_per_ray: f64,
     /// Node bytes per triangle (64-byte binary nodes; 32 bytes per wide child slot; 80-byte
     /// compressed nodes).
@@ -327,6 +332,8 @@ pub fn run(args: &WideArgs) -> CliResult {
                 let frames_used = per_frame.len().max(1) as f64;
                 let med_ms = median(&mut per_frame) * 1e-6;
                 let n = ray_count.max(1) as f64;
+                // Nothing traced: no time, speed or count per ray.
+                let or_nan = |x: f64| if ray_count > 0 { x } else { f64::NAN };
                 rows.push(WideRow {
                     scene: scene.name.clone(),
                     heuristic: e.heuristic,
@@ -334,14 +341,14 @@ pub fn run(args: &WideArgs) -> CliResult {
                     compressed: e.width.compressed(),
                     rays: kind,
                     ray_count,
-                    gpu_ms_median: med_ms,
-                    mrays_per_s: if med_ms > 0.0 {
+                    gpu_ms_median: or_nan(med_ms),
+                    mrays_per_s: or_nan(if med_ms > 0.0 {
                         ray_count as f64 / frames_used / (med_ms * 1e3)
                     } else {
-                        0.0
-                    },
-                    nodes_per_ray: counts[i].0 as f64 / n,
-                    tris_per_ray: counts[i].1 as f64 / n,
+                        f64::NAN
+                    }),
+                    nodes_per_ray: or_nan(counts[i].0 as f64 / n),
+                    tris_per_ray: or_nan(counts[i].1 as f64 / n),
                     node_bytes_per_triangle: e.bytes_per_tri,
                     cost: e.cost,
                     vs_binary: binary.filter(|&b| b != i).and_then(|b| delta(i, b)),
@@ -350,9 +357,9 @@ pub fn run(args: &WideArgs) -> CliResult {
                 });
                 let r = rows.last().ok_or("no row")?;
                 println!(
-                    "  {:<12} {:>5} w{:<2} {:<8} {:>8.3} ms {:>8.2} Mrays/s  nodes {:>6.2} tris {:>6.2}  {:>5.1} B/tri  vs binary {}  vs {} {}",
-                    r.scene, r.heuristic.name(), e.width.to_string(), kind.name(), r.gpu_ms_median, r.mrays_per_s,
-                    r.nodes_per_ray, r.tris_per_ray, r.node_bytes_per_triangle,
+                    "  {:<12} {:>5} w{:<2} {:<8} {:>8} ms {:>8} Mrays/s  nodes {:>6} tris {:>6}  {:>5.1} B/tri  vs binary {}  vs {} {}",
+                    r.scene, r.heuristic.name(), e.width.to_string(), kind.name(), num(r.gpu_ms_median, 3), num(r.mrays_per_s, 2),
+                    num(r.nodes_per_ray, 2), num(r.tris_per_ray, 2), r.node_bytes_per_triangle,
                     DeltaCell::cell(&r.vs_binary), heuristics[0], DeltaCell::cell(&r.vs_first_tree)
                 );
             }
@@ -366,7 +373,7 @@ pub fn run(args: &WideArgs) -> CliResult {
         );
         for r in &rows {
             md += &format!(
-                "| {} | {} | {} | {} | {:.3} | {:.2} | {:.2} | {:.2} | {:.1} | {:.3} | {} | {} |\n",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {:.3} | {} | {} |\n",
                 crate::text::md_cell(&r.scene),
                 r.heuristic.name(),
                 if r.compressed {
@@ -375,10 +382,10 @@ pub fn run(args: &WideArgs) -> CliResult {
                     r.width.to_string()
                 },
                 r.rays.name(),
-                r.gpu_ms_median,
-                r.mrays_per_s,
-                r.nodes_per_ray,
-                r.tris_per_ray,
+                num(r.gpu_ms_median, 3),
+                num(r.mrays_per_s, 2),
+                num(r.nodes_per_ray, 2),
+                num(r.tris_per_ray, 2),
                 r.node_bytes_per_triangle,
                 r.cost,
                 crate::text::md_cell(&DeltaCell::cell(&r.vs_binary)),
@@ -390,6 +397,11 @@ pub fn run(args: &WideArgs) -> CliResult {
     }
     super::common::check_validation(&gpu)?;
     Ok(())
+}
+
+/// `x` to `decimals`, "–" when it is not finite (nothing measured).
+fn num(x: f64, decimals: usize) -> String {
+    crate::text::fixed_or_dash(x, decimals)
 }
 
 /// Median of `v` (sorted in place), the accuracy module's interpolating quantile at 0.5.
