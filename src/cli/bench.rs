@@ -108,7 +108,8 @@ pub struct BenchArgs {
 #[derive(clap::Args, Debug)]
 pub struct BenchReportArgs {
     /// A JSON file written by `siroh bench --json`.
-    pub json: PathBuf,
+    #[arg(value_name = "FILE.json")]
+    pub input: PathBuf,
     /// Write the recomputed tables as Markdown.
     #[arg(long)]
     pub md: Option<PathBuf>,
@@ -118,6 +119,11 @@ pub struct BenchReportArgs {
     /// Write the SVG charts into this directory.
     #[arg(long)]
     pub svg_dir: Option<PathBuf>,
+    /// Write the file again with every figure recomputed from its raw intervals, in today's
+    /// format (a file written before the current rules for missing figures reads and is written
+    /// with `null` where it had zeros); the raw intervals are unchanged.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
 }
 
 struct Bar(ProgressBar);
@@ -1158,7 +1164,7 @@ pub fn read_bench_json(path: &Path) -> Result<BenchJson, BoxError> {
 /// Run `siroh bench-report`: every timing figure and Δ recomputed from the raw intervals of a
 /// `siroh bench --json` file, printed as the bench prints them.
 pub fn report(args: &BenchReportArgs) -> CliResult {
-    let mut file = read_bench_json(&args.json)?;
+    let mut file = read_bench_json(&args.input)?;
     file.results = file
         .scenes
         .iter()
@@ -1175,7 +1181,7 @@ pub fn report(args: &BenchReportArgs) -> CliResult {
     write_outputs(
         &file,
         &md,
-        None,
+        args.json.as_deref(),
         args.csv.as_deref(),
         args.md.as_deref(),
         svg,
@@ -1264,15 +1270,36 @@ mod tests {
         assert!((file.scenes[0].rows[0].gpu_ms_median - 1.5).abs() < 1e-12);
         assert_eq!(file.scenes[0].deltas.len(), 2);
         let args = BenchReportArgs {
-            json: path.clone(),
+            input: path.clone(),
             md: Some(dir.join("b.md")),
             csv: None,
             svg_dir: None,
+            json: Some(dir.join("again.json")),
         };
         report(&args).unwrap();
-        assert!(std::fs::read_to_string(dir.join("b.md"))
-            .unwrap()
-            .contains("| s | primary | siroh |"));
+        let md = std::fs::read_to_string(dir.join("b.md")).unwrap();
+        assert!(md.contains("| s | primary | siroh |"));
+        // --json writes the file again, recomputed: it reads back to the same tables, and a
+        // second pass writes the same bytes.
+        let again = dir.join("again.json");
+        let first = std::fs::read_to_string(&again).unwrap();
+        let f2 = read_bench_json(&again).unwrap();
+        assert_eq!(
+            markdown(&f2.scenes, &f2.failed, &f2.config, &f2.device.describe()),
+            md
+        );
+        report(&BenchReportArgs {
+            input: again.clone(),
+            md: None,
+            csv: None,
+            svg_dir: None,
+            json: Some(dir.join("third.json")),
+        })
+        .unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dir.join("third.json")).unwrap(),
+            first
+        );
         let p = path.display().to_string();
         type Change<'a> = &'a dyn Fn(&mut serde_json::Value);
         let cases: [(Change, String); 6] = [
