@@ -120,6 +120,7 @@ fn report_page_loads_in_a_headless_browser_with_the_expected_rows() {
     ]));
     let cost = tmp("room.cost.png");
     let page = tmp("report.html");
+    let manifest = tmp("report.json");
     ok(&siroh(&[
         "report",
         page.to_str().unwrap(),
@@ -129,7 +130,21 @@ fn report_page_loads_in_a_headless_browser_with_the_expected_rows() {
         png.to_str().unwrap(),
         "--image",
         cost.to_str().unwrap(),
+        "--json",
+        manifest.to_str().unwrap(),
     ]));
+    // --json: what the page holds, section by section.
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    assert_eq!(m["sections"][0][0], "Benchmark", "{m}");
+    assert_eq!(m["sections"][0][1], json.to_str().unwrap());
+    assert_eq!(m["sections"].as_array().unwrap().len(), 1);
+    assert_eq!(m["images"].as_array().unwrap().len(), 2);
+    assert_eq!(
+        m["bytes"].as_u64().unwrap(),
+        std::fs::metadata(&page).unwrap().len()
+    );
+    assert!(m["command"].as_str().unwrap().contains("report"), "{m}");
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let device = v["device"]["name"].as_str().unwrap();

@@ -28,6 +28,25 @@ pub struct ReportArgs {
     /// PNG images to show (render previews, NAME.cost.png heat maps), in order; repeatable.
     #[arg(long)]
     pub image: Vec<PathBuf>,
+    /// Also write what the page holds as JSON: the command, each section's title and source
+    /// file, the images and the page's size.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// What `siroh report --json` writes: the page's contents, section by section.
+#[derive(serde::Serialize)]
+pub struct ReportManifest {
+    /// The HTML file written.
+    pub out: PathBuf,
+    /// The command line that wrote it.
+    pub command: String,
+    /// The sections in page order: title and the file each was made from.
+    pub sections: Vec<(String, PathBuf)>,
+    /// The images shown, in order.
+    pub images: Vec<PathBuf>,
+    /// The page's size in bytes.
+    pub bytes: usize,
 }
 
 /// This process's command line, each argument quoted when it holds a space or a quote.
@@ -124,8 +143,10 @@ pub fn run(args: &ReportArgs) -> CliResult {
         "<p>Written by: <code id=\"report-command\">{}</code></p>\n",
         escape(&command_line())
     );
+    let mut sections = Vec::new();
     if let Some(p) = &args.bench {
         body += &bench_section(&super::bench::read_bench_json(p)?);
+        sections.push(("Benchmark".to_string(), p.clone()));
     }
     if !args.image.is_empty() {
         body += "<h2>Images</h2>\n";
@@ -142,9 +163,21 @@ pub fn run(args: &ReportArgs) -> CliResult {
                 escape(&p.display().to_string())
             );
             body += &json_tables(&v);
+            sections.push((title.to_string(), p.clone()));
         }
     }
-    write_file_atomic(&args.out, &page("siroh report", &body))?;
+    let html = page("siroh report", &body);
+    write_file_atomic(&args.out, &html)?;
     println!("wrote {}", args.out.display());
+    if let Some(j) = &args.json {
+        let m = ReportManifest {
+            out: args.out.clone(),
+            command: command_line(),
+            sections,
+            images: args.image.clone(),
+            bytes: html.len(),
+        };
+        write_file_atomic(j, &(serde_json::to_string_pretty(&m)? + "\n"))?;
+    }
     Ok(())
 }
