@@ -224,6 +224,71 @@ mod tests {
         }
     }
 
+    /// A closed room without a manifest is flown inside at any scale the loader accepts: every
+    /// camera within its box and every primary ray hitting it, from 1e-7 to 1e9 units across
+    /// (below 1e-3 the cameras were placed for a 1e-3 box, outside the room, and every ray missed).
+    #[test]
+    fn a_room_of_any_size_is_flown_inside() {
+        for k in [-7, -5, -3, -1, 0, 3, 6, 9] {
+            let s = 10f32.powi(k);
+            let (x, y, z) = (10.0 * s, 3.0 * s, 8.0 * s);
+            let v = [
+                [0.0, 0.0, 0.0],
+                [x, 0.0, 0.0],
+                [x, y, 0.0],
+                [0.0, y, 0.0],
+                [0.0, 0.0, z],
+                [x, 0.0, z],
+                [x, y, z],
+                [0.0, y, z],
+            ];
+            let mut text: String = v
+                .iter()
+                .map(|p| format!("v {:e} {:e} {:e}\n", p[0], p[1], p[2]))
+                .collect();
+            for f in [
+                [1, 2, 3, 4],
+                [5, 8, 7, 6],
+                [1, 5, 6, 2],
+                [4, 3, 7, 8],
+                [1, 4, 8, 5],
+                [2, 6, 7, 3],
+            ] {
+                text += &format!("f {} {} {} {}\n", f[0], f[1], f[2], f[3]);
+            }
+            let dir = std::env::temp_dir().join(format!("siroh-flight-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let path = dir.join(format!("room-1e{k}.obj"));
+            std::fs::write(&path, text).unwrap();
+            let scene = load_mesh_scene(&path, LoadOptions::default())
+                .unwrap_or_else(|e| panic!("1e{k}: {e}"));
+            let b = scene.bounds();
+            let tree = build_triangles(&scene.triangles, &BuildConfig::default())
+                .unwrap()
+                .flatten(&scene.triangles);
+            for f in 0..16 {
+                let cam = scene.flight.frame(f, 16);
+                let p = cam.position;
+                assert!(
+                    p.cmpge(b.min).all() && p.cmple(b.max).all(),
+                    "1e{k} frame {f}: camera at {p:?} outside {b:?}"
+                );
+                let spec = FrameSpec {
+                    frame: f,
+                    frames: 16,
+                    width: 8,
+                    height: 8,
+                };
+                let rays = frame::primary(&scene, &spec);
+                let hits = trace_closest_all(&tree, &rays)
+                    .iter()
+                    .filter(|r| r.hit.prim_id != NO_HIT)
+                    .count();
+                assert_eq!(hits, rays.len(), "1e{k} frame {f}");
+            }
+        }
+    }
+
     /// A flat scene without a manifest — a floor (thin on Y, the up axis), a wall (thin on Z),
     /// a terrain of 0.5 % relief — is seen from outside its plane: every frame of the default
     /// flight hits it with most primary rays (in its plane the flight saw nothing, or half a

@@ -824,7 +824,13 @@ pub fn default_flight(bounds: &Aabb, up: Vec3) -> Flight {
     let (c, e) = if bounds.is_empty() {
         (Vec3::ZERO, Vec3::ONE)
     } else {
-        (bounds.center(), bounds.extent().max(Vec3::splat(1e-3)))
+        // Thin axes are widened to a thousandth of the longest one, relative to the scene's
+        // size (an absolute 1e-3 put the cameras of a scene smaller than that outside it).
+        let ext = bounds.extent();
+        (
+            bounds.center(),
+            ext.max(Vec3::splat((1e-3 * ext.max_element()).max(MIN_EXTENT))),
+        )
     };
     if let Some(k) = flat_axis(bounds) {
         let n = Vec3::AXES[k];
