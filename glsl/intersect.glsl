@@ -157,23 +157,37 @@ bool hit_watertight(RayPre p, Tri tri, float tmin, float tmax, out float t, out 
     return true;
 }
 
+// Cross and dot products with every product and sum in the written order and no fused
+// multiply-add (`precise`), so that the CPU reference (trace::RayPrep::moller_trumbore) computes
+// the same bits.
+vec3 cross_precise(vec3 a, vec3 b) {
+    precise vec3 r = vec3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
+    return r;
+}
+float dot_precise(vec3 a, vec3 b) {
+    precise float r = a.x * b.x + a.y * b.y + a.z * b.z;
+    return r;
+}
+
 // Moller & Trumbore (1997), "Fast, Minimum Storage Ray/Triangle Intersection": measured against the
-// watertight test only (it can leak through shared edges).
+// watertight test only (it can leak through shared edges). `precise` throughout, like the
+// watertight test, so that `siroh validate --kernel moller-trumbore` checks it against a CPU
+// reference that computes the same bits.
 bool hit_moller_trumbore(RayPre p, Tri tri, float tmin, float tmax, out float t, out float u, out float v) {
     t = 0.0; u = 0.0; v = 0.0;
-    vec3 e1 = tri.v1 - tri.v0;
-    vec3 e2 = tri.v2 - tri.v0;
-    vec3 pv = cross(p.dir, e2);
-    float det = dot(e1, pv);
+    precise vec3 e1 = tri.v1 - tri.v0;
+    precise vec3 e2 = tri.v2 - tri.v0;
+    precise vec3 pv = cross_precise(p.dir, e2);
+    precise float det = dot_precise(e1, pv);
     if (det == 0.0) return false;
-    float inv = 1.0 / det;
-    vec3 s = p.org - tri.v0;
-    float uu = dot(s, pv) * inv;
+    precise float inv = 1.0 / det;
+    precise vec3 s = p.org - tri.v0;
+    precise float uu = dot_precise(s, pv) * inv;
     if (uu < 0.0 || uu > 1.0) return false;
-    vec3 q = cross(s, e1);
-    float vv = dot(p.dir, q) * inv;
+    precise vec3 q = cross_precise(s, e1);
+    precise float vv = dot_precise(p.dir, q) * inv;
     if (vv < 0.0 || uu + vv > 1.0) return false;
-    float tt = dot(e2, q) * inv;
+    precise float tt = dot_precise(e2, q) * inv;
     if (!(tt > tmin && tt <= tmax)) return false; // the interval (tmin, tmax], uncertified
     
     t = tt; u = uu; v = vv;

@@ -43,6 +43,11 @@ fn gpu_equals_cpu_on_room_and_cornell() {
     for kernel in ["while-while", "speculative", "persistent", "watertight"] {
         validate("room", &["--kernel", kernel, "--size", "64x64"]);
     }
+    // Möller–Trumbore against the CPU's Möller–Trumbore (it was checked against the watertight
+    // reference, and failed on every scene).
+    for scene in ["room", "cornell"] {
+        validate(scene, &["--kernel", "moller-trumbore", "--size", "48x48"]);
+    }
 }
 
 #[test]
@@ -790,6 +795,10 @@ fn validate_checks_wide_trees() {
         for w in ["4", "8", "8c"] {
             validate(scene, &["--width", w, "--size", "48x48"]);
         }
+    }
+    // The wide kernels without the f64 fallback (what the bench times) and with it.
+    for k in ["watertight", "watertight-fp64"] {
+        validate("room", &["--width", "8c", "--kernel", k, "--size", "32x32"]);
     }
     common::one_line_error(&siroh(&["validate", "room", "--width", "16"]), "--width 16");
     common::one_line_error(

@@ -626,3 +626,215 @@ fn split_kernels_equal_the_unsplit_kernels_and_the_cpu() {
     }
     assert!(checked >= 16, "{checked} kernels checked against the CPU");
 }
+
+/// A closed UV sphere of `rings` × `segments` quads (jittered radius), centred at `c`, its
+/// vertices rounded to f32 there; and rays from points inside it aimed exactly at its vertices
+/// and at its edges' midpoints (where the watertight test's edge functions round to 0 and the
+/// f64 fallback decides).
+fn closed_sphere_and_edge_rays(rng: &mut Lcg, c: glam::DVec3, r: f64) -> (Vec<Triangle>, Vec<Ray>) {
+    use glam::{DVec3, Vec3};
+    let (rings, segments) = (12usize, 24usize);
+    let mut vert = vec![(c + DVec3::new(0.0, r, 0.0)).as_vec3()];
+    for i in 1..rings {
+        let th = std::f64::consts::PI * i as f64 / rings as f64;
+        for j in 0..segments {
+            let ph = std::f64::consts::TAU * j as f64 / segments as f64;
+            let rr = r * (1.0 + 0.05 * f64::from(rng.f()));
+            let p = DVec3::new(th.sin() * ph.cos(), th.cos(), th.sin() * ph.sin()) * rr;
+            vert.push((c + p).as_vec3());
+        }
+    }
+    vert.push((c - DVec3::new(0.0, r, 0.0)).as_vec3());
+    let at = |i: usize, j: usize| 1 + (i - 1) * segments + j % segments;
+    let last = vert.len() - 1;
+    let mut tris = Vec::new();
+    for j in 0..segments {
+        tris.push(Triangle::new(vert[0], vert[at(1, j + 1)], vert[at(1, j)]));
+        tris.push(Triangle::new(
+            vert[last],
+            vert[at(rings - 1, j)],
+            vert[at(rings - 1, j + 1)],
+        ));
+        for i in 1..rings - 1 {
+            let (a, b, cc, d) = (at(i, j), at(i, j + 1), at(i + 1, j + 1), at(i + 1, j));
+            tris.push(Triangle::new(vert[a], vert[b], vert[cc]));
+            tris.push(Triangle::new(vert[a], vert[cc], vert[d]));
+        }
+    }
+    let mut targets: Vec<Vec3> = vert.clone();
+    for t in &tris {
+        for (p, q) in [(t.v[0], t.v[1]), (t.v[1], t.v[2]), (t.v[2], t.v[0])] {
+            targets.push((p + q) * 0.5);
+        }
+    }
+    let mut rays = Vec::new();
+    for o in [c.as_vec3(), (c + DVec3::splat(0.25 * r)).as_vec3()] {
+        for &t in &targets {
+            rays.push(Ray::new(o, t - o, 0.0, f32::INFINITY));
+        }
+    }
+    (tris, rays)
+}
+
+/// Each triangle test the kernels build — watertight without the f64 fallback (what `bench` and
+/// every traversal loop time), watertight with it, and Möller–Trumbore — equals the CPU reference
+/// of the same test (`trace::TriTest`) per ray: the same hit (t to the bit) and, where the device
+/// divides like the CPU, the same counters, on rays aimed exactly at the shared edges and vertices
+/// of closed meshes at the origin and 1.5e5 and 1e7 from it. `siroh validate --kernel
+/// watertight|moller-trumbore` compared the f32 and Möller–Trumbore kernels with the f64-fallback
+/// watertight reference and failed on such rays (and on every scene for Möller–Trumbore).
+#[test]
+fn every_triangle_test_equals_the_cpu_reference_of_that_test() {
+    use siroh::cli::width::{WideTree, Width};
+    use siroh::gpu::trace::{KernelChoice, Query};
+    use siroh::gpu::wide::WideTracer;
+    use siroh::trace::{trace_all_ref, Traversal, TriTest};
+    common::validated(|gpu| {
+        let exact = siroh::gpu::rounding::probe_division(gpu).unwrap().exact();
+        let fp64_device = gpu.info().shader_float64;
+        let kernels = [
+            (KernelChoice::Watertight, false),
+            (KernelChoice::MollerTrumbore, false),
+            (KernelChoice::WhileWhile, false),
+            (KernelChoice::WatertightFp64, true),
+        ];
+        let mut rng = Lcg(5);
+        let (mut refs_differ, mut rays_traced) = (0, 0);
+        for (c, r) in [
+            (glam::DVec3::ZERO, 1.0),
+            (glam::DVec3::new(1.5e5, 1e3, -2e5), 40.0),
+            (glam::DVec3::splat(1e7), 400.0),
+        ] {
+            let (tris, rays) = closed_sphere_and_edge_rays(&mut rng, c, r);
+            let flat = build_triangles(&tris, &BuildConfig::default())
+                .unwrap()
+                .flatten(&tris);
+            let with_fp64 = trace_all_ref(
+                &flat,
+                &rays,
+                false,
+                Traversal::Ordered,
+                TriTest::WatertightFp64,
+            );
+            let f32_only =
+                trace_all_ref(&flat, &rays, false, Traversal::Ordered, TriTest::Watertight);
+            refs_differ += with_fp64
+                .iter()
+                .zip(&f32_only)
+                .filter(|(a, b)| a != b)
+                .count();
+            rays_traced += rays.len();
+            // Closed: every ray from inside hits, under each watertight reference.
+            assert!(f32_only.iter().all(|h| h.is_hit()), "a hole at {c}");
+            assert!(with_fp64.iter().all(|h| h.is_hit()), "a hole at {c}");
+            for (k, fp64) in kernels {
+                if fp64 && !fp64_device {
+                    continue;
+                }
+                for q in [Query::Closest, Query::Any] {
+                    let any = q == Query::Any;
+                    let tracer = Tracer::with_fp64(gpu, &[k.variant(q, true)], 2, fp64).unwrap();
+                    let (hits, counters) =
+                        gpu_trace(gpu, &tracer, &flat, &rays, k.variant(q, true));
+                    let cpu = trace_all_ref(
+                        &flat,
+                        &rays,
+                        any,
+                        k.traversal().reference(),
+                        k.reference_test(fp64),
+                    );
+                    let mut other_counters = 0;
+                    for (i, c) in cpu.iter().enumerate() {
+                        if any {
+                            assert_eq!(
+                                hits[i].prim_id == siroh::constants::NO_HIT,
+                                !c.is_hit(),
+                                "{k} {q:?} at {c:?} ray {i}"
+                            );
+                        } else {
+                            assert_eq!(
+                                (hits[i].prim_id, hits[i].t.to_bits()),
+                                (c.hit.prim_id, c.hit.t.to_bits()),
+                                "{k} closest, sphere at {c:?}, ray {i}"
+                            );
+                        }
+                        other_counters +=
+                            usize::from(counters[i] != [c.nodes_visited, c.tris_tested]);
+                    }
+                    let allowed = if exact { 0 } else { rays.len() / 100 };
+                    assert!(
+                        other_counters <= allowed,
+                        "{k} {q:?}: {other_counters} rays with other counters"
+                    );
+                }
+            }
+            // The wide kernels (4-wide and compressed 8-wide), built with and without the
+            // fallback, against the wide references of the same test.
+            let boxes: Vec<Aabb> = tris.iter().map(|t| t.bounds()).collect();
+            let bin = build_triangles(&tris, &BuildConfig::default()).unwrap();
+            let mut batch = RayBatch::new(gpu, rays.len() as u32).unwrap();
+            batch.upload(gpu, &siroh::rays::to_gpu(&rays)).unwrap();
+            for width in [Width::W4, Width::Cw8] {
+                let wt = WideTree::build(
+                    "sphere",
+                    &bin,
+                    &BuildConfig::default(),
+                    &boxes,
+                    &tris,
+                    width,
+                )
+                .unwrap();
+                let dev = wt.upload(gpu, "wide").unwrap();
+                for fp64 in [false, true] {
+                    if fp64 && !fp64_device {
+                        continue;
+                    }
+                    let test = if fp64 {
+                        TriTest::WatertightFp64
+                    } else {
+                        TriTest::Watertight
+                    };
+                    for q in [Query::Closest, Query::Any] {
+                        let v = width.variant(q, true);
+                        let tracer = WideTracer::with_fp64(gpu, &[v], 2, fp64).unwrap();
+                        let set = tracer.bind(&dev, &batch).unwrap();
+                        let (_, status) = tracer.trace(gpu, &set, &batch, v).unwrap();
+                        assert_eq!((status.overflowed, status.invalid), (0, 0));
+                        let (hits, counters) =
+                            (batch.hits(gpu).unwrap(), batch.counters(gpu).unwrap());
+                        let cpu = wt.trace_all_with(&rays, q == Query::Any, test);
+                        let mut other_counters = 0;
+                        for (i, w) in cpu.iter().enumerate() {
+                            let c = &w.result;
+                            if q == Query::Any {
+                                assert_eq!(
+                                    hits[i].prim_id == siroh::constants::NO_HIT,
+                                    !c.is_hit(),
+                                    "{width} fp64 {fp64} any ray {i}"
+                                );
+                            } else {
+                                assert_eq!(
+                                    (hits[i].prim_id, hits[i].t.to_bits()),
+                                    (c.hit.prim_id, c.hit.t.to_bits()),
+                                    "{width} fp64 {fp64} closest, sphere at {c:?}, ray {i}"
+                                );
+                            }
+                            other_counters +=
+                                usize::from(counters[i] != [c.nodes_visited, c.tris_tested]);
+                        }
+                        let allowed = if exact { 0 } else { rays.len() / 100 };
+                        assert!(
+                            other_counters <= allowed,
+                            "{width} fp64 {fp64} {q:?}: {other_counters} rays with other counters"
+                        );
+                    }
+                }
+            }
+        }
+        // The case is exercised: the two watertight references part on some of these rays.
+        println!(
+            "f32-only and f64-fallback references differ on {refs_differ} of {rays_traced} rays"
+        );
+        assert!(refs_differ > 0, "no ray where the f64 fallback decides");
+    });
+}

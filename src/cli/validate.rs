@@ -21,7 +21,7 @@ use crate::gpu::wide::{WideTracer, WideVariant};
 use crate::layout::GpuHit;
 use crate::rays::{self, RayKind};
 use crate::trace::{
-    brute_any_f64_checked, brute_closest_f64, trace_all_with, trace_closest_all, triangles_of,
+    brute_any_f64_checked, brute_closest_f64, trace_all_ref, trace_closest_all, triangles_of,
 };
 
 /// Relative t tolerance against the f64 brute force (f32 rounding of t over the whole path).
@@ -201,9 +201,15 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     let (width, height) = parse_size(&args.size)?;
     check_frame(args.frame, args.frames)?;
     let layout = Width::parse(&args.width)?;
-    if layout != Width::Binary && args.kernel.is_some() {
+    // The wide kernels have one loop and the watertight test, built with or without the f64
+    // fallback: `--kernel watertight` (what the bench times) or `watertight-fp64` picks that.
+    if layout != Width::Binary
+        && args
+            .kernel
+            .is_some_and(|k| !matches!(k, KernelChoice::Watertight | KernelChoice::WatertightFp64))
+    {
         return Err(
-            "--kernel names a binary kernel; --width 4, 8 or 8c checks a wide kernel".into(),
+            "--kernel names a binary kernel; --width 4, 8 or 8c checks a wide kernel (with --kernel watertight or watertight-fp64 only)".into(),
         );
     }
     let scene = args.tree.load(&args.scene)?;
@@ -251,6 +257,8 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     ];
     let tracer = Tracer::with_fp64(&gpu, &variants, 2, fp64)?;
     let traversal = kernel.traversal().reference();
+    // The reference computes what the kernel computes: its loop and its triangle test.
+    let tri_test = kernel.reference_test(fp64);
     let wide_variants = [Query::Closest, Query::Any].map(|query| WideVariant {
         width: layout.children(),
         query,
@@ -258,7 +266,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         compressed: layout.compressed(),
     });
     let wtracer = if layout != Width::Binary {
-        let t = WideTracer::new(&gpu, &wide_variants, 2)?;
+        let t = WideTracer::with_fp64(&gpu, &wide_variants, 2, fp64)?;
         println!(
             "  {layout}-wide trees, kernel {}/{}",
             if layout.compressed() {
@@ -352,7 +360,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                     let set = wt.bind(dev, &batch)?;
                     let (_, status) = wt.trace(&gpu, &set, &batch, wide_variants[pick])?;
                     let cpu: Vec<_> = fw
-                        .trace_all(ray_set, kind.any_hit())
+                        .trace_all_with(ray_set, kind.any_hit(), tri_test)
                         .iter()
                         .map(|r| r.result)
                         .collect();
@@ -363,7 +371,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                     let (_, status) = tracer.trace(&gpu, &set, &batch, variants[pick])?;
                     (
                         status,
-                        trace_all_with(&built.flat, ray_set, kind.any_hit(), traversal),
+                        trace_all_ref(&built.flat, ray_set, kind.any_hit(), traversal, tri_test),
                     )
                 }
             };

@@ -14,8 +14,9 @@ use crate::geom::{Aabb, Ray, Triangle};
 use crate::gpu::trace::Query;
 use crate::gpu::wide::{DeviceWideTree, WideVariant};
 use crate::gpu::Gpu;
-use crate::trace::cwbvh::trace_cw_all;
-use crate::trace::wide::{trace_wide_all, FlatWide, WideTrace};
+use crate::trace::cwbvh::trace_cw_all_with;
+use crate::trace::wide::{trace_wide_all_with, FlatWide, WideTrace};
+use crate::trace::TriTest;
 
 /// A tree layout named by `--width`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
@@ -165,9 +166,15 @@ impl WideTree {
 
     /// The CPU reference over every ray (closest or any hit).
     pub fn trace_all(&self, rays: &[Ray], any_hit: bool) -> Vec<WideTrace> {
+        self.trace_all_with(rays, any_hit, TriTest::WatertightFp64)
+    }
+
+    /// [`WideTree::trace_all`] with the triangle test `test` (the reference of the wide kernel
+    /// built without the f64 fallback: [`TriTest::Watertight`]).
+    pub fn trace_all_with(&self, rays: &[Ray], any_hit: bool, test: TriTest) -> Vec<WideTrace> {
         match self {
-            WideTree::Plain(_, f) => trace_wide_all(f, rays, any_hit),
-            WideTree::Compressed(_, c) => trace_cw_all(c, rays, any_hit),
+            WideTree::Plain(_, f) => trace_wide_all_with(f, rays, any_hit, test),
+            WideTree::Compressed(_, c) => trace_cw_all_with(c, rays, any_hit, test),
         }
     }
 

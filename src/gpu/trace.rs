@@ -208,6 +208,16 @@ impl KernelChoice {
         }
     }
 
+    /// The CPU reference's triangle test for this kernel built with (`fp64`) or without the
+    /// watertight test's double-precision fallback.
+    pub fn reference_test(self, fp64: bool) -> crate::trace::TriTest {
+        match (self.test(), fp64) {
+            (TriangleTest::MollerTrumbore, _) => crate::trace::TriTest::MollerTrumbore,
+            (TriangleTest::Watertight, true) => crate::trace::TriTest::WatertightFp64,
+            (TriangleTest::Watertight, false) => crate::trace::TriTest::Watertight,
+        }
+    }
+
     /// The triangle test.
     pub fn test(self) -> TriangleTest {
         match self {

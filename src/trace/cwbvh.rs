@@ -20,7 +20,7 @@
 use rayon::prelude::*;
 
 use super::wide::WideTrace;
-use super::{ray_is_valid, RayPrep, TraceResult};
+use super::{ray_is_valid, RayPrep, TraceResult, TriTest};
 use crate::constants::{CW_STACK_DEPTH, FLAG_STACK_OVERFLOW, NO_HIT};
 use crate::cwbvh::CwBvh;
 use crate::geom::Ray;
@@ -33,6 +33,12 @@ pub fn octant(prep: &RayPrep) -> u32 {
 
 /// Closest hit (`any_hit` false) or any hit of `ray` in `tree`.
 pub fn trace_cw(tree: &CwBvh, ray: &Ray, any_hit: bool) -> WideTrace {
+    trace_cw_with(tree, ray, any_hit, TriTest::WatertightFp64)
+}
+
+/// [`trace_cw`] with the triangle test `test` (the reference of the kernel built without the f64
+/// fallback: [`TriTest::Watertight`]).
+pub fn trace_cw_with(tree: &CwBvh, ray: &Ray, any_hit: bool, test: TriTest) -> WideTrace {
     let mut out = WideTrace {
         result: TraceResult::MISS,
         boxes_tested: 0,
@@ -105,7 +111,7 @@ pub fn trace_cw(tree: &CwBvh, ray: &Ray, any_hit: bool) -> WideTrace {
             tri_hits &= !(1 << b);
             out.result.tris_tested += 1;
             let tri = &tree.triangles[(node.tri_base + b) as usize];
-            if let Some((t, u, v)) = prep.intersect(tri, ray.tmin, best_t) {
+            if let Some((t, u, v)) = prep.intersect_with(test, tri, ray.tmin, best_t) {
                 if t < best_t || (t == best_t && tri.prim_id < best_prim) {
                     (best_t, best_prim, best_u, best_v) = (t, tri.prim_id, u, v);
                     if any_hit {
@@ -132,8 +138,18 @@ pub fn trace_cw(tree: &CwBvh, ray: &Ray, any_hit: bool) -> WideTrace {
 
 /// [`trace_cw`] for every ray, in parallel (rayon), results in ray order.
 pub fn trace_cw_all(tree: &CwBvh, rays: &[Ray], any_hit: bool) -> Vec<WideTrace> {
+    trace_cw_all_with(tree, rays, any_hit, TriTest::WatertightFp64)
+}
+
+/// [`trace_cw_with`] for every ray, in parallel (rayon), results in ray order.
+pub fn trace_cw_all_with(
+    tree: &CwBvh,
+    rays: &[Ray],
+    any_hit: bool,
+    test: TriTest,
+) -> Vec<WideTrace> {
     rays.par_iter()
-        .map(|r| trace_cw(tree, r, any_hit))
+        .map(|r| trace_cw_with(tree, r, any_hit, test))
         .collect()
 }
 

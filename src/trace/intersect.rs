@@ -31,6 +31,23 @@ pub struct RayPrep {
     pub k: [usize; 3],
     /// Watertight test shear constants `(Sx, Sy, Sz)`.
     pub shear: Vec3,
+    /// Direction (the Möller–Trumbore test's).
+    pub dir: Vec3,
+}
+
+/// The ray/triangle test of a CPU traversal, one per kernel build (`glsl/intersect.glsl`), so
+/// that the reference matches a kernel's hits and counters ray for ray.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum TriTest {
+    /// The watertight test with Woop et al.'s double-precision fallback for an edge function
+    /// that rounds to 0 (kernels built with `WATERTIGHT_FP64`).
+    #[default]
+    WatertightFp64,
+    /// The watertight test in f32 only: an edge function of exactly 0 accepts the hit on both
+    /// sides of the edge (still watertight; the kernels built without `WATERTIGHT_FP64`).
+    Watertight,
+    /// Möller & Trumbore 1997 in f32, every product and sum in `hit_moller_trumbore`'s order.
+    MollerTrumbore,
 }
 
 /// The axis permutation `[kx, ky, kz]` of the watertight test (Woop et al. 2013) for direction
@@ -71,6 +88,7 @@ impl RayPrep {
             neg,
             k: [kx, ky, kz],
             shear,
+            dir: d,
         }
     }
 
@@ -123,6 +141,80 @@ impl RayPrep {
     /// `t = −0` with `tmin = 0`, and hits within the test's error bound of `tmin` are misses.
     #[inline]
     pub fn intersect(&self, tri: &GpuTriangle, tmin: f32, tmax: f32) -> Option<(f32, f32, f32)> {
+        self.watertight(tri, tmin, tmax, true)
+    }
+
+    /// The intersection of `tri` under `test`, for t in `(tmin, tmax]`: `Some((t, u, v))`.
+    #[inline]
+    pub fn intersect_with(
+        &self,
+        test: TriTest,
+        tri: &GpuTriangle,
+        tmin: f32,
+        tmax: f32,
+    ) -> Option<(f32, f32, f32)> {
+        match test {
+            TriTest::WatertightFp64 => self.watertight(tri, tmin, tmax, true),
+            TriTest::Watertight => self.watertight(tri, tmin, tmax, false),
+            TriTest::MollerTrumbore => self.moller_trumbore(tri, tmin, tmax),
+        }
+    }
+
+    /// Möller & Trumbore (1997) as `glsl/intersect.glsl` computes it (`precise`: no fused
+    /// multiply-adds, cross and dot products summed in the written order): no certification of
+    /// t beyond `tmin`, and edges may leak (it is measured against the watertight test only).
+    #[inline]
+    pub fn moller_trumbore(
+        &self,
+        tri: &GpuTriangle,
+        tmin: f32,
+        tmax: f32,
+    ) -> Option<(f32, f32, f32)> {
+        let cross = |a: Vec3, b: Vec3| {
+            Vec3::new(
+                a.y * b.z - a.z * b.y,
+                a.z * b.x - a.x * b.z,
+                a.x * b.y - a.y * b.x,
+            )
+        };
+        let dot = |a: Vec3, b: Vec3| a.x * b.x + a.y * b.y + a.z * b.z;
+        let (v0, v1, v2) = (Vec3::from(tri.v0), Vec3::from(tri.v1), Vec3::from(tri.v2));
+        let e1 = v1 - v0;
+        let e2 = v2 - v0;
+        let pv = cross(self.dir, e2);
+        let det = dot(e1, pv);
+        if det == 0.0 {
+            return None;
+        }
+        let inv = 1.0 / det;
+        let s = self.origin - v0;
+        let u = dot(s, pv) * inv;
+        // Written as the kernel's comparisons (a NaN passes both, as on the GPU), not as a range.
+        #[allow(clippy::manual_range_contains)]
+        if u < 0.0 || u > 1.0 {
+            return None;
+        }
+        let q = cross(s, e1);
+        let v = dot(self.dir, q) * inv;
+        if v < 0.0 || u + v > 1.0 {
+            return None;
+        }
+        let t = dot(e2, q) * inv;
+        if !(t > tmin && t <= tmax) {
+            return None;
+        }
+        Some((t, u, v))
+    }
+
+    /// The watertight test, with the f64 fallback when `fp64`.
+    #[inline]
+    fn watertight(
+        &self,
+        tri: &GpuTriangle,
+        tmin: f32,
+        tmax: f32,
+        fp64: bool,
+    ) -> Option<(f32, f32, f32)> {
         let [kx, ky, kz] = self.k;
         let (sx, sy, sz) = (self.shear.x, self.shear.y, self.shear.z);
         let a = Vec3::from(tri.v0) - self.origin;
@@ -134,7 +226,7 @@ impl RayPrep {
         let mut u = cx * by - cy * bx;
         let mut v = ax * cy - ay * cx;
         let mut w = bx * ay - by * ax;
-        if u == 0.0 || v == 0.0 || w == 0.0 {
+        if fp64 && (u == 0.0 || v == 0.0 || w == 0.0) {
             // Woop et al. §4: recompute the edge functions in double precision.
             let (ax, ay, bx, by, cx, cy) = (
                 ax as f64, ay as f64, bx as f64, by as f64, cx as f64, cy as f64,

@@ -53,7 +53,7 @@ mod tests;
 pub mod wide;
 
 pub use brute::{brute_any_f64, brute_any_f64_checked, brute_closest_f64, BruteAny, BruteHit};
-pub use intersect::{RayPrep, SLAB_PAD};
+pub use intersect::{RayPrep, TriTest, SLAB_PAD};
 
 /// A traced ray: the hit (or a miss: `t = +inf`, `prim_id = NO_HIT`), counters and flags.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -129,6 +129,7 @@ struct Walk<'a> {
     bvh: &'a FlatBvh,
     ray: &'a Ray,
     prep: RayPrep,
+    test: TriTest,
     any_hit: bool,
     best_t: f32,
     best_prim: u32,
@@ -140,11 +141,12 @@ struct Walk<'a> {
 }
 
 impl<'a> Walk<'a> {
-    fn new(bvh: &'a FlatBvh, ray: &'a Ray, any_hit: bool) -> Self {
+    fn new(bvh: &'a FlatBvh, ray: &'a Ray, any_hit: bool, test: TriTest) -> Self {
         Walk {
             bvh,
             ray,
             prep: RayPrep::new(ray),
+            test,
             any_hit,
             best_t: ray.tmax,
             best_prim: NO_HIT,
@@ -203,7 +205,10 @@ impl<'a> Walk<'a> {
         for k in first..first + count {
             self.out.tris_tested += 1;
             let tri: &GpuTriangle = &self.bvh.triangles[k as usize];
-            if let Some((t, u, v)) = self.prep.intersect(tri, self.ray.tmin, self.best_t) {
+            if let Some((t, u, v)) =
+                self.prep
+                    .intersect_with(self.test, tri, self.ray.tmin, self.best_t)
+            {
                 if t < self.best_t || (t == self.best_t && tri.prim_id < self.best_prim) {
                     self.best_t = t;
                     self.best_prim = tri.prim_id;
@@ -295,11 +300,17 @@ impl<'a> Walk<'a> {
     }
 }
 
-fn traverse(bvh: &FlatBvh, ray: &Ray, any_hit: bool, traversal: Traversal) -> TraceResult {
+fn traverse(
+    bvh: &FlatBvh,
+    ray: &Ray,
+    any_hit: bool,
+    traversal: Traversal,
+    test: TriTest,
+) -> TraceResult {
     if !ray_is_valid(ray) || bvh.nodes.is_empty() {
         return TraceResult::MISS;
     }
-    let walk = Walk::new(bvh, ray, any_hit);
+    let walk = Walk::new(bvh, ray, any_hit, test);
     match traversal {
         Traversal::Ordered => walk.ordered(),
         Traversal::Speculative => walk.speculative(),
@@ -314,19 +325,31 @@ pub fn trace_all_with(
     any_hit: bool,
     traversal: Traversal,
 ) -> Vec<TraceResult> {
+    trace_all_ref(bvh, rays, any_hit, traversal, TriTest::WatertightFp64)
+}
+
+/// [`trace_all_with`] with the triangle test `test`: the reference of a kernel built without the
+/// f64 fallback ([`TriTest::Watertight`]) or with Möller–Trumbore.
+pub fn trace_all_ref(
+    bvh: &FlatBvh,
+    rays: &[Ray],
+    any_hit: bool,
+    traversal: Traversal,
+    test: TriTest,
+) -> Vec<TraceResult> {
     rays.par_iter()
-        .map(|r| traverse(bvh, r, any_hit, traversal))
+        .map(|r| traverse(bvh, r, any_hit, traversal, test))
         .collect()
 }
 
 /// Closest hit of `ray` in `bvh` (see the module docs for the algorithm and the tie-break).
 pub fn trace_closest(bvh: &FlatBvh, ray: &Ray) -> TraceResult {
-    traverse(bvh, ray, false, Traversal::Ordered)
+    traverse(bvh, ray, false, Traversal::Ordered, TriTest::WatertightFp64)
 }
 
 /// Any hit of `ray` in `bvh` with t in `(tmin, tmax]`: stops at the first one found.
 pub fn trace_any(bvh: &FlatBvh, ray: &Ray) -> TraceResult {
-    traverse(bvh, ray, true, Traversal::Ordered)
+    traverse(bvh, ray, true, Traversal::Ordered, TriTest::WatertightFp64)
 }
 
 /// [`trace_closest`] for every ray, in parallel (rayon), results in ray order.

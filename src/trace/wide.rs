@@ -11,7 +11,7 @@
 
 use rayon::prelude::*;
 
-use super::{ray_is_valid, RayPrep, TraceResult};
+use super::{ray_is_valid, RayPrep, TraceResult, TriTest};
 use crate::bvh::{WideBvh, WideKind};
 use crate::constants::NO_HIT;
 use crate::geom::{Ray, Triangle};
@@ -97,6 +97,12 @@ pub struct WideTrace {
 
 /// Closest hit (`any_hit` false) or any hit of `ray` in `tree`.
 pub fn trace_wide(tree: &FlatWide, ray: &Ray, any_hit: bool) -> WideTrace {
+    trace_wide_with(tree, ray, any_hit, TriTest::WatertightFp64)
+}
+
+/// [`trace_wide`] with the triangle test `test` (the reference of the kernel built without the
+/// f64 fallback: [`TriTest::Watertight`]).
+pub fn trace_wide_with(tree: &FlatWide, ray: &Ray, any_hit: bool, test: TriTest) -> WideTrace {
     let mut out = WideTrace {
         result: TraceResult::MISS,
         boxes_tested: 0,
@@ -133,7 +139,7 @@ pub fn trace_wide(tree: &FlatWide, ray: &Ray, any_hit: bool) -> WideTrace {
                 for j in first..first + count {
                     out.result.tris_tested += 1;
                     let tri = &tree.triangles[j as usize];
-                    if let Some((t, u, v)) = prep.intersect(tri, ray.tmin, best_t) {
+                    if let Some((t, u, v)) = prep.intersect_with(test, tri, ray.tmin, best_t) {
                         if t < best_t || (t == best_t && tri.prim_id < best_prim) {
                             (best_t, best_prim, best_u, best_v) = (t, tri.prim_id, u, v);
                             if any_hit {
@@ -167,8 +173,18 @@ pub fn trace_wide(tree: &FlatWide, ray: &Ray, any_hit: bool) -> WideTrace {
 
 /// [`trace_wide`] for every ray, in parallel (rayon), results in ray order.
 pub fn trace_wide_all(tree: &FlatWide, rays: &[Ray], any_hit: bool) -> Vec<WideTrace> {
+    trace_wide_all_with(tree, rays, any_hit, TriTest::WatertightFp64)
+}
+
+/// [`trace_wide_with`] for every ray, in parallel (rayon), results in ray order.
+pub fn trace_wide_all_with(
+    tree: &FlatWide,
+    rays: &[Ray],
+    any_hit: bool,
+    test: TriTest,
+) -> Vec<WideTrace> {
     rays.par_iter()
-        .map(|r| trace_wide(tree, r, any_hit))
+        .map(|r| trace_wide_with(tree, r, any_hit, test))
         .collect()
 }
 
