@@ -159,7 +159,11 @@ void main() {
     vec3 err = (abs(a) + abs(b - a) * abs(h.z) + abs(c - a) * abs(h.w)) * uintBitsToFloat(GAMMA6_BITS);
     vec3 gn = cross(b - a, c - a);
     float len = length(gn);
-    vec3 nrm = len > 0.0 ? gn / len : -normalize(incoming);
+    // As geom::unit_normal: where |gn|² overflows (edges above ~4e9: len = inf, and gn / len was
+    // 0) or underflows, the normal scaled by its largest component first.
+    float gm = max(max(abs(gn.x), abs(gn.y)), abs(gn.z));
+    vec3 nrm = (len > 0.0 && !isinf(len)) ? gn / len
+             : (gm > 0.0 && !isinf(gm)) ? normalize(gn / gm) : -normalize(incoming);
     if (dot(nrm, incoming) > 0.0) nrm = -nrm;
     vec3 o = offset_ray_origin(p, err, nrm);
     if (pc.kind == 0u) {

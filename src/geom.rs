@@ -150,6 +150,24 @@ impl Triangle {
     pub fn normal(&self) -> Vec3 {
         (self.v[1] - self.v[0]).cross(self.v[2] - self.v[0])
     }
+
+    /// Unit geometric normal ([`unit_normal`] of [`Triangle::normal`]), zero when it has none.
+    pub fn unit_normal(&self) -> Vec3 {
+        unit_normal(self.normal()).unwrap_or(Vec3::ZERO)
+    }
+}
+
+/// `n` scaled to unit length, also where its squared length overflows f32 (a triangle's normal
+/// with edges above ~4e9: the length is inf, and `n / |n|` was 0) or underflows (edges below
+/// ~1e-10); `None` for a zero or non-finite `n`. Equal to `n.normalize()` wherever that is finite
+/// and non-zero (the same bits), so ordinary normals are unchanged; `glsl/spawn.comp` does the same.
+pub fn unit_normal(n: Vec3) -> Option<Vec3> {
+    n.try_normalize().or_else(|| {
+        let m = n.abs().max_element();
+        (m > 0.0 && m.is_finite())
+            .then(|| (n / m).try_normalize())
+            .flatten()
+    })
 }
 
 /// A ray segment `origin + t·dir`, `t` in `(tmin, tmax]` (a hit at `t = tmin` does not count). `dir` need not be normalised.
@@ -179,6 +197,30 @@ impl Ray {
 
 #[cfg(test)]
 mod tests {
+    /// A unit normal exists wherever the triangle has area in f32, however large or small: edges
+    /// of 1e10 (|n|² overflows) and 1e-12 (|n|² underflows) give the same unit normal as edges of
+    /// 1, and ordinary normals are `normalize`'s to the bit.
+    #[test]
+    fn unit_normals_survive_overflow_and_underflow() {
+        use super::{unit_normal, Triangle};
+        use glam::Vec3;
+        let base = Triangle::new(
+            Vec3::ZERO,
+            Vec3::new(3.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, -2.0),
+        );
+        let want = base.normal().normalize();
+        assert_eq!(base.unit_normal(), want);
+        for s in [1e10f32, 3e10, 1e-12, 1e-18] {
+            let t = Triangle::new(base.v[0] * s, base.v[1] * s, base.v[2] * s);
+            let n = t.unit_normal();
+            assert!((n - want).length() < 1e-6, "scale {s}: {n:?}");
+        }
+        assert_eq!(unit_normal(Vec3::ZERO), None);
+        assert_eq!(unit_normal(Vec3::new(f32::INFINITY, 0.0, 0.0)), None);
+        assert_eq!(unit_normal(Vec3::new(f32::NAN, 1.0, 0.0)), None);
+    }
+
     use super::*;
 
     /// The builders' split point of a triangle is its box centre: inside the box, not finite when

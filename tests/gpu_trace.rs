@@ -351,11 +351,28 @@ fn gpu_primary_rays_match_the_cpu_generator() {
 
 #[test]
 fn gpu_spawned_secondary_rays_match_the_cpu_generators() {
+    // The room as it is, and scaled by 1e10 (6e10 across, inside the loader's ±6.9e10; cells 1e10):
+    // there a floor triangle's |normal|² overflows f32, and the GPU spawner's normal was 0.
+    for factor in [1.0f32, 1e10] {
+        spawned_rays_match(factor);
+    }
+}
+
+fn spawned_rays_match(factor: f32) {
     common::validated(|gpu| {
         use siroh::gpu::spawn::{SecondaryRaygen, SpawnSpec};
         use siroh::gpu::trace::PrimaryRaygen;
         use siroh::rays::{HitBuffer, RayKind};
-        let scene = siroh::scene::load("room", None, Default::default()).unwrap();
+        let mut scene = siroh::scene::load("room", None, Default::default()).unwrap();
+        for t in &mut scene.triangles {
+            for v in &mut t.v {
+                *v *= factor;
+            }
+        }
+        scene.light.position *= factor;
+        let mut camera = scene.camera(2, 16);
+        camera.position *= factor;
+        camera.look_at *= factor;
         let bounds = scene.bounds();
         let flat = siroh::bvh::build_triangles(&scene.triangles, &Default::default())
             .unwrap()
@@ -367,7 +384,7 @@ fn gpu_spawned_secondary_rays_match_the_cpu_generators() {
         let mut primary = RayBatch::new(gpu, w * h).unwrap();
         let rg = raygen.bind(&primary).unwrap();
         raygen
-            .generate(gpu, &rg, &mut primary, &scene.camera(2, 16), w, h)
+            .generate(gpu, &rg, &mut primary, &camera, w, h)
             .unwrap();
         let set = tracer.bind(&tree, &primary).unwrap();
         tracer
@@ -412,7 +429,22 @@ fn gpu_spawned_secondary_rays_match_the_cpu_generators() {
             let got = out.rays(gpu).unwrap();
             let want = match kind {
                 RayKind::Shadow => siroh::rays::shadow(&hb.as_hits(), &scene.light),
-                RayKind::Diffuse => siroh::rays::diffuse(&hb.as_hits(), 77),
+                RayKind::Diffuse => {
+                    // Every diffuse ray leaves on the side its primary ray came from (the normal,
+                    // in f64, turned against the incoming ray): at 1e10 the CPU's normal fell back
+                    // to the incoming direction and the GPU's was 0.
+                    let rays = siroh::rays::diffuse(&hb.as_hits(), 77);
+                    for (i, r) in rays.iter().enumerate() {
+                        let n = hb.normals[i].as_dvec3();
+                        let inc = hb.incoming[i].as_dvec3();
+                        let facing = if n.dot(inc) > 0.0 { -n } else { n };
+                        assert!(
+                            r.dir.as_dvec3().dot(facing) > 0.0,
+                            "scale {factor} diffuse ray {i} leaves into the surface"
+                        );
+                    }
+                    rays
+                }
                 RayKind::Interior => siroh::rays::interior(&bounds, (w * h) as usize, 77),
                 RayKind::Exterior => siroh::rays::exterior(&bounds, (w * h) as usize, 77),
                 _ => siroh::rays::ao(&hb.as_hits(), k, dist, 77),
@@ -428,7 +460,7 @@ fn gpu_spawned_secondary_rays_match_the_cpu_generators() {
                 );
                 assert!(
                     (Vec3::from(g.dir) - c.dir).length() <= 1e-4,
-                    "{kind} ray {i}: dir {:?} vs {:?}",
+                    "scale {factor} {kind} ray {i}: dir {:?} vs {:?}",
                     g.dir,
                     c.dir
                 );

@@ -438,7 +438,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
     let mut normal = vec![Vec3::ZERO; n];
     for (k, &src) in hitbuf.source.iter().enumerate() {
         let i = src as usize;
-        let nrm = hitbuf.normals[k].normalize_or_zero();
+        let nrm = crate::geom::unit_normal(hitbuf.normals[k]).unwrap_or(Vec3::ZERO);
         let nrm = if nrm.dot(hitbuf.incoming[k]) > 0.0 {
             -nrm
         } else {

@@ -417,8 +417,7 @@ impl HitBuffer {
 
 /// Unit normal of hit `i` turned to face against the incoming ray (towards the side it came from).
 fn facing_normal(hits: &SurfaceHits<'_>, i: usize) -> Vec3 {
-    let n = hits.normals[i]
-        .try_normalize()
+    let n = crate::geom::unit_normal(hits.normals[i])
         .unwrap_or(-hits.incoming[i].normalize_or(Vec3::Z));
     if n.dot(hits.incoming[i]) > 0.0 {
         -n

@@ -518,7 +518,7 @@ impl Mesh {
         self.triangles.push(t);
         self.object_ids.push(object);
         if let Some(normals) = self.normals.as_mut() {
-            normals.push([t.normal().normalize_or_zero(); 3]);
+            normals.push([t.unit_normal(); 3]);
         }
     }
 }

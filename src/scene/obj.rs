@@ -105,7 +105,7 @@ pub fn load_obj(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
             mesh.triangles.push(t);
             mesh.object_ids.push(object as u32);
             if let Some(normals) = mesh.normals.as_mut() {
-                let geometric = t.normal().normalize_or_zero();
+                let geometric = t.unit_normal();
                 let n = |i: u32| -> Vec3 {
                     let i = i as usize * 3;
                     if has_normals && i + 2 < m.normals.len() {

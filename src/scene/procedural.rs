@@ -120,7 +120,7 @@ pub fn build(name: &str, opts: LoadOptions) -> Option<Scene> {
     let normals = opts.normals.then(|| {
         mesh.triangles
             .iter()
-            .map(|t| [t.normal().normalize_or_zero(); 3])
+            .map(|t| [t.unit_normal(); 3])
             .collect()
     });
     let read = mesh.triangles.len() + mesh.dropped;
