@@ -16,8 +16,8 @@ quadrature of the solid angle (metrics.py), reproduced to 1e-8.
 
 Flat scenes follow the documented convention of src/bvh/metric.rs (module docs): the scene box is
 widened symmetrically to the minimum thickness t = max(1e-6 * longest edge, 1e-9 * largest
-coordinate magnitude, 1e-30) on every axis thinner than t, and on a widened axis every node spans
-the widened scene. The widening is computed here in IEEE double, the same operations as the Rust
+coordinate magnitude, 1e-30) on every axis thinner than t; on a flat axis every node spans the
+widened scene, on a thin (not flat) one every node grows by the scene's widening on each side. The widening is computed here in IEEE double, the same operations as the Rust
 code (grow = (t - e) * 0.5; lo - grow, hi + grow), and the JSON records the widened scene used.
 """
 import json, os, random, sys
@@ -104,7 +104,7 @@ def widened(slo, shi):
     grow = [max(t - ei, 0.0) * 0.5 for ei in e]
     lo = [l - g for l, g in zip(slo, grow)]
     hi = [h + g for h, g in zip(shi, grow)]
-    return lo, hi, [g > 0.0 for g in grow]
+    return lo, hi, [g > 0.0 for g in grow], grow
 
 
 def cases():
@@ -167,6 +167,16 @@ def cases():
     S0, S1 = (0.0, 0.0, 0.0), (1.0, 1.0, 2e-6)
     add(S0, S1, (0.3, 0.2, 0.0), (0.5, 0.4, 2e-6), "1x1x2e-6: node spanning the thin axis")
     add(S0, S1, (0.3, 0.2, 0.5e-6), (0.5, 0.4, 1.5e-6), "1x1x2e-6: node inside the thin axis")
+    # Thin scenes below the minimum thickness but not flat (a floor with float noise): nodes grow
+    # by the scene's widening on each side, so the price is continuous across the minimum (the
+    # same node at thickness 0.99e-6 and 1.01e-6 of the scene costs about the same).
+    for th in (5e-7, 9.9e-7, 1.01e-6):
+        S0, S1 = (0.0, 0.0, 0.0), (1.0, 1.0, th)
+        add(S0, S1, (0.3, 0.2, 0.0), (0.5, 0.4, 0.0), f"1x1x{th:g}: node of zero thickness at the bottom")
+        add(S0, S1, (0.3, 0.2, th), (0.5, 0.4, th), f"1x1x{th:g}: node of zero thickness at the top")
+        add(S0, S1, (0.3, 0.2, 0.0), (0.5, 0.4, th), f"1x1x{th:g}: node spanning the thin axis")
+        add(S0, S1, (0.3, 0.2, 0.25 * th), (0.5, 0.4, 0.5 * th), f"1x1x{th:g}: node inside the thin axis")
+        add(S0, S1, (0.45, 0.45, 0.0), (0.4501, 0.4501, 0.0), f"1x1x{th:g}: tiny flat node, 1e-4 of the scene")
     return out
 
 
@@ -209,9 +219,18 @@ def main():
     rows = []
     worst = mp.mpf(0)
     for slo, shi, lo, hi, note in cases() + random_cases():
-        wlo, whi, wid = widened(slo, shi)
-        nlo = [wlo[k] if wid[k] else max(lo[k], slo[k]) for k in range(3)]
-        nhi = [whi[k] if wid[k] else min(hi[k], shi[k]) for k in range(3)]
+        wlo, whi, wid, grows = widened(slo, shi)
+        # On a flat axis the node spans the widened scene; on a thin (not flat) one it grows by
+        # the scene's widening on each side, clipped to it (Box3::node_in_thickened).
+        nlo, nhi = [], []
+        for k in range(3):
+            grow = grows[k]
+            if wid[k] and shi[k] - slo[k] == 0.0:
+                nlo.append(wlo[k]); nhi.append(whi[k])
+            elif wid[k]:
+                nlo.append(max(lo[k] - grow, wlo[k])); nhi.append(min(hi[k] + grow, whi[k]))
+            else:
+                nlo.append(max(lo[k], slo[k])); nhi.append(min(hi[k], shi[k]))
         p60 = p_exact_closed(wlo, whi, nlo, nhi, 60)
         p100 = p_exact_closed(wlo, whi, nlo, nhi, 100)
         with mp.workdps(100):

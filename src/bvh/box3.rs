@@ -72,6 +72,12 @@ impl Box3 {
 
     /// [`Box3::thickened`] and which axes were widened.
     pub(super) fn thickened_axes(&self) -> (Box3, [bool; 3]) {
+        let (s, grow) = self.thickened_by();
+        (s, [grow.x > 0.0, grow.y > 0.0, grow.z > 0.0])
+    }
+
+    /// [`Box3::thickened`] and how much it grew on each side, per axis (0 where not widened).
+    pub(super) fn thickened_by(&self) -> (Box3, DVec3) {
         let e = self.extent();
         let longest = e.x.max(e.y).max(e.z);
         let coord = self.lo.abs().max(self.hi.abs()).max_element();
@@ -79,10 +85,24 @@ impl Box3 {
             .max(coord * MIN_SCENE_THICKNESS_COORD)
             .max(MIN_SCENE_THICKNESS_ABS);
         let grow = (DVec3::splat(t) - e).max(DVec3::ZERO) * 0.5;
-        (
-            Box3::new(self.lo - grow, self.hi + grow),
-            [grow.x > 0.0, grow.y > 0.0, grow.z > 0.0],
-        )
+        (Box3::new(self.lo - grow, self.hi + grow), grow)
+    }
+
+    /// A node of this (scene) box as the volume-based metrics price it in the thickened scene
+    /// `s` = [`Box3::thickened_by`]`(self)` (grown by `grow`): on an axis where the scene is flat
+    /// (zero extent) the node spans `s`, as every node spans the flat scene; on an axis where the
+    /// scene is thin but not flat (0 < extent < the minimum) the node grows by the scene's own
+    /// `grow` on each side, clipped to `s` — so a node spanning the thin scene spans `s`, a node
+    /// of zero thickness keeps `2·grow`, and the price is continuous in the geometry (spanning
+    /// every node on a thin axis priced a floor whose relief was just under the minimum as if it
+    /// were flat: 40 % dearer than at just over it). Elsewhere the node is unchanged.
+    pub(super) fn node_in_thickened(&self, node: &Box3, s: &Box3, grow: DVec3) -> Box3 {
+        let e = self.extent();
+        let flat = glam::BVec3::new(e.x == 0.0, e.y == 0.0, e.z == 0.0);
+        let thin = grow.cmpgt(DVec3::ZERO) & !flat;
+        let lo = DVec3::select(thin, (node.lo - grow).max(s.lo), node.lo);
+        let hi = DVec3::select(thin, (node.hi + grow).min(s.hi), node.hi);
+        Box3::new(DVec3::select(flat, s.lo, lo), DVec3::select(flat, s.hi, hi))
     }
 
     /// `self` spanning `s` fully on the axes in `axes` (a node of a flat scene spans the widened

@@ -9,8 +9,11 @@
 //!   minimum thickness on every axis: the largest of [`MIN_SCENE_THICKNESS_REL`] × its longest edge,
 //!   [`MIN_SCENE_THICKNESS_COORD`] × its largest coordinate magnitude and [`MIN_SCENE_THICKNESS_ABS`],
 //!   so a flat (V(S) = 0) or point scene still has a volume. Nodes keep their own (possibly zero)
-//!   thickness, except that on a widened axis every node is taken to span the widened scene (in a
-//!   flat scene every node spans its zero thickness), so the root still has p = 1. Should the volume
+//!   thickness, except on a widened axis: where the scene is flat every node is taken to span the
+//!   widened scene (in a flat scene every node spans its zero thickness), and where it is thin but
+//!   not flat every node grows by the scene's own widening on each side (clipped to it), so that a
+//!   node spanning the scene spans the widened one and the price is continuous as the scene's
+//!   thickness crosses the minimum ([`Box3::node_in_thickened`]); the root still has p = 1. Should the volume
 //!   still be 0 or not finite, every node gets p = 1.
 //! - SAH on a scene of zero surface area (a point, or a segment) gives p = 1 for every node.
 //! - A slab R'_i of zero depth (the node touches the scene boundary on that side) contributes 0.
@@ -116,11 +119,11 @@ fn per_slab(n: &Box3, s: &Box3, slab_term: impl Fn(&Box3, &Box3, usize) -> f64) 
 /// positive volume, with S thickened, the node spanning the widened axes, and the degenerate cases
 /// of the module docs.
 fn interior_probability(node: &Box3, scene: &Box3, slab_sum: impl Fn(&Box3, &Box3) -> f64) -> f64 {
-    let (s, widened) = scene.thickened_axes();
+    let (s, grow) = scene.thickened_by();
     if node.is_empty() && node.is_finite() {
         return 0.0;
     }
-    let n = match guard(&node.spanning(&s, widened), &s) {
+    let n = match guard(&scene.node_in_thickened(node, &s, grow), &s) {
         Ok(n) => n,
         Err(p) => return p,
     };
@@ -162,8 +165,11 @@ struct SirohConsts {
     inv_len: f64,
     /// Thickened scene extent, normalised.
     ext: DVec3,
-    /// Axes on which the scene was widened (nodes span them).
-    widened: glam::BVec3,
+    /// Axes on which the scene is flat (nodes span the widened scene there) and thin but not
+    /// flat (nodes grow by `grow_n` on each side there), [`Box3::node_in_thickened`].
+    flat: glam::BVec3,
+    thin: glam::BVec3,
+    grow_n: DVec3,
     any_widened: bool,
     /// Per face (three lower faces, then three upper): product `q` and sum `c` of the other two
     /// normalised scene extents, and `k = q / (2c)`.
@@ -176,7 +182,11 @@ struct SirohConsts {
 
 impl SirohConsts {
     fn new(scene: &Box3) -> Self {
-        let (s, widened) = scene.thickened_axes();
+        let (s, grow) = scene.thickened_by();
+        let e0 = scene.extent();
+        let flat =
+            glam::BVec3::new(e0.x == 0.0, e0.y == 0.0, e0.z == 0.0) & grow.cmpgt(DVec3::ZERO);
+        let thin = grow.cmpgt(DVec3::ZERO) & !flat;
         let e = s.extent();
         let len = e.max_element();
         let inv_len = if len > 0.0 && len.is_finite() {
@@ -192,8 +202,10 @@ impl SirohConsts {
             lo: s.lo,
             inv_len,
             ext,
-            widened: glam::BVec3::from(widened),
-            any_widened: widened.iter().any(|&w| w),
+            flat,
+            thin,
+            grow_n: grow * inv_len,
+            any_widened: (flat | thin).any(),
             q: [q.x, q.y, q.z, q.x, q.y, q.z],
             c: [c.x, c.y, c.z, c.x, c.y, c.z],
             k: {
@@ -215,9 +227,13 @@ impl SirohConsts {
         let lo = ((min - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
         let hi = ((max - self.lo) * self.inv_len).clamp(DVec3::ZERO, self.ext);
         let (lo, hi) = if self.any_widened {
+            // Monotone in the corners (a subtraction, an addition and clamps), so that the
+            // prepared union stays the element-wise minimum of the keys.
+            let lo = DVec3::select(self.thin, (lo - self.grow_n).max(DVec3::ZERO), lo);
+            let hi = DVec3::select(self.thin, (hi + self.grow_n).min(self.ext), hi);
             (
-                DVec3::select(self.widened, DVec3::ZERO, lo),
-                DVec3::select(self.widened, self.ext, hi),
+                DVec3::select(self.flat, DVec3::ZERO, lo),
+                DVec3::select(self.flat, self.ext, hi),
             )
         } else {
             (lo, hi)

@@ -1493,3 +1493,61 @@ fn build_config_json_names_an_effort_only_when_optimizing() {
     v.as_object_mut().unwrap().remove("optimize_effort");
     assert_eq!(serde_json::from_value::<BuildConfig>(v).unwrap(), plain);
 }
+
+/// The volume-based metrics are continuous in the scene's thickness across the minimum
+/// (`MIN_SCENE_THICKNESS_REL`): a 10 × 10 floor of thickness just under and just over the
+/// minimum prices the same nodes within 3 % (every node spanned the widened axis below it, which
+/// priced the floor 40 % dearer), an exactly flat floor as before (every node spans), and the
+/// SIROH fast path equals `p_siroh` on thin scenes.
+#[test]
+fn interior_metrics_are_continuous_across_the_minimum_thickness() {
+    let t = 10.0 * super::metric::MIN_SCENE_THICKNESS_REL;
+    let scene = |th: f64| Box3::new(DVec3::ZERO, DVec3::new(10.0, th, 10.0));
+    let nodes = [
+        // (lo, hi) with y as a fraction of the thickness.
+        (DVec3::new(1.0, 0.0, 2.0), DVec3::new(3.0, 0.0, 5.0)),
+        (DVec3::new(4.0, 1.0, 4.0), DVec3::new(4.5, 1.0, 6.0)),
+        (DVec3::new(0.0, 0.0, 0.0), DVec3::new(10.0, 1.0, 1.0)),
+        (DVec3::new(2.0, 0.25, 2.0), DVec3::new(2.001, 0.5, 2.001)),
+    ];
+    let at = |th: f64, (lo, hi): (DVec3, DVec3)| {
+        let f = DVec3::new(1.0, th, 1.0);
+        Box3::new(lo * f, hi * f)
+    };
+    for n in nodes {
+        for p in [p_siroh, p_exact] {
+            let (below, above) = (
+                p(&at(0.99 * t, n), &scene(0.99 * t)),
+                p(&at(1.01 * t, n), &scene(1.01 * t)),
+            );
+            assert!(
+                (below / above - 1.0).abs() < 0.03,
+                "node {n:?}: {below} just under the minimum thickness, {above} just over"
+            );
+        }
+        // An exactly flat floor: the node spans the widened scene, the flat box's own price.
+        let flat = scene(0.0);
+        let node = at(0.0, n);
+        let (s, _) = flat.thickened_axes();
+        let spanning = Box3::new(
+            DVec3::new(node.lo.x, s.lo.y, node.lo.z),
+            DVec3::new(node.hi.x, s.hi.y, node.hi.z),
+        );
+        assert_eq!(p_siroh(&node, &flat), p_siroh(&spanning, &flat));
+        // The fast path on thin and flat scenes.
+        for th in [0.0, 0.5 * t, 0.99 * t, 1.01 * t] {
+            let sc = scene(th);
+            let aabb = |b: &Box3| Aabb::new(b.lo.as_vec3(), b.hi.as_vec3());
+            let m = Metric::new(Heuristic::Siroh, &aabb(&sc));
+            let b = at(th, n);
+            let (fast, slow) = (
+                m.visit_probability(&aabb(&b)),
+                p_siroh(&Box3::from(aabb(&b)), &Box3::from(aabb(&sc))),
+            );
+            assert!(
+                (fast / slow - 1.0).abs() < 1e-9,
+                "thickness {th}: fast {fast} slow {slow}"
+            );
+        }
+    }
+}
