@@ -1551,3 +1551,41 @@ fn interior_metrics_are_continuous_across_the_minimum_thickness() {
         }
     }
 }
+
+/// The full SIROH optimization kicks a small scene under the exact metric, but not a thin one
+/// (a floor: the exact integrals there made one kick pass 19 s on 1,800 triangles); the decision
+/// depends on the geometry alone.
+#[test]
+fn the_exact_kick_skips_thin_scenes() {
+    let mut rng = Rng::new(9);
+    let cube = random_triangles(&mut rng, 300, &Aabb::new(Vec3::ZERO, Vec3::ONE), 0.1);
+    let floor: Vec<Triangle> = cube
+        .iter()
+        .map(|t| {
+            Triangle::new(
+                t.v[0] * Vec3::new(1.0, 0.0, 1.0),
+                t.v[1] * Vec3::new(1.0, 0.001, 1.0),
+                t.v[2] * Vec3::new(1.0, 0.0, 1.0),
+            )
+        })
+        .collect();
+    let cfg = BuildConfig {
+        heuristic: Heuristic::Siroh,
+        optimize: true,
+        ..BuildConfig::default()
+    };
+    let under_exact = |tris: &[Triangle]| {
+        let boxes: Vec<Aabb> = tris.iter().map(|t| t.bounds()).collect();
+        let mut n = 0;
+        build_with_progress(&boxes, &cfg, &mut |p| {
+            n += usize::from(p.heuristic == Heuristic::Exact)
+        })
+        .unwrap();
+        n
+    };
+    assert!(
+        under_exact(&cube) > 0,
+        "the cube is kicked under the exact metric"
+    );
+    assert_eq!(under_exact(&floor), 0, "the floor is not");
+}

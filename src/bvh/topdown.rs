@@ -106,8 +106,14 @@ pub fn build_with_progress(
     // (the room, 0.06 %); SIROH then tries that move itself (tests/bvh_optimize.rs checks that no
     // other metric's optimized tree is cheaper under SIROH; it is not a proof: the exact metric's
     // own search accepts kicks by the exact cost, so its path can differ).
+    // Not on a thin scene (smallest extent under EXACT_KICK_MIN_ASPECT of the largest: a floor, a
+    // terrain), where the exact integrals of nodes spanning the thin axis cost ~10× more and a
+    // kick pass took 19 s on an 1,800-triangle floor; the decision is the geometry's, so the tree
+    // stays the same on any machine.
     let mut kicks = vec![other];
-    if own == Heuristic::Siroh && boxes.len() <= EXACT_KICK_PRIMS {
+    let extent = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b)).extent();
+    let thin = !(extent.min_element() >= EXACT_KICK_MIN_ASPECT * extent.max_element());
+    if own == Heuristic::Siroh && boxes.len() <= EXACT_KICK_PRIMS && !thin {
         kicks.push(Heuristic::Exact);
     }
     'rounds: for _ in 0..PERTURBATIONS {
@@ -225,6 +231,13 @@ const PERTURBATIONS: usize = 3;
 /// priced by solid-angle integrals, hundreds of times SIROH's cost; at this size a pass takes
 /// well under a second).
 const EXACT_KICK_PRIMS: usize = 5000;
+
+/// Smallest ratio of the scene's smallest to its largest extent at which the SIROH optimization
+/// is kicked under the exact metric (see [`EXACT_KICK_PRIMS`]): thinner scenes (floors, terrains)
+/// are not. A 30 × 30 floor of 1,800 triangles took 19.3 s with the kick (of which the exact pass
+/// 19.0 s; 12 s at relief 1e-3 of its size), 0.03 s without; a terrain of relief 1/10 of its size
+/// takes 1.5 s with it.
+const EXACT_KICK_MIN_ASPECT: f32 = 1e-2;
 
 /// [`build`] of the greedy tree (`cfg.optimize` ignored) with every SIROH plane priced in f64,
 /// not through the binned search's f32 filter ([`super::filter`]): the reference the filtered
