@@ -112,7 +112,7 @@ pub fn build_with_progress(
     // stays the same on any machine.
     let mut kicks = vec![other];
     let extent = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b)).extent();
-    let thin = !(extent.min_element() >= EXACT_KICK_MIN_ASPECT * extent.max_element());
+    let thin = extent.min_element() < EXACT_KICK_MIN_ASPECT * extent.max_element();
     if own == Heuristic::Siroh && boxes.len() <= EXACT_KICK_PRIMS && !thin {
         kicks.push(Heuristic::Exact);
     }
