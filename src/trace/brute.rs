@@ -177,7 +177,10 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
         let n = (tri.v[1].as_dvec3() - tri.v[0].as_dvec3())
             .cross(tri.v[2].as_dvec3() - tri.v[0].as_dvec3());
         let dn = p.d.dot(n);
-        (dn != 0.0).then(|| a.dot(n) / dn)
+        // An origin exactly at a vertex lies on the plane: t = 0 exactly (the rounded plane
+        // equation gave ~1e-17, which a ray leaving that vertex took for a hit past tmin = 0).
+        let at_vertex = a == DVec3::ZERO || b == DVec3::ZERO || c == DVec3::ZERO;
+        (dn != 0.0).then(|| if at_vertex { 0.0 } else { a.dot(n) / dn })
     };
     let det = u + v + w;
     if det != 0.0 {
@@ -240,12 +243,13 @@ pub fn brute_closest_f64(tris: &[(u32, Triangle)], ray: &Ray) -> BruteHit {
         return BruteHit::MISS;
     };
     let mut best = BruteHit::MISS;
-    // The least t of a triangle the f32 test may decide otherwise.
-    let mut ambiguous_t = f64::INFINITY;
+    // The least t of a triangle the f32 test may decide otherwise (None: there is none; a miss
+    // with none is not ambiguous, though both ts are infinite).
+    let mut ambiguous_t: Option<f64> = None;
     for &(id, ref tri) in tris {
         if let Some(h) = hit64(&p, tri) {
             if h.ambiguous {
-                ambiguous_t = ambiguous_t.min(h.t);
+                ambiguous_t = Some(ambiguous_t.map_or(h.t, |a| a.min(h.t)));
             }
             if h.hit && (h.t < best.t || (h.t == best.t && id < best.prim_id)) {
                 best = BruteHit {
@@ -258,7 +262,7 @@ pub fn brute_closest_f64(tris: &[(u32, Triangle)], ray: &Ray) -> BruteHit {
             }
         }
     }
-    best.ambiguous = ambiguous_t <= best.t;
+    best.ambiguous = ambiguous_t.is_some_and(|a| a <= best.t);
     best
 }
 

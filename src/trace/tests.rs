@@ -890,3 +890,66 @@ fn speculative_traversal_finds_the_same_hits() {
         }
     }
 }
+
+/// A ray leaving a mesh vertex (tmin = 0) does not hit the triangles that share it (their exact t
+/// is 0, outside `(0, tmax]`) in the f64 brute force either: no hit and nothing ambiguous on short
+/// rays from every vertex of a closed box, as the f32 traversal finds (the rounded plane equation
+/// gave t ≈ 1e-17 and flagged half of such rays ambiguous). With tmin < 0 the vertex itself is hit
+/// at t = 0.
+#[test]
+fn rays_from_a_vertex_do_not_hit_its_own_triangles() {
+    let (lo, hi) = (Vec3::new(-0.3, -0.2, -0.7), Vec3::new(0.9, 0.45, 0.35));
+    // Rotated, so that no face lies in a coordinate plane (there the plane equation is exact).
+    let rot = glam::Mat3::from_euler(glam::EulerRot::XYZ, 0.3, -0.7, 1.1);
+    let corner = |i: usize| {
+        rot * Vec3::new(
+            if i & 1 == 0 { lo.x } else { hi.x },
+            if i & 2 == 0 { lo.y } else { hi.y },
+            if i & 4 == 0 { lo.z } else { hi.z },
+        )
+    };
+    let faces = [
+        [0, 1, 3, 2],
+        [4, 6, 7, 5],
+        [0, 4, 5, 1],
+        [2, 3, 7, 6],
+        [0, 2, 6, 4],
+        [1, 5, 7, 3],
+    ];
+    let mut tris = Vec::new();
+    for f in faces {
+        let [a, b, c, d] = f.map(corner);
+        tris.push(crate::geom::Triangle::new(a, b, c));
+        tris.push(crate::geom::Triangle::new(a, c, d));
+    }
+    let ids: Vec<(u32, crate::geom::Triangle)> = tris
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (i as u32, *t))
+        .collect();
+    let centre = rot * ((lo + hi) * 0.5);
+    let mut checked = 0;
+    for i in 0..8 {
+        let o = corner(i);
+        for target in [
+            centre,
+            centre + Vec3::new(0.1, -0.05, 0.02),
+            o + (centre - o) * Vec3::new(1.0, 0.3, 0.6),
+        ] {
+            let short = Ray::new(o, target - o, 0.0, 1e-3);
+            let h = brute_closest_f64(&ids, &short);
+            assert!(
+                h.prim_id == NO_HIT && !h.ambiguous,
+                "vertex {i} towards {target:?}: {h:?}"
+            );
+            let back = Ray::new(o, target - o, -1e-3, 1e-3);
+            let h = brute_closest_f64(&ids, &back);
+            assert!(
+                h.prim_id != NO_HIT && h.t == 0.0,
+                "vertex {i}, tmin < 0: {h:?}"
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 24);
+}
