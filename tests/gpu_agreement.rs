@@ -676,6 +676,41 @@ fn closed_sphere_and_edge_rays(rng: &mut Lcg, c: glam::DVec3, r: f64) -> (Vec<Tr
     (tris, rays)
 }
 
+/// Per ray: the GPU's hit equals the CPU reference's (closest: primitive and t to the bit; any:
+/// whether it hit), and its counters too on all but `rays / 100` rays where the device does not
+/// divide like the CPU (`exact`: on every ray).
+fn same_hits_and_counters<'a>(
+    hits: &[GpuHit],
+    counters: &[[u32; 2]],
+    cpu: impl Iterator<Item = &'a siroh::trace::TraceResult>,
+    any: bool,
+    exact: bool,
+    what: &str,
+) {
+    let mut other_counters = 0;
+    for (i, c) in cpu.enumerate() {
+        if any {
+            assert_eq!(
+                hits[i].prim_id == siroh::constants::NO_HIT,
+                !c.is_hit(),
+                "{what}: ray {i}"
+            );
+        } else {
+            assert_eq!(
+                (hits[i].prim_id, hits[i].t.to_bits()),
+                (c.hit.prim_id, c.hit.t.to_bits()),
+                "{what}: ray {i}"
+            );
+        }
+        other_counters += usize::from(counters[i] != [c.nodes_visited, c.tris_tested]);
+    }
+    let allowed = if exact { 0 } else { hits.len() / 100 };
+    assert!(
+        other_counters <= allowed,
+        "{what}: {other_counters} rays with other counters"
+    );
+}
+
 /// Each triangle test the kernels build — watertight without the f64 fallback (what `bench` and
 /// every traversal loop time), watertight with it, and Möller–Trumbore — equals the CPU reference
 /// of the same test (`trace::TriTest`) per ray: the same hit (t to the bit) and, where the device
@@ -743,29 +778,8 @@ fn every_triangle_test_equals_the_cpu_reference_of_that_test() {
                         k.traversal().reference(),
                         k.reference_test(fp64),
                     );
-                    let mut other_counters = 0;
-                    for (i, c) in cpu.iter().enumerate() {
-                        if any {
-                            assert_eq!(
-                                hits[i].prim_id == siroh::constants::NO_HIT,
-                                !c.is_hit(),
-                                "{k} {q:?} at {c:?} ray {i}"
-                            );
-                        } else {
-                            assert_eq!(
-                                (hits[i].prim_id, hits[i].t.to_bits()),
-                                (c.hit.prim_id, c.hit.t.to_bits()),
-                                "{k} closest, sphere at {c:?}, ray {i}"
-                            );
-                        }
-                        other_counters +=
-                            usize::from(counters[i] != [c.nodes_visited, c.tris_tested]);
-                    }
-                    let allowed = if exact { 0 } else { rays.len() / 100 };
-                    assert!(
-                        other_counters <= allowed,
-                        "{k} {q:?}: {other_counters} rays with other counters"
-                    );
+                    let what = format!("{k} {q:?}, sphere at {c}");
+                    same_hits_and_counters(&hits, &counters, cpu.iter(), any, exact, &what);
                 }
             }
             // The wide kernels (4-wide and compressed 8-wide), built with and without the
@@ -803,29 +817,14 @@ fn every_triangle_test_equals_the_cpu_reference_of_that_test() {
                         let (hits, counters) =
                             (batch.hits(gpu).unwrap(), batch.counters(gpu).unwrap());
                         let cpu = wt.trace_all_with(&rays, q == Query::Any, test);
-                        let mut other_counters = 0;
-                        for (i, w) in cpu.iter().enumerate() {
-                            let c = &w.result;
-                            if q == Query::Any {
-                                assert_eq!(
-                                    hits[i].prim_id == siroh::constants::NO_HIT,
-                                    !c.is_hit(),
-                                    "{width} fp64 {fp64} any ray {i}"
-                                );
-                            } else {
-                                assert_eq!(
-                                    (hits[i].prim_id, hits[i].t.to_bits()),
-                                    (c.hit.prim_id, c.hit.t.to_bits()),
-                                    "{width} fp64 {fp64} closest, sphere at {c:?}, ray {i}"
-                                );
-                            }
-                            other_counters +=
-                                usize::from(counters[i] != [c.nodes_visited, c.tris_tested]);
-                        }
-                        let allowed = if exact { 0 } else { rays.len() / 100 };
-                        assert!(
-                            other_counters <= allowed,
-                            "{width} fp64 {fp64} {q:?}: {other_counters} rays with other counters"
+                        let what = format!("{width} fp64 {fp64} {q:?}, sphere at {c}");
+                        same_hits_and_counters(
+                            &hits,
+                            &counters,
+                            cpu.iter().map(|w| &w.result),
+                            q == Query::Any,
+                            exact,
+                            &what,
                         );
                     }
                 }
