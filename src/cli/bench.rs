@@ -4,6 +4,7 @@
 //! Markdown and SVG charts, rewritten atomically after every scene. `siroh bench-report FILE.json`
 //! recomputes the tables from such a JSON file alone.
 
+use crate::text::fixed_or_dash as num;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -271,11 +272,6 @@ fn short_verdict(d: &DeltaRow) -> String {
 /// stays one cell).
 fn md(s: &str) -> std::borrow::Cow<'_, str> {
     crate::text::md_cell(s)
-}
-
-/// A figure of the tables, "–" where it is undefined (NaN: no rays, no build).
-fn num(x: f64, decimals: usize) -> String {
-    crate::text::fixed_or_dash(x, decimals)
 }
 
 /// "median (min–max)" with `decimals` decimals, "–" where the median is undefined.

@@ -4,6 +4,7 @@
 //! with a bootstrap 95 % CI), per scene, tree (SAH, SIROH) and distribution; with Mrays/s and the
 //! nodes and triangles per ray each kernel's loop visits (speculative traversal visits more).
 
+use crate::text::fixed_or_dash as num;
 use serde::Serialize;
 
 use super::common::{build_tree, BoxError, GpuOpts, PairedOpts, TreeOpts};
@@ -273,11 +274,6 @@ fn delta_cell(r: &KernelRow) -> String {
 
 /// The verdict of a distribution that traced no ray.
 pub(crate) const NO_RAYS: &str = "no rays traced";
-
-/// `x` to `decimals`, "–" when it is not finite (nothing measured).
-fn num(x: f64, decimals: usize) -> String {
-    crate::text::fixed_or_dash(x, decimals)
-}
 
 /// Median of `v` (sorted in place), the accuracy module's interpolating quantile at 0.5.
 fn median(v: &mut [f64]) -> f64 {

@@ -8,6 +8,7 @@
 //! traced by `glsl/trace_cwbvh.comp` (f32 watertight everywhere, so only the layout and loop
 //! differ). Counts per ray come from each kernel's counting variant on the same rays (untimed).
 
+use crate::text::fixed_or_dash as num;
 use serde::Serialize;
 
 use super::common::{build_bvh, BoxError, GpuOpts, PairedOpts, TreeOpts};
@@ -397,11 +398,6 @@ pub fn run(args: &WideArgs) -> CliResult {
     }
     super::common::check_validation(&gpu)?;
     Ok(())
-}
-
-/// `x` to `decimals`, "–" when it is not finite (nothing measured).
-fn num(x: f64, decimals: usize) -> String {
-    crate::text::fixed_or_dash(x, decimals)
 }
 
 /// Median of `v` (sorted in place), the accuracy module's interpolating quantile at 0.5.
