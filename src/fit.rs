@@ -357,6 +357,66 @@ mod tests {
         std::fs::remove_dir_all(&dir).ok();
     }
 
+    /// A floor whose relief is just under the minimum scene thickness (its grid thickened, boxes
+    /// spanning the thin axis) and the same floor just over it (not thickened): the fitted trees
+    /// cost the same under their fields, within 1 % — the field has no jump at the threshold, as
+    /// SIROH and the exact metric have none (`interior_metrics_are_continuous_across_the_minimum_thickness`).
+    #[test]
+    fn the_fitted_cost_is_continuous_across_the_minimum_thickness() {
+        let dir = std::env::temp_dir().join(format!("siroh-fit-thin-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let n = 24;
+        let t = n as f64 * crate::bvh::MIN_SCENE_THICKNESS_REL;
+        let mut cost = Vec::new();
+        for (tag, relief) in [("under", 0.9 * t), ("over", 1.1 * t)] {
+            let mut text = String::new();
+            for i in 0..=n {
+                for j in 0..=n {
+                    // Every other vertex raised: relief of `relief` over the whole floor.
+                    let y = if (i + j) % 2 == 0 { relief as f32 } else { 0.0 };
+                    text += &format!("v {i} {y:e} {j}\n");
+                }
+            }
+            for i in 0..n {
+                for j in 0..n {
+                    let a = i * (n + 1) + j + 1;
+                    text += &format!(
+                        "f {} {} {}\nf {} {} {}\n",
+                        a,
+                        a + n + 1,
+                        a + n + 2,
+                        a,
+                        a + n + 2,
+                        a + 1
+                    );
+                }
+            }
+            let path = dir.join(format!("{tag}.obj"));
+            std::fs::write(&path, text).unwrap();
+            let scene = crate::scene::load_mesh_scene(&path, Default::default()).unwrap();
+            let b = bvh::Box3::from(scene.bounds());
+            let widened = b.thickened().extent().y > b.extent().y;
+            assert_eq!(widened, tag == "under", "{tag}: thickness {}", b.extent().y);
+            let field = fitted(&scene, &FitConfig::default()).unwrap();
+            let boxes = scene.boxes();
+            let c = BuildConfig {
+                heuristic: Heuristic::Rays,
+                rays: Some(field),
+                ..BuildConfig::default()
+            };
+            let tree = bvh::build(&boxes, &c).unwrap();
+            tree.validate(&boxes).unwrap();
+            cost.push(tree.cost(Heuristic::Rays, &c));
+        }
+        std::fs::remove_dir_all(&dir).ok();
+        assert!(
+            (cost[0] / cost[1] - 1.0).abs() < 0.01,
+            "fitted cost {} just under the minimum thickness, {} just over",
+            cost[0],
+            cost[1]
+        );
+    }
+
     /// The issue-16 property for the fitted metric: its optimized tree is the cheapest under it
     /// among the greedy sweep and binned trees of SAH, SIROH and itself and the optimized SAH and
     /// SIROH trees, on a room and on the Cornell box.

@@ -36,7 +36,7 @@ pub(crate) mod tests;
 #[cfg(test)]
 pub(crate) mod testutil;
 
-pub use box3::Box3;
+pub use box3::{Box3, MIN_SCENE_THICKNESS_REL};
 pub use epo::{epo, epo_flat, Epo};
 pub use hybrid::ExactPricing;
 pub use metric::{p_exact, p_exact_unexpanded, p_sah, p_siroh, Metric};

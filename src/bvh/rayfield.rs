@@ -671,8 +671,20 @@ impl RayField {
             self.dims[1] as f64,
             self.dims[2] as f64,
         );
-        let lo = ((lo - self.grid.lo) * self.inv_cell).clamp(DVec3::ZERO, nd);
-        let hi = ((hi - self.grid.lo) * self.inv_cell).clamp(DVec3::ZERO, nd);
+        // A side on the grid's boundary maps onto it exactly: its face is crossed by no segment
+        // and is not counted (`local`, `general`), where `(hi − lo)·inv_cell` could round to just
+        // under the grid's size and count it with its cell's mean crossing density (a floor's
+        // boxes spanning its thickness priced 25 % dearer at one thickness than at the next).
+        let lo = DVec3::select(
+            lo.cmple(self.grid.lo),
+            DVec3::ZERO,
+            ((lo - self.grid.lo) * self.inv_cell).clamp(DVec3::ZERO, nd),
+        );
+        let hi = DVec3::select(
+            hi.cmpge(self.grid.hi),
+            nd,
+            ((hi - self.grid.lo) * self.inv_cell).clamp(DVec3::ZERO, nd),
+        );
         let (c0, c1) = self.cells_of(lo, hi);
         let total = if c1[0] - c0[0] <= 1 && c1[1] - c0[1] <= 1 && c1[2] - c0[2] <= 1 {
             self.local(lo, hi, nd, c0, c1)
@@ -808,6 +820,56 @@ mod tests {
         let lo = ((b.lo - f.grid.lo) * f.inv_cell).round();
         let hi = ((b.hi - f.grid.lo) * f.inv_cell).round();
         assert!((f.ends_integral(lo, hi) - ends).abs() < 1e-9, "{ends}");
+    }
+
+    /// Boxes reaching the grid's far side on some axis: their face there lies on the boundary,
+    /// which no segment crosses (clipped segments end there), so it adds nothing, whatever the
+    /// scene's extent — `(hi − lo)·inv_cell` rounding to just under the grid's size counted it
+    /// with its cell's mean crossing density (25 % dearer boxes on some floors, not others).
+    /// Vertical segments through a box of any height: a box spanning the height, over a
+    /// footprint holding k of them, is visited by exactly those k.
+    #[test]
+    fn faces_on_the_far_boundary_add_nothing_at_any_extent() {
+        let n = 16;
+        for step in 1..=60 {
+            for (ax, cells) in [(1usize, 64usize), (0, 32_768)] {
+                // The scene: the unit cube with axis `ax` of extent `e` (thin to thick).
+                let e = step as f64 * 1.37e-3;
+                let mut hi = DVec3::ONE;
+                hi[ax] = e;
+                let s = Box3::new(DVec3::ZERO, hi);
+                // Segments along `ax`, through the whole box, at a lattice off the cell lines.
+                let (u, v) = ((ax + 1) % 3, (ax + 2) % 3);
+                let mut segs = Vec::new();
+                for i in 0..n {
+                    for j in 0..n {
+                        let mut a = DVec3::ZERO;
+                        a[u] = (i as f64 + 0.37) / n as f64;
+                        a[v] = (j as f64 + 0.61) / n as f64;
+                        let mut b = a;
+                        a[ax] = -1.0;
+                        b[ax] = 2.0;
+                        segs.push(Segment { a, b, w: 1.0 });
+                    }
+                }
+                let cfg = FieldConfig { cells, prior: 0.0 };
+                let f = RayField::new(&s, &segs, &cfg).unwrap();
+                // A footprint of 5 × 3 lattice columns, the box spanning `ax` fully.
+                let mut lo = DVec3::ZERO;
+                let mut top = hi;
+                top[u] = 5.0 / n as f64;
+                top[v] = 3.0 / n as f64;
+                lo[ax] = 0.0;
+                let b = Box3::new(lo, top);
+                let p = f.p_field(&b).unwrap();
+                let want = 15.0 / (n * n) as f64;
+                assert!(
+                    (p - want).abs() < 1e-9 * want.max(1.0) + 0.02 * want,
+                    "axis {ax} of extent {e}, dims {:?}: p {p}, {want} expected",
+                    f.dims()
+                );
+            }
+        }
     }
 
     /// Against a brute-force count of the segments meeting random boxes, for segments spread
