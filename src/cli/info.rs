@@ -77,7 +77,7 @@ pub fn run(args: &InfoArgs) -> CliResult {
         );
         println!(
             "      maxPerStageDescriptorStorageBuffers {}, maxMemoryAllocationSize {} B, \
-             maxBufferSize {}, device-local heap {} B{}",
+             maxBufferSize {}, device-local heap {} B, shaderFloat64 {}{}",
             d.max_per_stage_storage_buffers,
             d.max_memory_allocation_size,
             if d.max_buffer_size > 0 {
@@ -86,6 +86,12 @@ pub fn run(args: &InfoArgs) -> CliResult {
                 "not reported".into()
             },
             d.device_local_heap_bytes,
+            // Whether the watertight test's f64 fallback (`--kernel watertight-fp64`) can run.
+            if d.shader_float64 {
+                "yes (--kernel watertight-fp64 available)"
+            } else {
+                "no (--kernel watertight-fp64 unavailable)"
+            },
             d.unusable
                 .as_ref()
                 .map(|u| format!(", UNUSABLE: {u}"))
