@@ -12,7 +12,8 @@
 //! are run interleaved, `--repeat` times each after one warm-up; medians with min and max are
 //! printed next to every tree's cost under all three metrics. Builds with every plane priced
 //! exactly (`exact` in the tables: `--exact-everywhere`) run once (they are slow), and not with
-//! `--no-exact`; sweep + exact only with `--exact-sweep`. Traversal: random interior rays (origins
+//! `--no-exact`; sweep + exact (where it matters, `exact-n`, and everywhere) only with
+//! `--exact-sweep`. Traversal: random interior rays (origins
 //! uniform in the scene box, directions uniform), closest hit, on all cores and on one thread.
 //! `--bins-table` prints, instead, bin count against build time and tree cost (SAH and SIROH).
 //! `--check-filter` checks, instead, that binned SIROH through its f32 filter builds the tree the
@@ -147,10 +148,10 @@ fn main() {
 }
 
 /// A variant's name in the tables: the metric, `exact-n` for the exact metric where it matters
-/// (binned, not `exact_everywhere`).
+/// (not `exact_everywhere`).
 fn label(c: &BuildConfig) -> &'static str {
     match (c.heuristic, c.split) {
-        (Heuristic::Exact, SplitSearch::Binned { .. }) if !c.exact_everywhere => "exact-n",
+        (Heuristic::Exact, _) if !c.exact_everywhere => "exact-n",
         (h, _) => h.name(),
     }
 }
@@ -306,6 +307,10 @@ fn run_scene(
     }
     if args.exact_sweep {
         slow.push(cfg(Heuristic::Exact, SplitSearch::Sweep));
+        slow.push(BuildConfig {
+            exact_everywhere: true,
+            ..cfg(Heuristic::Exact, SplitSearch::Sweep)
+        });
     }
     for c in slow {
         let b = one.install(|| {

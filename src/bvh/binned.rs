@@ -623,7 +623,7 @@ impl<P: Pricer> Binned<'_, P> {
         let p_e = h.p(bounds);
         let union = |b: &[Bx]| b.iter().fold(Bx::EMPTY, |a, &b| a.union(b));
         let (bin_box, bin_cnt) = (&self.bin_box, &self.bin_cnt);
-        let best = super::hybrid::choose(h, &mut planes, |ax, pos| {
+        let best = super::hybrid::choose(h, &mut planes, super::hybrid::MAX_PLANES, |ax, pos| {
             let bins = &bin_box[ax][..nb];
             let (l, r) = (union(&bins[..pos]), union(&bins[pos..]));
             let n_l: u32 = bin_cnt[ax][..pos].iter().map(|c| c.0).sum();

@@ -36,11 +36,10 @@ pub const MIN_SHARE: f64 = 1e-4;
 /// assumed possible (relative).
 pub const SLACK: f64 = 0.03;
 
-/// Most planes a node prices exactly (a bound on the work; the binned search's nodes price about
-/// three). Not used by the sweep search, whose neighbouring planes differ by one primitive, so
-/// that hundreds lie within [`SLACK`] of the best (measured on Sponza: capped at 32 its tree was
-/// 0.77 % dearer than the all-exact sweep's, uncapped it took 33× SIROH's time): the sweep prices
-/// every plane exactly.
+/// Most planes a node of the binned search prices exactly (a bound on the work; its nodes price
+/// about three). The sweep search takes no such bound: its neighbouring planes differ by one
+/// primitive, so that hundreds lie within [`SLACK`] of the best (measured on Sponza: capped at 32
+/// its tree was 0.77 % dearer than the all-exact sweep's; uncapped, it is as cheap, 40× faster).
 pub const MAX_PLANES: usize = 32;
 
 /// How much exact pricing a build did.
@@ -100,11 +99,12 @@ impl Hybrid<'_> {
 /// The planes taken in increasing SIROH cost (`planes`: `(SIROH cost, axis, position)`; ties in
 /// their given order): each priced exactly by `exact(axis, position)` — `(exact cost, left box,
 /// right box)`, two exact evaluations — while it could still beat the best exact cost found
-/// (module docs), at most [`MAX_PLANES`]; the best by exact cost. Counts the node and its evaluations (one more for the
-/// node's own p, which the caller evaluated).
+/// (module docs), at most `cap` of them; the best by exact cost. Counts the node and its
+/// evaluations (one more for the node's own p, which the caller evaluated).
 pub(super) fn choose(
     h: &Hybrid,
     planes: &mut [(f64, usize, usize)],
+    cap: usize,
     mut exact: impl FnMut(usize, usize) -> (f64, Bx, Bx),
 ) -> Option<(f64, usize, usize, Bx, Bx)> {
     // Sorted lazily: the first `HEAD` planes, then (rarely) the rest.
@@ -128,7 +128,7 @@ pub(super) fn choose(
         let (c_s, ax, pos) = planes[i];
         i += 1;
         if let Some((c_best, ..)) = best {
-            if c_s * rho * (1.0 - SLACK) >= c_best || i > MAX_PLANES {
+            if c_s * rho * (1.0 - SLACK) >= c_best || i > cap {
                 break;
             }
         }

@@ -180,10 +180,9 @@ pub struct BuildConfig {
     /// the other metrics). Not serialized: reports write its [`RayField::info`].
     #[serde(skip)]
     pub rays: Option<&'static RayField>,
-    /// The exact metric (`heuristic` [`Heuristic::Exact`]) with the binned search: price every
+    /// The exact metric (`heuristic` [`Heuristic::Exact`]), either split search: price every
     /// candidate plane of every node exactly, instead of only where SIROH and the exact metric
-    /// could rank the best planes differently ([`ExactWhere`], the default). The sweep search
-    /// always prices every plane exactly.
+    /// could rank the best planes differently (the default; [`Bvh::exact_pricing`] counts them).
     #[serde(default)]
     pub exact_everywhere: bool,
     /// Greedy build with lookahead at this many top levels (0: none): at each node there, the

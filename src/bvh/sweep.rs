@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::pricer::{best_plane, Pricer};
+use super::pricer::{best_plane, plane_costs, Pricer};
 use super::topdown::{Bx, NodeP, Prim, Split, SplitSearcher, TopDown};
 use crate::geom::Aabb;
 
@@ -91,6 +91,75 @@ impl<'a, P: Pricer> Sweep<'a, P> {
     }
 }
 
+impl<P: Pricer> Sweep<'_, P> {
+    /// The split of a node (positions `range` of the orders) re-priced under the exact metric
+    /// ([`super::hybrid`]), as the binned search's: every plane's SIROH cost, then exact costs in
+    /// increasing SIROH cost while a plane could still beat the best exact cost (no cap: see
+    /// [`super::hybrid::MAX_PLANES`]); the best by exact cost, scaled to the node's SIROH p
+    /// (`p_s`) for the leaf decision.
+    fn find_exact(
+        &mut self,
+        h: &super::hybrid::Hybrid,
+        base: &TopDown,
+        range: Range<usize>,
+        bounds: &Bx,
+        p_s: f64,
+    ) -> Option<Split> {
+        let n = range.len();
+        let (ct, ci) = (base.cfg.ct, base.cfg.ci);
+        // (SIROH cost, axis, primitives on the left) of every plane.
+        let mut planes: Vec<(f64, usize, usize)> = Vec::with_capacity(3 * n);
+        for ax in 0..3 {
+            let ord = &self.order[ax][range.clone()];
+            let prep = self.prep;
+            plane_costs(
+                &self.pricer,
+                n,
+                |i| prep[ord[i] as usize],
+                |_| 1,
+                &mut self.right,
+                (p_s * ct, ci),
+                |j, c| planes.push((c, ax, j + 1)),
+            );
+        }
+        let p_e = h.p(bounds);
+        let order = &self.order;
+        let union = |s: &[u32]| {
+            s.iter()
+                .fold(Bx::EMPTY, |a, &p| a.union(base.prims[p as usize].b))
+        };
+        // Per axis, built when first needed: the union of the first k·BLOCK primitives and of
+        // those from k·BLOCK on, so that a side's box is one of them joined with fewer than
+        // BLOCK primitives' (unions are exact: the same box as one fold over the side).
+        const BLOCK: usize = 64;
+        let mut blocks: [Option<(Vec<Bx>, Vec<Bx>)>; 3] = [None, None, None];
+        let best = super::hybrid::choose(h, &mut planes, usize::MAX, |ax, pos| {
+            let ord = &order[ax][range.clone()];
+            let (pre, suf) = blocks[ax].get_or_insert_with(|| {
+                let k = n.div_ceil(BLOCK);
+                let mut pre = vec![Bx::EMPTY; k + 1];
+                let mut suf = vec![Bx::EMPTY; k + 1];
+                for i in 0..k {
+                    pre[i + 1] = pre[i].union(union(&ord[i * BLOCK..((i + 1) * BLOCK).min(n)]));
+                }
+                for i in (0..k).rev() {
+                    suf[i] = suf[i + 1].union(union(&ord[i * BLOCK..((i + 1) * BLOCK).min(n)]));
+                }
+                (pre, suf)
+            });
+            let (lo_k, hi_k) = (pos / BLOCK, pos.div_ceil(BLOCK));
+            let l = pre[lo_k].union(union(&ord[lo_k * BLOCK..pos]));
+            let r = union(&ord[pos..(hi_k * BLOCK).min(n)]).union(suf[hi_k]);
+            let c_e = p_e * ct + ci * (h.p(&l) * pos as f64 + h.p(&r) * (n - pos) as f64);
+            (c_e, l, r)
+        });
+        let (c_e, axis, pos, l, r) = best?;
+        // Scaled so that `cost < p_s·n·C_I` is the exact metric's `c_e < p_e·n·C_I`.
+        let cost = if p_e > 0.0 { c_e * (p_s / p_e) } else { c_e };
+        Some(Split::new(cost, axis, pos, l, r))
+    }
+}
+
 impl<P: Pricer> SplitSearcher for Sweep<'_, P> {
     type Fork<'b>
         = Sweep<'b, P>
@@ -108,6 +177,12 @@ impl<P: Pricer> SplitSearcher for Sweep<'_, P> {
         let p_parent = p_parent.exact_or(|| self.p(bounds));
         let n = range.len();
         let range = self.local(range);
+        let pricer = self.pricer;
+        if let Some(h) = pricer.hybrid() {
+            if h.applies(p_parent, n) {
+                return self.find_exact(h, base, range, bounds, p_parent);
+            }
+        }
         let mut best: Option<(usize, usize)> = None;
         let mut best_cost = f64::INFINITY;
         let (base_cost, ci) = (p_parent * base.cfg.ct, base.cfg.ci);

@@ -1270,7 +1270,7 @@ fn exact_expansion_is_within_its_bound() {
     );
 }
 
-/// The exact metric where it matters (`hybrid`, the default for `--heuristic exact` binned)
+/// The exact metric where it matters (`hybrid`, the default for `--heuristic exact`, binned and sweep)
 /// against every plane priced exactly (`exact_everywhere`): on rooms with large floor triangles on
 /// and near a coordinate plane, boxes and slivers, random soups in cubic and long scenes and the
 /// built-in room and Cornell box, its tree's exact cost is within 0.5 % of the all-exact build's,
@@ -1344,16 +1344,37 @@ fn exact_where_needed_is_within_half_a_percent_of_all_exact() {
             "{name}: {e:?} of {} nodes",
             hyb.nodes.len()
         );
-        // The sweep prices every plane exactly and reports nothing.
+        // The sweep search too, against its own every-plane build (the small scenes: that one
+        // is slow), and only the where-needed builds report their exact pricing.
         let sweep = BuildConfig {
             split: SplitSearch::Sweep,
             ..cfg
         };
         if tris.len() <= 1200 {
-            assert!(build_triangles(tris, &sweep)
-                .unwrap()
-                .exact_pricing
-                .is_none());
+            let (s_h, s_a) = (
+                build_triangles(tris, &sweep).unwrap(),
+                build_triangles(
+                    tris,
+                    &BuildConfig {
+                        exact_everywhere: true,
+                        ..sweep
+                    },
+                )
+                .unwrap(),
+            );
+            let (c_h, c_a) = (
+                s_h.cost(Heuristic::Exact, &cfg),
+                s_a.cost(Heuristic::Exact, &cfg),
+            );
+            assert!(
+                c_h <= 1.005 * c_a,
+                "{name} sweep: {c_h} against all-exact {c_a}"
+            );
+            assert!(
+                s_h.exact_pricing.is_some_and(|e| e.nodes > 0),
+                "{name} sweep"
+            );
+            assert!(s_a.exact_pricing.is_none());
         }
         assert!(every.exact_pricing.is_none());
         let again = build_triangles(tris, &cfg).unwrap();

@@ -314,9 +314,7 @@ pub(super) fn greedy_in(
         },
         Heuristic::Siroh if filter => search(&base, SirohPricer::new(metric), &root),
         Heuristic::Siroh => search(&base, SirohPricer::without_filter(metric), &root),
-        Heuristic::Exact
-            if matches!(cfg.split, SplitSearch::Binned { .. }) && !cfg.exact_everywhere =>
-        {
+        Heuristic::Exact if !cfg.exact_everywhere => {
             let siroh = Metric::new(Heuristic::Siroh, &scene);
             let hybrid = Hybrid {
                 exact: metric,
@@ -356,9 +354,7 @@ pub(super) fn greedy_in(
         config: *cfg,
         build_ms,
         optimize: Vec::new(),
-        exact_pricing: (cfg.heuristic == Heuristic::Exact
-            && matches!(cfg.split, SplitSearch::Binned { .. })
-            && !cfg.exact_everywhere)
+        exact_pricing: (cfg.heuristic == Heuristic::Exact && !cfg.exact_everywhere)
             .then(|| tally.get()),
     };
     // A subset's tree is checked as a tree of its own box (`validate` wants the root's box to be

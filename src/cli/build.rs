@@ -44,7 +44,7 @@ pub struct BuildArgs {
     /// 3.3–3.9× the binned SAH build's time). README "Commands". Prints the cost after each pass.
     #[arg(long, value_name = "EFFORT", num_args = 0..=1, require_equals = true, default_missing_value = "full")]
     pub optimize: Option<bvh::Effort>,
-    /// With `--heuristic exact --split binned`: price every plane of every node under the exact
+    /// With `--heuristic exact` (either split search): price every plane of every node under the exact
     /// metric, not only where SIROH and the exact metric could rank the best planes differently
     /// (the default, README "The exact metric where it matters"; the report's `exact_pricing`
     /// counts the nodes priced exactly).
@@ -130,8 +130,8 @@ pub struct BuildReport {
     pub leaf_size_histogram: Vec<usize>,
     /// Time to price the tree under all three metrics, milliseconds.
     pub stats_ms: f64,
-    /// How much exact pricing the build did (`--heuristic exact --split binned` without
-    /// `--exact-everywhere`: nodes whose planes were priced exactly, exact evaluations); null for
+    /// How much exact pricing the build did (`--heuristic exact` without `--exact-everywhere`:
+    /// nodes whose planes were priced exactly, exact evaluations); null for
     /// every other build.
     pub exact_pricing: Option<bvh::ExactPricing>,
     /// What loading read and dropped.
