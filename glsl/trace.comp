@@ -89,6 +89,15 @@ layout(std430, set = 0, binding = 3) writeonly buffer Hits { vec4 hits[]; };
 layout(std430, set = 0, binding = 4) writeonly buffer Counters { uvec2 counters[]; };
 // status[0]: rays whose stack overflowed; status[1]: lowest such ray index (init 0xFFFFFFFF);
 // status[2]: rays rejected as invalid (non-finite, zero direction, bad (tmin, tmax]);
+// status[3]: traversals the device cut short (CUT below).
+//
+// CUT: a device may end a shader's loops early — lavapipe (gallivm) leaves every loop of an
+// invocation once their iterations together reach 65,535, at a loop's back edge — and the ray
+// would come back as a silent miss with capped counters. The compilers cannot see that exit, so
+// a flag set at the loops' own exits would be folded to true; instead the state after the loops
+// is checked: a traversal that ended by itself has an empty stack and no node left (`has_cur`),
+// or an any-hit answer, and every leaf loop ran to its count (`cut` records one that did not).
+// Anything else is counted in status[3], which the host turns into an error.
 layout(std430, set = 0, binding = 5) buffer Status { uint status[]; };
 layout(push_constant) uniform Push { uint ray_count; } pc;
 #define BINARY_NODES
@@ -144,7 +153,8 @@ layout(push_constant) uniform Push { uint ray_count; } pc;
 #define TEST_LEAF(leaf_link, leaf_count)                                                       \
     {                                                                                          \
         uint first = (leaf_link) & ~LEAF_BIT;                                                  \
-        for (uint k = 0u; k < (leaf_count); ++k) {                                             \
+        uint k = 0u;                                                                           \
+        for (; k < (leaf_count); ++k) {                                                        \
             tris_tested++;                                                                     \
             FETCH_TRI(tri, first + k);                                                         \
             float t, u, v;                                                                     \
@@ -155,6 +165,7 @@ layout(push_constant) uniform Push { uint ray_count; } pc;
                 }                                                                              \
             }                                                                                  \
         }                                                                                      \
+        if (k < (leaf_count) && !done) cut = true;                                             \
     }
 
 // Pop the next entry that can still hold a hit (closest hit skips entries that start beyond the
@@ -203,6 +214,7 @@ void trace_ray(uint i) {
         bool has_cur = true;  // link/count hold a node still to visit
         bool done = false;    // ANY_HIT answered
         bool went;
+        bool cut = false;     // a leaf loop left before its count (CUT)
 #if defined(SPECULATIVE)
         while (has_cur && !done) {
             // Inner phase: postpone the first leaf reached, stop at the second.
@@ -251,6 +263,7 @@ void trace_ray(uint i) {
             POP();
         }
 #endif
+        if (!done && (has_cur || sp > 0u || cut)) atomicAdd(status[3], 1u);
     }
     if (overflow) {
         atomicAdd(status[0], 1u);
@@ -265,9 +278,12 @@ void trace_ray(uint i) {
 #ifdef PERSISTENT
 void main() {
     uint stride = gl_NumWorkGroups.x * WORKGROUP_SIZE;
-    for (uint i = gl_GlobalInvocationID.x; i < pc.ray_count; i += stride) {
+    uint i = gl_GlobalInvocationID.x;
+    for (; i < pc.ray_count; i += stride) {
         trace_ray(i);
     }
+    // The rays this invocation did not reach when its loop was cut short (CUT).
+    if (i < pc.ray_count) atomicAdd(status[3], (pc.ray_count - i + stride - 1u) / stride);
 }
 #else
 void main() {

@@ -41,7 +41,10 @@ layout(std430, set = 0, binding = 1) readonly buffer Tris { vec4 tris[]; };
 layout(std430, set = 0, binding = 2) readonly buffer Rays { vec4 rays[]; };
 layout(std430, set = 0, binding = 3) writeonly buffer Hits { vec4 hits[]; };
 layout(std430, set = 0, binding = 4) writeonly buffer Counters { uvec2 counters[]; };
-// status[0]: rays whose stack overflowed; status[1]: lowest such ray index; status[2]: invalid rays.
+// status[0]: rays whose stack overflowed; status[1]: lowest such ray index; status[2]: invalid rays;
+// status[3]: traversals the device cut short (as in trace.comp, CUT: a traversal that ended by
+// itself has an empty stack, no inner child left in `group` nor a nearest one, and tested every
+// triangle it found).
 layout(std430, set = 0, binding = 5) buffer Status { uint status[]; };
 layout(push_constant) uniform Push { uint ray_count; } pc;
 #define SPLIT_NODE_TYPE uvec4
@@ -83,6 +86,7 @@ void trace_ray(uint i) {
         uint sp = 0u;
         uvec2 group = uvec2(0u, 0x80000000u);  // the root: base 0, rank 0 whatever the slot
         bool done = false;
+        bool cut = false;  // a triangle loop left with triangles untested (CUT)
         uint nearest = 0u;  // 24 + rank of the last node's nearest inner child hit; 0: none
         while (!done) {
             uint bit = nearest;
@@ -166,7 +170,11 @@ void trace_ray(uint i) {
                     }
                 }
             }
+            if (tri_bits != 0u && !done) cut = true;
             group = uvec2(w1.x, (hit_bits & 0xFF000000u) | (w0.w >> 24u));
+        }
+        if (!done && (sp > 0u || (group.y & 0xFF000000u) != 0u || nearest != 0u || cut)) {
+            atomicAdd(status[3], 1u);
         }
     }
     if (overflow) {

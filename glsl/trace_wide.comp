@@ -45,7 +45,8 @@ layout(std430, set = 0, binding = 1) readonly buffer Tris { vec4 tris[]; };
 layout(std430, set = 0, binding = 2) readonly buffer Rays { vec4 rays[]; };
 layout(std430, set = 0, binding = 3) writeonly buffer Hits { vec4 hits[]; };
 layout(std430, set = 0, binding = 4) writeonly buffer Counters { uvec2 counters[]; };
-// status[0]: rays whose stack overflowed; status[1]: lowest such ray index; status[2]: invalid rays.
+// status[0]: rays whose stack overflowed; status[1]: lowest such ray index; status[2]: invalid rays;
+// status[3]: traversals the device cut short (as in trace.comp, CUT).
 layout(std430, set = 0, binding = 5) buffer Status { uint status[]; };
 layout(push_constant) uniform Push { uint ray_count; } pc;
 #include "split.glsl"
@@ -89,6 +90,7 @@ void trace_ray(uint i) {
         uint count = 0u;
         bool has_cur = true;
         bool done = false;
+        bool cut = false;  // a child or leaf loop left before its end (trace.comp, CUT)
         while (has_cur && !done) {
             has_cur = false;
             if (!IS_LEAF(link)) {
@@ -101,7 +103,8 @@ void trace_ray(uint i) {
                 uint hl[WIDTH];
                 uint hc[WIDTH];
                 uint n = 0u;
-                for (uint k = 0u; k < WIDTH; ++k) {
+                uint k = 0u;
+                for (; k < WIDTH; ++k) {
                     FETCH_SLOT(lo, hi, k);
                     float t;
                     if (slab_hit(p, lo.xyz, hi.xyz, r.tmin, best_t, t)) {
@@ -116,6 +119,7 @@ void trace_ray(uint i) {
                         n++;
                     }
                 }
+                if (k < WIDTH) cut = true;
                 if (n > 0u) {
                     for (uint j = n - 1u; j > 0u; --j) {
                         if (sp < WIDE_STACK) {
@@ -131,7 +135,8 @@ void trace_ray(uint i) {
                 }
             } else {
                 uint first = link & ~LEAF_BIT;
-                for (uint k = 0u; k < count; ++k) {
+                uint k = 0u;
+                for (; k < count; ++k) {
                     tris_tested++;
                     FETCH_TRI(tri, first + k);
                     float t, u, v;
@@ -145,6 +150,7 @@ void trace_ray(uint i) {
                         }
                     }
                 }
+                if (k < count && !done) cut = true;
                 if (done) break;
             }
             while (sp > 0u) {
@@ -161,6 +167,7 @@ void trace_ray(uint i) {
                 }
             }
         }
+        if (!done && (has_cur || sp > 0u || cut)) atomicAdd(status[3], 1u);
     }
     if (overflow) {
         atomicAdd(status[0], 1u);

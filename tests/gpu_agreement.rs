@@ -837,3 +837,152 @@ fn every_triangle_test_equals_the_cpu_reference_of_that_test() {
         assert!(refs_differ > 0, "no ray where the f64 fallback decides");
     });
 }
+
+/// A traversal the device ends early is an error, never a silent result: 40,000 coincident
+/// triangles (every box the same, so a ray through them visits every node and tests every
+/// triangle: ~45,000 loop passes) through every binary loop and the wide kernels, closest and any
+/// hit, by rays through the triangle and rays through its box beside it (clean misses). Each
+/// dispatch either returns the CPU reference's hits, or fails with `TraversalCutShort` — what
+/// lavapipe, which leaves an invocation's loops after 65,535 iterations in all, does here (the
+/// kernels then returned misses with capped counters, and `render`, `bench` published them).
+#[test]
+fn a_traversal_the_device_cuts_short_is_an_error_not_a_silent_result() {
+    use glam::Vec3;
+    use siroh::bvh::collapse;
+    use siroh::cwbvh::{compressed_config, CwBvh};
+    use siroh::gpu::trace::{Loop, Query};
+    use siroh::gpu::wide::{DeviceWideTree, WideTracer, WideVariant};
+    use siroh::gpu::Error;
+    use siroh::trace::cwbvh::trace_cw_all;
+    use siroh::trace::wide::{trace_wide_all, FlatWide};
+    use siroh::trace::TraceResult;
+    common::validated(|gpu| {
+        let t = Triangle::new(
+            Vec3::ZERO,
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+        );
+        let tris = vec![t; 40_000];
+        let cfg = BuildConfig::default();
+        let bin = build_triangles(&tris, &cfg).unwrap();
+        let flat = bin.flatten(&tris);
+        // Through the triangle, and through its box's empty corner (x + y > 1).
+        let rays: Vec<Ray> = [(0.25, 0.25), (0.9, 0.9), (0.1, 0.5), (0.7, 0.8)]
+            .iter()
+            .map(|&(x, y)| Ray::new(Vec3::new(x, y, -1.0), Vec3::Z, 0.0, f32::INFINITY))
+            .collect();
+        let mut batch = RayBatch::new(gpu, rays.len() as u32).unwrap();
+        batch.upload(gpu, &siroh::rays::to_gpu(&rays)).unwrap();
+        let mut outcomes = Vec::new();
+        let mut check = |what: String,
+                         got: siroh::gpu::Result<Vec<GpuHit>>,
+                         cpu: &mut dyn Iterator<Item = GpuHit>,
+                         any: bool| {
+            match got {
+                Ok(hits) => {
+                    for (i, c) in cpu.enumerate() {
+                        if any {
+                            assert_eq!(
+                                hits[i].prim_id == NO_HIT,
+                                c.prim_id == NO_HIT,
+                                "{what} {i}"
+                            );
+                        } else {
+                            assert_eq!(
+                                (hits[i].prim_id, hits[i].t.to_bits()),
+                                (c.prim_id, c.t.to_bits()),
+                                "{what} {i}"
+                            );
+                        }
+                    }
+                    outcomes.push(format!("{what}: complete"));
+                }
+                Err(Error::TraversalCutShort {
+                    traversals,
+                    rays: n,
+                }) => {
+                    assert!(traversals > 0 && n == 4, "{what}: {traversals} of {n}");
+                    outcomes.push(format!("{what}: cut short ({traversals})"));
+                }
+                Err(e) => panic!("{what}: {e}"),
+            }
+        };
+        use siroh::constants::NO_HIT;
+        let tree = DeviceTree::upload(gpu, "coincident", &flat).unwrap();
+        for traversal in [
+            Loop::IfIf,
+            Loop::WhileWhile,
+            Loop::Speculative,
+            Loop::Persistent,
+        ] {
+            for query in [Query::Closest, Query::Any] {
+                let v = Variant {
+                    query,
+                    traversal,
+                    ..Variant::closest(true)
+                };
+                let tracer = Tracer::with_fp64(gpu, &[v], 2, false).unwrap();
+                let set = tracer.bind(&tree, &batch).unwrap();
+                let got = tracer
+                    .trace(gpu, &set, &batch, v)
+                    .map(|_| batch.hits(gpu).unwrap());
+                let cpu: Vec<TraceResult> = if query == Query::Any {
+                    trace_any_all(&flat, &rays)
+                } else {
+                    trace_closest_all(&flat, &rays)
+                };
+                check(
+                    format!("{traversal:?} {query:?}"),
+                    got,
+                    &mut cpu.iter().map(|r| r.hit),
+                    query == Query::Any,
+                );
+            }
+        }
+        for (width, compressed) in [(4, false), (8, true)] {
+            let variants: Vec<WideVariant> = [Query::Closest, Query::Any]
+                .map(|query| WideVariant {
+                    width,
+                    query,
+                    counters: true,
+                    compressed,
+                })
+                .to_vec();
+            let tracer = WideTracer::with_fp64(gpu, &variants, 2, false).unwrap();
+            let (dev, cpu_closest, cpu_any) = if compressed {
+                let wide = collapse(&bin, width, &compressed_config(&cfg)).unwrap();
+                let cw = CwBvh::new(&wide, &tris).unwrap();
+                (
+                    DeviceWideTree::upload_compressed(gpu, "cw", &cw).unwrap(),
+                    trace_cw_all(&cw, &rays, false),
+                    trace_cw_all(&cw, &rays, true),
+                )
+            } else {
+                let f = FlatWide::new(&collapse(&bin, width, &cfg).unwrap(), &tris);
+                (
+                    DeviceWideTree::upload(gpu, "wide", &f).unwrap(),
+                    trace_wide_all(&f, &rays, false),
+                    trace_wide_all(&f, &rays, true),
+                )
+            };
+            let set = tracer.bind(&dev, &batch).unwrap();
+            for v in variants {
+                let got = tracer
+                    .trace(gpu, &set, &batch, v)
+                    .map(|_| batch.hits(gpu).unwrap());
+                let cpu = if v.query == Query::Any {
+                    &cpu_any
+                } else {
+                    &cpu_closest
+                };
+                check(
+                    format!("width {width} compressed {compressed} {:?}", v.query),
+                    got,
+                    &mut cpu.iter().map(|r| r.result.hit),
+                    v.query == Query::Any,
+                );
+            }
+        }
+        eprintln!("{}", outcomes.join("\n"));
+    });
+}

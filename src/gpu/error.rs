@@ -65,6 +65,20 @@ pub enum Error {
     /// A caller asked for something the API cannot do (zero-sized buffer, wrong buffer count, ...).
     #[error("{0}")]
     Invalid(String),
+    /// The device ended traversal loops early (lavapipe leaves an invocation's loops after
+    /// 65,535 iterations in all): those rays came back as misses with capped counters.
+    #[error(
+        "{traversals} ray traversals (dispatches of {rays} rays) were cut short by the device (it ended the kernel's loop early: \
+         lavapipe stops an invocation's loops after 65,535 iterations in all, e.g. rays crossing thousands \
+         of overlapping boxes); their hits and counts would be wrong, so none is reported"
+    )]
+    TraversalCutShort {
+        /// Traversals (or persistent invocations' remaining rays) cut short, over every
+        /// dispatch of the submission.
+        traversals: u32,
+        /// Rays in one dispatch.
+        rays: u32,
+    },
     /// A submission did not finish in time.
     #[error("GPU work {what} did not finish within {seconds} s (device lost or hung?)")]
     Timeout {

@@ -321,7 +321,8 @@ pub(super) fn split_spec(device: &Device, node_bytes: u64) -> Result<[u32; 2]> {
         )?,
     ])
 }
-/// Words of the status buffer: overflowed rays, first overflowed ray, invalid rays, (unused).
+/// Words of the status buffer: overflowed rays, first overflowed ray, invalid rays, traversals cut
+/// short by the device (`glsl/trace.comp`, FINISH).
 pub(super) const STATUS_WORDS: usize = 4;
 
 /// A flattened tree on the device.
@@ -502,9 +503,16 @@ impl RayBatch {
         gpu.download(&self.counters, self.count as usize)
     }
 
-    /// Read the status words of the last dispatch.
+    /// Read the status words of the last dispatch: an error where the device cut traversals
+    /// short ([`Error::TraversalCutShort`]), whose results are wrong.
     pub fn status(&self) -> Result<TraceStatus> {
         let w: Vec<u32> = self.status_host.read(STATUS_WORDS)?;
+        if w[3] > 0 {
+            return Err(Error::TraversalCutShort {
+                traversals: w[3],
+                rays: self.count,
+            });
+        }
         Ok(TraceStatus {
             overflowed: w[0],
             first_overflow: w[1],
