@@ -38,6 +38,12 @@ use crate::geom::Aabb;
 /// Largest treelet the programme handles (its tables have 2^n entries).
 pub const MAX_TREELET_LEAVES: usize = 10;
 
+/// Most candidate places one reinsertion's branch-and-bound search examines (the best found so
+/// far is taken). Real scenes need about 42 (Conference); where every box contains one point the
+/// bound prunes nothing and each search read the whole tree: full optimization 4.5, 20, 83 and
+/// 341 s at 12.5k–100k such triangles.
+pub const MAX_REINSERT_STEPS: usize = 512;
+
 /// How hard `--optimize` works ([`super::BuildConfig::optimize_effort`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -598,6 +604,21 @@ impl<'a> Optimizer<'a> {
         for &(idx, _) in post.iter().rev() {
             self.sum(idx);
         }
+        // The treelet's height may have changed (its box has not): the ancestors' heights follow,
+        // which the depth cap's checks read (left stale, a later rewrite or reinsertion above it
+        // took a deeper subtree for a shallower one: trees 57–59 deep under a cap of 56).
+        let mut a = self.nodes[root as usize].parent;
+        while a != NONE {
+            let nd = self.nodes[a as usize];
+            let h = 1 + self.nodes[nd.left as usize]
+                .height
+                .max(self.nodes[nd.right as usize].height);
+            if h == nd.height {
+                break;
+            }
+            self.nodes[a as usize].height = h;
+            a = nd.parent;
+        }
         for &i in inner.iter().chain(&leaves) {
             self.mark(i);
         }
@@ -801,15 +822,17 @@ impl<'a> Optimizer<'a> {
             node: self.root,
             depth: 0,
         });
+        let mut steps = 0usize;
         while let Some(Candidate {
             induced,
             node: x,
             depth,
         }) = heap.pop()
         {
-            if induced + floor >= best {
+            if induced + floor >= best || steps == MAX_REINSERT_STEPS {
                 break;
             }
+            steps += 1;
             let xn = self.nodes[x as usize];
             let u = xn.bounds.union(nb);
             let pu = self.metric.visit_probability(&u);
@@ -1034,6 +1057,41 @@ mod tests {
             })
             .collect();
         (boxes, starts)
+    }
+
+    /// Boxes of every size sharing one centre (the binned search cannot split them: its greedy
+    /// tree is the median fallback, as deep as the cap allows): the optimizer's rewrites deepen
+    /// subtrees under ancestors whose heights must follow, or later rewrites and reinsertions
+    /// above them break the cap (trees 57–59 deep under 56, which `siroh` could not read back).
+    #[test]
+    fn the_depth_cap_holds_where_every_centre_coincides() {
+        let mut rng = Rng::new(23);
+        for (n, max_depth) in [(2000, 12), (6000, 14)] {
+            let boxes: Vec<Aabb> = (0..n)
+                .map(|_| {
+                    let h = Vec3::new(rng.f32(), rng.f32(), rng.f32()) * 10.0 + Vec3::splat(0.01);
+                    Aabb::new(-h, h)
+                })
+                .collect();
+            for h in [Heuristic::Sah, Heuristic::Siroh] {
+                let cfg = BuildConfig {
+                    heuristic: h,
+                    max_depth,
+                    ..BuildConfig::default()
+                };
+                let greedy = build(&boxes, &cfg).unwrap();
+                assert!(greedy.stats(&cfg).max_depth <= max_depth);
+                let (t, _) =
+                    optimize(&greedy, &cfg, &OptimizeConfig::default(), &mut |_| {}).unwrap();
+                t.validate(&boxes).unwrap();
+                let d = t.stats(&cfg).max_depth;
+                assert!(
+                    d <= max_depth,
+                    "{h} n {n}: depth {d} over the cap {max_depth}"
+                );
+                assert!(t.cost(h, &cfg) < greedy.cost(h, &cfg), "{h} n {n}: no gain");
+            }
+        }
     }
 
     /// Every pass lowers the cost or stops; the result validates, keeps leaves within
