@@ -102,6 +102,66 @@ fn build_out_then_tree_reads_back_the_identical_tree() {
     }
 }
 
+/// A fitted (`rays`) tree read back is priced under its own metric, with the same cost (the
+/// field is a function of the scene); build options a tree file makes meaningless are refused,
+/// not silently ignored (`--max-leaf` only with `--width`, whose collapse it shapes).
+#[test]
+fn a_fitted_tree_reads_back_with_its_cost_and_ignored_options_are_refused() {
+    let path = tmp("room_rays.bin");
+    let p = path.to_str().unwrap();
+    let built = ok(&siroh(&[
+        "build",
+        "room",
+        "--heuristic",
+        "rays",
+        "--no-measures",
+        "--out",
+        p,
+    ]));
+    let json = tmp("room_rays.report.json");
+    let read = ok(&siroh(&[
+        "build",
+        "room",
+        "--tree",
+        p,
+        "--no-measures",
+        "--json",
+        json.to_str().unwrap(),
+    ]));
+    assert!(costs(&built).contains(" rays "), "{built}");
+    assert_eq!(costs(&read), costs(&built));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(v["rays_cost"].as_f64().is_some_and(|c| c > 0.0), "{v}");
+    assert!(v["fitted"].is_object(), "{v}");
+    for extra in [
+        &["--heuristic", "siroh"][..],
+        &["--split", "sweep"],
+        &["--bins", "8"],
+        &["--exact-everywhere"],
+    ] {
+        let mut args = vec!["build", "room", "--tree", p];
+        args.extend_from_slice(extra);
+        let out = siroh(&args);
+        assert!(!out.status.success(), "{extra:?} accepted with --tree");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("cannot be used with"), "{extra:?}: {err}");
+    }
+    let out = siroh(&["build", "room", "--tree", p, "--max-leaf", "2"]);
+    common::one_line_error(&out, "--max-leaf");
+    ok(&siroh(&[
+        "build",
+        "room",
+        "--tree",
+        p,
+        "--max-leaf",
+        "2",
+        "--width",
+        "4",
+        "--no-measures",
+    ]));
+}
+
 #[test]
 fn bad_tree_files_are_one_clear_line() {
     let good = tmp("good.bin");

@@ -18,13 +18,14 @@ pub struct BuildArgs {
     /// built-in scene (room, forest, cornell).
     pub scene: String,
     /// Cost metric the builder minimises: sah, siroh, exact or rays (the fitted metric, README "The fitted metric").
-    #[arg(long, default_value = "sah")]
+    /// Not with --tree (the file records its tree's metric).
+    #[arg(long, default_value = "sah", conflicts_with = "tree")]
     pub heuristic: Heuristic,
     /// Split search: sweep (every centroid boundary) or binned.
-    #[arg(long, default_value = "binned")]
+    #[arg(long, default_value = "binned", conflicts_with = "tree")]
     pub split: SplitSearch,
     /// Bins per axis for the binned split search (2..=256).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "tree")]
     pub bins: Option<u32>,
     /// Traversal cost C_T of an inner node: 0 or in [1e-6, 1e6] (default 1).
     #[arg(long)]
@@ -48,7 +49,7 @@ pub struct BuildArgs {
     /// metric, not only where SIROH and the exact metric could rank the best planes differently
     /// (the default, README "The exact metric where it matters"; the report's `exact_pricing`
     /// counts the nodes priced exactly).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "tree")]
     pub exact_everywhere: bool,
     /// Greedy build with lookahead at this many top levels: at each node there the split of the
     /// cheapest, under the tree's metric, of the greedy subtrees of its own proxy and of SAH's
@@ -112,6 +113,8 @@ pub struct BuildReport {
     /// NaN, `null` in JSON, for a tree read from a file (`--tree`: not built here).
     #[serde(with = "crate::measures::nan_as_null")]
     pub build_ms: f64,
+    /// Worker threads the build ran on (`--threads`, else every core): `build_ms` depends on it.
+    pub threads: usize,
     /// Whether the optimizer ran.
     pub optimize: bool,
     /// How hard it worked ("full" or "fast"; null when it did not run).
@@ -205,6 +208,7 @@ impl BuildReport {
             leaves: stats.leaves,
             max_depth: stats.max_depth,
             build_ms: stats.build_ms,
+            threads: rayon::current_num_threads(),
             optimize: cfg.optimize,
             optimize_effort: cfg.optimize.then_some(cfg.optimize_effort),
             lookahead: cfg.lookahead,
@@ -255,13 +259,18 @@ pub fn build_report(
     if args.bins.is_some() && args.split == SplitSearch::Sweep {
         return Err("--bins applies to --split binned only".into());
     }
+    if args.tree.is_some() && args.max_leaf.is_some() && args.width.is_empty() {
+        return Err(
+            "--max-leaf shapes a build (and --width's collapse); with --tree and no --width it has no effect"
+                .into(),
+        );
+    }
     let cfg = config(args)?;
     let scene = scene::load(
         &args.scene,
         args.scene_dir.as_deref(),
         LoadOptions::default(),
     )?;
-    let cfg = crate::fit::with_field(&scene, &cfg)?;
     let boxes_of = |s: &scene::Scene| -> Vec<crate::geom::Aabb> {
         s.triangles.iter().map(|t| t.bounds()).collect()
     };
@@ -269,16 +278,22 @@ pub fn build_report(
         Some(path) => {
             let boxes = boxes_of(&scene);
             let file = super::common::read_tree_file(&scene.name, &boxes, path)?;
-            let cfg = BuildConfig {
-                heuristic: file.heuristic,
-                ..cfg
-            };
+            // A fitted tree is priced under its metric too: the field is a function of the scene
+            // (seeded), so the one it was built with.
+            let cfg = crate::fit::with_field(
+                &scene,
+                &BuildConfig {
+                    heuristic: file.heuristic,
+                    ..cfg
+                },
+            )?;
             (file.bvh, cfg, "file".to_string(), boxes)
         }
         None => {
             // Without the optimizer the builder reads the triangles directly (no arrays of boxes
             // and centroids beside its own records: less memory at the peak); the boxes for the
             // checks are made after.
+            let cfg = crate::fit::with_field(&scene, &cfg)?;
             let tree = if cfg.optimize {
                 let boxes = scene.boxes();
                 super::common::build_bvh(&scene.name, &boxes, &cfg)?
