@@ -106,6 +106,10 @@ pub struct BenchConfig {
     /// uncompressed wide nodes) or "8c" (compressed 8-wide); `--width`.
     #[serde(default)]
     pub tree_width: Width,
+    /// Worker threads of the CPU work, the builds timed for Δ build among it (`--threads`, else
+    /// every core); 0 in files written before it was recorded.
+    #[serde(default)]
+    pub threads: usize,
 }
 
 /// A ray file traced as a distribution: where it came from and what it held.

@@ -413,6 +413,7 @@ pub fn run(args: &AccuracyArgs) -> CliResult {
         ray_file: None,
         tree_file: None,
         tree_width: Default::default(),
+        threads: rayon::current_num_threads(),
     };
     let base = args.tree.config(Heuristic::Sah)?;
     let mut cost = Vec::new();

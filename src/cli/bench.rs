@@ -384,6 +384,17 @@ pub fn markdown(
             md(t)
         );
     }
+    let _ = writeln!(
+        s,
+        "Build times: medians of {} builds per tree on {}; Δ build compares two medians, not paired \
+         runs, so it has no interval (`examples/build_bench` times builds paired, with intervals).\n",
+        cfg.build_repeats,
+        match cfg.threads {
+            0 => "an unrecorded number of threads".to_string(),
+            1 => "1 thread".to_string(),
+            n => format!("{n} threads"),
+        }
+    );
     let others: Vec<Heuristic> = cfg.heuristics[1..].to_vec();
     let mut head = format!(
         "| Scene | tris | {} FPS (min–max) |",
@@ -957,6 +968,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
             .map(|f| bench::RayFileInfo::new(&f.path, &f.rays)),
         tree_file: tree_file.as_ref().map(|t| t.path.display().to_string()),
         tree_width,
+        threads: rayon::current_num_threads(),
     };
     let base = args.tree.config(cfg.heuristics[0])?;
     let gpu = args.gpu.open()?;
@@ -1237,6 +1249,7 @@ mod tests {
                 ray_file: None,
                 tree_file: None,
                 tree_width: Width::Binary,
+                threads: 1,
             },
             split: "sweep".into(),
             optimize: false,
