@@ -143,6 +143,17 @@ pub(super) fn choose(
     best
 }
 
+/// A re-priced node's exact split cost `c_e` in the units of its SIROH probability `p_s` (`p_e`
+/// its exact one), so that the leaf decision `cost < p_s·n·C_I` is the exact metric's
+/// `c_e < p_e·n·C_I` (module docs).
+pub(super) fn in_siroh_units(c_e: f64, p_s: f64, p_e: f64) -> f64 {
+    if p_e > 0.0 {
+        c_e * (p_s / p_e)
+    } else {
+        c_e
+    }
+}
+
 /// SIROH's pricer (every plane in f64, no f32 filter) with the exact re-pricing of [`Hybrid`].
 #[derive(Clone, Copy)]
 pub(super) struct HybridPricer<'a> {

@@ -606,19 +606,9 @@ impl<'a> Optimizer<'a> {
         }
         // The treelet's height may have changed (its box has not): the ancestors' heights follow,
         // which the depth cap's checks read (left stale, a later rewrite or reinsertion above it
-        // took a deeper subtree for a shallower one: trees 57–59 deep under a cap of 56).
-        let mut a = self.nodes[root as usize].parent;
-        while a != NONE {
-            let nd = self.nodes[a as usize];
-            let h = 1 + self.nodes[nd.left as usize]
-                .height
-                .max(self.nodes[nd.right as usize].height);
-            if h == nd.height {
-                break;
-            }
-            self.nodes[a as usize].height = h;
-            a = nd.parent;
-        }
+        // took a deeper subtree for a shallower one: trees 57–59 deep under a cap of 56). Their
+        // boxes are unchanged, so the refit changes no p.
+        self.refit_up(self.nodes[root as usize].parent);
         for &i in inner.iter().chain(&leaves) {
             self.mark(i);
         }

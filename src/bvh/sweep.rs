@@ -154,8 +154,7 @@ impl<P: Pricer> Sweep<'_, P> {
             (c_e, l, r)
         });
         let (c_e, axis, pos, l, r) = best?;
-        // Scaled so that `cost < p_s·n·C_I` is the exact metric's `c_e < p_e·n·C_I`.
-        let cost = if p_e > 0.0 { c_e * (p_s / p_e) } else { c_e };
+        let cost = super::hybrid::in_siroh_units(c_e, p_s, p_e);
         Some(Split::new(cost, axis, pos, l, r))
     }
 }
