@@ -9,6 +9,7 @@
 use siroh::accuracy::graze::{self, Aim, FalseMisses, References};
 use siroh::bvh::{build_triangles, BuildConfig};
 use siroh::constants::NO_HIT;
+use siroh::trace::TriTest;
 
 /// A named subset of the rays, by what they were aimed at.
 type Group = (&'static str, fn(&Aim) -> bool);
@@ -49,12 +50,12 @@ fn main() {
                 std::process::exit(1);
             }
         };
-        let refs = References::new(&tree, &case.rays);
+        let refs = References::new(&tree, &case.rays, TriTest::Watertight);
         for (label, _, factor) in &pads {
             let hit: Vec<bool> = case
                 .rays
                 .iter()
-                .map(|r| graze::reach(&tree, r, *factor).prim_id != NO_HIT)
+                .map(|r| graze::reach(&tree, r, *factor, TriTest::Watertight).prim_id != NO_HIT)
                 .collect();
             print!("| {name} | {label} |");
             for (_, keep) in &groups {

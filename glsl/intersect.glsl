@@ -109,6 +109,49 @@ bool t_certified(vec3 x, vec3 y, vec3 z, float max_kz, float sx, float sy, vec3 
     return t > tt;
 }
 
+// Cross and dot products with every product and sum in the written order and no fused
+// multiply-add (`precise`), so that the CPU reference (trace::RayPrep::moller_trumbore) computes
+// the same bits.
+vec3 cross_precise(vec3 a, vec3 b) {
+    precise vec3 r = vec3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
+    return r;
+}
+float dot_precise(vec3 a, vec3 b) {
+    precise float r = a.x * b.x + a.y * b.y + a.z * b.z;
+    return r;
+}
+
+// The hit distance of a ray that crosses the triangle, from its plane: t = n.(P - o) / n.d with P
+// the vertex opposite the longest edge and n the cross product of that vertex's two edges (the
+// two shortest: the best-conditioned normal of the triangle). The watertight test's own
+// t = (U az + V bz + W cz) / det errs by ~u |v - o|^2 / (2 area) of the sheared triangle, which
+// for a needle seen from afar is large (a 10000 x 1 strip from 5000 away: 1.5 units at t = 5556);
+// this errs by ~u relative to the origin's distance from the plane. `t_ws` (the watertight t) is
+// kept where the plane t is not finite (a normal that underflows). A, B, C are v0, v1, v2 minus
+// the origin. Same arithmetic, same order as trace::intersect::plane_t.
+float plane_t(Tri tri, vec3 A, vec3 B, vec3 C, vec3 dir, float t_ws) {
+    precise vec3 e0 = tri.v1 - tri.v0;
+    precise vec3 e1 = tri.v2 - tri.v1;
+    precise vec3 e2 = tri.v0 - tri.v2;
+    float l0 = dot_precise(e0, e0);
+    float l1 = dot_precise(e1, e1);
+    float l2 = dot_precise(e2, e2);
+    vec3 n;
+    vec3 P;
+    if (l0 >= l1 && l0 >= l2) {
+        n = cross_precise(e1, e2);
+        P = C;
+    } else if (l1 >= l2) {
+        n = cross_precise(e2, e0);
+        P = A;
+    } else {
+        n = cross_precise(e0, e1);
+        P = B;
+    }
+    precise float tp = dot_precise(n, P) / dot_precise(n, dir);
+    return abs(tp) <= uintBitsToFloat(0x7F7FFFFFu) ? tp : t_ws;
+}
+
 // Watertight ray/triangle test (Woop, Benthin & Wald 2013), no backface culling. When an edge function
 // rounds to exactly 0 the paper recomputes the three in double precision: with WATERTIGHT_FP64 (devices
 // with shaderFloat64) so do we, exactly as the CPU reference does; without it an exact 0 accepts the
@@ -146,27 +189,17 @@ bool hit_watertight(RayPre p, Tri tri, float tmin, float tmax, out float t, out 
     precise float T = U * az + V * bz + W * cz;
     precise float rcp = 1.0 / det;
     precise float tt = T * rcp;
+    float tp = plane_t(tri, A, B, C, p.dir, tt);
     // The ray interval is (tmin, tmax]: t = tmin (and t = -0 with tmin = 0) is a miss, and so is a
     // hit whose exact t is not certified beyond tmin (a surface touching the origin).
-    if (!(tt > tmin && tt <= tmax)) return false;
+    if (!(tp > tmin && tp <= tmax)) return false;
     float max_kz = max(max(abs(A[p.kz]), abs(B[p.kz])), abs(C[p.kz]));
     if (!t_certified(vec3(ax, bx, cx), vec3(ay, by, cy), vec3(az, bz, cz), max_kz, p.sx, p.sy, vec3(U, V, W), rcp, tt, tmin)) return false;
-    t = tt;
-    u = V * rcp; // weight of v1
+    t = tp;
+    u = V * rcp; // weight of v1 (the barycentrics stay the watertight test's: they place the hit on
+                 // the triangle's plane whatever their error, see rays::hit_point_error)
     v = W * rcp; // weight of v2
     return true;
-}
-
-// Cross and dot products with every product and sum in the written order and no fused
-// multiply-add (`precise`), so that the CPU reference (trace::RayPrep::moller_trumbore) computes
-// the same bits.
-vec3 cross_precise(vec3 a, vec3 b) {
-    precise vec3 r = vec3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
-    return r;
-}
-float dot_precise(vec3 a, vec3 b) {
-    precise float r = a.x * b.x + a.y * b.y + a.z * b.z;
-    return r;
 }
 
 // Moller & Trumbore (1997), "Fast, Minimum Storage Ray/Triangle Intersection": measured against the

@@ -160,7 +160,16 @@ fn rays_from_a_file_in_validate_and_bench() {
     assert_eq!(v["size"], "48x32");
     assert_eq!(v["frame"], 0);
     assert_eq!(v["brute_rays"], 256);
-    assert_eq!(v["kernel"], "watertight");
+    // The default: the double-precision fallback where the device has it, named as such.
+    let fp64 = v["fp64"].as_bool().unwrap();
+    assert_eq!(
+        v["kernel"],
+        if fp64 {
+            "watertight-fp64"
+        } else {
+            "watertight"
+        }
+    );
     assert_eq!(v["passed"], true);
     assert!(
         out.contains(&format!(
@@ -611,9 +620,22 @@ fn accuracy_report_on_a_small_run() {
     let md = std::fs::read_to_string(dir.join("accuracy.md")).unwrap();
     assert!(md.contains("--graze-rays 4096"), "{md}");
     let se = v["speed_error"].as_array().unwrap();
-    // Three meshes × (2 triangle tests + 4 paddings) + three flat-box placements × 4 paddings
-    // + 3 metrics + 5 split searches on room.
-    assert_eq!(se.len(), 3 * 6 + 3 * 4 + 3 + 5);
+    // Three meshes × (2 triangle tests — f32 watertight and Möller–Trumbore — and the watertight
+    // test's f64 fallback where the device has shaderFloat64, + 4 paddings) + three flat-box
+    // placements × 4 paddings + 3 metrics + 5 split searches on room.
+    let fallback = se
+        .iter()
+        .filter(|p| p["variant"] == "watertight + f64 fallback")
+        .count();
+    assert!(fallback == 0 || fallback == 3, "{fallback}");
+    assert_eq!(se.len(), 3 * 6 + fallback + 3 * 4 + 3 + 5);
+    for t in ["watertight", "Moller-Trumbore"] {
+        let n = se
+            .iter()
+            .filter(|p| p["study"] == "triangle test" && p["variant"] == t)
+            .count();
+        assert_eq!(n, 3, "{t}");
+    }
     for p in se {
         assert!(p["mrays_per_s"].as_f64().unwrap() > 0.0, "{p}");
         // Möller–Trumbore and the non-default paddings carry a paired Δ against the default
@@ -626,7 +648,7 @@ fn accuracy_report_on_a_small_run() {
                 .find(|e| e[0] == name)
                 .and_then(|e| e[1].as_f64())
         };
-        let compared = (p["study"] == "triangle test" && p["variant"] == "Moller-Trumbore")
+        let compared = (p["study"] == "triangle test" && p["variant"] != "watertight")
             || (p["study"] == "slab padding"
                 && !p["variant"].as_str().unwrap().ends_with("(default)"));
         match (
@@ -656,7 +678,7 @@ fn accuracy_report_on_a_small_run() {
                 "the padded kernel culled a grazed flat box: {p}"
             );
         }
-        if p["study"] == "triangle test" && p["variant"] == "watertight" {
+        if p["study"] == "triangle test" && p["variant"] != "Moller-Trumbore" {
             assert_eq!(
                 p["error"].as_f64().unwrap(),
                 0.0,

@@ -7,7 +7,7 @@
 
 mod common;
 
-use glam::Vec3;
+use glam::{DVec3, Vec3};
 use siroh::accuracy::graze;
 use siroh::accuracy::meshes::jittered_sphere;
 use siroh::accuracy::speed_error::{leak_cases, sphere_case};
@@ -22,6 +22,7 @@ use siroh::rays::{self, rng::random_f32};
 use siroh::scene::{self, LoadOptions, SceneError};
 use siroh::trace::{
     brute_closest_f64, trace_any_all, trace_closest, trace_closest_all, triangles_of, TraceResult,
+    TriTest,
 };
 
 /// Rays from inside each closed mesh: at least 10^6, so a leak rate is "per million".
@@ -186,46 +187,54 @@ fn padded_slab_test_never_culls_a_grazed_flat_box() {
             pad_ulps: Some(0),
             ..ize
         };
-        let tracer = Tracer::new(gpu, &[ize, pad0], 2).unwrap();
-        for (k, (name, center, size)) in graze::placements().into_iter().enumerate() {
-            let case = graze::graze_case(&name, center, size, RAYS, 40 + k as u32);
-            let tree = flat(&case.triangles, &BuildConfig::default());
-            let refs = graze::References::new(&tree, &case.rays);
-            let mut counts = Vec::new();
-            for (v, factor) in [(ize, siroh::trace::SLAB_PAD), (pad0, 1.0)] {
-                let (hits, status) = gpu_trace(gpu, &tracer, &tree, &case.rays, v);
-                assert_eq!(status.invalid, 0, "{name}");
-                let gpu_hit: Vec<bool> = hits.iter().map(|h| h.prim_id != NO_HIT).collect();
-                let cpu_hit: Vec<bool> = case
-                    .rays
-                    .iter()
-                    .map(|r| graze::reach(&tree, r, factor).prim_id != NO_HIT)
-                    .collect();
-                for i in 0..case.rays.len() {
-                    assert_eq!(
-                        gpu_hit[i], cpu_hit[i],
-                        "{name} {v:?} ray {i}: GPU against CPU reference {:?}",
-                        case.rays[i]
-                    );
+        // The f32 kernels (what every timing run traces) and, where the device has it, the
+        // double-precision fallback, each against the CPU reference of its own triangle test.
+        let mut builds = vec![(false, TriTest::Watertight)];
+        if gpu.info().shader_float64 {
+            builds.push((true, TriTest::WatertightFp64));
+        }
+        for (fp64, test) in builds {
+            let tracer = Tracer::with_fp64(gpu, &[ize, pad0], 2, fp64).unwrap();
+            for (k, (name, center, size)) in graze::placements().into_iter().enumerate() {
+                let case = graze::graze_case(&name, center, size, RAYS, 40 + k as u32);
+                let tree = flat(&case.triangles, &BuildConfig::default());
+                let refs = graze::References::new(&tree, &case.rays, test);
+                let mut counts = Vec::new();
+                for (v, factor) in [(ize, siroh::trace::SLAB_PAD), (pad0, 1.0)] {
+                    let (hits, status) = gpu_trace(gpu, &tracer, &tree, &case.rays, v);
+                    assert_eq!(status.invalid, 0, "{name}");
+                    let gpu_hit: Vec<bool> = hits.iter().map(|h| h.prim_id != NO_HIT).collect();
+                    let cpu_hit: Vec<bool> = case
+                        .rays
+                        .iter()
+                        .map(|r| graze::reach(&tree, r, factor, test).prim_id != NO_HIT)
+                        .collect();
+                    for i in 0..case.rays.len() {
+                        assert_eq!(
+                            gpu_hit[i], cpu_hit[i],
+                            "{name} {v:?} fp64 {fp64}: ray {i}: GPU against CPU reference {:?}",
+                            case.rays[i]
+                        );
+                    }
+                    counts.push(graze::FalseMisses::count(&gpu_hit, &refs));
                 }
-                counts.push(graze::FalseMisses::count(&gpu_hit, &refs));
+                let (padded, unpadded) = (counts[0], counts[1]);
+                eprintln!("{name}: default padding {padded:?}; unpadded {unpadded:?}");
+                assert!(
+                    padded.f64_hits > RAYS / 4,
+                    "{name}: too few hits {padded:?}"
+                );
+                assert_eq!(
+                    padded.vs_f64_culled, 0,
+                    "{name}: the padded slab test culled a box the ray hits"
+                );
+                assert!(
+                    unpadded.vs_f64_culled > 0,
+                    "{name}: the unpadded slab test culled nothing here {unpadded:?}"
+                );
+                // Padding only ever adds hits: every miss of the padded kernel is one of the unpadded.
+                assert!(padded.vs_f64 <= unpadded.vs_f64, "{name}");
             }
-            let (padded, unpadded) = (counts[0], counts[1]);
-            eprintln!("{name}: default padding {padded:?}; unpadded {unpadded:?}");
-            assert!(
-                padded.f64_hits > RAYS / 4,
-                "{name}: too few hits {padded:?}"
-            );
-            assert_eq!(
-                padded.vs_f64_culled, 0,
-                "{name}: the padded slab test culled a box the ray hits"
-            );
-            assert!(
-                unpadded.vs_f64_culled > 0,
-                "{name}: the unpadded slab test culled nothing here {unpadded:?}"
-            );
-            // Padding only ever adds hits: every miss of the padded kernel is one of the unpadded.
-            assert!(padded.vs_f64 <= unpadded.vs_f64, "{name}");
         }
     });
 }
@@ -641,6 +650,100 @@ fn degenerate_needle_tiny_and_mixed_scale_triangles() {
                     ),
                     None => assert_eq!(hits[i].prim_id, NO_HIT, "{heuristic} ray {i}"),
                 }
+            }
+        }
+    });
+}
+
+/// Needle triangles seen from afar: strips (two triangles each) 100 and 10,000 long and 1e-2 or
+/// 1e-4 of that wide, tilted out of the coordinate planes, hit by rays from 0.5–1 strip lengths
+/// away at 15–75° to the strip, aimed inside its middle 80 % of length and width. The
+/// watertight test's own t, (U·az + V·bz + W·cz)/det, erred by up to 2.7e-4 of t here (a
+/// 10,000 × 1 strip from 5,000 away: 1.5 units), beyond `siroh validate`'s 1e-5, so validate
+/// failed on valid meshes; the kernels now take t from the plane. Expected, for the f32 kernel
+/// and the f64 fallback where the device has it: GPU = CPU reference on every ray, every ray a
+/// hit within 1e-6 relative of the f64 brute force.
+#[test]
+fn needle_strips_seen_from_afar_keep_their_distance() {
+    common::validated(|gpu| {
+        let mut builds = vec![(false, TriTest::Watertight)];
+        if gpu.info().shader_float64 {
+            builds.push((true, TriTest::WatertightFp64));
+        }
+        let tracers: Vec<_> = builds
+            .iter()
+            .map(|&(fp64, _)| Tracer::with_fp64(gpu, &[Variant::closest(false)], 2, fp64).unwrap())
+            .collect();
+        for (s, &(len, aspect)) in [(100.0f64, 1e-2f64), (100.0, 1e-4), (1e4, 1e-2), (1e4, 1e-4)]
+            .iter()
+            .enumerate()
+        {
+            // A tilted frame: the strip along `a`, its width along `b`, its normal `n`.
+            let a = DVec3::new(1.0, 0.2 + 0.1 * s as f64, -0.3).normalize();
+            let b = a.cross(DVec3::new(0.1, 1.0, 0.3)).normalize();
+            let n = a.cross(b);
+            let origin = DVec3::new(-0.5 * len, -50.0, 20.0 * s as f64);
+            let w = len * aspect;
+            let p = |u: f64, v: f64| (origin + a * u + b * v).as_vec3();
+            let tris = vec![
+                Triangle::new(p(0.0, 0.0), p(len, 0.0), p(len, w)),
+                Triangle::new(p(0.0, 0.0), p(len, w), p(0.0, w)),
+            ];
+            let mut rays = Vec::new();
+            for k in 0..512u32 {
+                let r = |d| random_f32(700 + s as u32, k, d) as f64;
+                // A target in the strip's inner 80 % (of length and width).
+                let target = origin + a * (len * (0.1 + 0.8 * r(0))) + b * (w * (0.1 + 0.8 * r(1)));
+                let elevation = (15.0 + 60.0 * r(2)).to_radians();
+                let azimuth = std::f64::consts::TAU * r(3);
+                let along = (a * azimuth.cos() + b * azimuth.sin()) * elevation.cos();
+                let side = if k % 2 == 0 { 1.0 } else { -1.0 };
+                let dir = along + n * (side * elevation.sin());
+                let o32 = (target - dir * (len * (0.5 + 0.5 * r(4)))).as_vec3();
+                rays.push(Ray::new(
+                    o32,
+                    (target - o32.as_dvec3()).normalize().as_vec3(),
+                    0.0,
+                    f32::INFINITY,
+                ));
+            }
+            let tree = flat(&tris, &BuildConfig::default());
+            let tri_list = triangles_of(&tree);
+            let brute: Vec<_> = rays
+                .iter()
+                .map(|r| brute_closest_f64(&tri_list, r))
+                .collect();
+            for (&(fp64, test), tracer) in builds.iter().zip(&tracers) {
+                let what = format!("strip {len} x {w}, fp64 {fp64}");
+                let (hits, _) = gpu_trace(gpu, tracer, &tree, &rays, Variant::closest(false));
+                let cpu = hits_of(&siroh::trace::trace_all_ref(
+                    &tree,
+                    &rays,
+                    false,
+                    siroh::trace::Traversal::Ordered,
+                    test,
+                ));
+                assert_same(&what, &hits, &cpu);
+                let mut worst = 0.0f64;
+                for (i, (h, b)) in hits.iter().zip(&brute).enumerate() {
+                    // (Rays near the shared diagonal may be ambiguous between the two
+                    // triangles, which are coplanar: either is right, at the same t.)
+                    assert!(
+                        b.prim_id != NO_HIT,
+                        "{what}: ray {i}: the f64 reference {b:?}"
+                    );
+                    assert!(h.prim_id != NO_HIT, "{what}: ray {i} {:?} missed", rays[i]);
+                    let rel = (h.t as f64 - b.t).abs() / b.t;
+                    worst = worst.max(rel);
+                    assert!(
+                        rel <= 1e-6,
+                        "{what}: ray {i} {:?}: t {} against the exact {} ({rel:.2e} relative)",
+                        rays[i],
+                        h.t,
+                        b.t
+                    );
+                }
+                eprintln!("{what}: worst relative t error {worst:.2e}");
             }
         }
     });

@@ -28,7 +28,7 @@ use crate::geom::{Ray, Triangle};
 use crate::layout::{Child, FlatBvh, GpuHit};
 use crate::rays::rng::random_f32;
 use crate::rays::{next_down, next_up};
-use crate::trace::{brute_closest_f64, triangles_of, RayPrep, SLAB_PAD};
+use crate::trace::{brute_closest_f64, triangles_of, RayPrep, TriTest, SLAB_PAD};
 
 /// The paddings studied: name, GPU `pad_ulps` (`None` = the kernel's default), and the factor the
 /// far slab distances are multiplied by.
@@ -232,10 +232,11 @@ pub fn graze_case(name: &str, center: Vec3, s: f32, n: usize, seed: u32) -> Graz
 
 /// CPU reference traversal with slab padding factor `pad`: every box whose slab test
 /// ([`RayPrep::slab_padded`], far distances multiplied by `pad`) passes over
-/// `[tmin, tmax]` is entered, and each reached leaf's triangles get the watertight test. Returns
+/// `[tmin, tmax]` is entered, and each reached leaf's triangles get the triangle test `test` (the
+/// kernel's: [`TriTest::Watertight`] for the f32 kernels, the default of every timing run). Returns
 /// the closest hit found (lowest primitive id on ties). Whether it is a hit is exactly whether the
 /// closest-hit traversal with that padding hits: that traversal narrows `tmax` only after a hit.
-pub fn reach(bvh: &FlatBvh, ray: &Ray, pad: f32) -> GpuHit {
+pub fn reach(bvh: &FlatBvh, ray: &Ray, pad: f32, test: TriTest) -> GpuHit {
     let mut best = GpuHit {
         t: f32::INFINITY,
         prim_id: NO_HIT,
@@ -261,7 +262,7 @@ pub fn reach(bvh: &FlatBvh, ray: &Ray, pad: f32) -> GpuHit {
             }
             Child::Leaf { first, count } => {
                 for tri in &bvh.triangles[first as usize..(first + count) as usize] {
-                    if let Some((t, u, v)) = p.intersect(tri, ray.tmin, ray.tmax) {
+                    if let Some((t, u, v)) = p.intersect_with(test, tri, ray.tmin, ray.tmax) {
                         if t < best.t || (t == best.t && tri.prim_id < best.prim_id) {
                             best = GpuHit {
                                 t,
@@ -278,15 +279,15 @@ pub fn reach(bvh: &FlatBvh, ray: &Ray, pad: f32) -> GpuHit {
     best
 }
 
-/// The f32 watertight test against every triangle, no boxes: what any traversal can find at best.
-pub fn no_boxes(bvh: &FlatBvh, ray: &Ray) -> bool {
+/// Triangle test `test` against every triangle, no boxes: what any traversal can find at best.
+pub fn no_boxes(bvh: &FlatBvh, ray: &Ray, test: TriTest) -> bool {
     if !crate::trace::ray_is_valid(ray) {
         return false;
     }
     let p = RayPrep::new(ray);
     bvh.triangles
         .iter()
-        .any(|t| p.intersect(t, ray.tmin, ray.tmax).is_some())
+        .any(|t| p.intersect_with(test, t, ray.tmin, ray.tmax).is_some())
 }
 
 /// Per-ray references of a case: the f64 brute force hits, and the f32 test with no boxes hits.
@@ -294,20 +295,21 @@ pub fn no_boxes(bvh: &FlatBvh, ray: &Ray) -> bool {
 pub struct References {
     /// The f64 brute force hits the ray.
     pub f64_hit: Vec<bool>,
-    /// The f32 watertight test over every triangle (no boxes) hits the ray.
+    /// The kernel's triangle test (f32 watertight in the accuracy study) over every triangle, no
+    /// boxes, hits the ray.
     pub f32_hit: Vec<bool>,
 }
 
 impl References {
-    /// Computes both references for `rays` (rayon).
-    pub fn new(bvh: &FlatBvh, rays: &[Ray]) -> Self {
+    /// Computes both references for `rays` (rayon), the box-free one with triangle test `test`.
+    pub fn new(bvh: &FlatBvh, rays: &[Ray], test: TriTest) -> Self {
         use rayon::prelude::*;
         let tris = triangles_of(bvh);
         let f64_hit = rays
             .par_iter()
             .map(|r| brute_closest_f64(&tris, r).prim_id != NO_HIT)
             .collect();
-        let f32_hit = rays.par_iter().map(|r| no_boxes(bvh, r)).collect();
+        let f32_hit = rays.par_iter().map(|r| no_boxes(bvh, r, test)).collect();
         Self { f64_hit, f32_hit }
     }
 }
@@ -354,7 +356,7 @@ impl FalseMisses {
 mod tests {
     use super::*;
     use crate::bvh::{build_triangles, BuildConfig};
-    use crate::trace::trace_closest;
+    use crate::trace::{trace_all_ref, Traversal};
 
     fn flat(tris: &[Triangle]) -> FlatBvh {
         build_triangles(tris, &BuildConfig::default())
@@ -367,12 +369,15 @@ mod tests {
         for (name, c, s) in placements() {
             let case = graze_case(&name, c, s, 20_000, 77);
             let bvh = flat(&case.triangles);
-            for r in &case.rays {
-                assert_eq!(
-                    reach(&bvh, r, SLAB_PAD).prim_id != NO_HIT,
-                    trace_closest(&bvh, r).is_hit(),
-                    "{name}: {r:?}"
-                );
+            for test in [TriTest::Watertight, TriTest::WatertightFp64] {
+                let traced = trace_all_ref(&bvh, &case.rays, false, Traversal::Ordered, test);
+                for (r, t) in case.rays.iter().zip(&traced) {
+                    assert_eq!(
+                        reach(&bvh, r, SLAB_PAD, test).prim_id != NO_HIT,
+                        t.is_hit(),
+                        "{name} {test:?}: {r:?}"
+                    );
+                }
             }
         }
     }
@@ -385,11 +390,11 @@ mod tests {
         for (name, c, s) in placements() {
             let case = graze_case(&name, c, s, 1 << 15, 78);
             let bvh = flat(&case.triangles);
-            let refs = References::new(&bvh, &case.rays);
+            let refs = References::new(&bvh, &case.rays, TriTest::Watertight);
             let hits = |pad: f32| -> Vec<bool> {
                 case.rays
                     .iter()
-                    .map(|r| reach(&bvh, r, pad).prim_id != NO_HIT)
+                    .map(|r| reach(&bvh, r, pad, TriTest::Watertight).prim_id != NO_HIT)
                     .collect()
             };
             let ize = FalseMisses::count(&hits(SLAB_PAD), &refs);

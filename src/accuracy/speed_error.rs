@@ -30,7 +30,7 @@ use crate::gpu::trace::{DeviceTree, RayBatch, TraceBindings, Tracer, TriangleTes
 use crate::gpu::Gpu;
 use crate::layout::{FlatBvh, GpuHit};
 use crate::rays::{self, rng::random_f32};
-use crate::trace::{brute_closest_f64, triangles_of};
+use crate::trace::{brute_closest_f64, triangles_of, TriTest};
 
 /// Result type of the studies.
 pub type Result<T> = std::result::Result<T, Box<dyn std::error::Error + Send + Sync>>;
@@ -202,9 +202,24 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
             wt,
         )))
         .collect();
-    let mut variants = vec![wt, mt];
-    variants.extend(pads.iter().map(|p| p.1));
-    let tracer = Tracer::new(gpu, &variants, 2 * TIMED_RUNS.max(variants.len() as u32))?;
+    // The watertight test's double-precision fallback, where the device has it, beside the f32
+    // test that `siroh bench` times on every device (the default kernel here too).
+    let wt64 = gpu.info().shader_float64.then_some(Variant {
+        test: TriangleTest::WatertightFp64,
+        ..wt
+    });
+    let tests: Vec<(&str, Variant)> = std::iter::once(("watertight", wt))
+        .chain(wt64.map(|v| ("watertight + f64 fallback", v)))
+        .chain(std::iter::once(("Moller-Trumbore", mt)))
+        .collect();
+    let mut variants: Vec<Variant> = tests.iter().map(|t| t.1).collect();
+    variants.extend(pads.iter().map(|p| p.1).filter(|v| *v != wt));
+    let tracer = Tracer::with_fp64(
+        gpu,
+        &variants,
+        2 * TIMED_RUNS.max(variants.len() as u32),
+        false,
+    )?;
     let mut out = Vec::new();
     for (k, (name, center, radius)) in leak_cases().into_iter().enumerate() {
         let (tris, rays) = sphere_case(center, radius, n, 1000 + k as u32);
@@ -230,8 +245,7 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
             .collect();
         // Every variant timed paired against the default kernel (entry 0), then each traced once
         // more, untimed, for its hits.
-        let mut entries = vec![(&set, wt), (&set, mt)];
-        entries.extend(pads.iter().filter(|p| p.1 != wt).map(|p| (&set, p.1)));
+        let entries: Vec<(&TraceBindings, Variant)> = variants.iter().map(|v| (&set, *v)).collect();
         let speeds = paired_speeds(gpu, &tracer, &entries, &batch, 0x7417 + k as u64)?;
         type Measured = (Spread, Option<PairedDelta>, Vec<GpuHit>);
         let result = |v: Variant| -> Result<Measured> {
@@ -250,7 +264,7 @@ pub fn intersection_studies(gpu: &Gpu, n: usize, brute: usize) -> Result<Vec<Spe
             ],
             None => Vec::new(),
         };
-        for (label, v) in [("watertight", wt), ("Moller-Trumbore", mt)] {
+        for &(label, v) in &tests {
             let (speed, delta, hits) = result(v)?;
             let sub: Vec<GpuHit> = subset.iter().map(|&i| hits[i]).collect();
             let a = compare(&sub, &reference, 1e-4);
@@ -307,12 +321,12 @@ pub fn graze_studies(gpu: &Gpu, n: usize) -> Result<Vec<SpeedError>> {
             ..Variant::closest(false)
         })
         .collect();
-    let tracer = Tracer::new(gpu, &variants, 2 * TIMED_RUNS)?;
+    let tracer = Tracer::with_fp64(gpu, &variants, 2 * TIMED_RUNS, false)?;
     let mut out = Vec::new();
     for (k, (name, center, size)) in graze::placements().into_iter().enumerate() {
         let case = graze::graze_case(&name, center, size, n, 2000 + k as u32);
         let flat = flat(&case.triangles)?;
-        let refs = References::new(&flat, &case.rays);
+        let refs = References::new(&flat, &case.rays, TriTest::Watertight);
         let tree = DeviceTree::upload(gpu, &name, &flat)?;
         let mut batch = RayBatch::new(gpu, case.rays.len() as u32)?;
         batch.upload(gpu, &rays::to_gpu(&case.rays))?;
@@ -323,7 +337,7 @@ pub fn graze_studies(gpu: &Gpu, n: usize) -> Result<Vec<SpeedError>> {
             let cpu_hit: Vec<bool> = case
                 .rays
                 .iter()
-                .map(|r| graze::reach(&flat, r, *factor).prim_id != NO_HIT)
+                .map(|r| graze::reach(&flat, r, *factor, TriTest::Watertight).prim_id != NO_HIT)
                 .collect();
             let g = FalseMisses::count(&gpu_hit, &refs);
             let c = FalseMisses::count(&cpu_hit, &refs);
@@ -410,7 +424,7 @@ pub fn tree_studies(
     let rays = rays::interior(&bounds, cfg.interior_rays, 0x1A7E_0001);
     let v = Variant::closest(false);
     let counting = Variant::closest(true);
-    let tracer = Tracer::new(gpu, &[v, counting], 2 * TIMED_RUNS)?;
+    let tracer = Tracer::with_fp64(gpu, &[v, counting], 2 * TIMED_RUNS, false)?;
     let mut batch = RayBatch::new(gpu, rays.len() as u32)?;
     batch.upload(gpu, &rays::to_gpu(&rays))?;
     let mut out = Vec::new();

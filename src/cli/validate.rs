@@ -171,6 +171,7 @@ fn brute_subset(
 
 /// Run `siroh validate`.
 pub fn run(args: &ValidateArgs) -> CliResult {
+    crate::cli::common::check_outputs(&[("--json", args.json.as_deref())], &[])?;
     let selection = rays::RaySelection::parse(&args.rays)?;
     let kinds = selection.kinds;
     if kinds.is_empty() {
@@ -249,7 +250,9 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     let primary = frame::primary(&scene, &spec);
     let (kernel, fp64) = match args.kernel {
         Some(k) => (k, k.fp64()),
-        None => (KernelChoice::Watertight, gpu.info().shader_float64),
+        // The double-precision fallback where the device has it, named as such.
+        None if gpu.info().shader_float64 => (KernelChoice::WatertightFp64, true),
+        None => (KernelChoice::Watertight, false),
     };
     let variants = [
         kernel.variant(Query::Closest, true),

@@ -23,8 +23,13 @@ pub enum Query {
 /// Ray/triangle test of a kernel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum TriangleTest {
-    /// Woop, Benthin & Wald 2013 (the default).
+    /// Woop, Benthin & Wald 2013 (the default): in f32, or with its double-precision fallback
+    /// where the tracer is built with it ([`Tracer::with_fp64`]).
     Watertight,
+    /// The watertight test with its double-precision fallback whatever the tracer's choice (needs
+    /// `shaderFloat64`): so that one tracer times the f32 test and the fallback paired (the
+    /// accuracy study). If-if loop only.
+    WatertightFp64,
     /// Moller & Trumbore 1997 (for the speed-against-leaks comparison only).
     MollerTrumbore,
 }
@@ -83,8 +88,8 @@ pub struct Variant {
     pub test: TriangleTest,
     /// Slab padding in ULPs of 1.0 instead of the default `1 + 2γ(3)` (= 3 ULPs); only for the
     /// speed-against-false-misses study (closest hit, watertight, no counters: the `pad0`, `pad1`,
-    /// `pad2` variants, `pad0_fp64` ... with the double-precision fallback where the device has it,
-    /// so that only the padding differs from the default kernel).
+    /// `pad2` variants in f32 as the default kernel of every timing run, `pad0_fp64` ... in a
+    /// tracer built with the double-precision fallback, so that only the padding differs).
     pub pad_ulps: Option<u32>,
     /// The traversal loop. Loops other than if-if exist for the f32 watertight test only.
     pub traversal: Loop,
@@ -116,6 +121,7 @@ impl Variant {
     /// The `// @variant` name in `glsl/trace.comp`; `fp64` selects the watertight test with its
     /// double-precision fallback (devices with `shaderFloat64`).
     pub fn kernel_name(&self, fp64: bool) -> String {
+        let fp64 = fp64 || self.test == TriangleTest::WatertightFp64;
         if let Some(u) = self.pad_ulps {
             return if fp64 {
                 format!("pad{u}_fp64")
@@ -136,8 +142,8 @@ impl Variant {
             return parts.join("_");
         }
         match self.test {
-            TriangleTest::Watertight if fp64 => parts.push("fp64"),
-            TriangleTest::Watertight => {}
+            TriangleTest::Watertight | TriangleTest::WatertightFp64 if fp64 => parts.push("fp64"),
+            TriangleTest::Watertight | TriangleTest::WatertightFp64 => {}
             TriangleTest::MollerTrumbore => parts.push("mt"),
         }
         if self.counters {
@@ -213,7 +219,9 @@ impl KernelChoice {
     pub fn reference_test(self, fp64: bool) -> crate::trace::TriTest {
         match (self.test(), fp64) {
             (TriangleTest::MollerTrumbore, _) => crate::trace::TriTest::MollerTrumbore,
-            (TriangleTest::Watertight, true) => crate::trace::TriTest::WatertightFp64,
+            (TriangleTest::WatertightFp64, _) | (TriangleTest::Watertight, true) => {
+                crate::trace::TriTest::WatertightFp64
+            }
             (TriangleTest::Watertight, false) => crate::trace::TriTest::Watertight,
         }
     }
@@ -737,6 +745,22 @@ impl Tracer {
     /// `shaderFloat64` is refused): what a timing run uses, so the kernel does not depend on the
     /// device.
     pub fn with_fp64(gpu: &Gpu, variants: &[Variant], timestamps: u32, fp64: bool) -> Result<Self> {
+        for v in variants {
+            if v.test == TriangleTest::WatertightFp64 {
+                if !gpu.info().shader_float64 {
+                    return Err(Error::Invalid(format!(
+                        "the watertight-fp64 trace kernel needs shaderFloat64, which {} lacks",
+                        gpu.info().name
+                    )));
+                }
+                if v.traversal != Loop::IfIf {
+                    return Err(Error::Invalid(format!(
+                        "the {:?} loop has no watertight-fp64 build",
+                        v.traversal
+                    )));
+                }
+            }
+        }
         let kernels = trace_kernels(gpu, "trace", variants, fp64, |v| v.kernel_name(fp64))?;
         Ok(Self {
             device: gpu.device.clone(),
@@ -949,7 +973,11 @@ mod tests {
     #[test]
     fn every_variant_is_embedded() {
         for query in [Query::Closest, Query::Any] {
-            for test in [TriangleTest::Watertight, TriangleTest::MollerTrumbore] {
+            for test in [
+                TriangleTest::Watertight,
+                TriangleTest::WatertightFp64,
+                TriangleTest::MollerTrumbore,
+            ] {
                 for counters in [false, true] {
                     for fp64 in [false, true] {
                         let name = Variant {

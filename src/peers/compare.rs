@@ -596,7 +596,11 @@ pub fn run_scene(
     // ---- Speed, all cores, interleaved.
     let mut speed = Vec::new();
     let tracer = match gpu {
-        Some(g) => Some(Tracer::new(g, &[Variant::closest(false)], 2).map_err(|e| e.to_string())?),
+        // The f32 watertight kernel on every device: what `siroh bench` times.
+        Some(g) => Some(
+            Tracer::with_fp64(g, &[Variant::closest(false)], 2, false)
+                .map_err(|e| e.to_string())?,
+        ),
         None => None,
     };
     let device_trees = match gpu {
@@ -606,8 +610,8 @@ pub fn run_scene(
         ],
         None => Vec::new(),
     };
-    // The wide kernels (closest hit, no counters; the double fallback chosen as the binary
-    // tracer's) and every wide tree on the device.
+    // The wide kernels (closest hit, no counters; f32 as the binary tracer's) and every wide
+    // tree on the device.
     let wide_tracer = match gpu {
         Some(g) if !wides.is_empty() => {
             let mut variants = Vec::new();
@@ -617,7 +621,7 @@ pub fn run_scene(
                     variants.push(v);
                 }
             }
-            Some(WideTracer::new(g, &variants, 2).map_err(|e| e.to_string())?)
+            Some(WideTracer::with_fp64(g, &variants, 2, false).map_err(|e| e.to_string())?)
         }
         _ => None,
     };

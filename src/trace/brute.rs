@@ -130,6 +130,50 @@ fn f32_t_bound(s: &super::intersect::Sheared<f64>, de: f64) -> f64 {
     3.0 * (g(GAMMA3_BITS) * max_e * max_z + 2.0 * de * max_z + dz * max_e) * s.rcp.abs()
 }
 
+/// A bound on the error of the f32 test's t, which comes from the triangle's plane
+/// ([`super::intersect`]'s `plane_t`: `n·(P − o) / n·d`, P the vertex opposite the longest edge,
+/// n the cross product of its two edges), to first order and evaluated on the f64 values: the
+/// edges and `P − o` are rounded once, each product and sum once, so `|δn_i| ≤ γ(3)·m_i` (m the
+/// cross product of the edges' magnitudes), `|δ(n·P)| ≤ γ(4)·|n|·|P| + γ(3)·m·|P|`, `|δ(n·d)| ≤
+/// γ(3)·(|n| + m)·|d|` (component-wise magnitudes), and the quotient adds one rounding. Infinite
+/// where the plane is parallel to the ray.
+fn f32_plane_t_bound(tri: &Triangle, o: DVec3, d: DVec3) -> f64 {
+    let gamma = |n: f64| {
+        let u = f64::powi(2.0, -24);
+        n * u / (1.0 - n * u)
+    };
+    let v = tri.v.map(|x| x.as_dvec3());
+    let (e0, e1, e2) = (v[1] - v[0], v[2] - v[1], v[0] - v[2]);
+    let (l0, l1, l2) = (
+        e0.length_squared(),
+        e1.length_squared(),
+        e2.length_squared(),
+    );
+    let (p, q, pivot) = if l0 >= l1 && l0 >= l2 {
+        (e1, e2, v[2])
+    } else if l1 >= l2 {
+        (e2, e0, v[0])
+    } else {
+        (e0, e1, v[1])
+    };
+    let n = p.cross(q);
+    let (pa, qa) = (p.abs(), q.abs());
+    let m = DVec3::new(
+        pa.y * qa.z + pa.z * qa.y,
+        pa.z * qa.x + pa.x * qa.z,
+        pa.x * qa.y + pa.y * qa.x,
+    );
+    let rel = pivot - o;
+    let (num, den) = (n.dot(rel), n.dot(d));
+    if den == 0.0 {
+        return f64::INFINITY;
+    }
+    let t = num / den;
+    let dnum = gamma(4.0) * n.abs().dot(rel.abs()) + gamma(3.0) * m.dot(rel.abs());
+    let dden = gamma(3.0) * (n.abs() + m).dot(d.abs());
+    1.01 * ((dnum + t.abs() * dden) / den.abs() + gamma(1.0) * t.abs())
+}
+
 /// One triangle against the ray in f64.
 struct Hit64 {
     /// Distance (from the triangle's plane: also for a near miss).
@@ -195,7 +239,7 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
             return None;
         }
         let t = plane_t()?;
-        let past_tmax = 2.0 * f32_t_bound(&sheared, de);
+        let past_tmax = 2.0 * f32_plane_t_bound(tri, p.o, p.d);
         return (t > p.tmin && t <= p.tmax + past_tmax).then_some(Hit64 {
             t,
             u: 0.0,
@@ -212,10 +256,10 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
         return None;
     }
     let de = f32_edge_bound(&sheared);
-    // The f32 t may lie on the other side of tmax than the exact one: a hit just past tmax the
+    // The f32 t (the plane's) may lie on the other side of tmax than the exact one: a hit just past tmax the
     // f32 test may accept (kept as ambiguous, not a hit), one just before it the f32 test may
     // reject (a hit, ambiguous).
-    let near_tmax = 2.0 * f32_t_bound(&sheared, de);
+    let near_tmax = 2.0 * f32_plane_t_bound(tri, p.o, p.d);
     if t > p.tmax {
         return (t <= p.tmax + near_tmax).then_some(Hit64 {
             t,
@@ -225,7 +269,8 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
             ambiguous: true,
         });
     }
-    let band = f32_rejection_band(&sheared, p.tmin, de);
+    // Rejected past tmin by the certification (its band) or by the plane t's rounding.
+    let band = f32_rejection_band(&sheared, p.tmin, de).max(near_tmax);
     let min_e = u.abs().min(v.abs()).min(w.abs());
     Some(Hit64 {
         t,

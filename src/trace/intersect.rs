@@ -245,7 +245,8 @@ impl RayPrep {
         let (az, bz, cz) = (sz * a[kz], sz * b[kz], sz * c[kz]);
         let t_scaled = u * az + v * bz + w * cz;
         let rcp = 1.0 / det;
-        let t = t_scaled * rcp;
+        let t_ws = t_scaled * rcp;
+        let t = plane_t(tri, a, b, c, self.dir, t_ws);
         if !(t > tmin && t <= tmax) {
             return None;
         }
@@ -258,10 +259,49 @@ impl RayPrep {
             e: [u, v, w],
             rcp,
         };
-        if !t_beyond_tmin_certified(&sheared, t, tmin) {
+        if !t_beyond_tmin_certified(&sheared, t_ws, tmin) {
             return None;
         }
         Some((t, v * rcp, w * rcp))
+    }
+}
+
+/// The hit distance of a ray crossing `tri`, from its plane, as `glsl/intersect.glsl`'s
+/// `plane_t` computes it (every product and sum in the written order, no fused multiply-add):
+/// `t = n·(P − o) / n·d` with P the vertex opposite the longest edge and n the cross product of
+/// P's two edges (the two shortest, the triangle's best-conditioned normal). The watertight test's
+/// own `t = (U·az + V·bz + W·cz) / det` errs by about `u·|v − o|² / (2·area)` of the sheared
+/// triangle, which for a needle seen from afar is large (a 10000 × 1 strip seen from 5000 away:
+/// 1.5 units at t = 5556, 2.7e-4 relative); the plane's errs by about `u` relative to the origin's
+/// distance from the plane. `a, b, c` are the vertices minus the origin; `t_ws`, the watertight
+/// t, is kept where the plane's is not finite (a normal that underflows).
+#[inline]
+fn plane_t(tri: &GpuTriangle, a: Vec3, b: Vec3, c: Vec3, dir: Vec3, t_ws: f32) -> f32 {
+    let cross = |p: Vec3, q: Vec3| {
+        Vec3::new(
+            p.y * q.z - p.z * q.y,
+            p.z * q.x - p.x * q.z,
+            p.x * q.y - p.y * q.x,
+        )
+    };
+    let dot = |p: Vec3, q: Vec3| p.x * q.x + p.y * q.y + p.z * q.z;
+    let (v0, v1, v2) = (Vec3::from(tri.v0), Vec3::from(tri.v1), Vec3::from(tri.v2));
+    let e0 = v1 - v0;
+    let e1 = v2 - v1;
+    let e2 = v0 - v2;
+    let (l0, l1, l2) = (dot(e0, e0), dot(e1, e1), dot(e2, e2));
+    let (n, p) = if l0 >= l1 && l0 >= l2 {
+        (cross(e1, e2), c)
+    } else if l1 >= l2 {
+        (cross(e2, e0), a)
+    } else {
+        (cross(e0, e1), b)
+    };
+    let t = dot(n, p) / dot(n, dir);
+    if t.abs() <= f32::MAX {
+        t
+    } else {
+        t_ws
     }
 }
 
