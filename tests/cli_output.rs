@@ -55,3 +55,143 @@ fn a_full_stdout_is_one_error_line_with_the_files_written() {
     );
     assert!(std::fs::read_to_string(&json).unwrap().contains("sah_cost"));
 }
+
+/// Outputs a command cannot write, or two outputs naming one file, are refused before the work
+/// starts (a default `accuracy` or `bench` run is minutes of work, lost when the write failed at
+/// its end), in one line naming the flag and the path, exit 1, nothing written. Before: `build
+/// room --json /proc/x.json` built and priced the tree first; `render --out F --png F` and `bench
+/// --json F --csv F` exited 0 with the last writer's file.
+#[test]
+fn unwritable_and_clashing_outputs_fail_before_the_work() {
+    let dir = cli::tmp_in("cli-output", "clash");
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let (exr, json, tree) = (f("same.exr"), f("t.json"), f("a-dir"));
+    std::fs::create_dir_all(&tree).unwrap();
+    let a_file = f("plain");
+    std::fs::write(&a_file, "x").unwrap();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec![
+                "build".into(),
+                "room".into(),
+                "--json".into(),
+                "/proc/x.json".into(),
+            ],
+            "--json /proc/x.json: cannot write in /proc",
+        ),
+        (
+            vec![
+                "render".into(),
+                "room".into(),
+                "--out".into(),
+                exr.clone(),
+                "--png".into(),
+                exr.clone(),
+            ],
+            "--out and --png name the same file",
+        ),
+        (
+            vec![
+                "render".into(),
+                "room".into(),
+                "--png".into(),
+                f("c.png"),
+                "--out".into(),
+                f("c.cost.png"),
+            ],
+            "--out and --png's cost map name the same file",
+        ),
+        (
+            vec![
+                "build".into(),
+                "room".into(),
+                "--out".into(),
+                json.clone(),
+                "--json".into(),
+                format!("{}/../clash/t.json", dir.display()),
+            ],
+            "--json and --out name the same file",
+        ),
+        (
+            vec![
+                "bench".into(),
+                "room".into(),
+                "--json".into(),
+                json.clone(),
+                "--csv".into(),
+                json.clone(),
+            ],
+            "--json and --csv name the same file",
+        ),
+        (
+            vec![
+                "validate".into(),
+                "room".into(),
+                "--json".into(),
+                tree.clone(),
+            ],
+            "is a directory, not a file",
+        ),
+        (
+            vec![
+                "accuracy".into(),
+                "room".into(),
+                "--out".into(),
+                a_file.clone(),
+            ],
+            "exists and is not a directory",
+        ),
+        (
+            vec![
+                "kernels".into(),
+                "room".into(),
+                "--md".into(),
+                format!("{a_file}/x.md"),
+            ],
+            "is not a directory",
+        ),
+        (
+            vec!["info".into(), "--scan".into(), "0".into()],
+            "--scan 0: give a number of millions",
+        ),
+        // Options that would do nothing, and ranges named (not only "out of range").
+        (
+            vec!["build".into(), "room".into(), "--exact-everywhere".into()],
+            "--exact-everywhere applies to --heuristic exact only",
+        ),
+        (
+            vec![
+                "build".into(),
+                "room".into(),
+                "--lookahead".into(),
+                "56".into(),
+            ],
+            "lookahead = 56 (below the depth cap max_depth = 56) is out of range",
+        ),
+        (
+            vec!["build".into(), "forest:0.5".into()],
+            "is not a whole number of triangles",
+        ),
+    ];
+    for (args, expect) in cases {
+        let argv: Vec<&str> = args.iter().map(String::as_str).collect();
+        let t0 = std::time::Instant::now();
+        let out = cli::siroh(&argv);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{argv:?}: {err}");
+        let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+        assert_eq!(lines.len(), 1, "{argv:?}: {err}");
+        assert!(
+            lines[0].starts_with("error: ") && lines[0].contains(expect),
+            "{argv:?}: {err}"
+        );
+        assert!(
+            out.stdout.is_empty(),
+            "{argv:?}: work was done first: {}",
+            String::from_utf8_lossy(&out.stdout)
+        );
+        assert!(t0.elapsed().as_secs_f64() < 20.0, "{argv:?}");
+    }
+    assert!(!Path::new(&exr).exists() && !Path::new(&json).exists());
+}

@@ -320,11 +320,28 @@ fn bounded_counts_are_one_clear_line() {
             "expected 1..=1024",
         );
     }
-    // `--out` into a missing directory fails as every other single-file writer does, and creates
-    // nothing.
+    // `--out` into a missing directory: made before the work, as for every other output
+    // (`common::check_outputs`); an output in a path through a file is one line before any work.
     let missing = tmp("no-such-dir");
     let _ = std::fs::remove_dir_all(&missing);
     let out = missing.join("x.bin");
+    let done = siroh(&[
+        "rays",
+        "room",
+        "--rays",
+        "primary",
+        "--size",
+        "8x8",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        done.status.success(),
+        "{}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    assert!(out.is_file());
+    let through_file = out.join("y.bin");
     common::one_line_error(
         &siroh(&[
             "rays",
@@ -334,11 +351,10 @@ fn bounded_counts_are_one_clear_line() {
             "--size",
             "8x8",
             "--out",
-            out.to_str().unwrap(),
+            through_file.to_str().unwrap(),
         ]),
-        &format!("{}: No such file or directory", out.display()),
+        "is not a directory",
     );
-    assert!(!missing.exists());
     // A negative value after a space is the option's value, as after `=`: the same range error
     // naming the flag or field, not clap's "unexpected argument '-1'".
     for (flag, value, expect) in [

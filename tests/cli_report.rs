@@ -197,4 +197,24 @@ fn report_page_loads_in_a_headless_browser_with_the_expected_rows() {
     ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("bench.json: not a PNG file"));
+    // A bench JSON where an accuracy or a compare JSON belongs (was accepted, exit 0).
+    for (flag, by) in [
+        ("--accuracy", "siroh accuracy"),
+        ("--compare", "siroh compare --json"),
+    ] {
+        let out = siroh(&[
+            "report",
+            tmp("y.html").to_str().unwrap(),
+            flag,
+            json.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert!(
+            err.contains(&format!(
+                "bench.json: {flag} needs a JSON file written by {by}"
+            )),
+            "{err}"
+        );
+    }
 }

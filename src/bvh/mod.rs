@@ -284,17 +284,23 @@ impl BuildConfig {
             );
         }
         if self.min_leaf == 0 {
-            return bad("min_leaf", self.min_leaf.to_string());
+            return bad("min_leaf", format!("{} (at least 1)", self.min_leaf));
         }
         if self.max_leaf < self.min_leaf {
-            return bad("max_leaf", self.max_leaf.to_string());
+            return bad(
+                "max_leaf",
+                format!("{} (at least min_leaf = {})", self.max_leaf, self.min_leaf),
+            );
         }
         if self.max_depth == 0 || self.max_depth > MAX_DEPTH {
-            return bad("max_depth", self.max_depth.to_string());
+            return bad(
+                "max_depth",
+                format!("{} (in 1..={MAX_DEPTH})", self.max_depth),
+            );
         }
         if let SplitSearch::Binned { bins } = self.split {
             if !(2..=256).contains(&bins) {
-                return bad("bins", bins.to_string());
+                return bad("bins", format!("{bins} (in 2..=256)"));
             }
         }
         if self.lookahead > 0 && self.heuristic == Heuristic::Exact {
@@ -304,7 +310,13 @@ impl BuildConfig {
             );
         }
         if self.lookahead >= self.max_depth {
-            return bad("lookahead", self.lookahead.to_string());
+            return bad(
+                "lookahead",
+                format!(
+                    "{} (below the depth cap max_depth = {})",
+                    self.lookahead, self.max_depth
+                ),
+            );
         }
         Ok(())
     }

@@ -341,6 +341,10 @@ fn speed_error_markdown(v: &[SpeedError]) -> String {
 
 /// Run `siroh accuracy`.
 pub fn run(args: &AccuracyArgs) -> CliResult {
+    crate::cli::common::check_outputs(
+        &[("--json", args.json.as_deref())],
+        &[("--out", Some(args.out.as_path()))],
+    )?;
     if args.leak_rays == 0
         || args.interior_rays == 0
         || args.builds == 0

@@ -343,7 +343,26 @@ pub fn markdown(
         cfg.repeats,
         cfg.build_repeats
     );
-    if let Some(t) = results.first().and_then(|r| r.trees.first()) {
+    let all: Vec<_> = results.iter().flat_map(|r| &r.trees).collect();
+    let same_build = all.windows(2).all(|w| {
+        (
+            &w[0].split,
+            w[0].lookahead,
+            w[0].optimize,
+            w[0].optimize_effort,
+        ) == (
+            &w[1].split,
+            w[1].lookahead,
+            w[1].optimize,
+            w[1].optimize_effort,
+        )
+    });
+    if !same_build {
+        let _ = writeln!(
+            s,
+            "Trees: built differently (a tree read with `--tree`, or per-tree options): each tree's row names its split search.\n"
+        );
+    } else if let Some(t) = all.first() {
         let _ = writeln!(
             s,
             "Trees: {} split search{}{}.\n",
@@ -861,11 +880,21 @@ fn known_scene(spec: &str) -> bool {
 
 /// Run `siroh bench`.
 pub fn run(args: &BenchArgs) -> CliResult {
+    crate::cli::common::check_outputs(
+        &[
+            ("--json", args.json.as_deref()),
+            ("--csv", args.csv.as_deref()),
+            ("--md", args.md.as_deref()),
+            ("--html", args.html.as_deref()),
+        ],
+        &[("--svg-dir", args.svg_dir.as_deref())],
+    )?;
     let heuristics: Vec<Heuristic> = args
         .heuristic
         .split(',')
         .map(|h| h.trim().parse())
         .collect::<Result<_, _>>()?;
+    crate::cli::common::no_duplicates("--heuristic", &heuristics)?;
     let tree_file = TreeArg::read(args.tree_file.as_deref())?;
     let heuristics = TreeArg::add_heuristic(tree_file.as_ref(), heuristics);
     if let Some(t) = &tree_file {
@@ -1172,6 +1201,14 @@ pub fn read_bench_json(path: &Path) -> Result<BenchJson, BoxError> {
 /// Run `siroh bench-report`: every timing figure and Δ recomputed from the raw intervals of a
 /// `siroh bench --json` file, printed as the bench prints them.
 pub fn report(args: &BenchReportArgs) -> CliResult {
+    crate::cli::common::check_outputs(
+        &[
+            ("--md", args.md.as_deref()),
+            ("--csv", args.csv.as_deref()),
+            ("--json", args.json.as_deref()),
+        ],
+        &[("--svg-dir", args.svg_dir.as_deref())],
+    )?;
     let mut file = read_bench_json(&args.input)?;
     file.results = file
         .scenes

@@ -259,6 +259,13 @@ pub fn build_report(
     if args.bins.is_some() && args.split == SplitSearch::Sweep {
         return Err("--bins applies to --split binned only".into());
     }
+    if args.exact_everywhere && args.heuristic != Heuristic::Exact {
+        return Err(format!(
+            "--exact-everywhere applies to --heuristic exact only (here {})",
+            args.heuristic.name()
+        )
+        .into());
+    }
     if args.tree.is_some() && args.max_leaf.is_some() && args.width.is_empty() {
         return Err(
             "--max-leaf shapes a build (and --width's collapse); with --tree and no --width it has no effect"
@@ -499,6 +506,13 @@ pub fn wide_summary(w: &WideReport) -> String {
 
 /// Run `siroh build`.
 pub fn run(args: &BuildArgs) -> CliResult {
+    crate::cli::common::check_outputs(
+        &[
+            ("--json", args.json.as_deref()),
+            ("--out", args.out.as_deref()),
+        ],
+        &[],
+    )?;
     let report = build_report(args)?;
     println!("{}", summary(&report));
     if let Some(m) = &report.measures {

@@ -315,6 +315,142 @@ pub fn build_bvh(
     Ok(tree)
 }
 
+/// `path` made absolute (against the current directory) with `.` and `..` removed lexically, its
+/// longest existing ancestor resolved through symbolic links: two spellings of one file compare
+/// equal.
+fn normalized(path: &std::path::Path) -> std::path::PathBuf {
+    use std::path::{Component, PathBuf};
+    let abs = if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        std::env::current_dir().unwrap_or_default().join(path)
+    };
+    let mut clean = PathBuf::new();
+    for c in abs.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                clean.pop();
+            }
+            other => clean.push(other),
+        }
+    }
+    let mut existing = clean.clone();
+    let mut rest = Vec::new();
+    while !existing.exists() {
+        match existing.file_name() {
+            Some(n) => rest.push(n.to_os_string()),
+            None => break,
+        }
+        existing.pop();
+    }
+    let mut out = std::fs::canonicalize(&existing).unwrap_or(existing);
+    for n in rest.iter().rev() {
+        out.push(n);
+    }
+    out
+}
+
+/// Whether a file can be created in directory `dir` (which exists): a probe file made and removed.
+fn probe_dir(dir: &std::path::Path) -> std::io::Result<()> {
+    let probe = dir.join(format!(".siroh-write-check-{}", std::process::id()));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)?;
+    std::fs::remove_file(&probe)
+}
+
+/// The nearest existing ancestor of `path` (itself excluded).
+fn existing_ancestor(path: &std::path::Path) -> std::path::PathBuf {
+    let mut a = normalized(path);
+    a.pop();
+    while !a.exists() && a.pop() {}
+    a
+}
+
+/// Check every output of a command before its work starts, so that a long run is not lost to an
+/// output it cannot write at the end: `files` (flag, path) must be creatable files — not a
+/// directory, in a directory that exists or can be created (it is, here) and takes a new file —
+/// and name different files; `dirs` (flag, path) must be directories or creatable as one. One
+/// error line naming the flag and the path.
+pub fn check_outputs(
+    files: &[(&str, Option<&std::path::Path>)],
+    dirs: &[(&str, Option<&std::path::Path>)],
+) -> Result<(), BoxError> {
+    let mut seen: Vec<(&str, std::path::PathBuf)> = Vec::new();
+    for &(flag, path) in files {
+        let Some(path) = path else { continue };
+        let shown = path.display();
+        if path.as_os_str().is_empty() {
+            return Err(format!("{flag}: an empty path").into());
+        }
+        if path.is_dir() {
+            return Err(format!("{flag} {shown}: is a directory, not a file").into());
+        }
+        if path.file_name().is_none() {
+            return Err(format!("{flag} {shown}: not a file name").into());
+        }
+        let anc = existing_ancestor(path);
+        if !anc.is_dir() {
+            return Err(format!("{flag} {shown}: {} is not a directory", anc.display()).into());
+        }
+        probe_dir(&anc)
+            .map_err(|e| format!("{flag} {shown}: cannot write in {}: {e}", anc.display()))?;
+        // Its directory made now (every writer then finds it).
+        if let Some(parent) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent)
+                .map_err(|e| format!("{flag} {shown}: {}: {e}", parent.display()))?;
+        }
+        if path.exists() {
+            std::fs::OpenOptions::new()
+                .append(true)
+                .open(path)
+                .map_err(|e| format!("{flag} {shown}: {e}"))?;
+        }
+        let norm = normalized(path);
+        if let Some((other, _)) = seen.iter().find(|(_, p)| *p == norm) {
+            return Err(format!(
+                "{other} and {flag} name the same file {shown}: one would overwrite the other"
+            )
+            .into());
+        }
+        seen.push((flag, norm));
+    }
+    for &(flag, dir) in dirs {
+        let Some(dir) = dir else { continue };
+        let shown = dir.display();
+        if dir.exists() {
+            if !dir.is_dir() {
+                return Err(format!("{flag} {shown}: exists and is not a directory").into());
+            }
+            probe_dir(dir).map_err(|e| format!("{flag} {shown}: cannot write in it: {e}"))?;
+        } else {
+            let anc = existing_ancestor(dir);
+            if !anc.is_dir() {
+                return Err(format!("{flag} {shown}: {} is not a directory", anc.display()).into());
+            }
+            probe_dir(&anc)
+                .map_err(|e| format!("{flag} {shown}: cannot write in {}: {e}", anc.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// An error naming the first item of `flag`'s list given twice (it would be built, traced and
+/// timed twice, and its rows repeated).
+pub fn no_duplicates<T: PartialEq + std::fmt::Display>(
+    flag: &str,
+    items: &[T],
+) -> Result<(), BoxError> {
+    for (i, x) in items.iter().enumerate() {
+        if items[..i].contains(x) {
+            return Err(format!("{flag}: {x} is named twice").into());
+        }
+    }
+    Ok(())
+}
+
 /// Write `text` to `path`, creating its directory; errors name the path.
 pub fn write_file(path: &std::path::Path, text: &str) -> Result<(), BoxError> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -337,7 +473,7 @@ pub fn write_file_atomic(path: &std::path::Path, text: &str) -> Result<(), BoxEr
     tmp_name.push(name);
     tmp_name.push(format!(".tmp{}", std::process::id()));
     let tmp = path.with_file_name(tmp_name);
-    std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", path.display()))?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         format!("{}: {e}", path.display()).into()
@@ -528,6 +664,8 @@ impl PairedOpts {
             .split(',')
             .map(|h| h.trim().parse())
             .collect::<Result<_, _>>()?;
+        no_duplicates("--heuristic", &heuristics)?;
+        no_duplicates("--rays", &kinds)?;
         let size = parse_size(&self.size)?;
         if self.frames == 0 || self.rounds == 0 {
             return Err("--frames and --rounds must be at least 1".into());

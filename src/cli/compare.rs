@@ -451,6 +451,13 @@ mod with_peers {
 
     /// Run `siroh compare`.
     pub fn run(args: &CompareArgs) -> CliResult {
+        crate::cli::common::check_outputs(
+            &[
+                ("--md", args.md.as_deref()),
+                ("--json", args.json.as_deref()),
+            ],
+            &[],
+        )?;
         let rays = RayKind::parse_list(&args.rays)?;
         if rays.is_empty() {
             return Err("--rays needs at least one distribution".into());

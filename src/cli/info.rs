@@ -49,6 +49,10 @@ struct ScanReport {
 
 /// Run `siroh info`.
 pub fn run(args: &InfoArgs) -> CliResult {
+    crate::cli::common::check_outputs(&[("--json", args.json.as_deref())], &[])?;
+    if let Some(m) = args.scan {
+        check_scan(m)?;
+    }
     let entry = instance::load_entry()?;
     let validation = instance::validation_available(&entry);
     drop(entry);
@@ -125,16 +129,21 @@ pub fn run(args: &InfoArgs) -> CliResult {
     Ok(())
 }
 
+/// `--scan M`: a number of millions of elements in (0, 256].
+fn check_scan(millions: f64) -> Result<(), String> {
+    if !(millions.is_finite() && millions > 0.0 && millions <= 256.0) {
+        return Err(format!(
+            "--scan {millions}: give a number of millions of elements in (0, 256]"
+        ));
+    }
+    Ok(())
+}
+
 fn run_scan(
     args: &InfoArgs,
     millions: f64,
 ) -> Result<ScanReport, Box<dyn std::error::Error + Send + Sync>> {
-    if !(millions.is_finite() && millions > 0.0 && millions <= 256.0) {
-        return Err(format!(
-            "--scan {millions}: give a number of millions of elements in (0, 256]"
-        )
-        .into());
-    }
+    check_scan(millions)?;
     let n = (millions * 1e6).round().max(1.0) as u32;
     let gpu = Gpu::new(&GpuOptions {
         validation: args.validation,

@@ -74,6 +74,13 @@ pub struct KernelRow {
 
 /// Run `siroh kernels`.
 pub fn run(args: &KernelsArgs) -> CliResult {
+    crate::cli::common::check_outputs(
+        &[
+            ("--json", args.paired.json.as_deref()),
+            ("--md", args.paired.md.as_deref()),
+        ],
+        &[],
+    )?;
     let kernels: Vec<KernelChoice> = args
         .kernels
         .split(',')

@@ -80,6 +80,13 @@ pub struct RaysReport {
 
 /// Run `siroh rays`.
 pub fn run(args: &RaysArgs) -> CliResult {
+    crate::cli::common::check_outputs(
+        &[
+            ("--out", Some(args.out.as_path())),
+            ("--json", args.json.as_deref()),
+        ],
+        &[],
+    )?;
     let selection = RaySelection::parse(&args.rays)?;
     let [kind] = selection.kinds[..] else {
         return Err(format!(

@@ -53,7 +53,8 @@ pub struct RenderArgs {
     /// Secondary rays shaded with: "shadow" (always) and optionally "ao" (comma-separated).
     #[arg(long, default_value = "shadow")]
     pub rays: String,
-    /// AO rays per pixel when "ao" is in --rays (1..=64).
+    /// AO rays per pixel when "ao" is in --rays (1..=64; the frame's AO rays, 32 bytes each, must
+    /// fit the device's maxStorageBufferRange: on lavapipe's 128 MiB at most 16 at 512×512).
     #[arg(long, default_value_t = frame::DEFAULT_AO_RAYS, value_parser = crate::cli::common::parse_ao_rays)]
     pub ao_rays: u32,
     /// The EXR to write (channels R G B Z N.X N.Y N.Z prim_id nodes_visited tris_tested cost).
@@ -261,6 +262,16 @@ fn sibling(path: &Path, suffix: &str) -> PathBuf {
 
 /// Run `siroh render`.
 pub fn run(args: &RenderArgs) -> CliResult {
+    let cost_png = args.png.as_deref().map(|p| sibling(p, "cost"));
+    crate::cli::common::check_outputs(
+        &[
+            ("--out", args.out.as_deref()),
+            ("--png", args.png.as_deref()),
+            ("--png's cost map", cost_png.as_deref()),
+            ("--json", args.json.as_deref()),
+        ],
+        &[],
+    )?;
     let (width, height) = parse_size(&args.size)?;
     check_frame(args.frame, args.frames)?;
     let kinds = RayKind::parse_list(&args.rays)?;
@@ -312,6 +323,21 @@ pub fn run(args: &RenderArgs) -> CliResult {
     let scene = args.tree.load(&args.scene)?;
     let bounds = scene.bounds();
     let gpu = args.gpu.open()?;
+    if kinds.contains(&RayKind::Ao) {
+        // The AO pass is one batch: its ray buffer must fit one storage buffer of the device
+        // (lavapipe: 128 MiB, so at most 16 AO rays a pixel at 512×512). Said before the primary pass.
+        let rays = u64::from(width) * u64::from(height) * u64::from(args.ao_rays);
+        let bytes = rays * std::mem::size_of::<crate::layout::GpuRay>() as u64;
+        let limit = u64::from(gpu.info().max_storage_buffer_range);
+        if bytes > limit {
+            return Err(format!(
+                "--size {width}x{height} with --ao-rays {}: {rays} AO rays need a {bytes}-byte ray buffer, more than {}'s maxStorageBufferRange ({limit} B); lower either",
+                args.ao_rays,
+                gpu.info().name
+            )
+            .into());
+        }
+    }
     let spec = FrameSpec {
         frame: args.frame,
         frames: args.frames,

@@ -132,6 +132,13 @@ pub fn bench_page(json: &BenchJson, image_paths: &[PathBuf]) -> Result<String, B
 
 /// Run `siroh report`.
 pub fn run(args: &ReportArgs) -> CliResult {
+    crate::cli::common::check_outputs(
+        &[
+            ("OUT", Some(args.out.as_path())),
+            ("--json", args.json.as_deref()),
+        ],
+        &[],
+    )?;
     if args.bench.is_none()
         && args.accuracy.is_none()
         && args.compare.is_none()
@@ -158,6 +165,33 @@ pub fn run(args: &ReportArgs) -> CliResult {
     ] {
         if let Some(p) = path {
             let v = read_json(p, title)?;
+            // The file must be what the flag says: `siroh accuracy`'s has its speed-against-error
+            // points, `siroh compare`'s scenes with the peers' quality and speed rows.
+            let is_kind = if title == "Accuracy" {
+                v.get("speed_error").is_some_and(|x| x.is_array())
+            } else {
+                v.get("scenes").and_then(|x| x.as_array()).is_some_and(|a| {
+                    a.iter()
+                        .all(|s| s.get("quality").is_some() && s.get("speed").is_some())
+                })
+            };
+            if !is_kind {
+                let flag = if title == "Accuracy" {
+                    "--accuracy"
+                } else {
+                    "--compare"
+                };
+                let by = if title == "Accuracy" {
+                    "siroh accuracy (accuracy.json)"
+                } else {
+                    "siroh compare --json"
+                };
+                return Err(format!(
+                    "{}: {flag} needs a JSON file written by {by}, and this is not one",
+                    p.display()
+                )
+                .into());
+            }
             body += &format!(
                 "<h2>{title}</h2>\n<p>From <code>{}</code>.</p>\n",
                 escape(&p.display().to_string())

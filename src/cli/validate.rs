@@ -197,6 +197,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
         .split(',')
         .map(|h| h.trim().parse())
         .collect::<Result<_, _>>()?;
+    crate::cli::common::no_duplicates("--heuristic", &heuristics)?;
     let tree_file = TreeArg::read(args.tree_file.as_deref())?;
     let heuristics = TreeArg::add_heuristic(tree_file.as_ref(), heuristics);
     let (width, height) = parse_size(&args.size)?;

@@ -133,6 +133,13 @@ struct Entry {
 
 /// Run `siroh wide`.
 pub fn run(args: &WideArgs) -> CliResult {
+    crate::cli::common::check_outputs(
+        &[
+            ("--json", args.paired.json.as_deref()),
+            ("--md", args.paired.md.as_deref()),
+        ],
+        &[],
+    )?;
     let widths = Width::parse_list(&args.width)?;
     if let Some(w) = args.paired.few_units_warning() {
         eprintln!("{w}");

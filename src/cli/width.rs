@@ -52,7 +52,16 @@ impl Width {
 
     /// Parse a list (each item already split on commas by clap).
     pub fn parse_list(items: &[String]) -> Result<Vec<Width>, String> {
-        items.iter().map(|s| Width::parse(s)).collect()
+        let list: Vec<Width> = items
+            .iter()
+            .map(|s| Width::parse(s))
+            .collect::<Result<_, _>>()?;
+        for (i, w) in list.iter().enumerate() {
+            if list[..i].contains(w) {
+                return Err(format!("--width: {w} is named twice"));
+            }
+        }
+        Ok(list)
     }
 
     /// Children per node.

@@ -216,11 +216,12 @@ pub fn select(devices: &[DeviceInfo], wanted: Option<&str>) -> Result<usize> {
                 .parse::<usize>()
                 .ok()
                 .and_then(|i| devices.iter().position(|d| d.index == i));
-            let lower = w.to_lowercase();
+            let lower = w.trim().to_lowercase();
+            // An empty name matches nothing (not every device).
             let by_name = || {
                 devices
                     .iter()
-                    .position(|d| d.name.to_lowercase().contains(&lower))
+                    .position(|d| !lower.is_empty() && d.name.to_lowercase().contains(&lower))
             };
             by_index
                 .or_else(by_name)

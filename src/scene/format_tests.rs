@@ -522,6 +522,76 @@ fn gltf_node_transforms_compose_and_strips_and_fans_become_triangles() {
     );
 }
 
+/// `EXT_mesh_gpu_instancing`: the mesh placed once per instance, each instance's translation,
+/// rotation (FLOAT or normalized SHORT) and scale applied before the node's transform, one object
+/// per instance; bad instance data is one error naming it. Before: one copy, silently.
+#[test]
+fn gltf_gpu_instancing_places_every_instance() {
+    let mut bin = square_bin();
+    let t_off = bin.len();
+    // Translations (0,0,0), (5,0,0), (10,0,0); rotations: identity, 90° about z, identity.
+    for v in [[0f32, 0.0, 0.0], [5.0, 0.0, 0.0], [10.0, 0.0, 0.0]] {
+        for x in v {
+            bin.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    let r_off = bin.len();
+    let h = (32767.0 * std::f64::consts::FRAC_1_SQRT_2).round() as i16;
+    for q in [[0i16, 0, 0, 32767], [0, 0, h, h], [0, 0, 0, 32767]] {
+        for x in q {
+            bin.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    let mut doc = square_doc();
+    let mut views = doc["bufferViews"].as_array().unwrap().clone();
+    views.push(json!({ "buffer": 0, "byteOffset": t_off, "byteLength": 36 }));
+    views.push(json!({ "buffer": 0, "byteOffset": r_off, "byteLength": 24 }));
+    doc["bufferViews"] = json!(views);
+    let mut accs = doc["accessors"].as_array().unwrap().clone();
+    accs.push(json!({ "bufferView": 2, "componentType": 5126, "count": 3, "type": "VEC3" }));
+    accs.push(json!({ "bufferView": 3, "componentType": 5122, "normalized": true, "count": 3, "type": "VEC4" }));
+    doc["accessors"] = json!(accs);
+    doc["meshes"] = json!([{ "primitives": [{ "attributes": { "POSITION": 0 }, "indices": 1 }] }]);
+    doc["materials"] = json!([]);
+    doc["nodes"] = json!([{ "mesh": 0, "translation": [0, 0, 7],
+        "extensions": { "EXT_mesh_gpu_instancing": { "attributes": { "TRANSLATION": 2, "ROTATION": 3 } } } }]);
+    doc["extensionsUsed"] = json!(["EXT_mesh_gpu_instancing"]);
+    let m = load_mesh(&gltf_file("instanced", doc.clone(), &bin), false).unwrap();
+    assert_eq!(m.triangles.len(), 6);
+    assert_eq!(m.stats.objects, 3);
+    let bounds = m
+        .triangles
+        .iter()
+        .fold(crate::geom::Aabb::EMPTY, |b, t| b.union(t.bounds()));
+    // The unit squares at x = 0 and 10, the turned one at x = 5 spans x 4..5, y 0..1; all at z 7.
+    assert!(
+        (bounds.min - Vec3::new(0.0, 0.0, 7.0)).length() < 1e-4,
+        "{bounds:?}"
+    );
+    assert!(
+        (bounds.max - Vec3::new(11.0, 1.0, 7.0)).length() < 1e-4,
+        "{bounds:?}"
+    );
+    let turned = m.triangles[2].v;
+    assert!(
+        turned
+            .iter()
+            .any(|v| (*v - Vec3::new(4.0, 1.0, 7.0)).length() < 1e-4),
+        "{turned:?}"
+    );
+    // Counts that disagree, and a rotation that is not VEC4: one error naming them.
+    let mut bad = doc.clone();
+    bad["accessors"][3]["count"] = json!(2);
+    gltf_error(
+        &gltf_file("instanced-count", bad, &bin),
+        "EXT_mesh_gpu_instancing: ROTATION",
+    );
+    let mut bad = doc;
+    bad["nodes"][0]["extensions"]["EXT_mesh_gpu_instancing"]["attributes"] =
+        json!({ "ROTATION": 2 });
+    gltf_error(&gltf_file("instanced-vec3", bad, &bin), "ROTATION");
+}
+
 #[test]
 fn gltf_without_scenes_uses_every_root_node_and_reads_external_and_sparse_buffers() {
     let dir = temp_dir("gltf-ext");

@@ -302,6 +302,122 @@ impl<'a> Loader<'a> {
     }
 
     /// Positions and triangles of `mesh m primitive p`; `None` for a primitive that is skipped.
+    /// The instance transforms of `node`'s `EXT_mesh_gpu_instancing` (translation, rotation,
+    /// scale per instance, each attribute optional, all of one count), or `None` without the
+    /// extension. Rotations are unit quaternions (x, y, z, w) as FLOAT or normalized BYTE/SHORT.
+    fn instances(&mut self, node: &Node<'_>, at: &str) -> Result<Option<Vec<DMat4>>, SceneError> {
+        let Some(ext) = node.extension_value("EXT_mesh_gpu_instancing") else {
+            return Ok(None);
+        };
+        let at = format!("{at}: EXT_mesh_gpu_instancing");
+        let Some(attrs) = ext.get("attributes").and_then(|a| a.as_object()) else {
+            return Err(self.err(at, "has no `attributes` object"));
+        };
+        let mut count: Option<usize> = None;
+        let mut columns: [Option<Vec<[f64; 4]>>; 3] = [None, None, None];
+        for (k, name) in ["TRANSLATION", "ROTATION", "SCALE"].iter().enumerate() {
+            let Some(v) = attrs.get(*name) else { continue };
+            let what = format!("{at}: {name}");
+            let index = v
+                .as_u64()
+                .and_then(|i| usize::try_from(i).ok())
+                .ok_or_else(|| self.err(&what, format!("{v} is not an accessor index")))?;
+            let doc = self.doc;
+            let acc = doc.accessors().nth(index).ok_or_else(|| {
+                self.err(
+                    &what,
+                    format!(
+                        "accessor {index} out of range ({} accessors)",
+                        doc.accessors().len()
+                    ),
+                )
+            })?;
+            let dims = if k == 1 {
+                Dimensions::Vec4
+            } else {
+                Dimensions::Vec3
+            };
+            let n = if k == 1 { 4 } else { 3 };
+            let (size, scale): (usize, Option<f64>) = match acc.data_type() {
+                DataType::F32 => (4, None),
+                DataType::I8 if k == 1 && acc.normalized() => (1, Some(127.0)),
+                DataType::I16 if k == 1 && acc.normalized() => (2, Some(32767.0)),
+                t => {
+                    return Err(self.err(
+                        &what,
+                        format!(
+                            "is {t:?}{}, not FLOAT{}",
+                            if acc.normalized() { " normalized" } else { "" },
+                            if k == 1 {
+                                " or normalized BYTE/SHORT"
+                            } else {
+                                ""
+                            }
+                        ),
+                    ))
+                }
+            };
+            if acc.dimensions() != dims {
+                return Err(self.err(&what, format!("is {:?}, not {dims:?}", acc.dimensions())));
+            }
+            let bytes = self.accessor_bytes(&acc, n * size, &what)?;
+            let mut col = Vec::with_capacity(acc.count());
+            for (i, c) in bytes.chunks_exact(n * size).enumerate() {
+                let mut x = [0.0f64; 4];
+                for (j, xj) in x.iter_mut().enumerate().take(n) {
+                    let b = &c[j * size..(j + 1) * size];
+                    *xj = match (size, scale) {
+                        (4, _) => f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+                        (1, Some(m)) => (b[0] as i8 as f64 / m).max(-1.0),
+                        (_, Some(m)) => (i16::from_le_bytes([b[0], b[1]]) as f64 / m).max(-1.0),
+                        _ => unreachable!("sizes are 1, 2 or 4"),
+                    };
+                }
+                if !x.iter().all(|v| v.is_finite()) {
+                    return Err(self.err(format!("{what}[{i}]"), format!("non-finite value {x:?}")));
+                }
+                col.push(x);
+            }
+            match count {
+                Some(c) if c != col.len() => {
+                    return Err(self.err(
+                        &what,
+                        format!(
+                            "{} instances where the other attributes have {c}",
+                            col.len()
+                        ),
+                    ))
+                }
+                _ => count = Some(col.len()),
+            }
+            columns[k] = Some(col);
+        }
+        let Some(count) = count else {
+            return Err(self.err(at, "names none of TRANSLATION, ROTATION, SCALE"));
+        };
+        let mut out = Vec::with_capacity(count);
+        for i in 0..count {
+            let t = columns[0]
+                .as_ref()
+                .map_or(DVec3::ZERO, |c| DVec3::new(c[i][0], c[i][1], c[i][2]));
+            let q = columns[1].as_ref().map_or(DQuat::IDENTITY, |c| {
+                DQuat::from_xyzw(c[i][0], c[i][1], c[i][2], c[i][3])
+            });
+            let len = q.length();
+            if !(len > 0.5 && len < 1.5) {
+                return Err(self.err(
+                    format!("{at}: ROTATION[{i}]"),
+                    format!("{q} is not a unit quaternion (length {len})"),
+                ));
+            }
+            let sc = columns[2]
+                .as_ref()
+                .map_or(DVec3::ONE, |c| DVec3::new(c[i][0], c[i][1], c[i][2]));
+            out.push(DMat4::from_scale_rotation_translation(sc, q / len, t));
+        }
+        Ok(Some(out))
+    }
+
     fn decode(
         &mut self,
         primitive: &::gltf::Primitive<'_>,
@@ -639,48 +755,58 @@ pub fn load_gltf(path: &Path, want_normals: bool) -> Result<Mesh, SceneError> {
         }
         if let Some(m) = node.mesh() {
             instanced[m.index()] = true;
-            for p in m.primitives() {
-                let at = format!(
-                    "{} primitive {}",
-                    label("mesh", m.index(), m.name()),
-                    p.index()
-                );
-                let slot = &mut decoded[m.index()][p.index()];
-                if slot.is_none() {
-                    *slot = Some(loader.decode(&p, &at)?);
-                }
-                let Some(Some(d)) = slot.as_ref() else {
-                    continue;
-                };
-                if mesh.stats.triangles_read + d.triangles.len() > MAX_TRIANGLES {
-                    return Err(invalid(
-                        &node_at,
-                        format!("instancing {at} takes the scene past {MAX_TRIANGLES} triangles"),
-                    ));
-                }
-                let world_pos = |i: u32| -> Result<Vec3, SceneError> {
-                    let p = d.positions[i as usize];
-                    if world == DMat4::IDENTITY {
-                        return Ok(p);
-                    }
-                    let w = world.transform_point3(p.as_dvec3()).as_vec3();
-                    if w.is_finite() {
-                        Ok(w)
-                    } else {
-                        Err(invalid(
-                            &format!("{node_at}: {at}: POSITION[{i}]"),
-                            format!("transformed vertex {w} is not finite"),
-                        ))
-                    }
-                };
-                for &[a, b, c] in &d.triangles {
-                    mesh.push(
-                        Triangle::new(world_pos(a)?, world_pos(b)?, world_pos(c)?),
-                        objects,
+            // One placement of the mesh, or one per instance of EXT_mesh_gpu_instancing (each
+            // instance's TRS applied before the node's world transform; glTF's extension).
+            let placements: Vec<DMat4> = match loader.instances(&node, &node_at)? {
+                None => vec![world],
+                Some(inst) => inst.iter().map(|m| world * *m).collect(),
+            };
+            for world in placements {
+                for p in m.primitives() {
+                    let at = format!(
+                        "{} primitive {}",
+                        label("mesh", m.index(), m.name()),
+                        p.index()
                     );
+                    let slot = &mut decoded[m.index()][p.index()];
+                    if slot.is_none() {
+                        *slot = Some(loader.decode(&p, &at)?);
+                    }
+                    let Some(Some(d)) = slot.as_ref() else {
+                        continue;
+                    };
+                    if mesh.stats.triangles_read + d.triangles.len() > MAX_TRIANGLES {
+                        return Err(invalid(
+                            &node_at,
+                            format!(
+                                "instancing {at} takes the scene past {MAX_TRIANGLES} triangles"
+                            ),
+                        ));
+                    }
+                    let world_pos = |i: u32| -> Result<Vec3, SceneError> {
+                        let p = d.positions[i as usize];
+                        if world == DMat4::IDENTITY {
+                            return Ok(p);
+                        }
+                        let w = world.transform_point3(p.as_dvec3()).as_vec3();
+                        if w.is_finite() {
+                            Ok(w)
+                        } else {
+                            Err(invalid(
+                                &format!("{node_at}: {at}: POSITION[{i}]"),
+                                format!("transformed vertex {w} is not finite"),
+                            ))
+                        }
+                    };
+                    for &[a, b, c] in &d.triangles {
+                        mesh.push(
+                            Triangle::new(world_pos(a)?, world_pos(b)?, world_pos(c)?),
+                            objects,
+                        );
+                    }
                 }
+                objects += 1;
             }
-            objects += 1;
         }
         let children: Vec<Node<'_>> = node.children().collect();
         for c in children.into_iter().rev() {

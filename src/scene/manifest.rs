@@ -46,10 +46,14 @@ pub struct Manifest {
     pub up: Vec3,
     /// Uniform scale applied to the mesh's vertices.
     pub scale: f32,
-    /// The point light (scaled units).
-    pub light: PointLight,
-    /// The camera flight (scaled units).
-    pub flight: Flight,
+    /// The point light (scaled units); without `[light]`, the bare mesh's default
+    /// ([`super::default_light`] of the scaled mesh, about `up`).
+    pub light: Option<PointLight>,
+    /// The camera flight (scaled units); without `[[flight]]`, the bare mesh's default
+    /// ([`super::default_flight`]) with the manifest's field of view.
+    pub flight: Option<Flight>,
+    /// `camera.vfov_deg` (default 60).
+    pub vfov_deg: f32,
 }
 
 impl Manifest {
@@ -93,7 +97,11 @@ impl Manifest {
             &["mesh", "up", "scale", "light", "camera", "flight"],
         )?;
         let mesh = PathBuf::from(r.string(&table, "mesh")?);
-        let up = match r.string(&table, "up")?.as_str() {
+        let up_name = match table.get("up") {
+            None => "y".to_string(),
+            Some(_) => r.string(&table, "up")?,
+        };
+        let up = match up_name.as_str() {
             "x" => Vec3::X,
             "y" => Vec3::Y,
             "z" => Vec3::Z,
@@ -114,27 +122,60 @@ impl Manifest {
         if !(scale.is_finite() && scale > 0.0) {
             return Err(r.bad("scale", format!("{scale} is not a positive finite number")));
         }
-        let light_table = r.table(&table, "light")?;
-        r.known(light_table, "light.", &["position", "intensity"])?;
-        let light = PointLight {
-            position: r.vec3(light_table, "light.position")?,
-            intensity: match light_table.get("intensity") {
-                None => 1.0,
-                Some(v) => r.number(v, "light.intensity")?,
-            },
+        let light = match table.get("light") {
+            None => None,
+            Some(_) => {
+                let light_table = r.table(&table, "light")?;
+                r.known(light_table, "light.", &["position", "intensity"])?;
+                Some(PointLight {
+                    position: r.vec3(light_table, "light.position")?,
+                    intensity: match light_table.get("intensity") {
+                        None => 1.0,
+                        Some(v) => r.number(v, "light.intensity")?,
+                    },
+                })
+            }
         };
-        let camera = r.table(&table, "camera")?;
-        r.known(camera, "camera.", &["vfov_deg"])?;
-        let vfov_deg = r.number(r.get(camera, "camera.vfov_deg")?, "camera.vfov_deg")?;
+        let vfov_deg = match table.get("camera") {
+            None => 60.0,
+            Some(_) => {
+                let camera = r.table(&table, "camera")?;
+                r.known(camera, "camera.", &["vfov_deg"])?;
+                match camera.get("vfov_deg") {
+                    None => 60.0,
+                    Some(v) => r.number(v, "camera.vfov_deg")?,
+                }
+            }
+        };
         if !(vfov_deg > 0.0 && vfov_deg < 180.0) {
             return Err(r.bad("camera.vfov_deg", format!("{vfov_deg} is not in (0, 180)")));
         }
-        let Some(Value::Array(keys)) = table.get("flight") else {
-            return Err(r.bad(
-                "flight",
-                "missing: needs two or more [[flight]] keyframes".into(),
-            ));
+        let keys = match table.get("flight") {
+            None => None,
+            Some(Value::Array(keys)) => Some(keys),
+            Some(_) => return Err(r.bad("flight", "is not a list of [[flight]] keyframes".into())),
         };
+        let flight = match keys {
+            None => None,
+            Some(keys) => Some(Flight::new(r.keyframes(keys)?, up, vfov_deg)),
+        };
+        Ok(Manifest {
+            name: name.to_string(),
+            origin: origin.to_path_buf(),
+            mesh,
+            up,
+            scale,
+            light,
+            flight,
+            vfov_deg,
+        })
+    }
+}
+
+impl Reader<'_> {
+    /// The `[[flight]]` keyframes: two or more, each with a position and a look-at point apart.
+    fn keyframes(&self, keys: &[Value]) -> Result<Vec<Keyframe>, SceneError> {
+        let r = self;
         if keys.len() < 2 {
             return Err(r.bad(
                 "flight",
@@ -147,20 +188,19 @@ impl Manifest {
                 return Err(r.bad(&format!("flight[{i}]"), "is not a table".into()));
             };
             r.known(key, &format!("flight[{i}]."), &["position", "look_at"])?;
-            frames.push(Keyframe {
-                position: r.vec3(key, &format!("flight[{i}].position"))?,
-                look_at: r.vec3(key, &format!("flight[{i}].look_at"))?,
-            });
+            let position = r.vec3(key, &format!("flight[{i}].position"))?;
+            let look_at = r.vec3(key, &format!("flight[{i}].look_at"))?;
+            if look_at == position {
+                return Err(r.bad(
+                    &format!("flight[{i}].look_at"),
+                    format!(
+                        "{look_at} is the keyframe's position: the camera has no view direction"
+                    ),
+                ));
+            }
+            frames.push(Keyframe { position, look_at });
         }
-        Ok(Manifest {
-            name: name.to_string(),
-            origin: origin.to_path_buf(),
-            mesh,
-            up,
-            scale,
-            light,
-            flight: Flight::new(frames, up, vfov_deg),
-        })
+        Ok(frames)
     }
 }
 

@@ -293,7 +293,7 @@ impl LoadStats {
         }
         if self.ignored_elements > 0 {
             s += &format!(
-                ", {} other elements ignored (materials, cameras, unused meshes, ...)",
+                ", {} other elements ignored (not geometry: materials, cameras, free-form parameters, unused meshes, ...)",
                 self.ignored_elements
             );
         }
@@ -638,8 +638,14 @@ pub fn load(
             .is_some_and(|e| e.eq_ignore_ascii_case("toml"))
         {
             let manifest = Manifest::from_file(path)?;
-            // A manifest file on disk may name its mesh relative to its own folder.
-            let dir = scene_dir(scene_dir_arg).or_else(|| path.parent().map(Path::to_path_buf));
+            // A manifest file on disk names its mesh relative to its own folder where the mesh
+            // is there, else to the scene directory (a copy of a bundled manifest).
+            let own = path.parent().map(Path::to_path_buf).unwrap_or_default();
+            let dir = if own.join(&manifest.mesh).is_file() {
+                Some(own)
+            } else {
+                scene_dir(scene_dir_arg).or(Some(own))
+            };
             load_manifest(&manifest, dir.as_deref(), opts)?
         } else {
             load_mesh_scene(path, opts)?
@@ -722,6 +728,10 @@ pub fn load_manifest(
             (d.min, d.max) = (d.min * m.scale, d.max * m.scale);
         }
     }
+    let bounds = mesh
+        .triangles
+        .iter()
+        .fold(Aabb::EMPTY, |b, t| b.union(t.bounds()));
     Ok(Scene {
         name: m.name.clone(),
         source: SceneSource::Manifest {
@@ -731,8 +741,11 @@ pub fn load_manifest(
         triangles: mesh.triangles,
         object_ids: mesh.object_ids,
         normals: mesh.normals,
-        light: m.light,
-        flight: m.flight.clone(),
+        light: m.light.unwrap_or_else(|| default_light(&bounds, m.up)),
+        flight: m.flight.clone().unwrap_or_else(|| Flight {
+            vfov_deg: m.vfov_deg,
+            ..default_flight(&bounds, m.up)
+        }),
         up: m.up,
         stats: mesh.stats,
     })

@@ -445,7 +445,22 @@ fn scan_line(
             return true;
         }
     }
-    write(line);
+    let tokens: Vec<&str> = if keyword == "v" {
+        line.split_whitespace().collect()
+    } else {
+        Vec::new()
+    };
+    if tokens.len() == 5 || tokens.len() == 7 {
+        // `v x y z w`: w weighs the control points of rational curves and surfaces and means
+        // nothing for a polygon's vertex; the vertex is x, y, z as written (as Blender, Assimp
+        // and tinyobjloader read it), where tobj would divide by w. w is still checked below.
+        // `v x y z r g b`: vertex colours, which siroh does not model (and tobj refuses a file
+        // that gives them for some vertices only).
+        scan.clean = false;
+        write(&tokens[..4].join(" "));
+    } else {
+        write(line);
+    }
     match check_line(path, line_no, line, counts) {
         Err(problem) => {
             scan.problem = Some(problem);
@@ -575,19 +590,8 @@ fn check_line(
         }
         if n == 1 {
             match rest[0].parse::<f32>() {
-                Ok(w) if w != 0.0 && w.is_finite() => {
-                    // tobj divides the coordinates by w.
-                    if let Some(x) = values.iter().find(|x| !(*x / w).is_finite()) {
-                        return Err(SceneError::BadValue {
-                            path: path.to_path_buf(),
-                            line: line_no,
-                            message: format!(
-                                "vertex weight `{}` makes coordinate {x} beyond f32's range (±3.4e38)",
-                                q(rest[0])
-                            ),
-                        });
-                    }
-                }
+                // Ignored (see scan_line), but it must be a weight.
+                Ok(w) if w != 0.0 && w.is_finite() => {}
                 _ => return malformed(format!("bad vertex weight `{}`", q(rest[0]))),
             }
         } else if n == 2 || n > 3 {

@@ -101,9 +101,16 @@ fn parse_count(s: &str) -> Result<u64, String> {
     if !(v.is_finite() && v > 0.0) {
         return Err(bad());
     }
-    let n = (v * mul as f64).round();
+    let x = v * mul as f64;
+    let n = x.round();
     if n > u64::MAX as f64 / 2.0 {
         return Err(bad());
+    }
+    // Whole up to the rounding of the decimal (0.1M is 100000.00000000001 in f64).
+    if (x - n).abs() > 1e-9 * n.max(1.0) {
+        return Err(format!(
+            "{s:?} is not a whole number of triangles (e.g. 1000000, 500k, 1.5M)"
+        ));
     }
     Ok(n as u64)
 }

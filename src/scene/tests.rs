@@ -230,15 +230,50 @@ fn obj_coordinates_beyond_f32_are_named_as_written() {
         e.ends_with("big39.obj:2: vertex coordinate `1e39` is beyond f32's range (±3.4e38); siroh traces coordinates within ±2^36 (6.9e10): rescale the mesh"),
         "{e}"
     );
-    let path = write_obj("weight", "v 0 0 0\nv 1 0 0 1e-39\nv 0 1 0\nf 1 2 3\n");
+    let path = write_obj("weight", "v 0 0 0\nv 1 0 0 0\nv 0 1 0\nf 1 2 3\n");
     let e = obj::load_obj(&path, false).unwrap_err().to_string();
-    assert!(e.contains("weight.obj:2: vertex weight `1e-39`"), "{e}");
+    assert!(
+        e.contains("weight.obj:2") && e.contains("bad vertex weight `0`"),
+        "{e}"
+    );
     let path = write_obj("infinity", "v 0 0 0\nv 1 -Infinity 0\nv 0 1 0\nf 1 2 3\n");
     let e = obj::load_obj(&path, false).unwrap_err().to_string();
     assert!(
         e.ends_with("infinity.obj:2: non-finite vertex coordinate -inf"),
         "{e}"
     );
+}
+
+/// `v x y z w`: the weight of rational curves means nothing for a polygon's vertex, which is
+/// x, y, z as written (tobj alone divides by w: a file written with w = 2 came out at half size).
+#[test]
+fn obj_vertex_weights_leave_the_coordinates_as_written() {
+    let path = write_obj(
+        "weights2",
+        "v 0 0 0 2.0\nv 6 0 0 2\nv 0 4 0 0.5\nv 6 4 0 1e-39\nf 1 2 3\nf 2 4 3\n",
+    );
+    let m = obj::load_obj(&path, false).unwrap();
+    assert_eq!(m.triangles.len(), 2);
+    let mut max = Vec3::splat(f32::NEG_INFINITY);
+    for t in &m.triangles {
+        for v in t.v {
+            max = max.max(v);
+        }
+    }
+    assert_eq!(max, Vec3::new(6.0, 4.0, 0.0));
+    assert_eq!(
+        m.triangles[0].v,
+        [
+            Vec3::ZERO,
+            Vec3::new(6.0, 0.0, 0.0),
+            Vec3::new(0.0, 4.0, 0.0)
+        ]
+    );
+    // Vertex colours (not modelled) on some vertices only: read, not refused.
+    let path = write_obj("somecolours", "v 0 0 0 1 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+    let m = obj::load_obj(&path, false).unwrap();
+    assert_eq!(m.triangles.len(), 1);
+    assert_eq!(m.triangles[0].v[1], Vec3::new(1.0, 0.0, 0.0));
 }
 
 #[test]
@@ -478,10 +513,61 @@ fn catalog_lists_builtins_and_manifests() {
 fn bundled_manifests_parse() {
     for (name, _) in manifest::BUNDLED {
         let m = Manifest::bundled(name).unwrap().unwrap();
-        assert!(m.flight.keys.len() >= 4, "{name}");
+        assert!(m.flight.as_ref().unwrap().keys.len() >= 4, "{name}");
         assert!(m.mesh.is_relative(), "{name}");
         assert_eq!(m.up, Vec3::Y, "{name}");
     }
+}
+
+/// Only `mesh` is required: without `up` the world is Y up, without `[light]` and `[[flight]]`
+/// the scene gets the bare mesh's default light and flight (the flight with `camera.vfov_deg`);
+/// a keyframe looking at its own position is an error naming it. Before: `up`, `light`, `camera`
+/// and `flight` were each "missing", one error per run.
+#[test]
+fn a_minimal_manifest_gets_the_bare_mesh_defaults() {
+    let dir = std::env::temp_dir().join(format!("siroh-manifest-min-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("quad.obj"),
+        "v 0 0 0\nv 4 0 0\nv 4 2 1\nv 0 2 1\nf 1 2 3 4\n",
+    )
+    .unwrap();
+    let bare = super::load(
+        dir.join("quad.obj").to_str().unwrap(),
+        None,
+        LoadOptions::default(),
+    )
+    .unwrap();
+    let toml = dir.join("min.toml");
+    std::fs::write(&toml, "mesh = \"quad.obj\"\n").unwrap();
+    // The mesh beside the manifest is found even where a scene directory is set.
+    let s = super::load(
+        toml.to_str().unwrap(),
+        Some(Path::new("/nonexistent")),
+        LoadOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(s.triangles, bare.triangles);
+    assert_eq!(s.up, Vec3::Y);
+    assert_eq!(s.light, bare.light);
+    assert_eq!(s.flight, bare.flight);
+    std::fs::write(
+        &toml,
+        "mesh = \"quad.obj\"\nup = \"z\"\n[camera]\nvfov_deg = 40.0\n",
+    )
+    .unwrap();
+    let s = super::load(toml.to_str().unwrap(), None, LoadOptions::default()).unwrap();
+    assert_eq!(s.up, Vec3::Z);
+    assert_eq!(s.flight.vfov_deg, 40.0);
+    assert_eq!(s.light, default_light(&s.bounds(), Vec3::Z));
+    let text = "mesh = \"quad.obj\"\n[[flight]]\nposition = [1.0, 1.0, 1.0]\nlook_at = [2.0, 1.0, 1.0]\n[[flight]]\nposition = [1.0, 1.0, 3.0]\nlook_at = [1.0, 1.0, 3.0]\n";
+    let e = Manifest::parse("t", Path::new("t.toml"), text)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("key `flight[1].look_at`") && e.contains("the camera has no view direction"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -876,6 +962,9 @@ fn sized_forest_has_exactly_n_triangles() {
         "forest:-5",
         "forest:1e9",
         "forest:inf",
+        "forest:0.5",
+        "forest:1.5k5",
+        "forest:2.0001k",
     ] {
         let e = super::load(bad, None, LoadOptions::default())
             .err()

@@ -170,14 +170,6 @@ impl RayPrep {
         tmin: f32,
         tmax: f32,
     ) -> Option<(f32, f32, f32)> {
-        let cross = |a: Vec3, b: Vec3| {
-            Vec3::new(
-                a.y * b.z - a.z * b.y,
-                a.z * b.x - a.x * b.z,
-                a.x * b.y - a.y * b.x,
-            )
-        };
-        let dot = |a: Vec3, b: Vec3| a.x * b.x + a.y * b.y + a.z * b.z;
         let (v0, v1, v2) = (Vec3::from(tri.v0), Vec3::from(tri.v1), Vec3::from(tri.v2));
         let e1 = v1 - v0;
         let e2 = v2 - v0;
@@ -266,6 +258,23 @@ impl RayPrep {
     }
 }
 
+/// `a × b` with every product and difference in the written order, no fused multiply-add: as
+/// `glsl/intersect.glsl`'s `cross_precise`.
+#[inline]
+fn cross(a: Vec3, b: Vec3) -> Vec3 {
+    Vec3::new(
+        a.y * b.z - a.z * b.y,
+        a.z * b.x - a.x * b.z,
+        a.x * b.y - a.y * b.x,
+    )
+}
+
+/// `a · b` summed left to right, no fused multiply-add: as `glsl/intersect.glsl`'s `dot_precise`.
+#[inline]
+fn dot(a: Vec3, b: Vec3) -> f32 {
+    a.x * b.x + a.y * b.y + a.z * b.z
+}
+
 /// The hit distance of a ray crossing `tri`, from its plane, as `glsl/intersect.glsl`'s
 /// `plane_t` computes it (every product and sum in the written order, no fused multiply-add):
 /// `t = n·(P − o) / n·d` with P the vertex opposite the longest edge and n the cross product of
@@ -277,14 +286,6 @@ impl RayPrep {
 /// t, is kept where the plane's is not finite (a normal that underflows).
 #[inline]
 fn plane_t(tri: &GpuTriangle, a: Vec3, b: Vec3, c: Vec3, dir: Vec3, t_ws: f32) -> f32 {
-    let cross = |p: Vec3, q: Vec3| {
-        Vec3::new(
-            p.y * q.z - p.z * q.y,
-            p.z * q.x - p.x * q.z,
-            p.x * q.y - p.y * q.x,
-        )
-    };
-    let dot = |p: Vec3, q: Vec3| p.x * q.x + p.y * q.y + p.z * q.z;
     let (v0, v1, v2) = (Vec3::from(tri.v0), Vec3::from(tri.v1), Vec3::from(tri.v2));
     let e0 = v1 - v0;
     let e1 = v2 - v1;
