@@ -415,6 +415,33 @@ fn u32s<'a>(ch: &'a [(String, FlatSamples)], name: &str) -> &'a [u32] {
     }
 }
 
+/// The AO pass in batches that fit the device's storage buffers: 17 AO rays a pixel at 512×512
+/// are 4.46 M rays, 142.6 MB, past lavapipe's 128 MiB maxStorageBufferRange (it failed after the
+/// primary pass); every hit pixel gets its 17 rays and an ambient term in [0, 1].
+#[test]
+fn render_traces_more_ao_rays_than_one_buffer_holds() {
+    let json = tmp("ao17.json");
+    let exr = tmp("ao17.exr");
+    ok(&siroh(&[
+        "render",
+        "cornell",
+        "--rays",
+        "shadow,ao",
+        "--ao-rays",
+        "17",
+        "--out",
+        exr.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+        "--validation",
+    ]));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let hits = j["primary"][0]["hit_pixels"].as_u64().unwrap();
+    assert!(hits > 200_000, "{j}");
+    assert_eq!(j["ao_rays"].as_u64().unwrap(), 17 * hits);
+}
+
 #[test]
 fn cornell_render_has_every_channel_and_sane_statistics() {
     let exr = tmp("cornell.exr");

@@ -53,8 +53,8 @@ pub struct RenderArgs {
     /// Secondary rays shaded with: "shadow" (always) and optionally "ao" (comma-separated).
     #[arg(long, default_value = "shadow")]
     pub rays: String,
-    /// AO rays per pixel when "ao" is in --rays (1..=64; the frame's AO rays, 32 bytes each, must
-    /// fit the device's maxStorageBufferRange: on lavapipe's 128 MiB at most 16 at 512×512).
+    /// AO rays per pixel when "ao" is in --rays (1..=64; traced in batches that fit the device's
+    /// storage buffers).
     #[arg(long, default_value_t = frame::DEFAULT_AO_RAYS, value_parser = crate::cli::common::parse_ao_rays)]
     pub ao_rays: u32,
     /// The EXR to write (channels R G B Z N.X N.Y N.Z prim_id nodes_visited tris_tested cost).
@@ -323,21 +323,6 @@ pub fn run(args: &RenderArgs) -> CliResult {
     let scene = args.tree.load(&args.scene)?;
     let bounds = scene.bounds();
     let gpu = args.gpu.open()?;
-    if kinds.contains(&RayKind::Ao) {
-        // The AO pass is one batch: its ray buffer must fit one storage buffer of the device
-        // (lavapipe: 128 MiB, so at most 16 AO rays a pixel at 512×512). Said before the primary pass.
-        let rays = u64::from(width) * u64::from(height) * u64::from(args.ao_rays);
-        let bytes = rays * std::mem::size_of::<crate::layout::GpuRay>() as u64;
-        let limit = u64::from(gpu.info().max_storage_buffer_range);
-        if bytes > limit {
-            return Err(format!(
-                "--size {width}x{height} with --ao-rays {}: {rays} AO rays need a {bytes}-byte ray buffer, more than {}'s maxStorageBufferRange ({limit} B); lower either",
-                args.ao_rays,
-                gpu.info().name
-            )
-            .into());
-        }
-    }
     let spec = FrameSpec {
         frame: args.frame,
         frames: args.frames,
@@ -449,7 +434,15 @@ pub fn run(args: &RenderArgs) -> CliResult {
         );
         ao_count = ao.rays.len();
         if !ao.rays.is_empty() {
-            let (occ, _) = trace(&gpu, &kernels, &tree, &ao.rays, Query::Any)?;
+            // In batches whose ray buffer fits one storage buffer of the device (lavapipe's
+            // 128 MiB holds 4.19 M rays: 16 AO rays a pixel at 512×512).
+            let per_batch = (gpu.info().max_storage_buffer_range as usize
+                / std::mem::size_of::<crate::layout::GpuRay>())
+            .max(1);
+            let mut occ = Vec::with_capacity(ao.rays.len());
+            for chunk in ao.rays.chunks(per_batch) {
+                occ.extend(trace(&gpu, &kernels, &tree, chunk, Query::Any)?.0);
+            }
             let mut open = vec![0u32; n];
             for (h, &src) in occ.iter().zip(&ao.source) {
                 open[src as usize] += (h.prim_id == NO_HIT) as u32;
