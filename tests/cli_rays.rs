@@ -325,25 +325,8 @@ fn bounded_counts_are_one_clear_line() {
     let missing = tmp("no-such-dir");
     let _ = std::fs::remove_dir_all(&missing);
     let out = missing.join("x.bin");
-    let done = siroh(&[
-        "rays",
-        "room",
-        "--rays",
-        "primary",
-        "--size",
-        "8x8",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(
-        done.status.success(),
-        "{}",
-        String::from_utf8_lossy(&done.stderr)
-    );
-    assert!(out.is_file());
-    let through_file = out.join("y.bin");
-    common::one_line_error(
-        &siroh(&[
+    let primary_to = |path: &std::path::Path| {
+        siroh(&[
             "rays",
             "room",
             "--rays",
@@ -351,10 +334,17 @@ fn bounded_counts_are_one_clear_line() {
             "--size",
             "8x8",
             "--out",
-            through_file.to_str().unwrap(),
-        ]),
-        "is not a directory",
+            path.to_str().unwrap(),
+        ])
+    };
+    let done = primary_to(&out);
+    assert!(
+        done.status.success(),
+        "{}",
+        String::from_utf8_lossy(&done.stderr)
     );
+    assert!(out.is_file());
+    common::one_line_error(&primary_to(&out.join("y.bin")), "is not a directory");
     // A negative value after a space is the option's value, as after `=`: the same range error
     // naming the flag or field, not clap's "unexpected argument '-1'".
     for (flag, value, expect) in [

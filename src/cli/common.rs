@@ -361,12 +361,28 @@ fn probe_dir(dir: &std::path::Path) -> std::io::Result<()> {
     std::fs::remove_file(&probe)
 }
 
-/// The nearest existing ancestor of `path` (itself excluded).
-fn existing_ancestor(path: &std::path::Path) -> std::path::PathBuf {
-    let mut a = normalized(path);
-    a.pop();
-    while !a.exists() && a.pop() {}
-    a
+/// Whether `path` (which need not exist) can be made: its nearest existing ancestor is a
+/// directory that takes a new file.
+fn creatable(flag: &str, path: &std::path::Path) -> Result<(), BoxError> {
+    let mut anc = normalized(path);
+    anc.pop();
+    while !anc.exists() && anc.pop() {}
+    if !anc.is_dir() {
+        return Err(format!(
+            "{flag} {}: {} is not a directory",
+            path.display(),
+            anc.display()
+        )
+        .into());
+    }
+    probe_dir(&anc).map_err(|e| {
+        format!(
+            "{flag} {}: cannot write in {}: {e}",
+            path.display(),
+            anc.display()
+        )
+        .into()
+    })
 }
 
 /// Check every output of a command before its work starts, so that a long run is not lost to an
@@ -391,12 +407,7 @@ pub fn check_outputs(
         if path.file_name().is_none() {
             return Err(format!("{flag} {shown}: not a file name").into());
         }
-        let anc = existing_ancestor(path);
-        if !anc.is_dir() {
-            return Err(format!("{flag} {shown}: {} is not a directory", anc.display()).into());
-        }
-        probe_dir(&anc)
-            .map_err(|e| format!("{flag} {shown}: cannot write in {}: {e}", anc.display()))?;
+        creatable(flag, path)?;
         // Its directory made now (every writer then finds it).
         if let Some(parent) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent)
@@ -426,12 +437,7 @@ pub fn check_outputs(
             }
             probe_dir(dir).map_err(|e| format!("{flag} {shown}: cannot write in it: {e}"))?;
         } else {
-            let anc = existing_ancestor(dir);
-            if !anc.is_dir() {
-                return Err(format!("{flag} {shown}: {} is not a directory", anc.display()).into());
-            }
-            probe_dir(&anc)
-                .map_err(|e| format!("{flag} {shown}: cannot write in {}: {e}", anc.display()))?;
+            creatable(flag, dir)?;
         }
     }
     Ok(())

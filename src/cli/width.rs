@@ -56,11 +56,7 @@ impl Width {
             .iter()
             .map(|s| Width::parse(s))
             .collect::<Result<_, _>>()?;
-        for (i, w) in list.iter().enumerate() {
-            if list[..i].contains(w) {
-                return Err(format!("--width: {w} is named twice"));
-            }
-        }
+        crate::cli::common::no_duplicates("--width", &list).map_err(|e| e.to_string())?;
         Ok(list)
     }
 
