@@ -749,6 +749,90 @@ fn needle_strips_seen_from_afar_keep_their_distance() {
     });
 }
 
+/// Long floor triangles reaching behind the camera: a 10,000 × 1 strip and a 10,000-unit floor
+/// triangle at y = 0, seen from 0.05–2 units above, rays aimed 0.5–20 units ahead. With vertices
+/// behind the origin the watertight test's own certification of t > tmin (its conditions (a)
+/// and (b)) fails for hits near the camera (measured: 1,016 of 4,024 primary pixels of the strip's
+/// default flight missed, the f64 brute force calling them ambiguous); the plane's t certifies
+/// them (condition (c)). Expected: every ray hits, GPU = CPU, none ambiguous for the f64
+/// reference, f32 and fp64 kernels.
+#[test]
+fn long_floor_triangles_reaching_behind_the_camera_are_hit_near_it() {
+    common::validated(|gpu| {
+        let mut builds = vec![(false, TriTest::Watertight)];
+        if gpu.info().shader_float64 {
+            builds.push((true, TriTest::WatertightFp64));
+        }
+        let scenes = [
+            (
+                "strip",
+                vec![
+                    Triangle::new(
+                        Vec3::ZERO,
+                        Vec3::new(1e4, 0.0, 0.0),
+                        Vec3::new(1e4, 0.0, 1.0),
+                    ),
+                    Triangle::new(
+                        Vec3::ZERO,
+                        Vec3::new(1e4, 0.0, 1.0),
+                        Vec3::new(0.0, 0.0, 1.0),
+                    ),
+                ],
+                (5000.0f32, 0.5f32),
+            ),
+            (
+                "floor",
+                vec![Triangle::new(
+                    Vec3::new(-5e3, 0.0, -5e3),
+                    Vec3::new(5e3, 0.0, -5e3),
+                    Vec3::new(0.0, 0.0, 5e3),
+                )],
+                (0.0, 0.0),
+            ),
+        ];
+        for (name, tris, (cx, cz)) in scenes {
+            let mut rays = Vec::new();
+            for k in 0..512u32 {
+                let r = |d| random_f32(900, k, d);
+                let h = 0.05 + 1.95 * r(0);
+                let o = Vec3::new(cx, h, cz);
+                let ahead = 0.5 + 19.5 * r(1);
+                let angle = std::f32::consts::TAU * r(2);
+                let mut target = Vec3::new(cx + ahead * angle.cos(), 0.0, cz + ahead * angle.sin());
+                if name == "strip" {
+                    target.z = 0.1 + 0.8 * r(3);
+                }
+                rays.push(Ray::new(o, (target - o).normalize(), 0.0, f32::INFINITY));
+            }
+            let tree = flat(&tris, &BuildConfig::default());
+            let tri_list = triangles_of(&tree);
+            for (i, r) in rays.iter().enumerate() {
+                let b = brute_closest_f64(&tri_list, r);
+                assert!(b.prim_id != NO_HIT && !b.ambiguous, "{name} ray {i}: {b:?}");
+            }
+            for &(fp64, test) in &builds {
+                let tracer = Tracer::with_fp64(gpu, &[Variant::closest(false)], 2, fp64).unwrap();
+                let (hits, _) = gpu_trace(gpu, &tracer, &tree, &rays, Variant::closest(false));
+                let cpu = hits_of(&siroh::trace::trace_all_ref(
+                    &tree,
+                    &rays,
+                    false,
+                    siroh::trace::Traversal::Ordered,
+                    test,
+                ));
+                assert_same(&format!("{name} fp64 {fp64}"), &hits, &cpu);
+                let missed = misses(&hits);
+                assert_eq!(
+                    missed,
+                    0,
+                    "{name} fp64 {fp64}: {missed} of {} rays missed",
+                    rays.len()
+                );
+            }
+        }
+    });
+}
+
 /// Exact copies of one triangle scattered through the scene's primitive ids (and so through
 /// different leaves: `max_leaf = 1`), among other triangles. Expected: every ray through the
 /// copies reports the lowest copy id, exactly (not merely an equal-t tie), on the CPU and the GPU,

@@ -269,8 +269,12 @@ fn hit64(p: &Prep64, tri: &Triangle) -> Option<Hit64> {
             ambiguous: true,
         });
     }
-    // Rejected past tmin by the certification (its band) or by the plane t's rounding.
-    let band = f32_rejection_band(&sheared, p.tmin, de).max(near_tmax);
+    // Rejected past tmin by the rounding of the plane's t, or by the certification: where
+    // neither its conditions (a)/(b) (their band) nor (c) hold — (c), the plane's t beyond tmin
+    // by twice its error bound, holds past a few plane bounds (6 taken).
+    let band = f32_rejection_band(&sheared, p.tmin, de)
+        .min(3.0 * near_tmax)
+        .max(near_tmax);
     let min_e = u.abs().min(v.abs()).min(w.abs());
     Some(Hit64 {
         t,

@@ -238,7 +238,7 @@ impl RayPrep {
         let t_scaled = u * az + v * bz + w * cz;
         let rcp = 1.0 / det;
         let t_ws = t_scaled * rcp;
-        let t = plane_t(tri, a, b, c, self.dir, t_ws);
+        let (t, plane_beyond) = plane_t(tri, [a, b, c], self.dir, t_ws, tmin);
         if !(t > tmin && t <= tmax) {
             return None;
         }
@@ -251,7 +251,7 @@ impl RayPrep {
             e: [u, v, w],
             rcp,
         };
-        if !t_beyond_tmin_certified(&sheared, t_ws, tmin) {
+        if !plane_beyond && !t_beyond_tmin_certified(&sheared, t_ws, tmin) {
             return None;
         }
         Some((t, v * rcp, w * rcp))
@@ -285,25 +285,50 @@ fn dot(a: Vec3, b: Vec3) -> f32 {
 /// distance from the plane. `a, b, c` are the vertices minus the origin; `t_ws`, the watertight
 /// t, is kept where the plane's is not finite (a normal that underflows).
 #[inline]
-fn plane_t(tri: &GpuTriangle, a: Vec3, b: Vec3, c: Vec3, dir: Vec3, t_ws: f32) -> f32 {
+fn plane_t(
+    tri: &GpuTriangle,
+    [a, b, c]: [Vec3; 3],
+    dir: Vec3,
+    t_ws: f32,
+    tmin: f32,
+) -> (f32, bool) {
     let (v0, v1, v2) = (Vec3::from(tri.v0), Vec3::from(tri.v1), Vec3::from(tri.v2));
     let e0 = v1 - v0;
     let e1 = v2 - v1;
     let e2 = v0 - v2;
     let (l0, l1, l2) = (dot(e0, e0), dot(e1, e1), dot(e2, e2));
-    let (n, p) = if l0 >= l1 && l0 >= l2 {
-        (cross(e1, e2), c)
+    let (p, q, pivot) = if l0 >= l1 && l0 >= l2 {
+        (e1, e2, c)
     } else if l1 >= l2 {
-        (cross(e2, e0), a)
+        (e2, e0, a)
     } else {
-        (cross(e0, e1), b)
+        (e0, e1, b)
     };
-    let t = dot(n, p) / dot(n, dir);
-    if t.abs() <= f32::MAX {
-        t
-    } else {
-        t_ws
-    }
+    let n = cross(p, q);
+    let num = dot(n, pivot);
+    let den = dot(n, dir);
+    let t = num / den;
+    // Condition (c) of the tmin certification: |δn_i| ≤ γ(5)·m_i (m the cross product of |p|
+    // and |q|: the edges' and the products' roundings), |δnum| ≤ γ(5)·(m + |n|)·|P|, |δden| ≤
+    // γ(5)·(m + |n|)·|d|; the exact t lies within (δnum + |t|·δden)/(|den| − δden) + γ(2)·|t| of
+    // t, taken twice for the bound's own roundings.
+    let g2 = f32::from_bits(GAMMA2_BITS);
+    let g5 = f32::from_bits(GAMMA5_BITS);
+    let (pa, qa) = (p.abs(), q.abs());
+    let m = Vec3::new(
+        pa.y * qa.z + pa.z * qa.y,
+        pa.z * qa.x + pa.x * qa.z,
+        pa.x * qa.y + pa.y * qa.x,
+    );
+    let na = n.abs() + m;
+    let dnum = g5 * dot(na, pivot.abs());
+    let dden = g5 * dot(na, dir.abs());
+    let slack = den.abs() - dden;
+    let dt = 2.0 * ((dnum + t.abs() * dden) / slack + g2 * t.abs());
+    let floor_t = t - dt;
+    let finite = t.abs() <= f32::MAX;
+    let beyond = finite && slack > 0.0 && floor_t > tmin;
+    (if finite { t } else { t_ws }, beyond)
 }
 
 /// The watertight test's intermediate values for one ray and triangle: the vertices relative to the
