@@ -76,6 +76,10 @@ say "test executables: $(cut -d' ' -f1 target/gpu-pack-tests.txt | tr '\n' ' ')"
 BAKED_BIN=$TARGET_DIR/release/siroh
 grep -q -a -F "$BAKED_BIN" "$KIT.tmp/tests/cli_gpu" || { echo "gpu-pack: $BAKED_BIN is not the CARGO_BIN_EXE_siroh in cli_gpu" >&2; exit 1; }
 printf 'BAKED_BIN=%q\n' "$BAKED_BIN" >"$KIT.tmp/kit.env"
+# The test executables xz-compressed (about a quarter of their size: the kit stays under its limit);
+# the runner decompresses them into its scratch folder.
+say "compressing the test executables"
+xz -T2 -6 "$KIT.tmp"/tests/*
 
 # 2. The .debs (amd64), from the package cache when there, else apt-get download.
 fetch_deb() { # package dest-dir

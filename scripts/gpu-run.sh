@@ -239,6 +239,18 @@ for sd in "$KIT"/scenes/*/; do
   done
 done
 echo "    scenes: $(cd "$SIROH_SCENE_DIR" && du -sh --apparent-size . | cut -f1) in $SIROH_SCENE_DIR: $(cd "$SIROH_SCENE_DIR" && ls | tr '\n' ' ')"
+# Test executables: xz in the kit (which must stay under 60 MiB), decompressed into the scratch
+# folder; an uncompressed one (an older kit) is copied.
+TESTS_DIR=$WORK/tests
+mkdir -p "$TESTS_DIR"
+for f in "$KIT"/tests/*; do
+  case "$f" in
+    *.xz) d="$TESTS_DIR/$(basename "${f%.xz}")"
+          if unxz_to "$f" "$d"; then chmod +x "$d"; else echo "    tests: FAILED to decompress $f"; setup_ok=0; fi ;;
+    *) cp -p "$f" "$TESTS_DIR/" ;;
+  esac
+done
+echo "    tests: $(ls "$TESTS_DIR" | tr '\n' ' ')in $TESTS_DIR"
 export RUST_BACKTRACE=1
 if [ "$setup_ok" -eq 1 ]; then say "step setup: pass ($(($(date +%s) - ts))s)"; record setup pass $(($(date +%s) - ts)) ""
 else say "step setup: FAIL ($(($(date +%s) - ts))s): carrying on"; record setup fail $(($(date +%s) - ts)) "see above"; fi
@@ -283,17 +295,17 @@ step info "$(budget info $T_INFO)" "$S" info --scan 16 --validation "${DEV[@]}" 
 ORDER="unit_gpu gpu_runtime gpu_trace gpu_agreement hard_cases self_intersection cli_info cli_gpu"
 if [ -z "${KIT_TESTS:-}" ]; then
   KIT_TESTS=""
-  for t in $ORDER; do [ -e "$KIT/tests/$t" ] && KIT_TESTS+="$t "; done
-  for t in $(cd "$KIT/tests" && ls); do [[ " $ORDER " == *" $t "* ]] || KIT_TESTS+="$t "; done
+  for t in $ORDER; do [ -e "$TESTS_DIR/$t" ] && KIT_TESTS+="$t "; done
+  for t in $(cd "$TESTS_DIR" && ls); do [[ " $ORDER " == *" $t "* ]] || KIT_TESTS+="$t "; done
 fi
 TESTS=$KIT_TESTS
 RESERVE=$((T_VALIDATE + T_BENCH + T_REPORT + T_RENDER))
 for t in $TESTS; do
-  [ -x "$KIT/tests/$t" ] || { say "step test-$t: FAIL, no such test executable"; record "test-$t" fail 0 "missing"; continue; }
+  [ -x "$TESTS_DIR/$t" ] || { say "step test-$t: FAIL, no such test executable"; record "test-$t" fail 0 "missing"; continue; }
   filter=(); [ "$t" = unit_gpu ] && filter=(gpu::)
   mkdir -p "$WORK/run-$t"
   STEP_CWD=$WORK/run-$t step "test-$t" "$(budget "test-$t" "$(test_budget "$t")")" \
-    env TMPDIR="$WORK/run-$t" "$KIT/tests/$t" "${filter[@]}"
+    env TMPDIR="$WORK/run-$t" "$TESTS_DIR/$t" "${filter[@]}"
   grep -E '^test result|panicked|FAILED|^failures:' "$LOGS/test-$t.log" 2>/dev/null | head -5 | sed 's/^/    = /'
 done
 
