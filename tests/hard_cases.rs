@@ -78,6 +78,38 @@ fn assert_same(what: &str, gpu: &[GpuHit], cpu: &[GpuHit]) -> Agreement {
     a
 }
 
+/// The watertight kernel's builds this device runs, each with its CPU reference's triangle test:
+/// f32 (what every timing run traces) and, with shaderFloat64, the double-precision fallback.
+fn watertight_builds(gpu: &Gpu) -> Vec<(bool, TriTest)> {
+    let mut builds = vec![(false, TriTest::Watertight)];
+    if gpu.info().shader_float64 {
+        builds.push((true, TriTest::WatertightFp64));
+    }
+    builds
+}
+
+/// Closest hits of `rays` through `tracer`'s watertight kernel, asserted equal per ray to the CPU
+/// reference with triangle test `test`.
+fn gpu_equals_cpu(
+    what: &str,
+    gpu: &Gpu,
+    tracer: &Tracer,
+    tree: &FlatBvh,
+    rays: &[Ray],
+    test: TriTest,
+) -> Vec<GpuHit> {
+    let (hits, _) = gpu_trace(gpu, tracer, tree, rays, Variant::closest(false));
+    let cpu = hits_of(&siroh::trace::trace_all_ref(
+        tree,
+        rays,
+        false,
+        siroh::trace::Traversal::Ordered,
+        test,
+    ));
+    assert_same(what, &hits, &cpu);
+    hits
+}
+
 fn misses(hits: &[GpuHit]) -> usize {
     hits.iter().filter(|h| h.prim_id == NO_HIT).count()
 }
@@ -189,10 +221,7 @@ fn padded_slab_test_never_culls_a_grazed_flat_box() {
         };
         // The f32 kernels (what every timing run traces) and, where the device has it, the
         // double-precision fallback, each against the CPU reference of its own triangle test.
-        let mut builds = vec![(false, TriTest::Watertight)];
-        if gpu.info().shader_float64 {
-            builds.push((true, TriTest::WatertightFp64));
-        }
+        let builds = watertight_builds(gpu);
         for (fp64, test) in builds {
             let tracer = Tracer::with_fp64(gpu, &[ize, pad0], 2, fp64).unwrap();
             for (k, (name, center, size)) in graze::placements().into_iter().enumerate() {
@@ -666,10 +695,7 @@ fn degenerate_needle_tiny_and_mixed_scale_triangles() {
 #[test]
 fn needle_strips_seen_from_afar_keep_their_distance() {
     common::validated(|gpu| {
-        let mut builds = vec![(false, TriTest::Watertight)];
-        if gpu.info().shader_float64 {
-            builds.push((true, TriTest::WatertightFp64));
-        }
+        let builds = watertight_builds(gpu);
         let tracers: Vec<_> = builds
             .iter()
             .map(|&(fp64, _)| Tracer::with_fp64(gpu, &[Variant::closest(false)], 2, fp64).unwrap())
@@ -715,15 +741,7 @@ fn needle_strips_seen_from_afar_keep_their_distance() {
                 .collect();
             for (&(fp64, test), tracer) in builds.iter().zip(&tracers) {
                 let what = format!("strip {len} x {w}, fp64 {fp64}");
-                let (hits, _) = gpu_trace(gpu, tracer, &tree, &rays, Variant::closest(false));
-                let cpu = hits_of(&siroh::trace::trace_all_ref(
-                    &tree,
-                    &rays,
-                    false,
-                    siroh::trace::Traversal::Ordered,
-                    test,
-                ));
-                assert_same(&what, &hits, &cpu);
+                let hits = gpu_equals_cpu(&what, gpu, tracer, &tree, &rays, test);
                 let mut worst = 0.0f64;
                 for (i, (h, b)) in hits.iter().zip(&brute).enumerate() {
                     // (Rays near the shared diagonal may be ambiguous between the two
@@ -759,10 +777,7 @@ fn needle_strips_seen_from_afar_keep_their_distance() {
 #[test]
 fn long_floor_triangles_reaching_behind_the_camera_are_hit_near_it() {
     common::validated(|gpu| {
-        let mut builds = vec![(false, TriTest::Watertight)];
-        if gpu.info().shader_float64 {
-            builds.push((true, TriTest::WatertightFp64));
-        }
+        let builds = watertight_builds(gpu);
         let scenes = [
             (
                 "strip",
@@ -812,15 +827,8 @@ fn long_floor_triangles_reaching_behind_the_camera_are_hit_near_it() {
             }
             for &(fp64, test) in &builds {
                 let tracer = Tracer::with_fp64(gpu, &[Variant::closest(false)], 2, fp64).unwrap();
-                let (hits, _) = gpu_trace(gpu, &tracer, &tree, &rays, Variant::closest(false));
-                let cpu = hits_of(&siroh::trace::trace_all_ref(
-                    &tree,
-                    &rays,
-                    false,
-                    siroh::trace::Traversal::Ordered,
-                    test,
-                ));
-                assert_same(&format!("{name} fp64 {fp64}"), &hits, &cpu);
+                let what = format!("{name} fp64 {fp64}");
+                let hits = gpu_equals_cpu(&what, gpu, &tracer, &tree, &rays, test);
                 let missed = misses(&hits);
                 assert_eq!(
                     missed,
