@@ -129,43 +129,46 @@ float dot_precise(vec3 a, vec3 b) {
 // this errs by ~u relative to the origin's distance from the plane. `t_ws` (the watertight t) is
 // kept where the plane t is not finite (a normal that underflows). A, B, C are v0, v1, v2 minus
 // the origin. Same arithmetic, same order as trace::intersect::plane_t.
-float plane_t(Tri tri, vec3 A, vec3 B, vec3 C, vec3 dir, float t_ws, float tmin, out bool beyond) {
+struct Plane { vec3 p; vec3 q; vec3 n; vec3 P; float den; bool finite; };
+float plane_t(Tri tri, vec3 A, vec3 B, vec3 C, vec3 dir, float t_ws, out Plane pl) {
     precise vec3 e0 = tri.v1 - tri.v0;
     precise vec3 e1 = tri.v2 - tri.v1;
     precise vec3 e2 = tri.v0 - tri.v2;
     float l0 = dot_precise(e0, e0);
     float l1 = dot_precise(e1, e1);
     float l2 = dot_precise(e2, e2);
-    vec3 p;
-    vec3 q;
-    vec3 P;
     if (l0 >= l1 && l0 >= l2) {
-        p = e1; q = e2; P = C;
+        pl.p = e1; pl.q = e2; pl.P = C;
     } else if (l1 >= l2) {
-        p = e2; q = e0; P = A;
+        pl.p = e2; pl.q = e0; pl.P = A;
     } else {
-        p = e0; q = e1; P = B;
+        pl.p = e0; pl.q = e1; pl.P = B;
     }
-    vec3 n = cross_precise(p, q);
-    precise float num = dot_precise(n, P);
-    precise float den = dot_precise(n, dir);
+    pl.n = cross_precise(pl.p, pl.q);
+    precise float num = dot_precise(pl.n, pl.P);
+    precise float den = dot_precise(pl.n, dir);
+    pl.den = den;
     precise float tp = num / den;
-    // Certified beyond tmin from the plane (condition (c) of trace::intersect::plane_t): the
-    // error of n (edges, products) is at most g5 m with m the cross product of |p| and |q|, of
-    // num and den at most g5 (m + |n|).|P| and .|d|, so the exact t lies within dt of tp.
+    pl.finite = abs(tp) <= uintBitsToFloat(0x7F7FFFFFu);
+    return pl.finite ? tp : t_ws;
+}
+
+// Certified beyond tmin from the plane (condition (c) of trace::intersect::plane_beyond), for the
+// plane t `tp` that plane_t returned with `pl`: the error of n (edges, products) is at most g5 m
+// with m the cross product of |p| and |q|, of num and den at most g5 (m + |n|).|P| and .|d|, so
+// the exact t lies within dt of tp. Evaluated only where Woop's certification fails.
+bool plane_beyond(Plane pl, vec3 dir, float tp, float tmin) {
     const float g2 = uintBitsToFloat(GAMMA2_BITS);
     const float g5 = uintBitsToFloat(GAMMA5_BITS);
-    vec3 pa = abs(p), qa = abs(q);
+    vec3 pa = abs(pl.p), qa = abs(pl.q);
     precise vec3 m = vec3(pa.y * qa.z + pa.z * qa.y, pa.z * qa.x + pa.x * qa.z, pa.x * qa.y + pa.y * qa.x);
-    precise vec3 na = abs(n) + m;
-    precise float dnum = g5 * dot_precise(na, abs(P));
+    precise vec3 na = abs(pl.n) + m;
+    precise float dnum = g5 * dot_precise(na, abs(pl.P));
     precise float dden = g5 * dot_precise(na, abs(dir));
-    precise float slack = abs(den) - dden;
+    precise float slack = abs(pl.den) - dden;
     precise float dt = 2.0 * ((dnum + abs(tp) * dden) / slack + g2 * abs(tp));
     precise float floor_t = tp - dt;
-    bool finite = abs(tp) <= uintBitsToFloat(0x7F7FFFFFu);
-    beyond = finite && slack > 0.0 && floor_t > tmin;
-    return finite ? tp : t_ws;
+    return pl.finite && slack > 0.0 && floor_t > tmin;
 }
 
 // Watertight ray/triangle test (Woop, Benthin & Wald 2013), no backface culling. When an edge function
@@ -205,13 +208,15 @@ bool hit_watertight(RayPre p, Tri tri, float tmin, float tmax, out float t, out 
     precise float T = U * az + V * bz + W * cz;
     precise float rcp = 1.0 / det;
     precise float tt = T * rcp;
-    bool plane_beyond;
-    float tp = plane_t(tri, A, B, C, p.dir, tt, tmin, plane_beyond);
+    Plane pl;
+    float tp = plane_t(tri, A, B, C, p.dir, tt, pl);
     // The ray interval is (tmin, tmax]: t = tmin (and t = -0 with tmin = 0) is a miss, and so is a
-    // hit whose exact t is not certified beyond tmin (a surface touching the origin).
+    // hit whose exact t is not certified beyond tmin (a surface touching the origin) by Woop's
+    // bounds or by the plane's.
     if (!(tp > tmin && tp <= tmax)) return false;
     float max_kz = max(max(abs(A[p.kz]), abs(B[p.kz])), abs(C[p.kz]));
-    if (!plane_beyond && !t_certified(vec3(ax, bx, cx), vec3(ay, by, cy), vec3(az, bz, cz), max_kz, p.sx, p.sy, vec3(U, V, W), rcp, tt, tmin)) return false;
+    if (!t_certified(vec3(ax, bx, cx), vec3(ay, by, cy), vec3(az, bz, cz), max_kz, p.sx, p.sy, vec3(U, V, W), rcp, tt, tmin)
+        && !plane_beyond(pl, p.dir, tp, tmin)) return false;
     t = tp;
     u = V * rcp; // weight of v1 (the barycentrics stay the watertight test's: they place the hit on
                  // the triangle's plane whatever their error, see rays::hit_point_error)

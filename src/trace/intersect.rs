@@ -238,7 +238,7 @@ impl RayPrep {
         let t_scaled = u * az + v * bz + w * cz;
         let rcp = 1.0 / det;
         let t_ws = t_scaled * rcp;
-        let (t, plane_beyond) = plane_t(tri, [a, b, c], self.dir, t_ws, tmin);
+        let (t, plane) = plane_t(tri, [a, b, c], self.dir, t_ws);
         if !(t > tmin && t <= tmax) {
             return None;
         }
@@ -251,7 +251,9 @@ impl RayPrep {
             e: [u, v, w],
             rcp,
         };
-        if !plane_beyond && !t_beyond_tmin_certified(&sheared, t_ws, tmin) {
+        if !t_beyond_tmin_certified(&sheared, t_ws, tmin)
+            && !plane_beyond(&plane, self.dir, t, tmin)
+        {
             return None;
         }
         Some((t, v * rcp, w * rcp))
@@ -285,13 +287,7 @@ fn dot(a: Vec3, b: Vec3) -> f32 {
 /// distance from the plane. `a, b, c` are the vertices minus the origin; `t_ws`, the watertight
 /// t, is kept where the plane's is not finite (a normal that underflows).
 #[inline]
-fn plane_t(
-    tri: &GpuTriangle,
-    [a, b, c]: [Vec3; 3],
-    dir: Vec3,
-    t_ws: f32,
-    tmin: f32,
-) -> (f32, bool) {
+fn plane_t(tri: &GpuTriangle, [a, b, c]: [Vec3; 3], dir: Vec3, t_ws: f32) -> (f32, Plane) {
     let (v0, v1, v2) = (Vec3::from(tri.v0), Vec3::from(tri.v1), Vec3::from(tri.v2));
     let e0 = v1 - v0;
     let e1 = v2 - v1;
@@ -308,27 +304,54 @@ fn plane_t(
     let num = dot(n, pivot);
     let den = dot(n, dir);
     let t = num / den;
-    // Condition (c) of the tmin certification: |δn_i| ≤ γ(5)·m_i (m the cross product of |p|
-    // and |q|: the edges' and the products' roundings), |δnum| ≤ γ(5)·(m + |n|)·|P|, |δden| ≤
-    // γ(5)·(m + |n|)·|d|; the exact t lies within (δnum + |t|·δden)/(|den| − δden) + γ(2)·|t| of
-    // t, taken twice for the bound's own roundings.
+    let finite = t.abs() <= f32::MAX;
+    let plane = Plane {
+        p,
+        q,
+        n,
+        pivot,
+        den,
+        finite,
+    };
+    (if finite { t } else { t_ws }, plane)
+}
+
+/// What [`plane_t`] computed on the way to its t, for [`plane_beyond`].
+struct Plane {
+    /// The pivot's two edges, their cross product, the pivot minus the origin.
+    p: Vec3,
+    q: Vec3,
+    n: Vec3,
+    pivot: Vec3,
+    /// `n·d`.
+    den: f32,
+    /// Whether the plane's t was finite (else [`plane_t`] returned the watertight t).
+    finite: bool,
+}
+
+/// Condition (c) of the tmin certification, for the t `t` that [`plane_t`] returned with `pl`:
+/// the plane's t beyond tmin by twice a rigorous bound of its error. `|δn_i| ≤ γ(5)·m_i` (m the
+/// cross product of |p| and |q|: the edges' and the products' roundings), `|δnum| ≤ γ(5)·(m +
+/// |n|)·|P|`, `|δden| ≤ γ(5)·(m + |n|)·|d|`; the exact t lies within `(δnum + |t|·δden)/(|den| −
+/// δden) + γ(2)·|t|` of t, taken twice for the bound's own roundings. The kernels evaluate it only
+/// where Woop's certification fails (`glsl/intersect.glsl`'s `plane_beyond`, the same bits).
+#[inline]
+fn plane_beyond(pl: &Plane, dir: Vec3, t: f32, tmin: f32) -> bool {
     let g2 = f32::from_bits(GAMMA2_BITS);
     let g5 = f32::from_bits(GAMMA5_BITS);
-    let (pa, qa) = (p.abs(), q.abs());
+    let (pa, qa) = (pl.p.abs(), pl.q.abs());
     let m = Vec3::new(
         pa.y * qa.z + pa.z * qa.y,
         pa.z * qa.x + pa.x * qa.z,
         pa.x * qa.y + pa.y * qa.x,
     );
-    let na = n.abs() + m;
-    let dnum = g5 * dot(na, pivot.abs());
+    let na = pl.n.abs() + m;
+    let dnum = g5 * dot(na, pl.pivot.abs());
     let dden = g5 * dot(na, dir.abs());
-    let slack = den.abs() - dden;
+    let slack = pl.den.abs() - dden;
     let dt = 2.0 * ((dnum + t.abs() * dden) / slack + g2 * t.abs());
     let floor_t = t - dt;
-    let finite = t.abs() <= f32::MAX;
-    let beyond = finite && slack > 0.0 && floor_t > tmin;
-    (if finite { t } else { t_ws }, beyond)
+    pl.finite && slack > 0.0 && floor_t > tmin
 }
 
 /// The watertight test's intermediate values for one ray and triangle: the vertices relative to the
