@@ -151,6 +151,25 @@ fn unwritable_and_clashing_outputs_fail_before_the_work() {
             ],
             "is not a directory",
         ),
+        // An image named for another format (a viewer would open it as that format).
+        (
+            vec![
+                "render".into(),
+                "room".into(),
+                "--png".into(),
+                f("preview.jpg"),
+            ],
+            "preview.jpg: the file is written as PNG; give it a name ending in .png",
+        ),
+        (
+            vec![
+                "render".into(),
+                "room".into(),
+                "--out".into(),
+                f("image.png"),
+            ],
+            "image.png: the file is written as EXR; give it a name ending in .exr",
+        ),
         (
             vec!["info".into(), "--scan".into(), "0".into()],
             "--scan 0: give a number of millions",

@@ -385,6 +385,29 @@ fn creatable(flag: &str, path: &std::path::Path) -> Result<(), BoxError> {
     })
 }
 
+/// An image output whose name must end in `.EXT` (any case): `--out x.png` for an EXR would give
+/// a file every viewer opens as the wrong format.
+pub fn check_extension(
+    flag: &str,
+    path: Option<&std::path::Path>,
+    ext: &str,
+) -> Result<(), BoxError> {
+    let Some(path) = path else { return Ok(()) };
+    let ok = path
+        .extension()
+        .is_some_and(|e| e.to_string_lossy().eq_ignore_ascii_case(ext));
+    if ok {
+        Ok(())
+    } else {
+        Err(format!(
+            "{flag} {}: the file is written as {}; give it a name ending in .{ext}",
+            path.display(),
+            ext.to_ascii_uppercase()
+        )
+        .into())
+    }
+}
+
 /// Check every output of a command before its work starts, so that a long run is not lost to an
 /// output it cannot write at the end: `files` (flag, path) must be creatable files — not a
 /// directory, in a directory that exists or can be created (it is, here) and takes a new file —

@@ -272,6 +272,8 @@ pub fn run(args: &RenderArgs) -> CliResult {
         ],
         &[],
     )?;
+    crate::cli::common::check_extension("--out", args.out.as_deref(), "exr")?;
+    crate::cli::common::check_extension("--png", args.png.as_deref(), "png")?;
     let (width, height) = parse_size(&args.size)?;
     check_frame(args.frame, args.frames)?;
     let kinds = RayKind::parse_list(&args.rays)?;
