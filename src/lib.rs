@@ -42,6 +42,7 @@ pub mod gpu;
 pub mod layout;
 pub mod measures;
 pub mod out;
+pub mod outfile;
 #[cfg(feature = "peers")]
 pub mod peers;
 pub mod rays;

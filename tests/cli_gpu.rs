@@ -517,8 +517,19 @@ fn cornell_render_has_every_channel_and_sane_statistics() {
         .filter(|&i| prim[i] != u32::MAX && r[i] < 0.1)
         .count();
     assert!(lit > n / 10 && dark > 0, "lit {lit}, dark {dark}");
+    // AO in [0, 1] where the primary ray hit, NaN where it missed (no AO ray traced there).
     let ao = f32s(&ch, "ao");
-    assert!(ao.iter().all(|&a| (0.0..=1.0).contains(&a)));
+    for i in 0..n {
+        if prim[i] == u32::MAX {
+            assert!(
+                ao[i].is_nan(),
+                "pixel {i}: a miss has ao = NaN, not {}",
+                ao[i]
+            );
+        } else {
+            assert!((0.0..=1.0).contains(&ao[i]), "pixel {i}: ao {}", ao[i]);
+        }
+    }
     assert!(std::fs::metadata(&png).unwrap().len() > 100);
     assert!(std::fs::metadata(tmp("cornell.cost.png")).unwrap().len() > 100);
     // The JSON summary holds what the text says and the EXR shows.

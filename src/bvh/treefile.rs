@@ -213,7 +213,7 @@ pub fn write(path: &Path, bvh: &Bvh, heuristic: Heuristic) -> Result<(), TreeFil
     } else {
         to_binary(bvh, heuristic)
     };
-    std::fs::write(path, bytes).map_err(|error| TreeFileError::Io {
+    crate::outfile::write_bytes(path, &bytes).map_err(|error| TreeFileError::Io {
         path: path.display().to_string(),
         error,
     })

@@ -239,21 +239,23 @@ fn points(
 /// For each scene and distribution: does the metric that predicts the lower cost give the tree
 /// with the lower measured cost, and the faster one?
 fn cost_model_markdown(rows: &[CostModelRow]) -> String {
+    // A figure that does not exist (no rays traced) is "–", as in every other table.
+    let num = |x: f64| crate::text::fixed_or_dash(x, 2);
     let mut s = String::new();
     let _ = writeln!(s, "| scene | rays | tree | measured cost/ray | pred. SAH | pred. SIROH | pred. exact | Mrays/s |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
             crate::text::md_cell(&r.scene),
             r.rays,
             r.heuristic,
-            r.measured_cost,
-            r.sah_cost,
-            r.siroh_cost,
-            r.exact_cost,
-            r.mrays_per_s
+            num(r.measured_cost),
+            num(r.sah_cost),
+            num(r.siroh_cost),
+            num(r.exact_cost),
+            num(r.mrays_per_s)
         );
     }
     let _ = writeln!(s, "\nAgreement of each metric's ranking of the two trees with the measured ranking (per scene and distribution):\n");
@@ -267,6 +269,18 @@ fn cost_model_markdown(rows: &[CostModelRow]) -> String {
             .filter(|r| r.scene == scene && r.rays == kind)
             .collect();
         if pair.len() != 2 {
+            continue;
+        }
+        // A distribution that traced no rays has no measured ranking to agree with.
+        if !pair
+            .iter()
+            .all(|r| r.measured_cost.is_finite() && r.mrays_per_s.is_finite())
+        {
+            let _ = writeln!(
+                s,
+                "| {} | {kind} | – (no rays) | – | – | – | – |",
+                crate::text::md_cell(&scene)
+            );
             continue;
         }
         let lower = |f: &dyn Fn(&CostModelRow) -> f64| {

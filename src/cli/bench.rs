@@ -311,6 +311,22 @@ pub fn control_warnings(results: &[SceneResult]) -> Vec<String> {
         .collect()
 }
 
+/// The line that says a file was written mid-run (interrupted, or read back from such a JSON):
+/// the requested scenes not attempted yet; empty when every one was.
+pub fn incomplete_note(f: &BenchJson) -> String {
+    let attempted = f.scenes.len() + f.failed.len();
+    if f.complete || f.requested.len() <= attempted {
+        return String::new();
+    }
+    let pending = &f.requested[attempted..];
+    format!(
+        "\n**Incomplete run**: {} of {} requested scene(s) not measured ({}); the JSON says `complete: false`.\n",
+        pending.len(),
+        f.requested.len(),
+        pending.join(", ")
+    )
+}
+
 /// The paper's table and the per-distribution tables, as Markdown.
 pub fn markdown(
     results: &[SceneResult],
@@ -436,6 +452,17 @@ pub fn markdown(
     }
     let _ = writeln!(s, "{head}");
     let _ = writeln!(s, "|{}", "---|".repeat(head.matches('|').count() - 1));
+    let has_primary = |r: &SceneResult| {
+        r.rows
+            .iter()
+            .any(|x| x.tree.heuristic == base && x.rays == RayKind::Primary)
+    };
+    if !results.is_empty() && !results.iter().any(has_primary) {
+        let _ = writeln!(
+            s,
+            "\n(No row: FPS is of the primary-ray frame, and this run traced no primary rays; the tables per distribution below have the timings.)"
+        );
+    }
     for r in results {
         let row =
             |h: Heuristic, k: RayKind| r.rows.iter().find(|x| x.tree.heuristic == h && x.rays == k);
@@ -962,11 +989,17 @@ pub fn run(args: &BenchArgs) -> CliResult {
     if let Some(bad) = names.iter().find(|n| !known_scene(n)) {
         args.tree.load(bad)?;
     }
+    crate::cli::common::no_duplicates("scenes", &names)?;
     let file = match &selection.file {
         Some(path) => {
             let f = crate::rays::file::read_rays(path)?;
-            if f.rays.is_empty() {
-                return Err(format!("{}: holds no rays", path.display()).into());
+            if f.rays.is_empty() || f.rays.len() >= u32::MAX as usize {
+                return Err(format!(
+                    "{}: holds {} rays; 1 to 2^32 − 2 can be traced",
+                    path.display(),
+                    f.rays.len()
+                )
+                .into());
             }
             println!(
                 "rays from {}: {} rays, {}",
@@ -1080,6 +1113,15 @@ pub fn run(args: &BenchArgs) -> CliResult {
     let describe = out.device.describe();
     for (i, name) in names.iter().enumerate() {
         let result = args.tree.load(name).and_then(|s| {
+            // Rows are keyed by the scene's name (a mesh's file stem): a second scene of the
+            // same name would be read as the first one's.
+            if out.scenes.iter().any(|o| o.scene == s.name) {
+                return Err(format!(
+                    "{name} would be labelled `{}` like an earlier scene in every table: rename the file",
+                    s.name
+                )
+                .into());
+            }
             let file_rays = file.as_ref().map(|f| f.rays.as_slice());
             bench::run_scene(
                 &gpu,
@@ -1114,7 +1156,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
             }
         }
         out.complete = i + 1 == names.len();
-        let md = markdown(&out.scenes, &out.failed, &cfg, &describe);
+        let md = markdown(&out.scenes, &out.failed, &cfg, &describe) + &incomplete_note(&out);
         write_outputs(
             &out,
             &md,
@@ -1220,7 +1262,7 @@ pub fn report(args: &BenchReportArgs) -> CliResult {
         &file.failed,
         &file.config,
         &file.device.describe(),
-    );
+    ) + &incomplete_note(&file);
     println!("{md}");
     let svg = args.svg_dir.as_deref();
     write_outputs(

@@ -523,7 +523,7 @@ pub fn run(args: &BuildArgs) -> CliResult {
     }
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+        crate::cli::common::write_file(path, &(text + "\n"))?;
     }
     Ok(())
 }

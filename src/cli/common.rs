@@ -79,7 +79,8 @@ impl TreeOpts {
 
     /// The scenes named on the command line, loaded; none named: every catalogue scene available
     /// here (under `--scene-dir`) that `default` accepts by name. All are loaded before any work, so
-    /// a bad name fails first.
+    /// a bad name fails first; a scene named twice, or two whose names (a mesh's file stem) would
+    /// label the same rows, is an error.
     pub fn load_named_or(
         &self,
         named: &[String],
@@ -95,14 +96,29 @@ impl TreeOpts {
         } else {
             named.to_vec()
         };
-        names.iter().map(|n| self.load(n)).collect()
+        no_duplicates("scenes", &names)?;
+        let scenes: Vec<Scene> = names
+            .iter()
+            .map(|n| self.load(n))
+            .collect::<Result<_, _>>()?;
+        // Rows, tables and plots are keyed by the scene's name (a mesh's file stem).
+        for (i, s) in scenes.iter().enumerate() {
+            if let Some(j) = scenes[..i].iter().position(|o| o.name == s.name) {
+                return Err(format!(
+                    "scenes {} and {} would both be labelled `{}` in every table; rename one",
+                    names[j], names[i], s.name
+                )
+                .into());
+            }
+        }
+        Ok(scenes)
     }
 }
 
 /// Device options.
 #[derive(clap::Args, Debug, Clone)]
 pub struct GpuOpts {
-    /// Vulkan device: an index or a name substring (see `siroh info`).
+    /// Vulkan device: an index (a number is always an index) or a name substring (see `siroh info`).
     #[arg(long)]
     pub device: Option<String>,
     /// Run under the Khronos validation layer (with synchronization validation); any error or
@@ -411,8 +427,9 @@ pub fn check_extension(
 /// Check every output of a command before its work starts, so that a long run is not lost to an
 /// output it cannot write at the end: `files` (flag, path) must be creatable files — not a
 /// directory, in a directory that exists or can be created (it is, here) and takes a new file —
-/// and name different files; `dirs` (flag, path) must be directories or creatable as one. One
-/// error line naming the flag and the path.
+/// and name different files (through symbolic links); a device or a pipe is accepted as it is
+/// (written in place, `crate::outfile`); `dirs` (flag, path) must be directories or creatable as
+/// one. One error line naming the flag and the path.
 pub fn check_outputs(
     files: &[(&str, Option<&std::path::Path>)],
     dirs: &[(&str, Option<&std::path::Path>)],
@@ -430,19 +447,26 @@ pub fn check_outputs(
         if path.file_name().is_none() {
             return Err(format!("{flag} {shown}: not a file name").into());
         }
-        creatable(flag, path)?;
+        // A device or a pipe (`/dev/null`, `/dev/stdout`, a named pipe) is written in place
+        // (`crate::outfile`); opening a pipe here would wait for its reader.
+        if crate::outfile::is_special(path) {
+            continue;
+        }
+        // The file a symbolic link names is the one replaced, in its own folder.
+        let target = crate::outfile::resolved(path).map_err(|e| format!("{flag} {shown}: {e}"))?;
+        creatable(flag, &target)?;
         // Its directory made now (every writer then finds it).
-        if let Some(parent) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if let Some(parent) = target.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent)
                 .map_err(|e| format!("{flag} {shown}: {}: {e}", parent.display()))?;
         }
-        if path.exists() {
+        if target.exists() {
             std::fs::OpenOptions::new()
                 .append(true)
-                .open(path)
+                .open(&target)
                 .map_err(|e| format!("{flag} {shown}: {e}"))?;
         }
-        let norm = normalized(path);
+        let norm = normalized(&target);
         if let Some((other, _)) = seen.iter().find(|(_, p)| *p == norm) {
             return Err(format!(
                 "{other} and {flag} name the same file {shown}: one would overwrite the other"
@@ -480,33 +504,16 @@ pub fn no_duplicates<T: PartialEq + std::fmt::Display>(
     Ok(())
 }
 
-/// Write `text` to `path`, creating its directory; errors name the path.
+/// Write `text` to the output `path` ([`crate::outfile`]: never a partial file there, folders
+/// made, links written through); errors name the path.
 pub fn write_file(path: &std::path::Path, text: &str) -> Result<(), BoxError> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    }
-    std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()).into())
+    crate::outfile::write_bytes(path, text.as_bytes())
+        .map_err(|e| format!("{}: {e}", path.display()).into())
 }
 
-/// Write `text` to `path` atomically: into a temporary file beside it, then renamed over it, so a
-/// reader (or an interrupt) sees either the old file or the new one, never a partial one.
+/// [`write_file`] (the name the report writers have used since it alone wrote atomically).
 pub fn write_file_atomic(path: &std::path::Path, text: &str) -> Result<(), BoxError> {
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
-    if let Some(dir) = dir {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    }
-    let name = path
-        .file_name()
-        .ok_or_else(|| format!("{}: not a file name", path.display()))?;
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(name);
-    tmp_name.push(format!(".tmp{}", std::process::id()));
-    let tmp = path.with_file_name(tmp_name);
-    std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", path.display()))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        format!("{}: {e}", path.display()).into()
-    })
+    write_file(path, text)
 }
 
 /// Check `--frame K --frames N`: N > 0 and K < N.
@@ -661,7 +668,7 @@ impl PairedOpts {
             seed: self.seed,
             rows,
         })?;
-        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+        crate::cli::common::write_file(path, &(text + "\n"))?;
         Ok(())
     }
 

@@ -478,6 +478,7 @@ mod with_peers {
             .iter()
             .map(|n| scene::load(n, args.scene_dir.as_deref(), LoadOptions::default()))
             .collect::<Result<Vec<_>, _>>()?;
+        crate::cli::common::no_duplicates("scenes", &names)?;
         let cfg = CompareConfig {
             rays,
             frames: args.frames,

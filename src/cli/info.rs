@@ -9,7 +9,7 @@ use crate::gpu::{self, device, instance, DeviceInfo, Gpu, GpuOptions};
 /// Arguments of `siroh info`.
 #[derive(clap::Args, Debug)]
 pub struct InfoArgs {
-    /// Device to report as selected: an index or a name substring (default: discrete, integrated, CPU).
+    /// Device to report as selected: an index (a number is always an index) or a name substring (default: discrete, integrated, CPU).
     #[arg(long)]
     pub device: Option<String>,
     /// Also run the prefix-sum kernel over this many million elements on the selected device, check it
@@ -124,7 +124,7 @@ pub fn run(args: &InfoArgs) -> CliResult {
             scan,
         };
         let text = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+        crate::cli::common::write_file(path, &(text + "\n"))?;
     }
     Ok(())
 }

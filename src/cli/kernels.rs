@@ -7,7 +7,7 @@
 use crate::text::fixed_or_dash as num;
 use serde::Serialize;
 
-use super::common::{build_tree, BoxError, GpuOpts, PairedOpts, TreeOpts};
+use super::common::{build_tree, GpuOpts, PairedOpts, TreeOpts};
 use super::CliResult;
 use crate::bvh::Heuristic;
 use crate::gpu::trace::{DeviceTree, KernelChoice, Query, TraceBindings, Tracer, Variant};
@@ -262,8 +262,7 @@ pub fn run(args: &KernelsArgs) -> CliResult {
                 crate::text::md_cell(&r.verdict)
             );
         }
-        std::fs::write(path, md)
-            .map_err(|e| -> BoxError { format!("{}: {e}", path.display()).into() })?;
+        super::common::write_file(path, &md)?;
     }
     super::common::check_validation(&gpu)?;
     Ok(())

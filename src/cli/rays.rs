@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 
-use super::common::{build_tree, check_frame, parse_size, BoxError, TreeOpts};
+use super::common::{build_tree, check_frame, parse_size, TreeOpts};
 use super::CliResult;
 use crate::bvh::Heuristic;
 use crate::frame::{self, FrameSpec};
@@ -156,6 +156,12 @@ pub fn run(args: &RaysArgs) -> CliResult {
         args.out.display(),
         invalid.describe()
     );
+    if rays.is_empty() {
+        eprintln!(
+            "warning: {}: 0 rays written (nothing to spawn them from in this frame); validate and bench trace 1 to 2^32 − 2 rays from a file",
+            args.out.display()
+        );
+    }
     let made = selection.file.is_none();
     if let Some(path) = &args.json {
         let report = RaysReport {
@@ -172,8 +178,7 @@ pub fn run(args: &RaysArgs) -> CliResult {
             spawned_from: (made && kind.secondary()).then_some(args.heuristic),
         };
         let text = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, text + "\n")
-            .map_err(|e| -> BoxError { format!("{}: {e}", path.display()).into() })?;
+        crate::cli::common::write_file(path, &(text + "\n"))?;
     }
     Ok(())
 }

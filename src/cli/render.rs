@@ -509,7 +509,14 @@ pub fn run(args: &RenderArgs) -> CliResult {
             Channel::f32("cost", pass.cost.clone()),
         ];
         if want_ao {
-            channels.push(Channel::f32("ao", ambient.clone()));
+            // NaN where the primary ray missed: no AO ray was traced there (0 would read as
+            // fully occluded, and bias an image mean by the background).
+            let ao: Vec<f32> = ambient
+                .iter()
+                .zip(&pass.hits)
+                .map(|(&a, h)| if h.prim_id == NO_HIT { f32::NAN } else { a })
+                .collect();
+            channels.push(Channel::f32("ao", ao));
         }
         if let Some(d) = &cost_diff {
             channels.push(Channel::f32("cost_diff", d.clone()));
@@ -579,8 +586,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
             ao_rays: ao_count,
             written: &written,
         })?;
-        std::fs::write(path, text + "\n")
-            .map_err(|e| -> BoxError { format!("{}: {e}", path.display()).into() })?;
+        crate::cli::common::write_file(path, &(text + "\n"))?;
     }
     Ok(())
 }

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::common::{
-    check_frame, check_validation, parse_size, tree_or_file, BoxError, GpuOpts, TreeArg, TreeOpts,
+    check_frame, check_validation, parse_size, tree_or_file, GpuOpts, TreeArg, TreeOpts,
 };
 use super::width::{WideTree, Width};
 use super::CliResult;
@@ -525,8 +525,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             passed: failed.is_empty() && checked > 0,
             rows: &rows,
         })?;
-        std::fs::write(path, text + "\n")
-            .map_err(|e| -> BoxError { format!("{}: {e}", path.display()).into() })?;
+        crate::cli::common::write_file(path, &(text + "\n"))?;
     }
     check_validation(&gpu)?;
     if !failed.is_empty() {

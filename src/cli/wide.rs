@@ -400,8 +400,7 @@ pub fn run(args: &WideArgs) -> CliResult {
                 crate::text::md_cell(&DeltaCell::cell(&r.vs_first_tree))
             );
         }
-        std::fs::write(path, md)
-            .map_err(|e| -> BoxError { format!("{}: {e}", path.display()).into() })?;
+        super::common::write_file(path, &md)?;
     }
     super::common::check_validation(&gpu)?;
     Ok(())

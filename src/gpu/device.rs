@@ -187,7 +187,8 @@ pub fn enumerate(instance: &Instance) -> Result<Vec<(vk::PhysicalDevice, DeviceI
     Ok(out)
 }
 
-/// Choose a device: `wanted` is an index or a case-insensitive name substring; without it, the
+/// Choose a device: `wanted` is an index (a number is always one) or a case-insensitive name
+/// substring; without it, the
 /// first usable discrete GPU, then integrated, virtual, CPU (lavapipe), other.
 pub fn select(devices: &[DeviceInfo], wanted: Option<&str>) -> Result<usize> {
     let available = || {
@@ -212,23 +213,20 @@ pub fn select(devices: &[DeviceInfo], wanted: Option<&str>) -> Result<usize> {
     }
     let chosen = match wanted {
         Some(w) => {
-            let by_index = w
-                .parse::<usize>()
-                .ok()
-                .and_then(|i| devices.iter().position(|d| d.index == i));
             let lower = w.trim().to_lowercase();
-            // An empty name matches nothing (not every device).
-            let by_name = || {
-                devices
+            // A number is an index and nothing else: "1" on a one-device machine must not fall
+            // back to the names ("1" is in "LLVM 15.0.6") and time another device.
+            let found = match lower.parse::<usize>() {
+                Ok(i) => devices.iter().position(|d| d.index == i),
+                // An empty name matches nothing (not every device).
+                Err(_) => devices
                     .iter()
-                    .position(|d| !lower.is_empty() && d.name.to_lowercase().contains(&lower))
+                    .position(|d| !lower.is_empty() && d.name.to_lowercase().contains(&lower)),
             };
-            by_index
-                .or_else(by_name)
-                .ok_or_else(|| Error::DeviceNotFound {
-                    wanted: w.to_string(),
-                    available: available(),
-                })?
+            found.ok_or_else(|| Error::DeviceNotFound {
+                wanted: w.to_string(),
+                available: available(),
+            })?
         }
         None => {
             let rank = |t: &str| match t {
@@ -475,6 +473,18 @@ mod tests {
         );
         let e = select(&devs, Some("7")).unwrap_err().to_string();
         assert!(e.contains("matches no device"), "{e}");
+        // A number is an index only, even where the digits are in a device's name.
+        for w in ["15", "2", " 1 "] {
+            let r = select(&devs, Some(w));
+            if w.trim() == "1" {
+                assert_eq!(r.unwrap(), 1);
+            } else {
+                assert!(
+                    r.unwrap_err().to_string().contains("matches no device"),
+                    "{w}"
+                );
+            }
+        }
         assert!(select(&[], None).is_err());
         let bad = vec![dev(0, "old", "discrete", Some("no compute queue"))];
         assert!(select(&bad, Some("0"))

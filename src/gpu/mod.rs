@@ -41,7 +41,7 @@ pub struct GpuOptions {
     pub validation: bool,
     /// GPU-assisted validation as well (slow; implies `validation`).
     pub gpu_assisted: bool,
-    /// `--device`: an index or a name substring.
+    /// `--device`: an index (a number is always one) or a name substring.
     pub device: Option<String>,
     /// Test only: split arrays larger than this many bytes (instead of the device's
     /// `maxStorageBufferRange`) so that small scenes exercise the split kernels. `None`: the

@@ -477,17 +477,15 @@ pub fn encode_npy(rays: &[Ray]) -> Vec<u8> {
     out
 }
 
-/// Write `rays` to `path` in the format its name asks for ([`RayFileFormat::for_path`]); its
-/// directory must exist (else the error names the path).
+/// Write `rays` to `path` in the format its name asks for ([`RayFileFormat::for_path`]), never
+/// leaving a partial file there ([`crate::outfile`]; missing folders are made).
 pub fn write_rays(path: &Path, rays: &[Ray]) -> Result<RayFileFormat, RayFileError> {
     let format = RayFileFormat::for_path(path);
     let bytes = match format {
         RayFileFormat::Binary => encode_binary(rays),
         RayFileFormat::Npy => encode_npy(rays),
     };
-    // The directory must exist, as for every other file siroh writes on its own (a typo in a path
-    // is an error, not a new directory).
-    std::fs::write(path, bytes).map_err(|source| RayFileError::Io {
+    crate::outfile::write_bytes(path, &bytes).map_err(|source| RayFileError::Io {
         path: path.to_path_buf(),
         source,
     })?;
@@ -546,19 +544,21 @@ mod tests {
         assert_eq!(decode(p, &encode_binary(&[])).unwrap().1.len(), 0);
     }
 
-    /// A missing directory is an error naming the file, and is not created.
+    /// Missing folders are made (as for every output, `crate::outfile`); a path that cannot be
+    /// written (through a file) is an error naming the file, and leaves nothing behind.
     #[test]
-    fn writing_into_a_missing_directory_fails_without_creating_it() {
+    fn writing_makes_missing_folders_and_a_bad_path_is_an_error_naming_it() {
         let dir = std::env::temp_dir().join(format!("siroh-rays-nodir-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let path = dir.join("sub").join("x.bin");
-        let e = write_rays(&path, &sample()).unwrap_err().to_string();
-        assert!(
-            e.starts_with(&format!("{}: ", path.display()))
-                && e.contains("No such file or directory"),
-            "{e}"
-        );
-        assert!(!dir.exists());
+        write_rays(&path, &sample()).unwrap();
+        assert_eq!(read_rays(&path).unwrap().rays.len(), sample().len());
+        let through = path.join("y.bin");
+        let e = write_rays(&through, &sample()).unwrap_err().to_string();
+        assert!(e.starts_with(&format!("{}: ", through.display())), "{e}");
+        let left: Vec<_> = std::fs::read_dir(dir.join("sub")).unwrap().collect();
+        assert_eq!(left.len(), 1, "only x.bin");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -86,13 +86,19 @@ pub fn write_exr(
         Encoding::SMALL_LOSSLESS,
         AnyChannels::sort(list),
     );
+    // Encoded in memory, then written through `outfile` (never a partial file at `path`): the exr
+    // crate's own `to_file` removes the file it was writing when a write fails, which must not be
+    // the user's path (a device, or the previous image).
+    let err = |message: String| ReportError::Exr {
+        path: path.display().to_string(),
+        message,
+    };
+    let mut bytes = std::io::Cursor::new(Vec::new());
     Image::from_layer(layer)
         .write()
-        .to_file(path)
-        .map_err(|e| ReportError::Exr {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })
+        .to_buffered(&mut bytes)
+        .map_err(|e| err(e.to_string()))?;
+    crate::outfile::write_bytes(path, bytes.get_ref()).map_err(|e| err(e.to_string()))
 }
 
 #[cfg(test)]

@@ -18,13 +18,14 @@ pub fn write_rgb8(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<()
             rgb.len()
         )));
     }
-    let file = std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width, height);
+    let mut bytes = Vec::new();
+    let mut enc = png::Encoder::new(&mut bytes, width, height);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
     let mut w = enc.write_header().map_err(|e| err(e.to_string()))?;
     w.write_image_data(rgb).map_err(|e| err(e.to_string()))?;
-    w.finish().map_err(|e| err(e.to_string()))
+    w.finish().map_err(|e| err(e.to_string()))?;
+    crate::outfile::write_bytes(path, &bytes).map_err(|e| err(e.to_string()))
 }
 
 /// The value at quantile `q` of the finite entries of `values` (0 when there are none).
