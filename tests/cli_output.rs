@@ -151,6 +151,11 @@ fn unwritable_and_clashing_outputs_fail_before_the_work() {
             ],
             "is not a directory",
         ),
+        // A scene named twice (its rows would be repeated under one name).
+        (
+            vec!["bench".into(), "room".into(), "room".into()],
+            "scenes: room is named twice",
+        ),
         // An image named for another format (a viewer would open it as that format).
         (
             vec![

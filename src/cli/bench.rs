@@ -1342,6 +1342,26 @@ mod tests {
         }
     }
 
+    /// A file written mid-run says which requested scenes it lacks; a finished one says nothing.
+    #[test]
+    fn an_incomplete_file_names_the_scenes_not_measured() {
+        let mut f = sample_file();
+        let done = f.scenes.len();
+        f.requested = (0..done + 2).map(|i| format!("s{i}")).collect();
+        f.complete = false;
+        let note = incomplete_note(&f);
+        assert!(
+            note.contains("**Incomplete run**: 2 of ")
+                && note.contains(&format!("(s{done}, s{})", done + 1)),
+            "{note}"
+        );
+        f.complete = true;
+        assert_eq!(incomplete_note(&f), "");
+        f.complete = false;
+        f.requested.truncate(done);
+        assert_eq!(incomplete_note(&f), "", "every requested scene attempted");
+    }
+
     /// `bench-report` (and `report --bench`) read a file through [`read_bench_json`]: a good file
     /// is recomputed; a row shorter than `entries`, an impossible interval, `k = 0`, positions
     /// that are no permutation and a file without a finished scene are each one error line
