@@ -264,7 +264,7 @@ pub struct WideTreeRow {
 impl WideTreeRow {
     /// The row of `w`, its exact cost priced only when `exact`.
     pub fn of(w: &WideTree, ct: f64, ci: f64, exact: bool) -> Self {
-        let (nodes, leaves, max_depth) = match w.compressed_stats() {
+        let (nodes, leaves, max_depth) = match w.compressed_stats(false) {
             Some(c) => (c.nodes, c.leaves, c.max_depth),
             None => {
                 let s = w.wide().stats(false);

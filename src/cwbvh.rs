@@ -182,6 +182,10 @@ pub struct CwStats {
     pub sah_cost: f64,
     /// Cost under SIROH of the layout as traced.
     pub siroh_cost: f64,
+    /// Cost under the exact metric of the layout as traced (NaN, `null` in JSON, when not
+    /// priced: `--no-exact`).
+    #[serde(with = "crate::measures::nan_as_null")]
+    pub exact_cost: f64,
 }
 
 /// The source tree of the conversion: children per node, leaves as runs of `prims`.
@@ -585,7 +589,8 @@ impl CwBvh {
     }
 
     /// Shape, memory and cost (`ct`, `ci`: the tree's; see [`CwBvh::cost`]).
-    pub fn stats(&self, ct: f64, ci: f64) -> CwStats {
+    /// Its statistics; the exact metric's cost only when `exact` (else NaN).
+    pub fn stats(&self, ct: f64, ci: f64, exact: bool) -> CwStats {
         let tris = self.triangles.len().max(1) as f64;
         let (mut children, mut leaves) = (0usize, 0usize);
         for n in &self.nodes {
@@ -614,6 +619,11 @@ impl CwBvh {
             quantized_area_ratio: self.quantized_area_ratio(),
             sah_cost: self.cost(Heuristic::Sah, ct, ci),
             siroh_cost: self.cost(Heuristic::Siroh, ct, ci),
+            exact_cost: if exact {
+                self.cost(Heuristic::Exact, ct, ci)
+            } else {
+                f64::NAN
+            },
         }
     }
 
@@ -728,9 +738,11 @@ mod tests {
             for max_leaf in [1, 3, 8] {
                 for t in trees(tris, max_leaf) {
                     t.validate().unwrap_or_else(|e| panic!("{e}"));
-                    let s = t.stats(1.0, 1.0);
+                    let s = t.stats(1.0, 1.0, true);
                     assert!(s.mean_children <= 8.0 && s.mean_children >= 1.0);
                     assert!(s.quantized_area_ratio >= 1.0 - 1e-9, "{s:?}");
+                    // Priced under the exact metric too, when asked (`siroh build --width 8c`).
+                    assert!(s.exact_cost.is_finite() && s.exact_cost > 0.0, "{s:?}");
                     assert_eq!(
                         s.node_bytes_per_triangle,
                         80.0 * t.nodes.len() as f64 / tris.len() as f64
@@ -775,7 +787,7 @@ mod tests {
                 let wide = collapse(&bin, 8, &compressed_config(&cfg)).unwrap();
                 let cw = CwBvh::new(&wide, tris).unwrap();
                 assert_eq!(cw.split_leaves, 0);
-                let s = cw.stats(1.0, 1.0);
+                let s = cw.stats(1.0, 1.0, false);
                 for (m, c) in [
                     (Heuristic::Sah, s.sah_cost),
                     (Heuristic::Siroh, s.siroh_cost),

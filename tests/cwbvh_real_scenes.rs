@@ -35,7 +35,7 @@ fn check(name: &str) {
         wide.validate(&boxes).unwrap();
         let cw = CwBvh::new(&wide, &scene.triangles).unwrap();
         cw.validate().unwrap_or_else(|e| panic!("{name} {h}: {e}"));
-        let s = cw.stats(1.0, 1.0);
+        let s = cw.stats(1.0, 1.0, false);
         let binary_bytes = (flat.nodes.len() * 64) as f64 / scene.triangles.len() as f64;
         assert!(
             s.node_bytes_per_triangle <= 0.6 * binary_bytes,

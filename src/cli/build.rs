@@ -377,7 +377,7 @@ pub fn build_report(
             report.wide.push(WideReport {
                 layout: w,
                 stats: wt.wide().stats(!args.no_exact),
-                compressed: wt.compressed_stats(),
+                compressed: wt.compressed_stats(!args.no_exact),
                 ray_set,
             });
         }
@@ -470,7 +470,7 @@ pub fn wide_summary(w: &WideReport) -> String {
         format!(
             "\n  compressed: {} nodes of 80 bytes ({:.2} children each), {} leaves of ≤ 3 ({} split), \
              max depth {}, {:.1} node bytes/tri ({:.1} with triangles), decoded/exact child box \
-             area {:.3}, cost as traced (decoded boxes, split leaves' nodes) sah {:.4} siroh {:.4}",
+             area {:.3}, cost as traced (decoded boxes, split leaves' nodes) sah {:.4} siroh {:.4} exact {}",
             c.nodes,
             c.mean_children,
             c.leaves,
@@ -480,7 +480,8 @@ pub fn wide_summary(w: &WideReport) -> String {
             c.total_bytes_per_triangle,
             c.quantized_area_ratio,
             c.sah_cost,
-            c.siroh_cost
+            c.siroh_cost,
+            crate::text::fixed_or_dash(c.exact_cost, 4)
         )
     });
     format!(

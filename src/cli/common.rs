@@ -206,6 +206,44 @@ pub struct TreeArg {
     pub file: bvh::treefile::TreeFile,
 }
 
+/// Which tree a command traced, for its JSON (a reader can trace "passed" or a figure back to the
+/// tree checked): read from a file (its path; the build settings are not recorded in it), or
+/// built with these settings.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TreeUsed {
+    pub heuristic: Heuristic,
+    /// The tree file, when the tree was read from one (then the fields below are null).
+    pub tree_file: Option<String>,
+    /// "sweep" or "binned N".
+    pub split: Option<String>,
+    /// The optimizer's effort, when the tree was optimized.
+    pub optimize: Option<crate::bvh::Effort>,
+    /// Top levels built with lookahead (0: none).
+    pub lookahead: Option<u32>,
+}
+
+impl TreeUsed {
+    /// The tree of `cfg`, or `file`'s where it stands in for `cfg.heuristic`.
+    pub fn new(cfg: &crate::bvh::BuildConfig, file: Option<&TreeArg>) -> TreeUsed {
+        match file.filter(|f| f.file.heuristic == cfg.heuristic) {
+            Some(f) => TreeUsed {
+                heuristic: cfg.heuristic,
+                tree_file: Some(f.path.display().to_string()),
+                split: None,
+                optimize: None,
+                lookahead: None,
+            },
+            None => TreeUsed {
+                heuristic: cfg.heuristic,
+                tree_file: None,
+                split: Some(crate::accuracy::speed_error::split_label(cfg.split)),
+                optimize: cfg.optimize.then_some(cfg.optimize_effort),
+                lookahead: Some(cfg.lookahead),
+            },
+        }
+    }
+}
+
 impl TreeArg {
     /// Read `path`, if given.
     pub fn read(path: Option<&std::path::Path>) -> Result<Option<TreeArg>, BoxError> {

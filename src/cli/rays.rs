@@ -76,6 +76,11 @@ pub struct RaysReport {
     pub size: Option<String>,
     pub seed: Option<u32>,
     pub spawned_from: Option<Heuristic>,
+    /// That tree's split search and optimizer ("sweep" / "binned N"; null for the others).
+    pub spawned_split: Option<String>,
+    pub spawned_optimize: Option<crate::bvh::Effort>,
+    /// AO rays per primary hit (`ao` only).
+    pub ao_rays: Option<u32>,
 }
 
 /// Run `siroh rays`.
@@ -176,6 +181,11 @@ pub fn run(args: &RaysArgs) -> CliResult {
             size: made.then(|| format!("{width}x{height}")),
             seed: made.then_some(args.seed),
             spawned_from: (made && kind.secondary()).then_some(args.heuristic),
+            spawned_split: (made && kind.secondary())
+                .then(|| crate::accuracy::speed_error::split_label(cfg.split)),
+            spawned_optimize: (made && kind.secondary() && cfg.optimize)
+                .then_some(cfg.optimize_effort),
+            ao_rays: (made && kind == RayKind::Ao).then_some(args.ao_rays),
         };
         let text = serde_json::to_string_pretty(&report)?;
         crate::cli::common::write_file(path, &(text + "\n"))?;

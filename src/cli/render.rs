@@ -557,6 +557,10 @@ pub fn run(args: &RenderArgs) -> CliResult {
             layout: Width,
             #[serde(skip_serializing_if = "Option::is_none")]
             tree_file: Option<String>,
+            /// The tree traced: its metric and split search, or the file it was read from.
+            tree: crate::cli::common::TreeUsed,
+            /// Its statistics (`exact_cost` null: render does not price it under the exact
+            /// metric, `siroh build` does).
             binary_tree: &'a crate::bvh::TreeStats,
             ct: f64,
             ci: f64,
@@ -577,6 +581,7 @@ pub fn run(args: &RenderArgs) -> CliResult {
             kernel: args.kernel,
             layout,
             tree_file: tree_file.as_ref().map(|t| t.path.display().to_string()),
+            tree: crate::cli::common::TreeUsed::new(&built.cfg, tree_file.as_ref()),
             binary_tree: &tree_stats,
             ct: built.cfg.ct,
             ci: built.cfg.ci,

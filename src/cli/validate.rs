@@ -300,8 +300,13 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     let mut failed = Vec::new();
     // Distributions traced, and those without a ray (no primary hits to spawn from).
     let (mut checked, mut unchecked) = (0usize, Vec::<String>::new());
+    let mut trees_used = Vec::new();
     for &h in &heuristics {
         let built = tree_or_file(&scene, &args.tree.config(h)?, tree_file.as_ref())?;
+        trees_used.push(crate::cli::common::TreeUsed::new(
+            &built.cfg,
+            tree_file.as_ref(),
+        ));
         let tree = DeviceTree::upload(&gpu, h.name(), &built.flat)?;
         println!("  {:>5} tree on the device: {}", h.name(), tree.describe());
         let tris = triangles_of(&built.flat);
@@ -504,6 +509,9 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             /// Whether every ray check passed (the validation layer is checked after the JSON is
             /// written: the exit status says both).
             passed: bool,
+            /// The trees checked, in `rows`' heuristic order: metric and split search, or the
+            /// tree file.
+            trees: &'a [crate::cli::common::TreeUsed],
             rows: &'a [ValidateRow],
         }
         let text = serde_json::to_string_pretty(&Report {
@@ -523,6 +531,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             division,
             exact_counters,
             passed: failed.is_empty() && checked > 0,
+            trees: &trees_used,
             rows: &rows,
         })?;
         crate::cli::common::write_file(path, &(text + "\n"))?;

@@ -209,11 +209,12 @@ impl WideTree {
         }
     }
 
-    /// The compressed layout's statistics (None for an uncompressed tree).
-    pub fn compressed_stats(&self) -> Option<CwStats> {
+    /// The compressed layout's statistics (None for an uncompressed tree), priced under the
+    /// exact metric when `exact`.
+    pub fn compressed_stats(&self, exact: bool) -> Option<CwStats> {
         match self {
             WideTree::Plain(..) => None,
-            WideTree::Compressed(w, c) => Some(c.stats(w.config.ct, w.config.ci)),
+            WideTree::Compressed(w, c) => Some(c.stats(w.config.ct, w.config.ci, exact)),
         }
     }
 }

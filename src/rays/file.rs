@@ -297,6 +297,8 @@ enum PyValue {
     Str(String),
     Bool(bool),
     Tuple(Vec<u64>),
+    /// Any other literal, as written.
+    Other(String),
 }
 
 /// Parse the `.npy` header dict `{'descr': '<f4', 'fortran_order': False, 'shape': (N, 8), }`.
@@ -334,7 +336,32 @@ fn parse_py_dict(text: &str) -> Option<Vec<(String, PyValue)>> {
             rest = &r[end + 1..];
             PyValue::Tuple(dims)
         } else {
-            return None;
+            // Any other literal (a structured dtype's list, a number): kept as its text, up
+            // to the comma that ends it outside brackets and quotes.
+            let (mut depth, mut quote, mut end) = (0i32, None::<char>, rest.len());
+            for (i, c) in rest.char_indices() {
+                match (quote, c) {
+                    (Some(q), c) if c == q => quote = None,
+                    (Some(_), _) => {}
+                    (None, '\'' | '"') => quote = Some(c),
+                    (None, '(' | '[' | '{') => depth += 1,
+                    (None, ')' | ']' | '}') => depth -= 1,
+                    (None, ',') if depth == 0 => {
+                        end = i;
+                        break;
+                    }
+                    _ => {}
+                }
+                if depth < 0 {
+                    return None;
+                }
+            }
+            if depth != 0 || quote.is_some() || end == 0 {
+                return None;
+            }
+            let v = rest[..end].trim_end().to_string();
+            rest = &rest[end..];
+            PyValue::Other(v)
         };
         out.push((key, value));
         rest = rest.trim_start();
@@ -373,13 +400,22 @@ fn decode_npy(path: &Path, b: &[u8]) -> Result<Vec<Ray>, RayFileError> {
     } else {
         header.iter().map(|&c| c as char).collect()
     };
-    let shown: String = text
-        .trim()
+    // The header as written (control characters escaped), cut at 120 characters with an ellipsis.
+    let trimmed = text.trim();
+    let mut shown: String = trimmed
         .chars()
         .take(120)
-        .collect::<String>()
-        .escape_debug()
-        .to_string();
+        .flat_map(|c| {
+            if c.is_control() {
+                c.escape_debug().collect::<Vec<_>>()
+            } else {
+                vec![c]
+            }
+        })
+        .collect();
+    if trimmed.chars().count() > 120 {
+        shown.push('…');
+    }
     let Some(dict) = parse_py_dict(&text) else {
         return Err(bad(format!(
             ".npy header is not a Python dict literal: {shown}"
@@ -393,6 +429,12 @@ fn decode_npy(path: &Path, b: &[u8]) -> Result<Vec<Ray>, RayFileError> {
             ".npy dtype '{}' is not '<f4' (little-endian float32); convert with a.astype('<f4')",
             d.escape_debug()
         )))
+        }
+        Some(PyValue::Other(d)) => {
+            return Err(bad(format!(
+                ".npy dtype {} is not '<f4': rays are a plain little-endian float32 array of shape (N, 8) (a structured array: np.ascontiguousarray(a).view('<f4').reshape(-1, 8))",
+                d.chars().take(80).collect::<String>()
+            )))
         }
         _ => return Err(bad(format!(".npy header has no string 'descr': {shown}"))),
     }
@@ -641,6 +683,16 @@ mod tests {
         fails(
             &with_header("{'descr': '<f4', 'fortran_order': True, 'shape': (8, 8), }\n"),
             "fortran_order is True",
+        );
+        // A structured dtype is named as a dtype, not as a broken header; an extra key is
+        // ignored.
+        fails(
+            &with_header("{'descr': [('o', '<f4', (3,)), ('tmin', '<f4')], 'fortran_order': False, 'shape': (8,), }\n"),
+            ".npy dtype [('o', '<f4', (3,)), ('tmin', '<f4')] is not '<f4': rays are a plain",
+        );
+        fails(
+            &with_header("{'descr': '<f4', 'fortran_order': False, 'shape': (8, 7), 'x': 1}\n"),
+            ".npy shape (8, 7) is not (N, 8)",
         );
         fails(
             &with_header("{'descr': '<f4', 'fortran_order': False, 'shape': (8, 7), }\n"),
