@@ -165,8 +165,10 @@ impl FloorBoundary for str {
 /// every key of any row whose value is a scalar; an object of scalars becomes one column per
 /// field (`key.field`), an array of `[name, scalar]` pairs one column per name (`key.name`, as
 /// the accuracy JSON's `extra`). An array of objects inside a row is a table of its own after
-/// the row's table, headed `path[ROW].key` (ROW: the row's `scene`, `name` or `label`, else its
-/// index; one level deep): the accuracy JSON's per-scene correlations and trees. Used for the JSON of `siroh
+/// the row's table, headed `path[ROW].key` (ROW: the row's `scene`, `name`, `label`, `distribution`, `rays` or `metric`, else its
+/// index): the accuracy JSON's per-scene correlations and trees; arrays deeper down are gathered
+/// into one table per key (`path[].key`, first column `of` naming the row each came from), so
+/// that every level reaches the page. Used for the JSON of `siroh
 /// accuracy` and `siroh compare`, whose own structure the page does not need to know.
 pub fn json_tables(v: &serde_json::Value) -> String {
     let mut out = String::new();
@@ -217,8 +219,13 @@ fn row_cells(
     cells
 }
 
-/// `nested`: how many row-nested tables deep `v` is (only one level is expanded: deeper arrays,
-/// such as each tree's per-distribution ray-set rows, would be a table per row).
+/// Deepest row-nested tables written (the accuracy JSON goes three deep:
+/// `visits.trees[].distributions[].metrics[]`, `predictors[].trees[].measures.ray_set[]`).
+const MAX_NESTED_TABLES: usize = 6;
+
+/// `nested`: how many row-nested tables deep `v` is: the first level gets a table per row
+/// (`path[ROW].key`), deeper ones one table per key gathering every row's (`path[].key`, first
+/// column `of`).
 fn walk(v: &serde_json::Value, path: &str, nested: usize, out: &mut String) {
     match v {
         serde_json::Value::Object(m) => {
@@ -244,6 +251,11 @@ fn walk(v: &serde_json::Value, path: &str, nested: usize, out: &mut String) {
                     }
                 }
             }
+            // A gathered table's owner column first (the map orders keys alphabetically).
+            if let Some(i) = cols.iter().position(|c| *c == "of").filter(|_| nested > 1) {
+                let of = cols.remove(i);
+                cols.insert(0, of);
+            }
             if !cols.is_empty() {
                 *out += &format!("<h3>{}</h3>\n<table>\n<tr>", escape(path));
                 for c in &cols {
@@ -260,14 +272,84 @@ fn walk(v: &serde_json::Value, path: &str, nested: usize, out: &mut String) {
                 }
                 *out += "</table>\n";
             }
-            // Arrays of objects inside the rows: their own tables (one level).
-            if nested > 0 {
-                return;
-            }
             fn name(row: &serde_json::Value) -> Option<&str> {
-                ["scene", "name", "label"]
+                ["scene", "name", "label", "distribution", "rays", "metric"]
                     .iter()
                     .find_map(|k| row.get(*k).and_then(|x| x.as_str()))
+            }
+            // Deeper down (rows of a row's table): every row's array under one key gathered into
+            // one table, its first column `of` naming the row it belongs to (the rows' own `of`
+            // chained), so that no level is dropped and the page does not grow a table per row.
+            if nested > 0 {
+                if nested >= MAX_NESTED_TABLES {
+                    return;
+                }
+                let id = |i: usize, row: &serde_json::Value| {
+                    let own = name(row).map_or_else(|| i.to_string(), str::to_string);
+                    match row.get("of").and_then(|x| x.as_str()) {
+                        Some(up) => format!("{up} / {own}"),
+                        None => own,
+                    }
+                };
+                // Keys holding arrays of objects, directly or one object down (`measures.ray_set`).
+                let mut keys: Vec<Vec<String>> = Vec::new();
+                for row in a {
+                    let Some(o) = row.as_object() else { continue };
+                    for (k, x) in o {
+                        let mut found = |path: Vec<String>| {
+                            if !keys.contains(&path) {
+                                keys.push(path);
+                            }
+                        };
+                        if x.as_array()
+                            .is_some_and(|v| v.iter().any(|y| y.is_object()))
+                        {
+                            found(vec![k.clone()]);
+                        } else if let Some(inner) = x.as_object() {
+                            for (f, y) in inner {
+                                if y.as_array()
+                                    .is_some_and(|v| v.iter().any(|z| z.is_object()))
+                                {
+                                    found(vec![k.clone(), f.clone()]);
+                                }
+                            }
+                        }
+                    }
+                }
+                for key in keys {
+                    let mut combined = Vec::new();
+                    for (i, row) in a.iter().enumerate() {
+                        let mut x = row;
+                        for k in &key {
+                            match x.get(k) {
+                                Some(y) => x = y,
+                                None => break,
+                            }
+                        }
+                        let Some(children) = x.as_array() else {
+                            continue;
+                        };
+                        for c in children {
+                            let Some(co) = c.as_object() else { continue };
+                            let mut m = serde_json::Map::new();
+                            m.insert("of".into(), serde_json::Value::String(id(i, row)));
+                            for (k, y) in co {
+                                if k != "of" {
+                                    m.insert(k.clone(), y.clone());
+                                }
+                            }
+                            combined.push(serde_json::Value::Object(m));
+                        }
+                    }
+                    let sub = serde_json::Value::Array(combined);
+                    walk(
+                        &sub,
+                        &format!("{path}[].{}", key.join(".")),
+                        nested + 1,
+                        out,
+                    );
+                }
+                return;
             }
             for (i, row) in a.iter().enumerate() {
                 let Some(o) = row.as_object() else { continue };
@@ -395,7 +477,8 @@ mod tests {
             r#"{"speed_error":[{"variant":"mt","extra":[["paired_delta_mrays_pct",-3.5],["rays",8192.0]],"ci":{"lo":-4.0,"hi":-3.0}}],
                 "predictors":[{"scene":"room","triangles":1200,
                   "correlations":[{"predictor":"sah","pearson":0.91,"spearman":0.88}],
-                  "trees":[{"name":"t1","cost":3.0}]}]}"#,
+                  "trees":[{"name":"t1","cost":3.0,
+                    "measures":{"ray_set":[{"rays":"primary","cost":4.0,"by_depth":[{"depth":1}]}]}}]}]}"#,
         )
         .unwrap();
         let h = json_tables(&v);
@@ -407,6 +490,13 @@ mod tests {
             "<th>pearson</th>",
             "<td>0.9100</td>",
             "<h3>predictors[room].trees</h3>",
+            // Two levels down: one table of every tree's ray-set rows, each naming its tree.
+            "<h3>predictors[room].trees[].measures.ray_set</h3>",
+            "<tr><th>of</th><th>cost</th><th>rays</th></tr>",
+            "<tr><td>t1</td><td>4.0000</td><td>primary</td></tr>",
+            // Three levels down, the owners chained.
+            "<h3>predictors[room].trees[].measures.ray_set[].by_depth</h3>",
+            "<tr><th>of</th><th>depth</th></tr>\n<tr><td>t1 / primary</td><td>1</td></tr>",
         ] {
             assert!(h.contains(want), "{want} missing: {h}");
         }
