@@ -134,19 +134,38 @@ pub enum SelectionError {
 }
 
 impl RaySelection {
-    /// Parse a comma-separated list of distributions and at most one `file:PATH`.
+    /// Parse a comma-separated list of distributions and at most one `file:PATH` (a PATH with
+    /// commas in it is taken whole where it names an existing file).
     pub fn parse(list: &str) -> Result<RaySelection, SelectionError> {
         let mut sel = RaySelection::default();
-        for entry in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let parts: Vec<&str> = list.split(',').collect();
+        let mut i = 0;
+        while i < parts.len() {
+            let entry = parts[i].trim();
+            i += 1;
+            if entry.is_empty() {
+                continue;
+            }
             let kind = match entry.strip_prefix("file:") {
-                Some(path) => {
-                    if path.trim().is_empty() {
+                Some(first) => {
+                    // A path may hold commas: the longest run of the following entries that,
+                    // joined back, names an existing file is part of it.
+                    let mut path = first.trim().to_string();
+                    for k in (i..parts.len()).rev() {
+                        let joined = format!("{first},{}", parts[i..=k].join(","));
+                        if std::path::Path::new(joined.trim()).is_file() {
+                            path = joined.trim().to_string();
+                            i = k + 1;
+                            break;
+                        }
+                    }
+                    if path.is_empty() {
                         return Err(SelectionError::NoPath);
                     }
                     if sel.file.is_some() {
                         return Err(SelectionError::Twice("file:".into()));
                     }
-                    sel.file = Some(path.trim().into());
+                    sel.file = Some(path.into());
                     RayKind::File
                 }
                 None => entry.parse()?,

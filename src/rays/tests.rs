@@ -57,6 +57,18 @@ fn ray_selections_name_at_most_one_file() {
         }
     );
     assert_eq!(RaySelection::parse("file:"), Err(SelectionError::NoPath));
+    // A path with commas is taken whole where it names a file; otherwise the comma separates.
+    let dir = std::env::temp_dir().join(format!("siroh-sel-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let odd = dir.join("ra ys,1,b.npy");
+    std::fs::write(&odd, b"x").unwrap();
+    let sel = RaySelection::parse(&format!("primary,file:{},shadow", odd.display())).unwrap();
+    assert_eq!(sel.file.as_deref(), Some(odd.as_path()));
+    assert_eq!(
+        sel.kinds,
+        [RayKind::Primary, RayKind::File, RayKind::Shadow]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
     assert!(matches!(
         RaySelection::parse("file:a,file:b"),
         Err(SelectionError::Twice(_))
