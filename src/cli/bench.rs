@@ -993,14 +993,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
     let file = match &selection.file {
         Some(path) => {
             let f = crate::rays::file::read_rays(path)?;
-            if f.rays.is_empty() || f.rays.len() >= u32::MAX as usize {
-                return Err(format!(
-                    "{}: holds {} rays; 1 to 2^32 − 2 can be traced",
-                    path.display(),
-                    f.rays.len()
-                )
-                .into());
-            }
+            crate::rays::file::check_traceable(path, f.rays.len())?;
             println!(
                 "rays from {}: {} rays, {}",
                 path.display(),

@@ -180,14 +180,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
     let file = match &selection.file {
         Some(path) => {
             let f = rays::file::read_rays(path)?;
-            if f.rays.is_empty() || f.rays.len() >= u32::MAX as usize {
-                return Err(format!(
-                    "{}: holds {} rays; 1 to 2^32 − 2 can be traced",
-                    path.display(),
-                    f.rays.len()
-                )
-                .into());
-            }
+            rays::file::check_traceable(path, f.rays.len())?;
             Some(f)
         }
         None => None,

@@ -519,6 +519,18 @@ pub fn encode_npy(rays: &[Ray]) -> Vec<u8> {
     out
 }
 
+/// An error naming `path` unless its `n` rays can be traced: 1 to 2^32 − 2 (a kernel's ray count
+/// is a `u32`), the one message of every command that traces a ray file.
+pub fn check_traceable(path: &Path, n: usize) -> Result<(), String> {
+    if n == 0 || n >= u32::MAX as usize {
+        return Err(format!(
+            "{}: holds {n} rays; 1 to 2^32 − 2 can be traced",
+            path.display()
+        ));
+    }
+    Ok(())
+}
+
 /// Write `rays` to `path` in the format its name asks for ([`RayFileFormat::for_path`]), never
 /// leaving a partial file there ([`crate::outfile`]; missing folders are made).
 pub fn write_rays(path: &Path, rays: &[Ray]) -> Result<RayFileFormat, RayFileError> {
