@@ -1,8 +1,8 @@
 //! The optimizer's property (issue 16 part 2): on every procedural scene and on Sibenik, each
 //! metric's optimized tree (`BuildConfig::optimize`, from the sweep build) has the lowest cost
 //! under that metric among every tree siroh builds — the greedy sweep and binned trees of every
-//! metric, the lookahead trees of SAH and SIROH, and the optimized trees of the other metrics (a
-//! tie counts as lowest). Every tree also passes `validate()`, the
+//! metric, the lookahead trees of SAH and SIROH, the single-start optimized trees of every metric
+//! (`--optimize=single`) and the optimized trees of the other metrics (a tie counts as lowest). Every tree also passes `validate()`, the
 //! optimized ones are deterministic, and each optimized tree's cost under its own metric is at
 //! most its greedy starting tree's.
 //!
@@ -12,7 +12,7 @@
 //! `make test`. There the property is checked for SAH and SIROH.
 
 use rayon::prelude::*;
-use siroh::bvh::{build, BuildConfig, Bvh, Heuristic, SplitSearch, DEFAULT_BINS};
+use siroh::bvh::{build, BuildConfig, Bvh, Effort, Heuristic, SplitSearch, DEFAULT_BINS};
 use siroh::geom::{Aabb, Triangle};
 use siroh::scene::{self, LoadOptions};
 
@@ -38,6 +38,14 @@ fn trees_of(tris: &[Triangle], metrics: &[Heuristic]) -> (Vec<Aabb>, Vec<Tree>) 
                 ..BuildConfig::default()
             });
         }
+        // The single-start optimized tree (`--optimize=single`: every leaf the optimizer's).
+        cfgs.push(BuildConfig {
+            heuristic: h,
+            split: SplitSearch::Sweep,
+            optimize: true,
+            optimize_effort: Effort::Single,
+            ..BuildConfig::default()
+        });
         // The lookahead build's trees (not for the exact metric).
         if h != Heuristic::Exact {
             cfgs.push(BuildConfig {
@@ -57,7 +65,11 @@ fn trees_of(tris: &[Triangle], metrics: &[Heuristic]) -> (Vec<Aabb>, Vec<Tree>) 
                 cfg.heuristic,
                 cfg.split,
                 if cfg.lookahead > 0 { " lookahead" } else { "" },
-                if cfg.optimize { " optimized" } else { "" }
+                match (cfg.optimize, cfg.optimize_effort) {
+                    (false, _) => "",
+                    (true, Effort::Single) => " optimized (single)",
+                    (true, _) => " optimized",
+                }
             );
             Tree {
                 name,
@@ -85,7 +97,9 @@ fn check(scene: &str, tris: &[Triangle], metrics: &[Heuristic]) {
             .collect();
         let ours = trees
             .iter()
-            .position(|t| t.cfg.heuristic == h && t.cfg.optimize)
+            .position(|t| {
+                t.cfg.heuristic == h && t.cfg.optimize && t.cfg.optimize_effort == Effort::Full
+            })
             .expect("an optimized tree per metric");
         let own = costs[ours].1;
         for (name, c) in &costs {

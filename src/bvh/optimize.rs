@@ -58,6 +58,16 @@ pub enum Effort {
     /// 96–98 % of the full effort's gain in 3.25–3.9× the binned SAH build's time, greedy tree
     /// included (71–88 % on Sibenik and Sponza).
     Fast,
+    /// One start, every leaf the optimizer's (Karras & Aila 2013's setup): the metric's greedy
+    /// tree built with C_T = 0 (split while any split helps: one primitive per leaf, the planes
+    /// those of the real C_T), then optimized under the real costs until a pass gains < 0.01 %,
+    /// no second start and no iterated local search. A leaf the full effort's greedy start
+    /// collapsed is never split again (treelets and reinsertion only merge); here every collapse
+    /// is the optimizer's. Its cost is a little above the full effort's (SIROH: +0.01 … +0.40 %
+    /// on Sponza, Sibenik, Conference and the forest), its interior work per ray lower on all
+    /// four (Conference −2.6 %), in 0.26–0.36 of its time (docs/RESULTS.md, "One start from
+    /// single-primitive leaves").
+    Single,
 }
 
 impl Effort {
@@ -66,6 +76,7 @@ impl Effort {
         match self {
             Effort::Full => "full",
             Effort::Fast => "fast",
+            Effort::Single => "single",
         }
     }
 }
@@ -82,7 +93,10 @@ impl std::str::FromStr for Effort {
         match s.trim().to_ascii_lowercase().as_str() {
             "full" => Ok(Effort::Full),
             "fast" => Ok(Effort::Fast),
-            _ => Err(format!("unknown optimizer effort `{s}` (full or fast)")),
+            "single" => Ok(Effort::Single),
+            _ => Err(format!(
+                "unknown optimizer effort `{s}` (full, fast or single)"
+            )),
         }
     }
 }

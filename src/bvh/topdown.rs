@@ -41,8 +41,13 @@ pub fn build_with_progress(
     if !cfg.optimize {
         return Ok(greedy(boxes, cfg, true));
     }
-    if cfg.optimize_effort == Effort::Fast {
-        return fast_optimized(boxes, cfg, on_pass);
+    match cfg.optimize_effort {
+        Effort::Fast => return one_start(boxes, cfg, &OptimizeConfig::fast(), cfg.ct, on_pass),
+        // C_T = 0: a split never costs more than the leaf it replaces, so the greedy tree
+        // splits down to single primitives, on the planes the real C_T picks (C_T·p_P is the
+        // same for every plane of a node).
+        Effort::Single => return one_start(boxes, cfg, &OptimizeConfig::default(), 0.0, on_pass),
+        Effort::Full => {}
     }
     // The optimizer is a local search, so where it starts matters: it starts from the metric's
     // own greedy tree and from the other closed-form metric's tree (greedy, optimized under that
@@ -156,11 +161,14 @@ pub fn build_with_progress(
     Ok(bvh)
 }
 
-/// [`Effort::Fast`]: the metric's own greedy tree optimized once with [`OptimizeConfig::fast`]
-/// (the exact metric: under SIROH, then under the exact metric itself).
-fn fast_optimized(
+/// [`Effort::Fast`] and [`Effort::Single`]: the metric's own greedy tree (built with traversal
+/// cost `greedy_ct`) optimized once with `opt` under the real costs (the exact metric: under
+/// SIROH, then under the exact metric itself).
+fn one_start(
     boxes: &[Aabb],
     cfg: &BuildConfig,
+    opt: &OptimizeConfig,
+    greedy_ct: f64,
     on_pass: &mut dyn FnMut(&PassReport),
 ) -> Result<Bvh, BvhError> {
     let t0 = Instant::now();
@@ -168,12 +176,12 @@ fn fast_optimized(
         Heuristic::Exact => Heuristic::Siroh,
         h => h,
     };
-    let opt = OptimizeConfig::fast();
     let g = greedy(
         boxes,
         &BuildConfig {
             heuristic: own,
             optimize: false,
+            ct: greedy_ct,
             ..*cfg
         },
         true,
@@ -183,13 +191,13 @@ fn fast_optimized(
         lookahead: 0,
         ..*cfg
     };
-    let mut bvh = optimize(&g, &under, &opt, on_pass)?.0;
+    let mut bvh = optimize(&g, &under, opt, on_pass)?.0;
     if own != cfg.heuristic {
         let exact = BuildConfig {
             lookahead: 0,
             ..*cfg
         };
-        bvh = optimize(&bvh, &exact, &opt, on_pass)?.0;
+        bvh = optimize(&bvh, &exact, opt, on_pass)?.0;
     }
     bvh.config = *cfg;
     bvh.build_ms = t0.elapsed().as_secs_f64() * 1e3;

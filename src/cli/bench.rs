@@ -393,6 +393,8 @@ pub fn markdown(
             },
             if t.optimize && t.optimize_effort == Some(crate::bvh::Effort::Fast) {
                 ", optimized after the top-down build (`--optimize=fast`: one stage from the metric's own greedy tree, most of the full effort's gain)"
+            } else if t.optimize && t.optimize_effort == Some(crate::bvh::Effort::Single) {
+                ", optimized after the top-down build (`--optimize=single`: one start from single-primitive leaves, every leaf collapse the optimizer's)"
             } else if t.optimize {
                 ", optimized after the top-down build (`--optimize`: each tree the cheapest found under its own metric)"
             } else {

@@ -42,7 +42,10 @@ pub struct BuildArgs {
     /// over every node gains < 0.01 %, from two starts with an iterated local search;
     /// `--optimize=fast`: the metric's own start, 5-leaf treelets, 3 passes, reinsertion of the
     /// tenth of the nodes of largest visit probability (on Conference 96–98 % of the full gain in
-    /// 3.3–3.9× the binned SAH build's time). README "Commands". Prints the cost after each pass.
+    /// 3.3–3.9× the binned SAH build's time); `--optimize=single`: one start from single-primitive
+    /// leaves (the greedy tree built with C_T = 0), every leaf collapse the optimizer's, passes
+    /// until one gains < 0.01 %, no iterated local search (a cost slightly above the full
+    /// effort's, less work per interior ray). README "Commands". Prints the cost after each pass.
     #[arg(long, value_name = "EFFORT", num_args = 0..=1, require_equals = true, default_missing_value = "full")]
     pub optimize: Option<bvh::Effort>,
     /// With `--heuristic exact` (either split search): price every plane of every node under the exact
@@ -412,6 +415,7 @@ pub fn summary(r: &BuildReport) -> String {
         {
             let o = match r.optimize_effort {
                 Some(bvh::Effort::Fast) => " optimized (fast)",
+                Some(bvh::Effort::Single) => " optimized (single)",
                 Some(bvh::Effort::Full) => " optimized",
                 None => "",
             };

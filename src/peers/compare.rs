@@ -196,7 +196,7 @@ pub fn our_config(
 }
 
 /// Our builders in the comparison: metric, split search, optimizer effort (none: greedy), name.
-const OURS: [(Heuristic, SplitSearch, Option<Effort>, &str); 10] = [
+const OURS: [(Heuristic, SplitSearch, Option<Effort>, &str); 12] = [
     (
         Heuristic::Sah,
         SplitSearch::Binned { bins: DEFAULT_BINS },
@@ -234,6 +234,18 @@ const OURS: [(Heuristic, SplitSearch, Option<Effort>, &str); 10] = [
         SplitSearch::Sweep,
         Some(Effort::Fast),
         "sweep SIROH optimized (fast)",
+    ),
+    (
+        Heuristic::Sah,
+        SplitSearch::Sweep,
+        Some(Effort::Single),
+        "sweep SAH optimized (single)",
+    ),
+    (
+        Heuristic::Siroh,
+        SplitSearch::Sweep,
+        Some(Effort::Single),
+        "sweep SIROH optimized (single)",
     ),
     (
         Heuristic::Rays,
