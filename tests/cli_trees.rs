@@ -370,6 +370,34 @@ fn build_with_optimize_fast_writes_the_library_tree_and_names_the_effort() {
         out.contains("tree: sah binned (32 bins) optimized,"),
         "{out}"
     );
+    // `--optimize=single` likewise: the library's single-start tree, named in the summary.
+    let single = tmp("single.bin");
+    let out = ok(&siroh(&[
+        "build",
+        "room",
+        "--optimize=single",
+        "--no-measures",
+        "--no-exact",
+        "--out",
+        single.to_str().unwrap(),
+    ]));
+    assert!(
+        out.contains("tree: sah binned (32 bins) optimized (single),"),
+        "{out}"
+    );
+    let want = bvh::build(
+        &boxes,
+        &BuildConfig {
+            optimize: true,
+            optimize_effort: bvh::Effort::Single,
+            ..BuildConfig::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(treefile::read(&single).unwrap().bvh.nodes, want.nodes);
     let out = siroh(&["build", "room", "--optimize=slow"]);
-    common::one_line_error(&out, "unknown optimizer effort `slow` (full or fast)");
+    common::one_line_error(
+        &out,
+        "unknown optimizer effort `slow` (full, fast or single)",
+    );
 }

@@ -334,11 +334,11 @@ mod with_peers {
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         let sc = &v["scenes"][0];
         assert_eq!(sc["scene"], "room");
-        // 10 ours (6 greedy — SAH, SIROH and the fitted metric, binned and sweep — on one thread
-        // and on all, 4 optimized on one: the full and the fast effort) + 3 obvhs presets × 2 +
-        // bvh × 2 + Embree's scene × 2 + Embree's builder API × 2; 15 binary trees, all valid.
+        // 12 ours (6 greedy — SAH, SIROH and the fitted metric, binned and sweep — on one thread
+        // and on all, 6 optimized on one: the full, fast and single efforts) + 3 obvhs presets ×
+        // 2 + bvh × 2 + Embree's scene × 2 + Embree's builder API × 2; 17 binary trees, all valid.
         let builds = sc["builds"].as_array().unwrap();
-        assert_eq!(builds.len(), 28);
+        assert_eq!(builds.len(), 30);
         let ours_all = builds
             .iter()
             .filter(|b| b["family"] == "ours" && b["threads"].as_u64().unwrap() > 1)
@@ -353,7 +353,7 @@ mod with_peers {
             "{builds:?}"
         );
         let trees = sc["trees"].as_array().unwrap();
-        assert_eq!(trees.len(), 15);
+        assert_eq!(trees.len(), 17);
         assert!(trees.iter().all(|t| t["validate"] == "ok"), "{trees:?}");
         assert!(
             trees
@@ -372,7 +372,7 @@ mod with_peers {
         };
         for (m, field) in [("SAH", "sah_cost"), ("SIROH", "siroh_cost")] {
             let greedy = cost(&format!("ours sweep {m}"), field);
-            for effort in ["", " (fast)"] {
+            for effort in ["", " (fast)", " (single)"] {
                 let optimized = cost(&format!("ours sweep {m} optimized{effort}"), field);
                 assert!(optimized < greedy, "{m}{effort}: {optimized} vs {greedy}");
             }
@@ -386,11 +386,11 @@ mod with_peers {
             assert_eq!(m["ray_set"].as_array().unwrap().len(), 4);
             assert_eq!(m["ray_set"][0]["ray_count"], count);
         }
-        // 15 trees × 3 distributions and (`--width 4,8c`) our sweep SAH and SIROH trees at 4 and
+        // 17 trees × 3 distributions and (`--width 4,8c`) our sweep SAH and SIROH trees at 4 and
         // 8c wide, none with a hit differing from the reference tree's; the wide rows visit
         // fewer (wide) nodes than their binary trees.
         let q = sc["quality"].as_array().unwrap();
-        assert_eq!(q.len(), 45 + 2 * 2 * 3);
+        assert_eq!(q.len(), 51 + 2 * 2 * 3);
         assert!(q.iter().all(|r| r["vs_reference"]["mismatches"] == 0));
         for m in ["SAH", "SIROH"] {
             for w in ["4", "8c"] {
