@@ -12,7 +12,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use super::common::{
-    check_validation, parse_size, write_file_atomic as write, BoxError, GpuOpts, TreeArg, TreeOpts,
+    check_validation, parse_size, write_file as write, BoxError, GpuOpts, TreeArg, TreeOpts,
 };
 use super::width::Width;
 use super::CliResult;

@@ -549,11 +549,6 @@ pub fn write_file(path: &std::path::Path, text: &str) -> Result<(), BoxError> {
         .map_err(|e| format!("{}: {e}", path.display()).into())
 }
 
-/// [`write_file`] (the name the report writers have used since it alone wrote atomically).
-pub fn write_file_atomic(path: &std::path::Path, text: &str) -> Result<(), BoxError> {
-    write_file(path, text)
-}
-
 /// Check `--frame K --frames N`: N > 0 and K < N.
 pub fn check_frame(frame: usize, frames: usize) -> Result<(), BoxError> {
     if frames == 0 || frame >= frames {
@@ -624,8 +619,8 @@ mod tests {
     fn atomic_write_replaces_and_leaves_no_temporary() {
         let dir = std::env::temp_dir().join(format!("siroh-atomic-{}", std::process::id()));
         let p = dir.join("sub").join("out.json");
-        write_file_atomic(&p, "one").unwrap();
-        write_file_atomic(&p, "two").unwrap();
+        write_file(&p, "one").unwrap();
+        write_file(&p, "two").unwrap();
         assert_eq!(std::fs::read_to_string(&p).unwrap(), "two");
         let names: Vec<_> = std::fs::read_dir(p.parent().unwrap())
             .unwrap()

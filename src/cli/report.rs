@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use super::bench::{charts, markdown, BenchJson};
-use super::common::{write_file_atomic, BoxError};
+use super::common::{write_file, BoxError};
 use super::CliResult;
 use crate::report::html::{escape, json_tables, markdown_to_html, page, png_img, svg_inline};
 
@@ -201,7 +201,7 @@ pub fn run(args: &ReportArgs) -> CliResult {
         }
     }
     let html = page("siroh report", &body);
-    write_file_atomic(&args.out, &html)?;
+    write_file(&args.out, &html)?;
     println!("wrote {}", args.out.display());
     if let Some(j) = &args.json {
         let m = ReportManifest {
@@ -211,7 +211,7 @@ pub fn run(args: &ReportArgs) -> CliResult {
             images: args.image.clone(),
             bytes: html.len(),
         };
-        write_file_atomic(j, &(serde_json::to_string_pretty(&m)? + "\n"))?;
+        write_file(j, &(serde_json::to_string_pretty(&m)? + "\n"))?;
     }
     Ok(())
 }
