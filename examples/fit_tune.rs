@@ -4,7 +4,7 @@
 //! the measuring sample, which is disjoint from the fitting sample).
 //!
 //!     SIROH_SCENE_DIR=../shared/scenes cargo run --release --example fit_tune -- \
-//!         [--split sweep|binned] [--cells N,N,..] [--prior B,B,..] [--frames N] [--size WxH] [--optimize] [--lookahead N] SCENE ...
+//!         [--split sweep|binned] [--cells N,N,..] [--prior B,B,..] [--frames N] [--size WxH] [--optimize] [--effort full|fast|single] [--lookahead N] SCENE ...
 //!
 //! `--lookahead N` builds every tree (SAH, SIROH and fitted) with `BuildConfig::lookahead`.
 //! Prints one line per tree: build time, the ray-set cost per distribution and its mean, and the
@@ -41,6 +41,7 @@ fn main() {
     let mut frames = FitConfig::default().frames;
     let (mut width, mut height) = (FitConfig::default().width, FitConfig::default().height);
     let mut optimize = false;
+    let mut effort = bvh::Effort::Full;
     let mut lookahead = 0;
     let mut scenes = Vec::new();
     let mut it = std::env::args().skip(1);
@@ -51,6 +52,19 @@ fn main() {
             "--prior" => priors = list(&it.next().expect("--prior needs a list")),
             "--frames" => frames = it.next().expect("--frames needs N").parse().unwrap(),
             "--optimize" => optimize = true,
+            "--effort" => {
+                optimize = true;
+                effort = match it
+                    .next()
+                    .expect("--effort needs full, fast or single")
+                    .as_str()
+                {
+                    "full" => bvh::Effort::Full,
+                    "fast" => bvh::Effort::Fast,
+                    "single" => bvh::Effort::Single,
+                    e => panic!("unknown effort {e}"),
+                };
+            }
             "--lookahead" => lookahead = it.next().expect("--lookahead needs N").parse().unwrap(),
             "--size" => {
                 let v = it.next().expect("--size needs WxH");
@@ -71,6 +85,7 @@ fn main() {
         let base = BuildConfig {
             split,
             optimize,
+            optimize_effort: effort,
             lookahead,
             ..BuildConfig::default()
         };
@@ -91,7 +106,7 @@ fn main() {
             best = best.min(m.ray_set_cost);
             println!(
                 "{name} {h:5} {split}{}: build {ms:8.0} ms  mean {:.3}  {}",
-                tag(optimize, lookahead),
+                tag(optimize, effort, lookahead),
                 m.ray_set_cost,
                 line(&m)
             );
@@ -118,7 +133,7 @@ fn main() {
                 let m = measure(&t.flatten(&scene.triangles), &sample, c.ct, c.ci);
                 println!(
                     "{name} rays  {split}{} cells {cells} ({:?}) prior {prior}: build {ms:8.0} ms (fit {:.0} ms)  mean {:.3} ({:.4}× the better of SAH, SIROH)  {}",
-                    tag(optimize, lookahead),
+                    tag(optimize, effort, lookahead),
                     field.dims(),
                     field.info.ms,
                     m.ray_set_cost,
@@ -131,13 +146,17 @@ fn main() {
 }
 
 /// The tree's variant in the printed lines.
-fn tag(optimize: bool, lookahead: u32) -> String {
+fn tag(optimize: bool, effort: bvh::Effort, lookahead: u32) -> String {
     let mut t = String::new();
     if lookahead > 0 {
         t += &format!(" la{lookahead}");
     }
     if optimize {
-        t += " opt";
+        t += match effort {
+            bvh::Effort::Full => " opt",
+            bvh::Effort::Fast => " opt-fast",
+            bvh::Effort::Single => " opt-single",
+        };
     }
     t
 }

@@ -36,6 +36,12 @@
 // If-if, while-while and persistent visit the same nodes in the same order (trace::Traversal::
 // Ordered); speculative is trace::Traversal::Speculative. One invocation per ray, except persistent.
 //
+// QUANTIZED reads the tree as 32-byte slots (src/qbvh.rs): each inner node's two child boxes as
+// 8-bit offsets in its own frame, rounded outwards, the children in consecutive slots, a leaf
+// child's slot holding its (first triangle, count); two 16-byte words per inner node instead of
+// four, and one more word per leaf. The same loops; the CPU reference traverses the tree with the
+// decoded boxes (qbvh::QuantizedBvh::decoded), so nodes and triangles per ray match it exactly.
+//
 // Closest hit (default) returns (t, prim_id, u, v) with ties at equal t broken towards the lower
 // primitive id, so the result does not depend on traversal order. ANY_HIT returns at the first hit
 // found in (tmin, tmax] (occlusion). COUNTERS records per ray: inner nodes visited (each node whose
@@ -67,6 +73,18 @@
 // @variant pers_counters PERSISTENT COUNTERS
 // @variant any_pers ANY_HIT PERSISTENT
 // @variant any_pers_counters ANY_HIT PERSISTENT COUNTERS
+// @variant q QUANTIZED
+// @variant q_counters QUANTIZED COUNTERS
+// @variant any_q ANY_HIT QUANTIZED
+// @variant any_q_counters ANY_HIT QUANTIZED COUNTERS
+// @variant q_ww QUANTIZED WHILE_WHILE
+// @variant q_ww_counters QUANTIZED WHILE_WHILE COUNTERS
+// @variant any_q_ww ANY_HIT QUANTIZED WHILE_WHILE
+// @variant any_q_ww_counters ANY_HIT QUANTIZED WHILE_WHILE COUNTERS
+// @variant q_pers QUANTIZED PERSISTENT
+// @variant q_pers_counters QUANTIZED PERSISTENT COUNTERS
+// @variant any_q_pers ANY_HIT QUANTIZED PERSISTENT
+// @variant any_q_pers_counters ANY_HIT QUANTIZED PERSISTENT COUNTERS
 // @variant pad0 SLAB_PAD_ULPS=0u
 // @variant pad1 SLAB_PAD_ULPS=1u
 // @variant pad2 SLAB_PAD_ULPS=2u
@@ -102,6 +120,68 @@ layout(std430, set = 0, binding = 5) buffer Status { uint status[]; };
 layout(push_constant) uniform Push { uint ray_count; } pc;
 #define BINARY_NODES
 #include "split.glsl"
+
+#ifdef QUANTIZED
+// Slot s's first word, and both (src/qbvh.rs); with SPLIT through the node chunks (32-byte
+// elements: the host specializes NODE_CHUNK_SHIFT for them).
+#ifdef SPLIT
+#define SPLIT_QWORD0(a) w0 = a[j];
+#define SPLIT_QWORDS(a) w0 = a[j]; w1 = a[j + 1u];
+vec4 fetch_qword0(uint s) {
+    uint c = s >> NODE_CHUNK_SHIFT;
+    uint j = 2u * (s & ((1u << NODE_CHUNK_SHIFT) - 1u));
+    vec4 w0;
+    SWITCH_NODES(c, SPLIT_QWORD0)
+    return w0;
+}
+void fetch_qwords(uint s, out vec4 w0, out vec4 w1) {
+    uint c = s >> NODE_CHUNK_SHIFT;
+    uint j = 2u * (s & ((1u << NODE_CHUNK_SHIFT) - 1u));
+    SWITCH_NODES(c, SPLIT_QWORDS)
+}
+#else
+vec4 fetch_qword0(uint s) { return nodes[2u * s]; }
+void fetch_qwords(uint s, out vec4 w0, out vec4 w1) { w0 = nodes[2u * s]; w1 = nodes[2u * s + 1u]; }
+#endif
+// The node of slot s as the exact layout's Node: decoded boxes (o + q * 2^e, the product exact),
+// links to the child slots (LEAF_BIT on leaf records), counts 0 (a leaf's is in its record).
+Node fetch_qnode(uint s) {
+    vec4 w0, w1;
+    fetch_qwords(s, w0, w1);
+    Node n;
+    uint base = floatBitsToUint(w0.w);
+    uint first = base & 0x3FFFFFFFu;
+    n.llink = first | ((base & 0x80000000u) != 0u ? LEAF_BIT : 0u);
+    n.rlink = (first + 1u) | ((base & 0x40000000u) != 0u ? LEAF_BIT : 0u);
+    n.lcount = 0u;
+    n.rcount = 0u;
+    uint e = floatBitsToUint(w1.x);
+    vec3 sc = vec3(uintBitsToFloat((e & 0xFFu) << 23), uintBitsToFloat(((e >> 8) & 0xFFu) << 23),
+                   uintBitsToFloat(((e >> 16) & 0xFFu) << 23));
+    uvec3 q = floatBitsToUint(w1.yzw);
+    vec3 llo = vec3(uvec3(q.x & 0xFFu, (q.x >> 8) & 0xFFu, (q.x >> 16) & 0xFFu));
+    vec3 lhi = vec3(uvec3(q.x >> 24, q.y & 0xFFu, (q.y >> 8) & 0xFFu));
+    vec3 rlo = vec3(uvec3((q.y >> 16) & 0xFFu, q.y >> 24, q.z & 0xFFu));
+    vec3 rhi = vec3(uvec3((q.z >> 8) & 0xFFu, (q.z >> 16) & 0xFFu, q.z >> 24));
+    precise vec3 lmin = w0.xyz + llo * sc;
+    precise vec3 lmax = w0.xyz + lhi * sc;
+    precise vec3 rmin = w0.xyz + rlo * sc;
+    precise vec3 rmax = w0.xyz + rhi * sc;
+    n.lmin = lmin; n.lmax = lmax; n.rmin = rmin; n.rmax = rmax;
+    return n;
+}
+#undef FETCH_NODE
+#define FETCH_NODE(n, i) Node n = fetch_qnode(i)
+// A leaf link's triangles: from its record.
+#define LEAF_RANGE(leaf_link, leaf_count)                                                      \
+    vec4 rec = fetch_qword0((leaf_link) & ~LEAF_BIT);                                          \
+    uint first = floatBitsToUint(rec.x);                                                       \
+    uint lcount = floatBitsToUint(rec.y);
+#else
+#define LEAF_RANGE(leaf_link, leaf_count)                                                      \
+    uint first = (leaf_link) & ~LEAF_BIT;                                                      \
+    uint lcount = (leaf_count);
+#endif
 
 #ifdef MOLLER_TRUMBORE
 #define HIT_TRIANGLE hit_moller_trumbore
@@ -152,9 +232,9 @@ layout(push_constant) uniform Push { uint ray_count; } pc;
 #endif
 #define TEST_LEAF(leaf_link, leaf_count)                                                       \
     {                                                                                          \
-        uint first = (leaf_link) & ~LEAF_BIT;                                                  \
+        LEAF_RANGE(leaf_link, leaf_count)                                                      \
         uint k = 0u;                                                                           \
-        for (; k < (leaf_count); ++k) {                                                        \
+        for (; k < lcount; ++k) {                                                              \
             tris_tested++;                                                                     \
             FETCH_TRI(tri, first + k);                                                         \
             float t, u, v;                                                                     \
@@ -165,7 +245,7 @@ layout(push_constant) uniform Push { uint ray_count; } pc;
                 }                                                                              \
             }                                                                                  \
         }                                                                                      \
-        if (k < (leaf_count) && !done) cut = true;                                             \
+        if (k < lcount && !done) cut = true;                                                   \
     }
 
 // Pop the next entry that can still hold a hit (closest hit skips entries that start beyond the

@@ -45,6 +45,7 @@ pub mod out;
 pub mod outfile;
 #[cfg(feature = "peers")]
 pub mod peers;
+pub mod qbvh;
 pub mod rays;
 pub mod report;
 pub mod scene;

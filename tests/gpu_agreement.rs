@@ -51,7 +51,8 @@ fn gpu_trace(
     rays: &[Ray],
     v: Variant,
 ) -> (Vec<GpuHit>, Vec<[u32; 2]>) {
-    let tree = DeviceTree::upload(gpu, "tree", flat).unwrap();
+    let q = v.quantized.then(|| siroh::qbvh::quantize(flat).unwrap());
+    let tree = DeviceTree::upload_quantized(gpu, "tree", flat, q.as_ref()).unwrap();
     let gr: Vec<GpuRay> = rays
         .iter()
         .map(|r| GpuRay {
@@ -134,7 +135,9 @@ fn gpu_equals_cpu_per_ray_for_every_metric_and_split() {
     });
 }
 
-/// Every traversal loop (`--kernel` while-while, speculative, persistent) against its CPU
+/// Every traversal loop (`--kernel` while-while, speculative, persistent, and the quantized
+/// kernels' if-if, while-while and persistent loops, whose reference traverses the tree with the
+/// decoded boxes) against its CPU
 /// reference (`Loop::reference`), per ray, closest and any hit: the same primitive and t bit for
 /// bit (any hit: the same hit/miss), and the same counters where the device divides like the CPU
 /// (else within `siroh validate`'s bound). The timed variants (no counters) return the same hits.
@@ -161,6 +164,9 @@ fn every_traversal_loop_equals_its_cpu_reference() {
             KernelChoice::WhileWhile,
             KernelChoice::Speculative,
             KernelChoice::Persistent,
+            KernelChoice::Quantized,
+            KernelChoice::QuantizedWhileWhile,
+            KernelChoice::QuantizedPersistent,
         ];
         let mut variants = Vec::new();
         for k in kernels {
@@ -177,11 +183,33 @@ fn every_traversal_loop_equals_its_cpu_reference() {
                 ..Default::default()
             };
             let flat = build_triangles(&tris, &cfg).unwrap().flatten(&tris);
+            let decoded = siroh::qbvh::quantize(&flat).unwrap().decoded;
+            let exact_cpu = trace_all_with(&flat, &rays, false, siroh::trace::Traversal::Ordered);
             for k in kernels {
                 for q in [Query::Closest, Query::Any] {
                     let any = q == Query::Any;
                     let what = format!("{heuristic} {k} {q:?}");
-                    let cpu = trace_all_with(&flat, &rays, any, k.traversal().reference());
+                    let reference = if k.quantized() { &decoded } else { &flat };
+                    let cpu = trace_all_with(reference, &rays, any, k.traversal().reference());
+                    if k.quantized() && !any {
+                        // Conservative boxes: the exact tree's closest hits, at most a few more
+                        // nodes and triangles per ray, never fewer.
+                        for (i, (c, e)) in cpu.iter().zip(&exact_cpu).enumerate() {
+                            assert_eq!(
+                                (c.hit.prim_id, c.hit.t.to_bits()),
+                                (e.hit.prim_id, e.hit.t.to_bits()),
+                                "{what} decoded tree ray {i}"
+                            );
+                        }
+                        let sum = |v: &[siroh::trace::TraceResult]| {
+                            v.iter().map(|c| u64::from(c.nodes_visited)).sum::<u64>()
+                        };
+                        let (qn, en) = (sum(&cpu), sum(&exact_cpu));
+                        assert!(
+                            qn >= en && (qn as f64) < 1.3 * en as f64,
+                            "{what}: {qn} nodes on the decoded tree against {en}"
+                        );
+                    }
                     let (hits, counters) =
                         gpu_trace(gpu, &tracer, &flat, &rays, k.variant(q, true));
                     let (timed, _) = gpu_trace(gpu, &tracer, &flat, &rays, k.variant(q, false));
@@ -410,10 +438,16 @@ fn split_run(gpu: &Gpu, split: bool) -> SplitRun {
     let cfg = BuildConfig::default();
     let bin = build_triangles(tris, &cfg).unwrap();
     let flat = bin.flatten(tris);
-    let tree = DeviceTree::upload(gpu, "room", &flat).unwrap();
+    let quantized = siroh::qbvh::quantize(&flat).unwrap();
+    let tree = DeviceTree::upload_quantized(gpu, "room", &flat, Some(&quantized)).unwrap();
     chunked(
         "binary".into(),
         (tree.nodes.plan.chunks, tree.triangles.plan.chunks),
+    );
+    let qnodes = tree.qnodes.as_ref().unwrap();
+    chunked(
+        "quantized".into(),
+        (qnodes.plan.chunks, tree.triangles.plan.chunks),
     );
     let mut variants = Vec::new();
     for k in [
@@ -422,6 +456,8 @@ fn split_run(gpu: &Gpu, split: bool) -> SplitRun {
         KernelChoice::WhileWhile,
         KernelChoice::Speculative,
         KernelChoice::Persistent,
+        KernelChoice::Quantized,
+        KernelChoice::QuantizedPersistent,
     ] {
         for q in [Query::Closest, Query::Any] {
             for counters in [true, false] {
@@ -583,6 +619,7 @@ fn split_kernels_equal_the_unsplit_kernels_and_the_cpu() {
     let flat = build_triangles(&scene.triangles, &BuildConfig::default())
         .unwrap()
         .flatten(&scene.triangles);
+    let decoded = siroh::qbvh::quantize(&flat).unwrap().decoded;
     let rays = rays(&mut Lcg(4242), 6_001, &scene.bounds());
     let exact = common::validated(|gpu| siroh::gpu::rounding::probe_division(gpu).unwrap().exact());
     let mut checked = 0;
@@ -599,7 +636,13 @@ fn split_kernels_equal_the_unsplit_kernels_and_the_cpu() {
         } else {
             siroh::trace::Traversal::Ordered
         };
-        let cpu = siroh::trace::trace_all_with(&flat, &rays, any, traversal);
+        // The quantized kernels (`q` in the name) traverse the decoded boxes.
+        let reference = if name.split('_').any(|p| p == "q") {
+            &decoded
+        } else {
+            &flat
+        };
+        let cpu = siroh::trace::trace_all_with(reference, &rays, any, traversal);
         for (i, c) in cpu.iter().enumerate() {
             if any {
                 assert_eq!(
@@ -624,7 +667,7 @@ fn split_kernels_equal_the_unsplit_kernels_and_the_cpu() {
         }
         checked += 1;
     }
-    assert!(checked >= 16, "{checked} kernels checked against the CPU");
+    assert!(checked >= 24, "{checked} kernels checked against the CPU");
 }
 
 /// A closed UV sphere of `rings` × `segments` quads (jittered radius), centred at `c`, its

@@ -810,3 +810,18 @@ impl FlightFrame {
         Ok(Some((batch, fr.rays.len())))
     }
 }
+
+/// The quantized nodes of `flat` ([`crate::qbvh`]) where one of `kernels` reads them (`what` names
+/// the tree in an error).
+pub fn quantized_for(
+    kernels: &[crate::gpu::trace::KernelChoice],
+    flat: &crate::layout::FlatBvh,
+    what: &str,
+) -> Result<Option<crate::qbvh::QuantizedBvh>, String> {
+    if !kernels.iter().any(|k| k.quantized()) {
+        return Ok(None);
+    }
+    crate::qbvh::quantize(flat)
+        .map(Some)
+        .map_err(|e| format!("{what}: quantized nodes: {e}"))
+}

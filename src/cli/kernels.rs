@@ -7,7 +7,7 @@
 use crate::text::fixed_or_dash as num;
 use serde::Serialize;
 
-use super::common::{build_tree, GpuOpts, PairedOpts, TreeOpts};
+use super::common::{build_tree, quantized_for, GpuOpts, PairedOpts, TreeOpts};
 use super::CliResult;
 use crate::bvh::Heuristic;
 use crate::gpu::trace::{DeviceTree, KernelChoice, Query, TraceBindings, Tracer, Variant};
@@ -119,7 +119,13 @@ pub fn run(args: &KernelsArgs) -> CliResult {
     for scene in &scenes {
         for &h in &heuristics {
             let built = build_tree(scene, &args.tree.config(h)?)?;
-            let tree = DeviceTree::upload(&gpu, h.name(), &built.flat)?;
+            let quantized = quantized_for(
+                &kernels,
+                &built.flat,
+                &format!("{} {}", scene.name, h.name()),
+            )?;
+            let tree =
+                DeviceTree::upload_quantized(&gpu, h.name(), &built.flat, quantized.as_ref())?;
             // Each frame's primary rays and their hits on this tree (CPU reference), once for
             // every distribution spawned from them.
             let flight = args.paired.flight(scene, &built.flat, (width, height));

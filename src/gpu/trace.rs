@@ -93,6 +93,10 @@ pub struct Variant {
     pub pad_ulps: Option<u32>,
     /// The traversal loop. Loops other than if-if exist for the f32 watertight test only.
     pub traversal: Loop,
+    /// Read the tree's quantized 32-byte nodes ([`crate::qbvh`]) instead of the 64-byte ones
+    /// (f32 watertight test, if-if, while-while or persistent loop; the tree must be uploaded
+    /// with them, [`DeviceTree::upload_quantized`]).
+    pub quantized: bool,
 }
 
 impl Variant {
@@ -104,6 +108,7 @@ impl Variant {
             test: TriangleTest::Watertight,
             pad_ulps: None,
             traversal: Loop::IfIf,
+            quantized: false,
         }
     }
 
@@ -115,6 +120,7 @@ impl Variant {
             test: TriangleTest::Watertight,
             pad_ulps: None,
             traversal: Loop::IfIf,
+            quantized: false,
         }
     }
 
@@ -133,6 +139,9 @@ impl Variant {
         if self.query == Query::Any {
             parts.push("any");
         }
+        if self.quantized {
+            parts.push("q");
+        }
         if let Some(tag) = self.traversal.tag() {
             // f32 watertight only: the other loops have no fp64 or Möller–Trumbore build.
             parts.push(tag);
@@ -142,6 +151,8 @@ impl Variant {
             return parts.join("_");
         }
         match self.test {
+            // The quantized if-if loop has the f32 watertight test only.
+            _ if self.quantized => {}
             TriangleTest::Watertight | TriangleTest::WatertightFp64 if fp64 => parts.push("fp64"),
             TriangleTest::Watertight | TriangleTest::WatertightFp64 => {}
             TriangleTest::MollerTrumbore => parts.push("mt"),
@@ -179,17 +190,26 @@ pub enum KernelChoice {
     /// While-while in persistent threads fetching rays through an atomic (kernel `pers`,
     /// `any_pers`).
     Persistent,
+    /// If-if over quantized 32-byte nodes ([`crate::qbvh`], kernel `q`, `any_q`).
+    Quantized,
+    /// While-while over quantized nodes (kernel `q_ww`, `any_q_ww`).
+    QuantizedWhileWhile,
+    /// Persistent threads over quantized nodes (kernel `q_pers`, `any_q_pers`).
+    QuantizedPersistent,
 }
 
 impl KernelChoice {
     /// Every choice, in `--kernel` order.
-    pub const ALL: [KernelChoice; 6] = [
+    pub const ALL: [KernelChoice; 9] = [
         KernelChoice::Watertight,
         KernelChoice::WatertightFp64,
         KernelChoice::MollerTrumbore,
         KernelChoice::WhileWhile,
         KernelChoice::Speculative,
         KernelChoice::Persistent,
+        KernelChoice::Quantized,
+        KernelChoice::QuantizedWhileWhile,
+        KernelChoice::QuantizedPersistent,
     ];
 
     /// The `--kernel` name.
@@ -201,17 +221,31 @@ impl KernelChoice {
             KernelChoice::WhileWhile => "while-while",
             KernelChoice::Speculative => "speculative",
             KernelChoice::Persistent => "persistent",
+            KernelChoice::Quantized => "quantized",
+            KernelChoice::QuantizedWhileWhile => "quantized-while-while",
+            KernelChoice::QuantizedPersistent => "quantized-persistent",
         }
     }
 
     /// The traversal loop.
     pub fn traversal(self) -> Loop {
         match self {
-            KernelChoice::WhileWhile => Loop::WhileWhile,
+            KernelChoice::WhileWhile | KernelChoice::QuantizedWhileWhile => Loop::WhileWhile,
             KernelChoice::Speculative => Loop::Speculative,
-            KernelChoice::Persistent => Loop::Persistent,
+            KernelChoice::Persistent | KernelChoice::QuantizedPersistent => Loop::Persistent,
             _ => Loop::IfIf,
         }
+    }
+
+    /// Whether the kernel reads the quantized nodes ([`crate::qbvh`]): its CPU reference is the
+    /// tree with the decoded boxes.
+    pub fn quantized(self) -> bool {
+        matches!(
+            self,
+            KernelChoice::Quantized
+                | KernelChoice::QuantizedWhileWhile
+                | KernelChoice::QuantizedPersistent
+        )
     }
 
     /// The CPU reference's triangle test for this kernel built with (`fp64`) or without the
@@ -247,6 +281,7 @@ impl KernelChoice {
             test: self.test(),
             pad_ulps: None,
             traversal: self.traversal(),
+            quantized: self.quantized(),
         }
     }
 }
@@ -337,6 +372,9 @@ pub(super) const STATUS_WORDS: usize = 4;
 pub struct DeviceTree {
     /// `GpuNode`s (split into chunks where larger than a descriptor can span).
     pub nodes: Chunked,
+    /// The quantized nodes ([`crate::qbvh`]) for the quantized kernels, where uploaded
+    /// ([`DeviceTree::upload_quantized`]; split where the other arrays are).
+    pub qnodes: Option<Chunked>,
     /// `GpuTriangle`s in leaf order (split with the nodes).
     pub triangles: Chunked,
     /// Node count.
@@ -352,10 +390,42 @@ impl DeviceTree {
             upload_tree_arrays(gpu, name, "nodes", &tree.nodes, &tree.triangles)?;
         Ok(Self {
             nodes,
+            qnodes: None,
             triangles,
             node_count: tree.nodes.len() as u32,
             triangle_count: tree.triangles.len() as u32,
         })
+    }
+
+    /// [`DeviceTree::upload`] with the quantized nodes of `tree` ([`crate::qbvh::quantize`]) for
+    /// the quantized kernels; `quantized` is `None` for a tree they will not trace.
+    pub fn upload_quantized(
+        gpu: &Gpu,
+        name: &str,
+        tree: &FlatBvh,
+        quantized: Option<&crate::qbvh::QuantizedBvh>,
+    ) -> Result<Self> {
+        let mut t = Self::upload(gpu, name, tree)?;
+        if let Some(q) = quantized {
+            let limit = (gpu.device.chunk_bytes, gpu.device.chunk_limit_name());
+            let bytes = std::mem::size_of::<crate::qbvh::GpuQSlot>() as u64;
+            let n = q.slots.len() as u64;
+            let split = t.is_split() || n * bytes > limit.0;
+            if split && !t.is_split() {
+                return Err(Error::Invalid(format!(
+                    "tree {name:?}: its {n} quantized slots exceed one descriptor ({}) where its other arrays do not; trace it with a kernel that is not quantized",
+                    limit.1
+                )));
+            }
+            let plan = ChunkPlan::new(&format!("{name} quantized nodes"), n, bytes, limit, split)?;
+            t.qnodes = Some(Chunked::upload(
+                gpu,
+                &format!("{name} quantized nodes"),
+                &q.slots,
+                plan,
+            )?);
+        }
+        Ok(t)
     }
 }
 
@@ -761,6 +831,17 @@ impl Tracer {
                 }
             }
         }
+        for v in variants {
+            if v.quantized
+                && (v.test != TriangleTest::Watertight
+                    || v.pad_ulps.is_some()
+                    || v.traversal == Loop::Speculative)
+            {
+                return Err(Error::Invalid(format!(
+                    "the quantized kernels have the f32 watertight test in the if-if, while-while and persistent loops only, not {v:?}"
+                )));
+            }
+        }
         let kernels = trace_kernels(gpu, "trace", variants, fp64, |v| v.kernel_name(fp64))?;
         Ok(Self {
             device: gpu.device.clone(),
@@ -774,17 +855,35 @@ impl Tracer {
     /// The `_split` pipelines of every prepared variant (made on first use).
     fn split_kernels(&self) -> Result<&[(Variant, Kernel)]> {
         split_kernels(&self.split, || {
-            let variants: Vec<Variant> = self.kernels.iter().map(|(v, _)| *v).collect();
-            let spec = split_spec(&self.device, std::mem::size_of::<GpuNode>() as u64)?;
             let fp64 = self.fp64;
-            trace_kernels_on(
-                &self.device,
-                "trace",
-                &variants,
-                fp64,
-                |v| v.kernel_name(fp64),
-                Some(spec),
-            )
+            // The node chunks' shift is per element size: 64-byte nodes or 32-byte quantized slots.
+            let mut made = Vec::new();
+            for quantized in [false, true] {
+                let variants: Vec<Variant> = self
+                    .kernels
+                    .iter()
+                    .map(|(v, _)| *v)
+                    .filter(|v| v.quantized == quantized)
+                    .collect();
+                if variants.is_empty() {
+                    continue;
+                }
+                let bytes = if quantized {
+                    std::mem::size_of::<crate::qbvh::GpuQSlot>()
+                } else {
+                    std::mem::size_of::<GpuNode>()
+                };
+                let spec = split_spec(&self.device, bytes as u64)?;
+                made.extend(trace_kernels_on(
+                    &self.device,
+                    "trace",
+                    &variants,
+                    fp64,
+                    |v| v.kernel_name(fp64),
+                    Some(spec),
+                )?);
+            }
+            Ok(made)
         })
     }
 
@@ -804,6 +903,12 @@ impl Tracer {
         } else {
             &self.kernels
         };
+        if variant.quantized && !bindings.sets.iter().any(|(v, _)| *v == variant) {
+            return Err(Error::Invalid(format!(
+                "kernel {} reads quantized nodes, which the tree was uploaded without (DeviceTree::upload_quantized)",
+                self.kernel_name(variant)
+            )));
+        }
         find_bound(kernels, &bindings.sets, variant)
     }
 
@@ -816,9 +921,21 @@ impl Tracer {
         } else {
             &self.kernels
         };
+        // The quantized variants only where the tree has its quantized nodes.
         let sets = kernels
             .iter()
-            .map(|(v, k)| Ok((*v, batch.bind(k, &tree.nodes, &tree.triangles, split)?)))
+            .filter_map(|(v, k)| {
+                let nodes = if v.quantized {
+                    tree.qnodes.as_ref()?
+                } else {
+                    &tree.nodes
+                };
+                Some(
+                    batch
+                        .bind(k, nodes, &tree.triangles, split)
+                        .map(|b| (*v, b)),
+                )
+            })
             .collect::<Result<Vec<_>>>()?;
         Ok(TraceBindings { sets, split })
     }
