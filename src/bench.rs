@@ -899,13 +899,27 @@ pub fn run_scene(
         .map(|b| crate::measures::measure(&b.flat, &sample, b.cfg.ct, b.cfg.ci))
         .collect();
     let baseline = cfg.heuristics[0].name();
+    // With a quantized kernel, each tree also as quantized nodes (crate::qbvh).
+    let upload = |name: &str, b: &crate::cli::common::BuiltTree| -> Result<DeviceTree, BoxError> {
+        let q = crate::cli::common::quantized_for(
+            &[cfg.kernel],
+            &b.flat,
+            &format!("{} {name}", scene.name),
+        )?;
+        Ok(DeviceTree::upload_quantized(
+            gpu,
+            name,
+            &b.flat,
+            q.as_ref(),
+        )?)
+    };
     let mut device_trees = built
         .iter()
-        .map(|b| DeviceTree::upload(gpu, b.cfg.heuristic.name(), &b.flat))
+        .map(|b| upload(b.cfg.heuristic.name(), b))
         .collect::<Result<Vec<_>, _>>()?;
     // The A/A control: the baseline tree again, in buffers of its own.
     let control_label = format!("{baseline} (A/A copy)");
-    device_trees.push(DeviceTree::upload(gpu, &control_label, &built[0].flat)?);
+    device_trees.push(upload(&control_label, &built[0])?);
     let m = device_trees.len();
     let mut entries: Vec<String> = cfg.heuristics.iter().map(|h| h.name().into()).collect();
     entries.push(control_label);

@@ -59,7 +59,9 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 1000)]
     pub max_rounds: usize,
     /// The traversal kernel timed: watertight (if-if loop), watertight-fp64 (needs shaderFloat64),
-    /// moller-trumbore, while-while, speculative or persistent. The same default on every device.
+    /// moller-trumbore, while-while, speculative, persistent, quantized, quantized-while-while or
+    /// quantized-persistent (32-byte quantized nodes, README "Quantized nodes"). The same default
+    /// on every device.
     #[arg(long, default_value = "watertight")]
     pub kernel: KernelChoice,
     /// The tree layout timed: 2 (binary trees, default), 4 or 8 (every tree and the control

@@ -72,7 +72,8 @@ pub struct RenderArgs {
     #[arg(long, value_name = "A,B")]
     pub diff_heuristics: Option<String>,
     /// The traversal kernel: watertight (default), watertight-fp64, moller-trumbore,
-    /// while-while, speculative or persistent (the cost channel counts what that loop visits).
+    /// while-while, speculative, persistent, quantized, quantized-while-while or
+    /// quantized-persistent (the cost channel counts what that kernel visits).
     #[arg(long, default_value = "watertight")]
     pub kernel: KernelChoice,
     /// Trace the tree collapsed to this width: 2 (the binary tree, default), 4 or 8 (uncompressed
@@ -124,6 +125,7 @@ struct Primary {
 
 /// The kernels of a render: the binary tracer, or the wide one for `--width` 4, 8, 8c.
 struct Kernels {
+    kernel: KernelChoice,
     tracer: Tracer,
     primary: Variant,
     occlusion: Variant,
@@ -145,6 +147,7 @@ impl Kernels {
             Some((WideTracer::new(gpu, &variants, 2)?, width))
         };
         Ok(Self {
+            kernel,
             tracer,
             primary,
             occlusion,
@@ -220,7 +223,16 @@ fn primary_pass(
     rays: &[Ray],
 ) -> Result<(RenderTree, Primary), BoxError> {
     let tree = match &kernels.wide {
-        None => RenderTree::Binary(DeviceTree::upload(gpu, name, &built.flat)?),
+        None => {
+            let what = format!("scene `{}`, {name} tree", scene.name);
+            let q = crate::cli::common::quantized_for(&[kernels.kernel], &built.flat, &what)?;
+            RenderTree::Binary(DeviceTree::upload_quantized(
+                gpu,
+                name,
+                &built.flat,
+                q.as_ref(),
+            )?)
+        }
         Some((_, w)) => {
             let boxes = scene.boxes();
             let what = format!("scene `{}`, {name} tree", scene.name);

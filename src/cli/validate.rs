@@ -70,7 +70,8 @@ pub struct ValidateArgs {
     #[arg(long, default_value_t = 16)]
     pub frames: usize,
     /// The traversal kernel checked: watertight, watertight-fp64, moller-trumbore, while-while,
-    /// speculative or persistent, each against the CPU reference of its loop. Default: the
+    /// speculative, persistent, quantized, quantized-while-while or quantized-persistent, each
+    /// against the CPU reference of its loop (the quantized ones on the decoded boxes). Default: the
     /// watertight test with its double-precision fallback where the device has shaderFloat64 (as
     /// the CPU reference), else without.
     #[arg(long)]
@@ -300,7 +301,14 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             &built.cfg,
             tree_file.as_ref(),
         ));
-        let tree = DeviceTree::upload(&gpu, h.name(), &built.flat)?;
+        // A quantized kernel traverses the decoded boxes: its CPU reference does too.
+        let quantized = crate::cli::common::quantized_for(
+            &[kernel],
+            &built.flat,
+            &format!("scene `{}`, {h} tree", scene.name),
+        )?;
+        let tree = DeviceTree::upload_quantized(&gpu, h.name(), &built.flat, quantized.as_ref())?;
+        let reference = quantized.as_ref().map_or(&built.flat, |q| &q.decoded);
         println!("  {:>5} tree on the device: {}", h.name(), tree.describe());
         let tris = triangles_of(&built.flat);
         let wide = match &wtracer {
@@ -373,7 +381,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                     let (_, status) = tracer.trace(&gpu, &set, &batch, variants[pick])?;
                     (
                         status,
-                        trace_all_ref(&built.flat, ray_set, kind.any_hit(), traversal, tri_test),
+                        trace_all_ref(reference, ray_set, kind.any_hit(), traversal, tri_test),
                     )
                 }
             };

@@ -437,7 +437,11 @@ impl DeviceTree {
 
     /// Its device buffers: "nodes … , triangles …" (with chunks where split).
     pub fn describe(&self) -> String {
-        super::memory::describe_tree(&self.nodes, &self.triangles)
+        let d = super::memory::describe_tree(&self.nodes, &self.triangles);
+        match &self.qnodes {
+            Some(q) => format!("{d}, quantized nodes {}", q.describe()),
+            None => d,
+        }
     }
 }
 
