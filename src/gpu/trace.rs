@@ -1107,6 +1107,7 @@ mod tests {
                             test,
                             pad_ulps: None,
                             traversal: Loop::IfIf,
+                            quantized: false,
                         }
                         .kernel_name(fp64);
                         assert!(
@@ -1138,6 +1139,36 @@ mod tests {
                 }
             }
         }
+        for k in [
+            KernelChoice::Quantized,
+            KernelChoice::QuantizedWhileWhile,
+            KernelChoice::QuantizedPersistent,
+        ] {
+            for query in [Query::Closest, Query::Any] {
+                for counters in [false, true] {
+                    let v = k.variant(query, counters);
+                    assert!(v.quantized);
+                    for fp64 in [false, true] {
+                        let name = v.kernel_name(fp64);
+                        assert!(name.split('_').any(|p| p == "q"), "{name}");
+                        assert!(
+                            crate::shaders::spirv("trace", &name).is_some(),
+                            "trace/{name} missing"
+                        );
+                        assert!(
+                            crate::shaders::spirv("trace", &split_variant_name(&name)).is_some(),
+                            "trace/{name} split missing"
+                        );
+                    }
+                }
+            }
+        }
+        assert_eq!(
+            KernelChoice::QuantizedPersistent
+                .variant(Query::Any, true)
+                .kernel_name(false),
+            "any_q_pers_counters"
+        );
         for u in 0..3 {
             let v = Variant {
                 pad_ulps: Some(u),
