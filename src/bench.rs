@@ -35,8 +35,7 @@ use crate::frame::{self, FrameSpec};
 use crate::geom::Ray;
 use crate::gpu::spawn::{SecondaryRaygen, SpawnBindings, SpawnSpec};
 use crate::gpu::trace::{
-    DeviceTree, KernelChoice, PrimaryRaygen, Query, RayBatch, RaygenBindings, TraceBindings,
-    Tracer, Variant,
+    KernelChoice, PrimaryRaygen, Query, RayBatch, RaygenBindings, TraceBindings, Tracer, Variant,
 };
 use crate::gpu::wide::{trace_paired_mixed, DeviceWideTree, Dispatch, WideBindings, WideTracer};
 use crate::gpu::{Gpu, Timestamps};
@@ -900,18 +899,9 @@ pub fn run_scene(
         .collect();
     let baseline = cfg.heuristics[0].name();
     // With a quantized kernel, each tree also as quantized nodes (crate::qbvh).
-    let upload = |name: &str, b: &crate::cli::common::BuiltTree| -> Result<DeviceTree, BoxError> {
-        let q = crate::cli::common::quantized_for(
-            &[cfg.kernel],
-            &b.flat,
-            &format!("{} {name}", scene.name),
-        )?;
-        Ok(DeviceTree::upload_quantized(
-            gpu,
-            name,
-            &b.flat,
-            q.as_ref(),
-        )?)
+    let upload = |name: &str, b: &crate::cli::common::BuiltTree| {
+        let what = format!("{} {name}", scene.name);
+        crate::cli::common::upload_binary(gpu, cfg.kernel, name, &b.flat, &what).map(|t| t.0)
     };
     let mut device_trees = built
         .iter()

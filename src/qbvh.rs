@@ -122,11 +122,7 @@ pub fn quantize(tree: &FlatBvh) -> Result<QuantizedBvh, String> {
                 }
             }
         }
-        let q = bytes[0]
-            .iter()
-            .chain(&bytes[1])
-            .copied()
-            .collect::<Vec<u8>>();
+        let q = [bytes[0], bytes[1]].concat();
         let word =
             |k: usize| u32::from_le_bytes([q[4 * k], q[4 * k + 1], q[4 * k + 2], q[4 * k + 3]]);
         slots[slot as usize].w = [

@@ -811,17 +811,28 @@ impl FlightFrame {
     }
 }
 
-/// The quantized nodes of `flat` ([`crate::qbvh`]) where one of `kernels` reads them (`what` names
-/// the tree in an error).
-pub fn quantized_for(
-    kernels: &[crate::gpu::trace::KernelChoice],
-    flat: &crate::layout::FlatBvh,
+/// `flat` on the device for the binary kernel `kernel`: with its quantized nodes
+/// ([`crate::qbvh`]) where the kernel reads them, which are returned too (their decoded tree is
+/// the kernel's CPU reference). `what` names the tree in an error.
+pub fn upload_binary(
+    gpu: &Gpu,
+    kernel: crate::gpu::trace::KernelChoice,
+    name: &str,
+    flat: &FlatBvh,
     what: &str,
-) -> Result<Option<crate::qbvh::QuantizedBvh>, String> {
-    if !kernels.iter().any(|k| k.quantized()) {
-        return Ok(None);
-    }
-    crate::qbvh::quantize(flat)
-        .map(Some)
-        .map_err(|e| format!("{what}: quantized nodes: {e}"))
+) -> Result<
+    (
+        crate::gpu::trace::DeviceTree,
+        Option<crate::qbvh::QuantizedBvh>,
+    ),
+    BoxError,
+> {
+    let quantized = if kernel.quantized() {
+        Some(crate::qbvh::quantize(flat).map_err(|e| format!("{what}: quantized nodes: {e}"))?)
+    } else {
+        None
+    };
+    let tree =
+        crate::gpu::trace::DeviceTree::upload_quantized(gpu, name, flat, quantized.as_ref())?;
+    Ok((tree, quantized))
 }

@@ -7,10 +7,10 @@
 use crate::text::fixed_or_dash as num;
 use serde::Serialize;
 
-use super::common::{build_tree, quantized_for, GpuOpts, PairedOpts, TreeOpts};
+use super::common::{build_tree, upload_binary, GpuOpts, PairedOpts, TreeOpts};
 use super::CliResult;
 use crate::bvh::Heuristic;
-use crate::gpu::trace::{DeviceTree, KernelChoice, Query, TraceBindings, Tracer, Variant};
+use crate::gpu::trace::{KernelChoice, Query, TraceBindings, Tracer, Variant};
 use crate::rays::RayKind;
 use crate::stats;
 
@@ -119,13 +119,14 @@ pub fn run(args: &KernelsArgs) -> CliResult {
     for scene in &scenes {
         for &h in &heuristics {
             let built = build_tree(scene, &args.tree.config(h)?)?;
-            let quantized = quantized_for(
-                &kernels,
-                &built.flat,
-                &format!("{} {}", scene.name, h.name()),
-            )?;
-            let tree =
-                DeviceTree::upload_quantized(&gpu, h.name(), &built.flat, quantized.as_ref())?;
+            // With the quantized nodes where any kernel timed reads them.
+            let reads = kernels
+                .iter()
+                .copied()
+                .find(|k| k.quantized())
+                .unwrap_or(kernels[0]);
+            let what = format!("{} {}", scene.name, h.name());
+            let (tree, _) = upload_binary(&gpu, reads, h.name(), &built.flat, &what)?;
             // Each frame's primary rays and their hits on this tree (CPU reference), once for
             // every distribution spawned from them.
             let flight = args.paired.flight(scene, &built.flat, (width, height));

@@ -225,13 +225,9 @@ fn primary_pass(
     let tree = match &kernels.wide {
         None => {
             let what = format!("scene `{}`, {name} tree", scene.name);
-            let q = crate::cli::common::quantized_for(&[kernels.kernel], &built.flat, &what)?;
-            RenderTree::Binary(DeviceTree::upload_quantized(
-                gpu,
-                name,
-                &built.flat,
-                q.as_ref(),
-            )?)
+            let (t, _) =
+                crate::cli::common::upload_binary(gpu, kernels.kernel, name, &built.flat, &what)?;
+            RenderTree::Binary(t)
         }
         Some((_, w)) => {
             let boxes = scene.boxes();

@@ -16,7 +16,7 @@ use crate::agreement::{compare, compare_with_oracle, Agreement, DEFAULT_REL_TOL}
 use crate::bvh::Heuristic;
 use crate::constants::NO_HIT;
 use crate::frame::{self, FrameSpec};
-use crate::gpu::trace::{DeviceTree, KernelChoice, Query, RayBatch, Tracer};
+use crate::gpu::trace::{KernelChoice, Query, RayBatch, Tracer};
 use crate::gpu::wide::{WideTracer, WideVariant};
 use crate::layout::GpuHit;
 use crate::rays::{self, RayKind};
@@ -302,12 +302,13 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             tree_file.as_ref(),
         ));
         // A quantized kernel traverses the decoded boxes: its CPU reference does too.
-        let quantized = crate::cli::common::quantized_for(
-            &[kernel],
+        let (tree, quantized) = crate::cli::common::upload_binary(
+            &gpu,
+            kernel,
+            h.name(),
             &built.flat,
             &format!("scene `{}`, {h} tree", scene.name),
         )?;
-        let tree = DeviceTree::upload_quantized(&gpu, h.name(), &built.flat, quantized.as_ref())?;
         let reference = quantized.as_ref().map_or(&built.flat, |q| &q.decoded);
         println!("  {:>5} tree on the device: {}", h.name(), tree.describe());
         let tris = triangles_of(&built.flat);

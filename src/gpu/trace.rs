@@ -324,14 +324,16 @@ pub(crate) fn split_variant_name(name: &str) -> String {
 
 /// A tree's node and triangle arrays uploaded, both unsplit (the plain kernels) when each fits
 /// one descriptor, else both split at the device's chunk size (the `_split` kernels read both
-/// arrays by chunk); `what` names the node array in messages ("nodes", "wide nodes", …). Errors
-/// (an empty array, too many chunks) before any upload.
+/// arrays by chunk); `what` names the node array in messages ("nodes", "wide nodes", …);
+/// `split` splits them whatever their size (another array of the tree needs the split kernels).
+/// Errors (an empty array, too many chunks) before any upload.
 pub(super) fn upload_tree_arrays<N: bytemuck::Pod>(
     gpu: &Gpu,
     name: &str,
     what: &str,
     nodes: &[N],
     triangles: &[GpuTriangle],
+    split: bool,
 ) -> Result<(Chunked, Chunked)> {
     if nodes.is_empty() || triangles.is_empty() {
         return Err(Error::Invalid(format!(
@@ -344,7 +346,7 @@ pub(super) fn upload_tree_arrays<N: bytemuck::Pod>(
         std::mem::size_of::<GpuTriangle>() as u64,
     );
     let (n, t) = (nodes.len() as u64, triangles.len() as u64);
-    let split = n * node_bytes > limit.0 || t * tri_bytes > limit.0;
+    let split = split || n * node_bytes > limit.0 || t * tri_bytes > limit.0;
     let np = ChunkPlan::new(&format!("{name} nodes"), n, node_bytes, limit, split)?;
     let tp = ChunkPlan::new(&format!("{name} triangles"), t, tri_bytes, limit, split)?;
     Ok((
@@ -386,46 +388,45 @@ pub struct DeviceTree {
 impl DeviceTree {
     /// Upload `tree` (once per tree). Only positions and primitive ids travel: what the kernels read.
     pub fn upload(gpu: &Gpu, name: &str, tree: &FlatBvh) -> Result<Self> {
-        let (nodes, triangles) =
-            upload_tree_arrays(gpu, name, "nodes", &tree.nodes, &tree.triangles)?;
-        Ok(Self {
-            nodes,
-            qnodes: None,
-            triangles,
-            node_count: tree.nodes.len() as u32,
-            triangle_count: tree.triangles.len() as u32,
-        })
+        Self::upload_quantized(gpu, name, tree, None)
     }
 
     /// [`DeviceTree::upload`] with the quantized nodes of `tree` ([`crate::qbvh::quantize`]) for
-    /// the quantized kernels; `quantized` is `None` for a tree they will not trace.
+    /// the quantized kernels; `quantized` is `None` for a tree they will not trace. All three
+    /// arrays are split into chunks where any of them exceeds a descriptor.
     pub fn upload_quantized(
         gpu: &Gpu,
         name: &str,
         tree: &FlatBvh,
         quantized: Option<&crate::qbvh::QuantizedBvh>,
     ) -> Result<Self> {
-        let mut t = Self::upload(gpu, name, tree)?;
-        if let Some(q) = quantized {
-            let limit = (gpu.device.chunk_bytes, gpu.device.chunk_limit_name());
-            let bytes = std::mem::size_of::<crate::qbvh::GpuQSlot>() as u64;
-            let n = q.slots.len() as u64;
-            let split = t.is_split() || n * bytes > limit.0;
-            if split && !t.is_split() {
-                return Err(Error::Invalid(format!(
-                    "tree {name:?}: its {n} quantized slots exceed one descriptor ({}) where its other arrays do not; trace it with a kernel that is not quantized",
-                    limit.1
-                )));
-            }
-            let plan = ChunkPlan::new(&format!("{name} quantized nodes"), n, bytes, limit, split)?;
-            t.qnodes = Some(Chunked::upload(
-                gpu,
-                &format!("{name} quantized nodes"),
-                &q.slots,
-                plan,
-            )?);
-        }
-        Ok(t)
+        let limit = (gpu.device.chunk_bytes, gpu.device.chunk_limit_name());
+        let slot_bytes = std::mem::size_of::<crate::qbvh::GpuQSlot>() as u64;
+        let slots_too_large =
+            quantized.is_some_and(|q| q.slots.len() as u64 * slot_bytes > limit.0);
+        let (nodes, triangles) = upload_tree_arrays(
+            gpu,
+            name,
+            "nodes",
+            &tree.nodes,
+            &tree.triangles,
+            slots_too_large,
+        )?;
+        let split = nodes.is_split() || triangles.is_split();
+        let qnodes = quantized
+            .map(|q| {
+                let what = format!("{name} quantized nodes");
+                let plan = ChunkPlan::new(&what, q.slots.len() as u64, slot_bytes, limit, split)?;
+                Chunked::upload(gpu, &what, &q.slots, plan)
+            })
+            .transpose()?;
+        Ok(Self {
+            nodes,
+            qnodes,
+            triangles,
+            node_count: tree.nodes.len() as u32,
+            triangle_count: tree.triangles.len() as u32,
+        })
     }
 }
 

@@ -38,8 +38,14 @@ impl DeviceWideTree {
                 tree.width
             )));
         }
-        let (nodes, triangles) =
-            upload_tree_arrays(gpu, name, "wide nodes", &tree.gpu_slots(), &tree.triangles)?;
+        let (nodes, triangles) = upload_tree_arrays(
+            gpu,
+            name,
+            "wide nodes",
+            &tree.gpu_slots(),
+            &tree.triangles,
+            false,
+        )?;
         Ok(Self {
             nodes,
             triangles,
@@ -51,7 +57,7 @@ impl DeviceWideTree {
     /// Upload a compressed 8-wide tree (once per tree).
     pub fn upload_compressed(gpu: &Gpu, name: &str, tree: &CwBvh) -> Result<Self> {
         let (nodes, triangles) =
-            upload_tree_arrays(gpu, name, "cw nodes", &tree.nodes, &tree.triangles)?;
+            upload_tree_arrays(gpu, name, "cw nodes", &tree.nodes, &tree.triangles, false)?;
         Ok(Self {
             nodes,
             triangles,
