@@ -9,7 +9,7 @@
 #   test-*    each GPU test executable, under validation (the tests enable it themselves)
 #   validate  siroh validate sibenik --validation
 #   bench     siroh bench sibenik conference, every ray distribution
-#   kernels   siroh kernels sibenik conference (every traversal loop against if-if), where present
+#   kernels   siroh kernels sibenik conference (every traversal loop and the quantized kernels against if-if), where present
 #   wide      siroh wide sibenik conference (binary against 4-, 8-wide and compressed 8-wide trees), where present
 #   render    siroh render sibenik to EXR + PNG
 # At most 8 files land in the output folder ($OUT when set, else ./gpu-out): run.log (this transcript),

@@ -40,7 +40,15 @@ fn validate(scene: &str, extra: &[&str]) {
 fn gpu_equals_cpu_on_room_and_cornell() {
     validate("room", &[]);
     validate("cornell", &[]);
-    for kernel in ["while-while", "speculative", "persistent", "watertight"] {
+    for kernel in [
+        "while-while",
+        "speculative",
+        "persistent",
+        "watertight",
+        "quantized",
+        "quantized-while-while",
+        "quantized-persistent",
+    ] {
         validate("room", &["--kernel", kernel, "--size", "64x64"]);
     }
     // Möller–Trumbore against the CPU's Möller–Trumbore (it was checked against the watertight
@@ -890,7 +898,11 @@ fn split_arrays_through_validate_and_bench() {
         }
         c.output().expect("run siroh")
     };
-    for width in ["2", "8c"] {
+    for (width, kernel) in [
+        ("2", "watertight"),
+        ("2", "quantized-persistent"),
+        ("8c", "watertight"),
+    ] {
         let out = ok(&run(&[
             "validate",
             "room",
@@ -899,6 +911,8 @@ fn split_arrays_through_validate_and_bench() {
             "32x32",
             "--width",
             width,
+            "--kernel",
+            kernel,
         ]));
         assert!(out.contains("all distributions agree"), "{out}");
         let split = out
@@ -907,7 +921,13 @@ fn split_arrays_through_validate_and_bench() {
             .count();
         // Both heuristics' binary trees, and at 8c their compressed trees too.
         let want = if width == "2" { 2 } else { 4 };
-        assert_eq!(split, want, "every tree split at width {width}:\n{out}");
+        assert_eq!(
+            split, want,
+            "every tree split at width {width}, {kernel}:\n{out}"
+        );
+        if kernel.starts_with("quantized") {
+            assert_eq!(out.matches("quantized nodes").count(), 2, "{out}");
+        }
     }
     let out = ok(&run(&[
         "bench",

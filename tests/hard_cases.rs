@@ -89,7 +89,8 @@ fn watertight_builds(gpu: &Gpu) -> Vec<(bool, TriTest)> {
 }
 
 /// Closest hits of `rays` through `tracer`'s watertight kernel, asserted equal per ray to the CPU
-/// reference with triangle test `test`.
+/// reference with triangle test `test`. With the f32 test, the quantized kernel (`--kernel
+/// quantized`, its boxes rounded outwards) is asserted to give the same hits on the same tree.
 fn gpu_equals_cpu(
     what: &str,
     gpu: &Gpu,
@@ -107,6 +108,26 @@ fn gpu_equals_cpu(
         test,
     ));
     assert_same(what, &hits, &cpu);
+    if test == TriTest::Watertight {
+        let q = siroh::gpu::trace::KernelChoice::Quantized
+            .variant(siroh::gpu::trace::Query::Closest, false);
+        let qtracer = Tracer::with_fp64(gpu, &[q], 2, false).unwrap();
+        let quantized = siroh::qbvh::quantize(tree).unwrap();
+        let dev = DeviceTree::upload_quantized(gpu, "hard case", tree, Some(&quantized)).unwrap();
+        let mut batch = RayBatch::new(gpu, rays.len() as u32).unwrap();
+        batch.upload(gpu, &rays::to_gpu(rays)).unwrap();
+        let set = qtracer.bind(&dev, &batch).unwrap();
+        let (_, status) = qtracer.trace(gpu, &set, &batch, q).unwrap();
+        assert_eq!(status.overflowed, 0, "{what} quantized: {status:?}");
+        let qhits = batch.hits(gpu).unwrap();
+        for (i, (a, b)) in qhits.iter().zip(&hits).enumerate() {
+            assert_eq!(
+                (a.prim_id, a.t.to_bits()),
+                (b.prim_id, b.t.to_bits()),
+                "{what} quantized kernel ray {i}"
+            );
+        }
+    }
     hits
 }
 

@@ -20,7 +20,10 @@ pub struct KernelsArgs {
     /// Scenes (default: sibenik and conference where their meshes are found, else the built-ins).
     pub scenes: Vec<String>,
     /// Kernels timed against the first (comma-separated `--kernel` names).
-    #[arg(long, default_value = "watertight,while-while,speculative,persistent")]
+    #[arg(
+        long,
+        default_value = "watertight,while-while,speculative,persistent,quantized,quantized-persistent"
+    )]
     pub kernels: String,
     #[command(flatten)]
     pub paired: PairedOpts,
