@@ -37,7 +37,7 @@
 // Ordered); speculative is trace::Traversal::Speculative. One invocation per ray, except persistent.
 //
 // QUANTIZED reads the tree as 32-byte slots (src/qbvh.rs): each inner node's two child boxes as
-// 8-bit offsets in its own frame (a scale 2^e (4 + k) / 4 per axis), rounded outwards, the children in consecutive slots, a leaf
+// 8-bit offsets in its own frame, rounded outwards, the children in consecutive slots, a leaf
 // child's slot holding its (first triangle, count); two 16-byte words per inner node instead of
 // four, and one more word per leaf. The same loops; the CPU reference traverses the tree with the
 // decoded boxes (qbvh::QuantizedBvh::decoded), so nodes and triangles per ray match it exactly.
@@ -143,7 +143,7 @@ void fetch_qwords(uint s, out vec4 w0, out vec4 w1) {
 vec4 fetch_qword0(uint s) { return nodes[2u * s]; }
 void fetch_qwords(uint s, out vec4 w0, out vec4 w1) { w0 = nodes[2u * s]; w1 = nodes[2u * s + 1u]; }
 #endif
-// The node of slot s as the exact layout's Node: decoded boxes (o + q * scale, the product exact),
+// The node of slot s as the exact layout's Node: decoded boxes (o + q * 2^e, the product exact),
 // links to the child slots (LEAF_BIT on leaf records), counts 0 (a leaf's is in its record).
 Node fetch_qnode(uint s) {
     vec4 w0, w1;
@@ -155,11 +155,9 @@ Node fetch_qnode(uint s) {
     n.rlink = (first + 1u) | ((base & 0x40000000u) != 0u ? LEAF_BIT : 0u);
     n.lcount = 0u;
     n.rcount = 0u;
-    // Per axis 2^e (exponent byte) times (4 + k) / 4 (2-bit quarter step): exact (qbvh::scale).
     uint e = floatBitsToUint(w1.x);
-    vec3 steps = vec3(uvec3(4u + ((e >> 24) & 3u), 4u + ((e >> 26) & 3u), 4u + ((e >> 28) & 3u))) * 0.25;
-    precise vec3 sc = vec3(uintBitsToFloat((e & 0xFFu) << 23), uintBitsToFloat(((e >> 8) & 0xFFu) << 23),
-                           uintBitsToFloat(((e >> 16) & 0xFFu) << 23)) * steps;
+    vec3 sc = vec3(uintBitsToFloat((e & 0xFFu) << 23), uintBitsToFloat(((e >> 8) & 0xFFu) << 23),
+                   uintBitsToFloat(((e >> 16) & 0xFFu) << 23));
     uvec3 q = floatBitsToUint(w1.yzw);
     vec3 llo = vec3(uvec3(q.x & 0xFFu, (q.x >> 8) & 0xFFu, (q.x >> 16) & 0xFFu));
     vec3 lhi = vec3(uvec3(q.x >> 24, q.y & 0xFFu, (q.y >> 8) & 0xFFu));

@@ -283,7 +283,7 @@ fn assign_slots(node: Aabb, children: &[(Aabb, SrcKind)]) -> [Option<usize>; CW_
 /// Per-axis exponent and quantized corners of `children` in the frame of `node`, or None when an
 /// axis cannot be quantized (non-finite bounds).
 #[allow(clippy::type_complexity)]
-fn quantize(node: Aabb, boxes: &[Aabb]) -> Option<([u8; 3], Vec<[[u8; 2]; 3]>)> {
+pub(crate) fn quantize(node: Aabb, boxes: &[Aabb]) -> Option<([u8; 3], Vec<[[u8; 2]; 3]>)> {
     let p = node.min;
     let mut exp = [0u8; 3];
     let mut q = vec![[[0u8; 2]; 3]; boxes.len()];

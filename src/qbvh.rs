@@ -2,11 +2,10 @@
 //! QUANTIZED): the same tree as [`FlatBvh`], each inner node in 32 bytes instead of 64, so that a
 //! traversal step reads two 16-byte words instead of four.
 //!
-//! A node holds its own box's lower corner `o` (f32), per axis a scale `s = 2^e·(4 + k)/4` (a
-//! biased exponent byte as in the compressed 8-wide nodes of [`crate::cwbvh`], and a quarter step
-//! k in 0..=3, which rounds the scale up to 1.25× instead of 2× above extent / 255) and its two
+//! A node holds its own box's lower corner `o` (f32), per axis a power-of-two scale `2^e` (the
+//! biased exponent byte, as in the compressed 8-wide nodes of [`crate::cwbvh`]) and its two
 //! children's boxes as 8-bit offsets in that frame, rounded outwards: a child's decoded box
-//! `o + q·s` (in f32, the product exact, exactly as the kernel computes it) contains its real box. The two children
+//! `o + q·2^e` (in f32, exactly as the kernel computes it) contains its real box. The two children
 //! sit in consecutive slots of the node array (`base`, `base + 1`); an inner child's slot is its
 //! node, a leaf child's slot a leaf record (first triangle, count). Slot 0 is the root.
 //!
@@ -14,7 +13,7 @@
 //!
 //! ```text
 //! inner: (o.x, o.y, o.z, base | left leaf << 31 | right leaf << 30)
-//!        (e.x | e.y << 8 | e.z << 16 | (k.x | k.y << 2 | k.z << 4) << 24, q0, q1, q2)
+//!        (e.x | e.y << 8 | e.z << 16, q0, q1, q2)
 //!        q0..q2: bytes left lo x y z, left hi x y z, right lo x y z, right hi x y z
 //! leaf:  (first triangle, count, 0, 0) (0, 0, 0, 0)
 //! ```
@@ -27,6 +26,7 @@
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
 
+use crate::cwbvh::decode;
 use crate::geom::Aabb;
 use crate::layout::{Child, FlatBvh, GpuNode};
 
@@ -55,85 +55,11 @@ pub struct QuantizedBvh {
     pub decoded: FlatBvh,
 }
 
-/// One axis' scale: `2^(e − 127) · (4 + k) / 4` for the biased exponent byte `e` (1..=254) and
-/// the quarter step `k` (0..=3). Every factor is exact in f32, and so is the product (at most 3
-/// significant bits, a normal number).
-#[inline]
-pub fn scale(e: u8, k: u8) -> f32 {
-    f32::from_bits(u32::from(e) << 23) * (f32::from(4 + k) * 0.25)
-}
-
-/// One decoded bound: `o + q·scale`, the product exact (8 × 3 significant bits), one rounding:
-/// what the kernel computes.
-#[inline]
-pub fn decode(o: f32, e: u8, k: u8, q: u8) -> f32 {
-    o + f32::from(q) * scale(e, k)
-}
-
 /// The decoded box of one child: axis `a` from bytes `q[a]` (lo) and `q[3 + a]` (hi).
-fn decode_box(o: [f32; 3], e: [u8; 3], k: [u8; 3], q: &[u8; 6]) -> Aabb {
-    let lo: [f32; 3] = std::array::from_fn(|a| decode(o[a], e[a], k[a], q[a]));
-    let hi: [f32; 3] = std::array::from_fn(|a| decode(o[a], e[a], k[a], q[3 + a]));
+fn decode_box(o: [f32; 3], e: [u8; 3], q: &[u8; 6]) -> Aabb {
+    let lo: [f32; 3] = std::array::from_fn(|a| decode(o[a], e[a], q[a]));
+    let hi: [f32; 3] = std::array::from_fn(|a| decode(o[a], e[a], q[3 + a]));
     Aabb::new(Vec3::from(lo), Vec3::from(hi))
-}
-
-/// The least scale (exponent byte, quarter step) of axis `a` at which every box of `boxes`
-/// quantizes outwards in the frame starting at `o` (the boxes' union's lower corner), with the
-/// boxes' (lo, hi) bytes; `None` when none does (non-finite bounds).
-#[allow(clippy::type_complexity)]
-fn quantize_axis(o: f32, hi_all: f32, boxes: &[Aabb], a: usize) -> Option<(u8, u8, Vec<[u8; 2]>)> {
-    let extent = f64::from(hi_all) - f64::from(o);
-    if !extent.is_finite() || extent < 0.0 {
-        return None;
-    }
-    // The power of two at or below extent / 255 (or the least normal one), then steps up.
-    let mut e: i32 = if extent > 0.0 {
-        ((extent / 255.0).log2().floor() as i32).clamp(-126, 127)
-    } else {
-        -126
-    };
-    let mut k = 0u8;
-    loop {
-        let (eb, sc) = ((e + 127) as u8, f64::from(scale((e + 127) as u8, k)));
-        if 255.0 * sc >= extent {
-            let fit = boxes
-                .iter()
-                .map(|b| {
-                    let (lo, hi) = (b.min[a], b.max[a]);
-                    let mut ql = ((f64::from(lo) - f64::from(o)) / sc)
-                        .floor()
-                        .clamp(0.0, 255.0) as u8;
-                    while ql > 0 && decode(o, eb, k, ql) > lo {
-                        ql -= 1;
-                    }
-                    while ql < 255 && decode(o, eb, k, ql + 1) <= lo {
-                        ql += 1;
-                    }
-                    let mut qh = ((f64::from(hi) - f64::from(o)) / sc)
-                        .ceil()
-                        .clamp(0.0, 255.0) as u8;
-                    while qh < 255 && decode(o, eb, k, qh) < hi {
-                        qh += 1;
-                    }
-                    while qh > 0 && decode(o, eb, k, qh - 1) >= hi {
-                        qh -= 1;
-                    }
-                    (decode(o, eb, k, ql) <= lo && decode(o, eb, k, qh) >= hi).then_some([ql, qh])
-                })
-                .collect::<Option<Vec<_>>>();
-            if let Some(q) = fit {
-                return Some((eb, k, q));
-            }
-        }
-        // The next scale up.
-        if k < 3 {
-            k += 1;
-        } else if e < 127 {
-            (e, k) = (e + 1, 0);
-        } else {
-            return None;
-        }
-    }
 }
 
 /// Whether `b` is the empty box of an absent child (see [`GpuNode`]).
@@ -167,17 +93,9 @@ pub fn quantize(tree: &FlatBvh) -> Result<QuantizedBvh, String> {
         if live.is_empty() {
             return Err(format!("node {i} has no child with a box"));
         }
+        let (exp, q) = crate::cwbvh::quantize(frame, &live)
+            .ok_or_else(|| format!("node {i}: its children's boxes cannot be quantized"))?;
         let o = frame.min.to_array();
-        let (mut exp, mut step) = ([0u8; 3], [0u8; 3]);
-        let mut q = vec![[[0u8; 2]; 3]; live.len()];
-        for a in 0..3 {
-            let (e, k, qa) = quantize_axis(o[a], frame.max[a], &live, a)
-                .ok_or_else(|| format!("node {i}: its children's boxes cannot be quantized"))?;
-            (exp[a], step[a]) = (e, k);
-            for (j, b) in qa.into_iter().enumerate() {
-                q[j][a] = b;
-            }
-        }
         // Per child: bytes lo x y z, hi x y z; an absent child lo 255, hi 0 on every axis.
         let mut bytes = [[255u8, 255, 255, 0, 0, 0]; 2];
         let mut k = 0;
@@ -212,18 +130,12 @@ pub fn quantize(tree: &FlatBvh) -> Result<QuantizedBvh, String> {
             o[1].to_bits(),
             o[2].to_bits(),
             base | flags,
-            u32::from(exp[0])
-                | u32::from(exp[1]) << 8
-                | u32::from(exp[2]) << 16
-                | u32::from(step[0] | step[1] << 2 | step[2] << 4) << 24,
+            u32::from(exp[0]) | u32::from(exp[1]) << 8 | u32::from(exp[2]) << 16,
             word(0),
             word(1),
             word(2),
         ];
-        let (l, r) = (
-            decode_box(o, exp, step, &bytes[0]),
-            decode_box(o, exp, step, &bytes[1]),
-        );
+        let (l, r) = (decode_box(o, exp, &bytes[0]), decode_box(o, exp, &bytes[1]));
         let d = &mut decoded.nodes[i as usize];
         *d = GpuNode {
             left_min: l.min.to_array(),
@@ -308,45 +220,6 @@ mod tests {
             }
             assert_eq!(seen, flat.nodes.len());
         }
-    }
-
-    /// Each axis' scale is the least step of the 2^e·(4 + k)/4 ladder that covers the frame's
-    /// extent in 255 steps (the quarter steps used), and every box is rounded outwards.
-    #[test]
-    fn scales_are_the_least_that_fit() {
-        let mut s = 7u64;
-        let mut stepped = 0;
-        for _ in 0..2000 {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            let o = ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 1e4;
-            let len = f32::powf(10.0, ((s >> 20) & 0xFFF) as f32 / 4096.0 * 12.0 - 6.0);
-            let (lo, hi) = (o, o + len);
-            let kid = Aabb::new(Vec3::splat(lo + len * 0.3), Vec3::splat(hi));
-            let frame = Aabb::new(Vec3::splat(lo), Vec3::splat(hi));
-            let (e, k, q) = quantize_axis(lo, hi, &[frame, kid], 0).unwrap();
-            let extent = f64::from(hi) - f64::from(lo);
-            assert!(
-                255.0 * f64::from(scale(e, k)) >= extent,
-                "{lo} {hi}: {e} {k}"
-            );
-            let below = match (e, k) {
-                (_, k) if k > 0 => scale(e, k - 1),
-                (1, 0) => 0.0,
-                _ => scale(e - 1, 3),
-            };
-            // (A box of zero extent gets the least scale.)
-            assert!(
-                255.0 * f64::from(below) < extent || (extent == 0.0 && (e, k) == (1, 0)),
-                "{lo} {hi}: {e} {k} not the least"
-            );
-            for (b, [ql, qh]) in [frame, kid].iter().zip(q) {
-                assert!(decode(lo, e, k, ql) <= b.min.x && decode(lo, e, k, qh) >= b.max.x);
-            }
-            stepped += usize::from(k > 0);
-        }
-        assert!(stepped > 1000, "{stepped} of 2000 use a quarter step");
     }
 
     #[test]
