@@ -38,9 +38,10 @@
 //
 // QUANTIZED reads the tree as 32-byte slots (src/qbvh.rs): each inner node's two child boxes as
 // 8-bit offsets in its own frame, rounded outwards, the children in consecutive slots, a leaf
-// child's slot holding its (first triangle, count); two 16-byte words per inner node instead of
-// four, and one more word per leaf. The same loops; the CPU reference traverses the tree with the
-// decoded boxes (qbvh::QuantizedBvh::decoded), so nodes and triangles per ray match it exactly.
+// child's slot holding its (first triangle, count) and its exact box, tested before its triangles;
+// two 16-byte words per inner node instead of four, and two more per leaf. The same loops; the
+// CPU reference (qbvh::QuantizedBvh::reference) traverses the tree with the decoded boxes and
+// enters leaves through their exact boxes, so nodes and triangles per ray match it exactly.
 //
 // Closest hit (default) returns (t, prim_id, u, v) with ties at equal t broken towards the lower
 // primitive id, so the result does not depend on traversal order. ANY_HIT returns at the first hit
@@ -122,25 +123,16 @@ layout(push_constant) uniform Push { uint ray_count; } pc;
 #include "split.glsl"
 
 #ifdef QUANTIZED
-// Slot s's first word, and both (src/qbvh.rs); with SPLIT through the node chunks (32-byte
+// Slot s's two words (src/qbvh.rs); with SPLIT through the node chunks (32-byte
 // elements: the host specializes NODE_CHUNK_SHIFT for them).
 #ifdef SPLIT
-#define SPLIT_QWORD0(a) w0 = a[j];
 #define SPLIT_QWORDS(a) w0 = a[j]; w1 = a[j + 1u];
-vec4 fetch_qword0(uint s) {
-    uint c = s >> NODE_CHUNK_SHIFT;
-    uint j = 2u * (s & ((1u << NODE_CHUNK_SHIFT) - 1u));
-    vec4 w0;
-    SWITCH_NODES(c, SPLIT_QWORD0)
-    return w0;
-}
 void fetch_qwords(uint s, out vec4 w0, out vec4 w1) {
     uint c = s >> NODE_CHUNK_SHIFT;
     uint j = 2u * (s & ((1u << NODE_CHUNK_SHIFT) - 1u));
     SWITCH_NODES(c, SPLIT_QWORDS)
 }
 #else
-vec4 fetch_qword0(uint s) { return nodes[2u * s]; }
 void fetch_qwords(uint s, out vec4 w0, out vec4 w1) { w0 = nodes[2u * s]; w1 = nodes[2u * s + 1u]; }
 #endif
 // The node of slot s as the exact layout's Node: decoded boxes (o + q * 2^e, the product exact),
@@ -172,11 +164,15 @@ Node fetch_qnode(uint s) {
 }
 #undef FETCH_NODE
 #define FETCH_NODE(n, i) Node n = fetch_qnode(i)
-// A leaf link's triangles: from its record.
+// A leaf link's triangles: from its record, none where the ray misses the leaf's exact box
+// (within the best hit; the record's second word and rec.zw hold it).
 #define LEAF_RANGE(leaf_link, leaf_count)                                                      \
-    vec4 rec = fetch_qword0((leaf_link) & ~LEAF_BIT);                                          \
+    vec4 rec, rec1;                                                                            \
+    fetch_qwords((leaf_link) & ~LEAF_BIT, rec, rec1);                                          \
     uint first = floatBitsToUint(rec.x);                                                       \
-    uint lcount = floatBitsToUint(rec.y);
+    float tleaf;                                                                               \
+    uint lcount = slab_hit(p, vec3(rec.zw, rec1.x), rec1.yzw, r.tmin, best_t, tleaf)           \
+        ? floatBitsToUint(rec.y) : 0u;
 #else
 #define LEAF_RANGE(leaf_link, leaf_count)                                                      \
     uint first = (leaf_link) & ~LEAF_BIT;                                                      \

@@ -15,8 +15,13 @@
 //! inner: (o.x, o.y, o.z, base | left leaf << 31 | right leaf << 30)
 //!        (e.x | e.y << 8 | e.z << 16, q0, q1, q2)
 //!        q0..q2: bytes left lo x y z, left hi x y z, right lo x y z, right hi x y z
-//! leaf:  (first triangle, count, 0, 0) (0, 0, 0, 0)
+//! leaf:  (first triangle, count, lo.x, lo.y) (lo.z, hi.x, hi.y, hi.z)
 //! ```
+//!
+//! A leaf's slot holds its exact box, which the kernels test (within the best hit) before its
+//! triangles: the rounded boxes of leaves around a secondary ray's origin would otherwise let it
+//! test their triangles (Conference shadow rays: 4.54 triangles per ray with rounded leaf boxes,
+//! 2.66 with exact ones, as on the exact tree).
 //!
 //! The boxes grow by at most 1/255 of the node's extent per side, so a ray may visit a few more
 //! nodes than on the exact tree; [`QuantizedBvh::decoded`] is the exact-layout tree with the
@@ -53,6 +58,30 @@ pub struct QuantizedBvh {
     /// The input tree (same nodes, links and triangles) with every child box replaced by its
     /// decoded box: what the quantized kernels traverse.
     pub decoded: FlatBvh,
+    /// Per triangle index, the exact box of the leaf that starts there (empty elsewhere): what
+    /// the kernels test a leaf against before its triangles.
+    pub leaf_boxes: Vec<crate::trace::LeafBox>,
+}
+
+impl QuantizedBvh {
+    /// The CPU reference of the quantized kernels: the decoded tree, leaves entered through
+    /// their exact boxes (the same nodes visited, triangles tested and hits, ray by ray).
+    pub fn reference(
+        &self,
+        rays: &[crate::geom::Ray],
+        any_hit: bool,
+        traversal: crate::trace::Traversal,
+        test: crate::trace::TriTest,
+    ) -> Vec<crate::trace::TraceResult> {
+        crate::trace::trace_all_leaf_boxes(
+            &self.decoded,
+            Some(&self.leaf_boxes),
+            rays,
+            any_hit,
+            traversal,
+            test,
+        )
+    }
 }
 
 /// The decoded box of one child: axis `a` from bytes `q[a]` (lo) and `q[3 + a]` (hi).
@@ -82,6 +111,8 @@ pub fn quantize(tree: &FlatBvh) -> Result<QuantizedBvh, String> {
     }
     let mut slots = vec![GpuQSlot::zeroed(); slots_needed as usize];
     let mut decoded = tree.clone();
+    let empty = (Aabb::EMPTY.min.to_array(), Aabb::EMPTY.max.to_array());
+    let mut leaf_boxes = vec![empty; tree.triangles.len()];
     // Breadth first: (inner node index, its slot).
     let mut queue = std::collections::VecDeque::from([(0u32, 0u32)]);
     let mut next = 1u32;
@@ -117,8 +148,21 @@ pub fn quantize(tree: &FlatBvh) -> Result<QuantizedBvh, String> {
                 Child::Inner(j) => queue.push_back((j, s)),
                 Child::Leaf { first, count } => {
                     flags |= if c == 0 { LEFT_LEAF } else { RIGHT_LEAF };
-                    slots[s as usize].w[0] = first;
-                    slots[s as usize].w[1] = count;
+                    let (lo, hi) = (boxes[c].min.to_array(), boxes[c].max.to_array());
+                    let f = |v: f32| v.to_bits();
+                    slots[s as usize].w = [
+                        first,
+                        count,
+                        f(lo[0]),
+                        f(lo[1]),
+                        f(lo[2]),
+                        f(hi[0]),
+                        f(hi[1]),
+                        f(hi[2]),
+                    ];
+                    if count > 0 {
+                        leaf_boxes[first as usize] = (lo, hi);
+                    }
                 }
             }
         }
@@ -146,7 +190,11 @@ pub fn quantize(tree: &FlatBvh) -> Result<QuantizedBvh, String> {
         };
     }
     debug_assert_eq!(next as usize, slots.len());
-    Ok(QuantizedBvh { slots, decoded })
+    Ok(QuantizedBvh {
+        slots,
+        decoded,
+        leaf_boxes,
+    })
 }
 
 #[cfg(test)]
@@ -158,6 +206,14 @@ mod tests {
         let boxes: Vec<Aabb> = tris.iter().map(|t| t.bounds()).collect();
         let bvh = crate::bvh::build(&boxes, &crate::bvh::BuildConfig::default()).unwrap();
         bvh.flatten(tris)
+    }
+
+    fn exact_of(n: &GpuNode, c: usize) -> Aabb {
+        if c == 0 {
+            n.left_box()
+        } else {
+            n.right_box()
+        }
     }
 
     fn soup(n: usize, seed: u64) -> Vec<Triangle> {
@@ -213,7 +269,16 @@ mod tests {
                         }
                         Child::Leaf { first, count } => {
                             assert!(leaf);
-                            assert_eq!(&qb.slots[cs as usize].w[..2], &[first, count]);
+                            let w = &qb.slots[cs as usize].w;
+                            assert_eq!(&w[..2], &[first, count]);
+                            let b = exact_of(n, c);
+                            let bits = |v: Vec3| v.to_array().map(f32::to_bits);
+                            assert_eq!(&w[2..5], &bits(b.min));
+                            assert_eq!(&w[5..8], &bits(b.max));
+                            if count > 0 {
+                                let lb = qb.leaf_boxes[first as usize];
+                                assert_eq!((lb.0, lb.1), (b.min.to_array(), b.max.to_array()));
+                            }
                         }
                     }
                 }

@@ -183,17 +183,27 @@ fn every_traversal_loop_equals_its_cpu_reference() {
                 ..Default::default()
             };
             let flat = build_triangles(&tris, &cfg).unwrap().flatten(&tris);
-            let decoded = siroh::qbvh::quantize(&flat).unwrap().decoded;
+            let quantized = siroh::qbvh::quantize(&flat).unwrap();
             let exact_cpu = trace_all_with(&flat, &rays, false, siroh::trace::Traversal::Ordered);
             for k in kernels {
                 for q in [Query::Closest, Query::Any] {
                     let any = q == Query::Any;
                     let what = format!("{heuristic} {k} {q:?}");
-                    let reference = if k.quantized() { &decoded } else { &flat };
-                    let cpu = trace_all_with(reference, &rays, any, k.traversal().reference());
+                    let traversal = k.traversal().reference();
+                    let cpu = if k.quantized() {
+                        quantized.reference(
+                            &rays,
+                            any,
+                            traversal,
+                            siroh::trace::TriTest::WatertightFp64,
+                        )
+                    } else {
+                        trace_all_with(&flat, &rays, any, traversal)
+                    };
                     if k.quantized() && !any {
                         // Conservative boxes: the exact tree's closest hits, at most a few more
-                        // nodes and triangles per ray, never fewer.
+                        // nodes per ray, never fewer; no more triangles than on the exact tree
+                        // plus what the extra nodes reach (leaves entered through exact boxes).
                         for (i, (c, e)) in cpu.iter().zip(&exact_cpu).enumerate() {
                             assert_eq!(
                                 (c.hit.prim_id, c.hit.t.to_bits()),
@@ -619,7 +629,7 @@ fn split_kernels_equal_the_unsplit_kernels_and_the_cpu() {
     let flat = build_triangles(&scene.triangles, &BuildConfig::default())
         .unwrap()
         .flatten(&scene.triangles);
-    let decoded = siroh::qbvh::quantize(&flat).unwrap().decoded;
+    let quantized = siroh::qbvh::quantize(&flat).unwrap();
     let rays = rays(&mut Lcg(4242), 6_001, &scene.bounds());
     let exact = common::validated(|gpu| siroh::gpu::rounding::probe_division(gpu).unwrap().exact());
     let mut checked = 0;
@@ -636,13 +646,12 @@ fn split_kernels_equal_the_unsplit_kernels_and_the_cpu() {
         } else {
             siroh::trace::Traversal::Ordered
         };
-        // The quantized kernels (`q` in the name) traverse the decoded boxes.
-        let reference = if name.split('_').any(|p| p == "q") {
-            &decoded
+        // The quantized kernels (`q` in the name) against their own reference.
+        let cpu = if name.split('_').any(|p| p == "q") {
+            quantized.reference(&rays, any, traversal, siroh::trace::TriTest::WatertightFp64)
         } else {
-            &flat
+            siroh::trace::trace_all_with(&flat, &rays, any, traversal)
         };
-        let cpu = siroh::trace::trace_all_with(reference, &rays, any, traversal);
         for (i, c) in cpu.iter().enumerate() {
             if any {
                 assert_eq!(

@@ -301,7 +301,7 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             &built.cfg,
             tree_file.as_ref(),
         ));
-        // A quantized kernel traverses the decoded boxes: its CPU reference does too.
+        // A quantized kernel's CPU reference traverses its decoded boxes (QuantizedBvh::reference).
         let (tree, quantized) = crate::cli::common::upload_binary(
             &gpu,
             kernel,
@@ -309,7 +309,6 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             &built.flat,
             &format!("scene `{}`, {h} tree", scene.name),
         )?;
-        let reference = quantized.as_ref().map_or(&built.flat, |q| &q.decoded);
         println!("  {:>5} tree on the device: {}", h.name(), tree.describe());
         let tris = triangles_of(&built.flat);
         let wide = match &wtracer {
@@ -382,7 +381,16 @@ pub fn run(args: &ValidateArgs) -> CliResult {
                     let (_, status) = tracer.trace(&gpu, &set, &batch, variants[pick])?;
                     (
                         status,
-                        trace_all_ref(reference, ray_set, kind.any_hit(), traversal, tri_test),
+                        match &quantized {
+                            Some(q) => q.reference(ray_set, kind.any_hit(), traversal, tri_test),
+                            None => trace_all_ref(
+                                &built.flat,
+                                ray_set,
+                                kind.any_hit(),
+                                traversal,
+                                tri_test,
+                            ),
+                        },
                     )
                 }
             };

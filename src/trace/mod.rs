@@ -127,6 +127,9 @@ pub enum Traversal {
 /// The state of one ray's traversal: the best hit so far, the stack, the counters.
 struct Walk<'a> {
     bvh: &'a FlatBvh,
+    /// Per first triangle, the exact box its leaf is tested against before its triangles (the
+    /// quantized kernels, [`crate::qbvh`]); `None`: no such test.
+    leaf_boxes: Option<&'a [LeafBox]>,
     ray: &'a Ray,
     prep: RayPrep,
     test: TriTest,
@@ -141,9 +144,16 @@ struct Walk<'a> {
 }
 
 impl<'a> Walk<'a> {
-    fn new(bvh: &'a FlatBvh, ray: &'a Ray, any_hit: bool, test: TriTest) -> Self {
+    fn new(
+        bvh: &'a FlatBvh,
+        leaf_boxes: Option<&'a [LeafBox]>,
+        ray: &'a Ray,
+        any_hit: bool,
+        test: TriTest,
+    ) -> Self {
         Walk {
             bvh,
+            leaf_boxes,
             ray,
             prep: RayPrep::new(ray),
             test,
@@ -200,8 +210,15 @@ impl<'a> Walk<'a> {
         }
     }
 
-    /// Step 4: test the leaf's triangles; true when an any-hit query is answered.
+    /// Step 4: test the leaf's triangles; true when an any-hit query is answered. With leaf
+    /// boxes, a leaf whose exact box the ray misses (within the best hit) tests none.
     fn leaf(&mut self, first: u32, count: u32) -> bool {
+        if let (Some(boxes), true) = (self.leaf_boxes, count > 0) {
+            let b = &boxes[first as usize];
+            if !self.prep.slab(&b.0, &b.1, self.ray.tmin, self.best_t).0 {
+                return false;
+            }
+        }
         for k in first..first + count {
             self.out.tris_tested += 1;
             let tri: &GpuTriangle = &self.bvh.triangles[k as usize];
@@ -300,8 +317,12 @@ impl<'a> Walk<'a> {
     }
 }
 
+/// A leaf's exact box (lower, upper corner) for [`trace_all_leaf_boxes`].
+pub type LeafBox = ([f32; 3], [f32; 3]);
+
 fn traverse(
     bvh: &FlatBvh,
+    leaf_boxes: Option<&[LeafBox]>,
     ray: &Ray,
     any_hit: bool,
     traversal: Traversal,
@@ -310,7 +331,7 @@ fn traverse(
     if !ray_is_valid(ray) || bvh.nodes.is_empty() {
         return TraceResult::MISS;
     }
-    let walk = Walk::new(bvh, ray, any_hit, test);
+    let walk = Walk::new(bvh, leaf_boxes, ray, any_hit, test);
     match traversal {
         Traversal::Ordered => walk.ordered(),
         Traversal::Speculative => walk.speculative(),
@@ -337,19 +358,47 @@ pub fn trace_all_ref(
     traversal: Traversal,
     test: TriTest,
 ) -> Vec<TraceResult> {
+    trace_all_leaf_boxes(bvh, None, rays, any_hit, traversal, test)
+}
+
+/// [`trace_all_ref`] where, with `leaf_boxes` (indexed by a leaf's first triangle), a leaf is
+/// entered only when the ray also meets its exact box within the best hit: the reference of the
+/// quantized kernels ([`crate::qbvh::QuantizedBvh::reference`]).
+pub fn trace_all_leaf_boxes(
+    bvh: &FlatBvh,
+    leaf_boxes: Option<&[LeafBox]>,
+    rays: &[Ray],
+    any_hit: bool,
+    traversal: Traversal,
+    test: TriTest,
+) -> Vec<TraceResult> {
     rays.par_iter()
-        .map(|r| traverse(bvh, r, any_hit, traversal, test))
+        .map(|r| traverse(bvh, leaf_boxes, r, any_hit, traversal, test))
         .collect()
 }
 
 /// Closest hit of `ray` in `bvh` (see the module docs for the algorithm and the tie-break).
 pub fn trace_closest(bvh: &FlatBvh, ray: &Ray) -> TraceResult {
-    traverse(bvh, ray, false, Traversal::Ordered, TriTest::WatertightFp64)
+    traverse(
+        bvh,
+        None,
+        ray,
+        false,
+        Traversal::Ordered,
+        TriTest::WatertightFp64,
+    )
 }
 
 /// Any hit of `ray` in `bvh` with t in `(tmin, tmax]`: stops at the first one found.
 pub fn trace_any(bvh: &FlatBvh, ray: &Ray) -> TraceResult {
-    traverse(bvh, ray, true, Traversal::Ordered, TriTest::WatertightFp64)
+    traverse(
+        bvh,
+        None,
+        ray,
+        true,
+        Traversal::Ordered,
+        TriTest::WatertightFp64,
+    )
 }
 
 /// [`trace_closest`] for every ray, in parallel (rayon), results in ray order.
