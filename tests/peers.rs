@@ -317,6 +317,8 @@ mod with_peers {
             "1",
             "--width",
             "4,8c",
+            "--kernel",
+            "quantized-persistent",
             "--validation",
             "--quiet",
             "--json",
@@ -334,6 +336,7 @@ mod with_peers {
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         let sc = &v["scenes"][0];
         assert_eq!(sc["scene"], "room");
+        assert_eq!(v["config"]["kernel"], "quantized-persistent");
         // 12 ours (6 greedy — SAH, SIROH and the fitted metric, binned and sweep — on one thread
         // and on all, 6 optimized on one: the full, fast and single efforts) + 3 obvhs presets ×
         // 2 + bvh × 2 + Embree's scene × 2 + Embree's builder API × 2; 17 binary trees, all valid.
@@ -450,8 +453,26 @@ mod with_peers {
             );
             assert!(n > 0 && bad * 1000 <= n, "{r}");
         }
+        // The quantized kernel (`--kernel quantized-persistent`) finds the exact tree's closest
+        // hits: no mismatch at all on the binary rows.
+        let binary: Vec<_> = sp
+            .iter()
+            .filter(|r| {
+                let v = r["variant"].as_str().unwrap();
+                v.starts_with("ours Vulkan") && !v.ends_with("-wide")
+            })
+            .collect();
+        assert_eq!(binary.len(), 6, "{sp:?}");
+        assert!(
+            binary.iter().all(|r| r["vs_reference"]["mismatches"] == 0),
+            "{binary:?}"
+        );
         let text = std::fs::read_to_string(&md).unwrap();
         assert!(text.contains("### Targets of issue 7"), "{text}");
+        assert!(
+            text.contains("binary kernel quantized-persistent (`--kernel`)"),
+            "{text}"
+        );
         assert!(text.contains("### Targets of issue 15"), "{text}");
         assert!(text.contains("Embree's builder API, 1 thread"), "{text}");
         assert!(text.contains("| EPO | ray-set cost |"), "{text}");
@@ -465,6 +486,8 @@ mod with_peers {
             &["compare", "room", "--rays", "shadow", "--no-gpu"][..],
             &["compare", "room", "--frames", "0"][..],
             &["compare", "room", "--width", "3", "--no-gpu"][..],
+            &["compare", "room", "--kernel", "persistent", "--no-gpu"][..],
+            &["compare", "room", "--kernel", "no-such-kernel"][..],
         ] {
             let out = siroh(args);
             assert!(!out.status.success(), "{args:?}");

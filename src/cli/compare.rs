@@ -61,6 +61,11 @@ mod with_peers {
         /// Skip our Vulkan kernel (CPU comparisons only).
         #[arg(long)]
         pub no_gpu: bool,
+        /// Our binary Vulkan kernel timed: watertight (if-if loop, default), watertight-fp64
+        /// (needs shaderFloat64), moller-trumbore, while-while, speculative, persistent,
+        /// quantized, quantized-while-while or quantized-persistent (as `siroh bench --kernel`).
+        #[arg(long, default_value = "watertight")]
+        pub kernel: crate::gpu::trace::KernelChoice,
         /// Also count the wide layouts of our sweep SAH and SIROH trees (4, 8, 8c: a list) by
         /// their CPU references: rows `ours sweep SAH 8c-wide` etc. in the counts table (nodes per
         /// ray count wide nodes); with a Vulkan device also time them by the wide kernels (speed
@@ -114,7 +119,7 @@ mod with_peers {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "Rays: {} frames of {}×{} per scene ({}); {} interleaved timing rounds, {} interleaved build rounds; all cores = {} threads. GPU: {}.\n",
+            "Rays: {} frames of {}×{} per scene ({}); {} interleaved timing rounds, {} interleaved build rounds; all cores = {} threads. GPU: {}{}.\n",
             cfg.frames,
             cfg.width,
             cfg.height,
@@ -122,7 +127,12 @@ mod with_peers {
             cfg.repeats,
             cfg.build_repeats,
             cfg.threads,
-            device.unwrap_or("not run")
+            device.unwrap_or("not run"),
+            if device.is_some() {
+                format!(", binary kernel {} (`--kernel`)", cfg.kernel)
+            } else {
+                String::new()
+            }
         );
         for r in results {
             let e = &r.embree;
@@ -488,9 +498,17 @@ mod with_peers {
             build_repeats: args.build_repeat,
             threads: rayon::current_num_threads(),
             widths: crate::cli::width::Width::parse_list(&args.width)?,
+            kernel: args.kernel,
         };
         if let Some(k) = cfg.rays.iter().find(|k| k.any_hit()) {
             return Err(format!("--rays {k}: compare traces closest hits only (primary, diffuse, interior, exterior)").into());
+        }
+        if args.no_gpu && cfg.kernel != crate::gpu::trace::KernelChoice::Watertight {
+            return Err(format!(
+                "--kernel {} with --no-gpu: no Vulkan kernel is timed",
+                cfg.kernel
+            )
+            .into());
         }
         if cfg!(debug_assertions) && !args.quiet {
             eprintln!("warning: a build with debug assertions (validation after every build): timings are not representative; use --release");
@@ -500,6 +518,15 @@ mod with_peers {
         } else {
             Some(args.gpu.open()?)
         };
+        if let Some(g) = &gpu {
+            if cfg.kernel.fp64() && !g.info().shader_float64 {
+                return Err(format!(
+                    "--kernel watertight-fp64 needs shaderFloat64, which {} lacks",
+                    g.info().name
+                )
+                .into());
+            }
+        }
         let device = gpu
             .as_ref()
             .map(|g| format!("{} ({})", g.info().name, g.info().driver));

@@ -21,7 +21,7 @@ use crate::cli::width::{WideTree, Width};
 use crate::constants::FLAG_STACK_OVERFLOW;
 use crate::frame::{self, FrameSpec};
 use crate::geom::{Aabb, Ray};
-use crate::gpu::trace::{DeviceTree, Query, RayBatch, Tracer, Variant};
+use crate::gpu::trace::{DeviceTree, KernelChoice, Query, RayBatch, Tracer};
 use crate::gpu::wide::{DeviceWideTree, WideTracer};
 use crate::gpu::Gpu;
 use crate::layout::{FlatBvh, GpuHit};
@@ -59,6 +59,9 @@ pub struct CompareConfig {
     /// `ours Vulkan sweep SAH 8c-wide` etc.).
     #[serde(default)]
     pub widths: Vec<Width>,
+    /// The binary Vulkan kernel timed (`--kernel`; the wide rows run their own kernels).
+    #[serde(default)]
+    pub kernel: KernelChoice,
 }
 
 /// One builder's build times (and, for binary trees built on one thread, the tree's quality).
@@ -607,19 +610,31 @@ pub fn run_scene(
 
     // ---- Speed, all cores, interleaved.
     let mut speed = Vec::new();
+    // `--kernel` (default: the f32 watertight if-if kernel on every device, what `siroh bench`
+    // times), closest hit, no counters.
+    let variant = cfg.kernel.variant(Query::Closest, false);
     let tracer = match gpu {
-        // The f32 watertight kernel on every device: what `siroh bench` times.
         Some(g) => Some(
-            Tracer::with_fp64(g, &[Variant::closest(false)], 2, false)
-                .map_err(|e| e.to_string())?,
+            Tracer::with_fp64(g, &[variant], 2, cfg.kernel.fp64()).map_err(|e| e.to_string())?,
         ),
         None => None,
     };
     let device_trees = match gpu {
-        Some(g) => vec![
-            DeviceTree::upload(g, &ref_name, reference).map_err(|e| e.to_string())?,
-            DeviceTree::upload(g, &siroh_name, siroh).map_err(|e| e.to_string())?,
-        ],
+        Some(g) => [(&ref_name, reference), (&siroh_name, siroh)]
+            .into_iter()
+            .map(|(name, flat)| {
+                // The quantized kernels read the tree's 32-byte nodes as well.
+                let q = if cfg.kernel.quantized() {
+                    Some(
+                        crate::qbvh::quantize(flat)
+                            .map_err(|e| format!("{name}: quantized nodes: {e}"))?,
+                    )
+                } else {
+                    None
+                };
+                DeviceTree::upload_quantized(g, name, flat, q.as_ref()).map_err(|e| e.to_string())
+            })
+            .collect::<Result<Vec<_>, String>>()?,
         None => Vec::new(),
     };
     // The wide kernels (closest hit, no counters; f32 as the binary tracer's) and every wide
@@ -734,7 +749,7 @@ pub fn run_scene(
                         batch.as_ref().ok_or("no batch")?,
                     );
                     let (ns, status) = if v < first_wide {
-                        t.trace(g, &sets_gpu[v - 4], b, Variant::closest(false))
+                        t.trace(g, &sets_gpu[v - 4], b, variant)
                     } else {
                         let w = v - first_wide;
                         let variant = wides[w].1.width().variant(Query::Closest, false);
