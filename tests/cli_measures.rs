@@ -160,6 +160,8 @@ fn accuracy_predicts_time_from_every_predictor() {
         "2",
         "--predict-resamples",
         "200",
+        "--predict-kernel",
+        "quantized-persistent",
         "--validation",
         "--out",
         dir.to_str().unwrap(),
@@ -169,6 +171,16 @@ fn accuracy_predicts_time_from_every_predictor() {
     assert!(out.contains("## Which metric predicts time"), "{out}");
     assert!(out.contains("Best predictor per scene"), "{out}");
     let v = json(&j);
+    // Every tree timed by the kernel asked for (quantized nodes uploaded for each).
+    assert_eq!(
+        v["config"]["kernel"], "quantized-persistent",
+        "{}",
+        v["config"]
+    );
+    assert!(
+        out.contains("kernel quantized-persistent (`--predict-kernel`)"),
+        "{out}"
+    );
     let sc = &v["scenes"][0];
     assert_eq!(sc["scene"], "cornell");
     let trees = sc["trees"].as_array().unwrap();
@@ -248,6 +260,7 @@ fn accuracy_predictor_bad_input_is_one_line() {
     common::one_line_error(&run(&["--predict-scenes", "atlantis"]), "atlantis");
     common::one_line_error(&run(&["--predict-size", "0x5"]), "--size");
     common::one_line_error(&run(&["--predict-frames", "0"]), "at least one");
+    common::one_line_error(&run(&["--predict-kernel", "warp"]), "warp");
 }
 
 /// The fitted metric from the command line: `--heuristic rays` builds, reports its cost and what it

@@ -68,6 +68,8 @@ pub struct PredictConfig {
     pub seed: u64,
     /// Builder settings (C_T, C_I, leaf size) of every tree of ours; C_T and C_I price every tree.
     pub base: BuildConfig,
+    /// The binary kernel that times every tree (`--predict-kernel`).
+    pub kernel: KernelChoice,
 }
 
 impl Default for PredictConfig {
@@ -84,6 +86,7 @@ impl Default for PredictConfig {
             resamples: 2000,
             seed: 0x17_0003,
             base: BuildConfig::default(),
+            kernel: KernelChoice::default(),
         }
     }
 }
@@ -495,7 +498,7 @@ pub fn run_scene(
 
     // ---- Time.
     let m = flats.len();
-    let kernel = KernelChoice::default();
+    let kernel = cfg.kernel;
     let variants = [
         kernel.variant(Query::Closest, false),
         kernel.variant(Query::Any, false),
@@ -504,8 +507,19 @@ pub fn run_scene(
     let device_trees = built
         .iter()
         .zip(&flats)
-        .map(|((name, _), f)| DeviceTree::upload(gpu, name, f))
-        .collect::<std::result::Result<Vec<_>, _>>()?;
+        .map(|((name, _), f)| -> Result<DeviceTree> {
+            // The quantized kernels read the tree's 32-byte nodes as well.
+            let q = if kernel.quantized() {
+                Some(
+                    crate::qbvh::quantize(f)
+                        .map_err(|e| format!("{}: {name}: quantized nodes: {e}", scene.name))?,
+                )
+            } else {
+                None
+            };
+            Ok(DeviceTree::upload_quantized(gpu, name, f, q.as_ref())?)
+        })
+        .collect::<Result<Vec<_>>>()?;
     let bounds = scene.bounds();
     let mut timings = Vec::new();
     let mut correlations = Vec::new();
@@ -655,7 +669,7 @@ pub fn markdown(results: &[ScenePredict], cfg: &PredictConfig) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "Trees: SAH, SIROH, exact (scenes ≤ {} triangles) and the fitted metric `rays` × sweep, binned {} × greedy, optimized (scenes ≤ {} triangles), and the greedy trees with `--lookahead 40` (not exact){}. Time: {} frames of {}×{} per distribution, every tree in one command buffer per frame, position-balanced order, {} rounds after a warm-up; a tree's time is its geometric-mean paired ratio to the first tree's. Predictors: SAH, SIROH, exact and fitted-metric costs, EPO, SAH–EPO = (1 − α)·SAH/SAH₀ + α·EPO/EPO₀ (α = {}, fixed), ray-set cost of the distribution (4 frames × 32×32, CPU count). Correlation over the trees: Pearson r and Spearman ρ, 95 % bootstrap intervals ({} resamples of trees and frames).\n",
+        "Trees: SAH, SIROH, exact (scenes ≤ {} triangles) and the fitted metric `rays` × sweep, binned {} × greedy, optimized (scenes ≤ {} triangles), and the greedy trees with `--lookahead 40` (not exact){}. Time: kernel {} (`--predict-kernel`), {} frames of {}×{} per distribution, every tree in one command buffer per frame, position-balanced order, {} rounds after a warm-up; a tree's time is its geometric-mean paired ratio to the first tree's. Predictors: SAH, SIROH, exact and fitted-metric costs, EPO, SAH–EPO = (1 − α)·SAH/SAH₀ + α·EPO/EPO₀ (α = {}, fixed), ray-set cost of the distribution (4 frames × 32×32, CPU count). Correlation over the trees: Pearson r and Spearman ρ, 95 % bootstrap intervals ({} resamples of trees and frames).\n",
         cfg.exact_limit,
         DEFAULT_BINS,
         cfg.optimize_limit,
@@ -664,6 +678,7 @@ pub fn markdown(results: &[ScenePredict], cfg: &PredictConfig) -> String {
         } else {
             " (the peers' trees only in builds with the `peers` feature)"
         },
+        cfg.kernel,
         cfg.frames,
         cfg.width,
         cfg.height,

@@ -89,6 +89,10 @@ pub struct AccuracyArgs {
     /// Bootstrap resamples of each correlation's interval.
     #[arg(long, default_value_t = 2000)]
     pub predict_resamples: usize,
+    /// The binary kernel that times every tree in that section (any `siroh bench --kernel`
+    /// takes: watertight, the default, … quantized-persistent).
+    #[arg(long, default_value = "watertight")]
+    pub predict_kernel: crate::gpu::trace::KernelChoice,
     /// α of the SAH–EPO blend (1 − α)·SAH/SAH₀ + α·EPO/EPO₀.
     #[arg(long, default_value_t = 0.5)]
     pub epo_alpha: f64,
@@ -121,6 +125,7 @@ fn predict_setup(
         epo_alpha: args.epo_alpha,
         resamples: args.predict_resamples,
         base: args.tree.config(Heuristic::Sah)?,
+        kernel: args.predict_kernel,
         ..PredictConfig::default()
     };
     cfg.check()?;
