@@ -189,6 +189,16 @@ Node fetch_qnode(uint s) {
 #define WHILE_WHILE
 #endif
 
+// A pushed entry's leaf count: the quantized nodes keep it in the leaf's own slot (the link's
+// count is 0 there), so their stack has no count array.
+#ifdef QUANTIZED
+#define PUSH_COUNT(c)
+#define POPPED_COUNT() 0u
+#else
+#define PUSH_COUNT(c) stack_count[sp] = (c);
+#define POPPED_COUNT() stack_count[sp]
+#endif
+
 // The three steps every loop is made of (trace::Walk::{inner, leaf, pop} on the CPU), as macros
 // over trace_ray's locals: the stack arrays stay in place (a GLSL function would copy them).
 // Inner node `link`: test both children, go to the nearer (the left at equal entry t), push the
@@ -205,7 +215,7 @@ Node fetch_qnode(uint s) {
             bool right_first = tr < tl;                                                        \
             if (sp < STACK_DEPTH) {                                                            \
                 stack_link[sp] = right_first ? n.llink : n.rlink;                              \
-                stack_count[sp] = right_first ? n.lcount : n.rcount;                           \
+                PUSH_COUNT(right_first ? n.lcount : n.rcount)                                  \
                 stack_t[sp] = right_first ? tl : tr;                                           \
                 sp++;                                                                          \
             } else {                                                                           \
@@ -257,7 +267,7 @@ Node fetch_qnode(uint s) {
         while (sp > 0u) {                                                                      \
             sp--;                                                                              \
             if (KEEP_ENTRY()) {                                                                \
-                link = stack_link[sp]; count = stack_count[sp];                                \
+                link = stack_link[sp]; count = POPPED_COUNT();                                 \
                 has_cur = true;                                                                \
                 break;                                                                         \
             }                                                                                  \
@@ -282,7 +292,9 @@ void trace_ray(uint i) {
     } else {
         RayPre p = ray_pre(r);
         uint stack_link[STACK_DEPTH];
+#ifndef QUANTIZED
         uint stack_count[STACK_DEPTH];
+#endif
         float stack_t[STACK_DEPTH];
         uint sp = 0u;
         uint link = 0u;  // the root, always an inner node
