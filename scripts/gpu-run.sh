@@ -138,7 +138,9 @@ if [ -n "$BAKED_BIN" ]; then
 fi
 
 # Vulkan loader and validation layer.
-have_loader() { ldconfig -p 2>/dev/null | grep -q 'libvulkan\.so\.1 '; }
+# Not `grep -q`: it exits at the first match and `ldconfig -p` then dies of SIGPIPE, which
+# `pipefail` turns into a failure (seen: 1 run in 5).
+have_loader() { ldconfig -p 2>/dev/null | grep 'libvulkan\.so\.1 ' >/dev/null; }
 have_layer() {
   local d
   for d in ${VK_LAYER_PATH:+${VK_LAYER_PATH//:/ }} /usr/share/vulkan/explicit_layer.d /usr/local/share/vulkan/explicit_layer.d /etc/vulkan/explicit_layer.d; do
@@ -187,7 +189,7 @@ done
 if [ -n "$layer_so" ] && ldd "$layer_so" 2>&1 | grep -q -E 'not found'; then
   FB=$WORK/fallback; mkdir -p "$FB"
   for f in "$KIT"/debs/fallback/*.deb; do dpkg -x "$f" "$FB" 2>/dev/null || (cd "$FB" && ar p "$f" data.tar.xz | tar xJ); done
-  export LD_LIBRARY_PATH="${LD_LIBRARY_PATH:+$LD_LIBRARY_PATH:}$FB/usr/lib/x86_64-linux-gnu"
+  export LD_LIBRARY_PATH="${LD_LIBRARY_PATH:+$LD_LIBRARY_PATH:}$FB/usr/lib/x86_64-linux-gnu:$FB/lib/x86_64-linux-gnu"
   echo "    layer: $layer_so lacked a library; added the kit's libstdc++/libgcc from $FB"
   ldd "$layer_so" | grep 'not found' | sed 's/^/      still /'
 fi
@@ -207,19 +209,37 @@ if [ "$icd_found" -eq 0 ]; then
 fi
 [ -n "${KIT_DEVICE:-}" ] && export SIROH_DEVICE=$KIT_DEVICE
 DEV=(); [ -n "${KIT_DEVICE:-}" ] && DEV=(--device "$KIT_DEVICE")
-# Ask the loader: when siroh finds no device (or not the one asked for) and NVIDIA's manifest is
-# there but not yet named, name it and ask again.
-probe() { timeout 60 "$KIT/bin/siroh" info "${DEV[@]}" >"$LOGS/probe.log" 2>&1 && grep -q 'selected:' "$LOGS/probe.log"; }
-if probe; then echo "    device probe: $(grep 'selected:' "$LOGS/probe.log" | sed 's/^ *//')"
+# Ask the loader, under the validation layer and with one small kernel run (`--scan 1`): every
+# later step fails on any warning or error message, the loader's own included (a second, broken
+# driver manifest; an implicit layer whose library is missing), so the probe must see them too.
+# When siroh finds no device (or not the one asked for) or a message arrives: name NVIDIA's
+# manifest where it is there and not yet named, and ask again; then also turn the implicit
+# layers off (VK_LOADER_LAYERS_DISABLE, loader ≥ 1.3.234) and ask once more.
+probe() {
+  timeout 60 "$KIT/bin/siroh" info --scan 1 --validation "${DEV[@]}" >"$LOGS/probe.log" 2>&1 &&
+    grep -q 'selected:' "$LOGS/probe.log"
+}
+probe_ok=0
+if probe; then probe_ok=1
 else
+  echo "    device probe: failed:"; tail -3 "$LOGS/probe.log" | sed 's/^/      /'
+  cp "$LOGS/probe.log" "$LOGS/probe-1.log"
   nv=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
   if [ -f "$nv" ] && [ "${VK_DRIVER_FILES:-}" != "$nv" ]; then
     export VK_DRIVER_FILES=$nv VK_ICD_FILENAMES=$nv
-    echo "    device probe: no device; retrying with VK_DRIVER_FILES=$nv"
+    echo "    device probe: retrying with VK_DRIVER_FILES=$nv"
+    if probe; then probe_ok=1
+    else echo "    device probe: failed again:"; tail -3 "$LOGS/probe.log" | sed 's/^/      /'
+      cp "$LOGS/probe.log" "$LOGS/probe-2.log"; fi
   fi
-  if probe; then echo "    device probe: $(grep 'selected:' "$LOGS/probe.log" | sed 's/^ *//')"
-  else echo "    device probe: FAILED (siroh info finds no usable device):"; tail -5 "$LOGS/probe.log" | sed 's/^/      /'; setup_ok=0; fi
+  if [ "$probe_ok" -eq 0 ] && [ -z "${VK_LOADER_LAYERS_DISABLE:-}" ]; then
+    export VK_LOADER_LAYERS_DISABLE='~implicit~'
+    echo "    device probe: retrying with VK_LOADER_LAYERS_DISABLE=~implicit~"
+    if probe; then probe_ok=1; fi
+  fi
 fi
+if [ "$probe_ok" -eq 1 ]; then echo "    device probe: $(grep 'selected:' "$LOGS/probe.log" | sed 's/^ *//')"
+else echo "    device probe: FAILED (siroh info --scan 1 --validation):"; tail -8 "$LOGS/probe.log" | sed 's/^/      /'; setup_ok=0; fi
 
 # Scenes: decompress into the scratch folder.
 export SIROH_SCENE_DIR=$WORK/scenes
@@ -366,7 +386,9 @@ done
 # Everything else written (bench.csv, SVGs, validate.json, cost map, test scratch) joins the logs.
 for f in "$WORK"/*; do
   b=$(basename "$f")
-  case "$b" in logs|scenes|vkroot|fallback|info.json|bench.json|bench.md|render.exr|render.png) continue ;; esac
+  # Not the decompressed test executables (tens of MB) nor the tests' scratch folders (EXRs):
+  # with them the archive outgrew what comes back and only the step logs were kept.
+  case "$b" in logs|scenes|vkroot|fallback|tests|run-*|info.json|bench.json|bench.md|render.exr|render.png) continue ;; esac
   cp -r "$f" "$LOGS/" 2>/dev/null
 done
 

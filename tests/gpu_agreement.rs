@@ -224,24 +224,19 @@ fn every_traversal_loop_equals_its_cpu_reference() {
                         gpu_trace(gpu, &tracer, &flat, &rays, k.variant(q, true));
                     let (timed, _) = gpu_trace(gpu, &tracer, &flat, &rays, k.variant(q, false));
                     let mut differing = 0;
+                    let mut check = common::HitCheck::new(probe.exact());
                     for (i, c) in cpu.iter().enumerate() {
                         for (h, label) in [(&hits[i], "counting"), (&timed[i], "timed")] {
+                            let at = || format!("{what} {label} ray {i}");
                             if any {
-                                assert_eq!(
-                                    h.prim_id == siroh::constants::NO_HIT,
-                                    !c.is_hit(),
-                                    "{what} {label} ray {i}"
-                                );
+                                check.any(h.prim_id != siroh::constants::NO_HIT, c.is_hit(), at);
                             } else {
-                                assert_eq!(
-                                    (h.prim_id, h.t.to_bits()),
-                                    (c.hit.prim_id, c.hit.t.to_bits()),
-                                    "{what} {label} ray {i}"
-                                );
+                                check.closest(h, &c.hit, at);
                             }
                         }
                         differing += usize::from(counters[i] != [c.nodes_visited, c.tris_tested]);
                     }
+                    check.finish(&what);
                     assert!(
                         differing <= allowed,
                         "{what}: {differing} rays with other counters"
@@ -267,13 +262,13 @@ fn every_traversal_loop_equals_its_cpu_reference() {
                 assert!(ns.iter().all(|&t| t > 0.0), "{ns:?}");
                 // The last dispatch recorded wrote the hits: whichever it was, all must match.
                 let hits = batch.hits(gpu).unwrap();
+                let mut check = common::HitCheck::new(probe.exact());
                 for (i, c) in cpu.iter().enumerate() {
-                    assert_eq!(
-                        (hits[i].prim_id, hits[i].t.to_bits()),
-                        (c.hit.prim_id, c.hit.t.to_bits()),
-                        "{heuristic} paired {order:?} ray {i}"
-                    );
+                    check.closest(&hits[i], &c.hit, || {
+                        format!("{heuristic} paired {order:?} ray {i}")
+                    });
                 }
+                check.finish(&format!("{heuristic} paired {order:?}"));
             }
         }
     });
@@ -652,19 +647,16 @@ fn split_kernels_equal_the_unsplit_kernels_and_the_cpu() {
         } else {
             siroh::trace::trace_all_with(&flat, &rays, any, traversal)
         };
+        let mut check = common::HitCheck::new(exact);
         for (i, c) in cpu.iter().enumerate() {
             if any {
-                assert_eq!(
-                    hits[i].prim_id == siroh::constants::NO_HIT,
-                    !c.is_hit(),
-                    "{what} {i}"
+                check.any(
+                    hits[i].prim_id != siroh::constants::NO_HIT,
+                    c.is_hit(),
+                    || format!("{what} {i}"),
                 );
             } else {
-                assert_eq!(
-                    (hits[i].prim_id, hits[i].t.to_bits()),
-                    (c.hit.prim_id, c.hit.t.to_bits()),
-                    "{what} ray {i}"
-                );
+                check.closest(&hits[i], &c.hit, || format!("{what} ray {i}"));
             }
             if exact && !counters.is_empty() {
                 assert_eq!(
@@ -674,6 +666,7 @@ fn split_kernels_equal_the_unsplit_kernels_and_the_cpu() {
                 );
             }
         }
+        check.finish(what);
         checked += 1;
     }
     assert!(checked >= 24, "{checked} kernels checked against the CPU");
@@ -740,22 +733,20 @@ fn same_hits_and_counters<'a>(
     what: &str,
 ) {
     let mut other_counters = 0;
+    let mut check = common::HitCheck::new(exact);
     for (i, c) in cpu.enumerate() {
         if any {
-            assert_eq!(
-                hits[i].prim_id == siroh::constants::NO_HIT,
-                !c.is_hit(),
-                "{what}: ray {i}"
+            check.any(
+                hits[i].prim_id != siroh::constants::NO_HIT,
+                c.is_hit(),
+                || format!("{what}: ray {i}"),
             );
         } else {
-            assert_eq!(
-                (hits[i].prim_id, hits[i].t.to_bits()),
-                (c.hit.prim_id, c.hit.t.to_bits()),
-                "{what}: ray {i}"
-            );
+            check.closest(&hits[i], &c.hit, || format!("{what}: ray {i}"));
         }
         other_counters += usize::from(counters[i] != [c.nodes_visited, c.tris_tested]);
     }
+    check.finish(what);
     let allowed = if exact { 0 } else { hits.len() / 100 };
     assert!(
         other_counters <= allowed,
@@ -1037,4 +1028,45 @@ fn a_traversal_the_device_cuts_short_is_an_error_not_a_silent_result() {
         }
         eprintln!("{}", outcomes.join("\n"));
     });
+}
+
+/// The hit comparison of every test above on a device that does not divide like the CPU
+/// (`common::HitCheck`, not exercised by lavapipe, which does): t a few ULP off and equal-t ties
+/// pass, a different hit counts against the allowance, too many fail; on an exact device one ULP
+/// fails at once.
+#[test]
+fn hit_check_tolerates_division_error_only_where_the_probe_found_it() {
+    use siroh::constants::NO_HIT;
+    let hit = |prim_id: u32, t: f32| GpuHit {
+        t,
+        prim_id,
+        u: 0.25,
+        v: 0.5,
+    };
+    let ulps = |t: f32, k: u32| f32::from_bits(t.to_bits() + k);
+    let mut c = common::HitCheck::new(false);
+    for i in 0..2000u32 {
+        let t = 1.0 + i as f32 * 0.37;
+        c.closest(&hit(i, ulps(t, 3)), &hit(i, t), || format!("ray {i}"));
+        c.closest(&hit(i + 1, t), &hit(i, ulps(t, 1)), || format!("tie {i}"));
+        c.any(true, true, || format!("any {i}"));
+    }
+    // Two rays hit other triangles at another distance, or nothing: 2 of 6002 ≤ 6 allowed.
+    c.closest(&hit(7, 2.0), &hit(8, 3.0), || "other".into());
+    c.any(false, true, || "miss".into());
+    c.finish("inexact, within the allowance");
+    let r = std::panic::catch_unwind(|| {
+        let mut c = common::HitCheck::new(false);
+        for i in 0..100 {
+            c.closest(&hit(NO_HIT, f32::INFINITY), &hit(i, 1.0), || format!("{i}"));
+        }
+        c.finish("inexact, every ray off");
+    });
+    assert!(r.is_err(), "100 of 100 rays off must fail");
+    let r = std::panic::catch_unwind(|| {
+        let mut c = common::HitCheck::new(true);
+        c.closest(&hit(3, ulps(1.5, 1)), &hit(3, 1.5), || "one ULP".into());
+    });
+    assert!(r.is_err(), "an exact device must match bit for bit");
+    assert!(!common::HitCheck::new(false).exact());
 }

@@ -225,23 +225,16 @@ fn check(
         0,
         "{what} {kind}: GPU re-hits its source"
     );
+    let mut check = common::HitCheck::of(gpu);
     for (i, (g, c)) in gpu_hits.iter().zip(&cpu_hits).enumerate() {
+        let at = || format!("{what} {kind} ray {i}: {:?}", rays[i]);
         if kind.any_hit() {
-            assert_eq!(
-                g.prim_id == NO_HIT,
-                c.prim_id == NO_HIT,
-                "{what} {kind} ray {i}: GPU {g:?} CPU {c:?} {:?}",
-                rays[i]
-            );
+            check.any(g.prim_id != NO_HIT, c.prim_id != NO_HIT, at);
         } else {
-            assert_eq!(
-                (g.prim_id, g.t.to_bits()),
-                (c.prim_id, c.t.to_bits()),
-                "{what} {kind} ray {i}: GPU {g:?} CPU {c:?} {:?}",
-                rays[i]
-            );
+            check.closest(g, c, at);
         }
     }
+    check.finish(&format!("{what} {kind}"));
     let tris = triangles_of(flat);
     let occl = |h: &GpuHit| GpuHit {
         t: 0.0,

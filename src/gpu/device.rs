@@ -92,9 +92,20 @@ pub fn enumerate(instance: &Instance) -> Result<Vec<(vk::PhysicalDevice, DeviceI
     let mut out = Vec::new();
     for (index, &pd) in devices.iter().enumerate() {
         // SAFETY: plain query.
+        // The maintenance-4 properties (maxBufferSize) are a Vulkan 1.3 structure, and the
+        // instance asks for 1.2: newer validation layers accept them in the chain only through
+        // the device extension VK_KHR_maintenance4 (physical-device-level functionality of a
+        // supported extension needs no enabling), so they are chained where the device lists it.
         let api13 = {
             let v = unsafe { inst.get_physical_device_properties(pd) }.api_version;
-            vk::api_version_major(v) > 1 || vk::api_version_minor(v) >= 3
+            let v13 = vk::api_version_major(v) > 1 || vk::api_version_minor(v) >= 3;
+            // SAFETY: plain query.
+            let exts =
+                unsafe { inst.enumerate_device_extension_properties(pd) }.unwrap_or_default();
+            v13 && exts.iter().any(|e| {
+                e.extension_name_as_c_str()
+                    .is_ok_and(|n| n == ash::khr::maintenance4::NAME)
+            })
         };
         let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
         let mut driver = vk::PhysicalDeviceDriverProperties::default();
@@ -108,7 +119,7 @@ pub fn enumerate(instance: &Instance) -> Result<Vec<(vk::PhysicalDevice, DeviceI
             props2 = props2.push_next(&mut maint4);
         }
         // SAFETY: the chain points at locals; the device supports 1.1 queries (instance is 1.2),
-        // and the maintenance-4 properties are chained only on a Vulkan 1.3 device.
+        // and the maintenance-4 properties are chained only where the device has the extension.
         unsafe { inst.get_physical_device_properties2(pd, &mut props2) };
         let p = props2.properties;
         // SAFETY: plain query.

@@ -81,3 +81,86 @@ impl Lcg {
         }
     }
 }
+
+/// How a GPU test compares the kernel's hits with the CPU reference's. Where every probed division
+/// of the device was correctly rounded (`siroh::gpu::rounding::probe_division`; lavapipe), the
+/// same primitive and t bit for bit (any hit: the same hit/miss). Elsewhere (Vulkan allows 2.5
+/// ULP of division error, and NVIDIA's compiler divides by a reciprocal) t may differ by a few
+/// ULP and, where a slab or an edge test falls on the other side of a comparison, a ray may hit a
+/// neighbouring triangle: each ray must then agree within `siroh::agreement::DEFAULT_REL_TOL`
+/// (same primitive, or an equal-t tie), and the rays that do not are allowed on at most the
+/// fraction of rays `siroh validate` allows for differing counters, checked by
+/// [`HitCheck::finish`].
+pub struct HitCheck {
+    exact: bool,
+    rays: usize,
+    off: Vec<String>,
+}
+
+impl HitCheck {
+    /// A check for a device whose division probe was `exact`.
+    pub fn new(exact: bool) -> Self {
+        Self {
+            exact,
+            rays: 0,
+            off: Vec::new(),
+        }
+    }
+
+    /// The check for `gpu` (runs the division probe).
+    pub fn of(gpu: &Gpu) -> Self {
+        Self::new(siroh::gpu::rounding::probe_division(gpu).unwrap().exact())
+    }
+
+    /// Whether the device divides like the CPU (hits and counters must then match exactly).
+    pub fn exact(&self) -> bool {
+        self.exact
+    }
+
+    /// One closest hit: `gpu` against `cpu`.
+    pub fn closest(
+        &mut self,
+        gpu: &siroh::layout::GpuHit,
+        cpu: &siroh::layout::GpuHit,
+        what: impl FnOnce() -> String,
+    ) {
+        self.rays += 1;
+        if self.exact {
+            assert_eq!(
+                (gpu.prim_id, gpu.t.to_bits()),
+                (cpu.prim_id, cpu.t.to_bits()),
+                "{}",
+                what()
+            );
+        } else if siroh::agreement::verdict(gpu, cpu, siroh::agreement::DEFAULT_REL_TOL)
+            == siroh::agreement::Verdict::Mismatch
+        {
+            self.off
+                .push(format!("{}: GPU {gpu:?}, CPU {cpu:?}", what()));
+        }
+    }
+
+    /// One any-hit answer: whether the GPU and the CPU found a hit.
+    pub fn any(&mut self, gpu_hit: bool, cpu_hit: bool, what: impl FnOnce() -> String) {
+        self.rays += 1;
+        if self.exact {
+            assert_eq!(gpu_hit, cpu_hit, "{}", what());
+        } else if gpu_hit != cpu_hit {
+            self.off
+                .push(format!("{}: GPU hit {gpu_hit}, CPU hit {cpu_hit}", what()));
+        }
+    }
+
+    /// Asserts that the rays outside the tolerance are few enough (none where the device divides
+    /// exactly: those failed at once).
+    pub fn finish(self, what: &str) {
+        let allowed = (siroh::cli::validate::COUNTER_MAX_DIFF_FRACTION * self.rays as f64) as usize;
+        assert!(
+            self.off.len() <= allowed,
+            "{what}: {} of {} rays differ from the CPU beyond the tolerance ({allowed} allowed on this device, whose division is not correctly rounded); first: {:?}",
+            self.off.len(),
+            self.rays,
+            &self.off[..self.off.len().min(5)]
+        );
+    }
+}
