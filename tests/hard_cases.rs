@@ -71,10 +71,26 @@ fn brute_all(tree: &FlatBvh, rays: &[Ray]) -> Vec<GpuHit> {
         .collect()
 }
 
-/// GPU = CPU per ray (same primitive or an equal-t tie), the counters excluded.
-fn assert_same(what: &str, gpu: &[GpuHit], cpu: &[GpuHit]) -> Agreement {
+/// Whether `gpu` divides like the CPU (`siroh::gpu::rounding`), probed once per process.
+fn division_exact(gpu: &Gpu) -> bool {
+    static EXACT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *EXACT.get_or_init(|| siroh::gpu::rounding::probe_division(gpu).unwrap().exact())
+}
+
+/// GPU = CPU per ray (same primitive or an equal-t tie), the counters excluded; where the device's
+/// division is not correctly rounded, on all but at most the fraction of rays `siroh validate`
+/// allows (README, "What validate demands"; none on lavapipe).
+fn assert_same(dev: &Gpu, what: &str, gpu: &[GpuHit], cpu: &[GpuHit]) -> Agreement {
     let a = compare(gpu, cpu, DEFAULT_REL_TOL);
-    assert_eq!(a.mismatches, 0, "{what}: GPU against CPU: {a:?}");
+    let allowed = if division_exact(dev) {
+        0
+    } else {
+        (siroh::cli::validate::COUNTER_MAX_DIFF_FRACTION * a.rays as f64) as usize
+    };
+    assert!(
+        a.mismatches <= allowed,
+        "{what}: GPU against CPU ({allowed} mismatches allowed on this device): {a:?}"
+    );
     a
 }
 
@@ -107,7 +123,7 @@ fn gpu_equals_cpu(
         siroh::trace::Traversal::Ordered,
         test,
     ));
-    assert_same(what, &hits, &cpu);
+    assert_same(gpu, what, &hits, &cpu);
     if test == TriTest::Watertight {
         let q = siroh::gpu::trace::KernelChoice::Quantized
             .variant(siroh::gpu::trace::Query::Closest, false);
@@ -219,7 +235,7 @@ fn closed_mesh_rays_from_inside_never_escape() {
             );
             assert_eq!(misses(&hits), 0, "{name}: watertight GPU kernel leaked");
             assert_eq!(misses(&cpu), 0, "{name}: CPU reference leaked");
-            assert_same(name.as_str(), &hits, &cpu);
+            assert_same(gpu, name.as_str(), &hits, &cpu);
         }
     });
 }
@@ -337,7 +353,7 @@ fn rays_at_shared_vertices_and_edge_midpoints_hit() {
                 off.is_empty(),
                 "{name}: vertex/edge hits away from the aimed point: {off:?}"
             );
-            assert_same(name.as_str(), &hits, &cpu);
+            assert_same(gpu, name.as_str(), &hits, &cpu);
             eprintln!("{name}: {} vertex/edge-midpoint rays, all hit", rays.len());
         }
     });
@@ -417,7 +433,7 @@ fn signed_zero_slab_plane_and_denormal_directions() {
             0,
             "any-hit missed from inside the box (CPU)"
         );
-        assert_same("±0 / slab plane / denormal", &hits, &cpu);
+        assert_same(gpu, "±0 / slab plane / denormal", &hits, &cpu);
         let b = compare(&cpu, &brute_all(&tree, &rays), 1e-4);
         assert_eq!(b.mismatches, 0, "CPU against f64 brute force: {b:?}");
         eprintln!(
@@ -508,7 +524,7 @@ fn spawned_secondary_rays_never_rehit_their_source() {
             );
             assert_eq!(rehit(&hits), 0, "{name}: GPU self-intersection");
             assert_eq!(rehit(&cpu), 0, "{name}: CPU self-intersection");
-            assert_same(name, &hits, &cpu);
+            assert_same(gpu, name, &hits, &cpu);
         }
     });
 }
@@ -551,7 +567,7 @@ fn grazing_rays_match_the_f64_reference() {
         let (hits, _) = gpu_trace(gpu, &tracer, &tree, &rays, Variant::closest(false));
         let cpu = hits_of(&trace_closest_all(&tree, &rays));
         let brute = brute_all(&tree, &rays);
-        assert_same("grazing", &hits, &cpu);
+        assert_same(gpu, "grazing", &hits, &cpu);
         let mut worst = 0.0f64;
         for (i, theta) in angle.iter().enumerate() {
             if *theta == 0.0 {
@@ -688,7 +704,7 @@ fn degenerate_needle_tiny_and_mixed_scale_triangles() {
             let tree = bvh.flatten(&tris);
             let (hits, _) = gpu_trace(gpu, &tracer, &tree, &rays, Variant::closest(false));
             let cpu = hits_of(&trace_closest_all(&tree, &rays));
-            assert_same(&format!("{heuristic}"), &hits, &cpu);
+            assert_same(gpu, &format!("{heuristic}"), &hits, &cpu);
             let b = compare(&cpu, &brute_all(&tree, &rays), 1e-4);
             assert_eq!(b.mismatches, 0, "{heuristic}: CPU against f64: {b:?}");
             for (i, e) in expect.iter().enumerate() {
@@ -972,7 +988,7 @@ fn flat_scene_and_point_and_line_boxes_have_finite_costs() {
             let (hits, _) = gpu_trace(gpu, &tracer, &tree, &rays, Variant::closest(false));
             let cpu = hits_of(&trace_closest_all(&tree, &rays));
             assert_eq!(misses(&hits), 0, "flat {cfg:?}: GPU missed the plane");
-            assert_same("flat", &hits, &cpu);
+            assert_same(gpu, "flat", &hits, &cpu);
         }
         // Primitive boxes that are points, segments along x, and squares in z = 0.
         type Shape = fn(f32) -> Aabb;
@@ -1179,7 +1195,7 @@ fn invalid_rays_are_clean_misses_under_gpu_assisted_validation() {
             }
             if v.query == siroh::gpu::trace::Query::Closest && v.test == TriangleTest::Watertight {
                 let cpu = hits_of(&trace_closest_all(&tree, &rays));
-                assert_same("invalid rays", &hits, &cpu);
+                assert_same(gpu, "invalid rays", &hits, &cpu);
             }
         }
     });
@@ -1236,7 +1252,7 @@ fn empty_and_one_triangle_scenes() {
         for v in [Variant::closest(false), Variant::any(false)] {
             let (hits, _) = gpu_trace(gpu, &tracer, &tree, &rays, v);
             let cpu = hits_of(&trace_closest_all(&tree, &rays));
-            assert_same("one triangle", &hits, &cpu);
+            assert_same(gpu, "one triangle", &hits, &cpu);
             for (r, h) in rays.iter().zip(&hits) {
                 // Points within a rounding of the boundary may go either way; elsewhere exact.
                 let o = r.origin;
