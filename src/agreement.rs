@@ -23,13 +23,19 @@ pub enum Verdict {
     Mismatch,
 }
 
-/// Compare two hits of the same ray with relative tolerance `rel_tol` on t.
+/// Compare two hits of the same ray: t "equal" within `rel_tol·max(|t|, 1)` (two GPU/CPU answers
+/// of the same f32 arithmetic, whose differences are a few ULP of t; below t = 1 the tolerance is
+/// `rel_tol` in world units). For a scene far smaller than 1 use [`verdict_abs`] with a floor
+/// scaled to the scene.
 pub fn verdict(a: &GpuHit, b: &GpuHit, rel_tol: f64) -> Verdict {
-    verdict_abs(a, b, rel_tol, 0.0)
+    verdict_abs(a, b, rel_tol, rel_tol)
 }
 
-/// As [`verdict`], with t also "equal" when within `abs_tol` (world units): for comparisons with the
-/// f64 brute force, where f32 rounding of t for grazing rays scales with the scene, not with t.
+/// As [`verdict`], with t "equal" within `max(rel_tol·|t|, abs_tol)`: the absolute floor
+/// `abs_tol` (world units) is the caller's, e.g. a fraction of the scene's diagonal for comparisons
+/// with the f64 brute force, where f32 rounding of t for grazing rays scales with the scene, not
+/// with t — and where a fixed floor of 1 would make every pair of hits in a scene of extent 1e-9
+/// a tie.
 pub fn verdict_abs(a: &GpuHit, b: &GpuHit, rel_tol: f64, abs_tol: f64) -> Verdict {
     let (ha, hb) = (a.prim_id != NO_HIT, b.prim_id != NO_HIT);
     if !ha && !hb {
@@ -39,7 +45,7 @@ pub fn verdict_abs(a: &GpuHit, b: &GpuHit, rel_tol: f64, abs_tol: f64) -> Verdic
         return Verdict::Mismatch;
     }
     let (ta, tb) = (a.t as f64, b.t as f64);
-    let close = (ta - tb).abs() <= (rel_tol * ta.abs().max(tb.abs()).max(1.0)).max(abs_tol);
+    let close = (ta - tb).abs() <= (rel_tol * ta.abs().max(tb.abs())).max(abs_tol);
     match (a.prim_id == b.prim_id, close) {
         (true, true) => Verdict::Agree,
         (false, true) => Verdict::Tie,
@@ -81,12 +87,12 @@ pub struct Agreement {
     pub worst: Vec<Disagreement>,
 }
 
-/// Compare `a[i]` with `b[i]` for every ray.
+/// Compare `a[i]` with `b[i]` for every ray, as [`verdict`].
 pub fn compare(a: &[GpuHit], b: &[GpuHit], rel_tol: f64) -> Agreement {
-    compare_abs(a, b, rel_tol, 0.0)
+    compare_abs(a, b, rel_tol, rel_tol)
 }
 
-/// As [`compare`], with an absolute t tolerance as in [`verdict_abs`].
+/// As [`compare`], with the absolute t floor `abs_tol` of [`verdict_abs`] instead of `rel_tol`.
 pub fn compare_abs(a: &[GpuHit], b: &[GpuHit], rel_tol: f64, abs_tol: f64) -> Agreement {
     compare_with_oracle(a, b, &[], rel_tol, abs_tol)
 }
@@ -225,6 +231,30 @@ mod abs_tests {
         assert_eq!(
             verdict_abs(&a, &GpuHit { prim_id: 4, ..b }, 1e-4, 4e-4),
             Verdict::Tie
+        );
+    }
+
+    /// The floor is the caller's: in a scene of extent ~1e-13, a hit 60 times nearer is a
+    /// mismatch under a floor scaled to the scene (it was a tie under the fixed floor of 1 that
+    /// [`verdict`] keeps), and a few ULP of t still agree.
+    #[test]
+    fn the_absolute_floor_scales_with_the_scene() {
+        let h = |t: f32, prim_id: u32| GpuHit {
+            t,
+            prim_id,
+            u: 0.0,
+            v: 0.0,
+        };
+        let (far, near) = (h(3.02e-14, 0), h(5.1e-16, 120));
+        assert_eq!(verdict(&far, &near, 1e-5), Verdict::Tie);
+        let floor = 1e-5 * 1e-13;
+        assert_eq!(verdict_abs(&far, &near, 1e-5, floor), Verdict::Mismatch);
+        let ulps = h(f32::from_bits(3.02e-14f32.to_bits() + 3), 0);
+        assert_eq!(verdict_abs(&far, &ulps, 1e-5, floor), Verdict::Agree);
+        // No floor at all: relative only.
+        assert_eq!(
+            verdict_abs(&h(1e-3, 1), &h(1.001e-3, 1), 1e-5, 0.0),
+            Verdict::Mismatch
         );
     }
 }

@@ -12,7 +12,7 @@ use super::common::{
 };
 use super::width::{WideTree, Width};
 use super::CliResult;
-use crate::agreement::{compare, compare_with_oracle, Agreement, DEFAULT_REL_TOL};
+use crate::agreement::{compare_abs, compare_with_oracle, Agreement, DEFAULT_REL_TOL};
 use crate::bvh::Heuristic;
 use crate::constants::NO_HIT;
 use crate::frame::{self, FrameSpec};
@@ -397,14 +397,18 @@ pub fn run(args: &ValidateArgs) -> CliResult {
             let gpu_hits = batch.hits(&gpu)?;
             let counters = batch.counters(&gpu)?;
             let cpu_hits: Vec<GpuHit> = cpu.iter().map(|r| r.hit).collect();
+            // t within 1e-5·max(|t|, min(diagonal, 1)): the fixed floor of 1 (`compare`) scaled
+            // down in scenes smaller than that, where it would make any two hits a tie.
+            let floor = DEFAULT_REL_TOL * diagonal.min(1.0);
             let mut gpu_cpu = if kind.any_hit() {
-                compare(
+                compare_abs(
                     &occlusion(&gpu_hits),
                     &occlusion(&cpu_hits),
                     DEFAULT_REL_TOL,
+                    floor,
                 )
             } else {
-                compare(&gpu_hits, &cpu_hits, DEFAULT_REL_TOL)
+                compare_abs(&gpu_hits, &cpu_hits, DEFAULT_REL_TOL, floor)
             };
             gpu_cpu.counter_differences = (0..cpu.len())
                 .filter(|&i| counters[i] != [cpu[i].nodes_visited, cpu[i].tris_tested])

@@ -74,8 +74,17 @@ impl Loop {
 /// Workgroups of a persistent-threads dispatch on a GPU (at most one per `WORKGROUP_SIZE` rays):
 /// what an H100 holds resident at once (132 SMs × 32 groups of 64 invocations).
 pub const PERSISTENT_GROUPS: u32 = 4224;
-/// The same on a CPU device (lavapipe): a few groups per core of a large machine.
+/// The same on a CPU device (lavapipe): a few groups per core of a large machine, or more where
+/// an invocation would otherwise trace over [`PERSISTENT_RAYS_CPU`] rays.
 pub const PERSISTENT_GROUPS_CPU: u32 = 64;
+/// Most rays one persistent invocation traces on a CPU device: lavapipe ends an invocation's
+/// loops once their iterations together reach 65,535 (`glsl/trace.comp`, CUT), and a persistent
+/// invocation's rays share that budget (at 506 rays each, a 1920×1080 frame of Sponza was cut
+/// short). Every published lavapipe figure of these kernels was measured at 256×256 (`siroh
+/// kernels`' default: 16 rays per invocation on [`PERSISTENT_GROUPS_CPU`] groups), which this keeps;
+/// at 512×512, 16 rays per invocation (256 groups) against 64 (64 groups) timed the same
+/// (docs/RESULTS.md, "Persistent threads on lavapipe").
+pub const PERSISTENT_RAYS_CPU: u32 = 16;
 
 /// One compiled variant of the traversal kernel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -787,16 +796,32 @@ pub(super) fn trace_kernels_on<V: Copy>(
 /// invocation per ray.
 pub(super) fn trace_dispatch(gpu: &Gpu, variant: Variant, n: u32) -> ([u8; 4], [u32; 3]) {
     let groups = if variant.traversal == Loop::Persistent {
-        let cap = if gpu.info().device_type == "cpu" {
-            PERSISTENT_GROUPS_CPU
-        } else {
-            PERSISTENT_GROUPS
-        };
-        [n.div_ceil(WORKGROUP_SIZE).clamp(1, cap), 1, 1]
+        let info = gpu.info();
+        [
+            persistent_groups(
+                n,
+                info.device_type == "cpu",
+                info.max_compute_work_group_count[0],
+            ),
+            1,
+            1,
+        ]
     } else {
         workgroups(gpu, n)
     };
     (n.to_ne_bytes(), groups)
+}
+
+/// Workgroups of a persistent dispatch over `n` rays: at most one per `WORKGROUP_SIZE` rays, at
+/// most [`PERSISTENT_GROUPS`] on a GPU; on a CPU device ([`PERSISTENT_GROUPS_CPU`], or as many as
+/// keep an invocation at [`PERSISTENT_RAYS_CPU`] rays or fewer); never more than `max_x`.
+pub(super) fn persistent_groups(n: u32, cpu: bool, max_x: u32) -> u32 {
+    let cap = if cpu {
+        PERSISTENT_GROUPS_CPU.max(n.div_ceil(WORKGROUP_SIZE * PERSISTENT_RAYS_CPU))
+    } else {
+        PERSISTENT_GROUPS
+    };
+    n.div_ceil(WORKGROUP_SIZE).clamp(1, cap.min(max_x.max(1)))
 }
 
 pub fn workgroups(gpu: &Gpu, n: u32) -> [u32; 3] {
@@ -1071,6 +1096,36 @@ impl Tracer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The persistent grid: on a CPU device no invocation traces more than
+    /// `PERSISTENT_RAYS_CPU` rays (a 1920×1080 frame was cut short at 506 each), the grid of the
+    /// published lavapipe figures (256×256 frames: 64 groups) is unchanged, a GPU's grid stays
+    /// fixed, and the per-dimension limit holds.
+    #[test]
+    fn persistent_grid_bounds_the_rays_per_invocation_on_a_cpu() {
+        let per_invocation = |n: u32, g: u32| n.div_ceil(g * crate::constants::WORKGROUP_SIZE);
+        for n in [1u32, 63, 64, 65_536, 262_144, 1920 * 1080, 16 << 20] {
+            let g = persistent_groups(n, true, 65_535);
+            assert!(
+                per_invocation(n, g) <= PERSISTENT_RAYS_CPU,
+                "{n} rays: {g} groups"
+            );
+            assert!(
+                g <= n.div_ceil(crate::constants::WORKGROUP_SIZE).max(1),
+                "{n}"
+            );
+        }
+        assert_eq!(persistent_groups(256 * 256, true, 65_535), 64);
+        assert_eq!(persistent_groups(512 * 512, true, 65_535), 256);
+        assert_eq!(persistent_groups(1920 * 1080, true, 65_535), 2025);
+        assert_eq!(
+            persistent_groups(1920 * 1080, false, 65_535),
+            PERSISTENT_GROUPS
+        );
+        assert_eq!(persistent_groups(100, false, 65_535), 2);
+        assert_eq!(persistent_groups(u32::MAX, true, 65_535), 65_535);
+        assert_eq!(persistent_groups(0, true, 65_535), 1);
+    }
 
     #[test]
     fn kernel_choices_parse_and_name_their_variants() {

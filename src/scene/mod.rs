@@ -680,7 +680,18 @@ pub fn out_of_range(triangles: &[Triangle]) -> Option<String> {
         for (i, t) in triangles.iter().enumerate() {
             for v in &t.v {
                 if let Some(c) = v.to_array().into_iter().find(|c| c.abs() > MAX_COORD) {
-                    return Some(format!("vertex coordinate {c:e} of triangle {i}"));
+                    // Near the limit with every digit: 6.8719485e10 alone reads as below the
+                    // 6.9e10 printed beside it, though it is 68719484928 > 2^36.
+                    let exact = if c.abs() < 2.0 * MAX_COORD {
+                        format!(
+                            " (= {}, beyond 2^36 = {})",
+                            f64::from(c),
+                            f64::from(MAX_COORD)
+                        )
+                    } else {
+                        String::new()
+                    };
+                    return Some(format!("vertex coordinate {c:e}{exact} of triangle {i}"));
                 }
             }
         }

@@ -890,6 +890,11 @@ fn scene_outside_the_certified_range_is_rejected() {
             Some("1e13"),
         ),
         ("v 0 0 0\nv 1e20 0 0\nv 0 1e20 0\nf 1 2 3\n", Some("1e20")),
+        // One f32 step past 2^36: every digit, beside the limit's.
+        (
+            "v 68719484928 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\n",
+            Some("(= 68719484928, beyond 2^36 = 68719476736)"),
+        ),
         (
             "v 0 0 0\nv 1e-38 0 0\nv 0 1e-38 0\nf 1 2 3\n",
             Some("largest extent is 1e-38"),
