@@ -142,9 +142,33 @@ impl GpuOpts {
     }
 }
 
-/// Fail if the validation layer reported anything (call after the work, before returning success).
+/// The failure messages of a run (`failures`, see [`crate::gpu::validation::MessageLog::failures`])
+/// split into those that fail it and those only printed: under the validation layer every one
+/// fails; without it, a message of the loader or a driver about itself (type GENERAL, e.g. a second
+/// driver manifest whose library is missing, an implicit layer that cannot load) says nothing of
+/// this run's results and is only printed.
+pub fn fatal_messages(
+    failures: Vec<crate::gpu::validation::Message>,
+    validation: bool,
+) -> (
+    Vec<crate::gpu::validation::Message>,
+    Vec<crate::gpu::validation::Message>,
+) {
+    if validation {
+        (failures, Vec::new())
+    } else {
+        failures.into_iter().partition(|m| !m.general)
+    }
+}
+
+/// Fail if the validation layer reported anything (call after the work, before returning
+/// success); without `--validation`, the loader's and drivers' own messages are printed instead
+/// ([`fatal_messages`]).
 pub fn check_validation(gpu: &Gpu) -> Result<(), BoxError> {
-    let f = gpu.log().failures();
+    let (f, printed) = fatal_messages(gpu.log().failures(), gpu.validation());
+    for m in &printed {
+        eprintln!("warning: a Vulkan loader or driver message (fatal only with --validation): {m}");
+    }
     if f.is_empty() {
         Ok(())
     } else {
@@ -601,6 +625,36 @@ pub fn check_ao_frame(width: u32, height: u32, ao_rays: u32) -> Result<(), Strin
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Without the validation layer the loader's and drivers' own (GENERAL) messages are printed,
+    /// not fatal; validation messages and the runtime's own (allocator leaks) fail either way; with
+    /// the layer every message fails.
+    #[test]
+    fn loader_messages_fail_a_run_only_under_validation() {
+        use crate::gpu::validation::Message;
+        let m = |id: &str, general: bool| Message {
+            severity: "warning",
+            id: id.into(),
+            text: String::new(),
+            general,
+        };
+        let all = || {
+            vec![
+                m("Loader Message", true),
+                m("VUID-x", false),
+                m("siroh-allocator-leak", false),
+            ]
+        };
+        let (fatal, printed) = fatal_messages(all(), false);
+        assert_eq!(
+            fatal.iter().map(|x| x.id.as_str()).collect::<Vec<_>>(),
+            ["VUID-x", "siroh-allocator-leak"]
+        );
+        assert_eq!(printed.len(), 1);
+        assert_eq!(printed[0].id, "Loader Message");
+        let (fatal, printed) = fatal_messages(all(), true);
+        assert_eq!((fatal.len(), printed.len()), (3, 0));
+    }
 
     #[test]
     fn ao_rays_are_bounded() {

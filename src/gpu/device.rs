@@ -410,6 +410,7 @@ impl Drop for Device {
                     "allocation {:?} of {} bytes was never freed",
                     a.name, a.size
                 ),
+                general: false,
             });
         }
         // SAFETY: dropped exactly once, here, before the device it allocates from.

@@ -203,6 +203,7 @@ impl Drop for Buffer {
                     severity: "error",
                     id: "siroh-allocator-free".into(),
                     text: format!("freeing buffer {:?}: {e}", self.name),
+                    general: false,
                 });
             }
         }

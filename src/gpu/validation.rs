@@ -19,6 +19,12 @@ pub struct Message {
     pub id: String,
     /// The text.
     pub text: String,
+    /// Of type GENERAL only (not VALIDATION or PERFORMANCE): the loader's or a driver's own
+    /// message, e.g. about a driver manifest whose library is missing — not about this program's
+    /// use of the API. Runs without `--validation` print these instead of failing
+    /// (`cli::common::check_validation`); with it, and in every test, they fail like the rest.
+    #[serde(default)]
+    pub general: bool,
 }
 
 impl std::fmt::Display for Message {
@@ -84,7 +90,7 @@ pub(crate) fn messenger_info(log: &MessageLog) -> vk::DebugUtilsMessengerCreateI
 /// messenger and the instance (the instance wrapper holds an `Arc` to it and destroys both first).
 unsafe extern "system" fn callback(
     severity: vk::DebugUtilsMessageSeverityFlagsEXT,
-    _types: vk::DebugUtilsMessageTypeFlagsEXT,
+    types: vk::DebugUtilsMessageTypeFlagsEXT,
     data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
     user: *mut c_void,
 ) -> vk::Bool32 {
@@ -115,6 +121,7 @@ unsafe extern "system" fn callback(
         severity,
         id: text(data.p_message_id_name),
         text: text(data.p_message),
+        general: types == vk::DebugUtilsMessageTypeFlagsEXT::GENERAL,
     };
     if std::env::var_os("SIROH_PRINT_VALIDATION").is_some() {
         eprintln!("{m}");
