@@ -507,19 +507,8 @@ pub fn run_scene(
     let device_trees = built
         .iter()
         .zip(&flats)
-        .map(|((name, _), f)| -> Result<DeviceTree> {
-            // The quantized kernels read the tree's 32-byte nodes as well.
-            let q = if kernel.quantized() {
-                Some(
-                    crate::qbvh::quantize(f)
-                        .map_err(|e| format!("{}: {name}: quantized nodes: {e}", scene.name))?,
-                )
-            } else {
-                None
-            };
-            Ok(DeviceTree::upload_quantized(gpu, name, f, q.as_ref())?)
-        })
-        .collect::<Result<Vec<_>>>()?;
+        .map(|((name, _), f)| DeviceTree::upload_for(gpu, kernel, name, f).map(|(t, _)| t))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
     let bounds = scene.bounds();
     let mut timings = Vec::new();
     let mut correlations = Vec::new();

@@ -865,9 +865,8 @@ impl FlightFrame {
     }
 }
 
-/// `flat` on the device for the binary kernel `kernel`: with its quantized nodes
-/// ([`crate::qbvh`]) where the kernel reads them, which are returned too (their decoded tree is
-/// the kernel's CPU reference). `what` names the tree in an error.
+/// `flat` on the device for the binary kernel `kernel`, with its quantized nodes where the kernel
+/// reads them ([`crate::gpu::trace::DeviceTree::upload_for`]); `what` names the tree in an error.
 pub fn upload_binary(
     gpu: &Gpu,
     kernel: crate::gpu::trace::KernelChoice,
@@ -881,12 +880,6 @@ pub fn upload_binary(
     ),
     BoxError,
 > {
-    let quantized = if kernel.quantized() {
-        Some(crate::qbvh::quantize(flat).map_err(|e| format!("{what}: quantized nodes: {e}"))?)
-    } else {
-        None
-    };
-    let tree =
-        crate::gpu::trace::DeviceTree::upload_quantized(gpu, name, flat, quantized.as_ref())?;
-    Ok((tree, quantized))
+    crate::gpu::trace::DeviceTree::upload_for(gpu, kernel, name, flat)
+        .map_err(|e| format!("{what}: {e}").into())
 }

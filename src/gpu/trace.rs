@@ -400,6 +400,27 @@ impl DeviceTree {
         Self::upload_quantized(gpu, name, tree, None)
     }
 
+    /// `tree` on the device for the binary kernel `kernel`: with its quantized nodes
+    /// ([`crate::qbvh`]) where that kernel reads them, which are returned too (their decoded tree
+    /// is the kernel's CPU reference).
+    pub fn upload_for(
+        gpu: &Gpu,
+        kernel: KernelChoice,
+        name: &str,
+        tree: &FlatBvh,
+    ) -> Result<(Self, Option<crate::qbvh::QuantizedBvh>)> {
+        let quantized = if kernel.quantized() {
+            Some(
+                crate::qbvh::quantize(tree)
+                    .map_err(|e| Error::Invalid(format!("{name}: quantized nodes: {e}")))?,
+            )
+        } else {
+            None
+        };
+        let dev = Self::upload_quantized(gpu, name, tree, quantized.as_ref())?;
+        Ok((dev, quantized))
+    }
+
     /// [`DeviceTree::upload`] with the quantized nodes of `tree` ([`crate::qbvh::quantize`]) for
     /// the quantized kernels; `quantized` is `None` for a tree they will not trace. All three
     /// arrays are split into chunks where any of them exceeds a descriptor.

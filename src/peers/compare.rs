@@ -623,16 +623,9 @@ pub fn run_scene(
         Some(g) => [(&ref_name, reference), (&siroh_name, siroh)]
             .into_iter()
             .map(|(name, flat)| {
-                // The quantized kernels read the tree's 32-byte nodes as well.
-                let q = if cfg.kernel.quantized() {
-                    Some(
-                        crate::qbvh::quantize(flat)
-                            .map_err(|e| format!("{name}: quantized nodes: {e}"))?,
-                    )
-                } else {
-                    None
-                };
-                DeviceTree::upload_quantized(g, name, flat, q.as_ref()).map_err(|e| e.to_string())
+                DeviceTree::upload_for(g, cfg.kernel, name, flat)
+                    .map(|(t, _)| t)
+                    .map_err(|e| e.to_string())
             })
             .collect::<Result<Vec<_>, String>>()?,
         None => Vec::new(),
