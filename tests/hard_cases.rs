@@ -71,18 +71,12 @@ fn brute_all(tree: &FlatBvh, rays: &[Ray]) -> Vec<GpuHit> {
         .collect()
 }
 
-/// Whether `gpu` divides like the CPU (`siroh::gpu::rounding`), probed once per process.
-fn division_exact(gpu: &Gpu) -> bool {
-    static EXACT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *EXACT.get_or_init(|| siroh::gpu::rounding::probe_division(gpu).unwrap().exact())
-}
-
 /// GPU = CPU per ray (same primitive or an equal-t tie), the counters excluded; where the device's
 /// division is not correctly rounded, on all but at most the fraction of rays `siroh validate`
 /// allows (README, "What validate demands"; none on lavapipe).
 fn assert_same(dev: &Gpu, what: &str, gpu: &[GpuHit], cpu: &[GpuHit]) -> Agreement {
     let a = compare(gpu, cpu, DEFAULT_REL_TOL);
-    let allowed = if division_exact(dev) {
+    let allowed = if common::division_exact(dev) {
         0
     } else {
         (siroh::cli::validate::COUNTER_MAX_DIFF_FRACTION * a.rays as f64) as usize

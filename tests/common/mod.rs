@@ -82,6 +82,13 @@ impl Lcg {
     }
 }
 
+/// Whether `gpu` divides like the CPU (`siroh::gpu::rounding::probe_division`), probed once per
+/// test process (every test of a process opens the same device).
+pub fn division_exact(gpu: &Gpu) -> bool {
+    static EXACT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *EXACT.get_or_init(|| siroh::gpu::rounding::probe_division(gpu).unwrap().exact())
+}
+
 /// How a GPU test compares the kernel's hits with the CPU reference's. Where every probed division
 /// of the device was correctly rounded (`siroh::gpu::rounding::probe_division`; lavapipe), the
 /// same primitive and t bit for bit (any hit: the same hit/miss). Elsewhere (Vulkan allows 2.5
@@ -107,9 +114,9 @@ impl HitCheck {
         }
     }
 
-    /// The check for `gpu` (runs the division probe).
+    /// The check for `gpu` ([`division_exact`]).
     pub fn of(gpu: &Gpu) -> Self {
-        Self::new(siroh::gpu::rounding::probe_division(gpu).unwrap().exact())
+        Self::new(division_exact(gpu))
     }
 
     /// Whether the device divides like the CPU (hits and counters must then match exactly).
