@@ -1032,13 +1032,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
     let base = args.tree.config(cfg.heuristics[0])?;
     let gpu = args.gpu.open()?;
     let info = gpu.info().clone();
-    if cfg.kernel.fp64() && !info.shader_float64 {
-        return Err(format!(
-            "--kernel watertight-fp64 needs shaderFloat64, which {} lacks",
-            info.name
-        )
-        .into());
-    }
+    cfg.kernel.check_device(&info)?;
     println!(
         "bench on {} ({}, driver {}): {} scene(s), trees {}{}, rays {}, kernel {}{}",
         info.name,

@@ -519,13 +519,7 @@ mod with_peers {
             Some(args.gpu.open()?)
         };
         if let Some(g) = &gpu {
-            if cfg.kernel.fp64() && !g.info().shader_float64 {
-                return Err(format!(
-                    "--kernel watertight-fp64 needs shaderFloat64, which {} lacks",
-                    g.info().name
-                )
-                .into());
-            }
+            cfg.kernel.check_device(g.info())?;
         }
         let device = gpu
             .as_ref()

@@ -70,9 +70,10 @@ pub enum Error {
     #[error(
         "{traversals} ray traversals (dispatches of {rays} rays) were cut short by the device (it ended the kernel's loop early: \
          lavapipe stops an invocation's loops after 65,535 iterations in all, e.g. rays crossing thousands \
-         of overlapping boxes; a persistent kernel's invocation traces up to 16 rays there, which share that \
+         of overlapping boxes; a persistent kernel's invocation traces up to {per_invocation} rays there, which share that \
          budget, so a kernel with one invocation per ray, e.g. --kernel quantized or while-while, may trace \
-         what a persistent one cannot); their hits and counts would be wrong, so none is reported"
+         what a persistent one cannot); their hits and counts would be wrong, so none is reported",
+        per_invocation = crate::gpu::trace::PERSISTENT_RAYS_CPU
     )]
     TraversalCutShort {
         /// Traversals (or persistent invocations' remaining rays) cut short, over every

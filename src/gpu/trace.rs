@@ -269,6 +269,19 @@ impl KernelChoice {
         }
     }
 
+    /// Whether the device `info` describes can run this kernel: one error line where it cannot
+    /// (`--kernel watertight-fp64` needs shaderFloat64), checked before any work.
+    pub fn check_device(self, info: &super::device::DeviceInfo) -> std::result::Result<(), String> {
+        if self.fp64() && !info.shader_float64 {
+            return Err(format!(
+                "--kernel {} needs shaderFloat64, which {} lacks",
+                self.name(),
+                info.name
+            ));
+        }
+        Ok(())
+    }
+
     /// The triangle test.
     pub fn test(self) -> TriangleTest {
         match self {
